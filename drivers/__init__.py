@@ -1,0 +1,1 @@
+"""Camera and trigger hardware layer. Imports nothing from stc_service."""

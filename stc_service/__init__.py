@@ -1,0 +1,1 @@
+"""STC Capture: the service and the method."""

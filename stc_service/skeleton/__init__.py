@@ -1,0 +1,1 @@
+"""STC skeleton core: pure numpy/scipy functions on arrays, no I/O."""
