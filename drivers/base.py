@@ -13,6 +13,7 @@ from __future__ import annotations
 import abc
 import enum
 import threading
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -280,3 +281,37 @@ class Camera(abc.ABC):
 
     @abc.abstractmethod
     def _do_close(self) -> None: ...
+
+
+class Trigger(abc.ABC):
+    """A synchronisation source that starts one exposure on every armed camera per ``fire``.
+
+    ``camera_mode`` is the trigger mode the cameras must be armed with for this source
+    (software fan-out: SOFTWARE; a trigger box: HARDWARE; GigE action commands: ACTION).
+    """
+
+    camera_mode: TriggerMode = TriggerMode.SOFTWARE
+
+    def __init__(self) -> None:
+        self.fired = 0
+
+    def arm(self, cameras: Sequence[Camera]) -> None:
+        """Prepare the source for these (already armed) cameras."""
+        self._cameras = list(cameras)
+        self._do_arm(self._cameras)
+
+    def fire(self) -> int:
+        """Fire one trigger on every camera; returns the trigger index (0-based)."""
+        index = self.fired
+        self._do_fire(index)
+        self.fired += 1
+        return index
+
+    def close(self) -> None:
+        return None
+
+    def _do_arm(self, cameras: list[Camera]) -> None:
+        return None
+
+    @abc.abstractmethod
+    def _do_fire(self, index: int) -> None: ...
