@@ -119,6 +119,21 @@ class Frame:
     meta: dict[str, str] = field(default_factory=dict)
 
 
+@dataclass(frozen=True)
+class GroundTruth:
+    """What a simulated source knows about the scene at one trigger.
+
+    joints : (J, 3) float, world metres, in the order of ``joint_names``
+    vertices : (V, 3) float32, faces : (F, 3) int32 — the posed body mesh, world metres
+    """
+
+    joint_names: tuple[str, ...]
+    joints: np.ndarray
+    vertices: np.ndarray
+    faces: np.ndarray
+    time_s: float
+
+
 class Camera(abc.ABC):
     """A camera of the rig. Subclasses implement the ``_do_*`` hooks only.
 
@@ -253,6 +268,18 @@ class Camera(abc.ABC):
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+    # --- optional capabilities ---------------------------------------------------
+    def clean_plate(self) -> np.ndarray | None:
+        """A background image of the empty studio, where the backend has one (sim, replay).
+
+        Real cameras return None: their plate is recorded by a capture of the empty studio.
+        """
+        return None
+
+    def ground_truth(self, trigger_index: int) -> GroundTruth | None:
+        """The true scene at a trigger, for simulated sources only."""
+        return None
 
     # --- backend hooks ---------------------------------------------------------
     @abc.abstractmethod

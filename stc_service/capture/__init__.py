@@ -1,1 +1,1 @@
-"""capture."""
+"""A capture session: rig -> recorded capture directory, with progress events."""

@@ -1,1 +1,30 @@
-"""store."""
+"""The store: sequence metadata in SQLAlchemy (SQLite by default) and files on disk."""
+
+from stc_service.store.files import SequenceFiles, atomic_write_bytes, atomic_write_text
+from stc_service.store.models import SequenceKind, SequenceStatus
+from stc_service.store.repository import (
+    FrameError,
+    RecoveryReport,
+    SequenceNotFoundError,
+    SequenceRecord,
+    SequenceStore,
+    StoreError,
+)
+from stc_service.store.skeleton_doc import SkeletonDocument, SkeletonFrame, skeleton_csv
+
+__all__ = [
+    "FrameError",
+    "RecoveryReport",
+    "SequenceFiles",
+    "SequenceKind",
+    "SequenceNotFoundError",
+    "SequenceRecord",
+    "SequenceStatus",
+    "SequenceStore",
+    "SkeletonDocument",
+    "SkeletonFrame",
+    "StoreError",
+    "atomic_write_bytes",
+    "atomic_write_text",
+    "skeleton_csv",
+]

@@ -1,0 +1,269 @@
+"""The rig: every camera of a rig config, one trigger source, synchronized frame sets."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+from drivers.base import (
+    Camera,
+    CameraDisconnectedError,
+    CameraError,
+    CameraState,
+    Frame,
+    GroundTruth,
+    Trigger,
+    TriggerMode,
+)
+from drivers.config import RigConfig
+from drivers.registry import RigOptions, create_camera
+from drivers.trigger.sync import check_sync
+
+
+@dataclass(frozen=True)
+class FrameSet:
+    """The frames of one trigger.
+
+    frames : camera id -> Frame, only the cameras that delivered
+    missing : camera ids that did not deliver (timeout, disconnect, fault)
+    """
+
+    trigger_index: int
+    frames: dict[str, Frame]
+    missing: tuple[str, ...]
+    timestamp_spread_ns: int
+    frame_ids_agree: bool
+    flags: tuple[str, ...] = ()
+
+    @property
+    def complete(self) -> bool:
+        return not self.missing
+
+
+@dataclass(frozen=True)
+class CameraStatus:
+    camera_id: str
+    backend: str
+    state: str
+    model: str
+    serial: str
+    width: int
+    height: int
+    fps: float
+    frames_grabbed: int
+    frames_dropped: int
+    last_frame_ns: int | None
+    last_error: str | None
+
+
+class SoftwareTrigger(Trigger):
+    """Software trigger fan-out: one ``Camera.trigger()`` per camera per fire."""
+
+    camera_mode = TriggerMode.SOFTWARE
+
+    def _do_fire(self, index: int) -> None:
+        for cam in self._cameras:
+            if cam.state is CameraState.ARMED:
+                try:
+                    cam.trigger()
+                except CameraDisconnectedError:
+                    continue
+
+
+class Rig:
+    """Opens every camera, arms the trigger and yields synchronized frame sets.
+
+    A camera that fails to deliver is recorded in ``FrameSet.missing`` and the capture
+    goes on; a camera that disconnects stays missing for the rest of the capture.
+    """
+
+    def __init__(
+        self,
+        cameras: Sequence[Camera],
+        trigger: Trigger | None = None,
+        *,
+        config: RigConfig | None = None,
+        sync_tolerance_ns: int = 1_000_000,
+        grab_timeout_s: float = 1.0,
+    ) -> None:
+        self.cameras: dict[str, Camera] = {c.camera_id: c for c in cameras}
+        self.trigger = trigger or SoftwareTrigger()
+        self.config = config
+        self.sync_tolerance_ns = sync_tolerance_ns
+        self.grab_timeout_s = grab_timeout_s
+        self.fps = config.trigger.fps if config else 30.0
+        self._last_error: dict[str, str] = {}
+        self._pool = ThreadPoolExecutor(max_workers=min(16, max(1, len(self.cameras))))
+
+    @classmethod
+    def from_config(
+        cls, config: RigConfig, options: RigOptions | None = None, **kwargs: object
+    ) -> Rig:
+        options = options or RigOptions()
+        cameras = [create_camera(cam, config, options) for cam in config.cameras]
+        return cls(cameras, config=config, **kwargs)  # type: ignore[arg-type]
+
+    # --- lifecycle -----------------------------------------------------------------
+    def open(self) -> None:
+        opened: list[Camera] = []
+        try:
+            for cam in self.cameras.values():
+                cam.open()
+                opened.append(cam)
+        except Exception:
+            for cam in opened:
+                cam.close()
+            raise
+
+    def close(self) -> None:
+        for cam in self.cameras.values():
+            try:
+                cam.close()
+            except CameraError as exc:
+                self._last_error[cam.camera_id] = str(exc)
+        self.trigger.close()
+
+    def __enter__(self) -> Rig:
+        self.open()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+        self._pool.shutdown(wait=False)
+
+    # --- capture -------------------------------------------------------------------
+    def capture(self, n_frames: int, fps: float | None = None) -> Iterator[FrameSet]:
+        """Fire ``n_frames`` triggers at ``fps`` and yield one frame set per trigger.
+
+        The generator arms the cameras on first iteration and disarms them when it is
+        exhausted or closed, so a consumer that stops early leaves the rig usable.
+        """
+        if n_frames < 0:
+            raise ValueError("n_frames must be >= 0")
+        fps = fps or self.fps
+        self.fps = fps
+        period_s = 1.0 / fps
+        armed = self._arm()
+        last_ids: dict[str, tuple[int, int]] = {}  # camera -> (trigger index, frame id)
+        try:
+            start = time.monotonic()
+            for k in range(n_frames):
+                # pace the trigger like a real rig; a slow consumer only delays, never skips
+                delay = start + k * period_s - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+                index = self.trigger.fire()
+                frames, missing = self._collect([c for c in armed if c.state is CameraState.ARMED])
+                missing += [
+                    c.camera_id
+                    for c in armed
+                    if c.camera_id not in frames and c.camera_id not in missing
+                ]
+                expected = {cam: fid + (index - k_prev) for cam, (k_prev, fid) in last_ids.items()}
+                report = check_sync(frames, self.sync_tolerance_ns, expected)
+                for cam, frame in frames.items():
+                    last_ids[cam] = (index, frame.frame_id)
+                yield FrameSet(
+                    trigger_index=index,
+                    frames=frames,
+                    missing=tuple(sorted(missing)),
+                    timestamp_spread_ns=report.spread_ns,
+                    frame_ids_agree=report.frame_ids_agree,
+                    flags=report.flags,
+                )
+        finally:
+            self._disarm(armed)
+
+    def _arm(self) -> list[Camera]:
+        armed: list[Camera] = []
+        for cam in self.cameras.values():
+            if cam.state is CameraState.DISCONNECTED:
+                cam.close()
+            if cam.state is CameraState.CLOSED:
+                try:
+                    cam.open()
+                except CameraError as exc:
+                    self._last_error[cam.camera_id] = str(exc)
+                    continue
+            try:
+                cam.arm(self.trigger.camera_mode)
+            except CameraError as exc:
+                self._last_error[cam.camera_id] = str(exc)
+                continue
+            armed.append(cam)
+        if not armed:
+            raise CameraError(
+                "rig", "no camera could be armed: " + "; ".join(self._last_error.values())
+            )
+        self.trigger.arm(armed)
+        return armed
+
+    def _disarm(self, cameras: list[Camera]) -> None:
+        for cam in cameras:
+            if cam.state is CameraState.ARMED:
+                try:
+                    cam.disarm()
+                except CameraError as exc:
+                    self._last_error[cam.camera_id] = str(exc)
+
+    def _collect(self, cameras: list[Camera]) -> tuple[dict[str, Frame], list[str]]:
+        def grab(cam: Camera) -> Frame | CameraError:
+            try:
+                return cam.grab(self.grab_timeout_s)
+            except CameraError as exc:
+                return exc
+
+        frames: dict[str, Frame] = {}
+        missing: list[str] = []
+        for cam, result in zip(cameras, self._pool.map(grab, cameras), strict=True):
+            if isinstance(result, Frame):
+                frames[cam.camera_id] = result
+            else:
+                missing.append(cam.camera_id)
+                self._last_error[cam.camera_id] = str(result)
+        return frames, missing
+
+    # --- what some backends know beyond images -------------------------------------
+    def clean_plates(self) -> dict[str, np.ndarray]:
+        """Background plates of the cameras that have one (sim, replay)."""
+        plates = {}
+        for cam_id, cam in self.cameras.items():
+            plate = cam.clean_plate()
+            if plate is not None:
+                plates[cam_id] = plate
+        return plates
+
+    def ground_truth(self, trigger_index: int) -> GroundTruth | None:
+        """The true scene at a trigger when the source is simulated, else None."""
+        for cam in self.cameras.values():
+            truth = cam.ground_truth(trigger_index)
+            if truth is not None:
+                return truth
+        return None
+
+    # --- status --------------------------------------------------------------------
+    def status(self) -> list[CameraStatus]:
+        out = []
+        for cam in self.cameras.values():
+            info = cam.info()
+            out.append(
+                CameraStatus(
+                    camera_id=cam.camera_id,
+                    backend=info.backend,
+                    state=cam.state.value,
+                    model=info.model,
+                    serial=info.serial,
+                    width=info.width,
+                    height=info.height,
+                    fps=self.fps,
+                    frames_grabbed=cam.frames_grabbed,
+                    frames_dropped=cam.frames_dropped,
+                    last_frame_ns=cam.last_frame_ns,
+                    last_error=self._last_error.get(cam.camera_id),
+                )
+            )
+        return out

@@ -1,0 +1,46 @@
+"""Synchronisation checks for one frame set: timestamp spread and frame-id agreement."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+from drivers.base import Frame
+
+
+@dataclass(frozen=True)
+class SyncReport:
+    spread_ns: int
+    """max - min device timestamp over the delivered frames (0 for fewer than two)."""
+    frame_ids_agree: bool
+    """Every camera's frame id advanced by as many triggers as the rig fired since its last frame."""
+    flags: tuple[str, ...]
+
+
+def check_sync(
+    frames: Mapping[str, Frame],
+    tolerance_ns: int,
+    expected_frame_ids: Mapping[str, int] | None = None,
+) -> SyncReport:
+    """Check that the frames of one trigger belong together.
+
+    ``expected_frame_ids`` gives, per camera, the frame id its next frame should carry
+    (its previous id plus the triggers fired since); cameras not listed are not checked.
+    """
+    flags: list[str] = []
+    stamps = [f.timestamp_ns for f in frames.values()]
+    spread = max(stamps) - min(stamps) if len(stamps) > 1 else 0
+    if spread > tolerance_ns:
+        flags.append(
+            f"timestamp spread {spread / 1e6:.3f} ms > tolerance {tolerance_ns / 1e6:.3f} ms"
+        )
+    mismatched = sorted(
+        cam
+        for cam, frame in frames.items()
+        if expected_frame_ids is not None
+        and cam in expected_frame_ids
+        and frame.frame_id != expected_frame_ids[cam]
+    )
+    if mismatched:
+        flags.append("frame id out of step: " + ", ".join(mismatched))
+    return SyncReport(spread_ns=int(spread), frame_ids_agree=not mismatched, flags=tuple(flags))

@@ -1,0 +1,41 @@
+#!/usr/bin/env bash
+# Set up a fresh machine: system libraries, a virtual environment, the project.
+#   ./scripts/setup.sh          runtime (main job, service)
+#   ./scripts/setup.sh --dev    + test tools and the headless Chromium of the browser tests
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+dev=0
+[ "${1:-}" = "--dev" ] && dev=1
+
+as_root() { if [ "$(id -u)" -eq 0 ]; then "$@"; else sudo "$@"; fi; }
+apt_updated=0
+apt_install() {
+  if [ "$apt_updated" = 0 ]; then as_root apt-get update -qq; apt_updated=1; fi
+  as_root env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "$@" >/dev/null
+}
+
+# open3d's wheel and pyusb load libusb-1.0 at import time
+if ! ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; then
+  echo "setup: installing libusb-1.0 (system package)"
+  apt_install libusb-1.0-0
+fi
+# open3d also needs libGL/libgomp on minimal images
+ldconfig -p 2>/dev/null | grep -q 'libgomp.so.1' || apt_install libgomp1
+if [ "$dev" = 1 ] && ! command -v chromium >/dev/null 2>&1; then
+  echo "setup: installing chromium (system package, for the browser tests)"
+  apt_install chromium
+fi
+
+PY=${PYTHON:-python3}
+if [ ! -x .venv/bin/python ]; then
+  echo "setup: creating .venv with $($PY --version)"
+  "$PY" -m venv .venv
+fi
+.venv/bin/python -m pip install -q --upgrade pip
+if [ "$dev" = 1 ]; then
+  .venv/bin/python -m pip install -q -e ".[dev]"
+else
+  .venv/bin/python -m pip install -q -e .
+fi
+echo "setup: ready ($(.venv/bin/python --version), $(.venv/bin/stc --help >/dev/null && echo 'stc installed'))"

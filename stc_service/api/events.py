@@ -1,0 +1,88 @@
+"""In-process event bus for ``GET /events``: one bounded asyncio queue per client.
+
+``publish`` is safe from any thread (capture and processing threads): it hands the
+event to the event loop with ``loop.call_soon_threadsafe``. A client that does not keep
+up loses its oldest events rather than slowing anyone else down.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import itertools
+import threading
+import time
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from dataclasses import dataclass
+from typing import Any, Literal
+
+EventType = Literal["hello", "capture", "processing", "camera", "rig", "sequence", "queue"]
+
+
+@dataclass(frozen=True)
+class Event:
+    id: int
+    type: EventType
+    data: dict[str, Any]
+    time: float
+
+
+class EventBus:
+    def __init__(self, queue_size: int = 256) -> None:
+        self.queue_size = queue_size
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._clients: set[asyncio.Queue[Event | None]] = set()
+        self._ids = itertools.count(1)
+        self._id_lock = threading.Lock()
+        self.published = 0
+        self.dropped = 0
+
+    def bind(self, loop: asyncio.AbstractEventLoop) -> None:
+        """Deliver events on ``loop`` (the server's loop, bound in the lifespan)."""
+        self._loop = loop
+
+    @property
+    def n_clients(self) -> int:
+        return len(self._clients)
+
+    def publish(self, type: EventType, data: dict[str, Any]) -> None:
+        """Send an event to every client; callable from any thread, never blocks."""
+        loop = self._loop
+        if loop is None or loop.is_closed():
+            return
+        with self._id_lock:
+            event = Event(next(self._ids), type, data, time.time())
+        try:
+            running = asyncio.get_running_loop()
+        except RuntimeError:
+            running = None
+        if running is loop:
+            self._deliver(event)
+        else:
+            try:
+                loop.call_soon_threadsafe(self._deliver, event)
+            except RuntimeError:  # the loop closed between the check and the call
+                return
+
+    def _deliver(self, event: Event | None) -> None:
+        if event is not None:
+            self.published += 1
+        for queue in list(self._clients):
+            if queue.full():
+                queue.get_nowait()
+                self.dropped += 1
+            queue.put_nowait(event)
+
+    @asynccontextmanager
+    async def subscribe(self) -> AsyncIterator[asyncio.Queue[Event | None]]:
+        """A queue of events for one client; ``None`` in it means the server is stopping."""
+        queue: asyncio.Queue[Event | None] = asyncio.Queue(self.queue_size)
+        self._clients.add(queue)
+        try:
+            yield queue
+        finally:
+            self._clients.discard(queue)
+
+    def close(self) -> None:
+        """Tell every client to end its stream (called on the loop, at shutdown)."""
+        self._deliver(None)

@@ -1,0 +1,74 @@
+"""Service settings: ``STC_*`` environment variables, or the same names in a ``.env`` file.
+
+Nothing is read at import time; call :func:`get_settings` (cached) or build
+``Settings(...)`` explicitly (tests, ``stc serve`` overrides).
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+
+from pydantic import Field, SecretStr, field_validator, model_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+"""Where ``rig_config/`` lives in a source checkout (the parent of the ``stc_service`` package)."""
+
+DEFAULT_RIG = Path("rig_config/sim-50.yaml")
+
+
+class Settings(BaseSettings):
+    """Everything the service reads from its environment."""
+
+    model_config = SettingsConfigDict(
+        env_prefix="STC_", env_file=".env", env_file_encoding="utf-8", extra="ignore"
+    )
+
+    data_dir: Path = Field(Path("stc-data"), description="Store root: database and sequences.")
+    database_url: str = Field(
+        "", description="SQLAlchemy URL; empty = SQLite file stc.sqlite3 inside data_dir."
+    )
+    rig: Path = Field(
+        DEFAULT_RIG,
+        description="Rig YAML; a relative path that does not exist from the working "
+        "directory is looked up in the source checkout.",
+    )
+    render_scale: float = Field(0.25, gt=0, le=4, description="Resolution scale of the rig.")
+    api_token: SecretStr | None = Field(
+        None, description="Bearer token required for POST and DELETE (and GETs if protect_reads)."
+    )
+    protect_reads: bool = Field(False, description="Require the token for GET requests too.")
+    dask_scheduler: str = Field("", description="tcp://host:8786; empty = embedded cluster.")
+    max_upload_mb: float = Field(512.0, gt=0, description="Largest accepted archive upload.")
+    max_capture_frames: int = Field(36_000, gt=0, description="Longest capture accepted.")
+    host: str = "127.0.0.1"
+    port: int = Field(8000, ge=0, le=65535)
+
+    @field_validator("api_token")
+    @classmethod
+    def _empty_token_is_none(cls, value: SecretStr | None) -> SecretStr | None:
+        if value is not None and not value.get_secret_value():
+            return None
+        return value
+
+    @model_validator(mode="after")
+    def _resolve_paths(self) -> Settings:
+        self.data_dir = self.data_dir.expanduser().resolve()
+        rig = self.rig.expanduser()
+        if not rig.is_absolute() and not rig.exists() and (REPO_ROOT / rig).exists():
+            rig = REPO_ROOT / rig
+        self.rig = rig.resolve()
+        if not self.database_url:
+            self.database_url = f"sqlite:///{self.data_dir / 'stc.sqlite3'}"
+        return self
+
+    @property
+    def max_upload_bytes(self) -> int:
+        return int(self.max_upload_mb * 1024 * 1024)
+
+
+@lru_cache(maxsize=1)
+def get_settings() -> Settings:
+    """The process-wide settings, read once from the environment and ``.env``."""
+    return Settings()

@@ -1,0 +1,337 @@
+"""The sequence store: metadata rows in the database, files under the data directory.
+
+All methods are thread-safe (one short session per call) and return plain frozen
+records, never live ORM objects, so callers on any thread can use the results.
+"""
+
+from __future__ import annotations
+
+import secrets
+from collections.abc import Iterable
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+
+from sqlalchemy import Engine, func, select
+from sqlalchemy.orm import Session, sessionmaker
+
+from stc_service.store.database import make_engine, make_session_factory
+from stc_service.store.files import (
+    SEQUENCE_ID_PATTERN,
+    SequenceFiles,
+    atomic_write_text,
+    complete_frame_indices,
+)
+from stc_service.store.models import FrameErrorRow, SequenceKind, SequenceRow, SequenceStatus
+from stc_service.store.skeleton_doc import SkeletonDocument
+
+
+class StoreError(Exception):
+    """Base of the store's errors."""
+
+
+class SequenceNotFoundError(StoreError, LookupError):
+    def __init__(self, sequence_id: str) -> None:
+        super().__init__(f"no sequence {sequence_id!r}; list them with GET /sequences")
+        self.sequence_id = sequence_id
+
+
+@dataclass(frozen=True)
+class FrameError:
+    frame_index: int
+    stage: str
+    message: str
+
+
+@dataclass(frozen=True)
+class SequenceRecord:
+    """A snapshot of one sequence's metadata."""
+
+    id: str
+    kind: SequenceKind
+    status: SequenceStatus
+    action: str
+    notes: str
+    fps: float
+    n_frames_planned: int
+    n_frames_captured: int
+    created_at: datetime
+    updated_at: datetime
+    message: str
+    progress: dict[str, dict[str, int]]
+    timings: dict[str, float]
+    missing_views: dict[int, list[str]]
+    sync_flags: dict[int, list[str]]
+    skeleton_stages: tuple[str, ...]
+    frame_errors: tuple[FrameError, ...]
+    process_attempts: int
+
+
+@dataclass(frozen=True)
+class RecoveryReport:
+    """What start-up recovery did."""
+
+    interrupted: tuple[str, ...]
+    """Sequences that were capturing when the service died (now ``interrupted``)."""
+    to_process: tuple[str, ...]
+    """Sequences whose processing had not finished and must be queued again."""
+
+
+def _utc(value: datetime) -> datetime:
+    return value if value.tzinfo else value.replace(tzinfo=timezone.utc)
+
+
+def _now() -> datetime:
+    return datetime.now(timezone.utc)
+
+
+def new_sequence_id(now: datetime | None = None) -> str:
+    """Time-sortable id, e.g. ``20260101T120000-a1b2c3``."""
+    stamp = (now or _now()).strftime("%Y%m%dT%H%M%S")
+    return f"{stamp}-{secrets.token_hex(3)}"
+
+
+def _record(row: SequenceRow, errors: Iterable[FrameErrorRow] = ()) -> SequenceRecord:
+    return SequenceRecord(
+        id=row.id,
+        kind=SequenceKind(row.kind),
+        status=SequenceStatus(row.status),
+        action=row.action,
+        notes=row.notes,
+        fps=row.fps,
+        n_frames_planned=row.n_frames_planned,
+        n_frames_captured=row.n_frames_captured,
+        created_at=_utc(row.created_at),
+        updated_at=_utc(row.updated_at),
+        message=row.message,
+        progress={k: dict(v) for k, v in (row.progress or {}).items()},
+        timings=dict(row.timings or {}),
+        missing_views={int(k): list(v) for k, v in (row.missing_views or {}).items()},
+        sync_flags={int(k): list(v) for k, v in (row.sync_flags or {}).items()},
+        skeleton_stages=tuple(row.skeleton_stages or ()),
+        frame_errors=tuple(FrameError(e.frame_index, e.stage, e.message) for e in errors),
+        process_attempts=row.process_attempts,
+    )
+
+
+class SequenceStore:
+    """Sequences: create, update from capture and processing, list, delete, recover."""
+
+    def __init__(self, engine: Engine, files: SequenceFiles) -> None:
+        self.engine = engine
+        self.files = files
+        self._sessions: sessionmaker[Session] = make_session_factory(engine)
+
+    @classmethod
+    def open(cls, database_url: str, data_dir: Path) -> SequenceStore:
+        return cls(make_engine(database_url), SequenceFiles(data_dir))
+
+    def close(self) -> None:
+        self.engine.dispose()
+
+    # --- helpers -------------------------------------------------------------------
+    def _load(self, session: Session, sequence_id: str) -> SequenceRow:
+        row = (
+            session.get(SequenceRow, sequence_id)
+            if SEQUENCE_ID_PATTERN.match(sequence_id)
+            else None
+        )
+        if row is None:
+            raise SequenceNotFoundError(sequence_id)
+        return row
+
+    # --- create and read -----------------------------------------------------------
+    def create(
+        self,
+        *,
+        kind: SequenceKind,
+        status: SequenceStatus,
+        fps: float,
+        n_frames_planned: int = 0,
+        action: str = "",
+        notes: str = "",
+    ) -> SequenceRecord:
+        now = _now()
+        row = SequenceRow(
+            id=new_sequence_id(now),
+            kind=kind.value,
+            status=status.value,
+            action=action,
+            notes=notes,
+            fps=fps,
+            n_frames_planned=n_frames_planned,
+            n_frames_captured=0,
+            created_at=now,
+            updated_at=now,
+            message="",
+            progress={},
+            timings={},
+            missing_views={},
+            sync_flags={},
+            skeleton_stages=[],
+            process_attempts=0,
+        )
+        with self._sessions.begin() as session:
+            session.add(row)
+        self.files.sequence_dir(row.id).mkdir(parents=True, exist_ok=True)
+        return _record(row)
+
+    def get(self, sequence_id: str) -> SequenceRecord:
+        with self._sessions() as session:
+            row = self._load(session, sequence_id)
+            errors = session.scalars(
+                select(FrameErrorRow)
+                .where(FrameErrorRow.sequence_id == sequence_id)
+                .order_by(FrameErrorRow.id)
+            ).all()
+            return _record(row, errors)
+
+    def list(
+        self, *, status: SequenceStatus | None = None, offset: int = 0, limit: int = 50
+    ) -> tuple[list[SequenceRecord], int]:
+        """Newest first. Deleted sequences only appear when asked for by status."""
+        with self._sessions() as session:
+            query = select(SequenceRow)
+            count = select(func.count()).select_from(SequenceRow)
+            if status is None:
+                query = query.where(SequenceRow.status != SequenceStatus.DELETED.value)
+                count = count.where(SequenceRow.status != SequenceStatus.DELETED.value)
+            else:
+                query = query.where(SequenceRow.status == status.value)
+                count = count.where(SequenceRow.status == status.value)
+            total = session.scalar(count) or 0
+            rows = session.scalars(
+                query.order_by(SequenceRow.created_at.desc(), SequenceRow.id.desc())
+                .offset(offset)
+                .limit(limit)
+            ).all()
+            return [_record(r) for r in rows], int(total)
+
+    def counts_by_status(self) -> dict[SequenceStatus, int]:
+        with self._sessions() as session:
+            rows = session.execute(
+                select(SequenceRow.status, func.count()).group_by(SequenceRow.status)
+            ).all()
+        counts = dict.fromkeys(SequenceStatus, 0)
+        for status, n in rows:
+            counts[SequenceStatus(status)] = int(n)
+        return counts
+
+    # --- updates -------------------------------------------------------------------
+    def set_status(self, sequence_id: str, status: SequenceStatus, message: str = "") -> None:
+        with self._sessions.begin() as session:
+            row = self._load(session, sequence_id)
+            row.status = status.value
+            row.message = message
+            if status is SequenceStatus.PROCESSING:
+                row.process_attempts += 1
+            row.updated_at = _now()
+
+    def record_frame_set(
+        self,
+        sequence_id: str,
+        frame_index: int,
+        *,
+        missing: Iterable[str] = (),
+        flags: Iterable[str] = (),
+    ) -> None:
+        """One more complete frame set was written."""
+        missing, flags = list(missing), list(flags)
+        with self._sessions.begin() as session:
+            row = self._load(session, sequence_id)
+            row.n_frames_captured += 1
+            if missing:
+                row.missing_views = {**row.missing_views, str(frame_index): missing}
+            if flags:
+                row.sync_flags = {**row.sync_flags, str(frame_index): flags}
+            row.updated_at = _now()
+
+    def set_frames_captured(self, sequence_id: str, n_frames: int) -> None:
+        with self._sessions.begin() as session:
+            row = self._load(session, sequence_id)
+            row.n_frames_captured = n_frames
+            row.updated_at = _now()
+
+    def set_progress(self, sequence_id: str, stage: str, done: int, total: int) -> None:
+        with self._sessions.begin() as session:
+            row = self._load(session, sequence_id)
+            row.progress = {**row.progress, stage: {"done": int(done), "total": int(total)}}
+            row.updated_at = _now()
+
+    def set_timing(self, sequence_id: str, stage: str, seconds: float) -> None:
+        with self._sessions.begin() as session:
+            row = self._load(session, sequence_id)
+            row.timings = {**row.timings, stage: float(seconds)}
+            row.updated_at = _now()
+
+    def add_frame_error(self, sequence_id: str, frame_index: int, stage: str, message: str) -> None:
+        with self._sessions.begin() as session:
+            self._load(session, sequence_id)
+            session.add(
+                FrameErrorRow(
+                    sequence_id=sequence_id, frame_index=frame_index, stage=stage, message=message
+                )
+            )
+
+    # --- skeletons -----------------------------------------------------------------
+    def save_skeleton(self, sequence_id: str, document: SkeletonDocument) -> Path:
+        """Store one stage's skeleton JSON (validated) atomically and note the stage."""
+        self.get(sequence_id)
+        path = self.files.skeleton_path(sequence_id, document.stage)
+        atomic_write_text(path, document.model_dump_json())
+        with self._sessions.begin() as session:
+            row = self._load(session, sequence_id)
+            if document.stage not in row.skeleton_stages:
+                row.skeleton_stages = [*row.skeleton_stages, document.stage]
+            row.updated_at = _now()
+        return path
+
+    def skeleton_file(self, sequence_id: str, stage: str) -> Path | None:
+        path = self.files.skeleton_path(sequence_id, stage)
+        return path if path.is_file() else None
+
+    # --- delete and recovery -------------------------------------------------------
+    def delete(self, sequence_id: str) -> None:
+        """Remove the files and keep a ``deleted`` row (ids are never reused)."""
+        self.get(sequence_id)
+        self.files.remove_sequence(sequence_id)
+        with self._sessions.begin() as session:
+            row = self._load(session, sequence_id)
+            row.status = SequenceStatus.DELETED.value
+            row.skeleton_stages = []
+            row.message = "deleted"
+            session.query(FrameErrorRow).filter(FrameErrorRow.sequence_id == sequence_id).delete()
+            row.updated_at = _now()
+
+    def recover_after_restart(self) -> RecoveryReport:
+        """Run once at start-up, before any capture or processing starts.
+
+        A ``capturing`` sequence lost its capture process: it becomes ``interrupted`` with
+        its frame count set to the complete frame sets on disk. ``processing`` sequences
+        did not finish: they are returned to be queued again.
+        """
+        self.files.clear_tmp()
+        interrupted: list[str] = []
+        to_process: list[str] = []
+        with self._sessions.begin() as session:
+            rows = session.scalars(
+                select(SequenceRow).where(
+                    SequenceRow.status.in_(
+                        [SequenceStatus.CAPTURING.value, SequenceStatus.PROCESSING.value]
+                    )
+                )
+            ).all()
+            for row in rows:
+                if row.status == SequenceStatus.CAPTURING.value:
+                    kept = complete_frame_indices(self.files.capture_dir(row.id))
+                    row.status = SequenceStatus.INTERRUPTED.value
+                    row.n_frames_captured = len(kept)
+                    row.message = (
+                        f"the service stopped during the capture; {len(kept)} complete frame "
+                        "sets were kept and can be processed"
+                    )
+                    row.updated_at = _now()
+                    interrupted.append(row.id)
+                else:
+                    to_process.append(row.id)
+        return RecoveryReport(tuple(interrupted), tuple(to_process))
