@@ -191,8 +191,7 @@ class RigConfig(_Strict):
         return self.model_copy(update={"cameras": tuple(c.scaled(scale) for c in self.cameras)})
 
     def to_yaml_dict(self) -> dict[str, object]:
-        data = self.model_dump(mode="json", exclude_none=True)
-        return data
+        return self.model_dump(mode="json", exclude_none=True)
 
 
 def _format_errors(raw: object, exc: ValidationError) -> str:
@@ -224,7 +223,7 @@ def _format_errors(raw: object, exc: ValidationError) -> str:
             msg = err["msg"].removeprefix("Value error, ")
             if err["type"] == "extra_forbidden":
                 msg = "unknown field"
-            lines.append(f"{where or '(rig)'}: {msg}")
+            lines.append(f"{where}: {msg}" if where else msg)
     return "; ".join(lines)
 
 
@@ -253,9 +252,27 @@ def load_rig(path: str | Path, render_scale: float = 1.0) -> RigConfig:
     return rig.scaled(render_scale) if render_scale != 1.0 else rig
 
 
+class _RigDumper(yaml.SafeDumper):
+    """Lists of numbers in flow style (``K: [[fx, 0, cx], ...]``), everything else block."""
+
+
+def _represent_list(dumper: yaml.SafeDumper, data: list[object]) -> yaml.Node:
+    leaf = all(not isinstance(v, dict) for v in data) and all(
+        not isinstance(v, list) or all(not isinstance(w, (list, dict)) for w in v) for v in data
+    )
+    return dumper.represent_sequence("tag:yaml.org,2002:seq", data, flow_style=leaf)
+
+
+_RigDumper.add_representer(list, _represent_list)
+
+
+def rig_yaml(rig: RigConfig) -> str:
+    return yaml.dump(rig.to_yaml_dict(), Dumper=_RigDumper, sort_keys=False, width=120)
+
+
 def dump_rig(rig: RigConfig, path: str | Path) -> None:
     """Write a rig YAML atomically."""
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(yaml.safe_dump(rig.to_yaml_dict(), sort_keys=False), encoding="utf-8")
+    tmp.write_text(rig_yaml(rig), encoding="utf-8")
     tmp.replace(path)

@@ -164,9 +164,48 @@ def _cmd_capture(args: argparse.Namespace) -> int:
     return 0
 
 
+# --- stc plot ----------------------------------------------------------------------
+def _add_plot(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser("plot", help="draw selected frames of a skeleton JSON to a PNG")
+    p.add_argument("skeleton", type=Path, help="skeleton JSON")
+    p.add_argument("-o", "--out", type=Path, required=True, help="PNG to write")
+    p.add_argument("--frames", type=int, nargs="*", default=None, help="frame positions")
+    p.add_argument("--count", type=int, default=4, help="evenly spaced frames (default 4)")
+    p.add_argument("--reference", type=Path, default=None, help="e.g. ground_truth.json, in grey")
+    p.set_defaults(func=_cmd_plot)
+
+
+def _cmd_plot(args: argparse.Namespace) -> int:
+    from stc_service.export.plot import pick_frames, plot_sequence
+
+    sequence = _read_skeleton_arg(args.skeleton)
+    reference = _read_skeleton_arg(args.reference) if args.reference else None
+    frames = args.frames or pick_frames(sequence.n_frames, args.count)
+    bad = [f for f in frames if not 0 <= f < sequence.n_frames]
+    if bad:
+        raise UserError(f"frames {bad} are outside 0..{sequence.n_frames - 1}")
+    try:
+        plot_sequence(sequence, args.out, frames, reference=reference)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    _out(f"wrote {args.out} ({len(frames)} frames)")
+    return 0
+
+
+def _read_skeleton_arg(path: Path):  # type: ignore[no-untyped-def]
+    from stc_service.export.skeleton_json import read_skeleton
+    from stc_service.skeleton.sequence import SkeletonFormatError
+
+    try:
+        return read_skeleton(path)
+    except SkeletonFormatError as exc:
+        raise UserError(str(exc)) from None
+
+
 # --- entry point ---------------------------------------------------------------------
 COMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (  # type: ignore[type-arg]
     _add_capture,
+    _add_plot,
 )
 
 

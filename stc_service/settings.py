@@ -25,25 +25,36 @@ class Settings(BaseSettings):
         env_prefix="STC_", env_file=".env", env_file_encoding="utf-8", extra="ignore"
     )
 
-    data_dir: Path = Field(Path("stc-data"), description="Store root: database and sequences.")
+    data_dir: Path = Field(
+        default=Path("stc-data"), description="Store root: database and sequences."
+    )
     database_url: str = Field(
-        "", description="SQLAlchemy URL; empty = SQLite file stc.sqlite3 inside data_dir."
+        default="", description="SQLAlchemy URL; empty = SQLite file stc.sqlite3 inside data_dir."
     )
     rig: Path = Field(
-        DEFAULT_RIG,
+        default=DEFAULT_RIG,
         description="Rig YAML; a relative path that does not exist from the working "
         "directory is looked up in the source checkout.",
     )
-    render_scale: float = Field(0.25, gt=0, le=4, description="Resolution scale of the rig.")
-    api_token: SecretStr | None = Field(
-        None, description="Bearer token required for POST and DELETE (and GETs if protect_reads)."
+    render_scale: float = Field(
+        default=0.25, gt=0, le=4, description="Resolution scale of the rig."
     )
-    protect_reads: bool = Field(False, description="Require the token for GET requests too.")
-    dask_scheduler: str = Field("", description="tcp://host:8786; empty = embedded cluster.")
-    max_upload_mb: float = Field(512.0, gt=0, description="Largest accepted archive upload.")
-    max_capture_frames: int = Field(36_000, gt=0, description="Longest capture accepted.")
+    api_token: SecretStr | None = Field(
+        default=None,
+        description="Bearer token required for POST and DELETE (and GETs if protect_reads).",
+    )
+    protect_reads: bool = Field(
+        default=False, description="Require the token for GET requests too."
+    )
+    dask_scheduler: str = Field(
+        default="", description="tcp://host:8786; empty = embedded cluster."
+    )
+    max_upload_mb: float = Field(
+        default=512.0, gt=0, description="Largest accepted archive upload."
+    )
+    max_capture_frames: int = Field(default=36_000, gt=0, description="Longest capture accepted.")
     host: str = "127.0.0.1"
-    port: int = Field(8000, ge=0, le=65535)
+    port: int = Field(default=8000, ge=0, le=65535)
 
     @field_validator("api_token")
     @classmethod

@@ -106,9 +106,7 @@ def look_at(
     right = np.cross(forward, np.asarray(up, dtype=np.float64))
     norm = float(np.linalg.norm(right))
     if norm < 1e-9:
-        raise LayoutError(
-            "look_at: the view direction is parallel to 'up'; pass another up vector"
-        )
+        raise LayoutError("look_at: the view direction is parallel to 'up'; pass another up vector")
     right /= norm
     down = np.cross(forward, right)
     R = np.stack([right, down, forward])
@@ -146,11 +144,9 @@ def ring_layout(
         if spread is not None:
             eye += gen.normal(0.0, spread.position_sigma_m, 3)
             target += gen.normal(0.0, spread.aim_sigma_m, 3)
-        if ring.portrait:
-            # horizontal and perpendicular to the view: the image's +x then points up
-            up = np.cross((0.0, 0.0, 1.0), target - eye)
-        else:
-            up = np.array([0.0, 0.0, 1.0])
+        # portrait: 'up' horizontal and across the view, so the image's +x points up
+        vertical = np.array([0.0, 0.0, 1.0])
+        up = np.cross(vertical, target - eye) if ring.portrait else vertical
         rotations[i], translations[i] = look_at(eye, target, up)
     return rotations, translations
 
@@ -277,13 +273,17 @@ def _draw_intrinsics(
 ) -> _Intrinsics:
     # Redraw lenses whose polynomial folds back before the image corner (assuming a field
     # of view no wider than ~60 deg half-diagonal): such a model is not a real lens.
-    while True:
+    for _ in range(1000):
         k1 = gen.uniform(*spread.k1)
         k2 = gen.uniform(*spread.k2)
         p1, p2 = gen.normal(0.0, spread.tangential_sigma, 2)
         dist = (round(k1, 6), round(k2, 6), round(p1, 8), round(p2, 8), 0.0)
         if monotone_radius(dist, r_max=1.8) == math.inf:
             break
+    else:
+        raise LayoutError(
+            f"no k1 in {spread.k1}, k2 in {spread.k2} gives a lens that does not fold"
+        )
     cx, cy = gen.uniform(-1.0, 1.0, 2) * spread.principal_offset_px
     return _Intrinsics(
         focal_factor=1.0 + gen.uniform(-1.0, 1.0) * spread.focal_spread,
@@ -341,9 +341,14 @@ def sim_rig(
         # one lens per ring: the longest with which every camera of the ring fits the volume
         nominal_px = min(
             max_focal_to_fit(
-                outline @ R.T + t, intr.dist, (intr.cx, intr.cy), (width, height),
-                intr.aspect, margin_px,
-            ) / intr.focal_factor
+                outline @ R.T + t,
+                intr.dist,
+                (intr.cx, intr.cy),
+                (width, height),
+                intr.aspect,
+                margin_px,
+            )
+            / intr.focal_factor
             for R, t, intr in zip(rotations, translations, intrinsics, strict=True)
         )
         lens_mm = math.floor(nominal_px * PIXEL_PITCH_MM * 10.0) / 10.0

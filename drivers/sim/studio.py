@@ -50,6 +50,11 @@ class DirectionalLight:
         object.__setattr__(self, "direction", tuple(float(c) for c in d / norm))
 
     @property
+    def vector(self) -> np.ndarray:
+        """direction : (3,) float32, unit"""
+        return np.asarray(self.direction, dtype=np.float32)
+
+    @property
     def radiance(self) -> np.ndarray:
         """intensity x colour : (3,) float32"""
         return np.float32(self.intensity) * np.asarray(self.colour, dtype=np.float32)
@@ -88,7 +93,7 @@ class Studio:
     """
 
     wall_radius: float = 6.0
-    ceiling_height: float = 4.5
+    ceiling_height: float = 6.0
     texture: StudioTexture = field(default_factory=StudioTexture)
     lights: tuple[DirectionalLight, ...] = DEFAULT_LIGHTS
     ambient: float = 0.55
@@ -111,7 +116,9 @@ class Studio:
                 "enlarge Studio.wall_radius / ceiling_height or fix the camera's R, t"
             )
 
-    def intersect(self, origin: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def intersect(
+        self, origin: np.ndarray, directions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         """First static surface along rays from one origin inside the studio.
 
         origin : (3,) float, metres
@@ -146,7 +153,7 @@ class Studio:
         """Ambient + Lambertian light, unshadowed: normals (N, 3) unit -> (N, 3) float32."""
         total = np.full((len(normals), 3), self.ambient, dtype=np.float32)
         for light in self.lights:
-            cos = np.maximum(np.asarray(normals, np.float32) @ np.float32(light.direction), 0.0)
+            cos = np.maximum(np.asarray(normals, np.float32) @ light.vector, 0.0)
             total += cos[:, None] * light.radiance
         return total
 

@@ -151,7 +151,7 @@ class StudioTexture:
     """Relative brightness spread between tiles."""
     backdrop_dark: RGB = (0.26, 0.32, 0.40)
     backdrop_light: RGB = (0.44, 0.50, 0.58)
-    ceiling_colour: RGB = (0.18, 0.18, 0.19)
+    ceiling_colour: RGB = (0.40, 0.40, 0.42)
     seed: int = 11
 
     def floor(self, points: np.ndarray) -> np.ndarray:

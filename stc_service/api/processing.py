@@ -115,7 +115,9 @@ class PendingProcessor:
 def create_processor(settings: Settings) -> Processor:
     """The worker queue's processor when ``stc_service.jobs`` provides one, else pending."""
     if importlib.util.find_spec(JOBS_PROCESSOR_MODULE) is None:
-        log.warning("no worker queue (%s missing): sequences stay 'captured'", JOBS_PROCESSOR_MODULE)
+        log.warning(
+            "no worker queue (%s missing): sequences stay 'captured'", JOBS_PROCESSOR_MODULE
+        )
         return PendingProcessor()
     module = importlib.import_module(JOBS_PROCESSOR_MODULE)
     processor = module.create_processor(settings)

@@ -1,0 +1,227 @@
+"""The app factory: ``create_app(settings)`` and the lifespan that owns the rig and queue.
+
+``stc serve`` calls :func:`serve`; ``uvicorn --factory stc_service.api.app:create_app_from_env``
+builds the app from the ``STC_*`` environment.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from pathlib import Path
+
+from fastapi import FastAPI, Request
+from fastapi.responses import JSONResponse
+from fastapi.staticfiles import StaticFiles
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from drivers.config import load_rig
+from drivers.registry import RigOptions
+from stc_service.api.capture_manager import CaptureManager
+from stc_service.api.events import EventBus
+from stc_service.api.metrics import RequestCounter
+from stc_service.api.pipeline import ProcessingPipeline
+from stc_service.api.processing import Processor, create_processor
+from stc_service.api.rig_holder import RigFactory, RigHolder
+from stc_service.api.routers import capture, events, health, page, rig, sequences
+from stc_service.api.state import ServiceState
+from stc_service.api.thumbnails import ThumbnailCache
+from stc_service.settings import Settings, get_settings
+from stc_service.store import SequenceNotFoundError, SequenceStore
+from stc_service.store.files import InvalidIdentifierError
+
+log = logging.getLogger(__name__)
+STATIC_DIR = Path(__file__).resolve().parent / "static"
+CAMERA_POLL_S = 0.5
+RIG_SNAPSHOT_S = 2.0
+
+
+class _CountRequests:
+    """ASGI middleware counting responses by method, route template and status."""
+
+    def __init__(self, app: ASGIApp, counter: RequestCounter) -> None:
+        self.app = app
+        self.counter = counter
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+
+        async def counting_send(message: Message) -> None:
+            if message["type"] == "http.response.start":
+                route = scope.get("route")
+                template = getattr(route, "path", "unmatched")
+                self.counter.add(scope["method"], template, int(message["status"]))
+            await send(message)
+
+        await self.app(scope, receive, counting_send)
+
+
+async def _watch_cameras(state: ServiceState) -> None:
+    """Publish camera state changes at once, and a rig snapshot every few seconds."""
+    previous: dict[str, str] = {}
+    loop = asyncio.get_running_loop()
+    last_snapshot = 0.0
+    while True:
+        await asyncio.sleep(CAMERA_POLL_S)
+        if not state.rig.is_open:
+            continue
+        cameras = state.rig.rig.status()
+        for cam in cameras:
+            before = previous.get(cam.camera_id)
+            if before is not None and before != cam.state:
+                state.bus.publish(
+                    "camera",
+                    {
+                        "id": cam.camera_id,
+                        "state": cam.state,
+                        "previous": before,
+                        "last_error": cam.last_error,
+                    },
+                )
+            previous[cam.camera_id] = cam.state
+        now = loop.time()
+        if state.bus.n_clients and now - last_snapshot >= RIG_SNAPSHOT_S:
+            last_snapshot = now
+            counts = state.pipeline.processor.counts()
+            state.bus.publish(
+                "rig",
+                {
+                    "capturing": state.captures.busy,
+                    "cameras": [
+                        {
+                            "id": c.camera_id,
+                            "state": c.state,
+                            "fps": c.fps,
+                            "grabbed": c.frames_grabbed,
+                            "dropped": c.frames_dropped,
+                        }
+                        for c in cameras
+                    ],
+                },
+            )
+            state.bus.publish(
+                "queue",
+                {
+                    "available": state.pipeline.available,
+                    "queued": counts.queued,
+                    "running": counts.running,
+                    "workers": counts.workers,
+                },
+            )
+
+
+def create_app(
+    settings: Settings,
+    *,
+    rig_options: RigOptions | None = None,
+    processor: Processor | None = None,
+    rig_factory: RigFactory | None = None,
+) -> FastAPI:
+    """The service. Nothing is opened until the lifespan starts.
+
+    rig_options : backend options (e.g. ``SimOptions`` faults) for the rig
+    processor : the worker queue; default: ``stc_service.jobs`` when it provides one
+    """
+    counter = RequestCounter()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        store = SequenceStore.open(settings.database_url, settings.data_dir)
+        report = store.recover_after_restart()
+        if report.interrupted:
+            log.warning(
+                "sequences interrupted by the last shutdown: %s", ", ".join(report.interrupted)
+            )
+        if settings.api_token is None:
+            log.warning(
+                "STC_API_TOKEN is not set: POST and DELETE are open to anyone who can reach %s:%s",
+                settings.host,
+                settings.port,
+            )
+        config = load_rig(settings.rig, settings.render_scale)
+        holder = (
+            RigHolder(config, rig_options, rig_factory)
+            if rig_factory
+            else RigHolder(config, rig_options)
+        )
+        bus = EventBus()
+        bus.bind(asyncio.get_running_loop())
+        queue = processor or create_processor(settings)
+        pipeline = ProcessingPipeline(store, queue, bus)
+        thumbnails = ThumbnailCache()
+        state = ServiceState(
+            settings=settings,
+            store=store,
+            rig=holder,
+            bus=bus,
+            pipeline=pipeline,
+            captures=CaptureManager(holder, store, bus, pipeline, thumbnails),
+            thumbnails=thumbnails,
+            requests=counter,
+        )
+        await asyncio.to_thread(holder.open)
+        pipeline.resume(report.to_process)
+        app.state.service = state
+        watcher = asyncio.create_task(_watch_cameras(state))
+        try:
+            yield
+        finally:
+            watcher.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await watcher
+            await asyncio.to_thread(state.captures.stop)
+            bus.close()
+            queue.close()
+            await asyncio.to_thread(holder.close)
+            store.close()
+
+    app = FastAPI(
+        title="STC Capture",
+        version="0.1.0",
+        summary="Markerless 20-joint skeleton capture for multi-camera studios",
+        lifespan=lifespan,
+    )
+    app.add_middleware(_CountRequests, counter=counter)
+    for router in (
+        capture.router,
+        sequences.router,
+        rig.router,
+        events.router,
+        health.router,
+        page.router,
+    ):
+        app.include_router(router)
+    app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
+
+    @app.exception_handler(SequenceNotFoundError)
+    async def _not_found(_: Request, exc: SequenceNotFoundError) -> JSONResponse:
+        return JSONResponse({"detail": str(exc)}, status_code=404)
+
+    @app.exception_handler(InvalidIdentifierError)
+    async def _bad_id(_: Request, exc: InvalidIdentifierError) -> JSONResponse:
+        return JSONResponse({"detail": str(exc)}, status_code=404)
+
+    return app
+
+
+def create_app_from_env() -> FastAPI:
+    """Factory for ``uvicorn --factory``: settings from ``STC_*`` and ``.env``."""
+    return create_app(get_settings())
+
+
+def serve(settings: Settings) -> None:
+    """Run the service until Ctrl-C (used by ``stc serve``)."""
+    import uvicorn
+
+    uvicorn.run(
+        create_app(settings),
+        host=settings.host,
+        port=settings.port,
+        timeout_graceful_shutdown=3,
+        log_level="info",
+    )

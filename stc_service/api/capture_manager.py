@@ -1,0 +1,205 @@
+"""Runs one capture at a time on a background thread (the rig is one physical resource)."""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from dataclasses import dataclass
+
+from drivers.rig import FrameSet
+from stc_service.api.events import EventBus
+from stc_service.api.pipeline import ProcessingPipeline
+from stc_service.api.rig_holder import RigHolder
+from stc_service.api.thumbnails import ThumbnailCache
+from stc_service.capture.session import CaptureProgress, run_capture
+from stc_service.capture.writer import CaptureWriter
+from stc_service.store import SequenceKind, SequenceRecord, SequenceStatus, SequenceStore
+
+log = logging.getLogger(__name__)
+
+
+class CaptureBusyError(RuntimeError):
+    """A capture (or a preview snapshot) is already using the rig."""
+
+    def __init__(self, sequence_id: str | None) -> None:
+        what = f"sequence {sequence_id} is being captured" if sequence_id else "the rig is busy"
+        super().__init__(f"{what}; wait for it to finish (GET /events or GET /sequences/{{id}})")
+        self.sequence_id = sequence_id
+
+
+@dataclass
+class ActiveCapture:
+    sequence_id: str
+    action: str
+    frames_planned: int
+    fps: float
+    started: float
+    frames_done: int = 0
+    missing_total: int = 0
+
+
+class CaptureManager:
+    def __init__(
+        self,
+        rig: RigHolder,
+        store: SequenceStore,
+        bus: EventBus,
+        pipeline: ProcessingPipeline,
+        thumbnails: ThumbnailCache,
+    ) -> None:
+        self.rig = rig
+        self.store = store
+        self.bus = bus
+        self.pipeline = pipeline
+        self.thumbnails = thumbnails
+        self._busy = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.active: ActiveCapture | None = None
+        self.captures_started = 0
+        self.frame_sets_written = 0
+        self.last_frame_at: dict[str, float] = {}
+        """camera id -> host time (epoch s) of its last delivered frame."""
+
+    @property
+    def busy(self) -> bool:
+        return self._busy.locked()
+
+    def start(self, *, action: str, n_frames: int, fps: float, notes: str) -> SequenceRecord:
+        """Create the sequence and start capturing it; raises :class:`CaptureBusyError`."""
+        if not self._busy.acquire(blocking=False):
+            raise CaptureBusyError(self.active.sequence_id if self.active else None)
+        try:
+            record = self.store.create(
+                kind=SequenceKind.CAPTURE,
+                status=SequenceStatus.CAPTURING,
+                fps=fps,
+                n_frames_planned=n_frames,
+                action=action,
+                notes=notes,
+            )
+            self.active = ActiveCapture(record.id, action, n_frames, fps, time.monotonic())
+            self._stop.clear()
+            self.captures_started += 1
+            self._thread = threading.Thread(
+                target=self._run,
+                args=(record, n_frames, fps),
+                name=f"capture-{record.id}",
+                daemon=True,
+            )
+            self._thread.start()
+        except BaseException:
+            self.active = None
+            self._busy.release()
+            raise
+        self.bus.publish("capture", self._progress_payload("started"))
+        return record
+
+    def _run(self, record: SequenceRecord, n_frames: int, fps: float) -> None:
+        sid = record.id
+        try:
+            rig = self.rig.prepare(record.action)
+            writer = CaptureWriter(
+                self.store.files.capture_dir(sid),
+                self.rig.config,
+                fps=fps,
+                frames_planned=n_frames,
+                action=record.action,
+                notes=record.notes,
+                source=f"rig {self.rig.config.name}",
+            )
+            summary = run_capture(
+                rig, writer, n_frames, fps, on_progress=self._on_progress, stop=self._stop
+            )
+        except Exception as exc:  # the rig or the disk failed: record why, keep serving
+            log.exception("capture %s failed", sid)
+            self.store.set_status(sid, SequenceStatus.FAILED, f"capture failed: {exc}")
+            self._finish("failed", str(exc))
+            return
+        self.store.set_frames_captured(sid, summary.frames_written)
+        self.store.set_timing(sid, "capture", summary.elapsed_s)
+        if summary.status == "complete":
+            self.store.set_status(sid, SequenceStatus.CAPTURED, "captured; waiting for processing")
+        else:
+            self.store.set_status(
+                sid,
+                SequenceStatus.INTERRUPTED,
+                f"capture stopped after {summary.frames_written} of {n_frames} frame sets",
+            )
+        self._finish(summary.status, "")
+        if summary.status == "complete":
+            try:
+                self.pipeline.submit(sid)
+            except Exception:  # noqa: BLE001 - a queue failure must not kill the capture thread
+                log.exception("could not queue sequence %s for processing", sid)
+
+    def _on_progress(self, progress: CaptureProgress) -> None:
+        active = self.active
+        frame_set: FrameSet | None = progress.last_frame_set
+        if active is None or frame_set is None:
+            return
+        active.frames_done = progress.frames_done
+        active.missing_total += len(frame_set.missing)
+        self.frame_sets_written += 1
+        now = time.time()
+        for cam in frame_set.frames:
+            self.last_frame_at[cam] = now
+        self.store.record_frame_set(
+            active.sequence_id,
+            frame_set.trigger_index,
+            missing=frame_set.missing,
+            flags=frame_set.flags,
+        )
+        if self.thumbnails.due():
+            self.thumbnails.update({c: f.image for c, f in frame_set.frames.items()})
+        payload = self._progress_payload("capturing")
+        payload["missing"] = list(frame_set.missing)
+        payload["flags"] = list(frame_set.flags)
+        self.bus.publish("capture", payload)
+
+    def _progress_payload(self, phase: str) -> dict[str, object]:
+        active = self.active
+        if active is None:
+            return {"phase": phase}
+        return {
+            "phase": phase,
+            "id": active.sequence_id,
+            "action": active.action,
+            "done": active.frames_done,
+            "total": active.frames_planned,
+            "fps": active.fps,
+            "missing_views": active.missing_total,
+            "elapsed_s": round(time.monotonic() - active.started, 3),
+        }
+
+    def _finish(self, phase: str, message: str) -> None:
+        payload = self._progress_payload(phase)
+        payload["message"] = message
+        self.bus.publish("capture", payload)
+        self.active = None
+        self._busy.release()
+
+    def snapshot(self) -> None:
+        """Fill the thumbnail cache with one frame set, when no capture is running."""
+        if not self._busy.acquire(blocking=False):
+            raise CaptureBusyError(self.active.sequence_id if self.active else None)
+        try:
+            for frame_set in self.rig.rig.capture(1):
+                self.thumbnails.update({c: f.image for c, f in frame_set.frames.items()}, True)
+        finally:
+            self._busy.release()
+
+    def wait_idle(self, timeout_s: float) -> bool:
+        """Wait until no capture or snapshot holds the rig; False on timeout."""
+        if self._busy.acquire(timeout=timeout_s):
+            self._busy.release()
+            return True
+        return False
+
+    def stop(self, timeout_s: float = 10.0) -> None:
+        """Ask a running capture to stop after its current frame set, and wait for it."""
+        self._stop.set()
+        thread = self._thread
+        if thread is not None and thread.is_alive():
+            thread.join(timeout_s)

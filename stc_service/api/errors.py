@@ -1,0 +1,23 @@
+"""Error responses: every failure is a 4xx JSON ``{"detail": ...}`` documented in OpenAPI."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from stc_service.api.schemas import ErrorResponse
+
+
+def error_responses(*codes: int) -> dict[int | str, dict[str, Any]]:
+    descriptions = {
+        401: "No API token was sent.",
+        403: "The API token is wrong.",
+        404: "No such resource.",
+        409: "Conflicts with the current state (a capture is running, ...).",
+        413: "The upload is larger than the limit.",
+        415: "The upload is not a tar or zip archive.",
+        422: "The request is not valid; the detail says why.",
+    }
+    return {c: {"model": ErrorResponse, "description": descriptions[c]} for c in codes}
+
+
+WRITE_ERRORS = (401, 403)

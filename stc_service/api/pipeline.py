@@ -1,0 +1,129 @@
+"""Hands sequences to the worker queue and records what it reports in the store."""
+
+from __future__ import annotations
+
+import logging
+
+from pydantic import ValidationError
+
+from stc_service.api.events import EventBus
+from stc_service.api.processing import (
+    PendingProcessor,
+    ProcessingEvent,
+    ProcessingJob,
+    Processor,
+)
+from stc_service.store import SequenceKind, SequenceStatus, SequenceStore, SkeletonDocument
+from stc_service.store.files import complete_frame_indices
+
+log = logging.getLogger(__name__)
+
+PROCESSABLE = (
+    SequenceStatus.CAPTURED,
+    SequenceStatus.INTERRUPTED,
+    SequenceStatus.PROCESSING,
+    SequenceStatus.FAILED,
+    SequenceStatus.DONE,
+)
+
+
+class ProcessingUnavailableError(RuntimeError):
+    """There is no worker queue to process sequences with."""
+
+
+class NotProcessableError(RuntimeError):
+    """The sequence cannot be processed in its current status."""
+
+
+class ProcessingPipeline:
+    def __init__(self, store: SequenceStore, processor: Processor, bus: EventBus) -> None:
+        self.store = store
+        self.processor = processor
+        self.bus = bus
+
+    @property
+    def available(self) -> bool:
+        return self.processor.available
+
+    def job_for(self, sequence_id: str) -> ProcessingJob:
+        record = self.store.get(sequence_id)
+        files = self.store.files
+        if record.kind is SequenceKind.IMPORTED_MESHES:
+            mesh_dir = files.mesh_dir(sequence_id)
+            frames = tuple(sorted(int(p.stem) for p in mesh_dir.glob("*.ply")))
+            capture_dir = None
+        else:
+            capture_dir = files.capture_dir(sequence_id)
+            frames = tuple(complete_frame_indices(capture_dir))
+            mesh_dir = None
+        return ProcessingJob(
+            sequence_id=sequence_id,
+            capture_dir=capture_dir,
+            mesh_dir=mesh_dir,
+            output_dir=files.reconstruction_dir(sequence_id),
+            fps=record.fps,
+            frame_indices=frames,
+        )
+
+    def submit(self, sequence_id: str) -> bool:
+        """Queue a sequence; returns False (status unchanged, reason noted) without a queue."""
+        record = self.store.get(sequence_id)
+        if record.status not in PROCESSABLE:
+            raise NotProcessableError(
+                f"sequence {sequence_id} is {record.status.value}; only captured, interrupted, "
+                "failed or done sequences can be processed"
+            )
+        if not self.available:
+            self.store.set_status(sequence_id, record.status, PendingProcessor.reason)
+            return False
+        job = self.job_for(sequence_id)
+        self.store.set_status(sequence_id, SequenceStatus.PROCESSING, "queued for processing")
+        self.bus.publish("sequence", {"id": sequence_id, "status": "processing"})
+        self.processor.submit(job, self.on_event)
+        return True
+
+    def resume(self, sequence_ids: tuple[str, ...]) -> None:
+        """Queue again the sequences whose processing a previous run did not finish."""
+        for sequence_id in sequence_ids:
+            if not self.available:
+                self.store.set_status(sequence_id, SequenceStatus.CAPTURED, PendingProcessor.reason)
+                continue
+            self.processor.submit(self.job_for(sequence_id), self.on_event)
+
+    def on_event(self, event: ProcessingEvent) -> None:
+        """Called by the worker queue, from any thread."""
+        sid = event.sequence_id
+        try:
+            self._record(event)
+        except (ValidationError, ValueError, LookupError) as exc:
+            log.error("processing event for %s could not be recorded: %s", sid, exc)
+            self.store.set_status(sid, SequenceStatus.FAILED, f"invalid processing result: {exc}")
+            self.bus.publish("sequence", {"id": sid, "status": "failed"})
+            return
+        payload = {
+            "id": sid,
+            "kind": event.kind,
+            "stage": event.stage,
+            "done": event.done,
+            "total": event.total,
+            "frame_index": event.frame_index,
+            "message": event.message,
+        }
+        self.bus.publish("processing", payload)
+
+    def _record(self, event: ProcessingEvent) -> None:
+        sid = event.sequence_id
+        if event.kind == "progress":
+            self.store.set_progress(sid, event.stage, event.done, event.total)
+        elif event.kind == "frame_error":
+            self.store.add_frame_error(sid, event.frame_index, event.stage, event.message)
+        elif event.kind == "timing":
+            self.store.set_timing(sid, event.stage, event.seconds)
+        elif event.kind == "skeleton":
+            if event.skeleton is None:
+                raise ValueError("a skeleton event without a skeleton")
+            self.store.save_skeleton(sid, SkeletonDocument.model_validate(event.skeleton))
+        elif event.kind == "finished":
+            status = SequenceStatus.DONE if event.ok else SequenceStatus.FAILED
+            self.store.set_status(sid, status, event.message)
+            self.bus.publish("sequence", {"id": sid, "status": status.value})

@@ -1,0 +1,115 @@
+"""The service's rig: opened in the lifespan, rebuilt when a simulated rig changes action.
+
+On the simulated rig ``action`` picks the motion the body performs (``SimOptions.action``
+is fixed per scene), so a capture with another action reopens the rig with new options;
+on a real rig the action is only a label.
+"""
+
+from __future__ import annotations
+
+import importlib
+import threading
+from collections.abc import Callable
+
+from drivers.config import RigConfig
+from drivers.registry import RigOptions
+from drivers.rig import Rig
+
+RigFactory = Callable[[RigConfig, RigOptions], Rig]
+
+
+def _default_factory(config: RigConfig, options: RigOptions) -> Rig:
+    return Rig.from_config(config, options)
+
+
+class UnknownActionError(ValueError):
+    """A simulated rig was asked for a motion it does not know."""
+
+
+def simulated_actions() -> tuple[str, ...] | None:
+    """The sim backend's built-in motions, or None when the sim package does not list them."""
+    try:
+        actions = importlib.import_module("drivers.sim.actions")
+    except ImportError:
+        return None
+    names = getattr(actions, "ACTIONS", None)
+    return tuple(sorted(names)) if names is not None else None
+
+
+class RigHolder:
+    """Owns the open :class:`Rig`; ``rig`` is the current one."""
+
+    def __init__(
+        self,
+        config: RigConfig,
+        options: RigOptions | None = None,
+        factory: RigFactory = _default_factory,
+    ) -> None:
+        self.config = config
+        self.options = options or RigOptions()
+        self._factory = factory
+        self._lock = threading.Lock()
+        self._rig: Rig | None = None
+
+    @property
+    def simulated(self) -> bool:
+        return all(c.backend == "sim" for c in self.config.cameras)
+
+    @property
+    def rig(self) -> Rig:
+        if self._rig is None:
+            raise RuntimeError("the rig is not open (the service is starting or stopping)")
+        return self._rig
+
+    @property
+    def is_open(self) -> bool:
+        return self._rig is not None
+
+    def open(self) -> None:
+        with self._lock:
+            if self._rig is None:
+                rig = self._factory(self.config, self.options)
+                rig.open()
+                self._rig = rig
+
+    def close(self) -> None:
+        with self._lock:
+            if self._rig is not None:
+                self._rig.__exit__(None, None, None)
+                self._rig = None
+
+    def current_action(self) -> str | None:
+        sim = self.options.backend_options.get("sim")
+        return getattr(sim, "action", None) if self.simulated else None
+
+    def validate_action(self, action: str) -> None:
+        """Raise :class:`UnknownActionError` when a simulated rig cannot perform ``action``."""
+        if not self.simulated:
+            return
+        known = simulated_actions()
+        if known is not None and action not in known:
+            raise UnknownActionError(
+                f"unknown action {action!r} for the simulated rig; choose one of {', '.join(known)}"
+            )
+
+    def prepare(self, action: str) -> Rig:
+        """The rig ready to record ``action`` (called by the capture thread only)."""
+        if not self.simulated or action == self.current_action():
+            return self.rig
+        from drivers.sim.scene import SimOptions
+
+        base = self.options.backend_options.get("sim") or SimOptions.model_validate({})
+        options = RigOptions(
+            replay_dir=self.options.replay_dir,
+            backend_options={
+                **self.options.backend_options,
+                "sim": base.model_copy(update={"action": action}),
+            },
+        )
+        with self._lock:
+            new_rig = self._factory(self.config, options)
+            new_rig.open()
+            old, self._rig, self.options = self._rig, new_rig, options
+        if old is not None:
+            old.__exit__(None, None, None)
+        return new_rig

@@ -1,0 +1,51 @@
+"""POST /capture: record a sequence on the rig."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, HTTPException, status
+
+from stc_service.api.capture_manager import CaptureBusyError
+from stc_service.api.errors import error_responses
+from stc_service.api.rig_holder import UnknownActionError
+from stc_service.api.schemas import CaptureAccepted, CaptureRequest
+from stc_service.api.state import CapturesDep, RigHolderDep, SettingsDep, WriteAuth
+
+router = APIRouter(tags=["capture"])
+
+
+@router.post(
+    "/capture",
+    status_code=status.HTTP_202_ACCEPTED,
+    response_model=CaptureAccepted,
+    dependencies=[WriteAuth],
+    responses=error_responses(401, 403, 409, 422),
+    summary="Start a capture (runs in the background; follow it on /events)",
+)
+def start_capture(
+    body: CaptureRequest, rig: RigHolderDep, captures: CapturesDep, settings: SettingsDep
+) -> CaptureAccepted:
+    fps = body.fps or rig.config.trigger.fps
+    n_frames = body.n_frames(fps)
+    if n_frames > settings.max_capture_frames:
+        raise HTTPException(
+            status.HTTP_422_UNPROCESSABLE_CONTENT,
+            f"{n_frames} frames is more than the limit of {settings.max_capture_frames} "
+            "(STC_MAX_CAPTURE_FRAMES); record a shorter take",
+        )
+    try:
+        rig.validate_action(body.action)
+    except UnknownActionError as exc:
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, str(exc)) from None
+    try:
+        record = captures.start(action=body.action, n_frames=n_frames, fps=fps, notes=body.notes)
+    except CaptureBusyError as exc:
+        raise HTTPException(status.HTTP_409_CONFLICT, str(exc)) from None
+    return CaptureAccepted(
+        sequence_id=record.id,
+        status=record.status,
+        action=record.action,
+        frames=n_frames,
+        fps=fps,
+        sequence_url=f"/sequences/{record.id}",
+        skeleton_url=f"/sequences/{record.id}/skeleton",
+    )

@@ -1,0 +1,88 @@
+"""GET /rig and the camera thumbnails."""
+
+from __future__ import annotations
+
+from datetime import datetime, timezone
+
+from fastapi import APIRouter, HTTPException, Response, status
+
+from stc_service.api.capture_manager import CaptureBusyError
+from stc_service.api.errors import error_responses
+from stc_service.api.rig_holder import simulated_actions
+from stc_service.api.schemas import CameraOut, RigOut
+from stc_service.api.state import CapturesDep, ReadAuth, RigHolderDep, StateDep
+from stc_service.store.files import CAMERA_ID_PATTERN
+
+router = APIRouter(prefix="/rig", tags=["rig"], dependencies=[ReadAuth])
+
+
+@router.get(
+    "",
+    response_model=RigOut,
+    responses=error_responses(401, 403),
+    summary="Every camera of the rig: state, model, serial, fps, drops, last frame",
+)
+def get_rig(state: StateDep) -> RigOut:
+    holder, captures = state.rig, state.captures
+    cameras: list[CameraOut] = []
+    if holder.is_open:
+        for cam in holder.rig.status():
+            seen = captures.last_frame_at.get(cam.camera_id)
+            cameras.append(
+                CameraOut(
+                    id=cam.camera_id,
+                    backend=cam.backend,
+                    state=cam.state,
+                    model=cam.model,
+                    serial=cam.serial,
+                    width=cam.width,
+                    height=cam.height,
+                    fps=cam.fps,
+                    frames_grabbed=cam.frames_grabbed,
+                    frames_dropped=cam.frames_dropped,
+                    last_frame_ns=cam.last_frame_ns,
+                    last_frame_at=datetime.fromtimestamp(seen, timezone.utc) if seen else None,
+                    last_error=cam.last_error,
+                    thumbnail_url=f"/rig/cameras/{cam.camera_id}/thumbnail",
+                )
+            )
+    active = captures.active
+    return RigOut(
+        name=holder.config.name,
+        simulated=holder.simulated,
+        trigger_source=holder.config.trigger.source,
+        fps=holder.config.trigger.fps,
+        capturing=captures.busy,
+        active_sequence=active.sequence_id if active else None,
+        actions=list(simulated_actions() or []) if holder.simulated else None,
+        cameras=cameras,
+    )
+
+
+@router.get(
+    "/cameras/{camera_id}/thumbnail",
+    response_class=Response,
+    responses={
+        200: {"content": {"image/png": {"schema": {"type": "string", "format": "binary"}}}},
+        **error_responses(401, 403, 404),
+    },
+    summary="A small PNG of the camera's latest image",
+)
+def camera_thumbnail(
+    camera_id: str, rig: RigHolderDep, captures: CapturesDep, state: StateDep
+) -> Response:
+    if not CAMERA_ID_PATTERN.match(camera_id) or camera_id not in rig.config.camera_ids:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"no camera {camera_id!r} in the rig")
+    png = state.thumbnails.get(camera_id)
+    if png is None and rig.is_open:
+        try:
+            captures.snapshot()
+        except CaptureBusyError:
+            captures.wait_idle(10.0)  # another request is taking the snapshot
+        png = state.thumbnails.get(camera_id)
+    if png is None:
+        raise HTTPException(
+            status.HTTP_404_NOT_FOUND,
+            f"camera {camera_id} has delivered no image yet; check its state in GET /rig",
+        )
+    return Response(png, media_type="image/png", headers={"Cache-Control": "no-store"})

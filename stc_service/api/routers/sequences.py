@@ -1,0 +1,397 @@
+"""Sequences: list, detail, delete, (re)process, skeleton, per-frame images and meshes, import."""
+
+from __future__ import annotations
+
+import os
+from typing import Annotated, Literal
+
+import cv2
+import numpy as np
+from fastapi import APIRouter, HTTPException, Path, Query, Request, Response, status
+from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import JSONResponse
+
+from stc_service.api.errors import error_responses
+from stc_service.api.pipeline import NotProcessableError
+from stc_service.api.schemas import (
+    ImportAccepted,
+    ProcessAccepted,
+    SequenceDetail,
+    SequencePage,
+    SequenceSummary,
+    SkeletonPending,
+    StageProgress,
+)
+from stc_service.api.state import (
+    PipelineDep,
+    ReadAuth,
+    SettingsDep,
+    StoreDep,
+    WriteAuth,
+)
+from stc_service.api.thumbnails import encode_png
+from stc_service.api.uploads import (
+    ImportedCapture,
+    NotAnArchiveError,
+    Units,
+    Up,
+    UploadRejectedError,
+    UploadTooLargeError,
+    convert_meshes,
+    receive_upload,
+    recognise,
+    remove_tree,
+    unpack_archive,
+)
+from stc_service.store import (
+    SequenceKind,
+    SequenceNotFoundError,
+    SequenceRecord,
+    SequenceStatus,
+    SequenceStore,
+    SkeletonDocument,
+    skeleton_csv,
+)
+from stc_service.store.files import SEQUENCE_ID_PATTERN
+
+router = APIRouter(prefix="/sequences", tags=["sequences"])
+
+SequenceId = Annotated[
+    str,
+    Path(
+        pattern=SEQUENCE_ID_PATTERN.pattern,
+        max_length=40,
+        description="e.g. 20260101T120000-a1b2c3",
+    ),
+]
+FrameIndex = Annotated[int, Path(ge=0, le=10_000_000)]
+CameraId = Annotated[str, Path(pattern=r"^[A-Za-z0-9_-]{1,64}$")]
+PENDING = (
+    SequenceStatus.CAPTURING,
+    SequenceStatus.CAPTURED,
+    SequenceStatus.INTERRUPTED,
+    SequenceStatus.PROCESSING,
+)
+
+
+def _existing(store: SequenceStore, sequence_id: str) -> SequenceRecord:
+    try:
+        record = store.get(sequence_id)
+    except SequenceNotFoundError as exc:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, str(exc)) from None
+    return record
+
+
+def _with_files(store: SequenceStore, sequence_id: str) -> SequenceRecord:
+    record = _existing(store, sequence_id)
+    if record.status is SequenceStatus.DELETED:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"sequence {sequence_id} was deleted")
+    return record
+
+
+@router.get(
+    "",
+    response_model=SequencePage,
+    dependencies=[ReadAuth],
+    responses=error_responses(401, 403, 422),
+    summary="List sequences, newest first",
+)
+def list_sequences(
+    store: StoreDep,
+    status_filter: Annotated[SequenceStatus | None, Query(alias="status")] = None,
+    offset: Annotated[int, Query(ge=0, le=10_000_000)] = 0,
+    limit: Annotated[int, Query(ge=1, le=500)] = 50,
+) -> SequencePage:
+    records, total = store.list(status=status_filter, offset=offset, limit=limit)
+    return SequencePage(
+        items=[SequenceSummary.of(r) for r in records], total=total, offset=offset, limit=limit
+    )
+
+
+@router.get(
+    "/{sequence_id}",
+    response_model=SequenceDetail,
+    dependencies=[ReadAuth],
+    responses=error_responses(401, 403, 404, 422),
+    summary="Status, per-stage progress, frames, missing views, errors, timings",
+)
+def get_sequence(sequence_id: SequenceId, store: StoreDep) -> SequenceDetail:
+    return SequenceDetail.of(_existing(store, sequence_id))
+
+
+@router.delete(
+    "/{sequence_id}",
+    status_code=status.HTTP_204_NO_CONTENT,
+    response_class=Response,
+    dependencies=[WriteAuth],
+    responses=error_responses(401, 403, 404, 409, 422),
+    summary="Delete a sequence's files (its row stays, as 'deleted')",
+)
+def delete_sequence(sequence_id: SequenceId, store: StoreDep) -> Response:
+    record = _with_files(store, sequence_id)
+    if record.status in (SequenceStatus.CAPTURING, SequenceStatus.PROCESSING):
+        raise HTTPException(
+            status.HTTP_409_CONFLICT,
+            f"sequence {sequence_id} is {record.status.value}; delete it once it has finished",
+        )
+    store.delete(sequence_id)
+    return Response(status_code=status.HTTP_204_NO_CONTENT)
+
+
+@router.post(
+    "/{sequence_id}/process",
+    status_code=status.HTTP_202_ACCEPTED,
+    response_model=ProcessAccepted,
+    dependencies=[WriteAuth],
+    responses=error_responses(401, 403, 404, 409, 422),
+    summary="Queue a sequence for processing (e.g. an interrupted capture)",
+)
+def process_sequence(
+    sequence_id: SequenceId, store: StoreDep, pipeline: PipelineDep
+) -> ProcessAccepted:
+    record = _with_files(store, sequence_id)
+    if record.status is SequenceStatus.PROCESSING:
+        raise HTTPException(status.HTTP_409_CONFLICT, f"sequence {sequence_id} is processing")
+    if not pipeline.available:
+        raise HTTPException(
+            status.HTTP_409_CONFLICT,
+            "no worker queue is available to process sequences; the sequence stays "
+            f"{record.status.value}",
+        )
+    try:
+        pipeline.submit(sequence_id)
+    except NotProcessableError as exc:
+        raise HTTPException(status.HTTP_409_CONFLICT, str(exc)) from None
+    return ProcessAccepted(sequence_id=sequence_id, status=store.get(sequence_id).status)
+
+
+@router.get(
+    "/{sequence_id}/skeleton",
+    dependencies=[ReadAuth],
+    response_model=SkeletonDocument,
+    responses={
+        200: {
+            "content": {"text/csv": {"schema": {"type": "string"}}},
+            "description": "The skeleton JSON (or CSV with format=csv).",
+        },
+        202: {"model": SkeletonPending, "description": "Not ready yet: progress so far."},
+        **error_responses(401, 403, 404, 409, 422),
+    },
+    summary="The 20-joint skeleton of a sequence (202 with progress while processing)",
+)
+def get_skeleton(
+    sequence_id: SequenceId,
+    store: StoreDep,
+    stage: Literal["initial", "aligned", "final", "truth"] = "final",
+    format: Literal["json", "csv"] = "json",
+) -> Response:
+    record = _with_files(store, sequence_id)
+    path = store.skeleton_file(sequence_id, stage)
+    if path is None:
+        if record.status in PENDING:
+            pending = SkeletonPending(
+                sequence_id=sequence_id,
+                status=record.status,
+                stage=stage,
+                progress={k: StageProgress(**v) for k, v in record.progress.items()},
+                message=record.message or f"the {stage} skeleton is not ready yet",
+            )
+            return JSONResponse(pending.model_dump(mode="json"), status.HTTP_202_ACCEPTED)
+        if record.status is SequenceStatus.FAILED:
+            raise HTTPException(status.HTTP_409_CONFLICT, f"processing failed: {record.message}")
+        available = ", ".join(record.skeleton_stages) or "none"
+        raise HTTPException(
+            status.HTTP_404_NOT_FOUND,
+            f"sequence {sequence_id} has no {stage} skeleton; stages available: {available}",
+        )
+    data = path.read_bytes()
+    if format == "csv":
+        document = SkeletonDocument.model_validate_json(data)
+        return Response(
+            skeleton_csv(document),
+            media_type="text/csv",
+            headers={"Content-Disposition": f'inline; filename="{sequence_id}-{stage}.csv"'},
+        )
+    # the file was validated when stored, so it is served as it is (fast for long takes)
+    return Response(data, media_type="application/json")
+
+
+@router.get(
+    "/{sequence_id}/frames/{frame_index}/mesh",
+    dependencies=[ReadAuth],
+    response_class=Response,
+    responses={
+        200: {
+            "content": {
+                "application/octet-stream": {"schema": {"type": "string", "format": "binary"}}
+            },
+            "description": "Binary PLY, world metres, +z up.",
+        },
+        **error_responses(401, 403, 404, 422),
+    },
+    summary="The mesh of one frame (PLY)",
+)
+def get_frame_mesh(sequence_id: SequenceId, frame_index: FrameIndex, store: StoreDep) -> Response:
+    _with_files(store, sequence_id)
+    path = store.files.frame_mesh(sequence_id, frame_index)
+    if path is None:
+        raise HTTPException(
+            status.HTTP_404_NOT_FOUND,
+            f"no mesh for frame {frame_index} of {sequence_id} "
+            "(not processed yet, or no such frame)",
+        )
+    return Response(
+        path.read_bytes(),
+        media_type="application/octet-stream",
+        headers={"Content-Disposition": f'inline; filename="{frame_index:06d}.ply"'},
+    )
+
+
+def _png_of(path: os.PathLike[str]) -> bytes:
+    path_str = os.fspath(path)
+    if path_str.endswith(".png"):
+        with open(path_str, "rb") as fh:
+            return fh.read()
+    if path_str.endswith(".npy"):
+        image = np.load(path_str, allow_pickle=False)
+    else:
+        bgr = cv2.imread(path_str, cv2.IMREAD_UNCHANGED)
+        if bgr is None:
+            raise HTTPException(status.HTTP_404_NOT_FOUND, "the stored image cannot be read")
+        image = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB) if bgr.ndim == 3 else bgr
+    return encode_png(np.ascontiguousarray(image, dtype=np.uint8))
+
+
+@router.get(
+    "/{sequence_id}/frames/{frame_index}/images/{camera_id}",
+    dependencies=[ReadAuth],
+    response_class=Response,
+    responses={
+        200: {"content": {"image/png": {"schema": {"type": "string", "format": "binary"}}}},
+        **error_responses(401, 403, 404, 422),
+    },
+    summary="One camera's image of one frame set (PNG)",
+)
+def get_frame_image(
+    sequence_id: SequenceId, frame_index: FrameIndex, camera_id: CameraId, store: StoreDep
+) -> Response:
+    record = _with_files(store, sequence_id)
+    path = store.files.frame_image(sequence_id, frame_index, camera_id)
+    if path is None:
+        reason = (
+            "was missing in that frame set"
+            if camera_id in record.missing_views.get(frame_index, [])
+            else "has no image there (no such frame or camera)"
+        )
+        raise HTTPException(
+            status.HTTP_404_NOT_FOUND,
+            f"camera {camera_id} {reason} in frame {frame_index} of {sequence_id}",
+        )
+    return Response(_png_of(path), media_type="image/png")
+
+
+@router.post(
+    "",
+    status_code=status.HTTP_201_CREATED,
+    response_model=ImportAccepted,
+    dependencies=[WriteAuth],
+    openapi_extra={
+        "requestBody": {
+            "required": True,
+            "description": "A tar (optionally gz/bz2/xz) or zip archive of a recorded capture "
+            "directory, or of a mesh sequence (.ply/.obj per frame, in name order).",
+            "content": {
+                "application/octet-stream": {"schema": {"type": "string", "format": "binary"}},
+            },
+        }
+    },
+    responses=error_responses(401, 403, 413, 415, 422),
+    summary="Import a capture directory or a mesh sequence uploaded as an archive",
+)
+async def import_sequence(
+    request: Request,
+    store: StoreDep,
+    pipeline: PipelineDep,
+    settings: SettingsDep,
+    fps: Annotated[float, Query(gt=0, le=1000, description="Mesh sequences only.")] = 30.0,
+    up: Annotated[Up, Query(description="Mesh sequences: the up axis of the files.")] = "z",
+    units: Annotated[Units, Query(description="Mesh sequences: the files' units.")] = "m",
+    action: Annotated[str, Query(max_length=64, pattern=r"^[A-Za-z0-9_.-]*$")] = "",
+) -> ImportAccepted:
+    limit = settings.max_upload_bytes
+    declared = request.headers.get("content-length")
+    if declared is not None and declared.isdigit() and int(declared) > limit:
+        raise HTTPException(
+            status.HTTP_413_CONTENT_TOO_LARGE,
+            f"the upload is larger than the limit of {limit / 2**20:.0f} MiB",
+        )
+    work = store.files.new_tmp_dir("import-")
+    try:
+        archive = work / "upload"
+        try:
+            await receive_upload(request.stream(), archive, limit)
+        except UploadTooLargeError as exc:
+            raise HTTPException(status.HTTP_413_CONTENT_TOO_LARGE, str(exc)) from None
+        except UploadRejectedError as exc:
+            raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, str(exc)) from None
+        try:
+            record = await run_in_threadpool(
+                _import_archive, archive, work / "unpacked", store, fps, up, units, action
+            )
+        except NotAnArchiveError as exc:
+            raise HTTPException(status.HTTP_415_UNSUPPORTED_MEDIA_TYPE, str(exc)) from None
+        except UploadRejectedError as exc:
+            raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, str(exc)) from None
+    finally:
+        remove_tree(work)
+    await run_in_threadpool(pipeline.submit, record.id)
+    record = store.get(record.id)
+    return ImportAccepted(
+        sequence_id=record.id,
+        kind=record.kind,
+        status=record.status,
+        frames=record.n_frames_captured,
+        fps=record.fps,
+    )
+
+
+def _import_archive(
+    archive: os.PathLike[str],
+    unpacked: os.PathLike[str],
+    store: SequenceStore,
+    fps: float,
+    up: Up,
+    units: Units,
+    action: str,
+) -> SequenceRecord:
+    from pathlib import Path as FsPath
+
+    unpacked_dir = FsPath(unpacked)
+    unpacked_dir.mkdir()
+    unpack_archive(FsPath(archive), unpacked_dir)
+    content = recognise(unpacked_dir)
+    if isinstance(content, ImportedCapture):
+        record = store.create(
+            kind=SequenceKind.IMPORTED_CAPTURE,
+            status=SequenceStatus.CAPTURED,
+            fps=content.fps,
+            n_frames_planned=len(content.frame_indices),
+            action=action or content.action,
+            notes="imported capture",
+        )
+        os.replace(content.root, store.files.capture_dir(record.id))
+        store.set_frames_captured(record.id, len(content.frame_indices))
+    else:
+        staging = FsPath(archive).parent / "meshes"
+        n_frames = convert_meshes(content, staging, up, units)
+        record = store.create(
+            kind=SequenceKind.IMPORTED_MESHES,
+            status=SequenceStatus.CAPTURED,
+            fps=fps,
+            n_frames_planned=n_frames,
+            action=action,
+            notes="imported mesh sequence",
+        )
+        os.replace(staging, store.files.mesh_dir(record.id))
+        store.set_frames_captured(record.id, n_frames)
+    return store.get(record.id)

@@ -1,0 +1,210 @@
+"""Request and response models of the HTTP API (they are the OpenAPI schema)."""
+
+from __future__ import annotations
+
+import math
+from datetime import datetime
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from stc_service.store import SequenceKind, SequenceRecord, SequenceStatus
+
+
+class ErrorResponse(BaseModel):
+    detail: str = Field(description="What went wrong and what to do about it.")
+
+
+class CaptureRequest(BaseModel):
+    """Record ``seconds`` or ``frames`` of ``action`` at ``fps`` (default: the rig's rate)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    action: str = Field(
+        default="arm-stretch",
+        min_length=1,
+        max_length=64,
+        pattern=r"^[A-Za-z0-9_.-]+$",
+        description="On the simulated rig the motion to perform; on a real rig a label.",
+    )
+    seconds: float | None = Field(default=None, gt=0, le=3600)
+    frames: int | None = Field(default=None, ge=1, le=1_000_000)
+    fps: float | None = Field(default=None, gt=0, le=1000)
+    notes: str = Field(default="", max_length=2000)
+
+    @model_validator(mode="after")
+    def _one_duration(self) -> CaptureRequest:
+        if (self.seconds is None) == (self.frames is None):
+            raise ValueError("give exactly one of 'seconds' or 'frames'")
+        return self
+
+    def n_frames(self, fps: float) -> int:
+        if self.frames is not None:
+            return self.frames
+        assert self.seconds is not None
+        return max(1, math.ceil(self.seconds * fps - 1e-9))
+
+
+class CaptureAccepted(BaseModel):
+    sequence_id: str
+    status: SequenceStatus
+    action: str
+    frames: int
+    fps: float
+    sequence_url: str
+    skeleton_url: str
+
+
+class StageProgress(BaseModel):
+    done: int
+    total: int
+
+
+class MissingViews(BaseModel):
+    frame: int
+    cameras: list[str]
+
+
+class SyncFlags(BaseModel):
+    frame: int
+    flags: list[str]
+
+
+class FrameErrorOut(BaseModel):
+    frame: int
+    stage: str
+    message: str
+
+
+class SequenceSummary(BaseModel):
+    id: str
+    kind: SequenceKind
+    status: SequenceStatus
+    action: str
+    fps: float
+    frames_planned: int
+    frames_captured: int
+    created_at: datetime
+    updated_at: datetime
+    skeleton_stages: list[str]
+
+    @classmethod
+    def of(cls, r: SequenceRecord) -> SequenceSummary:
+        return cls(
+            id=r.id,
+            kind=r.kind,
+            status=r.status,
+            action=r.action,
+            fps=r.fps,
+            frames_planned=r.n_frames_planned,
+            frames_captured=r.n_frames_captured,
+            created_at=r.created_at,
+            updated_at=r.updated_at,
+            skeleton_stages=list(r.skeleton_stages),
+        )
+
+
+class SequenceDetail(SequenceSummary):
+    notes: str
+    message: str
+    progress: dict[str, StageProgress]
+    timings: dict[str, float]
+    missing_views: list[MissingViews]
+    sync_flags: list[SyncFlags]
+    frame_errors: list[FrameErrorOut]
+    process_attempts: int
+
+    @classmethod
+    def of(cls, r: SequenceRecord) -> SequenceDetail:
+        base = SequenceSummary.of(r).model_dump()
+        return cls(
+            **base,
+            notes=r.notes,
+            message=r.message,
+            progress={
+                k: StageProgress(done=v["done"], total=v["total"]) for k, v in r.progress.items()
+            },
+            timings=r.timings,
+            missing_views=[
+                MissingViews(frame=k, cameras=v) for k, v in sorted(r.missing_views.items())
+            ],
+            sync_flags=[SyncFlags(frame=k, flags=v) for k, v in sorted(r.sync_flags.items())],
+            frame_errors=[
+                FrameErrorOut(frame=e.frame_index, stage=e.stage, message=e.message)
+                for e in r.frame_errors
+            ],
+            process_attempts=r.process_attempts,
+        )
+
+
+class SequencePage(BaseModel):
+    items: list[SequenceSummary]
+    total: int
+    offset: int
+    limit: int
+
+
+class SkeletonPending(BaseModel):
+    """The skeleton is not ready yet (202)."""
+
+    sequence_id: str
+    status: SequenceStatus
+    stage: str
+    progress: dict[str, StageProgress]
+    message: str
+
+
+class ProcessAccepted(BaseModel):
+    sequence_id: str
+    status: SequenceStatus
+
+
+class ImportAccepted(BaseModel):
+    sequence_id: str
+    kind: SequenceKind
+    status: SequenceStatus
+    frames: int
+    fps: float
+
+
+class CameraOut(BaseModel):
+    id: str
+    backend: str
+    state: str
+    model: str
+    serial: str
+    width: int
+    height: int
+    fps: float
+    frames_grabbed: int
+    frames_dropped: int
+    last_frame_ns: int | None = Field(description="Device timestamp of the last frame.")
+    last_frame_at: datetime | None = Field(description="Host time the last frame arrived.")
+    last_error: str | None
+    thumbnail_url: str
+
+
+class RigOut(BaseModel):
+    name: str
+    simulated: bool
+    trigger_source: str
+    fps: float
+    capturing: bool
+    active_sequence: str | None
+    actions: list[str] | None = Field(description="The motions a simulated rig can perform.")
+    cameras: list[CameraOut]
+
+
+class QueueOut(BaseModel):
+    available: bool
+    queued: int
+    running: int
+    workers: int
+
+
+class Health(BaseModel):
+    status: Literal["ok", "degraded"]
+    rig_open: bool
+    capturing: bool
+    processing_available: bool
+    event_clients: int

@@ -1,0 +1,237 @@
+"""Geodesic distances on the mesh edge graph, its centre, persistent maxima, level-set rings.
+
+Distances are shortest paths on the edge graph (Dijkstra, ``scipy.sparse.csgraph``); they
+overestimate true surface geodesics by a few per cent, consistently, so every length used
+downstream is a ratio of two such distances.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components, dijkstra, minimum_spanning_tree
+
+
+def geodesic_distances(graph: sp.csr_matrix, sources: np.ndarray | list[int]) -> np.ndarray:
+    """Shortest-path distances from each source vertex.
+
+    graph : (N, N) csr edge graph; sources : (S,) int -> (S, N) float (inf if unreachable)
+    """
+    idx = np.atleast_1d(np.asarray(sources, dtype=np.int64))
+    return np.atleast_2d(dijkstra(graph, directed=False, indices=idx))
+
+
+def farthest_point_samples(graph: sp.csr_matrix, start: int, count: int) -> tuple[np.ndarray, np.ndarray]:
+    """Geodesic farthest-point sampling.
+
+    Returns (samples (count,) int, distances (count, N) float from each sample).  The first
+    sample is the vertex farthest from ``start``.
+    """
+    d0 = geodesic_distances(graph, [start])[0]
+    samples = [int(np.argmax(d0))]
+    rows = [geodesic_distances(graph, samples[-1:])[0]]
+    nearest = rows[0].copy()
+    for _ in range(count - 1):
+        samples.append(int(np.argmax(nearest)))
+        rows.append(geodesic_distances(graph, samples[-1:])[0])
+        nearest = np.minimum(nearest, rows[-1])
+    return np.asarray(samples, dtype=np.int64), np.vstack(rows)
+
+
+def geodesic_centre(graph: sp.csr_matrix, vertices: np.ndarray, n_far: int = 6) -> int:
+    """The vertex whose largest geodesic distance to the far points is smallest.
+
+    Eccentricity on a body is attained at its extremities, so the farthest-point samples
+    stand in for all vertices.  vertices : (N, 3) float (only used to pick a start).
+    """
+    start = int(np.argmin(np.linalg.norm(vertices - vertices.mean(axis=0), axis=1)))
+    _, dist = farthest_point_samples(graph, start, n_far)
+    return int(np.argmin(dist.max(axis=0)))
+
+
+def persistent_maxima(graph: sp.csr_matrix, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Maxima of a vertex function ranked by topological persistence (superlevel sets).
+
+    A maximum dies when its superlevel component merges into one with a higher maximum;
+    its persistence is its value minus the merge level.  The global maximum gets
+    ``values.max() - values.min()``.  values : (N,) float.
+    Returns (maxima (K,) int, persistence (K,) float), most persistent first.
+    """
+    n = values.shape[0]
+    coo = sp.triu(graph, k=1).tocoo()
+    level = np.minimum(values[coo.row], values[coo.col])
+    # the superlevel merge tree lives on the maximum spanning tree of edge levels
+    span = float(level.max() - level.min()) + 1.0
+    tree = minimum_spanning_tree(sp.coo_matrix((span - level + 1e-9, (coo.row, coo.col)), shape=(n, n)))
+    tree = tree.tocoo()
+    tree_level = span - tree.data + 1e-9
+    order = np.argsort(-tree_level, kind="stable")
+    parent = np.arange(n)
+    top = np.arange(n)  # for a root: the vertex of its component's maximum
+
+    def find(i: int) -> int:
+        root = i
+        while parent[root] != root:
+            root = parent[root]
+        while parent[i] != root:
+            parent[i], i = root, parent[i]
+        return root
+
+    deaths: dict[int, float] = {}
+    rows, cols = tree.row[order].tolist(), tree.col[order].tolist()
+    lev = tree_level[order].tolist()
+    vals = values.tolist()
+    for a, b, c in zip(rows, cols, lev, strict=True):
+        ra, rb = find(a), find(b)
+        if ra == rb:
+            continue
+        ma, mb = int(top[ra]), int(top[rb])
+        low, high = (ma, mb) if vals[ma] < vals[mb] else (mb, ma)
+        deaths[low] = vals[low] - c
+        parent[ra] = rb
+        top[rb] = high
+    glob = int(np.argmax(values))
+    deaths[glob] = float(values.max() - values.min())
+    maxima = np.fromiter(deaths.keys(), dtype=np.int64)
+    pers = np.fromiter(deaths.values(), dtype=np.float64)
+    keep = pers > 0
+    maxima, pers = maxima[keep], pers[keep]
+    rank = np.argsort(-pers, kind="stable")
+    return maxima[rank], pers[rank]
+
+
+@dataclass(frozen=True)
+class Ring:
+    """One connected component of a level set {d = level} on the mesh.
+
+    centroid : (3,) float, length-weighted centre of the curve
+    length : float, curve length (metres)
+    radius : float, mean distance of the curve to its centroid
+    elongation : float, sqrt(second / first eigenvalue) of the curve's covariance
+        (1 for a circle, near 0 for a flat, webbed or pinched loop)
+    points : (P, 3) float, segment midpoints; weights : (P,) segment lengths
+    """
+
+    centroid: np.ndarray
+    length: float
+    radius: float
+    elongation: float
+    points: np.ndarray
+    weights: np.ndarray
+
+
+def ring_from_points(points: np.ndarray, weights: np.ndarray) -> Ring:
+    """Summarise weighted curve samples (points (P,3), weights (P,)) as a :class:`Ring`."""
+    w = weights / max(float(weights.sum()), 1e-12)
+    c = w @ points
+    d = points - c
+    radius = float(w @ np.linalg.norm(d, axis=1))
+    cov = (d * w[:, None]).T @ d
+    ev = np.sort(np.linalg.eigvalsh(cov))[::-1]
+    elong = float(np.sqrt(max(ev[1], 0.0) / ev[0])) if ev[0] > 0 else 0.0
+    return Ring(c, float(weights.sum()), radius, elong, points, weights)
+
+
+def merge_rings(rings: list[Ring]) -> Ring:
+    """One ring made of several components (e.g. fingers at the same level)."""
+    return ring_from_points(
+        np.concatenate([r.points for r in rings]), np.concatenate([r.weights for r in rings])
+    )
+
+
+def _level_set_segments(
+    vertices: np.ndarray, faces: np.ndarray, values: np.ndarray, level: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+    """Segments of the level set {values = level}, grouped into connected components.
+
+    Returns (midpoints (S,3), lengths (S,), component (S,) int, crossed-edge keys (S,2) int,
+    number of components).  An edge key is ``min(i, j) * N + max(i, j)``.
+    """
+    fv = values[faces]
+    above = fv >= level
+    n_above = above.sum(axis=1)
+    cross = (n_above == 1) | (n_above == 2)
+    if not cross.any():
+        empty = np.zeros((0, 3))
+        return empty, np.zeros(0), np.zeros(0, np.int64), np.zeros((0, 2), np.int64), 0
+    f = faces[cross]
+    fv, above = fv[cross], above[cross]
+    # the lone vertex (the one on its own side) and the two edges leaving it are crossed
+    lone = np.where(n_above[cross] == 1, np.argmax(above, axis=1), np.argmin(above, axis=1))
+    rows = np.arange(len(f))
+    a = f[rows, lone]
+    b = f[rows, (lone + 1) % 3]
+    c = f[rows, (lone + 2) % 3]
+    va, vb, vc = fv[rows, lone], fv[rows, (lone + 1) % 3], fv[rows, (lone + 2) % 3]
+    tb = (level - va) / (vb - va)
+    tc = (level - va) / (vc - va)
+    pb = vertices[a] + tb[:, None] * (vertices[b] - vertices[a])
+    pc = vertices[a] + tc[:, None] * (vertices[c] - vertices[a])
+    mid = 0.5 * (pb + pc)
+    seg_len = np.linalg.norm(pc - pb, axis=1) + 1e-12
+    n = vertices.shape[0]
+    eb = np.minimum(a, b) * n + np.maximum(a, b)
+    ec = np.minimum(a, c) * n + np.maximum(a, c)
+    keys, inv = np.unique(np.concatenate([eb, ec]), return_inverse=True)
+    m = len(f)
+    inv = inv.reshape(-1)
+    link = sp.coo_matrix((np.ones(m), (inv[:m], inv[m:])), shape=(len(keys), len(keys)))
+    n_comp, edge_comp = connected_components(link, directed=False)
+    return mid, seg_len, edge_comp[inv[:m]], np.stack([eb, ec], axis=1), int(n_comp)
+
+
+def level_set_rings(
+    vertices: np.ndarray, faces: np.ndarray, values: np.ndarray, level: float
+) -> list[Ring]:
+    """Connected components of the level set {values = level}, as :class:`Ring` s.
+
+    vertices : (N, 3) float; faces : (F, 3) int (pre-filter to the faces of interest for
+    speed); values : (N,) float.  Each crossing triangle contributes one segment; segments
+    sharing a crossed mesh edge belong to the same component.
+    """
+    mid, seg_len, comp, _, n_comp = _level_set_segments(vertices, faces, values, level)
+    return [
+        ring_from_points(mid[comp == k], seg_len[comp == k])
+        for k in range(n_comp)
+        if (comp == k).any()
+    ]
+
+
+def ring_through_edge(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    values: np.ndarray,
+    level: float,
+    edge: tuple[int, int],
+    merge_radius: float = 0.0,
+) -> Ring | None:
+    """The level-set component that crosses mesh edge ``edge`` (e.g. a geodesic path edge).
+
+    Components whose centroid lies within ``merge_radius`` of that one's are merged in
+    (fingers or toes cut by the same level).  Falls back to the component nearest the
+    edge midpoint when the edge itself is not crossed (ties).  None if nothing crosses.
+    """
+    mid, seg_len, comp, keys, n_comp = _level_set_segments(vertices, faces, values, level)
+    if n_comp == 0:
+        return None
+    n = vertices.shape[0]
+    i, j = min(edge), max(edge)
+    hit = (keys == i * n + j).any(axis=1)
+    if hit.any():
+        chosen = int(comp[np.argmax(hit)])
+    else:
+        target = 0.5 * (vertices[i] + vertices[j])
+        chosen = int(comp[np.argmin(np.linalg.norm(mid - target, axis=1))])
+    main = ring_from_points(mid[comp == chosen], seg_len[comp == chosen])
+    if merge_radius <= 0 or n_comp == 1:
+        return main
+    take = comp == chosen
+    for k in range(n_comp):
+        sel = comp == k
+        if k != chosen and sel.any():
+            c = (seg_len[sel] @ mid[sel]) / seg_len[sel].sum()
+            if np.linalg.norm(c - main.centroid) < merge_radius:
+                take |= sel
+    return ring_from_points(mid[take], seg_len[take])
