@@ -202,6 +202,18 @@ class Camera(abc.ABC):
             self._do_configure(settings)
             self._settings = settings
 
+    def expect_trigger_rate(self, fps: float) -> None:
+        """Tell the camera the rate it will be triggered at (before ``arm``).
+
+        Real backends may raise their acquisition frame-rate limit; the simulator uses it
+        as the clock of its scene and its device timestamps.
+        """
+        with self._lock:
+            self._require(CameraState.OPEN, verb="set the trigger rate")
+            if not fps > 0:
+                raise ValueError(f"camera {self.camera_id}: trigger rate must be > 0")
+            self._do_expect_trigger_rate(fps)
+
     def arm(self, mode: TriggerMode) -> None:
         with self._lock:
             self._require(CameraState.OPEN, verb="arm")
@@ -294,6 +306,9 @@ class Camera(abc.ABC):
                 self.camera_id, f"backend {self.backend!r} cannot change pixel format or ROI"
             )
 
+    def _do_expect_trigger_rate(self, fps: float) -> None:
+        return None
+
     @abc.abstractmethod
     def _do_arm(self, mode: TriggerMode) -> None: ...
 
@@ -323,8 +338,9 @@ class Trigger(abc.ABC):
         self.fired = 0
 
     def arm(self, cameras: Sequence[Camera]) -> None:
-        """Prepare the source for these (already armed) cameras."""
+        """Prepare the source for these (already armed) cameras; trigger indices restart at 0."""
         self._cameras = list(cameras)
+        self.fired = 0
         self._do_arm(self._cameras)
 
     def fire(self) -> int:

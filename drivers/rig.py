@@ -147,7 +147,7 @@ class Rig:
         fps = fps or self.fps
         self.fps = fps
         period_s = 1.0 / fps
-        armed = self._arm()
+        armed = self._arm(fps)
         last_ids: dict[str, tuple[int, int]] = {}  # camera -> (trigger index, frame id)
         try:
             start = time.monotonic()
@@ -178,7 +178,7 @@ class Rig:
         finally:
             self._disarm(armed)
 
-    def _arm(self) -> list[Camera]:
+    def _arm(self, fps: float) -> list[Camera]:
         armed: list[Camera] = []
         for cam in self.cameras.values():
             if cam.state is CameraState.DISCONNECTED:
@@ -190,6 +190,7 @@ class Rig:
                     self._last_error[cam.camera_id] = str(exc)
                     continue
             try:
+                cam.expect_trigger_rate(fps)
                 cam.arm(self.trigger.camera_mode)
             except CameraError as exc:
                 self._last_error[cam.camera_id] = str(exc)

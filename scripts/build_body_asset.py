@@ -53,10 +53,26 @@ The subject's own left (+x in MakeHuman, facing +z) lands at world -x, facing +y
 """
 
 SKIN, SHIRT, TROUSERS, SHOES, HAIR = 0, 1, 2, 3, 4
-SHIRT_BONES = ("spine04", "spine03", "spine02", "spine01", "breast", "clavicle", "shoulder01",
-               "upperarm01", "upperarm02")
-TROUSER_BONES = ("root", "spine05", "pelvis", "upperleg01", "upperleg02", "lowerleg01",
-                 "lowerleg02")
+SHIRT_BONES = (
+    "spine04",
+    "spine03",
+    "spine02",
+    "spine01",
+    "breast",
+    "clavicle",
+    "shoulder01",
+    "upperarm01",
+    "upperarm02",
+)
+TROUSER_BONES = (
+    "root",
+    "spine05",
+    "pelvis",
+    "upperleg01",
+    "upperleg02",
+    "lowerleg01",
+    "lowerleg02",
+)
 SHOE_BONES = ("foot", "toe")
 HAIR_BONES = ("head", "special03", "special06", "temporalis01", "temporalis02")
 """Bones that carry the scalp (the cranium, the temples and behind the ears)."""
@@ -172,8 +188,10 @@ def material_labels(
     scalp_bone = np.array([bone_names[b].split(".")[0] in HAIR_BONES for b in dominant_bone])
     # the hairline rises linearly from the nape (back of the head) to the forehead
     along = np.clip((vertices[:, 1] - head_back_y) / (head_front_y - head_back_y), 0.0, 1.0)
-    hairline = eye_height - HAIRLINE_BACK_BELOW_EYES_M + along * (
-        HAIRLINE_FRONT_ABOVE_EYES_M + HAIRLINE_BACK_BELOW_EYES_M
+    hairline = (
+        eye_height
+        - HAIRLINE_BACK_BELOW_EYES_M
+        + along * (HAIRLINE_FRONT_ABOVE_EYES_M + HAIRLINE_BACK_BELOW_EYES_M)
     )
     ears = (np.abs(vertices[:, 0]) > EAR_MIN_HALF_WIDTH_M) & (
         vertices[:, 2] < eye_height + EAR_TOP_ABOVE_EYES_M
@@ -271,8 +289,12 @@ def write_npz(path: Path, arrays: Mapping[str, np.ndarray]) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--shared", type=Path, default=DEFAULT_SHARED,
-                        help="folder with base.obj, default.mhskel, default_weights.mhw, targets/")
+    parser.add_argument(
+        "--shared",
+        type=Path,
+        default=DEFAULT_SHARED,
+        help="folder with base.obj, default.mhskel, default_weights.mhw, targets/",
+    )
     parser.add_argument("-o", "--output", type=Path, default=DEFAULT_OUTPUT)
     args = parser.parse_args(argv)
     if not (args.shared / "base.obj").is_file():
@@ -280,8 +302,10 @@ def main(argv: list[str] | None = None) -> int:
     arrays = build_arrays(read_makehuman(args.shared))
     write_npz(args.output, arrays)
     size_kb = args.output.stat().st_size / 1024
-    print(f"wrote {args.output} ({size_kb:.0f} KiB): {len(arrays['vertices'])} vertices, "
-          f"{len(arrays['faces'])} triangles, {len(arrays['bone_names'])} bones")
+    print(
+        f"wrote {args.output} ({size_kb:.0f} KiB): {len(arrays['vertices'])} vertices, "
+        f"{len(arrays['faces'])} triangles, {len(arrays['bone_names'])} bones"
+    )
     return 0
 
 

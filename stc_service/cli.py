@@ -12,6 +12,8 @@ import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+import numpy as np
+
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -202,10 +204,47 @@ def _read_skeleton_arg(path: Path):  # type: ignore[no-untyped-def]
         raise UserError(str(exc)) from None
 
 
+# --- stc eval ----------------------------------------------------------------------
+def _add_eval(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser(
+        "eval",
+        help="compare a skeleton JSON with the ground truth",
+        description="MPJPE, per-joint error, PCK@5cm/10cm, completeness, left/right swap "
+        "rate and acceleration error, over the frames both files have.",
+    )
+    p.add_argument("pred", type=Path, help="predicted skeleton JSON")
+    p.add_argument("gt", type=Path, help="ground-truth skeleton JSON (e.g. ground_truth.json)")
+    p.add_argument("--json-out", type=Path, default=None, help="also write the figures here")
+    p.set_defaults(func=_cmd_eval)
+
+
+def _cmd_eval(args: argparse.Namespace) -> int:
+    import json
+
+    from stc_service.skeleton.metrics import evaluate, format_table
+
+    pred, gt = _read_skeleton_arg(args.pred), _read_skeleton_arg(args.gt)
+    common = np.intersect1d(pred.frame_indices, gt.frame_indices)
+    if common.size == 0:
+        raise UserError("the two skeletons share no frame index")
+    pick_pred = np.searchsorted(pred.frame_indices, common)
+    pick_gt = np.searchsorted(gt.frame_indices, common)
+    report = evaluate(pred.joints[pick_pred], gt.joints[pick_gt], fps=pred.fps)
+    doc = {"pred": str(args.pred), "gt": str(args.gt), "stage": pred.stage, **report.to_dict()}
+    _out(format_table(report))
+    _out(json.dumps(doc))
+    if args.json_out:
+        from stc_service.capture.fileio import atomic_write_json
+
+        atomic_write_json(args.json_out, doc)
+    return 0
+
+
 # --- entry point ---------------------------------------------------------------------
 COMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (  # type: ignore[type-arg]
     _add_capture,
     _add_plot,
+    _add_eval,
 )
 
 

@@ -106,9 +106,7 @@ def _piecewise_linear_profile(
     return np.interp(t, np.array(knots_t) * duration / max(knots_t[-1], 1e-9), np.array(knots_v))
 
 
-def synth_motion(
-    n_frames: int, fps: float, motion: Motion, rng: np.random.Generator
-) -> np.ndarray:
+def synth_motion(n_frames: int, fps: float, motion: Motion, rng: np.random.Generator) -> np.ndarray:
     """Ground-truth joints : (n_frames, 20, 3) float in world metres for one of ``MOTIONS``.
 
     Amplitudes, frequencies and phases are drawn from ``rng`` so different seeds give different

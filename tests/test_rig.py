@@ -32,7 +32,7 @@ def test_clean_capture_gives_complete_synchronized_frame_sets() -> None:
             assert frame.trigger_index == s.trigger_index
     # consecutive triggers are one period apart on the device clock
     first = [next(iter(s.frames.values())).timestamp_ns for s in sets]
-    assert np.diff(first).tolist() == [round(1e9 / 30)] * 2
+    assert np.abs(np.diff(first) - 1e9 / 30).max() <= 1
 
 
 def test_disconnect_marks_camera_missing_and_capture_goes_on() -> None:

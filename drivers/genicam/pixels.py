@@ -56,8 +56,7 @@ def device_pixel_format(requested: str, available: tuple[str, ...]) -> str:
         if requested == basler and pfnc in available:
             return pfnc
     raise PixelFormatError(
-        f"pixel format {requested!r} is not offered by the device; it offers "
-        f"{', '.join(available)}"
+        f"pixel format {requested!r} is not offered by the device; it offers {', '.join(available)}"
     )
 
 

@@ -9,8 +9,8 @@ its origin at the bone's rest head. ``rotations[b]`` is bone b's rotation relati
 parent, about its own head, expressed in those axes; identity everywhere is the rest pose.
 Forward kinematics, parents before children::
 
-    G[root] = R[root]                  p[root] = rest_head[root] + root_translation
-    G[b]    = G[parent] @ R[b]         p[b]    = p[parent] + G[parent] @ (rest_head[b] - rest_head[parent])
+    G[root] = R[root]            p[root] = rest_head[root] + root_translation
+    G[b] = G[parent] @ R[b]      p[b] = p[parent] + G[parent] @ (rest_head[b] - rest_head[parent])
 
 and a rest-pose point x bound to bone b moves to ``G[b] @ (x - rest_head[b]) + p[b]``; a
 vertex blends these by its skin weights. Left and right are the subject's own: in the rest
@@ -248,9 +248,7 @@ def _bone_levels(parents: np.ndarray) -> list[np.ndarray]:
     return [np.flatnonzero(depth == d) for d in range(int(depth.max()) + 1)]
 
 
-def _perpendicular_offsets(
-    points: np.ndarray, heads: np.ndarray, tails: np.ndarray
-) -> np.ndarray:
+def _perpendicular_offsets(points: np.ndarray, heads: np.ndarray, tails: np.ndarray) -> np.ndarray:
     """Offset of each point from the nearest point of its bone segment.
 
     points : (V, 3), heads, tails : (V, K, 3) -> (V, K, 3)

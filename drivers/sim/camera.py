@@ -79,8 +79,13 @@ class SimCamera(Camera):
         if settings.roi is not None or settings.pixel_format not in (None, "RGB8"):
             super()._do_configure(settings)
 
+    def _do_expect_trigger_rate(self, fps: float) -> None:
+        self.scene.fps = fps
+
     def _do_arm(self, mode: TriggerMode) -> None:
+        # every arming starts a take: trigger 0 is the start of the motion
         self._pending = queue.Queue()
+        self._next_trigger = 0
 
     def _do_trigger(self) -> None:
         self._expose(self._next_trigger)

@@ -165,9 +165,7 @@ class Motion:
         )
         rotations = np.broadcast_to(np.eye(3), (len(lower), self.n_bones, 3, 3)).copy()
         if len(self.animated_bones):
-            quaternions = slerp(
-                self.quaternions[lower], self.quaternions[upper], fraction[:, None]
-            )
+            quaternions = slerp(self.quaternions[lower], self.quaternions[upper], fraction[:, None])
             rotations[:, self.animated_bones] = quaternions_to_matrices(quaternions)
         return roots, rotations
 

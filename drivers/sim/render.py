@@ -16,9 +16,11 @@ Pixel convention (OpenCV): pixel (row i, column j) is the square centred on imag
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import cv2
@@ -36,7 +38,9 @@ _MIN_DEPTH = 1e-3
 """Points closer than this (m) in front of a camera make its bounding-box cull give up."""
 _MAX_SHADOW_CELLS = 1_000_000
 _BOX_EPS = 1e-5
-"""Slack (normalised image units, ~0.005 px at 2048 px) of the bounding-box cull."""
+"""Slack (normalised image units, ~0.01 px at full resolution) of the bounding-box cull."""
+_MIN_SHADOW_LIGHT_Z = 0.05
+"""Lights closer to the horizon (direction z) cast no floor shadow map (it would be huge)."""
 
 
 class RenderError(ValueError):
@@ -197,7 +201,7 @@ class _FloorShadow:
 
     def cropped(self) -> _FloorShadow | None:
         """The same map cut to the shadowed cells plus a border of ones; None if no shadow."""
-        shadowed = (self.ratio < 1.0 - 1e-5).any(axis=2)
+        shadowed = np.any(self.ratio < 1.0 - 1e-5, axis=2)
         rows = np.flatnonzero(shadowed.any(axis=1))
         cols = np.flatnonzero(shadowed.any(axis=0))
         if len(rows) == 0:
@@ -291,44 +295,25 @@ class Renderer:
                 f"SurfaceMesh.material code {int(mesh.material.max())} has no look; "
                 f"PersonTexture defines {material_count} materials"
             )
-        views = [self._view(k) for k in self._indices(camera_ids)]
+        views = self._views_of(self._indices(camera_ids))
         timings = RenderTimings(setup=self.timings.setup)
-
-        start = time.perf_counter()
-        person = _prepare_person(mesh) if len(mesh.faces) else None
-        pixel_sets = [v.pixels_seeing(mesh.vertices) for v in views] if person else []
-        rays = _camera_rays(views, pixel_sets) if person else np.zeros((0, 6), np.float32)
-        timings.rays = time.perf_counter() - start
-
-        start = time.perf_counter()
-        hits = _cast(person.scene, rays) if person else None
-        shadow = self._floor_shadow(person) if person else None
-        timings.cast = time.perf_counter() - start
+        seen, shadow = self._film_person(mesh, views, timings)
 
         start = time.perf_counter()
         linear: list[np.ndarray] = []
         masks: dict[str, np.ndarray] = {}
-        colours = (
-            self._shade_person(person, rays, hits)
-            if person is not None and hits is not None
-            else None
-        )
-        offset = 0
         for k, view in enumerate(views):
             image = view.background.astype(np.float32)
             if shadow is not None:
                 _apply_shadow(view, shadow, image)
             mask = np.zeros(view.width * view.height, dtype=bool)
-            if person is not None and hits is not None and colours is not None:
-                count = len(pixel_sets[k])
-                t_hit = hits["t_hit"][offset : offset + count]
-                seen = t_hit < view.depth[pixel_sets[k]]
-                mask[pixel_sets[k][seen]] = True
-                image[pixel_sets[k][seen]] = colours[offset : offset + count][seen]
-                offset += count
+            if seen:
+                pixels, colours = seen[k]
+                mask[pixels] = True
+                image[pixels] = colours
             linear.append(image)
             masks[self.cameras[view.index].id] = mask.reshape(view.height, view.width)
-        timings.shading = time.perf_counter() - start
+        timings.shading += time.perf_counter() - start
 
         start = time.perf_counter()
         images = {
@@ -344,7 +329,7 @@ class Renderer:
         if index < 0:
             raise RenderError(f"clean plate index must be >= 0, got {index}")
         (k,) = self._indices([camera_id])
-        view = self._view(k)
+        (view,) = self._views_of([k])
         return self._expose(view, view.background.astype(np.float32), _CLEAN_PLATE_STREAM, index)
 
     def pixel_rays(self, camera_id: str) -> tuple[np.ndarray, np.ndarray]:
@@ -353,7 +338,7 @@ class Renderer:
         returns : origin (3,) float64 (the camera centre), directions (H, W, 3) float32 unit
         """
         (k,) = self._indices([camera_id])
-        view = self._view(k)
+        (view,) = self._views_of([k])
         dirs = view.directions(np.arange(view.width * view.height))
         return view.center.copy(), dirs.reshape(view.height, view.width, 3)
 
@@ -368,21 +353,60 @@ class Renderer:
             )
         return [self._index[cid] for cid in camera_ids]
 
-    def _view(self, k: int) -> _CameraView:
+    def _views_of(self, indices: Sequence[int]) -> list[_CameraView]:
+        """The cached views of cameras, building the missing ones on all cores."""
         with self._lock:
-            view = self._views.get(k)
-            if view is None:
+            missing = sorted({k for k in indices if k not in self._views})
+            if missing:
                 start = time.perf_counter()
-                view = self._views[k] = _build_view(
-                    k, self.cameras[k], self.studio, self.vignetting
-                )
+
+                def build(k: int) -> _CameraView:
+                    return _build_view(k, self.cameras[k], self.studio, self.vignetting)
+
+                # OpenCV and large numpy operations release the GIL, so threads scale
+                with ThreadPoolExecutor(max_workers=min(len(missing), os.cpu_count() or 1)) as pool:
+                    for k, view in zip(missing, pool.map(build, missing), strict=True):
+                        self._views[k] = view
                 self.timings.setup += time.perf_counter() - start
-            return view
+            return [self._views[k] for k in indices]
+
+    def _film_person(
+        self, mesh: SurfaceMesh, views: Sequence[_CameraView], timings: RenderTimings
+    ) -> tuple[list[tuple[np.ndarray, np.ndarray]], _FloorShadow | None]:
+        """Cast the person for every view (one batch) and its floor shadow.
+
+        returns : per view, the flat pixels that see the person (M,) and their colours
+        (M, 3) float32 (empty list without a person); the floor shadow map or None
+        """
+        if len(mesh.faces) == 0:
+            return [], None
+        start = time.perf_counter()
+        person = _prepare_person(mesh)
+        pixel_sets = [view.pixels_seeing(mesh.vertices) for view in views]
+        rays = _camera_rays(views, pixel_sets)
+        timings.rays = time.perf_counter() - start
+
+        start = time.perf_counter()
+        hits = _cast(person.scene, rays)
+        shadow = self._floor_shadow(person)
+        timings.cast = time.perf_counter() - start
+
+        start = time.perf_counter()
+        colours = self._shade_person(person, rays, hits)
+        seen = []
+        offset = 0
+        for view, pixels in zip(views, pixel_sets, strict=True):
+            block = slice(offset, offset + len(pixels))
+            offset += len(pixels)
+            in_front = hits["t_hit"][block] < view.depth[pixels]  # misses are inf
+            seen.append((pixels[in_front], colours[block][in_front]))
+        timings.shading = time.perf_counter() - start
+        return seen, shadow
 
     def _shade_person(
         self, person: _Person, rays: np.ndarray, hits: dict[str, np.ndarray]
     ) -> np.ndarray:
-        """8-bit linear colour of every person ray (misses get garbage): (N, 3) float32."""
+        """Colour (0..255, before noise) of every person ray, 0 for misses: (N, 3) float32."""
         hit = np.isfinite(hits["t_hit"])
         colours = np.zeros((len(rays), 3), dtype=np.float32)
         if not hit.any():
@@ -415,14 +439,17 @@ class Renderer:
     def _floor_shadow(self, person: _Person) -> _FloorShadow | None:
         """Shadow map of the person on the floor, one grid for all cameras."""
         studio = self.studio
-        lights = [light for light in studio.lights if light.direction[2] > 0.05]
-        if not lights:
+        samples = {
+            k: light.sample_directions(studio.shadow_samples)
+            for k, light in enumerate(studio.lights)
+            if light.direction[2] > _MIN_SHADOW_LIGHT_Z  # grazing lights: no floor shadow
+        }
+        if not samples:
             return None
-        samples = [light.sample_directions(studio.shadow_samples) for light in lights]
         corners = _box_corners(person.mesh.vertices)
         corners[:, 2] = np.maximum(corners[:, 2], 0.0)
         footprint = [corners[:, :2]]
-        for dirs in samples:
+        for dirs in samples.values():
             for d in dirs:
                 footprint.append(corners[:, :2] - corners[:, 2:3] / d[2] * d[None, :2])
         xy = np.concatenate(footprint)
@@ -439,17 +466,13 @@ class Renderer:
         grid = np.stack(np.meshgrid(gx, gy), axis=-1).reshape(-1, 2)
         origins = np.column_stack([grid, np.full(len(grid), 1e-4)]).astype(np.float32)
 
-        visible = np.zeros((len(grid), len(studio.lights)), dtype=np.float32)
-        light_slot = [k for k, light in enumerate(studio.lights) if light.direction[2] > 0.05]
-        for slot, dirs in zip(light_slot, samples, strict=True):
+        visible = np.ones((len(grid), len(studio.lights)), dtype=np.float32)
+        for k, dirs in samples.items():
             rays = np.concatenate(
                 [np.column_stack([origins, np.broadcast_to(d, origins.shape)]) for d in dirs]
             ).astype(np.float32)
             occluded = person.scene.test_occlusions(_tensor(rays)).numpy()
-            visible[:, slot] = 1.0 - occluded.reshape(len(dirs), -1).mean(axis=0)
-        for slot, light in enumerate(studio.lights):
-            if light.direction[2] <= 0.05:
-                visible[:, slot] = 1.0
+            visible[:, k] = 1.0 - occluded.reshape(len(dirs), -1).mean(axis=0)
         ratio = studio.floor_shadow_ratio(visible).reshape(ny, nx, 3).astype(np.float32)
         return _FloorShadow(float(lo[0]), float(lo[1]), float(cell), ratio).cropped()
 
@@ -573,8 +596,12 @@ def _apply_shadow(view: _CameraView, shadow: _FloorShadow, image: np.ndarray) ->
     candidates = candidates[view.floor[candidates]]
     if len(candidates) == 0:
         return
-    points = view.center + view.depth[candidates, None] * view.directions(candidates)
-    image[candidates] *= shadow.lookup(points[:, :2])
+    # the floor point of a pixel: where its (unnormalised) ray meets z = 0
+    xy = view.normalized[candidates]
+    rays = xy @ view.R[:2].astype(np.float32) + view.R[2].astype(np.float32)
+    center = view.center.astype(np.float32)
+    floor_xy = center[:2] - (center[2] / rays[:, 2])[:, None] * rays[:, :2]
+    image[candidates] *= shadow.lookup(floor_xy)
 
 
 def _box_corners(points: np.ndarray) -> np.ndarray:

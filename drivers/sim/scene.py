@@ -51,6 +51,7 @@ class SimScene:
         self._lock = threading.Lock()
         self._images: OrderedDict[int, dict[str, np.ndarray]] = OrderedDict()
         self._cache_size = cache_size
+        self._fps = rig.trigger.fps
 
     # heavy parts are built on first use, so listing or opening a rig stays cheap
     @cached_property
@@ -82,7 +83,15 @@ class SimScene:
 
     @property
     def fps(self) -> float:
-        return self.rig.trigger.fps
+        """The scene's clock: trigger k shows the motion at k / fps (the rig's trigger rate)."""
+        return self._fps
+
+    @fps.setter
+    def fps(self, value: float) -> None:
+        with self._lock:
+            if value != self._fps:
+                self._fps = value
+                self._images.clear()
 
     def time_of(self, trigger_index: int) -> float:
         """Motion time of a trigger, held at the motion's end for longer captures."""

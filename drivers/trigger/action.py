@@ -168,7 +168,7 @@ class ActionCommandSender:
             self._socket.settimeout(remaining)
             try:
                 data = self._socket.recv(64)
-            except (TimeoutError, socket.timeout):
+            except TimeoutError:
                 break
             if len(data) >= 8:
                 status, answer, _, ack_id = struct.unpack(">HHHH", data[:8])

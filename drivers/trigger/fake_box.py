@@ -1,3 +1,5 @@
+# Descriptor fields carry the USB specification's names, which is how pyusb reads them.
+# ruff: noqa: N815
 """A transport-level fake of the STC trigger box: a pyusb backend object.
 
 ``usb.core.find(backend=FakeBoxBackend([...]))`` enumerates the fake boxes, and every
@@ -78,7 +80,7 @@ class _InterfaceDescriptor:
     extra_descriptors: list[int] = field(default_factory=list)
 
 
-class _Stall(Exception):
+class _StallError(Exception):
     """The firmware stalls endpoint 0: pyusb sees USBError(errno EPIPE)."""
 
 
@@ -154,9 +156,9 @@ class FakeTriggerBox:
             rate_mhz, width_us = proto.unpack_rate(data)
             if not 0 < rate_mhz <= self.max_rate_mhz:
                 self.fault = proto.BoxFault.RATE_TOO_HIGH
-                raise _Stall
+                raise _StallError
             if width_us * rate_mhz >= 1_000_000_000:
-                raise _Stall
+                raise _StallError
             self.rate_mhz, self.pulse_width_us = rate_mhz, width_us
             self.fault = proto.BoxFault.NONE
         elif req is proto.Request.ARM:
@@ -169,7 +171,7 @@ class FakeTriggerBox:
                 self.fault = proto.BoxFault.NONE
         elif req is proto.Request.FIRE:
             if not self.armed or self.fault is not proto.BoxFault.NONE or self._firing():
-                raise _Stall
+                raise _StallError
             self._end_train()
             n_pulses = proto.unpack_fire(data)
             self._train_start_ns = self.clock()
@@ -178,7 +180,7 @@ class FakeTriggerBox:
         elif req is proto.Request.STOP:
             self._end_train()
         else:
-            raise _Stall
+            raise _StallError
 
     def handle_in(self, request: int) -> bytes:
         req = proto.Request(request)
@@ -192,7 +194,7 @@ class FakeTriggerBox:
             emitted = self.emitted()  # updates the fault flag
             del emitted
             return proto.BoxStatus(self.state(), self.fault).pack()
-        raise _Stall
+        raise _StallError
 
     def string(self, index: int) -> str | None:
         return {1: self.manufacturer, 2: self.product, 3: self.serial}.get(index)
@@ -204,7 +206,7 @@ class _Handle:
         self.configuration = 1
 
 
-class FakeBoxBackend(usb.backend.IBackend):  # type: ignore[misc]
+class FakeBoxBackend(usb.backend.IBackend):
     """A pyusb backend whose bus holds only the given fake boxes."""
 
     def __init__(self, boxes: Sequence[FakeTriggerBox]) -> None:
@@ -219,10 +221,15 @@ class FakeBoxBackend(usb.backend.IBackend):  # type: ignore[misc]
 
     def get_device_descriptor(self, dev: FakeTriggerBox) -> _DeviceDescriptor:
         return _DeviceDescriptor(
-            idVendor=dev.vendor_id, idProduct=dev.product_id, bus=1, address=2 + self.boxes.index(dev)
+            idVendor=dev.vendor_id,
+            idProduct=dev.product_id,
+            bus=1,
+            address=2 + self.boxes.index(dev),
         )
 
-    def get_configuration_descriptor(self, dev: FakeTriggerBox, config: int) -> _ConfigurationDescriptor:
+    def get_configuration_descriptor(
+        self, dev: FakeTriggerBox, config: int
+    ) -> _ConfigurationDescriptor:
         if config != 0:
             raise IndexError("the trigger box has one configuration")
         return _ConfigurationDescriptor()
@@ -282,8 +289,8 @@ class FakeBoxBackend(usb.backend.IBackend):  # type: ignore[misc]
             elif bmRequestType == proto.REQUEST_TYPE_IN:
                 answer = box.handle_in(bRequest)
             else:
-                raise _Stall
-        except (_Stall, ValueError):
+                raise _StallError
+        except (_StallError, ValueError):
             raise usb.core.USBError("Pipe error", error_code=-9, errno=errno.EPIPE) from None
         n = min(len(answer), len(data))
         data[:n] = array.array("B", answer[:n])
@@ -293,12 +300,12 @@ class FakeBoxBackend(usb.backend.IBackend):  # type: ignore[misc]
     def _descriptor(box: FakeTriggerBox, w_value: int, w_index: int) -> bytes:
         desc_type, desc_index = w_value >> 8, w_value & 0xFF
         if desc_type != _DESC_STRING:
-            raise _Stall
+            raise _StallError
         if desc_index == 0:
             body = _LANGID_EN_US.to_bytes(2, "little")
         else:
             text = box.string(desc_index)
             if text is None or w_index != _LANGID_EN_US:
-                raise _Stall
+                raise _StallError
             body = text.encode("utf-16-le")
         return bytes([2 + len(body), _DESC_STRING]) + body

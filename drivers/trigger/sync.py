@@ -13,7 +13,7 @@ class SyncReport:
     spread_ns: int
     """max - min device timestamp over the delivered frames (0 for fewer than two)."""
     frame_ids_agree: bool
-    """Every camera's frame id advanced by as many triggers as the rig fired since its last frame."""
+    """Every camera's frame id advanced by as many triggers as fired since its last frame."""
     flags: tuple[str, ...]
 
 

@@ -13,13 +13,16 @@ from __future__ import annotations
 
 import errno
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import usb.core
 import usb.util
 
 from drivers.base import Camera, Trigger, TriggerMode
 from drivers.trigger import box_protocol as proto
+
+if TYPE_CHECKING:
+    from drivers.discovery import DeviceInfo
 
 UDEV_RULE_PATH = "/etc/udev/rules.d/99-stc-trigger.rules"
 
@@ -163,7 +166,9 @@ class UsbTriggerBox:
         )
 
     # --- transfers ------------------------------------------------------------------
-    def _out(self, request: proto.Request, value: int = 0, index: int = 0, data: bytes = b"") -> None:
+    def _out(
+        self, request: proto.Request, value: int = 0, index: int = 0, data: bytes = b""
+    ) -> None:
         try:
             written = self._device.ctrl_transfer(
                 proto.REQUEST_TYPE_OUT, int(request), value, index, data, self.timeout_ms
@@ -280,3 +285,42 @@ class UsbTriggerBoxTrigger(Trigger):
             self.box.disarm()
         finally:
             self.box.close()
+
+
+def list_trigger_boxes(
+    identity: BoxIdentity | None = None, *, backend: Any = None
+) -> list[DeviceInfo]:
+    """Trigger boxes on USB, for ``stc rig list`` (unreadable serials show as accessible=False)."""
+    from drivers.discovery import DeviceInfo
+
+    identity = identity or BoxIdentity()
+    try:
+        found = usb.core.find(
+            find_all=True,
+            backend=backend,
+            idVendor=identity.vendor_id,
+            idProduct=identity.product_id,
+        )
+        candidates = list(found)
+    except usb.core.NoBackendError:
+        raise TriggerBoxError(
+            "pyusb found no USB backend: install libusb-1.0 (apt-get install libusb-1.0-0)"
+        ) from None
+    out = []
+    for device in candidates:
+        try:
+            serial, product, accessible = device.serial_number or "", device.product or "", True
+        except (usb.core.USBError, ValueError):
+            serial, product, accessible = "", "", False
+        out.append(
+            DeviceInfo(
+                backend="trigger-box",
+                serial=serial,
+                model=product or "STC trigger box",
+                vendor=f"{device.idVendor:04x}:{device.idProduct:04x}",
+                name=f"usb bus {device.bus} address {device.address}",
+                transport="usb",
+                accessible=accessible,
+            )
+        )
+    return out

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import threading
 import time
 from collections.abc import Mapping
@@ -38,6 +39,8 @@ class ThumbnailCache:
         self._lock = threading.Lock()
         self._png: dict[str, bytes] = {}
         self._last_update = 0.0
+        self.snapshot_lock = asyncio.Lock()
+        """Held by the request that takes a preview snapshot of the rig."""
 
     def due(self) -> bool:
         return time.monotonic() - self._last_update >= self.min_interval_s

@@ -102,10 +102,10 @@ def _tar_members(archive: tarfile.TarFile) -> Iterator[tuple[_Member, tarfile.Ta
 
 def _zip_members(archive: zipfile.ZipFile) -> Iterator[tuple[_Member, zipfile.ZipInfo]]:
     for info in archive.infolist():
-        mode = info.external_attr >> 16
+        mode = info.external_attr >> 16  # Unix mode, where the zip tool recorded one
         if stat.S_ISLNK(mode):
             raise UploadRejectedError(f"archive member {info.filename!r}: links are not allowed")
-        if mode and not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):
+        if stat.S_IFMT(mode) and not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):
             raise UploadRejectedError(
                 f"archive member {info.filename!r}: only regular files and folders are allowed"
             )

@@ -187,7 +187,8 @@ def align_left_right(
         if np.sum(pair_conf[flips]) > np.sum(pair_conf[~flips]):
             flips = ~flips
         swapped[:, pair] = flips
-        swap_from, swap_to = both, list(right_idx) + list(left_idx)
+        swap_from = np.array(both)
+        swap_to = np.array(list(right_idx) + list(left_idx))
         rows = np.flatnonzero(flips)
         out_joints[np.ix_(rows, swap_from)] = joints[np.ix_(rows, swap_to)]
         out_conf[np.ix_(rows, swap_from)] = given_conf[np.ix_(rows, swap_to)]

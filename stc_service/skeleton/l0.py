@@ -30,6 +30,9 @@ from scipy.linalg import solveh_banded
 
 from stc_service.skeleton.joints import N_JOINTS, PARENTS, Joint
 
+ROBUST_WARMUP_ROUNDS = 3
+"""Reweighting rounds on the smooth (Y = 0, λ = lambda_init·α) solution before the continuation."""
+
 
 class SkeletonArrayError(ValueError):
     """An input array does not have the documented shape (joints (T, 20, 3), weights ...)."""
@@ -63,8 +66,9 @@ class L0Params:
     beta : (20,) direction of the parent term per joint (see ``PAPER_BETA``).
     group_sparse : count a joint's break once (threshold the norm of its 3-vector of D X)
         instead of once per coordinate.
-    robust : reweight the data term at every continuation step with Tukey's biweight of the
-        residual ||X − Z||, so outlier frames lose their pull. The residual scale is
+    robust : reweight the data term with Tukey's biweight of the residual ||X − Z||, first on
+        a smooth start (``ROBUST_WARMUP_ROUNDS`` solves with Y = 0), then at every continuation
+        step, so outlier frames lose their pull. The residual scale is
         max(1.4826·median residual, ``robust_min_scale``) and the cut-off ``robust_c`` times it.
     constant_bone_lengths : after the solve, set every bone to its median length over the
         sequence, parent to child (the child keeps its direction from the parent).
@@ -150,7 +154,7 @@ def frame_joint_weights(
 
 
 def second_difference(x: np.ndarray) -> np.ndarray:
-    """D x along axis 0 for x : (T, ...): rows 1..T−2 are x[t−1] − 2x[t] + x[t+1], rows 0, T−1 zero."""
+    """D x along axis 0 for x : (T, ...): row t is x[t−1] − 2x[t] + x[t+1], rows 0 and T−1 zero."""
     out = np.zeros_like(x)
     if x.shape[0] >= 3:
         out[1:-1] = x[:-2] - 2 * x[1:-1] + x[2:]
@@ -188,7 +192,9 @@ def penalised_normal_bands(data_weight: np.ndarray, row_penalty: np.ndarray) -> 
     return bands
 
 
-def solve_penalised(data_weight: np.ndarray, row_penalty: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+def solve_penalised(
+    data_weight: np.ndarray, row_penalty: np.ndarray, rhs: np.ndarray
+) -> np.ndarray:
     """Solve (diag(data_weight) + Dᵀ diag(row_penalty) D) x = rhs for rhs : (T, m), in O(T m).
 
     The matrix must be positive definite (data_weight > 0 where D does not pin x down).
@@ -342,6 +348,14 @@ def l0_solve(
     n_steps = 0
     if n_frames >= 3:
         lam = params.lambda_init * alpha
+        if params.robust:
+            # Reweight on a smooth start first: the first Y-step would otherwise keep an
+            # outlier frame as a (cheap) spike, and its residual would never look large.
+            for _ in range(ROBUST_WARMUP_ROUNDS):
+                lhs, rhs = data_side(weight)
+                x = _x_step(lhs, rhs, np.zeros_like(x), lam)
+                residual = np.where(observed, np.linalg.norm(x - target, axis=-1), 0.0)
+                weight = base_weight * _tukey_weights(residual, observed, params)
         while lam <= params.lambda_max * alpha:
             dx = second_difference(x)
             if params.group_sparse:

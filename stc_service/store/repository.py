@@ -7,7 +7,9 @@ records, never live ORM objects, so callers on any thread can use the results.
 from __future__ import annotations
 
 import secrets
-from collections.abc import Iterable
+import threading
+from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
@@ -121,15 +123,24 @@ class SequenceStore:
         self.engine = engine
         self.files = files
         self._sessions: sessionmaker[Session] = make_session_factory(engine)
+        # Updates read, merge and write JSON columns; one writer at a time keeps concurrent
+        # updates from the capture thread, workers and requests from losing each other.
+        self._write_lock = threading.RLock()
 
     @classmethod
     def open(cls, database_url: str, data_dir: Path) -> SequenceStore:
-        return cls(make_engine(database_url), SequenceFiles(data_dir))
+        files = SequenceFiles(data_dir)  # creates the data directory the SQLite file lives in
+        return cls(make_engine(database_url), files)
 
     def close(self) -> None:
         self.engine.dispose()
 
     # --- helpers -------------------------------------------------------------------
+    @contextmanager
+    def _writing(self) -> Iterator[Session]:
+        with self._write_lock, self._sessions.begin() as session:
+            yield session
+
     def _load(self, session: Session, sequence_id: str) -> SequenceRow:
         row = (
             session.get(SequenceRow, sequence_id)
@@ -171,7 +182,7 @@ class SequenceStore:
             skeleton_stages=[],
             process_attempts=0,
         )
-        with self._sessions.begin() as session:
+        with self._writing() as session:
             session.add(row)
         self.files.sequence_dir(row.id).mkdir(parents=True, exist_ok=True)
         return _record(row)
@@ -219,7 +230,7 @@ class SequenceStore:
 
     # --- updates -------------------------------------------------------------------
     def set_status(self, sequence_id: str, status: SequenceStatus, message: str = "") -> None:
-        with self._sessions.begin() as session:
+        with self._writing() as session:
             row = self._load(session, sequence_id)
             row.status = status.value
             row.message = message
@@ -237,7 +248,7 @@ class SequenceStore:
     ) -> None:
         """One more complete frame set was written."""
         missing, flags = list(missing), list(flags)
-        with self._sessions.begin() as session:
+        with self._writing() as session:
             row = self._load(session, sequence_id)
             row.n_frames_captured += 1
             if missing:
@@ -247,25 +258,25 @@ class SequenceStore:
             row.updated_at = _now()
 
     def set_frames_captured(self, sequence_id: str, n_frames: int) -> None:
-        with self._sessions.begin() as session:
+        with self._writing() as session:
             row = self._load(session, sequence_id)
             row.n_frames_captured = n_frames
             row.updated_at = _now()
 
     def set_progress(self, sequence_id: str, stage: str, done: int, total: int) -> None:
-        with self._sessions.begin() as session:
+        with self._writing() as session:
             row = self._load(session, sequence_id)
             row.progress = {**row.progress, stage: {"done": int(done), "total": int(total)}}
             row.updated_at = _now()
 
     def set_timing(self, sequence_id: str, stage: str, seconds: float) -> None:
-        with self._sessions.begin() as session:
+        with self._writing() as session:
             row = self._load(session, sequence_id)
             row.timings = {**row.timings, stage: float(seconds)}
             row.updated_at = _now()
 
     def add_frame_error(self, sequence_id: str, frame_index: int, stage: str, message: str) -> None:
-        with self._sessions.begin() as session:
+        with self._writing() as session:
             self._load(session, sequence_id)
             session.add(
                 FrameErrorRow(
@@ -279,7 +290,7 @@ class SequenceStore:
         self.get(sequence_id)
         path = self.files.skeleton_path(sequence_id, document.stage)
         atomic_write_text(path, document.model_dump_json())
-        with self._sessions.begin() as session:
+        with self._writing() as session:
             row = self._load(session, sequence_id)
             if document.stage not in row.skeleton_stages:
                 row.skeleton_stages = [*row.skeleton_stages, document.stage]
@@ -295,7 +306,7 @@ class SequenceStore:
         """Remove the files and keep a ``deleted`` row (ids are never reused)."""
         self.get(sequence_id)
         self.files.remove_sequence(sequence_id)
-        with self._sessions.begin() as session:
+        with self._writing() as session:
             row = self._load(session, sequence_id)
             row.status = SequenceStatus.DELETED.value
             row.skeleton_stages = []
@@ -313,7 +324,7 @@ class SequenceStore:
         self.files.clear_tmp()
         interrupted: list[str] = []
         to_process: list[str] = []
-        with self._sessions.begin() as session:
+        with self._writing() as session:
             rows = session.scalars(
                 select(SequenceRow).where(
                     SequenceRow.status.in_(

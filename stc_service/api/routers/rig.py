@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
 from datetime import datetime, timezone
 
 from fastapi import APIRouter, HTTPException, Response, status
+from fastapi.concurrency import run_in_threadpool
 
+from drivers.base import CameraError
 from stc_service.api.capture_manager import CaptureBusyError
 from stc_service.api.errors import error_responses
 from stc_service.api.rig_holder import simulated_actions
@@ -68,18 +71,21 @@ def get_rig(state: StateDep) -> RigOut:
     },
     summary="A small PNG of the camera's latest image",
 )
-def camera_thumbnail(
+async def camera_thumbnail(
     camera_id: str, rig: RigHolderDep, captures: CapturesDep, state: StateDep
 ) -> Response:
     if not CAMERA_ID_PATTERN.match(camera_id) or camera_id not in rig.config.camera_ids:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"no camera {camera_id!r} in the rig")
-    png = state.thumbnails.get(camera_id)
-    if png is None and rig.is_open:
-        try:
-            captures.snapshot()
-        except CaptureBusyError:
-            captures.wait_idle(10.0)  # another request is taking the snapshot
-        png = state.thumbnails.get(camera_id)
+    thumbnails = state.thumbnails
+    png = thumbnails.get(camera_id)
+    if png is None and rig.is_open and not captures.busy:
+        # one snapshot of the whole rig serves every tile of the page; the others wait here
+        async with thumbnails.snapshot_lock:
+            png = thumbnails.get(camera_id)
+            if png is None and not captures.busy:
+                with contextlib.suppress(CaptureBusyError, CameraError):
+                    await run_in_threadpool(captures.snapshot)
+                png = thumbnails.get(camera_id)
     if png is None:
         raise HTTPException(
             status.HTTP_404_NOT_FOUND,

@@ -52,17 +52,11 @@ from stc_service.store import (
     SkeletonDocument,
     skeleton_csv,
 )
-from stc_service.store.files import SEQUENCE_ID_PATTERN
 
 router = APIRouter(prefix="/sequences", tags=["sequences"])
 
 SequenceId = Annotated[
-    str,
-    Path(
-        pattern=SEQUENCE_ID_PATTERN.pattern,
-        max_length=40,
-        description="e.g. 20260101T120000-a1b2c3",
-    ),
+    str, Path(max_length=64, description="e.g. 20260101T120000-a1b2c3")
 ]
 FrameIndex = Annotated[int, Path(ge=0, le=10_000_000)]
 CameraId = Annotated[str, Path(pattern=r"^[A-Za-z0-9_-]{1,64}$")]

@@ -1,0 +1,227 @@
+// Status page: camera grid, capture controls, progress, queue, sequences, viewer.
+// Everything live comes from GET /events (EventSource); no page reloads.
+"use strict";
+
+const $ = (sel) => document.querySelector(sel);
+const table = JSON.parse($("#skeleton-table").textContent);
+const viewer = new SkeletonViewer($("#viewer-canvas"), table);
+const state = { capturing: false, ourSequence: null, viewerSequence: null, thumbTimer: null };
+
+function token() {
+  const input = $("#capture-token");
+  return input ? input.value || localStorage.getItem("stc_token") || "" : "";
+}
+
+function rememberToken() {
+  const input = $("#capture-token");
+  if (!input) return;
+  if (!input.value) input.value = localStorage.getItem("stc_token") || "";
+  input.addEventListener("change", () => {
+    localStorage.setItem("stc_token", input.value);
+    // lets <img> and EventSource GETs through when reads are protected
+    document.cookie = `stc_token=${encodeURIComponent(input.value)}; path=/; SameSite=Strict`;
+  });
+}
+
+async function api(path, options = {}) {
+  const headers = Object.assign({}, options.headers || {});
+  const t = token();
+  if (t) headers.Authorization = `Bearer ${t}`;
+  const response = await fetch(path, Object.assign({}, options, { headers }));
+  let body = null;
+  const type = response.headers.get("content-type") || "";
+  if (type.includes("json")) body = await response.json();
+  return { status: response.status, ok: response.ok, body };
+}
+
+function detail(body) {
+  if (!body) return "request failed";
+  if (typeof body.detail === "string") return body.detail;
+  if (Array.isArray(body.detail)) return body.detail.map((d) => d.msg).join("; ");
+  return JSON.stringify(body);
+}
+
+// --- cameras -------------------------------------------------------------------------
+function tile(id) { return document.querySelector(`.camera-tile[data-camera="${CSS.escape(id)}"]`); }
+
+function updateTile(cam) {
+  const el = tile(cam.id);
+  if (!el) return;
+  el.dataset.state = cam.state;
+  el.querySelector(".cam-state").textContent = cam.state;
+  if (cam.fps !== undefined) el.querySelector(".cam-fps").textContent = Number(cam.fps).toFixed(0);
+  const grabbed = cam.frames_grabbed ?? cam.grabbed;
+  const dropped = cam.frames_dropped ?? cam.dropped;
+  if (grabbed !== undefined) el.querySelector(".cam-grabbed").textContent = grabbed;
+  if (dropped !== undefined) el.querySelector(".cam-dropped").textContent = dropped;
+}
+
+function refreshThumbnails() {
+  document.querySelectorAll(".camera-tile img").forEach((img) => {
+    img.onerror = () => { // no image yet (camera busy or just opened): try once more later
+      img.onerror = null;
+      setTimeout(() => { img.src = `${img.dataset.src}?t=${Date.now()}`; }, 3000);
+    };
+    img.src = `${img.dataset.src}?t=${Date.now()}`;
+  });
+}
+
+async function loadRig() {
+  const { ok, body } = await api("/rig");
+  if (!ok) return;
+  body.cameras.forEach(updateTile);
+  $("#camera-count").textContent = body.cameras.length;
+  setCapturing(body.capturing);
+}
+
+// --- sequences -----------------------------------------------------------------------
+async function loadSequences() {
+  const { ok, body } = await api("/sequences?limit=12");
+  if (!ok) return;
+  const rows = body.items.map((s) => {
+    const tr = document.createElement("tr");
+    tr.dataset.sequence = s.id;
+    const cells = [s.id, s.status, s.action, `${s.frames_captured}/${s.frames_planned}`,
+      new Date(s.created_at).toLocaleString()];
+    cells.forEach((text, i) => {
+      const td = document.createElement("td");
+      td.textContent = text;
+      if (i === 1) td.className = `status-${s.status}`;
+      tr.appendChild(td);
+    });
+    const td = document.createElement("td");
+    const stage = ["final", "aligned", "initial", "truth"].find((st) => s.skeleton_stages.includes(st));
+    if (stage) {
+      const b = document.createElement("button");
+      b.type = "button";
+      b.textContent = "view";
+      b.className = "view-sequence";
+      b.addEventListener("click", () => loadSkeleton(s.id, stage));
+      td.appendChild(b);
+    }
+    tr.appendChild(td);
+    return { tr, s, stage };
+  });
+  $("#sequences tbody").replaceChildren(...rows.map((r) => r.tr));
+  if (!state.viewerSequence) {
+    const done = rows.find((r) => r.stage && r.s.status === "done") || rows.find((r) => r.stage);
+    if (done) loadSkeleton(done.s.id, done.stage);
+  }
+}
+
+async function loadSkeleton(id, stage) {
+  const { status, body } = await api(`/sequences/${id}/skeleton?stage=${stage}`);
+  if (status !== 200) {
+    $("#viewer-title").textContent = `${id}: ${status === 202 ? "processing…" : detail(body)}`;
+    return;
+  }
+  state.viewerSequence = id;
+  $("#viewer-stage").value = stage;
+  viewer.load(body);
+  $("#viewer-title").textContent = `${id} · ${stage} · ${body.frames.length} frames`;
+  const scrub = $("#viewer-scrub");
+  scrub.max = Math.max(0, body.frames.length - 1);
+  scrub.value = 0;
+  scrub.disabled = body.frames.length < 2;
+  $("#viewer-play").disabled = body.frames.length < 2;
+}
+
+viewer.onFrame = (i, n) => {
+  $("#viewer-frame").textContent = n ? `${i + 1} / ${n}` : "–";
+  $("#viewer-scrub").value = i;
+};
+$("#viewer-scrub").addEventListener("input", (e) => { viewer.pause(); $("#viewer-play").textContent = "Play"; viewer.setFrame(Number(e.target.value)); });
+$("#viewer-play").addEventListener("click", () => {
+  if (viewer.playing) { viewer.pause(); $("#viewer-play").textContent = "Play"; }
+  else { viewer.play(); $("#viewer-play").textContent = "Pause"; }
+});
+$("#viewer-stage").addEventListener("change", (e) => {
+  if (state.viewerSequence) loadSkeleton(state.viewerSequence, e.target.value);
+});
+
+// --- capture -------------------------------------------------------------------------
+function setCapturing(on) {
+  state.capturing = on;
+  $("#capture-start").disabled = on;
+  if (on && !state.thumbTimer) state.thumbTimer = setInterval(refreshThumbnails, 2000);
+  if (!on && state.thumbTimer) { clearInterval(state.thumbTimer); state.thumbTimer = null; }
+}
+
+$("#capture-form").addEventListener("submit", async (e) => {
+  e.preventDefault();
+  const body = {
+    action: $("#capture-action").value,
+    seconds: Number($("#capture-seconds").value),
+    fps: Number($("#capture-fps").value),
+    notes: $("#capture-notes").value,
+  };
+  const res = await api("/capture", {
+    method: "POST", headers: { "Content-Type": "application/json" }, body: JSON.stringify(body),
+  });
+  if (res.status === 202) {
+    state.ourSequence = res.body.sequence_id;
+    $("#capture-message").textContent = `capturing ${res.body.sequence_id}: ${res.body.frames} frames at ${res.body.fps} fps`;
+    setCapturing(true);
+  } else {
+    $("#capture-message").textContent = `${res.status}: ${detail(res.body)}`;
+  }
+});
+
+function showCapture(d) {
+  if (d.total) {
+    $("#capture-bar").max = d.total;
+    $("#capture-bar").value = d.done;
+  }
+  const text = d.phase === "capturing" || d.phase === "started"
+    ? `${d.done} / ${d.total} frames` + (d.missing_views ? ` · ${d.missing_views} missing views` : "")
+    : `${d.phase}${d.id ? ` (${d.id}, ${d.done}/${d.total})` : ""}`;
+  $("#capture-progress").textContent = text;
+  if (d.phase === "started" || d.phase === "capturing") setCapturing(true);
+  else {
+    setCapturing(false);
+    refreshThumbnails();
+    loadSequences();
+    loadRig();
+    if (d.message) $("#capture-message").textContent = d.message;
+  }
+}
+
+function showQueue(q) {
+  $("#queue-queued").textContent = q.queued;
+  $("#queue-running").textContent = q.running;
+  $("#queue-workers").textContent = q.workers;
+  $("#processing-note").hidden = q.available;
+}
+
+// --- events --------------------------------------------------------------------------
+function connect() {
+  const source = new EventSource("/events");
+  const on = (type, fn) => source.addEventListener(type, (e) => fn(JSON.parse(e.data)));
+  source.onopen = () => { $("#conn").textContent = "live"; $("#conn").className = "pill pill-on"; };
+  source.onerror = () => { $("#conn").textContent = "reconnecting"; $("#conn").className = "pill pill-off"; };
+  on("hello", (d) => { setCapturing(d.capturing); showQueue(d.queue); });
+  on("capture", showCapture);
+  on("processing", (d) => {
+    if (d.kind === "progress" && d.total) {
+      $("#processing-bar").max = d.total;
+      $("#processing-bar").value = d.done;
+      $("#processing-progress").textContent = `${d.id} · ${d.stage} ${d.done}/${d.total}`;
+    }
+  });
+  on("sequence", (d) => {
+    loadSequences();
+    if (d.status === "done" && d.id === state.ourSequence) {
+      state.viewerSequence = null;
+      loadSkeleton(d.id, "final");
+    }
+  });
+  on("camera", updateTile);
+  on("rig", (d) => { d.cameras.forEach(updateTile); setCapturing(d.capturing); });
+  on("queue", showQueue);
+}
+
+rememberToken();
+refreshThumbnails();
+loadRig();
+loadSequences();
+connect();

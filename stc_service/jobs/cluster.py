@@ -1,0 +1,113 @@
+"""Connecting to Dask: an embedded ``LocalCluster`` or a scheduler at an address.
+
+Dask logs every worker start, stop and loss at INFO and WARNING on stderr; the queue
+reports those itself, so :func:`quiet_dask_logs` keeps only Dask's errors. Closing goes
+client first, then the embedded cluster, so no socket or process is left behind.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from distributed import Client, LocalCluster
+
+DASK_LOGGERS = (
+    "distributed",
+    "distributed.scheduler",
+    "distributed.worker",
+    "distributed.nanny",
+    "distributed.core",
+    "distributed.comm",
+    "distributed.client",
+    "distributed.deploy",
+    "distributed.batched",
+    "distributed.http",
+    "tornado",
+    "tornado.application",
+    "bokeh",
+)
+
+
+class ClusterUnavailableError(RuntimeError):
+    """The Dask scheduler cannot be reached, or the embedded cluster does not start."""
+
+
+@dataclass(frozen=True)
+class ClusterConfig:
+    """Where the work runs.
+
+    scheduler : ``tcp://host:port`` of a running Dask scheduler; "" = start an embedded
+        ``LocalCluster`` (processes, one thread per worker).
+    workers : number of embedded workers (ignored with a scheduler address).
+    allowed_failures : how many workers a task may take down with it before it is given
+        up (embedded cluster; a remote scheduler has its own setting).
+    connect_timeout_s : how long to wait for the scheduler.
+    log_level : level of Dask's own loggers while the queue is open.
+    """
+
+    scheduler: str = ""
+    workers: int = 2
+    allowed_failures: int = 3
+    connect_timeout_s: float = 30.0
+    log_level: int = logging.ERROR
+
+    def __post_init__(self) -> None:
+        if self.workers < 1:
+            raise ValueError(f"workers must be >= 1, got {self.workers}")
+        if self.scheduler and "://" not in self.scheduler:
+            raise ValueError(
+                f"scheduler {self.scheduler!r} must be an address like tcp://host:8786"
+            )
+
+
+def quiet_dask_logs(level: int = logging.ERROR) -> None:
+    """Keep only Dask's (and its web stack's) messages at ``level`` and above."""
+    for name in DASK_LOGGERS:
+        logging.getLogger(name).setLevel(level)
+
+
+def open_client(config: ClusterConfig) -> tuple[Client, LocalCluster | None]:
+    """Start or connect; returns ``(client, cluster)``, cluster None for a remote scheduler."""
+    import dask
+    from distributed import Client, LocalCluster
+
+    quiet_dask_logs(config.log_level)
+    if config.scheduler:
+        try:
+            client = Client(
+                config.scheduler, timeout=config.connect_timeout_s, set_as_default=False
+            )
+        except (OSError, TimeoutError) as exc:
+            raise ClusterUnavailableError(
+                f"cannot reach the Dask scheduler at {config.scheduler} ({exc}); start it "
+                "(dask scheduler) or unset STC_DASK_SCHEDULER to use the embedded cluster"
+            ) from None
+        return client, None
+    with dask.config.set({"distributed.scheduler.allowed-failures": config.allowed_failures}):
+        try:
+            cluster = LocalCluster(
+                n_workers=config.workers,
+                threads_per_worker=1,
+                processes=True,
+                host="127.0.0.1",
+                dashboard_address=":0",  # the HTTP server always binds: never on a fixed port
+                silence_logs=config.log_level,
+            )
+        except (OSError, RuntimeError, TimeoutError) as exc:
+            raise ClusterUnavailableError(
+                f"the embedded Dask cluster did not start: {exc}"
+            ) from None
+    client = Client(cluster, set_as_default=False)
+    return client, cluster
+
+
+def close_client(client: Client, cluster: LocalCluster | None) -> None:
+    """Close the client, then the embedded cluster (if any); safe to call twice."""
+    try:
+        client.close()
+    finally:
+        if cluster is not None:
+            cluster.close()

@@ -1,0 +1,469 @@
+"""The worker queue: per-frame tasks on Dask as frame sets land, then the sequence task.
+
+::
+
+    with WorkerQueue(ClusterConfig(workers=2)) as queue:          # embedded LocalCluster
+        summary = queue.process_capture(capture_dir, out_dir, on_event=print)
+
+    job = queue.start_capture_job(capture_dir, out_dir, fps=15)   # while capture runs:
+    job.submit(k)                                                 # returns at once
+    job.close_submissions(); summary = job.wait()
+
+Every frame is processed exactly once per job: a frame is submitted under a key fixed by
+the job and its index (submitting it again is a no-op), its result is kept by index, and
+its files are named by index. A task on a worker that dies is rerun by the scheduler on
+another worker (up to ``ClusterConfig.allowed_failures`` deaths per task, then the frame is
+recorded as failed); ``retries`` reruns a task that raised. Results go to disk as they
+arrive (``outputs.JobOutputs``), so a restarted service can pick up where it stopped
+(``reuse_finished``).
+"""
+
+from __future__ import annotations
+
+import logging
+import queue as thread_queue
+import threading
+import time
+import uuid
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from stc_service.jobs.capture_watch import capture_state, complete_frames
+from stc_service.jobs.cluster import ClusterConfig, close_client, open_client
+from stc_service.jobs.events import EventCallback, JobEvent, ignore_event
+from stc_service.jobs.meshes import list_mesh_files
+from stc_service.jobs.outcome import FrameOutcome
+from stc_service.jobs.outputs import JobOutputs
+from stc_service.jobs.params import PipelineParams
+from stc_service.jobs.tasks import frame_task, mesh_task, sequence_task
+from stc_service.skeleton.sequence import SkeletonSequence
+
+log = logging.getLogger(__name__)
+
+FrameFunction = Callable[[str, int, str, PipelineParams], FrameOutcome]
+"""A per-frame task: (source, index, out_dir, params) -> outcome. ``frame_task`` and
+``mesh_task`` are the real ones; any other must follow the same contract (never raise for
+a bad frame, write its files atomically by index)."""
+
+POLL_S = 0.2
+
+
+@dataclass(frozen=True)
+class JobSummary:
+    """The end of one job.
+
+    ok : the skeleton files were written (some frames may still have failed)
+    error : why the sequence could not be finished, or ""
+    outcomes : one per frame, by index
+    skeleton_paths : stage -> skeleton JSON path (``initial``, ``aligned``, ``final``)
+    sequences : stage -> the skeleton sequence itself
+    """
+
+    name: str
+    out_dir: Path
+    ok: bool
+    error: str
+    outcomes: tuple[FrameOutcome, ...]
+    skeleton_paths: dict[str, Path]
+    sequences: dict[str, SkeletonSequence] = field(repr=False)
+    elapsed_s: float = 0.0
+    workers: int = 0
+
+    @property
+    def n_frames(self) -> int:
+        return len(self.outcomes)
+
+    @property
+    def failed(self) -> tuple[FrameOutcome, ...]:
+        return tuple(o for o in self.outcomes if not o.ok)
+
+    def seconds_by_stage(self) -> dict[str, float]:
+        """Mean seconds per frame of each stage, over the frames that ran it."""
+        totals: dict[str, list[float]] = {}
+        for outcome in self.outcomes:
+            for stage, seconds in outcome.timings.items():
+                totals.setdefault(stage, []).append(seconds)
+        return {stage: sum(v) / len(v) for stage, v in sorted(totals.items())}
+
+
+def _failure_of(future: Any, index: int) -> FrameOutcome:
+    """A task that ended in error on the cluster (e.g. it killed every worker it ran on)."""
+    if future.status == "cancelled":
+        reason = "the task was cancelled on the cluster (scheduler restarted or lost)"
+    else:
+        exc = future.exception()
+        reason = f"the task failed on the cluster: {type(exc).__name__}: {exc}"
+    return FrameOutcome.failure(index, "worker", reason, {}, "")
+
+
+class SequenceJob:
+    """The frames of one sequence on the queue; :meth:`wait` collects them and runs the
+    sequence task. ``submit`` may be called from another thread while ``wait`` runs."""
+
+    def __init__(
+        self,
+        queue: WorkerQueue,
+        name: str,
+        outputs: JobOutputs,
+        fps: float,
+        params: PipelineParams,
+        on_event: EventCallback,
+        task: FrameFunction,
+        source_of: Callable[[int], str],
+        reuse_finished: bool = False,
+    ) -> None:
+        if not fps > 0:
+            raise ValueError(f"fps must be > 0, got {fps}")
+        self.queue = queue
+        self.name = name
+        self.outputs = outputs
+        self.fps = fps
+        self.params = params
+        self.on_event = on_event
+        self._task = task
+        self._source_of = source_of
+        self._reuse = reuse_finished
+        self._run_id = uuid.uuid4().hex[:12]
+        self._lock = threading.Lock()
+        self._done: thread_queue.SimpleQueue[int] = thread_queue.SimpleQueue()
+        self._futures: dict[int, Any] = {}
+        self._results: dict[int, FrameOutcome] = {}
+        self._closed = False
+        self._started = time.monotonic()
+
+    def _reusable(self, index: int) -> FrameOutcome | None:
+        stored = self.outputs.read_outcome(index)
+        if stored is None or not stored.ok:
+            return None
+        if stored.mesh_path and not Path(stored.mesh_path).is_file():
+            return None
+        return stored
+
+    def submit(self, index: int) -> bool:
+        """Queue frame ``index``; returns at once. False when it was already queued."""
+        with self._lock:
+            if self._closed:
+                raise RuntimeError(f"job {self.name}: no frames can be added after closing")
+            if index in self._futures or index in self._results:
+                return False
+            stored = self._reusable(index) if self._reuse else None
+            if stored is not None:
+                self._results[index] = stored
+            else:
+                key = f"stc-frame-{self._run_id}-{index:06d}"
+                future = self.queue.client.submit(
+                    self._task,
+                    self._source_of(index),
+                    index,
+                    str(self.outputs.root),
+                    self.params,
+                    key=key,
+                    retries=self.queue.retries,
+                    pure=False,
+                )
+                self._futures[index] = future
+                # runs in a Dask thread when the task ends in any way
+                future.add_done_callback(lambda _f, k=index: self._done.put(k))
+            total = len(self._futures) + len(self._results)
+        self.on_event(JobEvent("submitted", self.name, frame=index, total=total))
+        self._done.put(-1)  # wakes ``wait``
+        return True
+
+    def close_submissions(self) -> None:
+        """No more frames will come: ``wait`` ends once every queued frame is in."""
+        with self._lock:
+            self._closed = True
+        self._done.put(-1)
+
+    def _collect(self, index: int, outcome: FrameOutcome) -> None:
+        with self._lock:
+            self._results[index] = outcome
+            done = len(self._results)
+            total = len(set(self._futures) | set(self._results))
+        if outcome.ok:
+            self.on_event(JobEvent("frame_done", self.name, index, done, total))
+        else:
+            self.on_event(
+                JobEvent("frame_error", self.name, index, done, total, outcome.error, outcome.stage)
+            )
+
+    def _report_reused(self, reported: set[int]) -> None:
+        with self._lock:
+            fresh = [k for k in self._results if k not in self._futures and k not in reported]
+            done, total = len(self._results), len(set(self._futures) | set(self._results))
+        for index in sorted(fresh):
+            reported.add(index)
+            self.on_event(JobEvent("frame_done", self.name, index, done, total, "reused"))
+
+    def wait(
+        self, refresh: Callable[[], bool] | None = None, timeout_s: float | None = None
+    ) -> JobSummary:
+        """Collect every frame, then run the sequence task and write the skeleton files.
+
+        refresh : called about every 0.2 s while waiting (e.g. to submit frames of a capture
+            still recording); returns True once no more frames will come.
+        timeout_s : give up (TimeoutError) when the frames are not all in by then.
+        """
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        reported: set[int] = set()
+        while True:
+            if refresh is not None and refresh():
+                self.close_submissions()
+                refresh = None
+            self._report_reused(reported)
+            with self._lock:
+                pending = {k: f for k, f in self._futures.items() if k not in self._results}
+                closed = self._closed
+            if not pending and closed:
+                break
+            if deadline is not None and time.monotonic() > deadline:
+                raise TimeoutError(f"job {self.name}: {len(pending)} frames not done in time")
+            try:
+                self._done.get(timeout=POLL_S)
+            except thread_queue.Empty:
+                continue
+            for index, future in pending.items():
+                if future.done():
+                    outcome = future.result() if future.status == "finished" else None
+                    self._collect(index, outcome or _failure_of(future, index))
+        return self._finish_sequence()
+
+    def _finish_sequence(self) -> JobSummary:
+        with self._lock:
+            outcomes = tuple(self._results[k] for k in sorted(self._results))
+            futures = list(self._futures.values())
+            self._futures.clear()
+        del futures  # releases the frames' results on the cluster
+        self.outputs.remove_stale_temporaries()
+        n = len(outcomes)
+        self.on_event(JobEvent("sequence_started", self.name, done=n, total=n))
+        sequences: dict[str, SkeletonSequence] = {}
+        paths: dict[str, Path] = {}
+        error = ""
+        if self.params.extract_skeleton:
+            sequences, paths, error = self._run_sequence_task(outcomes)
+        elapsed = time.monotonic() - self._started
+        failed = sum(1 for o in outcomes if not o.ok)
+        if error:
+            self.on_event(JobEvent("failed", self.name, done=n, total=n, message=error))
+        else:
+            what = "skeleton" if self.params.extract_skeleton else "meshes"
+            message = f"{n - failed}/{n} frames, {what} written to {self.outputs.root}"
+            self.on_event(JobEvent("sequence_done", self.name, done=n, total=n, message=message))
+        return JobSummary(
+            name=self.name,
+            out_dir=self.outputs.root,
+            ok=not error,
+            error=error,
+            outcomes=outcomes,
+            skeleton_paths=paths,
+            sequences=sequences,
+            elapsed_s=elapsed,
+            workers=self.queue.worker_count(),
+        )
+
+    def _run_sequence_task(
+        self, outcomes: tuple[FrameOutcome, ...]
+    ) -> tuple[dict[str, SkeletonSequence], dict[str, Path], str]:
+        """Alignment + temporal adjustment on the cluster; (sequences, paths, error)."""
+        try:
+            future = self.queue.client.submit(
+                sequence_task,
+                list(outcomes),
+                self.fps,
+                self.params,
+                key=f"stc-sequence-{self._run_id}",
+                retries=self.queue.retries,
+                pure=False,
+            )
+            sequences = future.result()
+            return sequences, self.outputs.write_sequences(sequences), ""
+        except ValueError as exc:
+            return {}, {}, str(exc)
+        except Exception as exc:  # noqa: BLE001 -- reported as the job's failure
+            return {}, {}, f"the sequence task failed: {type(exc).__name__}: {exc}"
+
+
+class WorkerQueue:
+    """Dask client (and embedded cluster) plus the jobs that run on it. Close it when done."""
+
+    def __init__(self, config: ClusterConfig | None = None, *, retries: int = 2) -> None:
+        self.config = config or ClusterConfig()
+        self.retries = retries
+        self.client, self._cluster = open_client(self.config)
+
+    @property
+    def embedded(self) -> bool:
+        return self._cluster is not None
+
+    def worker_count(self) -> int:
+        try:
+            return len(self.client.scheduler_info(n_workers=-1)["workers"])
+        except (OSError, TimeoutError, KeyError, TypeError):
+            return 0
+
+    def start_job(
+        self,
+        name: str,
+        out_dir: Path,
+        fps: float,
+        task: FrameFunction,
+        source_of: Callable[[int], str],
+        params: PipelineParams | None = None,
+        on_event: EventCallback = ignore_event,
+        reuse_finished: bool = False,
+    ) -> SequenceJob:
+        """A job whose frame ``k`` runs ``task(source_of(k), k, out_dir, params)``."""
+        params = params or PipelineParams()
+        outputs = JobOutputs(Path(out_dir), params.mesh_folder)
+        return SequenceJob(
+            self, name, outputs, fps, params, on_event, task, source_of, reuse_finished
+        )
+
+    def start_capture_job(
+        self,
+        capture_dir: Path,
+        out_dir: Path,
+        fps: float,
+        params: PipelineParams | None = None,
+        on_event: EventCallback = ignore_event,
+        *,
+        name: str | None = None,
+        task: FrameFunction = frame_task,
+        reuse_finished: bool = False,
+    ) -> SequenceJob:
+        """A job over the frame sets of a capture; submit them with ``job.submit(k)``."""
+        source = str(Path(capture_dir).resolve())
+        return self.start_job(
+            name or Path(capture_dir).name,
+            out_dir,
+            fps,
+            task,
+            lambda _k: source,
+            params,
+            on_event,
+            reuse_finished,
+        )
+
+    def submit_frame(
+        self,
+        capture_dir: Path,
+        index: int,
+        out_dir: Path,
+        params: PipelineParams | None = None,
+        task: FrameFunction = frame_task,
+    ) -> Any:
+        """One frame on its own, outside any job: returns the Dask future at once."""
+        return self.client.submit(
+            task,
+            str(Path(capture_dir).resolve()),
+            index,
+            str(Path(out_dir).resolve()),
+            params or PipelineParams(),
+            retries=self.retries,
+            pure=False,
+        )
+
+    def process_capture(
+        self,
+        capture_dir: Path,
+        out_dir: Path,
+        on_event: EventCallback = ignore_event,
+        *,
+        params: PipelineParams | None = None,
+        frames: tuple[int, ...] | None = None,
+        follow: bool = False,
+        reuse_finished: bool = False,
+        name: str | None = None,
+        task: FrameFunction = frame_task,
+        timeout_s: float | None = None,
+        follow_stall_s: float = 60.0,
+    ) -> JobSummary:
+        """Every complete frame set of a capture (or ``frames``) -> meshes, skeleton files.
+
+        follow : the capture may still be recording: keep submitting frame sets as they land
+            until ``capture.json`` says it stopped, or no new frame set came for
+            ``follow_stall_s`` (a recorder that died leaves ``capturing`` behind).
+        """
+        capture_dir = Path(capture_dir)
+        state = capture_state(capture_dir)
+        job = self.start_capture_job(
+            capture_dir,
+            out_dir,
+            state.fps,
+            params,
+            on_event,
+            name=name,
+            task=task,
+            reuse_finished=reuse_finished,
+        )
+        if frames is not None:
+            for index in frames:
+                job.submit(index)
+            job.close_submissions()
+            return job.wait(timeout_s=timeout_s)
+
+        last_new = time.monotonic()
+
+        def refresh() -> bool:
+            nonlocal last_new
+            ended = not follow or not capture_state(capture_dir).recording
+            for index in complete_frames(capture_dir):  # after reading the status: none missed
+                if job.submit(index):
+                    last_new = time.monotonic()
+            if not ended and time.monotonic() - last_new > follow_stall_s:
+                log.warning(
+                    "%s: no new frame set for %.0f s while capture.json says capturing; "
+                    "processing what is there",
+                    capture_dir,
+                    follow_stall_s,
+                )
+                return True
+            return ended
+
+        return job.wait(refresh=refresh, timeout_s=timeout_s)
+
+    def process_meshes(
+        self,
+        mesh_dir: Path,
+        out_dir: Path,
+        fps: float,
+        on_event: EventCallback = ignore_event,
+        *,
+        params: PipelineParams | None = None,
+        name: str | None = None,
+        indices: tuple[int, ...] | None = None,
+        timeout_s: float | None = None,
+    ) -> JobSummary:
+        """A folder of meshes (name order; ``indices`` = their frame numbers, default 0..n-1)
+        -> skeleton files in ``out_dir``."""
+        files = list_mesh_files(Path(mesh_dir))
+        if indices is None:
+            indices = tuple(range(len(files)))
+        if len(indices) != len(files):
+            raise ValueError(f"{len(files)} meshes but {len(indices)} frame indices")
+        by_index = {k: str(p.resolve()) for k, p in zip(indices, files, strict=True)}
+        job = self.start_job(
+            name or Path(mesh_dir).name,
+            out_dir,
+            fps,
+            mesh_task,
+            by_index.__getitem__,
+            params,
+            on_event,
+        )
+        for index in indices:
+            job.submit(index)
+        job.close_submissions()
+        return job.wait(timeout_s=timeout_s)
+
+    def close(self) -> None:
+        close_client(self.client, self._cluster)
+
+    def __enter__(self) -> WorkerQueue:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,214 @@
+"""The work itself: one frame (images -> mesh -> initial skeleton), one imported mesh, one
+sequence (alignment + temporal adjustment). Plain functions: Dask runs them on its workers,
+the CLI and the tests may call them directly.
+
+A frame task never raises for a bad frame: every failure comes back as a
+:class:`FrameOutcome` with ``ok=False``, the stage and the reason. It is idempotent: its
+files (the mesh and ``frames/<k:06d>.json``) are written atomically under names fixed by
+the frame index, so a re-run after a worker died overwrites them and never duplicates.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import TypeVar
+
+import numpy as np
+
+from stc_service.jobs import stages
+from stc_service.jobs.meshes import MeshReadError, read_mesh
+from stc_service.jobs.outcome import FrameOutcome, points_from_array
+from stc_service.jobs.outputs import JobOutputs
+from stc_service.jobs.params import PipelineParams
+from stc_service.skeleton.sequence import SkeletonSequence
+
+log = logging.getLogger(__name__)
+
+T = TypeVar("T")
+
+
+class _StageFailedError(Exception):
+    def __init__(self, stage: str, reason: str) -> None:
+        super().__init__(f"{stage}: {reason}")
+        self.stage = stage
+        self.reason = reason
+
+
+def _timed(stage: str, timings: dict[str, float], run: Callable[[], T]) -> T:
+    """Run one stage, record its seconds, and turn any exception into a stage failure."""
+    start = time.perf_counter()
+    try:
+        return run()
+    except _StageFailedError:
+        raise
+    except Exception as exc:  # noqa: BLE001 -- a bad frame must never fail the sequence
+        raise _StageFailedError(stage, stages.describe_failure(exc)) from exc
+    finally:
+        timings[stage] = timings.get(stage, 0.0) + time.perf_counter() - start
+
+
+def worker_name() -> str:
+    """The Dask worker running this task (its address), or ``local`` outside a worker."""
+    try:
+        from distributed import get_worker
+
+        return str(get_worker().address)
+    except (ImportError, ValueError):
+        return "local"
+
+
+def _skeleton_outcome(
+    index: int,
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    mesh_path: str,
+    facing: np.ndarray,
+    params: PipelineParams,
+    timings: dict[str, float],
+    worker: str,
+) -> FrameOutcome:
+    skeleton = _timed(
+        "skeleton",
+        timings,
+        lambda: stages.extract_skeleton(vertices, faces, facing, params.skeleton),
+    )
+    return FrameOutcome(
+        index=index,
+        ok=True,
+        mesh_path=mesh_path,
+        joints=points_from_array(skeleton.joints),
+        confidence=tuple(float(c) for c in np.nan_to_num(skeleton.confidence)),
+        graph_ok=bool(skeleton.graph_ok),
+        problems=tuple(skeleton.problems),
+        timings=timings,
+        worker=worker,
+    )
+
+
+def _finish(outputs: JobOutputs, outcome: FrameOutcome, started: float) -> FrameOutcome:
+    outcome.timings["total"] = time.perf_counter() - started
+    try:
+        outputs.write_outcome(outcome)
+    except OSError as exc:
+        log.error("frame %d: outcome not written to %s: %s", outcome.index, outputs.root, exc)
+        return FrameOutcome.failure(
+            outcome.index,
+            "write_outcome",
+            f"cannot write the outcome: {exc}",
+            outcome.timings,
+            outcome.worker,
+        )
+    return outcome
+
+
+def frame_task(capture_dir: str, index: int, out_dir: str, params: PipelineParams) -> FrameOutcome:
+    """Images of frame ``index`` of a recorded capture -> mesh PLY + initial skeleton.
+
+    Writes ``<mesh_folder>/<index:06d>.ply`` (world metres) and ``frames/<index:06d>.json``
+    (the outcome) under ``out_dir``; returns the outcome.
+    """
+    started = time.perf_counter()
+    timings: dict[str, float] = {}
+    worker = worker_name()
+    outputs = JobOutputs(Path(out_dir), params.mesh_folder)
+    try:
+        frame_input = _timed("read", timings, lambda: stages.read_frame(Path(capture_dir), index))
+        mesh = _timed(
+            "reconstruct", timings, lambda: stages.reconstruct(frame_input, params.reconstruction)
+        )
+        for name, seconds in mesh.timings.items():
+            timings[f"reconstruct.{name}"] = seconds
+        mesh_path = ""
+        if params.keep_meshes:
+            target = outputs.mesh_path(index)
+            _timed(
+                "write_mesh", timings, lambda: outputs.write_mesh(index, mesh.vertices, mesh.faces)
+            )
+            mesh_path = str(target)
+        if params.extract_skeleton:
+            outcome = _skeleton_outcome(
+                index,
+                mesh.vertices,
+                mesh.faces,
+                mesh_path,
+                frame_input.facing,
+                params,
+                timings,
+                worker,
+            )
+        else:
+            outcome = FrameOutcome(
+                index=index, ok=True, mesh_path=mesh_path, timings=timings, worker=worker
+            )
+    except _StageFailedError as failed:
+        outcome = FrameOutcome.failure(index, failed.stage, failed.reason, timings, worker)
+    return _finish(outputs, outcome, started)
+
+
+def mesh_task(mesh_path: str, index: int, out_dir: str, params: PipelineParams) -> FrameOutcome:
+    """One imported mesh file (``params.mesh_reading`` says its axes and units) -> skeleton.
+
+    Writes ``frames/<index:06d>.json`` under ``out_dir``; the mesh itself is not copied.
+    """
+    started = time.perf_counter()
+    timings: dict[str, float] = {}
+    worker = worker_name()
+    outputs = JobOutputs(Path(out_dir), params.mesh_folder)
+    try:
+        try:
+            vertices, faces = _timed(
+                "read", timings, lambda: read_mesh(Path(mesh_path), params.mesh_reading)
+            )
+        except _StageFailedError as failed:
+            if isinstance(failed.__cause__, MeshReadError):
+                raise _StageFailedError("read", str(failed.__cause__)) from None
+            raise
+        facing = np.asarray(params.facing or stages.DEFAULT_FACING, dtype=np.float64)
+        outcome = _skeleton_outcome(
+            index, vertices, faces, str(mesh_path), facing, params, timings, worker
+        )
+    except _StageFailedError as failed:
+        outcome = FrameOutcome.failure(index, failed.stage, failed.reason, timings, worker)
+    return _finish(outputs, outcome, started)
+
+
+STAGE_NAMES = ("initial", "aligned", "final")
+
+
+def sequence_task(
+    outcomes: Sequence[FrameOutcome], fps: float, params: PipelineParams
+) -> dict[str, SkeletonSequence]:
+    """Every frame's outcome -> the ``initial``, ``aligned`` and ``final`` skeleton sequences.
+
+    Frames are ordered by index (one per index: the last outcome of an index wins). A failed
+    frame stays in the sequence with no joints and confidence 0: the temporal adjustment
+    fills it, and it is listed in ``problems``. Raises ``ValueError`` when no frame produced
+    a skeleton (there is nothing to adjust).
+    """
+    by_index = {o.index: o for o in outcomes}
+    if not by_index:
+        raise ValueError("no frame outcomes: nothing to build a skeleton sequence from")
+    ordered = [by_index[k] for k in sorted(by_index)]
+    indices = np.array([o.index for o in ordered], dtype=np.int64)
+    joints = np.stack([o.joints_array() for o in ordered])
+    confidence = np.stack([o.confidence_array() for o in ordered])
+    problems = tuple(
+        (o.index, f"{o.stage}: {o.error}" if not o.ok else "; ".join(o.problems))
+        for o in ordered
+        if not o.ok or o.problems
+    )
+    if not np.isfinite(joints).all(axis=-1).any():
+        reasons = "; ".join(f"{k}: {r}" for k, r in problems[:5])
+        raise ValueError(f"no frame produced a skeleton ({reasons})")
+
+    initial = SkeletonSequence.from_arrays(joints, fps, "initial", confidence, indices, problems)
+    aligned_joints, aligned_conf = stages.align(joints, confidence, params.align)
+    aligned = SkeletonSequence.from_arrays(
+        aligned_joints, fps, "aligned", aligned_conf, indices, problems
+    )
+    final_joints, final_conf = stages.adjust(aligned_joints, aligned_conf, params.temporal)
+    final = SkeletonSequence.from_arrays(final_joints, fps, "final", final_conf, indices, problems)
+    return {"initial": initial, "aligned": aligned, "final": final}

@@ -1,0 +1,248 @@
+"""Coarse-to-fine visual hull as a signed-distance-like field on a voxel grid.
+
+Every camera contributes the signed distance of a point's projection to its silhouette
+outline (pixels, > 0 inside, see ``silhouette.signed_distance``), scaled to metres at the
+point's depth (``d_px * depth / focal``). The hull value of a point is the (k+1)-th smallest
+of those distances over the cameras that see it (``k = max_missed_views``): a point lies
+inside when it is outside at most k silhouettes, so k missing or bad views cannot cut a
+limb away. The value is close to a true distance (about 1-Lipschitz), which makes the
+coarse-to-fine descent safe: a cell whose value exceeds ``margin`` times its half-diagonal
+is entirely inside or outside and is not subdivided. Only cells near the surface are
+evaluated at the finest level, and the zero crossing of the field gives the surface to a
+fraction of a voxel.
+
+The full camera model is used, distortion included (``CameraCalib.project``). A point
+seen by fewer than ``min_views`` cameras (outside their fields of view) counts as outside.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from stc_service.reconstruction.calib import CameraCalib
+from stc_service.reconstruction.errors import FailureReason, ReconstructionError
+from stc_service.reconstruction.sampling import bilinear
+
+_OUTSIDE = np.float32(-1e3)
+_CHUNK = 65536
+
+
+@dataclass(frozen=True)
+class VolumeBox:
+    """Axis-aligned capture volume, world metres; lo, hi : (3,) float."""
+
+    lo: tuple[float, float, float] = (-1.0, -1.0, 0.0)
+    hi: tuple[float, float, float] = (1.0, 1.0, 2.3)
+
+    def __post_init__(self) -> None:
+        if any(a >= b for a, b in zip(self.lo, self.hi, strict=True)):
+            raise ValueError("VolumeBox: lo must be below hi on every axis")
+
+
+@dataclass(frozen=True)
+class HullParams:
+    """Visual hull settings.
+
+    voxel_size : finest voxel edge, metres, > 0
+    levels : number of resolutions; the coarsest voxel is voxel_size * 2**(levels - 1)
+    max_missed_views : k, silhouettes a point may fall outside of and still be inside
+    min_views : cameras that must see a point for it to count (fields of view), > k
+    margin : safety factor on the half-diagonal when deciding a cell is all in or out
+    """
+
+    voxel_size: float = 0.008
+    levels: int = 4
+    max_missed_views: int = 1
+    min_views: int = 6
+    margin: float = 1.6
+
+    def __post_init__(self) -> None:
+        if not self.voxel_size > 0 or self.levels < 1 or self.margin < 1:
+            raise ValueError("HullParams: voxel_size > 0, levels >= 1, margin >= 1")
+        if self.max_missed_views < 0 or self.min_views <= self.max_missed_views:
+            raise ValueError("HullParams: need 0 <= max_missed_views < min_views")
+
+
+@dataclass(frozen=True)
+class SilhouetteView:
+    """One camera and its silhouette's signed distance image.
+
+    camera : the calibration
+    signed_distance : (H, W) float32, pixels, > 0 inside the silhouette
+    """
+
+    camera: CameraCalib
+    signed_distance: np.ndarray
+
+
+@dataclass
+class VoxelField:
+    """A scalar field on a regular grid of voxel centres.
+
+    corner : (3,) float, world position of the grid's lower corner (not a voxel centre)
+    voxel_size : float, metres
+    values : (nx, ny, nz) float32, metres, > 0 inside the surface
+    exact : (nx, ny, nz) bool, where ``values`` was evaluated at this resolution
+        (elsewhere it is inherited from a coarser cell: the sign is right, the size a bound)
+    """
+
+    corner: np.ndarray
+    voxel_size: float
+    values: np.ndarray
+    exact: np.ndarray
+    stats: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        nx, ny, nz = self.values.shape
+        return (nx, ny, nz)
+
+    def centres(self, index: np.ndarray) -> np.ndarray:
+        """Integer voxel indices (N, 3) -> world centres (N, 3) float64."""
+        return self.corner + (np.asarray(index, dtype=np.float64) + 0.5) * self.voxel_size
+
+    def inside(self) -> np.ndarray:
+        """(nx, ny, nz) bool, voxel centres inside the surface."""
+        return self.values > 0
+
+
+def hull_values(
+    points: np.ndarray, views: Sequence[SilhouetteView], max_missed: int, min_views: int
+) -> np.ndarray:
+    """The hull field at world points.
+
+    points : (N, 3) float, world metres
+    returns : (N,) float32, metres (> 0 inside); ``-1000`` where too few cameras see the point
+    """
+    out = np.empty(len(points), dtype=np.float32)
+    for start in range(0, len(points), _CHUNK):
+        chunk = np.asarray(points[start : start + _CHUNK], dtype=np.float32)
+        per_view = np.full((len(views), len(chunk)), np.inf, dtype=np.float32)
+        for row, view in enumerate(views):
+            cam = view.camera
+            uv, depth, valid = cam.project(chunk)
+            if not valid.any():
+                continue
+            d_px = bilinear(view.signed_distance, uv[valid])
+            per_view[row, valid] = d_px * depth[valid] * np.float32(1.0 / cam.focal)
+        seen = np.isfinite(per_view).sum(axis=0)
+        k = min(max_missed, len(views) - 1)
+        value = np.partition(per_view, k, axis=0)[k]
+        out[start : start + _CHUNK] = np.where(seen >= min_views, value, _OUTSIDE)
+    return out
+
+
+def _grid_centres(corner: np.ndarray, size: float, index: np.ndarray) -> np.ndarray:
+    return corner + (index.astype(np.float64) + 0.5) * size
+
+
+def _upsample(array: np.ndarray) -> np.ndarray:
+    return array.repeat(2, axis=0).repeat(2, axis=1).repeat(2, axis=2)
+
+
+def _crop_to(keep: np.ndarray, pad: int) -> tuple[slice, slice, slice] | None:
+    """The bounding box of ``keep`` grown by ``pad`` cells, clipped to the grid."""
+    nz = np.nonzero(keep)
+    if len(nz[0]) == 0:
+        return None
+    sl = []
+    for axis, idx in enumerate(nz):
+        lo = max(int(idx.min()) - pad, 0)
+        hi = min(int(idx.max()) + pad + 1, keep.shape[axis])
+        sl.append(slice(lo, hi))
+    return (sl[0], sl[1], sl[2])
+
+
+def visual_hull(
+    views: Sequence[SilhouetteView], volume: VolumeBox, params: HullParams | None = None
+) -> VoxelField:
+    """Carve the hull from coarse to fine inside ``volume``.
+
+    views : the usable cameras with their silhouettes
+    returns : the field at ``params.voxel_size`` on the bounding box of the hull (a few
+        voxels of margin), evaluated exactly in a band around the surface
+    raises : ReconstructionError (TOO_FEW_VIEWS, NO_PERSON, OUTSIDE_VOLUME)
+    """
+    params = params or HullParams()
+    if len(views) < params.min_views:
+        raise ReconstructionError(
+            FailureReason.TOO_FEW_VIEWS,
+            f"{len(views)} usable views, the hull needs at least {params.min_views} "
+            "(HullParams.min_views)",
+        )
+    lo = np.asarray(volume.lo, dtype=np.float64)
+    hi = np.asarray(volume.hi, dtype=np.float64)
+    size = params.voxel_size * 2 ** (params.levels - 1)
+    shape = np.maximum(np.ceil((hi - lo) / size).astype(int), 1)
+    corner = lo.copy()
+    index = np.indices(tuple(shape)).reshape(3, -1).T
+    values = hull_values(
+        _grid_centres(corner, size, index), views, params.max_missed_views, params.min_views
+    ).reshape(tuple(shape))
+    exact = np.ones(values.shape, dtype=bool)
+    evaluated = values.size
+    if not (values > 0).any():
+        raise ReconstructionError(
+            FailureReason.NO_PERSON,
+            "no point of the capture volume lies inside the silhouettes: nobody in the "
+            "volume, or the clean plates do not match the frames",
+        )
+
+    for _ in range(params.levels - 1):
+        boundary = np.abs(values) <= params.margin * size * np.sqrt(3.0) / 2.0
+        crop = _crop_to(values > -params.margin * size * np.sqrt(3.0) / 2.0, pad=1)
+        if crop is None:
+            break
+        corner = corner + np.array([s.start for s in crop]) * size
+        values, boundary = values[crop], boundary[crop]
+        size /= 2.0
+        values = _upsample(values)
+        exact = _upsample(boundary)
+        index = np.argwhere(exact)
+        values[exact] = hull_values(
+            _grid_centres(corner, size, index), views, params.max_missed_views, params.min_views
+        )
+        evaluated += len(index)
+
+    inside = values > 0
+    if not inside.any():
+        raise ReconstructionError(
+            FailureReason.NO_PERSON,
+            "the visual hull is empty: no point lies inside enough silhouettes; check the "
+            "clean plates and the calibration, or raise HullParams.max_missed_views",
+        )
+    _check_volume(corner, size, np.argwhere(inside), lo, hi)
+    crop = _crop_to(inside, pad=3)
+    assert crop is not None
+    corner = corner + np.array([s.start for s in crop]) * size
+    field_ = VoxelField(corner=corner, voxel_size=size, values=values[crop], exact=exact[crop])
+    field_.stats = {
+        "hull_voxels_evaluated": float(evaluated),
+        "hull_inside_voxels": float(inside.sum()),
+        "hull_volume_m3": float(inside.sum() * size**3),
+    }
+    return field_
+
+
+def _check_volume(
+    corner: np.ndarray, size: float, inside_index: np.ndarray, lo: np.ndarray, hi: np.ndarray
+) -> None:
+    """A person must not reach the sides or the top of the volume (voxels on its faces).
+
+    The floor is the volume's bottom face, where the feet stand, so it is not checked.
+    """
+    centres = _grid_centres(corner, size, inside_index)
+    first, last = centres.min(axis=0), centres.max(axis=0)
+    touching = [f"-{a}" for a, v, b in zip("xy", first[:2], lo[:2], strict=True) if v < b + size]
+    touching += [f"+{a}" for a, v, b in zip("xy", last[:2], hi[:2], strict=True) if v > b - size]
+    if last[2] > hi[2] - size:
+        touching.append("top")
+    if touching:
+        raise ReconstructionError(
+            FailureReason.OUTSIDE_VOLUME,
+            f"the person reaches past the capture volume ({', '.join(touching)} side); "
+            "move into the volume or enlarge the rig's volume box",
+        )

@@ -1,0 +1,228 @@
+"""From a voxel field to a closed body mesh, as the method does it.
+
+1. Oriented surface points: the zero crossings of the field along grid edges, with the
+   field's gradient as the outward normal.
+2. Normalise: points to the unit box (:class:`UnitBox`, one transform per rig, so every
+   frame of a sequence shares scale, centre and axes); the transform is kept and undone.
+3. Voxel down-sampling (points and normals of a cell merged), then screened Poisson surface
+   reconstruction (open3d) with fixed settings, so the same input gives the same mesh.
+4. Crop to the support of the points (whole components far from every point are dropped),
+   keep the body (the largest component by area) and check that it is watertight.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import open3d as o3d
+from scipy.spatial import cKDTree
+
+from stc_service.reconstruction.errors import FailureReason, ReconstructionError
+from stc_service.reconstruction.hull import VolumeBox, VoxelField
+
+
+@dataclass(frozen=True)
+class UnitBox:
+    """World <-> unit box: ``unit = (world - center) / scale``.
+
+    center : (3,) float, world metres; scale : float, metres per unit
+    """
+
+    center: tuple[float, float, float]
+    scale: float
+
+    @classmethod
+    def from_volume(cls, volume: VolumeBox) -> UnitBox:
+        """The capture volume's centre, and its longest side as one unit."""
+        lo, hi = np.asarray(volume.lo), np.asarray(volume.hi)
+        c = 0.5 * (lo + hi)
+        return cls((float(c[0]), float(c[1]), float(c[2])), float((hi - lo).max()))
+
+    def to_unit(self, points: np.ndarray) -> np.ndarray:
+        """(N, 3) world metres -> (N, 3) unit-box coordinates."""
+        return (np.asarray(points, dtype=np.float64) - np.asarray(self.center)) / self.scale
+
+    def to_world(self, points: np.ndarray) -> np.ndarray:
+        """(N, 3) unit-box coordinates -> (N, 3) world metres."""
+        return np.asarray(points, dtype=np.float64) * self.scale + np.asarray(self.center)
+
+
+@dataclass(frozen=True)
+class MeshParams:
+    """Meshing settings (lengths in world metres).
+
+    downsample_voxel : cell of the voxel down-sampling, > 0
+    poisson_depth : octree depth of Poisson over the points' bounding box (8: ~8 mm cells
+        on a 1.8 m person)
+    poisson_scale : bounding box enlargement of Poisson's octree
+    support_distance : components whose median distance to the points exceeds this are
+        dropped (Poisson's spurious sheets)
+    threads : open3d threads for Poisson (1 keeps results reproducible bit for bit)
+    """
+
+    downsample_voxel: float = 0.005
+    poisson_depth: int = 8
+    poisson_scale: float = 1.1
+    support_distance: float = 0.02
+    threads: int = 1
+
+    def __post_init__(self) -> None:
+        if not (self.downsample_voxel > 0 and self.support_distance > 0):
+            raise ValueError("MeshParams: downsample_voxel and support_distance must be > 0")
+        if not 4 <= self.poisson_depth <= 12:
+            raise ValueError("MeshParams: poisson_depth must be in [4, 12]")
+
+
+def surface_points(field: VoxelField) -> tuple[np.ndarray, np.ndarray]:
+    """Zero crossings of a field along its grid edges.
+
+    The grid is closed with one outside layer all round; on the volume's floor the layer
+    mirrors the first row, so the crossing there lies on the cell face (the floor plane
+    when the grid starts at z = 0).
+
+    returns : points (N, 3) float64 world metres, normals (N, 3) float64 unit, outward
+    """
+    v = field.values.astype(np.float32)
+    padded = np.pad(v, 1, mode="constant", constant_values=-abs(float(np.abs(v).max())) - 1.0)
+    bottom = v[:, :, 0]
+    padded[1:-1, 1:-1, 0] = np.where(bottom > 0, -bottom, bottom)
+    gradient = np.stack(np.gradient(padded), axis=-1)
+    points, normals = [], []
+    for axis in range(3):
+        first: list[slice] = [slice(None)] * 3
+        second: list[slice] = [slice(None)] * 3
+        first[axis], second[axis] = slice(0, -1), slice(1, None)
+        left, right = padded[tuple(first)], padded[tuple(second)]
+        crossing = (left > 0) != (right > 0)
+        fl, fr = left[crossing], right[crossing]
+        t = (fl / (fl - fr)).astype(np.float64)
+        pos = np.argwhere(crossing).astype(np.float64)
+        pos[:, axis] += t
+        g_left = gradient[tuple(first)][crossing]
+        g_right = gradient[tuple(second)][crossing]
+        points.append(pos)
+        normals.append((1 - t)[:, None] * g_left + t[:, None] * g_right)
+    index = np.concatenate(points)
+    grad = np.concatenate(normals).astype(np.float64)
+    world = field.corner + (index - 1.0 + 0.5) * field.voxel_size
+    length = np.linalg.norm(grad, axis=1, keepdims=True)
+    ok = length[:, 0] > 1e-9
+    return world[ok], -grad[ok] / length[ok]
+
+
+def poisson_mesh(
+    points: np.ndarray, normals: np.ndarray, box: UnitBox, params: MeshParams | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Down-sample and run Poisson in the unit box; the mesh comes back in world metres.
+
+    points, normals : (N, 3) float, world metres and unit outward normals
+    returns : vertices (V, 3) float64 world metres, faces (F, 3) int64
+    """
+    params = params or MeshParams()
+    if len(points) < 100:
+        raise ReconstructionError(
+            FailureReason.MESHING_FAILED, f"only {len(points)} surface points, too few to mesh"
+        )
+    cloud = o3d.geometry.PointCloud()
+    cloud.points = o3d.utility.Vector3dVector(box.to_unit(points))
+    cloud.normals = o3d.utility.Vector3dVector(np.asarray(normals, dtype=np.float64))
+    cloud = cloud.voxel_down_sample(params.downsample_voxel / box.scale)
+    normals_ds = np.asarray(cloud.normals)
+    normals_ds /= np.maximum(np.linalg.norm(normals_ds, axis=1, keepdims=True), 1e-12)
+    cloud.normals = o3d.utility.Vector3dVector(normals_ds)
+    with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
+        mesh, _ = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(
+            cloud,
+            depth=params.poisson_depth,
+            scale=params.poisson_scale,
+            linear_fit=False,
+            n_threads=params.threads,
+        )
+    vertices = box.to_world(np.asarray(mesh.vertices))
+    faces = np.asarray(mesh.triangles, dtype=np.int64)
+    return vertices, faces
+
+
+def connected_components(faces: np.ndarray, n_vertices: int) -> np.ndarray:
+    """Component label of every face (faces sharing a vertex are connected): (F,) int."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components as cc
+
+    rows = np.concatenate([faces[:, 0], faces[:, 1], faces[:, 2]])
+    cols = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0]])
+    graph = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n_vertices, n_vertices))
+    _, vertex_label = cc(graph, directed=False)
+    return np.asarray(vertex_label[faces[:, 0]])
+
+
+def compact(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Drop unreferenced vertices and re-index: -> vertices (V', 3), faces (F, 3)."""
+    used = np.unique(faces)
+    remap = np.full(len(vertices), -1, dtype=np.int64)
+    remap[used] = np.arange(len(used))
+    return vertices[used], remap[faces]
+
+
+def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(F,) float, triangle areas."""
+    v = vertices[faces]
+    return 0.5 * np.linalg.norm(np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]), axis=1)
+
+
+def crop_to_support(
+    vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, params: MeshParams | None = None
+) -> tuple[np.ndarray, np.ndarray, dict[str, float]]:
+    """Keep the body: the largest component among those that lie on the points.
+
+    returns : vertices (V', 3), faces (F', 3), stats (components, dropped area, distances)
+    raises : ReconstructionError(MESHING_FAILED) when nothing lies on the points
+    """
+    params = params or MeshParams()
+    if len(faces) == 0:
+        raise ReconstructionError(FailureReason.MESHING_FAILED, "Poisson returned no triangles")
+    tree = cKDTree(points)
+    distance, _ = tree.query(vertices, k=1)
+    label = connected_components(faces, len(vertices))
+    area = face_areas(vertices, faces)
+    best, best_area = -1, 0.0
+    n_components = int(label.max()) + 1
+    for comp in range(n_components):
+        sel = label == comp
+        on_support = float(np.median(distance[faces[sel, 0]])) <= params.support_distance
+        comp_area = float(area[sel].sum())
+        if on_support and comp_area > best_area:
+            best, best_area = comp, comp_area
+    if best < 0:
+        raise ReconstructionError(
+            FailureReason.MESHING_FAILED, "no Poisson surface lies on the reconstructed points"
+        )
+    keep = label == best
+    v, f = compact(vertices, faces[keep])
+    stats = {
+        "mesh_components": float(n_components),
+        "mesh_dropped_area_m2": float(area[~keep].sum()),
+        "mesh_max_support_distance_m": float(distance[np.unique(faces[keep])].max()),
+    }
+    return v, f, stats
+
+
+def is_watertight(faces: np.ndarray) -> bool:
+    """Closed and consistently oriented: every directed edge appears once, its reverse once."""
+    if len(faces) == 0:
+        return False
+    directed = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    n = int(faces.max()) + 1
+    key = directed[:, 0].astype(np.int64) * n + directed[:, 1]
+    reverse = directed[:, 1].astype(np.int64) * n + directed[:, 0]
+    unique_key, counts = np.unique(key, return_counts=True)
+    if (counts != 1).any():
+        return False
+    return bool(np.isin(reverse, unique_key, assume_unique=False).all())
+
+
+def mesh_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
+    """Signed volume enclosed by a closed mesh (m^3; > 0 for outward-facing triangles)."""
+    v = vertices[faces]
+    return float(np.einsum("ij,ij->i", v[:, 0], np.cross(v[:, 1], v[:, 2])).sum() / 6.0)
+

@@ -1,0 +1,194 @@
+"""Silhouettes by background subtraction against a clean plate.
+
+Per pixel, the image colour ``I`` is compared with the clean plate ``B`` (both lightly
+blurred, which divides the sensor noise by about three) in a shadow-aware colour model
+(Horprasert et al. 1999): the brightness ratio ``a = <I, B> / <B, B>`` and the chroma
+distortion ``|I - a B|``. A pixel darker than the plate by a shadow-like ratio
+(``shadow_min_ratio <= a <= 1``) is scored by its chroma distortion only, so the person's
+soft shadow on the floor is not foreground; any other pixel is scored by the full colour
+distance ``|I - B|``. Scores are in 8-bit grey levels.
+
+The mask is the hysteresis of two thresholds on that score (weak pixels are kept where
+they connect to strong ones: a limb whose colour is close to the background survives where
+part of it stands out), then a morphological closing, small holes filled and specks
+removed. Holes larger than ``max_hole_area_px`` are real (an arm on the hip) and kept.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import cv2
+import numpy as np
+
+
+class SilhouetteError(ValueError):
+    """An image or clean plate that cannot be compared (size, type, values)."""
+
+
+@dataclass(frozen=True)
+class SilhouetteParams:
+    """Thresholds of background subtraction; grey levels are 8-bit units.
+
+    blur_sigma_px : Gaussian blur of image and plate before comparing, pixels, >= 0
+    low_threshold : weak foreground score (kept where connected to strong pixels), > 0
+    high_threshold : strong foreground score, >= low_threshold
+    shadow_min_ratio : darkest brightness ratio still explained as a shadow, in (0, 1]
+    outline_threshold : unblurred score an outline pixel needs (the blur widens edges)
+    close_radius_px : radius of the morphological closing, pixels, >= 0
+    max_hole_area_px : holes up to this area are filled (the person is solid there)
+    min_area_fraction : connected parts smaller than this fraction of the largest are removed
+    """
+
+    blur_sigma_px: float = 0.8
+    low_threshold: float = 9.0
+    high_threshold: float = 22.0
+    shadow_min_ratio: float = 0.55
+    outline_threshold: float = 12.0
+    close_radius_px: int = 0
+    max_hole_area_px: int = 4
+    min_area_fraction: float = 0.02
+
+    def __post_init__(self) -> None:
+        if self.blur_sigma_px < 0 or self.close_radius_px < 0 or self.max_hole_area_px < 0:
+            raise SilhouetteError("blur_sigma_px, close_radius_px, max_hole_area_px must be >= 0")
+        if not 0 < self.low_threshold <= self.high_threshold:
+            raise SilhouetteError("need 0 < low_threshold <= high_threshold")
+        if not 0 < self.shadow_min_ratio <= 1:
+            raise SilhouetteError("shadow_min_ratio must be in (0, 1]")
+        if not 0 <= self.min_area_fraction < 1:
+            raise SilhouetteError("min_area_fraction must be in [0, 1)")
+
+
+def as_rgb_float(image: np.ndarray, name: str = "image") -> np.ndarray:
+    """uint8 (H, W) mono or (H, W, 3) RGB -> (H, W, 3) float32 grey levels."""
+    image = np.asarray(image)
+    if image.dtype != np.uint8:
+        raise SilhouetteError(f"{name}: expected uint8 pixels, got {image.dtype}")
+    if image.ndim == 2:
+        image = np.repeat(image[:, :, None], 3, axis=2)
+    if image.ndim != 3 or image.shape[2] != 3:
+        raise SilhouetteError(f"{name}: expected (H, W) or (H, W, 3), got {image.shape}")
+    return image.astype(np.float32)
+
+
+def _blur(image: np.ndarray, sigma: float) -> np.ndarray:
+    if sigma <= 0:
+        return image
+    return cv2.GaussianBlur(image, (0, 0), sigmaX=sigma, sigmaY=sigma)
+
+
+def foreground_score(
+    image: np.ndarray, background: np.ndarray, params: SilhouetteParams | None = None
+) -> np.ndarray:
+    """How unlike the clean plate each pixel is, shadows discounted.
+
+    image, background : (H, W, 3) or (H, W) uint8, same size
+    returns : (H, W) float32, grey levels
+    """
+    params = params or SilhouetteParams()
+    img = _blur(as_rgb_float(image, "image"), params.blur_sigma_px)
+    bg = _blur(as_rgb_float(background, "background"), params.blur_sigma_px)
+    if img.shape != bg.shape:
+        raise SilhouetteError(f"image {img.shape[:2]} and clean plate {bg.shape[:2]} differ in size")
+    dot = np.einsum("ijc,ijc->ij", img, bg)
+    bg_norm2 = np.einsum("ijc,ijc->ij", bg, bg)
+    ratio = dot / np.maximum(bg_norm2, 1.0)
+    diff = img - bg
+    full = np.sqrt(np.einsum("ijc,ijc->ij", diff, diff))
+    chroma_vec = img - ratio[:, :, None] * bg
+    chroma = np.sqrt(np.einsum("ijc,ijc->ij", chroma_vec, chroma_vec))
+    shadow_like = (ratio >= params.shadow_min_ratio) & (ratio <= 1.0)
+    return np.where(shadow_like, chroma, full).astype(np.float32)
+
+
+def _hysteresis(score: np.ndarray, low: float, high: float) -> np.ndarray:
+    weak = (score > low).astype(np.uint8)
+    count, labels = cv2.connectedComponents(weak, connectivity=8)
+    if count <= 1:
+        return np.zeros(score.shape, dtype=bool)
+    strong_labels = np.unique(labels[score > high])
+    keep = np.zeros(count, dtype=bool)
+    keep[strong_labels] = True
+    keep[0] = False
+    return keep[labels]
+
+
+def _fill_small_holes(mask: np.ndarray, max_area: int) -> np.ndarray:
+    if max_area <= 0:
+        return mask
+    count, labels, stats, _ = cv2.connectedComponentsWithStats((~mask).astype(np.uint8), 4)
+    h, w = mask.shape
+    small = stats[:, cv2.CC_STAT_AREA] <= max_area
+    # a background part touching the border is outside, never a hole
+    x, y = stats[:, cv2.CC_STAT_LEFT], stats[:, cv2.CC_STAT_TOP]
+    bw, bh = stats[:, cv2.CC_STAT_WIDTH], stats[:, cv2.CC_STAT_HEIGHT]
+    touches = (x == 0) | (y == 0) | (x + bw == w) | (y + bh == h)
+    fill = small & ~touches
+    fill[0] = False  # label 0 is the foreground itself
+    return mask | fill[labels]
+
+
+def _drop_specks(mask: np.ndarray, min_fraction: float) -> np.ndarray:
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), 8)
+    if count <= 2:
+        return mask
+    areas = stats[1:, cv2.CC_STAT_AREA]
+    keep = np.concatenate([[False], areas >= min_fraction * areas.max()])
+    return keep[labels]
+
+
+def _trim_outline(mask: np.ndarray, sharp_score: np.ndarray, threshold: float) -> np.ndarray:
+    """Drop outline pixels that only the blur made foreground.
+
+    The blur spreads a strong edge about one pixel outwards, so the outline is re-decided
+    on the unblurred score, pixel by pixel, at ``threshold``.
+    """
+    kernel = np.ones((3, 3), np.uint8)
+    inner = cv2.erode(mask.astype(np.uint8), kernel, borderType=cv2.BORDER_REPLICATE) > 0
+    return mask & ~(~inner & (sharp_score < threshold))
+
+
+def clean_mask(mask: np.ndarray, params: SilhouetteParams | None = None) -> np.ndarray:
+    """Closing, small holes filled, specks removed: (H, W) bool -> (H, W) bool."""
+    params = params or SilhouetteParams()
+    out = np.asarray(mask, dtype=bool)
+    if params.close_radius_px > 0:
+        r = params.close_radius_px
+        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+        out = cv2.morphologyEx(out.astype(np.uint8), cv2.MORPH_CLOSE, kernel).astype(bool)
+    return _fill_small_holes(out, params.max_hole_area_px)
+
+
+def silhouette(
+    image: np.ndarray, background: np.ndarray, params: SilhouetteParams | None = None
+) -> np.ndarray:
+    """The person's silhouette in one view.
+
+    image : (H, W, 3) or (H, W) uint8, the frame
+    background : same shape, the clean plate of the empty studio
+    returns : (H, W) bool, True on the person
+    """
+    params = params or SilhouetteParams()
+    score = foreground_score(image, background, params)
+    mask = clean_mask(_hysteresis(score, params.low_threshold, params.high_threshold), params)
+    if params.blur_sigma_px > 0:
+        sharp = foreground_score(image, background, replace(params, blur_sigma_px=0.0))
+        mask = _trim_outline(mask, sharp, params.outline_threshold)
+    return _drop_specks(mask, params.min_area_fraction)
+
+
+def signed_distance(mask: np.ndarray) -> np.ndarray:
+    """Signed distance to the silhouette outline, pixels (> 0 inside): (H, W) float32.
+
+    The outline runs half-way between a foreground and a background pixel centre, so a
+    foreground pixel next to the background is at +0.5 and its neighbour at -0.5.
+    """
+    inside = np.asarray(mask, dtype=np.uint8)
+    if not inside.any():
+        return np.full(inside.shape, -1e6, dtype=np.float32)
+    if inside.all():
+        return np.full(inside.shape, 1e6, dtype=np.float32)
+    d_in = cv2.distanceTransform(inside, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    d_out = cv2.distanceTransform(1 - inside, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    return np.where(inside > 0, d_in - 0.5, 0.5 - d_out).astype(np.float32)

@@ -1,0 +1,409 @@
+"""The initial 20-joint skeleton of one frame (STC stage 1).
+
+``initial_skeleton(vertices, faces)`` cleans the mesh, segments it into semantic patches
+(:mod:`stc_service.skeleton.segment`), checks the paper's patch graph (CShoulder = unique
+max-degree patch, Waist = unique degree-3 patch) and places the joints:
+
+* ``placement="rings"`` (default): limb joints at centroids of geodesic level-set rings at
+  calibrated fractions of each limb's scale from its extremity; hips and shoulders from
+  the thigh / upper-arm axis lines (rings near the crotch and armpit are the ones a visual
+  hull webs); hip_center, spine and shoulder_center from calibrated offsets in the trunk
+  frame.  Calibrated on the MakeHuman body (coefficients in :class:`RingPlacement`).
+* ``placement="paper"``: the paper's pseudo-skeletons (patch centroids), the three-way
+  split of the CShoulder patch for the shoulders, and standard completion to 20 joints.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from stc_service.skeleton.geodesic import Ring
+from stc_service.skeleton.joints import N_JOINTS, Joint
+from stc_service.skeleton.mesh import BodyMesh, MeshRejected, clean_mesh, coarsen_mesh
+from stc_service.skeleton.segment import (
+    UNLABELLED,
+    Limb,
+    Part,
+    Segmentation,
+    SegmentParams,
+    patch_adjacency,
+    segment_body,
+)
+
+__all__ = [
+    "EXPECTED_PATCH_EDGES",
+    "FrameSkeleton",
+    "InitialParams",
+    "MeshRejected",
+    "Part",
+    "RingPlacement",
+    "initial_skeleton",
+]
+
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class RingPlacement:
+    """Calibrated constants of the ring placement (fractions of the limb scale).
+
+    ``*_ring`` : level (fraction of the limb scale from the extremity) whose ring centroid
+    is the joint.  ``*_axis`` : (from, to) levels of the rings a limb axis line is fitted
+    through.  ``*_offset`` : joint minus anchor in a local frame, in limb-scale units:
+    hips and shoulders (along the axis towards the trunk, outward, forward) from the knee
+    / elbow; trunk joints (up, forward) in the trunk frame.
+    """
+
+    hand_ring: float = 0.15
+    wrist_ring: float = 0.25
+    elbow_ring: float = 0.54
+    shoulder_ring: float = 0.81
+    foot_ring: float = 0.11
+    ankle_ring: float = 0.245
+    knee_ring: float = 0.63
+    head_ring: float = 0.07
+    neck_ring: float = 0.195
+    thigh_axis: tuple[float, float] = (0.72, 0.88)
+    upper_arm_axis: tuple[float, float] = (0.60, 0.72)
+    hip_offset: Vec3 = (0.45, 0.0, 0.0)
+    shoulder_offset: Vec3 = (0.30, 0.0, 0.0)
+    hip_center_offset: tuple[float, float] = (0.0, 0.0)
+    spine_fraction: float = 0.25
+    spine_forward: float = 0.0
+    shoulder_center_offset: tuple[float, float] = (0.0, 0.0)
+    shoulders_from_axis: bool = True
+    merge_radius: float = 0.08
+
+
+@dataclass(frozen=True)
+class InitialParams:
+    """Settings of :func:`initial_skeleton`."""
+
+    placement: Literal["rings", "paper"] = "rings"
+    segment: SegmentParams = field(default_factory=SegmentParams)
+    rings: RingPlacement = field(default_factory=RingPlacement)
+
+
+@dataclass(frozen=True)
+class FrameSkeleton:
+    """The initial skeleton of one frame.
+
+    joints : (20, 3) float, world metres, NaN where a joint was not found
+    confidence : (20,) float in [0, 1], 0 where not found
+    labels : (V,) int, the :class:`Part` of each input vertex, -1 for dropped vertices
+    graph_ok : the patch graph is the expected one (see ``EXPECTED_PATCH_EDGES``)
+    problems : why the frame is flagged (empty when all checks passed)
+    """
+
+    joints: np.ndarray
+    confidence: np.ndarray
+    labels: np.ndarray
+    graph_ok: bool
+    problems: tuple[str, ...]
+
+
+EXPECTED_PATCH_EDGES: frozenset[tuple[Part, Part]] = frozenset(
+    {
+        (Part.HEAD, Part.UPPER_TORSO),
+        (Part.UPPER_TORSO, Part.LOWER_TORSO),
+        (Part.UPPER_TORSO, Part.UPPER_ARM_L),
+        (Part.UPPER_ARM_L, Part.FOREARM_L),
+        (Part.FOREARM_L, Part.HAND_L),
+        (Part.UPPER_TORSO, Part.UPPER_ARM_R),
+        (Part.UPPER_ARM_R, Part.FOREARM_R),
+        (Part.FOREARM_R, Part.HAND_R),
+        (Part.LOWER_TORSO, Part.THIGH_L),
+        (Part.THIGH_L, Part.SHIN_L),
+        (Part.SHIN_L, Part.FOOT_L),
+        (Part.LOWER_TORSO, Part.THIGH_R),
+        (Part.THIGH_R, Part.SHIN_R),
+        (Part.SHIN_R, Part.FOOT_R),
+    }
+)
+"""The paper's patch graph: upper torso has the unique maximum degree (4), lower torso
+the unique degree 3."""
+
+_ARM_JOINTS = {
+    Limb.ARM_L: (Joint.SHOULDER_LEFT, Joint.ELBOW_LEFT, Joint.WRIST_LEFT, Joint.HAND_LEFT),
+    Limb.ARM_R: (Joint.SHOULDER_RIGHT, Joint.ELBOW_RIGHT, Joint.WRIST_RIGHT, Joint.HAND_RIGHT),
+}
+_LEG_JOINTS = {
+    Limb.LEG_L: (Joint.HIP_LEFT, Joint.KNEE_LEFT, Joint.ANKLE_LEFT, Joint.FOOT_LEFT),
+    Limb.LEG_R: (Joint.HIP_RIGHT, Joint.KNEE_RIGHT, Joint.ANKLE_RIGHT, Joint.FOOT_RIGHT),
+}
+_LIMB_PATCHES = {
+    Limb.ARM_L: (Part.UPPER_ARM_L, Part.FOREARM_L, Part.HAND_L),
+    Limb.ARM_R: (Part.UPPER_ARM_R, Part.FOREARM_R, Part.HAND_R),
+    Limb.LEG_L: (Part.THIGH_L, Part.SHIN_L, Part.FOOT_L),
+    Limb.LEG_R: (Part.THIGH_R, Part.SHIN_R, Part.FOOT_R),
+}
+
+
+def check_patch_graph(labels: np.ndarray, faces: np.ndarray) -> list[str]:
+    """Compare the patch adjacency with the paper's graph; return what differs.
+
+    labels : (N,) int, faces : (F, 3) int.  Empty list when CShoulder (unique max degree)
+    is the upper torso, Waist (unique degree 3) the lower torso and the edges match.
+    """
+    adj = patch_adjacency(labels, faces)
+    problems = []
+    found = {(Part(a), Part(b)) for a, b in zip(*np.nonzero(np.triu(adj)), strict=True)}
+    expected = {tuple(sorted(e)) for e in EXPECTED_PATCH_EDGES}
+    extra = sorted(found - expected)
+    missing = sorted(expected - found)
+    if extra:
+        problems.append("unexpected patch contacts: " + ", ".join(f"{a.name.lower()}-{b.name.lower()}" for a, b in extra))
+    if missing:
+        problems.append("missing patch contacts: " + ", ".join(f"{a.name.lower()}-{b.name.lower()}" for a, b in missing))
+    degree = adj.sum(axis=1)
+    top = np.flatnonzero(degree == degree.max())
+    if len(top) != 1 or top[0] != Part.UPPER_TORSO:
+        problems.append("CShoulder (unique max-degree patch) is not the upper torso")
+    three = np.flatnonzero(degree == 3)
+    if len(three) != 1 or three[0] != Part.LOWER_TORSO:
+        problems.append("Waist (unique degree-3 patch) is not the lower torso")
+    return problems
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    n = float(np.linalg.norm(v))
+    return v / n if n > 1e-12 else np.zeros(3)
+
+
+def _orthogonal(v: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """Unit part of ``v`` orthogonal to unit ``axis``."""
+    return _unit(v - (v @ axis) * axis)
+
+
+def _ring_quality(ring: Ring | None, persistence: float, min_persistence: float) -> float:
+    """Confidence of a ring joint: round rings on persistent limbs score high."""
+    if ring is None:
+        return 0.0
+    round_score = float(np.clip((ring.elongation - 0.2) / 0.5, 0.0, 1.0))
+    limb_score = float(np.clip(persistence / (2.0 * min_persistence), 0.0, 1.0))
+    return round_score * limb_score
+
+
+def _axis_line(seg: Segmentation, limb: Limb, span: tuple[float, float]) -> tuple[np.ndarray, np.ndarray] | None:
+    """Line through ring centroids of ``limb`` at levels in ``span``: (point, unit direction
+    pointing away from the extremity), or None when fewer than two rings exist."""
+    cents = []
+    for f in np.linspace(span[0], span[1], 5):
+        ring = seg.ring(limb, float(f))
+        if ring is not None:
+            cents.append(ring.centroid)
+    if len(cents) < 2:
+        return None
+    pts = np.asarray(cents)
+    mean = pts.mean(axis=0)
+    _, _, vt = np.linalg.svd(pts - mean)
+    direction = vt[0]
+    if float(direction @ (pts[-1] - pts[0])) < 0:
+        direction = -direction
+    return mean, direction
+
+
+class _Placer:
+    """Collects joints and confidences for one frame."""
+
+    def __init__(self) -> None:
+        self.joints = np.full((N_JOINTS, 3), np.nan)
+        self.confidence = np.zeros(N_JOINTS)
+
+    def put(self, joint: Joint, position: np.ndarray | None, confidence: float) -> None:
+        if position is not None and np.isfinite(position).all():
+            self.joints[joint] = position
+            self.confidence[joint] = confidence
+
+    def get(self, joint: Joint) -> np.ndarray | None:
+        p = self.joints[joint]
+        return p if np.isfinite(p).all() else None
+
+
+def _anchor_offset(
+    anchor: np.ndarray, axis: np.ndarray, outward: np.ndarray, forward: np.ndarray, offset: Vec3, scale: float
+) -> np.ndarray:
+    """anchor + scale * (a * axis + b * outward + c * forward), frame made orthonormal."""
+    out = _orthogonal(outward, axis)
+    fwd = _orthogonal(forward - (forward @ out) * out, axis)
+    return anchor + scale * (offset[0] * axis + offset[1] * out + offset[2] * fwd)
+
+
+def _place_rings(seg: Segmentation, params: InitialParams) -> _Placer:
+    rp, sp_ = params.rings, params.segment
+    placer = _Placer()
+    ring_q = {}
+
+    def ring_joint(joint: Joint, limb: Limb, fraction: float, merge: float = 0.0) -> None:
+        ring = seg.ring(limb, fraction, merge)
+        quality = _ring_quality(ring, seg.limbs[limb].persistence, sp_.min_extremity_persistence)
+        ring_q[joint] = quality
+        placer.put(joint, None if ring is None else ring.centroid, quality)
+
+    for limb, (sh, el, wr, ha) in _ARM_JOINTS.items():
+        ring_joint(ha, limb, rp.hand_ring, rp.merge_radius)
+        ring_joint(wr, limb, rp.wrist_ring)
+        ring_joint(el, limb, rp.elbow_ring)
+        ring_joint(sh, limb, rp.shoulder_ring)
+    for limb, (_, kn, an, fo) in _LEG_JOINTS.items():
+        ring_joint(fo, limb, rp.foot_ring, rp.merge_radius)
+        ring_joint(an, limb, rp.ankle_ring)
+        ring_joint(kn, limb, rp.knee_ring)
+    ring_joint(Joint.HEAD, Limb.HEAD, rp.head_ring)
+    ring_joint(Joint.SHOULDER_CENTER, Limb.HEAD, rp.neck_ring)
+
+    forward = seg.forward
+    # hips from the thigh axis lines: the rings near the crotch are the webbed ones
+    axes = {limb: _axis_line(seg, limb, rp.thigh_axis) for limb in _LEG_JOINTS}
+    for limb, (hip, knee, _, _) in _LEG_JOINTS.items():
+        other = Limb.LEG_R if limb == Limb.LEG_L else Limb.LEG_L
+        line, other_line, knee_p = axes[limb], axes[other], placer.get(knee)
+        if line is None or knee_p is None:
+            continue
+        outward = line[0] - (other_line[0] if other_line is not None else seg.mesh.vertices[seg.centre])
+        pos = _anchor_offset(knee_p, line[1], outward, forward, rp.hip_offset, seg.limbs[limb].scale)
+        placer.put(hip, pos, 0.9 * ring_q[knee])
+    if rp.shoulders_from_axis:
+        arm_axes = {limb: _axis_line(seg, limb, rp.upper_arm_axis) for limb in _ARM_JOINTS}
+        for limb, (sh, el, _, _) in _ARM_JOINTS.items():
+            other = Limb.ARM_R if limb == Limb.ARM_L else Limb.ARM_L
+            line, other_line, elbow_p = arm_axes[limb], arm_axes[other], placer.get(el)
+            if line is None or elbow_p is None:
+                continue
+            outward = line[0] - (other_line[0] if other_line is not None else seg.mesh.vertices[seg.centre])
+            pos = _anchor_offset(elbow_p, line[1], outward, forward, rp.shoulder_offset, seg.limbs[limb].scale)
+            placer.put(sh, pos, 0.9 * ring_q[el])
+
+    _place_trunk(placer, seg, rp)
+    return placer
+
+
+def trunk_frame(
+    hip_l: np.ndarray, hip_r: np.ndarray, sh_l: np.ndarray, sh_r: np.ndarray, forward: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Trunk up (mid-hips -> mid-shoulders) and forward (orthogonal to up and to the
+    hip+shoulder lateral line, on the side of ``forward``), both (3,) unit."""
+    up = _unit(0.5 * (sh_l + sh_r) - 0.5 * (hip_l + hip_r))
+    left = _orthogonal((hip_l - hip_r) + (sh_l - sh_r), up)
+    fwd = np.cross(left, up)
+    if float(fwd @ forward) < 0 and np.linalg.norm(forward) > 0:
+        fwd = -fwd
+    return up, fwd
+
+
+def _place_trunk(placer: _Placer, seg: Segmentation, rp: RingPlacement) -> None:
+    """hip_center, spine (and shoulder_center from the shoulders) from calibrated offsets."""
+    hl, hr = placer.get(Joint.HIP_LEFT), placer.get(Joint.HIP_RIGHT)
+    sl, sr = placer.get(Joint.SHOULDER_LEFT), placer.get(Joint.SHOULDER_RIGHT)
+    if hl is None or hr is None or sl is None or sr is None:
+        return
+    up, fwd = trunk_frame(hl, hr, sl, sr, seg.forward)
+    scale = seg.limbs[Limb.HEAD].scale
+    conf = float(min(placer.confidence[[Joint.HIP_LEFT, Joint.HIP_RIGHT]]))
+    hc = 0.5 * (hl + hr) + scale * (rp.hip_center_offset[0] * up + rp.hip_center_offset[1] * fwd)
+    placer.put(Joint.HIP_CENTER, hc, conf)
+    sc = placer.get(Joint.SHOULDER_CENTER)
+    if sc is None:
+        sc = 0.5 * (sl + sr) + scale * (rp.shoulder_center_offset[0] * up + rp.shoulder_center_offset[1] * fwd)
+        placer.put(Joint.SHOULDER_CENTER, sc, float(min(placer.confidence[[Joint.SHOULDER_LEFT, Joint.SHOULDER_RIGHT]])))
+    spine = hc + rp.spine_fraction * (sc - hc) + scale * rp.spine_forward * fwd
+    placer.put(Joint.SPINE, spine, conf)
+
+
+def _area_weights(mesh: BodyMesh) -> np.ndarray:
+    """Per-vertex area (a third of each incident face), (N,) float."""
+    v, f = mesh.vertices, mesh.faces
+    area = 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
+    return np.bincount(f.reshape(-1), weights=np.repeat(area / 3.0, 3), minlength=mesh.n_vertices)
+
+
+def _place_paper(seg: Segmentation, graph_ok: bool) -> _Placer:
+    """The paper's placement: patch centroids, CShoulder three-way split, completion."""
+    placer = _Placer()
+    v, labels, w = seg.mesh.vertices, seg.labels, _area_weights(seg.mesh)
+    conf = 0.8 if graph_ok else 0.4
+
+    def centroid(mask: np.ndarray) -> np.ndarray | None:
+        if not mask.any() or w[mask].sum() <= 0:
+            return None
+        return np.asarray((w[mask] @ v[mask]) / w[mask].sum())
+
+    cent = {part: centroid(labels == part) for part in Part}
+    placer.put(Joint.HEAD, cent[Part.HEAD], conf)
+    placer.put(Joint.SHOULDER_CENTER, cent[Part.UPPER_TORSO], conf)  # CShoulder
+    placer.put(Joint.HIP_CENTER, cent[Part.LOWER_TORSO], conf)  # Waist
+    cs, waist = cent[Part.UPPER_TORSO], cent[Part.LOWER_TORSO]
+    if cs is not None and waist is not None:
+        placer.put(Joint.SPINE, 0.5 * (cs + waist), 0.5 * conf)  # completion: torso needs 3
+    # LShoulder / RShoulder: split the CShoulder patch in three along the arm-to-arm line
+    ua_l, ua_r = cent[Part.UPPER_ARM_L], cent[Part.UPPER_ARM_R]
+    torso = labels == Part.UPPER_TORSO
+    if ua_l is not None and ua_r is not None and torso.any():
+        axis = ua_r - ua_l
+        t = ((v[torso] - ua_l) @ axis) / max(float(axis @ axis), 1e-12)
+        lo, hi = float(t.min()), float(t.max())
+        third = (hi - lo) / 3.0
+        idx = np.flatnonzero(torso)
+        left_mask = np.zeros_like(torso)
+        right_mask = np.zeros_like(torso)
+        left_mask[idx[t < lo + third]] = True
+        right_mask[idx[t > hi - third]] = True
+        placer.put(Joint.SHOULDER_LEFT, centroid(left_mask), conf)
+        placer.put(Joint.SHOULDER_RIGHT, centroid(right_mask), conf)
+    for limb, joints in _ARM_JOINTS.items():
+        for joint, part in zip(joints[1:], _LIMB_PATCHES[limb], strict=True):
+            placer.put(joint, cent[part], conf)
+    for limb, joints in _LEG_JOINTS.items():
+        thigh = _LIMB_PATCHES[limb][0]
+        for joint, part in zip(joints[1:], _LIMB_PATCHES[limb], strict=True):
+            placer.put(joint, cent[part], conf)
+        # completion: a leg has three patches but four joints; add the thigh-trunk boundary
+        e = seg.mesh.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+        la, lb = labels[e[:, 0]], labels[e[:, 1]]
+        border = np.zeros(seg.mesh.n_vertices, dtype=bool)
+        touch = ((la == thigh) & (lb == Part.LOWER_TORSO)) | ((lb == thigh) & (la == Part.LOWER_TORSO))
+        border[e[touch].reshape(-1)] = True
+        placer.put(joints[0], centroid(border), 0.5 * conf)
+    return placer
+
+
+def initial_skeleton(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    params: InitialParams | None = None,
+    facing: tuple[float, float, float] | np.ndarray = (0.0, 1.0, 0.0),
+) -> FrameSkeleton:
+    """The initial 20-joint skeleton of one body mesh.
+
+    vertices : (V, 3) float, world metres, +z up; faces : (F, 3) int.
+    ``facing`` : the actor's expected forward direction (the rig's start orientation),
+    used only when the body itself (toe direction) cannot tell.
+    Returns a :class:`FrameSkeleton`; raises :class:`MeshRejected` when the mesh is empty,
+    has NaN vertices or no faces, or is not a person.
+    """
+    params = params or InitialParams()
+    cleaned = clean_mesh(vertices, faces)
+    if cleaned.n_vertices < 100:
+        raise MeshRejected(f"only {cleaned.n_vertices} vertices in the largest piece: too small for a body")
+    working = coarsen_mesh(cleaned, params.segment.max_graph_vertices)
+    seg = segment_body(working, params.segment, np.asarray(facing, dtype=np.float64))
+    graph_problems = check_patch_graph(seg.labels, working.faces)
+    graph_ok = not graph_problems
+    placer = _place_paper(seg, graph_ok) if params.placement == "paper" else _place_rings(seg, params)
+    labels = np.full(working.source_index.shape[0], UNLABELLED, dtype=np.int64)
+    mapped = working.source_index >= 0
+    labels[mapped] = seg.labels[working.source_index[mapped]]
+    missing = [Joint(j).name.lower() for j in range(N_JOINTS) if not np.isfinite(placer.joints[j]).all()]
+    problems = list(seg.problems) + graph_problems
+    if missing:
+        problems.append("joints not found: " + ", ".join(missing))
+    return FrameSkeleton(
+        joints=placer.joints,
+        confidence=placer.confidence,
+        labels=labels,
+        graph_ok=graph_ok,
+        problems=tuple(problems),
+    )

@@ -1,0 +1,115 @@
+"""Kill the service (SIGKILL) in the middle of a capture; after a restart the sequence is
+``interrupted`` and every complete frame set written before the kill is kept."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import cv2
+import httpx
+
+from drivers.config import load_rig
+from stc_service.store import SequenceStatus, SequenceStore
+from stc_service.store.files import complete_frame_indices
+from tests.test_api_helpers import AUTH, TOKEN, free_port, wait_for, write_small_rig
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+@contextmanager
+def service_process(tmp_path: Path, rig: Path) -> Iterator[tuple[str, subprocess.Popen[bytes]]]:
+    port = free_port()
+    env = {**os.environ, "STC_DATA_DIR": str(tmp_path / "data"), "STC_RIG": str(rig),
+           "STC_RENDER_SCALE": "1.0", "STC_API_TOKEN": TOKEN}
+    log = (tmp_path / f"service-{port}.log").open("wb")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "uvicorn", "--factory", "stc_service.api.app:create_app_from_env",
+         "--host", "127.0.0.1", "--port", str(port), "--log-level", "warning"],
+        cwd=tmp_path, env=env, stdout=log, stderr=subprocess.STDOUT,
+    )
+    url = f"http://127.0.0.1:{port}"
+
+    def up() -> bool:
+        if proc.poll() is not None:
+            raise AssertionError((tmp_path / f"service-{port}.log").read_text())
+        try:
+            return httpx.get(f"{url}/healthz", timeout=2).status_code == 200
+        except httpx.TransportError:
+            return False
+
+    try:
+        wait_for(up, 60, 0.2)
+        yield url, proc
+    finally:
+        if proc.poll() is None:
+            proc.terminate()
+            proc.wait(15)
+        log.close()
+
+
+def test_sigkill_mid_capture_keeps_complete_frame_sets(tmp_path: Path) -> None:
+    rig_path = write_small_rig(tmp_path)
+    cameras = load_rig(rig_path).camera_ids
+    data = tmp_path / "data"
+    with service_process(tmp_path, rig_path) as (url, proc):
+        started = httpx.post(f"{url}/capture", json={"frames": 600, "fps": 15}, headers=AUTH)
+        assert started.status_code == 202
+        sid = started.json()["sequence_id"]
+        wait_for(lambda: httpx.get(f"{url}/sequences/{sid}").json()["frames_captured"] >= 6, 60)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(10)
+    capture_dir = data / "sequences" / sid / "capture"
+    on_disk = complete_frame_indices(capture_dir)
+    assert len(on_disk) >= 6 and on_disk == list(range(len(on_disk)))
+
+    with service_process(tmp_path, rig_path) as (url, _):
+        seq = httpx.get(f"{url}/sequences/{sid}").json()
+        assert seq["status"] == "interrupted", seq
+        assert seq["frames_captured"] == len(on_disk)
+        assert "complete frame sets were kept" in seq["message"]
+        # every kept frame set is whole: one decodable image per camera
+        for k in on_disk:
+            names = sorted(p.name for p in (capture_dir / "frames" / f"{k:06d}").iterdir())
+            assert names == sorted(f"{c}.png" for c in cameras)
+            last = httpx.get(f"{url}/sequences/{sid}/frames/{k}/images/{cameras[-1]}")
+            assert last.status_code == 200
+        image = cv2.imread(str(capture_dir / "frames" / f"{on_disk[-1]:06d}" / f"{cameras[0]}.png"))
+        assert image is not None and image.shape[:2] == (68, 128)
+        # the interrupted take is kept as pending processing, and the rig is free again
+        pending = httpx.get(f"{url}/sequences/{sid}/skeleton")
+        assert pending.status_code == 202 and pending.json()["status"] == "interrupted"
+        again = httpx.post(f"{url}/capture", json={"frames": 2}, headers=AUTH)
+        assert again.status_code == 202
+        new = again.json()["sequence_id"]
+        wait_for(lambda: httpx.get(f"{url}/sequences/{new}").json()["status"] == "captured", 60)
+
+
+def test_unfinished_processing_is_picked_up_again_on_start(tmp_path: Path) -> None:
+    """A sequence that was processing when the service died is queued again on start; with
+    no worker queue in this build it goes back to ``captured`` with the reason."""
+    rig_path = write_small_rig(tmp_path)
+    data = tmp_path / "data"
+    with service_process(tmp_path, rig_path) as (url, proc):
+        started = httpx.post(f"{url}/capture", json={"frames": 3}, headers=AUTH)
+        sid = started.json()["sequence_id"]
+        wait_for(lambda: httpx.get(f"{url}/sequences/{sid}").json()["status"] == "captured", 60)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(10)
+    store = SequenceStore.open(f"sqlite:///{data / 'stc.sqlite3'}", data)
+    store.set_status(sid, SequenceStatus.PROCESSING, "queued for processing")  # as a worker run
+    store.close()
+    with service_process(tmp_path, rig_path) as (url, _):
+        seq = httpx.get(f"{url}/sequences/{sid}").json()
+        health = httpx.get(f"{url}/healthz").json()
+        if health["processing_available"]:
+            assert seq["status"] in ("processing", "done"), seq
+        else:
+            assert seq["status"] == "captured" and "not available" in seq["message"], seq
+        assert seq["frames_captured"] == 3
+        assert len(complete_frame_indices(data / "sequences" / sid / "capture")) == 3

@@ -1,0 +1,196 @@
+"""The store: rows and files, status life cycle, atomic files, restart recovery."""
+
+from __future__ import annotations
+
+import json
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pydantic import ValidationError
+
+from stc_service.skeleton.joints import JOINT_NAMES, N_JOINTS
+from stc_service.store import (
+    SequenceKind,
+    SequenceNotFoundError,
+    SequenceStatus,
+    SequenceStore,
+    SkeletonDocument,
+    atomic_write_bytes,
+    skeleton_csv,
+)
+from stc_service.store.files import InvalidIdentifierError, complete_frame_indices
+
+
+def _store(tmp_path: Path) -> SequenceStore:
+    data = tmp_path / "data"
+    return SequenceStore.open(f"sqlite:///{data / 'stc.sqlite3'}", data)
+
+
+def _document(n_frames: int, rng: np.random.Generator, stage: str = "final") -> SkeletonDocument:
+    joints = rng.normal(0.0, 0.3, (n_frames, N_JOINTS, 3)) + [0.0, 0.0, 1.0]
+    frames = [
+        {"index": k, "t": k / 30, "joints": joints[k].tolist(), "confidence": [1.0] * N_JOINTS}
+        for k in range(n_frames)
+    ]
+    frames[1]["joints"][7] = None  # a joint that was not found
+    return SkeletonDocument.model_validate({"fps": 30.0, "stage": stage, "frames": frames})
+
+
+def test_create_update_and_read_back(tmp_path: Path) -> None:
+    store = _store(tmp_path)
+    rec = store.create(kind=SequenceKind.CAPTURE, status=SequenceStatus.CAPTURING, fps=30,
+                       n_frames_planned=5, action="arm-stretch", notes="take 1")
+    for k in range(5):
+        store.record_frame_set(rec.id, k, missing=["cam03"] if k == 2 else [],
+                               flags=["timestamp spread 3.1 ms > 1.0 ms"] if k == 4 else [])
+    store.set_progress(rec.id, "initial", 3, 5)
+    store.set_timing(rec.id, "capture", 1.25)
+    store.add_frame_error(rec.id, 3, "initial", "no silhouette in 2 views")
+    store.set_status(rec.id, SequenceStatus.CAPTURED)
+    got = store.get(rec.id)
+    assert got.status is SequenceStatus.CAPTURED and got.n_frames_captured == 5
+    assert got.missing_views == {2: ["cam03"]}
+    assert got.sync_flags == {4: ["timestamp spread 3.1 ms > 1.0 ms"]}
+    assert got.progress == {"initial": {"done": 3, "total": 5}}
+    assert got.timings == {"capture": 1.25}
+    assert [(e.frame_index, e.stage) for e in got.frame_errors] == [(3, "initial")]
+    assert got.created_at.tzinfo is not None and got.updated_at >= got.created_at
+    store.close()
+    # a second store on the same files sees the same rows (a service restart)
+    again = _store(tmp_path).get(rec.id)
+    assert again == got
+
+
+def test_list_pages_newest_first_and_filters(tmp_path: Path) -> None:
+    store = _store(tmp_path)
+    ids = [store.create(kind=SequenceKind.CAPTURE, status=SequenceStatus.CAPTURED, fps=30).id
+           for _ in range(7)]
+    store.set_status(ids[0], SequenceStatus.FAILED, "disk full")
+    page, total = store.list(offset=0, limit=3)
+    assert total == 7 and len(page) == 3
+    everything = store.list(limit=50)[0]
+    assert [r.created_at for r in everything] == sorted((r.created_at for r in everything),
+                                                        reverse=True)
+    assert {r.id for r in everything} == set(ids)
+    failed, n_failed = store.list(status=SequenceStatus.FAILED)
+    assert n_failed == 1 and failed[0].id == ids[0] and failed[0].message == "disk full"
+    second_page = store.list(offset=3, limit=3)[0]
+    assert not {r.id for r in page} & {r.id for r in second_page}
+
+
+def test_unknown_and_malformed_ids_are_not_found(tmp_path: Path) -> None:
+    store = _store(tmp_path)
+    with pytest.raises(SequenceNotFoundError):
+        store.get("20260101T000000-abcdef")
+    with pytest.raises(SequenceNotFoundError):
+        store.get("../../etc/passwd")
+    with pytest.raises(InvalidIdentifierError):
+        store.files.sequence_dir("../outside")
+
+
+def test_skeleton_round_trip_and_csv(tmp_path: Path) -> None:
+    store = _store(tmp_path)
+    rec = store.create(kind=SequenceKind.CAPTURE, status=SequenceStatus.PROCESSING, fps=30)
+    doc = _document(4, np.random.default_rng(3))
+    path = store.save_skeleton(rec.id, doc)
+    assert path.parent.parent == store.files.sequence_dir(rec.id)
+    assert store.get(rec.id).skeleton_stages == ("final",)
+    loaded = SkeletonDocument.model_validate_json(path.read_bytes())
+    assert loaded == doc
+    rows = skeleton_csv(loaded).splitlines()
+    assert len(rows) == 5 and rows[0].split(",")[2] == f"{JOINT_NAMES[0]}_x"
+    assert len(rows[1].split(",")) == 2 + 3 * N_JOINTS
+    # the missing joint is three empty cells; others are the stored numbers
+    cells = rows[2].split(",")
+    assert cells[2 + 3 * 7: 5 + 3 * 7] == ["", "", ""]
+    assert float(cells[2]) == pytest.approx(doc.frames[1].joints[0][0], abs=1e-6)
+
+
+def test_skeleton_documents_are_validated(tmp_path: Path) -> None:
+    good = _document(2, np.random.default_rng(0)).model_dump()
+    bad_names = {**good, "joint_names": list(reversed(JOINT_NAMES))}
+    with pytest.raises(ValidationError):
+        SkeletonDocument.model_validate(bad_names)
+    short = json.loads(json.dumps(good))
+    short["frames"][0]["joints"] = short["frames"][0]["joints"][:19]
+    with pytest.raises(ValidationError):
+        SkeletonDocument.model_validate(short)
+
+
+def test_delete_removes_files_keeps_a_tombstone(tmp_path: Path) -> None:
+    store = _store(tmp_path)
+    rec = store.create(kind=SequenceKind.CAPTURE, status=SequenceStatus.CAPTURED, fps=30)
+    store.save_skeleton(rec.id, _document(2, np.random.default_rng(1)))
+    folder = store.files.sequence_dir(rec.id)
+    assert folder.is_dir()
+    store.delete(rec.id)
+    assert not folder.exists()
+    assert store.get(rec.id).status is SequenceStatus.DELETED
+    assert store.list()[1] == 0 and store.list(status=SequenceStatus.DELETED)[1] == 1
+    assert not any(store.files.tmp_root.iterdir())
+
+
+def test_recovery_marks_capturing_interrupted_and_requeues_processing(tmp_path: Path) -> None:
+    store = _store(tmp_path)
+    capturing = store.create(kind=SequenceKind.CAPTURE, status=SequenceStatus.CAPTURING, fps=30,
+                             n_frames_planned=10)
+    frames = store.files.capture_dir(capturing.id) / "frames"
+    for k in range(3):  # three complete frame sets and one the writer had not renamed yet
+        (frames / f"{k:06d}").mkdir(parents=True)
+        (frames / f"{k:06d}" / "cam00.png").write_bytes(b"\x89PNG")
+    (frames / ".staging-000003").mkdir()
+    processing = store.create(kind=SequenceKind.CAPTURE, status=SequenceStatus.PROCESSING, fps=30)
+    done = store.create(kind=SequenceKind.CAPTURE, status=SequenceStatus.DONE, fps=30)
+    (store.files.tmp_root / "import-leftover").mkdir()
+    store.close()
+
+    store = _store(tmp_path)
+    report = store.recover_after_restart()
+    assert report.interrupted == (capturing.id,)
+    assert report.to_process == (processing.id,)
+    rec = store.get(capturing.id)
+    assert rec.status is SequenceStatus.INTERRUPTED and rec.n_frames_captured == 3
+    assert "3 complete frame sets" in rec.message
+    assert complete_frame_indices(store.files.capture_dir(capturing.id)) == [0, 1, 2]
+    assert store.get(done.id).status is SequenceStatus.DONE
+    assert not any(store.files.tmp_root.iterdir())
+
+
+def test_atomic_write_leaves_old_or_new_content(tmp_path: Path) -> None:
+    target = tmp_path / "file.json"
+    atomic_write_bytes(target, b"old" * 1000)
+    seen: set[bytes] = set()
+    stop = threading.Event()
+
+    def reader() -> None:
+        while not stop.is_set():
+            seen.add(target.read_bytes())
+
+    thread = threading.Thread(target=reader)
+    thread.start()
+    for i in range(200):
+        atomic_write_bytes(target, (b"new" if i % 2 else b"old") * 1000)
+    stop.set()
+    thread.join()
+    assert seen <= {b"old" * 1000, b"new" * 1000}
+    assert [p.name for p in tmp_path.iterdir()] == ["file.json"]
+
+
+def test_concurrent_frame_set_records_are_all_counted(tmp_path: Path) -> None:
+    store = _store(tmp_path)
+    rec = store.create(kind=SequenceKind.CAPTURE, status=SequenceStatus.CAPTURING, fps=30)
+
+    def record(start: int) -> None:
+        for k in range(start, start + 25):
+            store.record_frame_set(rec.id, k, missing=[f"cam{k % 3}"] if k % 5 == 0 else [])
+
+    threads = [threading.Thread(target=record, args=(25 * i,)) for i in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    got = store.get(rec.id)
+    assert got.n_frames_captured == 100
+    assert sorted(got.missing_views) == list(range(0, 100, 5))
