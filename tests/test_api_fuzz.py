@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 import schemathesis
 from hypothesis import HealthCheck, given, settings
+from schemathesis.specs.openapi.checks import positive_data_acceptance
 
 from stc_service.api.app import create_app
 from tests.test_api_helpers import AUTH, live_server, make_settings
@@ -29,19 +30,30 @@ def api_schema(live_url: str) -> schemathesis.BaseSchema:
     return schema.exclude(path="/events")  # an endless stream, tested in test_api_live
 
 
+CONTENT_CHECKED = ("POST /capture", "POST /sequences")
+"""Operations whose schema-valid requests may still be refused with a reason (422/415): the
+sim rig's actions, the longest take and an archive's content are checked by the running
+service, beyond what a schema can say."""
+
+
+def _fuzz(operation: schemathesis.APIOperation) -> None:
+    excluded = [positive_data_acceptance] if operation.label in CONTENT_CHECKED else []
+
+    @given(case=operation.as_strategy())
+    @settings(max_examples=12, deadline=None, derandomize=True, database=None,
+              suppress_health_check=list(HealthCheck))
+    def check(case: schemathesis.Case) -> None:
+        case.call_and_validate(headers=AUTH, timeout=30, excluded_checks=excluded)
+
+    check()
+
+
 def test_openapi_contract(api_schema: schemathesis.BaseSchema) -> None:
     # schemathesis' pytest plugin does not run on pytest 9, so each operation gets its own
     # hypothesis test here
-    checked: list[str] = []
+    labels = []
     for result in api_schema.get_all_operations():
         operation = result.ok()
-
-        @given(case=operation.as_strategy())
-        @settings(max_examples=12, deadline=None, derandomize=True, database=None,
-                  suppress_health_check=list(HealthCheck))
-        def check(case: schemathesis.Case) -> None:
-            case.call_and_validate(headers=AUTH, timeout=30)
-
-        check()
-        checked.append(operation.label)
-    assert len(checked) >= 12, checked
+        _fuzz(operation)
+        labels.append(operation.label)
+    assert len(labels) >= 12, labels

@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import os
 import sys
-import threading
+import time
 from pathlib import Path
 
 import cloudpickle
@@ -28,7 +28,7 @@ from stc_service.export.ply import write_ply
 from stc_service.jobs.meshes import Y_UP_TO_Z_UP
 from stc_service.jobs.outcome import FrameOutcome
 from stc_service.jobs.params import UNIT_TO_METRES, PipelineParams
-from stc_service.jobs.tasks import frame_task
+from stc_service.jobs.tasks import frame_task, mesh_task
 from tests.rigs import small_sim_rig
 
 cloudpickle.register_pickle_by_value(sys.modules[__name__])
@@ -36,7 +36,9 @@ cloudpickle.register_pickle_by_value(sys.modules[__name__])
 FPS = 15.0
 
 
-def body_sequence(n_frames: int, fps: float = FPS) -> tuple[list[tuple[np.ndarray, np.ndarray]], np.ndarray]:
+def body_sequence(
+    n_frames: int, fps: float = FPS
+) -> tuple[list[tuple[np.ndarray, np.ndarray]], np.ndarray]:
     """The simulated actor (arm-stretch) at frames 0..n-1: [(vertices (V, 3), faces (F, 3))]
     and the true joints (T, 20, 3), world metres."""
     rig = small_sim_rig(1, fps=fps)
@@ -88,7 +90,6 @@ def record_capture(
     n_frames: int,
     rig: RigConfig | None = None,
     faults: FaultConfig | None = None,
-    on_frame: threading.Event | None = None,
 ) -> RigConfig:
     """Record the arm-stretch action on a small simulated rig into ``out``."""
     rig = rig or small_rig()
@@ -114,7 +115,9 @@ def empty_frame_set(capture_dir: Path, index: int) -> None:
     meta_path.write_text(json.dumps(meta))
 
 
-def shift_person(capture_dir: Path, index: int, rig: RigConfig, offset: tuple[float, float, float]) -> None:
+def shift_person(
+    capture_dir: Path, index: int, rig: RigConfig, offset: tuple[float, float, float]
+) -> None:
     """Re-render frame set ``index`` with the actor moved by ``offset`` (world metres), e.g.
     half out of the capture volume."""
     from drivers.sim.render import SurfaceMesh
@@ -130,11 +133,26 @@ def shift_person(capture_dir: Path, index: int, rig: RigConfig, offset: tuple[fl
         (folder / f"{cam_id}.png").write_bytes(encode_image(image, "png"))
 
 
-def pid_reporting_task(capture_dir: str, index: int, out_dir: str, params: PipelineParams) -> FrameOutcome:
-    """The real frame task, preceded by a marker file ``started/<index>-<pid>`` per attempt."""
+def _mark_start(out_dir: str, index: int) -> None:
     started = Path(out_dir) / "started"
     started.mkdir(parents=True, exist_ok=True)
     (started / f"{index:06d}-{os.getpid()}").touch()
+
+
+def started_by(out_dir: Path) -> dict[int, list[int]]:
+    """frame index -> pids of the processes that started it (one entry per attempt)."""
+    out: dict[int, list[int]] = {}
+    for marker in sorted((out_dir / "started").glob("*-*")):
+        index, pid = marker.name.split("-")
+        out.setdefault(int(index), []).append(int(pid))
+    return out
+
+
+def marked_frame_task(
+    capture_dir: str, index: int, out_dir: str, params: PipelineParams
+) -> FrameOutcome:
+    """The real frame task, after leaving a marker ``started/<index>-<pid>`` per attempt."""
+    _mark_start(out_dir, index)
     return frame_task(capture_dir, index, out_dir, params)
 
 
@@ -143,3 +161,23 @@ def dying_task(source: str, index: int, out_dir: str, params: PipelineParams) ->
     if index == 1:
         os._exit(17)
     return FrameOutcome(index=index, ok=True, joints=(), worker=str(os.getpid()))
+
+
+def truth_mesh_task(
+    capture_dir: str, index: int, out_dir: str, params: PipelineParams
+) -> FrameOutcome:
+    """The real mesh task on a simulated capture's true mesh ``meshes/<index>.ply`` (written
+    just after the frame set, so it is waited for a little)."""
+    path = Path(capture_dir) / "meshes" / f"{index:06d}.ply"
+    for _ in range(100):
+        if path.is_file():
+            break
+        time.sleep(0.05)
+    return mesh_task(str(path), index, out_dir, params)
+
+
+def marked_truth_mesh_task(
+    capture_dir: str, index: int, out_dir: str, params: PipelineParams
+) -> FrameOutcome:
+    _mark_start(out_dir, index)
+    return truth_mesh_task(capture_dir, index, out_dir, params)

@@ -132,6 +132,9 @@ def test_arm_stretch_goes_overhead_and_out_sideways(bodies: dict[str, BodyModel]
     joints, _ = _batch(body, motion, motion.frame_times(30.0))
     hand_up = joints[:, _joint("hand_left"), 2] - joints[:, _joint("head"), 2]
     assert hand_up[0] < -0.4 and hand_up.max() > 0.2  # from the sides to overhead
+    overhead = int(np.argmax(hand_up))
+    shoulder_rest = body.rest_joints[_joint("shoulder_left"), 2]
+    assert joints[overhead, _joint("shoulder_left"), 2] > shoulder_rest + 0.01  # shrugged
     # at some point the arms are straight out sideways, at shoulder height
     sideways = (
         np.abs(joints[:, _joint("wrist_right"), 2] - joints[:, _joint("shoulder_right"), 2]) < 0.03

@@ -285,7 +285,6 @@ class GenTLCamera(Camera):
             raise CameraError(self.camera_id, f"cannot start acquisition: {exc}") from None
 
     def _lost(self, exc: Exception) -> None:
-        self._mark_disconnected()
         raise CameraDisconnectedError(
             self.camera_id,
             f"GenTL device {self.serial} is gone ({type(exc).__name__}: {exc}); check its "

@@ -345,7 +345,6 @@ class PylonCamera(Camera):
         if self._removal.removed.is_set() or (
             probe and self._camera is not None and self._camera.IsCameraDeviceRemoved()
         ):
-            self._mark_disconnected()
             raise CameraDisconnectedError(
                 self.camera_id,
                 f"pylon device {self.serial} was removed; check its cable and power, then "

@@ -189,7 +189,7 @@ def _arm_stretch(body: BodyModel, period_s: float) -> Motion:
     # the shoulder girdle lifts a little when the arms go overhead
     shrug = np.radians(12.0) * np.clip((abduction - math.pi / 2) / (math.pi / 2), 0.0, 1.0)
     for side, sign in _SIDES:
-        frames.set_local(f"clavicle.{side}", axis_angle(_Y, sign * shrug))
+        frames.set_local(f"clavicle.{side}", axis_angle(_Y, -sign * shrug))
         _arm_rotations(frames, limbs, side, sign, abduction, flexion, elbow_bend_deg=8.0)
     return frames.motion("arm-stretch", SAMPLE_FPS)
 

@@ -22,9 +22,11 @@ from __future__ import annotations
 import functools
 import importlib.resources
 import math
+import os
 import types
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import IO
 
 import numpy as np
 import scipy.sparse
@@ -119,13 +121,13 @@ class BodyAsset:
             raise KeyError(f"no bone {name!r} in the MakeHuman rig") from None
 
 
-def read_body_asset(path: object) -> BodyAsset:
+def read_body_asset(source: str | os.PathLike[str] | IO[bytes]) -> BodyAsset:
     """Read an asset npz (a path or a binary file object) written by the build script."""
     try:
-        with np.load(path, allow_pickle=False) as data:  # type: ignore[arg-type]
+        with np.load(source, allow_pickle=False) as data:
             arrays = {name: data[name] for name in data.files}
     except (OSError, ValueError) as error:
-        raise BodyAssetError(f"cannot read the body asset {path}: {error}") from error
+        raise BodyAssetError(f"cannot read the body asset {source}: {error}") from error
     weights = arrays["weights"].astype(np.float64)
     # renormalise in double precision so that the identity pose reproduces the rest mesh
     weights /= weights.sum(axis=1, keepdims=True)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from stc_service.api.schemas import ErrorResponse
+from stc_service.api.schemas import ErrorResponse, ValidationErrorResponse
 
 
 def error_responses(*codes: int) -> dict[int | str, dict[str, Any]]:
@@ -17,7 +17,13 @@ def error_responses(*codes: int) -> dict[int | str, dict[str, Any]]:
         415: "The upload is not a tar or zip archive.",
         422: "The request is not valid; the detail says why.",
     }
-    return {c: {"model": ErrorResponse, "description": descriptions[c]} for c in codes}
+    return {
+        c: {
+            "model": ValidationErrorResponse if c == 422 else ErrorResponse,
+            "description": descriptions[c],
+        }
+        for c in codes
+    }
 
 
 WRITE_ERRORS = (401, 403)

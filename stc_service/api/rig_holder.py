@@ -79,8 +79,15 @@ class RigHolder:
                 self._rig = None
 
     def current_action(self) -> str | None:
+        """The motion the simulated rig performs now (None on a real rig)."""
+        if not self.simulated:
+            return None
         sim = self.options.backend_options.get("sim")
-        return getattr(sim, "action", None) if self.simulated else None
+        if sim is None:
+            from drivers.sim.scene import SimOptions
+
+            sim = SimOptions.model_validate({})
+        return str(sim.action)
 
     def validate_action(self, action: str) -> None:
         """Raise :class:`UnknownActionError` when a simulated rig cannot perform ``action``."""

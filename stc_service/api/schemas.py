@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from datetime import datetime
-from typing import Literal
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -15,9 +15,13 @@ class ErrorResponse(BaseModel):
     detail: str = Field(description="What went wrong and what to do about it.")
 
 
-class CaptureRequest(BaseModel):
-    """Record ``seconds`` or ``frames`` of ``action`` at ``fps`` (default: the rig's rate)."""
+class ValidationErrorResponse(BaseModel):
+    """422: the request is not valid; ``detail`` is a reason, or pydantic's list of them."""
 
+    detail: str | list[dict[str, Any]]
+
+
+class _CaptureCommon(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     action: str = Field(
@@ -27,22 +31,37 @@ class CaptureRequest(BaseModel):
         pattern=r"^[A-Za-z0-9_.-]+$",
         description="On the simulated rig the motion to perform; on a real rig a label.",
     )
-    seconds: float | None = Field(default=None, gt=0, le=3600)
-    frames: int | None = Field(default=None, ge=1, le=1_000_000)
-    fps: float | None = Field(default=None, gt=0, le=1000)
+    fps: float | None = Field(default=None, gt=0, le=1000, description="Default: the rig's.")
     notes: str = Field(default="", max_length=2000)
 
-    @model_validator(mode="after")
-    def _one_duration(self) -> CaptureRequest:
-        if (self.seconds is None) == (self.frames is None):
+    @model_validator(mode="before")
+    @classmethod
+    def _one_duration(cls, data: Any) -> Any:
+        if isinstance(data, dict) and ("seconds" in data) == ("frames" in data):
             raise ValueError("give exactly one of 'seconds' or 'frames'")
-        return self
+        return data
+
+
+class CaptureFrames(_CaptureCommon):
+    """Record ``frames`` frame sets."""
+
+    frames: int = Field(ge=1, le=1_000_000)
 
     def n_frames(self, fps: float) -> int:
-        if self.frames is not None:
-            return self.frames
-        assert self.seconds is not None
+        return self.frames
+
+
+class CaptureSeconds(_CaptureCommon):
+    """Record ``seconds`` at ``fps``."""
+
+    seconds: float = Field(gt=0, le=3600)
+
+    def n_frames(self, fps: float) -> int:
         return max(1, math.ceil(self.seconds * fps - 1e-9))
+
+
+CaptureRequest = CaptureFrames | CaptureSeconds
+"""Record ``seconds`` or ``frames`` of ``action`` at ``fps`` (exactly one of the two)."""
 
 
 class CaptureAccepted(BaseModel):

@@ -39,9 +39,5 @@ def check_token(expected: str | None, presented: str | None) -> None:
         raise HTTPException(status.HTTP_403_FORBIDDEN, "the API token is not valid")
 
 
-def write_token(request: Request) -> str | None:
-    return _bearer(request)
-
-
 def read_token(request: Request) -> str | None:
     return _bearer(request) or request.cookies.get(TOKEN_COOKIE) or None

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 from typing import Annotated
 
 from fastapi import Depends, Request
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from drivers.rig import Rig
 from stc_service.api.capture_manager import CaptureManager
@@ -13,7 +14,7 @@ from stc_service.api.events import EventBus
 from stc_service.api.metrics import RequestCounter
 from stc_service.api.pipeline import ProcessingPipeline
 from stc_service.api.rig_holder import RigHolder
-from stc_service.api.security import check_token, read_token, write_token
+from stc_service.api.security import check_token, read_token
 from stc_service.api.thumbnails import ThumbnailCache
 from stc_service.settings import Settings
 from stc_service.store import SequenceStore
@@ -80,9 +81,16 @@ def _expected_token(settings: Settings) -> str | None:
     return settings.api_token.get_secret_value() if settings.api_token else None
 
 
-def require_write_token(request: Request, settings: SettingsDep) -> None:
+BEARER = HTTPBearer(auto_error=False, description="STC_API_TOKEN, for POST and DELETE")
+
+
+def require_write_token(
+    settings: SettingsDep,
+    credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(BEARER)],
+) -> None:
     """POST and DELETE: the Bearer token (when one is configured)."""
-    check_token(_expected_token(settings), write_token(request))
+    presented = credentials.credentials.strip() if credentials else None
+    check_token(_expected_token(settings), presented or None)
 
 
 def require_read_token(request: Request, settings: SettingsDep) -> None:

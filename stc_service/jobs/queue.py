@@ -435,6 +435,7 @@ class WorkerQueue:
         params: PipelineParams | None = None,
         name: str | None = None,
         indices: tuple[int, ...] | None = None,
+        reuse_finished: bool = False,
         timeout_s: float | None = None,
     ) -> JobSummary:
         """A folder of meshes (name order; ``indices`` = their frame numbers, default 0..n-1)
@@ -453,6 +454,7 @@ class WorkerQueue:
             by_index.__getitem__,
             params,
             on_event,
+            reuse_finished,
         )
         for index in indices:
             job.submit(index)

@@ -68,30 +68,25 @@ def persistent_maxima(graph: sp.csr_matrix, values: np.ndarray) -> tuple[np.ndar
     tree = tree.tocoo()
     tree_level = span - tree.data + 1e-9
     order = np.argsort(-tree_level, kind="stable")
-    parent = np.arange(n)
-    top = np.arange(n)  # for a root: the vertex of its component's maximum
-
-    def find(i: int) -> int:
-        root = i
-        while parent[root] != root:
-            root = parent[root]
-        while parent[i] != root:
-            parent[i], i = root, parent[i]
-        return root
-
-    deaths: dict[int, float] = {}
-    rows, cols = tree.row[order].tolist(), tree.col[order].tolist()
-    lev = tree_level[order].tolist()
+    # plain lists: scalar access to numpy arrays is what makes union-find slow in Python
+    parent = list(range(n))
+    top = list(range(n))  # for a root: the vertex of its component's maximum
     vals = values.tolist()
-    for a, b, c in zip(rows, cols, lev, strict=True):
-        ra, rb = find(a), find(b)
-        if ra == rb:
+    deaths: dict[int, float] = {}
+    for a, b, c in zip(tree.row[order].tolist(), tree.col[order].tolist(), tree_level[order].tolist(), strict=True):
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        while parent[b] != b:
+            parent[b] = parent[parent[b]]
+            b = parent[b]
+        if a == b:
             continue
-        ma, mb = int(top[ra]), int(top[rb])
+        ma, mb = top[a], top[b]
         low, high = (ma, mb) if vals[ma] < vals[mb] else (mb, ma)
         deaths[low] = vals[low] - c
-        parent[ra] = rb
-        top[rb] = high
+        parent[a] = b
+        top[b] = high
     glob = int(np.argmax(values))
     deaths[glob] = float(values.max() - values.min())
     maxima = np.fromiter(deaths.keys(), dtype=np.int64)

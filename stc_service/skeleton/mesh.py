@@ -77,9 +77,20 @@ def validate_input(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray,
 
 def _merge_duplicates(v: np.ndarray, tolerance: float) -> tuple[np.ndarray, np.ndarray]:
     """Merge vertices closer than ``tolerance`` (grid rounding); return (unique_v, inverse)."""
-    keys = np.round(v / tolerance).astype(np.int64)
-    _, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+    cells = np.round(v / tolerance).astype(np.int64)
+    _, first, inverse = np.unique(_row_keys(cells), return_index=True, return_inverse=True)
     return v[first], inverse.reshape(-1)
+
+
+def _row_keys(cells: np.ndarray) -> np.ndarray:
+    """One int64 key per row of a (N, 3) int array, equal iff the rows are equal."""
+    cells = cells - cells.min(axis=0)
+    span = cells.max(axis=0).astype(np.float64) + 1.0
+    if float(np.prod(span)) < 2.0**62:
+        return (cells[:, 0] * int(span[1]) + cells[:, 1]) * int(span[2]) + cells[:, 2]
+    # huge extents (not metres): fall back to ranking the rows
+    _, ranks = np.unique(cells, axis=0, return_inverse=True)
+    return ranks.reshape(-1).astype(np.int64)
 
 
 def _drop_bad_faces(v: np.ndarray, f: np.ndarray, min_area: float) -> np.ndarray:
@@ -88,7 +99,7 @@ def _drop_bad_faces(v: np.ndarray, f: np.ndarray, min_area: float) -> np.ndarray
     f = f[ok]
     cross = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
     f = f[0.5 * np.linalg.norm(cross, axis=1) > min_area]
-    _, keep = np.unique(np.sort(f, axis=1), axis=0, return_index=True)
+    _, keep = np.unique(_row_keys(np.sort(f, axis=1)), return_index=True)
     return f[np.sort(keep)]
 
 
@@ -99,7 +110,9 @@ def mesh_edges(faces: np.ndarray) -> np.ndarray:
     """
     e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
     e = np.sort(e, axis=1)
-    return np.unique(e, axis=0)
+    n = int(e.max()) + 1 if len(e) else 1
+    keys = np.unique(e[:, 0] * n + e[:, 1])
+    return np.stack([keys // n, keys % n], axis=1)
 
 
 def edge_graph(vertices: np.ndarray, faces: np.ndarray) -> sp.csr_matrix:
@@ -184,8 +197,8 @@ def coarsen_mesh(mesh: BodyMesh, max_vertices: int) -> BodyMesh:
     v, f = mesh.vertices, mesh.faces
     cell = float(np.sqrt(surface_area(v, f) / max_vertices))
     while True:
-        keys = np.floor((v - v.min(axis=0)) / cell).astype(np.int64)
-        _, cluster = np.unique(keys, axis=0, return_inverse=True)
+        cells = np.floor((v - v.min(axis=0)) / cell).astype(np.int64)
+        _, cluster = np.unique(_row_keys(cells), return_inverse=True)
         cluster = cluster.reshape(-1)
         n_clusters = int(cluster.max()) + 1
         if n_clusters <= max_vertices:

@@ -110,6 +110,8 @@ class LimbField:
     path: np.ndarray
     scale: float
     persistence: float
+    face_range: np.ndarray
+    """(F, 2) float, min and max distance over each face's vertices (ring look-ups)"""
 
 
 @dataclass(frozen=True)
@@ -144,8 +146,7 @@ def limb_ring(mesh: BodyMesh, field: LimbField, level: float, merge_radius: floa
     if k <= 0 or k >= len(field.path):
         return None
     edge = (int(field.path[k - 1]), int(field.path[k]))
-    fv = d[mesh.faces]
-    near = (fv.min(axis=1) < level) & (fv.max(axis=1) >= level)
+    near = (field.face_range[:, 0] < level) & (field.face_range[:, 1] >= level)
     return ring_through_edge(mesh.vertices, mesh.faces[near], d, level, edge, merge_radius)
 
 
@@ -335,7 +336,15 @@ def segment_body(mesh: BodyMesh, params: SegmentParams, facing: np.ndarray) -> S
     head_scale = 0.5 * float(pairwise[head, feet[0]] + pairwise[head, feet[1]])
 
     def field(k: int, scale: float) -> LimbField:
-        return LimbField(int(tips[k]), dist[k], _path(pred[k], int(tips[k]), centre), scale, float(pers[k]))
+        fv = dist[k][mesh.faces]
+        return LimbField(
+            tip=int(tips[k]),
+            distance=dist[k],
+            path=_path(pred[k], int(tips[k]), centre),
+            scale=scale,
+            persistence=float(pers[k]),
+            face_range=np.stack([fv.min(axis=1), fv.max(axis=1)], axis=1),
+        )
 
     arms = (field(hands[0], arm_scale), field(hands[1], arm_scale))
     legs = (field(feet[0], leg_scale), field(feet[1], leg_scale))

@@ -12,7 +12,8 @@
    cannot do this itself: it keeps a garbage frame as a spike, which costs only a few breaks.
 3. **L0 model** (``l0.py``, the paper's, group-sparse, with the refit) on the surviving
    weights, with α tied to the measured noise, α = 1 / (``l0_noise_factor`` · σ̂)²; it fills
-   the gaps and marks where trajectories break.
+   the gaps and marks where trajectories break. Skipped on clean data (σ̂ < ``min_noise``),
+   where it could only flatten real motion below the noise floor.
 4. **Jitter smoothing**, which L0 does not do (STC_METHOD.md §3, "Measured"): a weighted
    Whittaker smoother per joint on the L0 output, (W + μ_j DᵀD) X_j = W Z_j, with the same
    banded solver; gaps (W = 0) get its smooth (discrete cubic-spline) fill. μ_j is chosen per
@@ -382,7 +383,7 @@ class AdjustParams:
     smoothing_strength: float | None = None
     gcv_grid: tuple[float, ...] = field(default_factory=_default_gcv_grid)
     break_relax: float = 1.0
-    min_noise: float = 0.0005
+    min_noise: float = 0.001
     bone_lengths: BoneMode = "symmetric"
 
     @classmethod
@@ -464,7 +465,9 @@ def adjust_sequence(
     current = data
     breaks = np.zeros_like(observed)
     alpha = float("nan")
-    if params.l0 is not None:
+    clean = sigma < params.min_noise
+    # On clean data L0 would only flatten real micro-motion below the noise floor: skip it.
+    if params.l0 is not None and not (clean and params.l0_noise_factor is not None):
         l0_params = params.l0
         if params.l0_noise_factor is not None:
             scale = params.l0_noise_factor * max(sigma, 1e-4)
@@ -480,7 +483,7 @@ def adjust_sequence(
     if params.smoothing and n_frames >= 3:
         source = current  # the L0 output where it ran (same as the data at α → ∞), else data
         row_scale = np.where(breaks, params.break_relax, 1.0)
-        if sigma < params.min_noise:
+        if clean:
             # Clean data: keep them, and only fill the gaps (a vanishing penalty).
             strength = np.full(N_JOINTS, GAP_FILL_STRENGTH)
         elif params.smoothing_strength is None:

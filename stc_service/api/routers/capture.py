@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, HTTPException, status
+from typing import Annotated
+
+from fastapi import APIRouter, Body, HTTPException, status
 
 from stc_service.api.capture_manager import CaptureBusyError
 from stc_service.api.errors import error_responses
@@ -22,7 +24,10 @@ router = APIRouter(tags=["capture"])
     summary="Start a capture (runs in the background; follow it on /events)",
 )
 def start_capture(
-    body: CaptureRequest, rig: RigHolderDep, captures: CapturesDep, settings: SettingsDep
+    body: Annotated[CaptureRequest, Body()],
+    rig: RigHolderDep,
+    captures: CapturesDep,
+    settings: SettingsDep,
 ) -> CaptureAccepted:
     fps = body.fps or rig.config.trigger.fps
     n_frames = body.n_frames(fps)

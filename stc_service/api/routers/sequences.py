@@ -55,9 +55,7 @@ from stc_service.store import (
 
 router = APIRouter(prefix="/sequences", tags=["sequences"])
 
-SequenceId = Annotated[
-    str, Path(max_length=64, description="e.g. 20260101T120000-a1b2c3")
-]
+SequenceId = Annotated[str, Path(max_length=64, description="e.g. 20260101T120000-a1b2c3")]
 FrameIndex = Annotated[int, Path(ge=0, le=10_000_000)]
 CameraId = Annotated[str, Path(pattern=r"^[A-Za-z0-9_-]{1,64}$")]
 PENDING = (

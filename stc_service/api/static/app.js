@@ -182,7 +182,7 @@ function showCapture(d) {
     refreshThumbnails();
     loadSequences();
     loadRig();
-    if (d.message) $("#capture-message").textContent = d.message;
+    $("#capture-message").textContent = d.message || `${d.phase}: ${d.id || ""}`;
   }
 }
 

@@ -14,7 +14,7 @@ class SkeletonViewer {
     this.playing = false;
     this.yaw = 0.6;      // radians about +z
     this.pitch = 0.25;   // radians above the floor plane
-    this.distance = 4.5; // metres from the target
+    this.distance = 3.2; // metres from the target
     this.target = [0, 0, 1];
     this.lastTick = 0;
     this.onFrame = () => {};

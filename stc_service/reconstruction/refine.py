@@ -1,0 +1,285 @@
+"""Photo-consistency refinement: space carving on the hull's surface voxels.
+
+A visual hull cannot see concavities no silhouette reveals: it webs the crotch and the
+armpits. Those web voxels are empty space, so the cameras that see one actually look
+through it at different surfaces behind (the two inner thighs, the arm and the flank) and
+disagree on its colour, while a voxel on the body's surface looks the same from every
+camera that sees it (Lambertian studio light). Space carving (Kutulakos & Seitz 2000)
+removes surface voxels whose colours disagree, exposes the voxels behind, and repeats.
+
+Per round, the current solid's boundary faces form a mesh for exact visibility (open3d
+ray casting): a camera sees a surface voxel when the segment from just outside the voxel
+to the camera centre crosses no boundary face and the voxel faces the camera. Colours are
+sampled (bilinear) at the voxel's projection in lightly blurred images; the score is the
+RMS distance of the samples to their mean, after dropping the worst sample (one bad
+visibility call must not carve a good voxel). Carving stops after ``max_rounds``, when a
+round carves nothing, and never goes deeper than ``max_depth`` below the hull surface,
+so a miscalibrated camera cannot eat the body.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import open3d as o3d
+from scipy import ndimage
+
+from stc_service.reconstruction.calib import CameraCalib
+from stc_service.reconstruction.hull import VoxelField
+from stc_service.reconstruction.sampling import bilinear
+
+
+@dataclass(frozen=True)
+class RefineParams:
+    """Space-carving settings.
+
+    colour_threshold : RMS colour spread (8-bit grey levels) above which a voxel is carved
+    min_views : cameras that must see a voxel before it may be carved, >= 2
+    max_view_angle_deg : a camera sees a voxel only within this angle of its normal
+    max_depth : deepest carving below the hull surface, metres
+    max_rounds : carving rounds (each exposes one more layer)
+    blur_sigma_px : image blur before sampling colours
+    silhouette_margin_px : colour samples this close to a view's outline are not used
+        (they mix the person with the background)
+    """
+
+    colour_threshold: float = 18.0
+    min_views: int = 4
+    max_view_angle_deg: float = 70.0
+    max_depth: float = 0.06
+    max_rounds: int = 8
+    blur_sigma_px: float = 0.7
+    silhouette_margin_px: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.colour_threshold <= 0 or self.min_views < 2 or self.max_rounds < 0:
+            raise ValueError("RefineParams: colour_threshold > 0, min_views >= 2, max_rounds >= 0")
+        if not 0 < self.max_view_angle_deg < 90 or self.max_depth < 0:
+            raise ValueError("RefineParams: max_view_angle_deg in (0, 90), max_depth >= 0")
+
+
+@dataclass(frozen=True)
+class ColourView:
+    """One camera's image for photo-consistency.
+
+    camera : the calibration
+    image : (H, W, 3) float32, blurred RGB grey levels
+    signed_distance : (H, W) float32, pixels to the silhouette outline (> 0 inside)
+    """
+
+    camera: CameraCalib
+    image: np.ndarray
+    signed_distance: np.ndarray
+
+
+@dataclass
+class CarveResult:
+    """solid : (nx, ny, nz) bool, the carved occupancy; stats : counts per run."""
+
+    solid: np.ndarray
+    carved: np.ndarray
+    stats: dict[str, float]
+
+
+def colour_views(
+    cameras: Sequence[CameraCalib],
+    images: Mapping[str, np.ndarray],
+    signed_distances: Mapping[str, np.ndarray],
+    blur_sigma_px: float,
+) -> list[ColourView]:
+    """Blurred float images of the cameras that have one: -> list of :class:`ColourView`."""
+    views = []
+    for cam in cameras:
+        if cam.id not in images or cam.id not in signed_distances:
+            continue
+        image = np.asarray(images[cam.id])
+        rgb = np.repeat(image[:, :, None], 3, axis=2) if image.ndim == 2 else image
+        rgb = rgb.astype(np.float32)
+        if blur_sigma_px > 0:
+            rgb = cv2.GaussianBlur(rgb, (0, 0), sigmaX=blur_sigma_px, sigmaY=blur_sigma_px)
+        views.append(ColourView(cam, rgb, signed_distances[cam.id]))
+    return views
+
+
+_NEIGHBOURS = np.array(
+    [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=np.intp
+)
+
+
+def boundary_faces(solid: np.ndarray, corner: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray]:
+    """The faces between solid and empty voxels as triangles (2 per face).
+
+    solid : (nx, ny, nz) bool; corner : (3,) world position of the grid's lower corner
+    returns : vertices (4 M, 3) float32, triangles (2 M, 3) uint32
+    """
+    padded = np.pad(solid, 1)
+    quads = []
+    for axis in range(3):
+        for sign in (1, -1):
+            shifted = np.roll(padded, -sign, axis=axis)
+            face = padded & ~shifted
+            idx = np.argwhere(face[1:-1, 1:-1, 1:-1]).astype(np.float32)
+            if len(idx) == 0:
+                continue
+            centre = idx + 0.5
+            centre[:, axis] += 0.5 * sign
+            u, v = [a for a in range(3) if a != axis]
+            corners = np.repeat(centre[:, None, :], 4, axis=1)
+            for k, (du, dv) in enumerate(((-0.5, -0.5), (0.5, -0.5), (0.5, 0.5), (-0.5, 0.5))):
+                corners[:, k, u] += du
+                corners[:, k, v] += dv
+            quads.append(corners)
+    if not quads:
+        return np.zeros((0, 3), np.float32), np.zeros((0, 3), np.uint32)
+    vertices = (np.concatenate(quads).reshape(-1, 3) * size + corner).astype(np.float32)
+    base = np.arange(0, len(vertices), 4, dtype=np.uint32)[:, None]
+    triangles = np.concatenate([base + [0, 1, 2], base + [0, 2, 3]]).astype(np.uint32)
+    return vertices, triangles
+
+
+def _surface_voxels(solid: np.ndarray) -> np.ndarray:
+    structure = ndimage.generate_binary_structure(3, 1)
+    interior = ndimage.binary_erosion(solid, structure=structure, border_value=0)
+    return solid & ~interior
+
+
+def _normals(solid: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """Outward normals (N, 3) at voxel indices, from the smoothed occupancy's gradient."""
+    smooth = ndimage.gaussian_filter(solid.astype(np.float32), sigma=1.0)
+    grads = np.stack([np.gradient(smooth, axis=a)[tuple(index.T)] for a in range(3)], axis=1)
+    length = np.linalg.norm(grads, axis=1, keepdims=True)
+    return -grads / np.maximum(length, 1e-9)
+
+
+def photo_scores(
+    solid: np.ndarray,
+    corner: np.ndarray,
+    size: float,
+    index: np.ndarray,
+    views: Sequence[ColourView],
+    params: RefineParams,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Colour disagreement of surface voxels between the cameras that see them.
+
+    index : (N, 3) int voxel indices
+    returns : score (N,) float32 grey levels (NaN where too few cameras see it),
+        views_seen (N,) int
+    """
+    n = len(index)
+    centres = (corner + (index + 0.5) * size).astype(np.float32)
+    normals = _normals(solid, index).astype(np.float32)
+    vertices, triangles = boundary_faces(solid, corner, size)
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(vertices), o3d.core.Tensor(triangles))
+    cos_max = np.float32(np.cos(np.radians(params.max_view_angle_deg)))
+    colours = np.full((len(views), n, 3), np.nan, dtype=np.float32)
+    for row, view in enumerate(views):
+        to_cam = view.camera.center.astype(np.float32) - centres
+        dist = np.linalg.norm(to_cam, axis=1)
+        facing = np.einsum("ij,ij->i", to_cam, normals) > cos_max * dist
+        if not facing.any():
+            continue
+        sel = np.flatnonzero(facing)
+        uv, _, valid = view.camera.project(centres[sel])
+        sel, uv = sel[valid], uv[valid]
+        inner = bilinear(view.signed_distance, uv) > params.silhouette_margin_px
+        sel, uv = sel[inner], uv[inner]
+        if len(sel) == 0:
+            continue
+        direction = to_cam[sel]
+        # start just outside the voxel's own cube (half-diagonal 0.87 voxel)
+        offset = np.float32(0.9 * size) / dist[sel]
+        origin = centres[sel] + direction * offset[:, None]
+        rays = np.concatenate([origin, direction * (1.0 - offset)[:, None]], axis=1)
+        blocked = scene.test_occlusions(o3d.core.Tensor(rays), tnear=0.0, tfar=1.0).numpy()
+        seen = ~blocked.astype(bool)
+        colours[row, sel[seen]] = bilinear(view.image, uv[seen])
+    return _spread(colours), np.isfinite(colours[:, :, 0]).sum(axis=0)
+
+
+def _spread(colours: np.ndarray) -> np.ndarray:
+    """RMS distance to the mean after dropping the farthest sample: (V, N, 3) -> (N,)."""
+    seen = np.isfinite(colours[:, :, 0])
+    count = seen.sum(axis=0)
+    filled = np.where(seen[:, :, None], colours, 0.0)
+    mean = filled.sum(axis=0) / np.maximum(count, 1)[:, None]
+    d2 = np.where(seen, ((filled - mean) ** 2).sum(axis=2), -1.0)
+    worst = d2.max(axis=0)
+    trimmed_count = count - 1
+    # the mean without the worst sample, then the RMS of the others around it
+    worst_idx = d2.argmax(axis=0)
+    keep = seen.copy()
+    keep[worst_idx, np.arange(colours.shape[1])] = False
+    filled_k = np.where(keep[:, :, None], colours, 0.0)
+    mean_k = filled_k.sum(axis=0) / np.maximum(trimmed_count, 1)[:, None]
+    d2_k = np.where(keep, ((filled_k - mean_k) ** 2).sum(axis=2), 0.0)
+    rms = np.sqrt(d2_k.sum(axis=0) / np.maximum(trimmed_count, 1)).astype(np.float32)
+    del worst
+    return np.where(count >= 3, rms, np.nan).astype(np.float32)
+
+
+def space_carve(
+    hull: VoxelField, views: Sequence[ColourView], params: RefineParams | None = None
+) -> CarveResult:
+    """Carve photo-inconsistent voxels from the hull's occupancy.
+
+    returns : the carved solid on the hull's grid, the carved voxels, and statistics
+    """
+    params = params or RefineParams()
+    solid = hull.inside().copy()
+    depth = ndimage.distance_transform_edt(solid) * hull.voxel_size
+    carvable = depth <= params.max_depth
+    carved = np.zeros_like(solid)
+    rounds = 0
+    tested = 0
+    candidates = _surface_voxels(solid)
+    for rounds in range(1, params.max_rounds + 1):
+        index = np.argwhere(candidates & carvable)
+        if len(index) == 0:
+            rounds -= 1
+            break
+        score, seen = photo_scores(solid, hull.corner, hull.voxel_size, index, views, params)
+        tested += len(index)
+        bad = (seen >= params.min_views) & (score > params.colour_threshold)
+        if not bad.any():
+            break
+        remove = index[bad]
+        solid[tuple(remove.T)] = False
+        carved[tuple(remove.T)] = True
+        # next round: the newly exposed voxels and the surface around the carved ones
+        near = ndimage.binary_dilation(carved, iterations=2) & solid
+        candidates = _surface_voxels(solid) & near
+    return CarveResult(
+        solid=solid,
+        carved=carved,
+        stats={
+            "carve_rounds": float(rounds),
+            "carved_voxels": float(carved.sum()),
+            "carve_tested_voxels": float(tested),
+        },
+    )
+
+
+def carved_field(hull: VoxelField, result: CarveResult) -> VoxelField:
+    """The hull field with the carved region cut out: min(hull, signed distance to carved).
+
+    Away from carved voxels the hull's sub-voxel field is kept as is.
+    """
+    if not result.carved.any():
+        return hull
+    size = hull.voxel_size
+    inside_carved = ndimage.distance_transform_edt(result.carved)
+    outside_carved = ndimage.distance_transform_edt(~result.carved)
+    # > 0 away from the carved region, < 0 inside it; the boundary half-way between voxels
+    to_carved = np.where(result.carved, 0.5 - inside_carved, outside_carved - 0.5) * size
+    values = np.minimum(hull.values, to_carved.astype(np.float32))
+    return VoxelField(
+        corner=hull.corner,
+        voxel_size=size,
+        values=values,
+        exact=hull.exact,
+        stats={**hull.stats, **result.stats},
+    )

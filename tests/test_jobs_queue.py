@@ -1,0 +1,141 @@
+"""The worker queue on an embedded LocalCluster: every frame once, worker deaths, following a
+capture that is still recording, picking up stored results after a restart."""
+
+from __future__ import annotations
+
+import json
+import threading
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from stc_service.jobs.capture_watch import capture_state
+from stc_service.jobs.cluster import ClusterConfig
+from stc_service.jobs.events import JobEvent
+from stc_service.jobs.params import MeshReading, PipelineParams
+from stc_service.jobs.queue import WorkerQueue
+from tests.test_jobs_helpers import (
+    FPS,
+    body_sequence,
+    dying_task,
+    record_capture,
+    small_rig,
+    truth_mesh_task,
+    write_mesh_folder,
+)
+
+
+@pytest.fixture(scope="module")
+def queue() -> WorkerQueue:
+    with WorkerQueue(ClusterConfig(workers=2)) as q:
+        yield q
+
+
+@pytest.fixture(scope="module")
+def mesh_folder(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, np.ndarray]:
+    meshes, truth = body_sequence(6)
+    folder = tmp_path_factory.mktemp("meshes")
+    write_mesh_folder(folder, meshes, units="mm", up="y", obj_every=3)
+    return folder, truth
+
+
+def test_mesh_sequence_every_frame_exactly_once(
+    queue: WorkerQueue, mesh_folder: tuple[Path, np.ndarray], tmp_path: Path
+) -> None:
+    folder, truth = mesh_folder
+    events: list[JobEvent] = []
+    params = PipelineParams(mesh_reading=MeshReading(up="y", units="mm"))
+    summary = queue.process_meshes(folder, tmp_path / "out", FPS, events.append, params=params)
+
+    assert summary.ok, summary.error
+    assert [o.index for o in summary.outcomes] == list(range(6))
+    assert all(o.ok for o in summary.outcomes), [o.error for o in summary.outcomes]
+    done = Counter(e.frame for e in events if e.kind == "frame_done")
+    assert done == dict.fromkeys(range(6), 1)
+    assert [e.kind for e in events][-2:] == ["sequence_started", "sequence_done"]
+    assert events[-1].done == events[-1].total == 6
+    assert sorted(p.name for p in (tmp_path / "out" / "frames").iterdir()) == [
+        f"{k:06d}.json" for k in range(6)
+    ]
+    for stage in ("initial", "aligned", "final"):
+        doc = json.loads((tmp_path / "out" / f"skeleton_{stage}.json").read_text())
+        assert doc["stage"] == stage and len(doc["frames"]) == 6
+    final = summary.sequences["final"].joints
+    mpjpe = np.linalg.norm(final - truth, axis=-1).mean()
+    assert mpjpe < 0.03, f"final MPJPE {mpjpe:.3f} m on the true meshes"
+    assert summary.workers == 2
+
+
+def test_restart_reuses_stored_frames(
+    queue: WorkerQueue, mesh_folder: tuple[Path, np.ndarray], tmp_path: Path
+) -> None:
+    folder, _ = mesh_folder
+    params = PipelineParams(mesh_reading=MeshReading(up="y", units="mm"))
+    first = queue.process_meshes(folder, tmp_path / "out", FPS, params=params)
+    # the service stopped after three frames: drop the others' results
+    for k in (3, 4, 5):
+        (tmp_path / "out" / "frames" / f"{k:06d}.json").unlink()
+    events: list[JobEvent] = []
+    second = queue.process_meshes(
+        folder, tmp_path / "out", FPS, events.append, params=params, reuse_finished=True
+    )
+    reused = sorted(e.frame for e in events if e.kind == "frame_done" and e.message == "reused")
+    assert reused == [0, 1, 2]
+    assert second.outcomes[:3] == first.outcomes[:3]  # read back, not recomputed
+    assert [o.index for o in second.outcomes] == list(range(6))
+    assert np.allclose(second.sequences["final"].joints, first.sequences["final"].joints)
+
+
+def test_a_frame_that_kills_its_workers_is_recorded(tmp_path: Path) -> None:
+    events: list[JobEvent] = []
+    with WorkerQueue(ClusterConfig(workers=2, allowed_failures=1)) as q:
+        job = q.start_job(
+            "dying",
+            tmp_path,
+            FPS,
+            dying_task,
+            str,
+            PipelineParams(extract_skeleton=False),
+            events.append,
+        )
+        for k in range(4):
+            job.submit(k)
+        assert not job.submit(2), "a frame queued twice must not run twice"
+        job.close_submissions()
+        summary = job.wait(timeout_s=120)
+        assert q.worker_count() == 2  # the nannies brought the workers back
+    assert [o.index for o in summary.outcomes] == [0, 1, 2, 3]
+    dead = summary.outcomes[1]
+    assert not dead.ok and dead.stage == "worker" and "KilledWorker" in dead.error
+    assert all(o.ok for o in summary.outcomes if o.index != 1)
+    errors = [e for e in events if e.kind == "frame_error"]
+    assert [(e.frame, e.stage) for e in errors] == [(1, "worker")]
+
+
+def test_frames_are_processed_while_the_capture_records(queue: WorkerQueue, tmp_path: Path) -> None:
+    capture = tmp_path / "capture"
+    rig = small_rig(n_cameras=3, scale=0.0625)
+    recorder = threading.Thread(target=record_capture, args=(capture, 5, rig))
+    status_at_submit: list[str] = []
+
+    def on_event(event: JobEvent) -> None:
+        if event.kind == "submitted":
+            status_at_submit.append(capture_state(capture).status)
+
+    recorder.start()
+    try:
+        while not (capture / "capture.json").exists():
+            recorder.join(0.05)
+        summary = queue.process_capture(
+            capture, tmp_path / "out", on_event, follow=True, task=truth_mesh_task, timeout_s=240
+        )
+    finally:
+        recorder.join()
+    assert capture_state(capture).status == "complete"
+    assert [o.index for o in summary.outcomes] == list(range(5))
+    assert all(o.ok for o in summary.outcomes), [o.error for o in summary.outcomes]
+    assert len(status_at_submit) == 5
+    assert "capturing" in status_at_submit, "no frame was queued before the capture ended"
+    assert summary.ok and summary.sequences["final"].n_frames == 5

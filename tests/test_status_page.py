@@ -1,0 +1,118 @@
+"""The status page in a real headless Chromium (Debian's chromium, driven by Playwright):
+50 camera tiles, a capture started from the page with live progress, and the skeleton
+viewer drawing the joints of a finished sequence."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from stc_service.api.app import create_app
+from stc_service.api.processing import ProcessingEvent
+from stc_service.settings import Settings
+from tests.test_api_helpers import TOKEN, live_server, service
+
+pytestmark = pytest.mark.browser
+REPO = Path(__file__).resolve().parent.parent
+ARTIFACTS = REPO / "test-artifacts"
+CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                 "--disable-component-update", "--disable-sync", "--no-first-run"]
+
+
+@pytest.fixture
+def browser_page() -> Iterator[object]:
+    executable = shutil.which("chromium")
+    if executable is None:
+        pytest.skip("Debian's chromium is not installed (apt-get install -y chromium)")
+    sync_api = pytest.importorskip("playwright.sync_api", reason="pip install playwright")
+    with sync_api.sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=executable, args=CHROMIUM_ARGS)
+        page = browser.new_page(viewport={"width": 1400, "height": 1100})
+        try:
+            yield page
+        finally:
+            browser.close()
+
+
+def test_status_page_live_capture_and_viewer(browser_page: object, tmp_path: Path) -> None:
+    page = browser_page
+    settings = Settings(data_dir=tmp_path / "data", render_scale=0.0625,  # the sim-50 rig
+                        api_token=TOKEN)
+    app = create_app(settings)
+    with live_server(app) as url:
+        page.goto(url)  # type: ignore[attr-defined]
+        tiles = page.locator(".camera-tile")  # type: ignore[attr-defined]
+        assert tiles.count() == 50
+        page.wait_for_function(  # type: ignore[attr-defined]
+            "document.querySelector('#conn').textContent === 'live'", timeout=20_000)
+        page.wait_for_function(  # type: ignore[attr-defined]
+            "[...document.querySelectorAll('.camera-tile img')].filter("
+            "i => i.complete && i.naturalWidth > 0).length === 50", timeout=60_000)
+        page.wait_for_function(  # type: ignore[attr-defined]
+            "document.querySelector('.camera-tile').dataset.state === 'open'", timeout=20_000)
+        # watch the progress text change without the page reloading
+        page.evaluate("""() => {  // type: ignore
+            window.__noReload = true;
+            window.__progress = [];
+            new MutationObserver(() => window.__progress.push(
+                document.querySelector('#capture-progress').textContent))
+              .observe(document.querySelector('#capture-progress'),
+                       {childList: true, characterData: true, subtree: true});
+        }""")
+        page.fill("#capture-token", TOKEN)  # type: ignore[attr-defined]
+        page.select_option("#capture-action", "arm-stretch")  # type: ignore[attr-defined]
+        page.fill("#capture-seconds", "1")  # type: ignore[attr-defined]
+        page.fill("#capture-fps", "8")  # type: ignore[attr-defined]
+        page.click("#capture-start")  # type: ignore[attr-defined]
+        page.wait_for_function(  # type: ignore[attr-defined]
+            "document.querySelector('#capture-progress').textContent.startsWith('complete')",
+            timeout=60_000)
+        progress = page.evaluate("window.__progress")  # type: ignore[attr-defined]
+        counts = [p for p in progress if p.endswith("/ 8 frames")]
+        assert len(set(counts)) >= 4, progress  # updates arrived one by one, live
+        assert page.evaluate("window.__noReload") is True  # type: ignore[attr-defined]
+        sid = page.text_content("#capture-message").split()[1].rstrip(":")  # type: ignore[attr-defined]
+        store = service(app).store
+        assert store.get(sid).n_frames_captured == 8
+        page.wait_for_selector(f'#sequences tr[data-sequence="{sid}"]')  # type: ignore[attr-defined]
+
+        # the worker queue reports the finished skeleton; the page loads it by itself
+        truth = json.loads((store.files.capture_dir(sid) / "ground_truth.json").read_text())
+        pipeline = service(app).pipeline
+        pipeline.on_event(ProcessingEvent(kind="skeleton", sequence_id=sid, stage="final",
+                                          skeleton={**truth, "stage": "final"}))
+        pipeline.on_event(ProcessingEvent(kind="finished", sequence_id=sid, ok=True))
+        canvas = "document.querySelector('#viewer-canvas')"
+        page.wait_for_function(f"{canvas}.dataset.jointsDrawn === '20'",  # type: ignore[attr-defined]
+                               timeout=20_000)
+        lit = """() => {
+            const c = document.querySelector('#viewer-canvas');
+            const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+            let n = 0;
+            for (let i = 0; i < d.length; i += 4) if (d[i] + d[i + 1] + d[i + 2] > 300) n++;
+            return n;
+        }"""
+        before = page.evaluate(lit)  # type: ignore[attr-defined]
+        assert before > 200  # bones and joints are on the canvas
+        # orbit by dragging: the drawing changes
+        box = page.locator("#viewer-canvas").bounding_box()  # type: ignore[attr-defined]
+        page.mouse.move(box["x"] + 200, box["y"] + 200)  # type: ignore[attr-defined]
+        page.mouse.down()  # type: ignore[attr-defined]
+        page.mouse.move(box["x"] + 320, box["y"] + 230, steps=5)  # type: ignore[attr-defined]
+        page.mouse.up()  # type: ignore[attr-defined]
+        assert page.evaluate(lit) != before  # type: ignore[attr-defined]
+        # play advances the frames; scrubbing sets one
+        page.click("#viewer-play")  # type: ignore[attr-defined]
+        page.wait_for_function(f"{canvas}.dataset.frame !== '0'",  # type: ignore[attr-defined]
+                               timeout=10_000)
+        page.click("#viewer-play")  # type: ignore[attr-defined]
+        page.fill("#viewer-scrub", "5")  # type: ignore[attr-defined]
+        page.wait_for_function(f"{canvas}.dataset.frame === '5'",  # type: ignore[attr-defined]
+                               timeout=5_000)
+        assert page.text_content("#viewer-frame") == "6 / 8"  # type: ignore[attr-defined]
+        ARTIFACTS.mkdir(exist_ok=True)
+        page.screenshot(path=str(ARTIFACTS / "status-page.png"), full_page=True)  # type: ignore[attr-defined]
