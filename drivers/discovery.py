@@ -12,7 +12,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-BACKEND_NAMES: tuple[str, ...] = ("pylon", "genicam", "v4l2", "trigger-box")
+# libusb must be loaded before pypylon: once pylon's own USB stack is in the process,
+# pyusb's libusb-1.0 backend fails to initialise (seen with pypylon 26.10)
+BACKEND_NAMES: tuple[str, ...] = ("trigger-box", "pylon", "genicam", "v4l2")
 
 
 @dataclass(frozen=True)

@@ -11,16 +11,15 @@ import numpy as np
 
 from drivers.base import (
     Camera,
-    CameraDisconnectedError,
     CameraError,
     CameraState,
     Frame,
     GroundTruth,
     Trigger,
-    TriggerMode,
 )
 from drivers.config import RigConfig
 from drivers.registry import RigOptions, create_camera
+from drivers.trigger.software import SoftwareFanOutTrigger
 from drivers.trigger.sync import check_sync
 
 
@@ -60,20 +59,6 @@ class CameraStatus:
     last_error: str | None
 
 
-class SoftwareTrigger(Trigger):
-    """Software trigger fan-out: one ``Camera.trigger()`` per camera per fire."""
-
-    camera_mode = TriggerMode.SOFTWARE
-
-    def _do_fire(self, index: int) -> None:
-        for cam in self._cameras:
-            if cam.state is CameraState.ARMED:
-                try:
-                    cam.trigger()
-                except CameraDisconnectedError:
-                    continue
-
-
 class Rig:
     """Opens every camera, arms the trigger and yields synchronized frame sets.
 
@@ -91,7 +76,7 @@ class Rig:
         grab_timeout_s: float = 1.0,
     ) -> None:
         self.cameras: dict[str, Camera] = {c.camera_id: c for c in cameras}
-        self.trigger = trigger or SoftwareTrigger()
+        self.trigger = trigger or SoftwareFanOutTrigger()
         self.config = config
         self.sync_tolerance_ns = sync_tolerance_ns
         self.grab_timeout_s = grab_timeout_s
@@ -103,9 +88,12 @@ class Rig:
     def from_config(
         cls, config: RigConfig, options: RigOptions | None = None, **kwargs: object
     ) -> Rig:
+        from drivers.trigger.factory import create_trigger
+
         options = options or RigOptions()
         cameras = [create_camera(cam, config, options) for cam in config.cameras]
-        return cls(cameras, config=config, **kwargs)  # type: ignore[arg-type]
+        trigger = create_trigger(config.trigger, n_cameras=len(cameras))
+        return cls(cameras, trigger, config=config, **kwargs)  # type: ignore[arg-type]
 
     # --- lifecycle -----------------------------------------------------------------
     def open(self) -> None:

@@ -240,11 +240,44 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+# --- stc rig -----------------------------------------------------------------------
+def _add_rig(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser("rig", help="cameras and trigger devices")
+    rig_sub = p.add_subparsers(dest="rig_command", required=True, metavar="RIG_COMMAND")
+    ls = rig_sub.add_parser("list", help="enumerate the devices each backend sees")
+    ls.add_argument(
+        "--backend", action="append", default=None, help="only these backends (repeatable)"
+    )
+    ls.add_argument("--cti", type=Path, action="append", default=[], help="GenTL producer")
+    ls.add_argument("--emulated", type=int, default=0, help="also list N emulated Basler cameras")
+    ls.set_defaults(func=_cmd_rig_list)
+
+
+def _cmd_rig_list(args: argparse.Namespace) -> int:
+    from drivers.discovery import BACKEND_NAMES, DiscoveryOptions, scan_backends
+
+    backends = args.backend or list(BACKEND_NAMES)
+    unknown = sorted(set(backends) - set(BACKEND_NAMES))
+    if unknown:
+        raise UserError(f"unknown backend {unknown[0]!r}; choose from {', '.join(BACKEND_NAMES)}")
+    options = DiscoveryOptions(gentl_cti=tuple(args.cti), pylon_emulated_cameras=args.emulated)
+    for scan in scan_backends(backends, options):
+        if scan.error:
+            _out(f"{scan.backend}: unavailable: {scan.error}")
+            continue
+        _out(f"{scan.backend}: {len(scan.devices)} device(s)")
+        for d in scan.devices:
+            note = "" if d.accessible else "  (visible but not accessible)"
+            _out(f"  {d.serial:<20} {d.model:<28} {d.transport:<10} {d.name}{note}")
+    return 0
+
+
 # --- entry point ---------------------------------------------------------------------
 COMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (  # type: ignore[type-arg]
     _add_capture,
     _add_plot,
     _add_eval,
+    _add_rig,
 )
 
 

@@ -104,7 +104,7 @@ def test_seconds_are_turned_into_frames_at_the_rig_rate(client: TestClient) -> N
 
 
 def test_second_capture_while_one_runs_is_409(client: TestClient) -> None:
-    first = client.post("/capture", json={"frames": 20, "fps": 15}, headers=AUTH)
+    first = client.post("/capture", json={"frames": 12, "fps": 15}, headers=AUTH)
     assert first.status_code == 202
     second = client.post("/capture", json={"frames": 2}, headers=AUTH)
     assert second.status_code == 409
@@ -126,6 +126,7 @@ def test_second_capture_while_one_runs_is_409(client: TestClient) -> None:
         ({"frames": 3, "action": "../../etc"}, "pattern"),
         ({"frames": 3, "colour": "red"}, "Extra inputs"),
         ({"frames": 100_000}, "limit"),
+        ({"frames": 3, "action": "moonwalk"}, "unknown action"),
     ],
 )
 def test_bad_capture_bodies_are_422_with_reasons(client: TestClient, body: dict[str, object],

@@ -11,7 +11,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,7 +20,13 @@ import pytest
 from stc_service.jobs.cluster import ClusterConfig, ClusterUnavailableError
 from stc_service.jobs.events import JobEvent
 from stc_service.jobs.queue import WorkerQueue
-from tests.test_jobs_helpers import marked_frame_task, record_capture, small_rig, started_by
+from tests.test_jobs_helpers import (
+    marked_frame_task,
+    record_capture,
+    small_rig,
+    started_by,
+    wait_until,
+)
 
 REPO = Path(__file__).resolve().parent.parent
 DASK = Path(sys.executable).with_name("dask")
@@ -32,14 +37,6 @@ class DaskProcesses:
     address: str
     scheduler: subprocess.Popen[bytes]
     workers: list[subprocess.Popen[bytes]]
-
-
-def _wait_for(condition, timeout_s: float, what: str) -> None:  # type: ignore[no-untyped-def]
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        if time.monotonic() > deadline:
-            raise TimeoutError(f"{what} did not happen within {timeout_s} s")
-        time.sleep(0.1)
 
 
 def _stop(process: subprocess.Popen[bytes]) -> None:
@@ -77,7 +74,7 @@ def dask_processes(tmp_path: Path) -> Iterator[DaskProcesses]:
     )
     workers: list[subprocess.Popen[bytes]] = []
     try:
-        _wait_for(scheduler_file.exists, 60, "the scheduler start")
+        wait_until(scheduler_file.exists, 60, "the scheduler start")
         address = json.loads(scheduler_file.read_text())["address"]
         for i in range(2):
             workers.append(
@@ -124,7 +121,7 @@ def test_killed_worker_every_frame_exactly_once(
     killed: dict[str, int] = {}
 
     with WorkerQueue(ClusterConfig(scheduler=dask_processes.address)) as queue:
-        _wait_for(lambda: queue.worker_count() == 2, 60, "two workers joining")
+        wait_until(lambda: queue.worker_count() == 2, 60, "two workers joining")
         pid_of = {addr: pid for addr, pid in queue.client.run(os.getpid).items()}
         ours = {p.pid for p in dask_processes.workers}
         assert set(pid_of.values()) == ours

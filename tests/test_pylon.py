@@ -30,7 +30,7 @@ from drivers.base import (
 from drivers.config import RigConfig, load_rig
 from drivers.discovery import DiscoveryOptions, scan_backends
 from drivers.genicam.errors import IncompleteFrameError
-from drivers.pylon.camera import PylonCamera, PylonOptions
+from drivers.pylon.camera import PylonCamera, PylonOptions, pylon
 from drivers.pylon.emulator import ENV_VAR, emulator_serial, simulate_removal
 from drivers.registry import RigOptions
 from drivers.rig import FrameSet, Rig
@@ -53,7 +53,10 @@ def pylon_emulator() -> Iterator[None]:
 
 def _camera(index: int = 0, **options: object) -> PylonCamera:
     return PylonCamera(
-        f"cam{index:02d}", emulator_serial(index), width=64, height=48,
+        f"cam{index:02d}",
+        emulator_serial(index),
+        width=64,
+        height=48,
         options=PylonOptions(**options),  # type: ignore[arg-type]
     )
 
@@ -65,8 +68,9 @@ def _pylon_rig(n_cameras: int, width: int = 64, height: int = 48, fps: float = 1
     for i, cam in enumerate(rig.cameras[:n_cameras]):
         sized = cam.scaled(width / cam.width) if cam.width != width else cam
         cameras.append(
-            sized.model_copy(update={"backend": "pylon", "serial": emulator_serial(i),
-                                     "height": height})
+            sized.model_copy(
+                update={"backend": "pylon", "serial": emulator_serial(i), "height": height}
+            )
         )
     return rig.model_copy(update={"cameras": tuple(cameras), "name": "pylon-emulated"})
 
@@ -79,12 +83,19 @@ def _node(camera: PylonCamera, name: str) -> object:
 def test_open_finds_camera_by_serial_and_reports_its_trigger_modes() -> None:
     with _camera(3) as cam:
         info = cam.info()
-        assert (info.serial, info.model, info.width, info.height) == ("0815-0003", "Emulation",
-                                                                     64, 48)
+        assert (info.serial, info.model, info.width, info.height) == (
+            "0815-0003",
+            "Emulation",
+            64,
+            48,
+        )
         assert cam.is_emulated
         # the emulator has Software and Line1 sources but no GigE action-command keys
-        assert info.trigger_modes == {TriggerMode.FREE_RUN, TriggerMode.SOFTWARE,
-                                      TriggerMode.HARDWARE}
+        assert info.trigger_modes == {
+            TriggerMode.FREE_RUN,
+            TriggerMode.SOFTWARE,
+            TriggerMode.HARDWARE,
+        }
 
 
 def test_unknown_serial_says_what_pylon_sees_and_how_to_get_the_emulator() -> None:
@@ -97,8 +108,11 @@ def test_unknown_serial_says_what_pylon_sees_and_how_to_get_the_emulator() -> No
 
 def test_configure_writes_exposure_gain_format_and_roi_to_the_device() -> None:
     with _camera(1) as cam:
-        cam.configure(CameraSettings(exposure_us=2500.0, gain_db=6.0, pixel_format="RGB8",
-                                     roi=Roi(8, 4, 40, 32)))
+        cam.configure(
+            CameraSettings(
+                exposure_us=2500.0, gain_db=6.0, pixel_format="RGB8", roi=Roi(8, 4, 40, 32)
+            )
+        )
         assert _node(cam, "ExposureTime") == pytest.approx(2500.0)
         assert _node(cam, "Gain") == pytest.approx(6.0, abs=0.05)
         assert _node(cam, "PixelFormat") == "RGB8Packed"
@@ -155,8 +169,12 @@ def test_action_mode_on_a_device_without_action_keys_is_unsupported() -> None:
 def test_trigger_that_finds_the_device_busy_is_lost() -> None:
     with _camera(5) as cam:
         cam.arm(TriggerMode.SOFTWARE)
+        start = time.perf_counter()
         cam.trigger()
-        cam.trigger()  # ~30 us later: the device is still producing the first frame
+        cam.trigger()  # the device needs ~10 ms to produce the first frame
+        gap_s = time.perf_counter() - start
+        if gap_s > 0.005:
+            pytest.skip(f"the host paused {gap_s * 1e3:.1f} ms between the two triggers")
         assert cam.grab(1.0).frame_id == 0
         with pytest.raises(CameraTimeoutError):
             cam.grab(0.1)
@@ -175,7 +193,7 @@ def test_frame_lost_in_transfer_is_dropped_and_keeps_its_frame_id() -> None:
         cam.trigger()
         with pytest.raises(IncompleteFrameError, match="incomplete"):
             cam.grab(1.0)
-        time.sleep(0.02)  # let the device get ready again
+        device.WaitForFrameTriggerReady(1000, pylon.TimeoutHandling_ThrowException)
         cam.trigger()
         assert cam.grab(1.0).frame_id == 2
         assert (cam.frames_grabbed, cam.frames_dropped) == (2, 1)
@@ -237,8 +255,10 @@ def test_fifty_emulated_cameras_two_seconds_at_15_fps_give_complete_synchronized
     for k, s in enumerate(sets):
         assert {f.frame_id for f in s.frames.values()} == {k}
     spreads_ms = [s.timestamp_spread_ns / 1e6 for s in sets]
-    print(f"50-camera software fan-out spread: median {np.median(spreads_ms):.2f} ms, "
-          f"max {max(spreads_ms):.2f} ms")
+    print(
+        f"50-camera software fan-out spread: median {np.median(spreads_ms):.2f} ms, "
+        f"max {max(spreads_ms):.2f} ms"
+    )
     assert all(st.frames_grabbed == 30 and st.frames_dropped == 0 for st in status)
 
 
@@ -315,15 +335,21 @@ def test_emulator_serving_sim_renders_gives_a_capture_the_replay_backend_reads(
     for cam in sim_config.camera_ids:
         (renders / cam).mkdir(parents=True)
         for k in range(n_frames):
-            cv2.imwrite(str(renders / cam / f"{k:06d}.png"),
-                        cv2.cvtColor(expected[k][cam], cv2.COLOR_RGB2BGR))
-    pylon_config = sim_config.model_copy(update={"cameras": tuple(
-        c.model_copy(update={"backend": "pylon", "serial": emulator_serial(10 + i)})
-        for i, c in enumerate(sim_config.cameras)
-    )})
-    options = RigOptions(backend_options={
-        "pylon": PylonOptions(image_dir=renders, pixel_format="RGB8")
-    })
+            cv2.imwrite(
+                str(renders / cam / f"{k:06d}.png"),
+                cv2.cvtColor(expected[k][cam], cv2.COLOR_RGB2BGR),
+            )
+    pylon_config = sim_config.model_copy(
+        update={
+            "cameras": tuple(
+                c.model_copy(update={"backend": "pylon", "serial": emulator_serial(10 + i)})
+                for i, c in enumerate(sim_config.cameras)
+            )
+        }
+    )
+    options = RigOptions(
+        backend_options={"pylon": PylonOptions(image_dir=renders, pixel_format="RGB8")}
+    )
     out = tmp_path / "cap"
     writer = CaptureWriter(out, pylon_config, fps=15.0, frames_planned=n_frames, action="t")
     with Rig.from_config(pylon_config, options) as rig:
@@ -332,9 +358,11 @@ def test_emulator_serving_sim_renders_gives_a_capture_the_replay_backend_reads(
 
     recorded = load_rig(out / "rig.yaml")
     assert recorded.cameras == pylon_config.cameras
-    replay_config = recorded.model_copy(update={"cameras": tuple(
-        c.model_copy(update={"backend": "replay"}) for c in recorded.cameras
-    )})
+    replay_config = recorded.model_copy(
+        update={
+            "cameras": tuple(c.model_copy(update={"backend": "replay"}) for c in recorded.cameras)
+        }
+    )
     replayed: list[FrameSet] = []
     with Rig.from_config(replay_config, RigOptions(replay_dir=out)) as rig:
         replayed = list(rig.capture(n_frames, fps=1000.0))
@@ -365,4 +393,3 @@ def test_discovery_lists_the_emulated_cameras() -> None:
     serials = [d.serial for d in scan.devices]
     assert serials[:3] == ["0815-0000", "0815-0001", "0815-0002"] and len(serials) == N_EMULATED
     assert {d.transport for d in scan.devices} == {"BaslerCamEmu"}
-

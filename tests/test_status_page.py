@@ -75,10 +75,12 @@ def test_status_page_live_capture_and_viewer(browser_page: object, tmp_path: Pat
         counts = [p for p in progress if p.endswith("/ 8 frames")]
         assert len(set(counts)) >= 4, progress  # updates arrived one by one, live
         assert page.evaluate("window.__noReload") is True  # type: ignore[attr-defined]
-        sid = page.text_content("#capture-message").split()[1].rstrip(":")  # type: ignore[attr-defined]
         store = service(app).store
-        assert store.get(sid).n_frames_captured == 8
+        records, total = store.list()
+        assert total == 1 and records[0].n_frames_captured == 8
+        sid = records[0].id
         page.wait_for_selector(f'#sequences tr[data-sequence="{sid}"]')  # type: ignore[attr-defined]
+        assert sid in page.text_content("#capture-progress")  # type: ignore[attr-defined]
 
         # the worker queue reports the finished skeleton; the page loads it by itself
         truth = json.loads((store.files.capture_dir(sid) / "ground_truth.json").read_text())

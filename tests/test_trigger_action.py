@@ -58,7 +58,7 @@ class LoopbackDevice:
         while not self._stop.is_set():
             try:
                 data, peer = self.sock.recvfrom(64)
-            except (TimeoutError, socket.timeout):
+            except TimeoutError:
                 continue
             command = decode_action_command(data)
             k = command.keys

@@ -141,7 +141,8 @@ def test_udev_rule_file_matches_the_default_ids() -> None:
     pid = re.search(r'ATTRS\{idProduct\}=="([0-9a-f]{4})"', rules[0])
     assert vid and pid
     assert (int(vid.group(1), 16), int(pid.group(1), 16)) == (
-        proto.DEFAULT_VENDOR_ID, proto.DEFAULT_PRODUCT_ID,
+        proto.DEFAULT_VENDOR_ID,
+        proto.DEFAULT_PRODUCT_ID,
     )
 
 

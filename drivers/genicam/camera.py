@@ -18,7 +18,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 from drivers.base import (
     Camera,
@@ -57,7 +57,6 @@ _LINK_LOST = (
     gentl.InvalidHandleException,
     gentl.NotInitializedException,
     gentl.ClosedException,
-    gentl.ResourceInUseException,
 )
 
 
@@ -284,7 +283,7 @@ class GenTLCamera(Camera):
         except gentl.GenericException as exc:
             raise CameraError(self.camera_id, f"cannot start acquisition: {exc}") from None
 
-    def _lost(self, exc: Exception) -> None:
+    def _lost(self, exc: Exception) -> NoReturn:
         raise CameraDisconnectedError(
             self.camera_id,
             f"GenTL device {self.serial} is gone ({type(exc).__name__}: {exc}); check its "
@@ -310,7 +309,6 @@ class GenTLCamera(Camera):
             ) from None
         except _LINK_LOST as exc:
             self._lost(exc)
-            raise  # unreachable: _lost raises
         arrival_ns = time.time_ns()
         try:
             return self._frame_from(buffer, arrival_ns)

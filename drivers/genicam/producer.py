@@ -16,7 +16,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from pydantic import field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from drivers.genicam.sdk import swig_import_guard
@@ -24,18 +23,15 @@ from drivers.registry import BackendUnavailableError
 
 
 class GenTLSettings(BaseSettings):
-    """``STC_GENTL_CTI``: the GenTL producer(s) the genicam backend loads."""
+    """``STC_GENTL_CTI``: the GenTL producer(s) the genicam backend loads, ``:``-separated."""
 
-    model_config = SettingsConfigDict(env_prefix="STC_", extra="ignore")
+    model_config = SettingsConfigDict(env_prefix="STC_", env_file=".env", extra="ignore")
 
-    gentl_cti: tuple[Path, ...] = ()
+    gentl_cti: str = ""
 
-    @field_validator("gentl_cti", mode="before")
-    @classmethod
-    def _split(cls, value: object) -> object:
-        if isinstance(value, str):
-            return tuple(Path(p) for p in value.split(":") if p)
-        return value
+    @property
+    def producers(self) -> tuple[Path, ...]:
+        return tuple(Path(p) for p in self.gentl_cti.split(":") if p)
 
 
 class ProducerNotConfiguredError(BackendUnavailableError):
@@ -65,7 +61,7 @@ def resolve_producers(cti: Path | tuple[Path, ...] | None) -> tuple[Path, ...]:
     elif cti:
         paths = tuple(cti)
     else:
-        paths = GenTLSettings().gentl_cti
+        paths = GenTLSettings().producers
     if not paths:
         raise ProducerNotConfiguredError(
             "no GenTL producer configured: set STC_GENTL_CTI to your camera vendor's .cti "

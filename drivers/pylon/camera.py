@@ -118,7 +118,6 @@ class PylonCamera(Camera):
         self._tick_ns = 1.0
         self._last_trigger_ns: int | None = None
         self._first_block_id: int | None = None
-        self.missed_triggers = 0
 
     # --- introspection --------------------------------------------------------------
     def info(self) -> CameraInfo:

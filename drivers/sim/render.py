@@ -33,7 +33,9 @@ from drivers.sim.texture import PersonTexture
 
 _FRAME_STREAM = 0
 _CLEAN_PLATE_STREAM = 1
-_UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-10)
+_UNDISTORT_FAST = (cv2.TERM_CRITERIA_COUNT, 10, 0.0)
+_UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-10)
+_UNDISTORT_TOLERANCE_PX = 1e-4
 _MIN_DEPTH = 1e-3
 """Points closer than this (m) in front of a camera make its bounding-box cull give up."""
 _MAX_SHADOW_CELLS = 1_000_000
@@ -299,10 +301,11 @@ class Renderer:
         timings = RenderTimings(setup=self.timings.setup)
         seen, shadow = self._film_person(mesh, views, timings)
 
-        start = time.perf_counter()
-        linear: list[np.ndarray] = []
+        images: dict[str, np.ndarray] = {}
         masks: dict[str, np.ndarray] = {}
-        for k, view in enumerate(views):
+        for k, view in enumerate(views):  # one camera at a time: one float image in memory
+            start = time.perf_counter()
+            camera_id = self.cameras[view.index].id
             image = view.background.astype(np.float32)
             if shadow is not None:
                 _apply_shadow(view, shadow, image)
@@ -311,16 +314,11 @@ class Renderer:
                 pixels, colours = seen[k]
                 mask[pixels] = True
                 image[pixels] = colours
-            linear.append(image)
-            masks[self.cameras[view.index].id] = mask.reshape(view.height, view.width)
-        timings.shading += time.perf_counter() - start
-
-        start = time.perf_counter()
-        images = {
-            self.cameras[v.index].id: self._expose(v, img, _FRAME_STREAM, frame_index)
-            for v, img in zip(views, linear, strict=True)
-        }
-        timings.noise = time.perf_counter() - start
+            masks[camera_id] = mask.reshape(view.height, view.width)
+            middle = time.perf_counter()
+            images[camera_id] = self._expose(view, image, _FRAME_STREAM, frame_index)
+            timings.shading += middle - start
+            timings.noise += time.perf_counter() - middle
         self.timings = timings
         return images, masks
 
@@ -530,14 +528,51 @@ def _build_view(index: int, cam: CameraConfig, studio: Studio, vignetting: float
 def _undistort(pixels: np.ndarray, K: np.ndarray, dist: np.ndarray) -> np.ndarray:
     """Undistorted normalised coordinates of pixel points (N, 1, 2) -> (N, 2) float64.
 
-    Iterates to convergence: OpenCV's default of 5 fixed iterations leaves a visible error
-    towards the corners of a strongly distorted lens.
+    OpenCV's default of 5 fixed iterations leaves a visible error towards the corners of a
+    strongly distorted lens, and its convergence test is slow (it re-projects every
+    iteration); so: a fixed number of cheap iterations, one check by re-projection, and
+    the convergence-tested iteration only for the points that need it.
     """
+    normalized = _undistort_points(pixels, K, dist, _UNDISTORT_FAST)
+    error = np.linalg.norm(_distort(normalized, K, dist) - pixels.reshape(-1, 2), axis=1)
+    slow = np.flatnonzero(~(error < _UNDISTORT_TOLERANCE_PX))
+    if len(slow):
+        normalized[slow] = _undistort_points(pixels[slow], K, dist, _UNDISTORT_CRITERIA)
+    return normalized
+
+
+def _distort(normalized: np.ndarray, K: np.ndarray, dist: np.ndarray) -> np.ndarray:
+    """Pixels of undistorted normalised points (N, 2) -> (N, 2) float64 (OpenCV's model).
+
+    The same as ``cv2.projectPoints`` of (x, y, 1) but many times faster on millions of
+    points; the tilted-sensor model (14 coefficients) goes to OpenCV.
+    """
+    if len(dist) == 14 and np.any(dist[12:]):
+        homogeneous = np.column_stack([normalized, np.ones(len(normalized))])
+        pixels, _ = cv2.projectPoints(homogeneous, np.zeros(3), np.zeros(3), K, dist)
+        return np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
+    k = np.zeros(12)
+    k[: min(len(dist), 12)] = dist[:12]
+    k1, k2, p1, p2, k3, k4, k5, k6, s1, s2, s3, s4 = k
+    x, y = normalized[:, 0], normalized[:, 1]
+    r2 = x * x + y * y
+    r4 = r2 * r2
+    radial = (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+    xy2 = 2 * x * y
+    xd = x * radial + p1 * xy2 + p2 * (r2 + 2 * x * x) + s1 * r2 + s2 * r4
+    yd = y * radial + p1 * (r2 + 2 * y * y) + p2 * xy2 + s3 * r2 + s4 * r4
+    # like cv2.projectPoints and cv2.undistortPoints, the skew K[0, 1] is ignored
+    return np.column_stack([K[0, 0] * xd + K[0, 2], K[1, 1] * yd + K[1, 2]])
+
+
+def _undistort_points(
+    pixels: np.ndarray, K: np.ndarray, dist: np.ndarray, criteria: tuple[int, int, float]
+) -> np.ndarray:
     iterate = getattr(cv2, "undistortPointsIter", None)  # OpenCV 4.x
     if iterate is not None:
-        out = iterate(pixels, K, dist, None, None, _UNDISTORT_CRITERIA)
+        out = iterate(pixels, K, dist, None, None, criteria)
     else:  # OpenCV 5 folded the criteria into undistortPoints
-        out = cv2.undistortPoints(pixels, K, dist, None, None, None, _UNDISTORT_CRITERIA)
+        out = cv2.undistortPoints(pixels, K, dist, None, None, None, criteria)
     return np.asarray(out, dtype=np.float64).reshape(-1, 2)
 
 

@@ -47,14 +47,6 @@ class ValueNoise:
 
     def __init__(self, seed: int = 0) -> None:
         self._table = _padded_lattice(seed)
-        stride = _LATTICE + 1
-        self._strides = np.array([stride * stride, stride, 1], dtype=np.int64)
-        self._corner_offsets = [
-            (dx, dy, dz, dx * stride * stride + dy * stride + dz)
-            for dx in (0, 1)
-            for dy in (0, 1)
-            for dz in (0, 1)
-        ]
 
     def __call__(self, points: np.ndarray, cell: float, offset: float = 0.0) -> np.ndarray:
         """Noise at ``points``.
@@ -64,17 +56,27 @@ class ValueNoise:
         offset : float, shifts the lattice so that octaves of one table are uncorrelated
         returns : (N,) float32 in [0, 1]
         """
-        p = np.asarray(points, dtype=np.float32) * np.float32(1.0 / cell) + np.float32(offset)
+        # coordinate rows (3, N) keep every array below contiguous
+        p = np.asarray(points, dtype=np.float32).T * np.float32(1.0 / cell) + np.float32(offset)
         base = np.floor(p)
         frac = p - base
-        w = frac * frac * (3.0 - 2.0 * frac)  # smoothstep: continuous first derivative
-        index = (base.astype(np.int64) % _LATTICE) @ self._strides
-        wx, wy, wz = w[:, 0], w[:, 1], w[:, 2]
-        out = np.zeros(len(p), dtype=np.float32)
-        for dx, dy, dz, step in self._corner_offsets:
-            weight = (wx if dx else 1.0 - wx) * (wy if dy else 1.0 - wy) * (wz if dz else 1.0 - wz)
-            out += weight * self._table[index + step]
-        return out
+        wx, wy, wz = frac * frac * (3.0 - 2.0 * frac)  # smoothstep: continuous derivative
+        ix, iy, iz = base.astype(np.int32) & (_LATTICE - 1)  # two's complement: mod 64
+        stride = _LATTICE + 1
+        index = (ix * stride + iy) * stride + iz
+        t = self._table
+        dx, dy = stride * stride, stride
+
+        def lerp(a: np.ndarray, b: np.ndarray, w: np.ndarray) -> np.ndarray:
+            return a + w * (b - a)
+
+        # trilinear in the smoothstep weights: along z, then y, then x
+        x0 = lerp(
+            lerp(t[index], t[index + 1], wz), lerp(t[index + dy], t[index + dy + 1], wz), wy
+        )
+        i1 = index + dx
+        x1 = lerp(lerp(t[i1], t[i1 + 1], wz), lerp(t[i1 + dy], t[i1 + dy + 1], wz), wy)
+        return lerp(x0, x1, wx)
 
     def octaves(self, points: np.ndarray, cells: tuple[float, ...]) -> np.ndarray:
         """Sum of octaves with amplitude proportional to cell size, in [0, 1]: (N,) float32."""

@@ -31,6 +31,12 @@ DASK_LOGGERS = (
 )
 
 
+WORKER_SATURATION = 1.0
+"""Tasks handed to a worker per thread. Frames are long: queueing a second one on a busy
+worker gains nothing, and a worker that dies would take the queued frame's "allowed
+failures" with it (a frame that crashes its worker could then fail an innocent one)."""
+
+
 class ClusterUnavailableError(RuntimeError):
     """The Dask scheduler cannot be reached, or the embedded cluster does not start."""
 
@@ -43,7 +49,7 @@ class ClusterConfig:
         ``LocalCluster`` (processes, one thread per worker).
     workers : number of embedded workers (ignored with a scheduler address).
     allowed_failures : how many workers a task may take down with it before it is given
-        up (embedded cluster; a remote scheduler has its own setting).
+        up (embedded cluster; a remote scheduler has its own setting, see docker/compose.yaml).
     connect_timeout_s : how long to wait for the scheduler.
     log_level : level of Dask's own loggers while the queue is open.
     """
@@ -86,7 +92,12 @@ def open_client(config: ClusterConfig) -> tuple[Client, LocalCluster | None]:
                 "(dask scheduler) or unset STC_DASK_SCHEDULER to use the embedded cluster"
             ) from None
         return client, None
-    with dask.config.set({"distributed.scheduler.allowed-failures": config.allowed_failures}):
+    with dask.config.set(
+        {
+            "distributed.scheduler.allowed-failures": config.allowed_failures,
+            "distributed.scheduler.worker-saturation": WORKER_SATURATION,
+        }
+    ):
         try:
             cluster = LocalCluster(
                 n_workers=config.workers,

@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from stc_service.jobs import stages
 from stc_service.jobs.capture_watch import capture_state, complete_frames
 from stc_service.jobs.cluster import ClusterConfig, close_client, open_client
 from stc_service.jobs.events import EventCallback, JobEvent, ignore_event
@@ -59,6 +60,8 @@ class JobSummary:
     outcomes : one per frame, by index
     skeleton_paths : stage -> skeleton JSON path (``initial``, ``aligned``, ``final``)
     sequences : stage -> the skeleton sequence itself
+    elapsed_s : wall time of the job; sequence_s : of its sequence task
+    workers : workers on the cluster at the end
     """
 
     name: str
@@ -69,6 +72,7 @@ class JobSummary:
     skeleton_paths: dict[str, Path]
     sequences: dict[str, SkeletonSequence] = field(repr=False)
     elapsed_s: float = 0.0
+    sequence_s: float = 0.0
     workers: int = 0
 
     @property
@@ -88,13 +92,22 @@ class JobSummary:
         return {stage: sum(v) / len(v) for stage, v in sorted(totals.items())}
 
 
-def _failure_of(future: Any, index: int) -> FrameOutcome:
-    """A task that ended in error on the cluster (e.g. it killed every worker it ran on)."""
+def _outcome_of(future: Any, index: int) -> FrameOutcome:
+    """The outcome a finished future holds, or a failure saying how the task ended."""
     if future.status == "cancelled":
         reason = "the task was cancelled on the cluster (scheduler restarted or lost)"
     else:
-        exc = future.exception()
-        reason = f"the task failed on the cluster: {type(exc).__name__}: {exc}"
+        try:
+            if future.status == "finished":
+                outcome = future.result()
+                if isinstance(outcome, FrameOutcome):
+                    return outcome
+                reason = f"the task returned {type(outcome).__name__}, not a FrameOutcome"
+            else:
+                exc = future.exception()
+                reason = f"the task failed on the cluster: {type(exc).__name__}: {exc}"
+        except Exception as exc:  # noqa: BLE001 -- e.g. the connection to the scheduler broke
+            reason = f"the result could not be fetched: {type(exc).__name__}: {exc}"
     return FrameOutcome.failure(index, "worker", reason, {}, "")
 
 
@@ -127,9 +140,12 @@ class SequenceJob:
         self._reuse = reuse_finished
         self._run_id = uuid.uuid4().hex[:12]
         self._lock = threading.Lock()
-        self._done: thread_queue.SimpleQueue[int] = thread_queue.SimpleQueue()
-        self._futures: dict[int, Any] = {}
+        # indices of frames whose future ended (from Dask's callback thread); -1 only wakes
+        self._ended: thread_queue.SimpleQueue[int] = thread_queue.SimpleQueue()
+        self._submitted: set[int] = set()
+        self._running: dict[int, Any] = {}  # index -> future, until collected
         self._results: dict[int, FrameOutcome] = {}
+        self._reused: list[int] = []
         self._closed = False
         self._started = time.monotonic()
 
@@ -146,42 +162,47 @@ class SequenceJob:
         with self._lock:
             if self._closed:
                 raise RuntimeError(f"job {self.name}: no frames can be added after closing")
-            if index in self._futures or index in self._results:
+            if index in self._submitted:
                 return False
+            self._submitted.add(index)
             stored = self._reusable(index) if self._reuse else None
             if stored is not None:
                 self._results[index] = stored
+                self._reused.append(index)
             else:
-                key = f"stc-frame-{self._run_id}-{index:06d}"
                 future = self.queue.client.submit(
                     self._task,
                     self._source_of(index),
                     index,
                     str(self.outputs.root),
                     self.params,
-                    key=key,
+                    key=f"stc-frame-{self._run_id}-{index:06d}",
                     retries=self.queue.retries,
                     pure=False,
                 )
-                self._futures[index] = future
-                # runs in a Dask thread when the task ends in any way
-                future.add_done_callback(lambda _f, k=index: self._done.put(k))
-            total = len(self._futures) + len(self._results)
+                self._running[index] = future
+                # called once, in a Dask thread, when the task has ended in any way
+                future.add_done_callback(lambda _f, k=index: self._ended.put(k))
+            total = len(self._submitted)
         self.on_event(JobEvent("submitted", self.name, frame=index, total=total))
-        self._done.put(-1)  # wakes ``wait``
+        self._ended.put(-1)
         return True
 
     def close_submissions(self) -> None:
         """No more frames will come: ``wait`` ends once every queued frame is in."""
         with self._lock:
             self._closed = True
-        self._done.put(-1)
+        self._ended.put(-1)
 
-    def _collect(self, index: int, outcome: FrameOutcome) -> None:
+    def _collect(self, index: int) -> None:
+        with self._lock:
+            future = self._running.pop(index, None)
+        if future is None:
+            return
+        outcome = _outcome_of(future, index)
         with self._lock:
             self._results[index] = outcome
-            done = len(self._results)
-            total = len(set(self._futures) | set(self._results))
+            done, total = len(self._results), len(self._submitted)
         if outcome.ok:
             self.on_event(JobEvent("frame_done", self.name, index, done, total))
         else:
@@ -189,12 +210,11 @@ class SequenceJob:
                 JobEvent("frame_error", self.name, index, done, total, outcome.error, outcome.stage)
             )
 
-    def _report_reused(self, reported: set[int]) -> None:
+    def _report_reused(self) -> None:
         with self._lock:
-            fresh = [k for k in self._results if k not in self._futures and k not in reported]
-            done, total = len(self._results), len(set(self._futures) | set(self._results))
-        for index in sorted(fresh):
-            reported.add(index)
+            reused, self._reused = self._reused, []
+            done, total = len(self._results), len(self._submitted)
+        for index in reused:
             self.on_event(JobEvent("frame_done", self.name, index, done, total, "reused"))
 
     def wait(
@@ -207,43 +227,41 @@ class SequenceJob:
         timeout_s : give up (TimeoutError) when the frames are not all in by then.
         """
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
-        reported: set[int] = set()
         while True:
             if refresh is not None and refresh():
                 self.close_submissions()
                 refresh = None
-            self._report_reused(reported)
+            self._report_reused()
             with self._lock:
-                pending = {k: f for k, f in self._futures.items() if k not in self._results}
-                closed = self._closed
-            if not pending and closed:
-                break
+                if self._closed and not self._running:
+                    break
+                pending = len(self._running)
             if deadline is not None and time.monotonic() > deadline:
-                raise TimeoutError(f"job {self.name}: {len(pending)} frames not done in time")
+                raise TimeoutError(f"job {self.name}: {pending} frames not done in time")
             try:
-                self._done.get(timeout=POLL_S)
+                ended = [self._ended.get(timeout=POLL_S)]
             except thread_queue.Empty:
                 continue
-            for index, future in pending.items():
-                if future.done():
-                    outcome = future.result() if future.status == "finished" else None
-                    self._collect(index, outcome or _failure_of(future, index))
+            while not self._ended.empty():
+                ended.append(self._ended.get())
+            for index in ended:
+                if index >= 0:
+                    self._collect(index)
         return self._finish_sequence()
 
     def _finish_sequence(self) -> JobSummary:
         with self._lock:
             outcomes = tuple(self._results[k] for k in sorted(self._results))
-            futures = list(self._futures.values())
-            self._futures.clear()
-        del futures  # releases the frames' results on the cluster
         self.outputs.remove_stale_temporaries()
         n = len(outcomes)
         self.on_event(JobEvent("sequence_started", self.name, done=n, total=n))
         sequences: dict[str, SkeletonSequence] = {}
         paths: dict[str, Path] = {}
         error = ""
+        sequence_start = time.monotonic()
         if self.params.extract_skeleton:
             sequences, paths, error = self._run_sequence_task(outcomes)
+        sequence_s = time.monotonic() - sequence_start
         elapsed = time.monotonic() - self._started
         failed = sum(1 for o in outcomes if not o.ok)
         if error:
@@ -261,6 +279,7 @@ class SequenceJob:
             skeleton_paths=paths,
             sequences=sequences,
             elapsed_s=elapsed,
+            sequence_s=sequence_s,
             workers=self.queue.worker_count(),
         )
 
@@ -303,6 +322,11 @@ class WorkerQueue:
             return len(self.client.scheduler_info(n_workers=-1)["workers"])
         except (OSError, TimeoutError, KeyError, TypeError):
             return 0
+
+    def warm_up(self) -> dict[str, list[str]]:
+        """Import the pipeline's modules on every worker now, so no frame pays for it;
+        returns worker -> modules missing there (empty lists when all is installed)."""
+        return dict(self.client.run(stages.preload))
 
     def start_job(
         self,

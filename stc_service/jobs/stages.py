@@ -46,6 +46,24 @@ def describe_failure(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {exc}"
 
 
+def preload() -> list[str]:
+    """Import the heavy modules of every stage now (on a worker: before its first frame);
+    returns the ones that are missing."""
+    missing = []
+    for name in (
+        "open3d",
+        "cv2",
+        "stc_service.jobs.capture_io",
+        "stc_service.reconstruction.pipeline",
+        "stc_service.jobs.tasks",
+    ):
+        try:
+            importlib.import_module(name)
+        except ImportError:
+            missing.append(name)
+    return missing
+
+
 @dataclass(frozen=True)
 class FrameInput:
     """What reconstruction needs of one frame (built by ``capture_io``) plus the facing.

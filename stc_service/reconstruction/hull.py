@@ -21,6 +21,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy import ndimage
 
 from stc_service.reconstruction.calib import CameraCalib
 from stc_service.reconstruction.errors import FailureReason, ReconstructionError
@@ -218,13 +219,43 @@ def visual_hull(
     crop = _crop_to(inside, pad=3)
     assert crop is not None
     corner = corner + np.array([s.start for s in crop]) * size
-    field_ = VoxelField(corner=corner, voxel_size=size, values=values[crop], exact=exact[crop])
+    values, exact = values[crop], exact[crop]
+    cavities = fill_cavities(values)
+    inside = values > 0
+    field_ = VoxelField(corner=corner, voxel_size=size, values=values, exact=exact)
     field_.stats = {
         "hull_voxels_evaluated": float(evaluated),
         "hull_inside_voxels": float(inside.sum()),
         "hull_volume_m3": float(inside.sum() * size**3),
+        "hull_cavity_voxels_filled": float(cavities),
     }
     return field_
+
+
+def fill_cavities(values: np.ndarray) -> int:
+    """Make enclosed pockets of outside inside, in place; returns how many voxels.
+
+    Where the silhouettes of two or more views have a hole (a pixel of the person too close
+    to the background colour), their cones cross inside the body and leave small bubbles;
+    a person has no inner cavities. Outside space reached from the grid's sides or top is
+    kept (the floor face is the feet's side and does not count).
+    """
+    outside = values <= 0
+    labels, count = ndimage.label(outside)
+    if count <= 1:
+        return 0
+    border = np.concatenate(
+        [
+            labels[0].ravel(), labels[-1].ravel(), labels[:, 0].ravel(), labels[:, -1].ravel(),
+            labels[:, :, -1].ravel(),
+        ]
+    )
+    exterior = np.zeros(count + 1, dtype=bool)
+    exterior[np.unique(border)] = True
+    exterior[0] = True  # label 0 is the inside
+    pockets = ~exterior[labels]
+    values[pockets] = np.abs(values[pockets]) + np.float32(1e-4)
+    return int(pockets.sum())
 
 
 def _check_volume(

@@ -140,8 +140,23 @@ def poisson_mesh(
             n_threads=params.threads,
         )
     vertices = box.to_world(np.asarray(mesh.vertices))
-    faces = np.asarray(mesh.triangles, dtype=np.int64)
+    faces = drop_double_faces(np.asarray(mesh.triangles, dtype=np.int64))
     return vertices, faces
+
+
+def drop_double_faces(faces: np.ndarray) -> np.ndarray:
+    """Remove every triangle whose three vertices another triangle also uses: (F, 3) -> (F', 3).
+
+    Poisson's marching cubes now and then emits such a pair (a zero-thickness fin, often
+    back to back); dropping both copies closes the surface again.
+    """
+    if len(faces) == 0:
+        return faces
+    key = np.sort(faces, axis=1)
+    _, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    keep = counts[inverse.ravel()] == 1
+    degenerate = (key[:, 0] == key[:, 1]) | (key[:, 1] == key[:, 2])
+    return faces[keep & ~degenerate]
 
 
 def connected_components(faces: np.ndarray, n_vertices: int) -> np.ndarray:

@@ -59,22 +59,25 @@ class RingPlacement:
 
     hand_ring: float = 0.15
     wrist_ring: float = 0.25
-    elbow_ring: float = 0.54
-    shoulder_ring: float = 0.81
-    foot_ring: float = 0.11
-    ankle_ring: float = 0.245
-    knee_ring: float = 0.63
+    elbow_ring: float = 0.535
+    shoulder_ring: float = 0.795
+    foot_ring: float = 0.115
+    ankle_ring: float = 0.25
+    knee_ring: float = 0.615
     head_ring: float = 0.07
-    neck_ring: float = 0.195
+    neck_ring: float = 0.175
     thigh_axis: tuple[float, float] = (0.72, 0.88)
     upper_arm_axis: tuple[float, float] = (0.60, 0.72)
-    hip_offset: Vec3 = (0.45, 0.0, 0.0)
-    shoulder_offset: Vec3 = (0.30, 0.0, 0.0)
-    hip_center_offset: tuple[float, float] = (0.0, 0.0)
-    spine_fraction: float = 0.25
-    spine_forward: float = 0.0
-    shoulder_center_offset: tuple[float, float] = (0.0, 0.0)
-    shoulders_from_axis: bool = True
+    hip_offset: Vec3 = (0.4327, -0.0045, 0.0042)
+    shoulder_offset: Vec3 = (0.2813, -0.0094, -0.0089)
+    hip_center_offset: tuple[float, float] = (0.0111, 0.0036)
+    spine_fraction: float = 0.2623
+    spine_forward: float = -0.005
+    shoulder_center_offset: tuple[float, float] = (0.0137, -0.0126)
+    shoulder_trunk_offset: Vec3 = (-0.03, 0.09, 0.0)
+    """shoulder minus neck ring (up, outward, forward), head-scale units"""
+    max_ring_growth: float = 1.6
+    """upper-arm rings wider than this times the elbow ring are webbed to the trunk"""
     merge_radius: float = 0.08
 
 
@@ -187,14 +190,20 @@ def _ring_quality(ring: Ring | None, persistence: float, min_persistence: float)
     return round_score * limb_score
 
 
-def _axis_line(seg: Segmentation, limb: Limb, span: tuple[float, float]) -> tuple[np.ndarray, np.ndarray] | None:
-    """Line through ring centroids of ``limb`` at levels in ``span``: (point, unit direction
-    pointing away from the extremity), or None when fewer than two rings exist."""
-    cents = []
+def _axis_line(
+    seg: Segmentation, limb: Limb, span: tuple[float, float]
+) -> tuple[np.ndarray, np.ndarray, float] | None:
+    """Line through ring centroids of ``limb`` at levels in ``span``.
+
+    Returns (point, unit direction pointing away from the extremity, widest ring radius),
+    or None when fewer than two rings exist.
+    """
+    cents, radii = [], []
     for f in np.linspace(span[0], span[1], 5):
         ring = seg.ring(limb, float(f))
         if ring is not None:
             cents.append(ring.centroid)
+            radii.append(ring.radius)
     if len(cents) < 2:
         return None
     pts = np.asarray(cents)
@@ -203,7 +212,7 @@ def _axis_line(seg: Segmentation, limb: Limb, span: tuple[float, float]) -> tupl
     direction = vt[0]
     if float(direction @ (pts[-1] - pts[0])) < 0:
         direction = -direction
-    return mean, direction
+    return mean, direction, float(max(radii))
 
 
 class _Placer:
@@ -238,8 +247,10 @@ def _place_rings(seg: Segmentation, params: InitialParams) -> _Placer:
     ring_q = {}
 
     def ring_joint(joint: Joint, limb: Limb, fraction: float, merge: float = 0.0) -> None:
+        field = seg.limbs[limb]
         ring = seg.ring(limb, fraction, merge)
-        quality = _ring_quality(ring, seg.limbs[limb].persistence, sp_.min_extremity_persistence)
+        persistence = 0.0 if field is None else field.persistence
+        quality = _ring_quality(ring, persistence, sp_.min_extremity_persistence)
         ring_q[joint] = quality
         placer.put(joint, None if ring is None else ring.centroid, quality)
 
@@ -260,25 +271,60 @@ def _place_rings(seg: Segmentation, params: InitialParams) -> _Placer:
     axes = {limb: _axis_line(seg, limb, rp.thigh_axis) for limb in _LEG_JOINTS}
     for limb, (hip, knee, _, _) in _LEG_JOINTS.items():
         other = Limb.LEG_R if limb == Limb.LEG_L else Limb.LEG_L
-        line, other_line, knee_p = axes[limb], axes[other], placer.get(knee)
-        if line is None or knee_p is None:
+        line, other_line, knee_p, leg = axes[limb], axes[other], placer.get(knee), seg.limbs[limb]
+        if line is None or knee_p is None or leg is None:
             continue
         outward = line[0] - (other_line[0] if other_line is not None else seg.mesh.vertices[seg.centre])
-        pos = _anchor_offset(knee_p, line[1], outward, forward, rp.hip_offset, seg.limbs[limb].scale)
+        pos = _anchor_offset(knee_p, line[1], outward, forward, rp.hip_offset, leg.scale)
         placer.put(hip, pos, 0.9 * ring_q[knee])
-    if rp.shoulders_from_axis:
-        arm_axes = {limb: _axis_line(seg, limb, rp.upper_arm_axis) for limb in _ARM_JOINTS}
-        for limb, (sh, el, _, _) in _ARM_JOINTS.items():
-            other = Limb.ARM_R if limb == Limb.ARM_L else Limb.ARM_L
-            line, other_line, elbow_p = arm_axes[limb], arm_axes[other], placer.get(el)
-            if line is None or elbow_p is None:
-                continue
-            outward = line[0] - (other_line[0] if other_line is not None else seg.mesh.vertices[seg.centre])
-            pos = _anchor_offset(elbow_p, line[1], outward, forward, rp.shoulder_offset, seg.limbs[limb].scale)
-            placer.put(sh, pos, 0.9 * ring_q[el])
-
+    _place_shoulders(placer, seg, rp, ring_q)
     _place_trunk(placer, seg, rp)
     return placer
+
+
+def _trunk_axes(placer: _Placer, seg: Segmentation) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """(up, left, forward) unit vectors of the trunk from the hips and the neck ring."""
+    hl, hr, neck = placer.get(Joint.HIP_LEFT), placer.get(Joint.HIP_RIGHT), placer.get(Joint.SHOULDER_CENTER)
+    if hl is None or hr is None or neck is None:
+        return None
+    up = _unit(neck - 0.5 * (hl + hr))
+    left = _orthogonal(hl - hr, up)
+    fwd = np.cross(left, up)
+    return up, left, fwd
+
+
+def _place_shoulders(placer: _Placer, seg: Segmentation, rp: RingPlacement, ring_q: dict[Joint, float]) -> None:
+    """Shoulders from the upper-arm axis where its rings are clean, else from the trunk.
+
+    An upper arm fused to the trunk (arms at the sides, armpit webbing) widens its rings;
+    then the shoulder comes from the neck ring and the trunk frame (calibrated offsets in
+    head-scale units), which does not need the arm at all.
+    """
+    axes = _trunk_axes(placer, seg)
+    head = seg.limbs[Limb.HEAD]
+    for limb, (sh, el, _, _) in _ARM_JOINTS.items():
+        side = 1.0 if limb == Limb.ARM_L else -1.0
+        trunk_pos = None
+        neck = placer.get(Joint.SHOULDER_CENTER)
+        if axes is not None and neck is not None and head is not None:
+            up, left, fwd = axes
+            o = rp.shoulder_trunk_offset
+            trunk_pos = neck + head.scale * (o[0] * up + side * o[1] * left + o[2] * fwd)
+        arm, elbow_p = seg.limbs[limb], placer.get(el)
+        line = _axis_line(seg, limb, rp.upper_arm_axis) if arm is not None else None
+        elbow_ring = seg.ring(limb, rp.elbow_ring)
+        clean = (
+            line is not None
+            and elbow_p is not None
+            and elbow_ring is not None
+            and line[2] <= rp.max_ring_growth * elbow_ring.radius
+        )
+        if clean and line is not None and elbow_p is not None and arm is not None and axes is not None:
+            pos = _anchor_offset(elbow_p, line[1], side * axes[1], axes[2], rp.shoulder_offset, arm.scale)
+            placer.put(sh, pos, 0.9 * ring_q.get(el, 0.0))
+        elif trunk_pos is not None:
+            base = placer.confidence[Joint.SHOULDER_CENTER]
+            placer.put(sh, trunk_pos, 0.6 * base)
 
 
 def trunk_frame(
@@ -295,22 +341,31 @@ def trunk_frame(
 
 
 def _place_trunk(placer: _Placer, seg: Segmentation, rp: RingPlacement) -> None:
-    """hip_center, spine (and shoulder_center from the shoulders) from calibrated offsets."""
+    """hip_center and spine from the hips and the shoulders (or the neck ring)."""
     hl, hr = placer.get(Joint.HIP_LEFT), placer.get(Joint.HIP_RIGHT)
     sl, sr = placer.get(Joint.SHOULDER_LEFT), placer.get(Joint.SHOULDER_RIGHT)
-    if hl is None or hr is None or sl is None or sr is None:
+    neck = placer.get(Joint.SHOULDER_CENTER)
+    if hl is None or hr is None:
         return
-    up, fwd = trunk_frame(hl, hr, sl, sr, seg.forward)
-    scale = seg.limbs[Limb.HEAD].scale
+    head = seg.limbs[Limb.HEAD]
+    assert head is not None
+    scale = head.scale
+    if sl is not None and sr is not None:
+        up, fwd = trunk_frame(hl, hr, sl, sr, seg.forward)
+    elif neck is not None:
+        up, fwd = trunk_frame(hl, hr, neck, neck, seg.forward)
+    else:
+        return
     conf = float(min(placer.confidence[[Joint.HIP_LEFT, Joint.HIP_RIGHT]]))
     hc = 0.5 * (hl + hr) + scale * (rp.hip_center_offset[0] * up + rp.hip_center_offset[1] * fwd)
     placer.put(Joint.HIP_CENTER, hc, conf)
-    sc = placer.get(Joint.SHOULDER_CENTER)
-    if sc is None:
+    sc = neck
+    if sc is None and sl is not None and sr is not None:
         sc = 0.5 * (sl + sr) + scale * (rp.shoulder_center_offset[0] * up + rp.shoulder_center_offset[1] * fwd)
         placer.put(Joint.SHOULDER_CENTER, sc, float(min(placer.confidence[[Joint.SHOULDER_LEFT, Joint.SHOULDER_RIGHT]])))
-    spine = hc + rp.spine_fraction * (sc - hc) + scale * rp.spine_forward * fwd
-    placer.put(Joint.SPINE, spine, conf)
+    if sc is not None:
+        spine = hc + rp.spine_fraction * (sc - hc) + scale * rp.spine_forward * fwd
+        placer.put(Joint.SPINE, spine, conf)
 
 
 def _area_weights(mesh: BodyMesh) -> np.ndarray:

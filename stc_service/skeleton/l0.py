@@ -12,6 +12,8 @@ system (α W + λ DᵀD) X = α W Z + λ Dᵀ Y with one banded Cholesky per dis
 (a single one for per-frame weights) for all right-hand sides: O(T) per step. λ grows from
 ``lambda_init·α`` by ``kappa`` up to ``lambda_max·α`` (Xu et al. 2011).
 
+Short sequences (T < 4, where D has at most one non-zero row) get the data-term solution.
+
 Missing data: a joint with weight 0 or a NaN coordinate in a frame has no data term there, and the
 model fills it (piecewise linearly, as D X = 0 costs nothing). A vanishing ridge (1e-9 α) towards
 the linear interpolation of the observed targets keeps the system definite where nothing else
@@ -29,6 +31,15 @@ import numpy as np
 from scipy.linalg import solveh_banded
 
 from stc_service.skeleton.joints import N_JOINTS, PARENTS, Joint
+
+MIN_FRAMES = 4
+"""Below this many frames D has at most one non-zero row: the data-term solution is returned."""
+
+POLISH_ROUNDS = 3
+"""Rounds of (knot removal, close-pair merging) in the prune step."""
+
+MERGE_GAP = 2
+"""Interior knots at most this many frames apart are candidates for merging into one."""
 
 ROBUST_WARMUP_ROUNDS = 3
 """Reweighting rounds on the smooth (Y = 0, λ = lambda_init·α) solution before the continuation."""
@@ -75,9 +86,13 @@ class L0Params:
     lambda_init, kappa, lambda_max : continuation λ = lambda_init·α, ·kappa per step, while
         λ ≤ lambda_max·α.
     refit : after the continuation, re-solve the data term exactly on the support the last
-        Y-step kept (D X free at its breaks, pinned to 0 elsewhere). This can only lower the
-        model's objective; it removes the rounding HQS leaves at a break (on a clean
-        piecewise-linear line with α = 1/(5 cm)² the mean error drops from 16 mm to 0.1 mm).
+        Y-step kept (each trajectory a continuous piecewise-linear least-squares fit with its
+        breaks as knots). This can only lower the model's objective; it removes the rounding
+        HQS leaves at a break (on a clean piecewise-linear line with α = 1/(5 cm)² the mean
+        error drops from 16 mm to < 0.01 mm).
+    prune : with ``refit``, then remove breaks greedily while the exact objective drops (a
+        break is worth 1, its removal costs α × the residual it saved): HQS leaves clusters of
+        two or three breaks at one kink and spurious ones in noise.
     """
 
     alpha: float = 2500.0
@@ -92,6 +107,7 @@ class L0Params:
     kappa: float = 2.0
     lambda_max: float = 1e5
     refit: bool = True
+    prune: bool = True
 
     def __post_init__(self) -> None:
         if not self.alpha > 0:
@@ -275,44 +291,250 @@ def _tukey_weights(residual: np.ndarray, active: np.ndarray, params: L0Params) -
     return np.where(u < 1, (1 - u**2) ** 2, 0.0)
 
 
+def weight_groups(data_weight: np.ndarray) -> list[np.ndarray]:
+    """Joint indices grouped by identical weight columns of data_weight : (T, J).
+
+    One group (every joint) for per-frame weights; each group needs one factorisation.
+    """
+    groups: list[list[int]] = []
+    for j in range(data_weight.shape[1]):
+        for members in groups:
+            if np.array_equal(data_weight[:, members[0]], data_weight[:, j]):
+                members.append(j)
+                break
+        else:
+            groups.append([j])
+    return [np.array(members) for members in groups]
+
+
 def _x_step(
-    data_weight: np.ndarray, rhs_data: np.ndarray, dty: np.ndarray, lam: float
+    data_weight: np.ndarray,
+    rhs_data: np.ndarray,
+    dty: np.ndarray,
+    lam: float,
+    groups: list[np.ndarray],
 ) -> np.ndarray:
     """Solve (diag(data_weight_j) + λ DᵀD) x_j = rhs_data_j + λ (DᵀY)_j for every joint j.
 
-    data_weight : (T, J); rhs_data, dty : (T, J, 3). Joints sharing a weight column share one
-    factorisation (one for all when the weights are per frame).
+    data_weight : (T, J); rhs_data, dty : (T, J, 3); groups from ``weight_groups``: joints
+    sharing a weight column share one factorisation for all their right-hand sides.
     """
-    n_frames, n_joints = data_weight.shape
+    n_frames = data_weight.shape[0]
     out = np.empty_like(rhs_data)
     penalty = np.full(n_frames, lam)
-    columns, group_of = np.unique(data_weight, axis=1, return_inverse=True)
-    group_of = group_of.reshape(-1)
-    for g in range(columns.shape[1]):
-        members = np.flatnonzero(group_of == g)
+    for members in groups:
         rhs = (rhs_data[:, members] + lam * dty[:, members]).reshape(n_frames, -1)
-        out[:, members] = solve_penalised(columns[:, g], penalty, rhs).reshape(
-            n_frames, members.size, 3
-        )
+        solved = solve_penalised(data_weight[:, members[0]], penalty, rhs)
+        out[:, members] = solved.reshape(n_frames, members.size, 3)
     return out
 
 
-def _refit_on_support(
-    data_weight: np.ndarray, rhs_data: np.ndarray, keep: np.ndarray, lam: float
-) -> np.ndarray:
-    """Minimise the weighted data term with D x pinned (penalty ``lam``) off the kept rows.
+# ---------------------------------------------------------------------------------------------
+# Exact polish on a support: continuous piecewise-linear fits with given knots
 
-    data_weight : (T, J); rhs_data : (T, J, 3); keep : (T, J, 3) bool. One banded solve per
-    trajectory (their supports differ): O(T) each.
+
+def _hat_fit(
+    weight: np.ndarray, target: np.ndarray, knots: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Weighted least-squares continuous piecewise-linear fit with ``knots``.
+
+    weight : (T,) > 0; target : (T, m); knots : (K,) sorted frames, first 0, last T−1.
+    Returns the fit (T, m), the knot values beta (K, m) and the tridiagonal normal matrix
+    (diagonal (K,), off-diagonal (K−1,)). Frames between two knots lie on a straight line, so
+    D x is zero everywhere except at the interior knots.
     """
-    out = np.empty_like(rhs_data)
-    for j in range(rhs_data.shape[1]):
-        for k in range(3):
-            penalty = np.where(keep[:, j, k], 0.0, lam)
-            out[:, j, k] = solve_penalised(data_weight[:, j], penalty, rhs_data[:, j, k : k + 1])[
-                :, 0
-            ]
-    return out
+    n_frames, n_cols = target.shape
+    n_knots = knots.size
+    frames = np.arange(n_frames)
+    segment = np.clip(np.searchsorted(knots, frames, side="right") - 1, 0, n_knots - 2)
+    left, right = knots[segment], knots[segment + 1]
+    u = (frames - left) / (right - left)
+    a, b = weight * (1 - u), weight * u
+    diag = np.bincount(segment, a * (1 - u), n_knots) + np.bincount(segment + 1, b * u, n_knots)
+    off = np.bincount(segment, a * u, n_knots - 1)[: n_knots - 1]
+    rhs = np.empty((n_knots, n_cols))
+    for col in range(n_cols):
+        rhs[:, col] = np.bincount(segment, a * target[:, col], n_knots) + np.bincount(
+            segment + 1, b * target[:, col], n_knots
+        )
+    bands = np.vstack([np.concatenate([[0.0], off]), diag])
+    beta = np.asarray(solveh_banded(bands, rhs, lower=False, check_finite=False))
+    fit = beta[segment] * (1 - u)[:, None] + beta[segment + 1] * u[:, None]
+    return fit, beta, diag, off
+
+
+def _knot_removal_costs(
+    beta: np.ndarray, diag: np.ndarray, off: np.ndarray, knots: np.ndarray
+) -> np.ndarray:
+    """Exact increase of the weighted residual when each interior knot is removed : (K−2,).
+
+    Removing knot i imposes c·beta = 0 (beta_i on the line through its neighbours); the least
+    squares residual then grows by (c·beta)² / (c·G⁻¹c), summed over the columns. The needed
+    band of G⁻¹ comes from G's LDLᵀ factors by the backward (Takahashi) recursion: O(K).
+    """
+    n_knots = knots.size
+    diag_l, off_l = diag.tolist(), off.tolist()
+    d = [0.0] * n_knots
+    ell = [0.0] * (n_knots - 1)
+    d[0] = diag_l[0]
+    for i in range(n_knots - 1):
+        ell[i] = off_l[i] / d[i]
+        d[i + 1] = diag_l[i + 1] - ell[i] * off_l[i]
+    z0 = [0.0] * n_knots  # (G⁻¹)_{i,i}
+    z1 = [0.0] * (n_knots - 1)  # (G⁻¹)_{i,i+1}
+    z2 = [0.0] * max(n_knots - 2, 0)  # (G⁻¹)_{i,i+2}
+    z0[-1] = 1.0 / d[-1]
+    for i in range(n_knots - 2, -1, -1):
+        z1[i] = -ell[i] * z0[i + 1]
+        if i < n_knots - 2:
+            z2[i] = -ell[i] * z1[i + 1]
+        z0[i] = 1.0 / d[i] - ell[i] * z1[i]
+    g0, g1, g2 = np.array(z0), np.array(z1), np.array(z2)
+    i = np.arange(1, n_knots - 1)
+    h_left = (knots[i] - knots[i - 1]).astype(float)
+    h_right = (knots[i + 1] - knots[i]).astype(float)
+    c_prev, c_next = -h_right / (h_left + h_right), -h_left / (h_left + h_right)
+    violation = c_prev[:, None] * beta[i - 1] + beta[i] + c_next[:, None] * beta[i + 1]
+    variance = (
+        c_prev**2 * g0[i - 1]
+        + g0[i]
+        + c_next**2 * g0[i + 1]
+        + 2 * c_prev * g1[i - 1]
+        + 2 * c_next * g1[i]
+        + 2 * c_prev * c_next * g2[i - 1]
+    )
+    return np.asarray(np.sum(violation**2, axis=1) / variance)
+
+
+def _merge_close_knots(
+    weight: np.ndarray, target: np.ndarray, knots: np.ndarray, fit: np.ndarray, beta: np.ndarray
+) -> np.ndarray:
+    """Replace pairs of interior knots at most ``MERGE_GAP`` frames apart by one knot where that
+    lowers the objective, judged with the surrounding knots held: a valid descent step (HQS
+    and the removal step can leave a kink as two breaks astride it). Returns the new knots."""
+    out = list(knots.tolist())
+    i = 1
+    n_knots = knots.size
+    drop: set[int] = set()
+    replace_at: dict[int, int] = {}
+    while i < n_knots - 2:
+        if knots[i + 1] - knots[i] > MERGE_GAP:
+            i += 1
+            continue
+        start, stop = int(knots[i - 1]), int(knots[i + 2])
+        frames = np.arange(start, stop + 1)
+        w = weight[frames][:, None]
+        z = target[frames]
+        current = float(np.sum(w * (fit[frames] - z) ** 2)) + 2.0
+        best, best_at = current, -1
+        for m in range(int(knots[i]), int(knots[i + 1]) + 1):
+            hat = np.where(
+                frames <= m,
+                (frames - start) / max(m - start, 1),
+                (stop - frames) / max(stop - m, 1),
+            )
+            fixed = np.where(
+                (frames <= m)[:, None],
+                beta[i - 1] * (1 - hat)[:, None],
+                beta[i + 2] * (1 - hat)[:, None],
+            )
+            value = np.sum(w * hat[:, None] * (z - fixed), axis=0) / max(
+                float(np.sum(w[:, 0] * hat**2)), 1e-300
+            )
+            cost = float(np.sum(w * (fixed + hat[:, None] * value - z) ** 2)) + 1.0
+            if cost < best - 1e-12:
+                best, best_at = cost, m
+        if best_at >= 0:
+            replace_at[i] = best_at
+            drop.add(i + 1)
+            i += 3  # the window's knots are settled for this round
+        else:
+            i += 1
+    for index, frame in replace_at.items():
+        out[index] = frame
+    return np.array([k for index, k in enumerate(out) if index not in drop], dtype=np.int64)
+
+
+def _objective(weight: np.ndarray, target: np.ndarray, fit: np.ndarray, knots: np.ndarray) -> float:
+    """Breaks (interior knots, 1 each) + weighted squared residual of a fit."""
+    return knots.size - 2 + float(np.sum(weight[:, None] * (fit - target) ** 2))
+
+
+def _remove_knots(
+    weight: np.ndarray, target: np.ndarray, knots: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Greedy removal of knots whose exact removal cost is below 1, several non-adjacent ones
+    per round, while the objective drops. Returns (knots, fit, beta)."""
+    fit, beta, diag, off = _hat_fit(weight, target, knots)
+    objective = _objective(weight, target, fit, knots)
+    while knots.size > 2:
+        costs = _knot_removal_costs(beta, diag, off, knots)
+        order = np.argsort(costs)
+        order = order[costs[order] < 1.0] + 1  # knot indices, cheapest first
+        if order.size == 0:
+            break
+        chosen: list[int] = []
+        taken = np.zeros(knots.size, dtype=bool)
+        for k in order:  # neighbours interact: at most one of each pair per round
+            if not (taken[k - 1] or taken[k + 1]):
+                chosen.append(int(k))
+                taken[k] = True
+        for attempt in (chosen, chosen[:1]):
+            trial = np.delete(knots, attempt)
+            trial_fit, trial_beta, trial_diag, trial_off = _hat_fit(weight, target, trial)
+            trial_objective = _objective(weight, target, trial_fit, trial)
+            if trial_objective < objective:
+                break
+        if trial_objective >= objective:
+            break
+        knots, fit, beta, diag, off = trial, trial_fit, trial_beta, trial_diag, trial_off
+        objective = trial_objective
+    return knots, fit, beta
+
+
+def _prune_support(
+    weight: np.ndarray, target: np.ndarray, rows: np.ndarray, prune: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """Exact refit on the break ``rows`` (sorted interior frames); with ``prune``, then remove
+    breaks that cost more (1 each) than the residual they save and merge close pairs, while
+    the objective drops.
+
+    weight : (T,) > 0 (α included); target : (T, m). Returns (fit (T, m), remaining rows).
+    """
+    n_frames = weight.size
+    knots = np.concatenate([[0], rows, [n_frames - 1]]).astype(np.int64)
+    if not prune:
+        return _hat_fit(weight, target, knots)[0], knots[1:-1]
+    for _ in range(POLISH_ROUNDS):
+        knots, fit, beta = _remove_knots(weight, target, knots)
+        merged = _merge_close_knots(weight, target, knots, fit, beta)
+        if merged.size == knots.size:
+            break
+        knots = merged
+        fit = _hat_fit(weight, target, knots)[0]
+    return fit, knots[1:-1]
+
+
+def _polish(
+    data_weight: np.ndarray, rhs_data: np.ndarray, keep: np.ndarray, group: bool, prune: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """Refit (and prune) every trajectory on the support HQS kept.
+
+    data_weight : (T, J) (α included, > 0); rhs_data : (T, J, 3) = weight · target;
+    keep : (T, J, 3) bool. Returns x (T, J, 3) and breaks (T, J) bool.
+    """
+    n_frames, n_joints = data_weight.shape
+    x = np.empty_like(rhs_data)
+    breaks = np.zeros((n_frames, n_joints), dtype=bool)
+    target = rhs_data / data_weight[..., None]
+    for j in range(n_joints):
+        columns = [slice(0, 3)] if group else [slice(k, k + 1) for k in range(3)]
+        for cols in columns:
+            rows = np.flatnonzero(keep[1:-1, j, cols.start]) + 1
+            fit, kept_rows = _prune_support(data_weight[:, j], target[:, j, cols], rows, prune)
+            x[:, j, cols] = fit
+            breaks[kept_rows, j] = True
+    return x, breaks
 
 
 def l0_solve(
@@ -344,16 +566,17 @@ def l0_solve(
         return lhs, rhs
 
     x = target_filled.copy()
+    groups: list[np.ndarray] | None = None
     breaks = np.zeros((n_frames, N_JOINTS), dtype=bool)
     n_steps = 0
-    if n_frames >= 3:
+    if n_frames >= MIN_FRAMES:
         lam = params.lambda_init * alpha
         if params.robust:
             # Reweight on a smooth start first: the first Y-step would otherwise keep an
             # outlier frame as a (cheap) spike, and its residual would never look large.
             for _ in range(ROBUST_WARMUP_ROUNDS):
                 lhs, rhs = data_side(weight)
-                x = _x_step(lhs, rhs, np.zeros_like(x), lam)
+                x = _x_step(lhs, rhs, np.zeros_like(x), lam, weight_groups(lhs))
                 residual = np.where(observed, np.linalg.norm(x - target, axis=-1), 0.0)
                 weight = base_weight * _tukey_weights(residual, observed, params)
         while lam <= params.lambda_max * alpha:
@@ -365,7 +588,9 @@ def l0_solve(
                 keep = dx**2 > 1.0 / lam
             y = np.where(keep, dx, 0.0)
             lhs, rhs = data_side(weight)
-            x = _x_step(lhs, rhs, _second_difference_transpose(y), lam)
+            if groups is None or params.robust:
+                groups = weight_groups(lhs)
+            x = _x_step(lhs, rhs, _second_difference_transpose(y), lam, groups)
             if params.robust:
                 residual = np.where(observed, np.linalg.norm(x - target, axis=-1), 0.0)
                 weight = base_weight * _tukey_weights(residual, observed, params)
@@ -374,7 +599,7 @@ def l0_solve(
             n_steps += 1
         if params.refit:
             lhs, rhs = data_side(weight)
-            x = _refit_on_support(lhs, rhs, keep, lam / params.kappa)
+            x, breaks = _polish(lhs, rhs, keep, params.group_sparse, params.prune)
     else:
         lhs, rhs = data_side(weight)
         x = rhs / lhs[..., None]
@@ -383,6 +608,15 @@ def l0_solve(
         x = project_bone_lengths(x, median_bone_lengths(x))
     x[:, ~solvable] = np.nan
     return L0Result(joints=x, breaks=breaks & solvable, weights=weight, n_steps=n_steps)
+
+
+def break_frames(breaks: np.ndarray) -> np.ndarray:
+    """Frames of the break events in breaks : (T,) bool, one per run of consecutive breaks
+    (its middle frame): HQS often marks a kink on two or three neighbouring frames."""
+    padded = np.concatenate([[False], np.asarray(breaks, dtype=bool), [False]])
+    edges = np.flatnonzero(np.diff(padded.astype(np.int8)))
+    starts, stops = edges[0::2], edges[1::2] - 1
+    return ((starts + stops) // 2).astype(np.int64)
 
 
 def l0_adjust(

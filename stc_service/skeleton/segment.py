@@ -20,6 +20,7 @@ from scipy.sparse.csgraph import dijkstra
 from stc_service.skeleton.geodesic import (
     Ring,
     geodesic_centre,
+    level_set_rings,
     persistent_maxima,
     ring_through_edge,
 )
@@ -74,25 +75,33 @@ LIMB_PARTS: dict[Limb, tuple[Part, ...]] = {
 class SegmentParams:
     """Settings of the segmentation; lengths in metres, cuts as fractions of limb scales.
 
-    Arm cuts are fractions of half the hand-to-hand geodesic, leg cuts of half the
-    foot-to-foot geodesic, head and torso cuts of the head-to-feet geodesic (all measured
-    from the extremity).  Defaults calibrated on the MakeHuman body (see bench_skeleton).
+    Arm cuts are fractions of the arm scale (half the hand-to-hand geodesic), leg cuts of
+    the leg scale (half the foot-to-foot geodesic), head and torso cuts of the head scale
+    (mean head-to-foot geodesic), all measured from the extremity.  When fused or webbed
+    limbs shortcut hand-to-hand or foot-to-foot, the scales fall back to the head-to-hand
+    and head-to-foot geodesics times ``arm_per_head_hand`` / ``leg_per_head_foot``.
+    Defaults calibrated on the MakeHuman body (benchmarks/bench_skeleton.py).
     """
 
     min_extremity_persistence: float = 0.14
     min_body_extent: float = 0.6
     max_body_extent: float = 3.0
     max_graph_vertices: int = 30000
-    wrist_cut: float = 0.23
-    elbow_cut: float = 0.50
-    shoulder_cut: float = 0.80
-    ankle_cut: float = 0.20
-    knee_cut: float = 0.55
-    hip_cut: float = 0.98
-    neck_cut: float = 0.14
+    girth_depth: float = 0.12
+    """metres from a tip where its girth (ring radius) is measured: the head is the widest"""
+    wrist_cut: float = 0.25
+    elbow_cut: float = 0.535
+    shoulder_cut: float = 0.795
+    ankle_cut: float = 0.25
+    knee_cut: float = 0.615
+    hip_cut: float = 0.9
+    neck_cut: float = 0.175
     torso_split: float = 0.38
-    merge_radius: float = 0.08
-    """fraction of the limb scale within which level-set pieces join the limb's ring"""
+    arm_per_head_hand: float = 0.73
+    leg_per_head_foot: float = 0.505
+    min_scale_ratio: float = 0.88
+    """hand-to-hand (foot-to-foot) below this fraction of its head-based estimate is a
+    shortcut through fused limbs; the head-based estimate is used instead"""
     max_limb_ring_radius: float = 0.2
     """fraction of the limb scale; a wider ring halfway down a limb is not a limb"""
 
@@ -102,7 +111,8 @@ class LimbField:
     """Geodesic distance field from one extremity.
 
     tip : int vertex; distance : (N,) float; path : (P,) int vertices of the shortest path
-    from the tip to the geodesic centre; scale : float, the limb's length unit (metres).
+    from the tip towards the trunk (to the head for limbs, to the centre for the head);
+    scale : float, the limb's length unit (metres); persistence : of the tip's maximum.
     """
 
     tip: int
@@ -118,15 +128,16 @@ class LimbField:
 class Segmentation:
     """Result of :func:`segment_body` on the working (cleaned, maybe coarsened) mesh.
 
-    labels : (N,) int Part values (UNLABELLED never occurs on the working mesh)
-    limbs : one :class:`LimbField` per :class:`Limb`, left/right already resolved
+    limbs : one :class:`LimbField` per :class:`Limb` (None for a hand that is not an
+        extremity, e.g. fused to the body), left/right resolved
+    labels : (N,) int Part values of the working mesh's vertices
     forward : (3,) float unit horizontal facing the body was found to have
     """
 
     mesh: BodyMesh
     graph: sp.csr_matrix
     centre: int
-    limbs: tuple[LimbField, ...]
+    limbs: tuple[LimbField | None, ...]
     labels: np.ndarray
     forward: np.ndarray
     sixth_persistence: float
@@ -135,11 +146,13 @@ class Segmentation:
     def ring(self, limb: Limb, fraction: float, merge: float = 0.0) -> Ring | None:
         """Level-set ring of ``limb`` at ``fraction`` of its scale from the tip."""
         field = self.limbs[limb]
+        if field is None:
+            return None
         return limb_ring(self.mesh, field, fraction * field.scale, merge * field.scale)
 
 
 def limb_ring(mesh: BodyMesh, field: LimbField, level: float, merge_radius: float = 0.0) -> Ring | None:
-    """The ring {distance = level} that the limb's tip-to-centre path crosses."""
+    """The ring {distance = level} that the limb's tip-to-trunk path crosses."""
     d = field.distance
     path_d = d[field.path]
     k = int(np.searchsorted(path_d, level, side="left"))
@@ -176,51 +189,63 @@ def find_extremities(
 ) -> tuple[int, np.ndarray, np.ndarray]:
     """Geodesic centre and the persistent maxima of distance from it.
 
-    Returns (centre, maxima (K,) int, persistence (K,) float), most persistent first, with
-    K >= 5; raises :class:`MeshRejected` when fewer than five reach the threshold.
+    Returns (centre, maxima (K,) int, persistence (K,) float), most persistent first,
+    all maxima (not only those above the threshold).
     """
     centre = geodesic_centre(graph, vertices)
     dist = dijkstra(graph, directed=False, indices=centre)
     maxima, pers = persistent_maxima(graph, dist)
-    n_strong = int((pers >= params.min_extremity_persistence).sum())
-    if n_strong < 5:
-        shown = ", ".join(f"{p:.2f}" for p in pers[:6])
-        raise MeshRejected(
-            f"found {n_strong} persistent extremities (need 5: head, two hands, two feet; "
-            f"persistence in m: {shown}): not a person, or limbs fused to the body"
-        )
     return centre, maxima, pers
 
 
-def label_extremities(pairwise: np.ndarray) -> tuple[int, tuple[int, int], tuple[int, int]]:
-    """Head, hands and feet among five extremities from their geodesic distances.
+def tip_girth(mesh: BodyMesh, distance: np.ndarray, depth: float) -> float:
+    """Radius of the widest level-set ring ``depth`` metres from a tip (0 if none)."""
+    fv = distance[mesh.faces]
+    near = (fv.min(axis=1) < depth) & (fv.max(axis=1) >= depth)
+    rings = level_set_rings(mesh.vertices, mesh.faces[near], distance, depth)
+    return max((r.radius for r in rings if r.length > 0), default=0.0)
 
-    pairwise : (5, 5) float.  Head = smallest sum of distances to the other four; hands =
-    the two nearest the head.  Returns (head, (hand, hand), (foot, foot)) as row indices.
+
+@dataclass(frozen=True)
+class ExtremityLabels:
+    """Which candidate extremity is what (indices into the candidate list)."""
+
+    head: int
+    hands: tuple[int, ...]
+    feet: tuple[int, int]
+    problems: tuple[str, ...]
+
+
+def label_extremities(pairwise: np.ndarray, girth: np.ndarray) -> ExtremityLabels:
+    """Head, hands and feet among 3-5 extremities.
+
+    pairwise : (K, K) geodesic distances, girth : (K,) ring radius near each tip.
+    Head = the widest tip (cross-checked with the smallest sum of distances when all five
+    are there); feet = the two tips farthest from the head; hands = the others, which
+    must be clearly nearer the head than the feet.  Raises :class:`MeshRejected` when
+    the layout fits no body.
     """
-    head = int(np.argmin(pairwise.sum(axis=1)))
-    others = [k for k in range(5) if k != head]
-    by_head = sorted(others, key=lambda k: pairwise[head, k])
-    return head, (by_head[0], by_head[1]), (by_head[2], by_head[3])
-
-
-def check_person_layout(pairwise: np.ndarray, head: int, hands: tuple[int, int], feet: tuple[int, int]) -> None:
-    """Reject extremity layouts no body has (e.g. a box's corners)."""
-    arm = 0.5 * pairwise[hands[0], hands[1]]
-    leg = 0.5 * pairwise[feet[0], feet[1]]
-    head_hand = max(pairwise[head, hands[0]], pairwise[head, hands[1]])
-    head_foot = min(pairwise[head, feet[0]], pairwise[head, feet[1]])
-    ratio = arm / max(leg, 1e-9)
-    if not 0.5 <= ratio <= 1.6:
-        raise MeshRejected(
-            f"half hand-to-hand / half foot-to-foot geodesic = {ratio:.2f} (a body has 0.7-1.1): "
-            "the extremities do not look like hands and feet"
-        )
-    if head_foot < 1.2 * head_hand:
-        raise MeshRejected(
-            f"head-to-foot geodesic {head_foot:.2f} m is not longer than head-to-hand "
-            f"{head_hand:.2f} m: the extremities do not look like a head, hands and feet"
-        )
+    k = len(girth)
+    problems: list[str] = []
+    head = int(np.argmax(girth))
+    others = sorted((i for i in range(k) if i != head), key=lambda i: pairwise[head, i])
+    if k == 5:
+        central = int(np.argmin(pairwise.sum(axis=1)))
+        if central != head:
+            problems.append("the widest extremity is not the most central one: head label uncertain")
+    runner_up = max((girth[i] for i in others), default=0.0)
+    if girth[head] < 1.3 * runner_up:
+        problems.append(f"head hardly wider than a hand or foot ({girth[head]:.3f} vs {runner_up:.3f} m)")
+    feet = (others[-1], others[-2])
+    hands = tuple(others[:-2])
+    nearest_foot = min(pairwise[head, feet[0]], pairwise[head, feet[1]])
+    for h in hands:
+        if pairwise[head, h] > 0.8 * nearest_foot:
+            raise MeshRejected(
+                f"three extremities are about as far from the head as feet are "
+                f"({pairwise[head, h]:.2f} vs {nearest_foot:.2f} m): the layout fits no body"
+            )
+    return ExtremityLabels(head, hands, feet, tuple(problems))
 
 
 def _horizontal(v: np.ndarray) -> np.ndarray:
@@ -232,58 +257,73 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / n if n > 0 else v
 
 
-def resolve_sides(
-    mesh: BodyMesh,
-    arms: tuple[LimbField, LimbField],
-    legs: tuple[LimbField, LimbField],
-    facing: np.ndarray,
-    params: SegmentParams,
-) -> tuple[tuple[LimbField, LimbField], tuple[LimbField, LimbField], np.ndarray, list[str]]:
-    """Order arms and legs as (left, right) and estimate the body's forward direction.
-
-    Forward comes from the feet (ankle ring -> toe tip), the caller's ``facing`` only when
-    the feet disagree or point up.  The left leg is the one whose upper thigh lies on the
-    up x forward side; the left arm the one whose upper arm lies on the left hip's side.
-    """
-    problems: list[str] = []
-    up = np.array([0.0, 0.0, 1.0])
+def _body_forward(mesh: BodyMesh, legs: tuple[LimbField, LimbField], facing: np.ndarray, params: SegmentParams) -> tuple[np.ndarray, list[str]]:
+    """Forward from the feet (ankle ring -> toe tip); ``facing`` where the feet disagree."""
     toe_dirs = []
     for leg in legs:
         ring = limb_ring(mesh, leg, params.ankle_cut * leg.scale)
         if ring is not None:
             toe_dirs.append(_unit(_horizontal(mesh.vertices[leg.tip] - ring.centroid)))
     fallback = _unit(_horizontal(np.asarray(facing, dtype=np.float64)))
-    forward = fallback
+    if np.linalg.norm(fallback) == 0:
+        fallback = np.array([0.0, 1.0, 0.0])
     if len(toe_dirs) == 2 and float(toe_dirs[0] @ toe_dirs[1]) > 0.0:
         est = _unit(toe_dirs[0] + toe_dirs[1])
         if np.linalg.norm(est) > 0:
-            forward = est
-    else:
-        problems.append("feet do not agree on a forward direction; used the given facing")
-    if np.linalg.norm(forward) == 0:
-        forward = np.array([0.0, 1.0, 0.0])
-    left_axis = np.cross(up, forward)
-    hips = [limb_ring(mesh, leg, 0.85 * params.hip_cut * leg.scale) for leg in legs]
-    shoulders = [limb_ring(mesh, arm, 0.85 * params.shoulder_cut * arm.scale) for arm in arms]
-    hip_pos = [r.centroid if r is not None else mesh.vertices[leg.tip] for r, leg in zip(hips, legs, strict=True)]
-    sh_pos = [r.centroid if r is not None else mesh.vertices[a.tip] for r, a in zip(shoulders, arms, strict=True)]
-    hip_lateral = hip_pos[0] - hip_pos[1]
-    if float(hip_lateral @ left_axis) < 0:
+            return est, []
+    return fallback, ["feet do not agree on a forward direction; used the given facing"]
+
+
+def resolve_sides(
+    mesh: BodyMesh,
+    arms: tuple[LimbField, ...],
+    legs: tuple[LimbField, LimbField],
+    facing: np.ndarray,
+    params: SegmentParams,
+) -> tuple[tuple[LimbField | None, LimbField | None], tuple[LimbField, LimbField], np.ndarray, list[str]]:
+    """Order arms and legs as (left, right) and estimate the body's forward direction.
+
+    The left leg is the one whose upper thigh lies on the up x forward side; an arm is
+    left when its upper arm lies on the left of the hip midpoint (two arms: the one more
+    to the left).  A missing arm is None.
+    """
+    forward, problems = _body_forward(mesh, legs, facing, params)
+    left_axis = np.cross(np.array([0.0, 0.0, 1.0]), forward)
+
+    def root_point(field: LimbField, cut: float) -> np.ndarray:
+        ring = limb_ring(mesh, field, 0.85 * cut * field.scale)
+        return ring.centroid if ring is not None else mesh.vertices[field.tip]
+
+    hip_l, hip_r = (root_point(leg, params.hip_cut) for leg in legs)
+    if float((hip_l - hip_r) @ left_axis) < 0:
         legs = (legs[1], legs[0])
-        hip_lateral = -hip_lateral
-    lateral_cos = float(_unit(hip_lateral) @ left_axis)
+        hip_l, hip_r = hip_r, hip_l
+    # horizontal only: a striding leg puts one thigh ring much lower than the other
+    lateral = _horizontal(hip_l - hip_r)
+    lateral_cos = float(_unit(lateral) @ left_axis)
     if lateral_cos < 0.3:
-        problems.append(f"hips nearly in line with the facing direction (cos {lateral_cos:.2f}): left/right of the legs uncertain")
-    sh_lateral = sh_pos[0] - sh_pos[1]
-    if float(sh_lateral @ hip_lateral) < 0:
-        arms = (arms[1], arms[0])
-        sh_lateral = -sh_lateral
-    if float(_unit(sh_lateral) @ _unit(hip_lateral)) < 0.3:
-        problems.append("shoulder line far from the hip line: left/right of the arms uncertain")
-    return arms, legs, forward, problems
+        problems.append(
+            f"hips nearly in line with the facing direction (cos {lateral_cos:.2f}): "
+            "left/right of the legs uncertain"
+        )
+    mid_hips = 0.5 * (hip_l + hip_r)
+    shoulders = [root_point(arm, params.shoulder_cut) for arm in arms]
+    left_arm: LimbField | None = None
+    right_arm: LimbField | None = None
+    if len(arms) == 2:
+        sh_lateral = _horizontal(shoulders[0] - shoulders[1])
+        left_arm, right_arm = (arms[0], arms[1]) if float(sh_lateral @ lateral) >= 0 else (arms[1], arms[0])
+        if abs(float(_unit(sh_lateral) @ _unit(lateral))) < 0.3:
+            problems.append("shoulder line far from the hip line: left/right of the arms uncertain")
+    elif len(arms) == 1:
+        if float(_horizontal(shoulders[0] - mid_hips) @ lateral) >= 0:
+            left_arm = arms[0]
+        else:
+            right_arm = arms[0]
+    return (left_arm, right_arm), legs, forward, problems
 
 
-def label_patches(seg_limbs: tuple[LimbField, ...], n_vertices: int, params: SegmentParams) -> np.ndarray:
+def label_patches(seg_limbs: tuple[LimbField | None, ...], n_vertices: int, params: SegmentParams) -> np.ndarray:
     """Patch label per working-mesh vertex from the limb level-set cuts.
 
     A vertex belongs to the limb whose (distance / outer cut) is smallest and below one;
@@ -297,13 +337,20 @@ def label_patches(seg_limbs: tuple[LimbField, ...], n_vertices: int, params: Seg
         Limb.LEG_L: (params.ankle_cut, params.knee_cut, params.hip_cut),
         Limb.LEG_R: (params.ankle_cut, params.knee_cut, params.hip_cut),
     }
-    rel = np.stack([seg_limbs[limb].distance / (cuts[limb][-1] * seg_limbs[limb].scale) for limb in Limb])
+    present = [limb for limb in Limb if seg_limbs[limb] is not None]
+    rel = np.full((len(Limb), n_vertices), np.inf)
+    for limb in present:
+        field = seg_limbs[limb]
+        assert field is not None
+        rel[limb] = field.distance / (cuts[limb][-1] * field.scale)
     owner = np.argmin(rel, axis=0)
     inside = rel[owner, np.arange(n_vertices)] < 1.0
     head = seg_limbs[Limb.HEAD]
+    assert head is not None
     labels = np.where(head.distance < params.torso_split * head.scale, Part.UPPER_TORSO, Part.LOWER_TORSO)
-    for limb in Limb:
+    for limb in present:
         field = seg_limbs[limb]
+        assert field is not None
         sel = inside & (owner == limb)
         bounds = np.asarray(cuts[limb]) * field.scale
         which = np.searchsorted(bounds, field.distance[sel], side="right")
@@ -311,44 +358,81 @@ def label_patches(seg_limbs: tuple[LimbField, ...], n_vertices: int, params: Seg
     return labels.astype(np.int64)
 
 
+def _scales(
+    pairwise: np.ndarray, lab: ExtremityLabels, params: SegmentParams
+) -> tuple[float, float, float, list[str]]:
+    """(arm, leg, head) scales in metres, with head-based fallbacks for shortcuts."""
+    problems = []
+    h, (f0, f1) = lab.head, lab.feet
+    head_foot = 0.5 * float(pairwise[h, f0] + pairwise[h, f1])
+    leg_guess = params.leg_per_head_foot * head_foot
+    leg = 0.5 * float(pairwise[f0, f1])
+    if leg < params.min_scale_ratio * leg_guess:
+        problems.append(f"foot-to-foot geodesic is short ({2 * leg:.2f} m): legs fused or webbed low; leg scale from the head")
+        leg = leg_guess
+    arm_guess = params.arm_per_head_hand * float(np.mean([pairwise[h, k] for k in lab.hands])) if lab.hands else 0.0
+    if len(lab.hands) == 2:
+        arm = 0.5 * float(pairwise[lab.hands[0], lab.hands[1]])
+        if arm < params.min_scale_ratio * arm_guess:
+            problems.append(f"hand-to-hand geodesic is short ({2 * arm:.2f} m): arms fused to the body; arm scale from the head")
+            arm = arm_guess
+    else:
+        arm = arm_guess
+    return arm, leg, head_foot, problems
+
+
 def segment_body(mesh: BodyMesh, params: SegmentParams, facing: np.ndarray) -> Segmentation:
     """Extremities, limb distance fields, sides and patch labels of a cleaned body mesh.
 
-    Raises :class:`MeshRejected` when the mesh is not a person (size, fewer than five
-    persistent extremities, an extremity layout no body has, limbs that are not tubes).
+    A hand fused to the body (no persistent extremity) leaves its arm out (None).
+    Raises :class:`MeshRejected` when the mesh is not a person: size, fewer than three
+    persistent extremities, a layout no body has, limbs that are not tubes.
     """
     check_size(mesh.vertices, params)
     graph = edge_graph(mesh.vertices, mesh.faces)
     centre, maxima, pers = find_extremities(graph, mesh.vertices, params)
+    strong = pers >= params.min_extremity_persistence
+    n_strong = int(strong.sum())
+    shown = ", ".join(f"{p:.2f}" for p in pers[:6])
+    if n_strong < 3:
+        raise MeshRejected(
+            f"found {n_strong} persistent extremities (a body has 5: head, two hands, two feet; "
+            f"persistence in m: {shown}): not a person"
+        )
     problems: list[str] = []
     sixth = float(pers[5]) if len(pers) > 5 else 0.0
-    if sixth >= params.min_extremity_persistence:
+    if n_strong > 5:
         problems.append(f"a sixth persistent extremity ({sixth:.2f} m): a prop, or a limb split")
-    tips = maxima[:5]
+    if n_strong < 5:
+        problems.append(f"only {n_strong} persistent extremities (persistence in m: {shown}): a hand fused to the body?")
+    tips = maxima[: min(n_strong, 5)]
     dist, pred = dijkstra(graph, directed=False, indices=tips, return_predecessors=True)
     pairwise = dist[:, tips]
     if not np.isfinite(pairwise).all():
         raise MeshRejected("extremities are not connected on the mesh graph")
-    head, hands, feet = label_extremities(pairwise)
-    check_person_layout(pairwise, head, hands, feet)
-    arm_scale = 0.5 * float(pairwise[hands[0], hands[1]])
-    leg_scale = 0.5 * float(pairwise[feet[0], feet[1]])
-    head_scale = 0.5 * float(pairwise[head, feet[0]] + pairwise[head, feet[1]])
+    girth = np.array([tip_girth(mesh, dist[k], params.girth_depth) for k in range(len(tips))])
+    lab = label_extremities(pairwise, girth)
+    problems += list(lab.problems)
+    arm_scale, leg_scale, head_scale, scale_problems = _scales(pairwise, lab, params)
+    problems += scale_problems
+    head_tip = int(tips[lab.head])
 
     def field(k: int, scale: float) -> LimbField:
+        # limbs run towards the head: a hand fused to the hip must not lead the path there
+        target = centre if k == lab.head else head_tip
         fv = dist[k][mesh.faces]
         return LimbField(
             tip=int(tips[k]),
             distance=dist[k],
-            path=_path(pred[k], int(tips[k]), centre),
+            path=_path(pred[k], int(tips[k]), target),
             scale=scale,
             persistence=float(pers[k]),
             face_range=np.stack([fv.min(axis=1), fv.max(axis=1)], axis=1),
         )
 
-    arms = (field(hands[0], arm_scale), field(hands[1], arm_scale))
-    legs = (field(feet[0], leg_scale), field(feet[1], leg_scale))
-    for limb_field, cut in ((arms[0], params.elbow_cut), (arms[1], params.elbow_cut), (legs[0], params.knee_cut), (legs[1], params.knee_cut)):
+    arms = tuple(field(k, arm_scale) for k in lab.hands)
+    legs = (field(lab.feet[0], leg_scale), field(lab.feet[1], leg_scale))
+    for limb_field, cut in [(a, params.elbow_cut) for a in arms] + [(g, params.knee_cut) for g in legs]:
         ring = limb_ring(mesh, limb_field, cut * limb_field.scale)
         if ring is None or ring.radius > params.max_limb_ring_radius * limb_field.scale:
             radius = "none" if ring is None else f"{ring.radius:.2f} m"
@@ -356,9 +440,9 @@ def segment_body(mesh: BodyMesh, params: SegmentParams, facing: np.ndarray) -> S
                 f"extremity at {np.round(mesh.vertices[limb_field.tip], 2).tolist()} is not the end "
                 f"of a limb (ring radius {radius} halfway along): not a person"
             )
-    arms, legs, forward, side_problems = resolve_sides(mesh, arms, legs, facing, params)
+    (arm_l, arm_r), legs, forward, side_problems = resolve_sides(mesh, arms, legs, facing, params)
     problems += side_problems
-    limbs = (field(head, head_scale), arms[0], arms[1], legs[0], legs[1])
+    limbs = (field(lab.head, head_scale), arm_l, arm_r, legs[0], legs[1])
     labels = label_patches(limbs, mesh.n_vertices, params)
     return Segmentation(mesh, graph, centre, limbs, labels, forward, sixth, tuple(problems))
 

@@ -1,0 +1,257 @@
+"""Read a recorded capture directory (DESIGN.md) into arrays for reconstruction.
+
+::
+
+    rig.yaml                              calibration (drivers.config.load_rig)
+    capture.json                          fps, frames, missing views
+    frames/<frame:06d>/<camera_id>.png    8-bit RGB or mono; .jpg/.jpeg and raw .npy also read
+    background/<camera_id>.png            clean plates
+
+This is the I/O side of ``stc_service.reconstruction`` (which is pure and never touches
+files or ``drivers``): it turns the rig config into :class:`CameraCalib` values, reads the
+images, and raises the reconstruction's own typed error for a frame it cannot read, so a
+caller catches one exception type per frame.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from functools import cached_property
+from pathlib import Path
+from typing import Literal
+
+import cv2
+import numpy as np
+
+from drivers.config import RigConfig, RigConfigError, load_rig
+from stc_service.reconstruction.calib import CameraCalib
+from stc_service.reconstruction.errors import FailureReason, ReconstructionError
+from stc_service.reconstruction.hull import VolumeBox
+from stc_service.reconstruction.pipeline import FrameMesh, ReconstructionParams, reconstruct_frame
+
+IMAGE_SUFFIXES: tuple[str, ...] = (".png", ".jpg", ".jpeg", ".npy")
+
+
+class CaptureReadError(ValueError):
+    """A directory that is not a readable recorded capture (rig.yaml, capture.json)."""
+
+
+def camera_calibs(rig: RigConfig) -> tuple[CameraCalib, ...]:
+    """The rig's cameras as reconstruction calibrations (same order)."""
+    return tuple(
+        CameraCalib(c.id, c.K_array, c.dist_array, c.R_array, c.t_array, c.width, c.height)
+        for c in rig.cameras
+    )
+
+
+def volume_box(rig: RigConfig) -> VolumeBox:
+    """The rig's capture volume."""
+    lo, hi = rig.volume.min, rig.volume.max
+    return VolumeBox((lo[0], lo[1], lo[2]), (hi[0], hi[1], hi[2]))
+
+
+def read_image(path: Path) -> np.ndarray:
+    """An image file -> (H, W, 3) RGB or (H, W) mono uint8.
+
+    raises : ReconstructionError(CORRUPTED_IMAGE) when the file cannot be decoded
+    """
+    path = Path(path)
+    try:
+        if path.suffix.lower() == ".npy":
+            image = np.load(path, allow_pickle=False)
+        else:
+            data = np.fromfile(path, dtype=np.uint8)
+            image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+            if image is not None and image.ndim == 3:
+                code = cv2.COLOR_BGRA2RGB if image.shape[2] == 4 else cv2.COLOR_BGR2RGB
+                image = cv2.cvtColor(image, code)
+    except (OSError, ValueError) as exc:
+        raise ReconstructionError(
+            FailureReason.CORRUPTED_IMAGE, f"{path}: cannot be read ({exc})"
+        ) from None
+    if image is None:
+        raise ReconstructionError(
+            FailureReason.CORRUPTED_IMAGE,
+            f"{path}: not a decodable image (truncated or damaged file); re-export it or "
+            "delete it so the view counts as missing",
+        )
+    image = np.asarray(image)
+    if image.dtype == np.uint16:  # 16-bit PNGs of some cameras: keep the top byte
+        image = (image >> 8).astype(np.uint8)
+    if image.dtype != np.uint8 or image.ndim not in (2, 3):
+        raise ReconstructionError(
+            FailureReason.CORRUPTED_IMAGE,
+            f"{path}: expected an 8-bit (H, W) or (H, W, 3) image, got {image.dtype} "
+            f"{image.shape}",
+        )
+    return image
+
+
+def _find_image(folder: Path, camera_id: str) -> Path | None:
+    for suffix in IMAGE_SUFFIXES:
+        path = folder / f"{camera_id}{suffix}"
+        if path.is_file():
+            return path
+    return None
+
+
+def _fit_to_image(cam: CameraCalib, shape: tuple[int, ...]) -> CameraCalib:
+    """The calibration rescaled to an image of another resolution (same aspect ratio)."""
+    height, width = shape[:2]
+    if (height, width) == cam.shape:
+        return cam
+    sx, sy = width / cam.width, height / cam.height
+    if abs(sx - sy) * max(cam.width, cam.height) > 1.0:
+        return cam  # not a rescaled image: reconstruction reports the size mismatch
+    return cam.scaled(sx)
+
+
+@dataclass(frozen=True)
+class CaptureFrame:
+    """One frame set of a capture, ready for ``reconstruct_frame``.
+
+    images : camera id -> (H, W[, 3]) uint8 (missing and skipped views absent)
+    backgrounds : camera id -> clean plate
+    cameras : calibrations, resized to the images
+    volume : the rig's capture volume; facing : (3,) float, the actor's start direction
+    missing : cameras recorded as missing in capture.json or without a file
+    unreadable : camera id -> why its file was skipped (``on_unreadable="skip"``)
+    """
+
+    index: int
+    images: Mapping[str, np.ndarray]
+    backgrounds: Mapping[str, np.ndarray]
+    cameras: tuple[CameraCalib, ...]
+    volume: VolumeBox
+    facing: np.ndarray
+    missing: tuple[str, ...] = ()
+    unreadable: Mapping[str, str] = field(default_factory=dict)
+
+
+class Capture:
+    """A recorded capture directory, opened for reading (clean plates read once)."""
+
+    def __init__(self, root: Path) -> None:
+        self.root = Path(root)
+        if not (self.root / "rig.yaml").is_file():
+            raise CaptureReadError(f"{self.root}: no rig.yaml; is this a capture directory?")
+        try:
+            self.rig = load_rig(self.root / "rig.yaml")
+        except RigConfigError as exc:
+            raise CaptureReadError(f"{self.root}: {exc}") from None
+        self.meta = self._read_meta()
+        self.cameras = camera_calibs(self.rig)
+        self.volume = volume_box(self.rig)
+        self.facing = np.asarray(self.rig.actor.facing, dtype=np.float64)
+
+    def _read_meta(self) -> dict[str, object]:
+        path = self.root / "capture.json"
+        if not path.is_file():
+            raise CaptureReadError(f"{self.root}: no capture.json; is this a capture directory?")
+        try:
+            meta = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as exc:
+            raise CaptureReadError(f"{path}: not readable JSON ({exc})") from None
+        if not isinstance(meta, dict):
+            raise CaptureReadError(f"{path}: expected a JSON object")
+        return meta
+
+    @property
+    def fps(self) -> float:
+        return float(self.meta.get("fps", self.rig.trigger.fps))  # type: ignore[arg-type]
+
+    @cached_property
+    def frame_indices(self) -> tuple[int, ...]:
+        """The frame sets on disk, in order (capture.json's list, else the folders)."""
+        frames = self.meta.get("frames")
+        listed = []
+        if isinstance(frames, list):
+            listed = [int(f["index"]) for f in frames if isinstance(f, dict) and "index" in f]
+        if not listed:
+            folder = self.root / "frames"
+            listed = sorted(
+                int(p.name) for p in folder.iterdir() if p.is_dir() and p.name.isdigit()
+            ) if folder.is_dir() else []
+        return tuple(sorted(set(listed)))
+
+    def recorded_missing(self, index: int) -> tuple[str, ...]:
+        frames = self.meta.get("frames")
+        if isinstance(frames, list):
+            for entry in frames:
+                if isinstance(entry, dict) and entry.get("index") == index:
+                    return tuple(str(c) for c in entry.get("missing", ()))
+        return ()
+
+    @cached_property
+    def backgrounds(self) -> dict[str, np.ndarray]:
+        """camera id -> clean plate (cameras without a plate file are absent)."""
+        plates = {}
+        for cam in self.cameras:
+            path = _find_image(self.root / "background", cam.id)
+            if path is not None:
+                plates[cam.id] = read_image(path)
+        return plates
+
+    def frame(
+        self, index: int, on_unreadable: Literal["fail", "skip"] = "fail"
+    ) -> CaptureFrame:
+        """Read frame set ``index``.
+
+        on_unreadable : "fail" raises ReconstructionError(CORRUPTED_IMAGE) for a damaged
+            file; "skip" treats that view as missing and records why
+        raises : ReconstructionError(EMPTY_FRAME_SET) when the frame has no folder or files
+        """
+        folder = self.root / "frames" / f"{index:06d}"
+        if not folder.is_dir():
+            raise ReconstructionError(
+                FailureReason.EMPTY_FRAME_SET,
+                f"{folder}: no such frame set (the capture has frames "
+                f"{list(self.frame_indices[:3])}...)",
+            )
+        images: dict[str, np.ndarray] = {}
+        unreadable: dict[str, str] = {}
+        missing = list(self.recorded_missing(index))
+        for cam in self.cameras:
+            path = _find_image(folder, cam.id)
+            if path is None:
+                if cam.id not in missing:
+                    missing.append(cam.id)
+                continue
+            try:
+                images[cam.id] = read_image(path)
+            except ReconstructionError as exc:
+                if on_unreadable == "fail":
+                    raise
+                unreadable[cam.id] = exc.detail
+        cameras = tuple(
+            _fit_to_image(cam, images[cam.id].shape) if cam.id in images else cam
+            for cam in self.cameras
+        )
+        return CaptureFrame(
+            index=index,
+            images=images,
+            backgrounds=self.backgrounds,
+            cameras=cameras,
+            volume=self.volume,
+            facing=self.facing,
+            missing=tuple(missing),
+            unreadable=unreadable,
+        )
+
+
+def read_frame_set(
+    capture_dir: Path, index: int, on_unreadable: Literal["fail", "skip"] = "fail"
+) -> CaptureFrame:
+    """Frame set ``index`` of the capture at ``capture_dir`` (see :meth:`Capture.frame`)."""
+    return Capture(Path(capture_dir)).frame(index, on_unreadable)
+
+
+def reconstruct_frame_set(
+    frame: CaptureFrame, params: ReconstructionParams | None = None
+) -> FrameMesh:
+    """``reconstruct_frame`` on a capture's frame set, in the capture's own volume."""
+    params = params or ReconstructionParams()
+    params = replace(params, volume=frame.volume)
+    return reconstruct_frame(frame.images, frame.backgrounds, frame.cameras, params)

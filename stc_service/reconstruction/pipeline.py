@@ -1,0 +1,248 @@
+"""One frame set in, one closed body mesh out (world metres), with statistics and timings.
+
+Stages (each timed): ``silhouettes`` (background subtraction per view), ``hull``
+(coarse-to-fine visual hull), ``refinement`` (photo-consistency carving), ``poisson``
+(surface points, normalisation, down-sampling, Poisson, crop, body component). A frame
+that cannot be reconstructed raises :class:`ReconstructionError` with a
+:class:`FailureReason`; the caller records it and goes on with the next frame.
+
+Views: a camera with no image in the frame set is *missing* (tolerated: the hull needs
+``hull.min_views`` views and lets every voxel fall outside ``hull.max_missed_views``
+silhouettes). An image that is there but unusable (wrong size or type, no clean plate, a
+"silhouette" covering most of the picture: noise, a blown exposure, another scene) is
+*bad*: by default the frame fails with ``CORRUPTED_IMAGE``; ``on_bad_view="drop"`` drops
+up to ``max_dropped_views`` such views instead and records them.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from stc_service.reconstruction.calib import CameraCalib
+from stc_service.reconstruction.errors import FailureReason, ReconstructionError
+from stc_service.reconstruction.hull import (
+    HullParams,
+    SilhouetteView,
+    VolumeBox,
+    VoxelField,
+    visual_hull,
+)
+from stc_service.reconstruction.mesh import (
+    MeshParams,
+    UnitBox,
+    crop_to_support,
+    is_watertight,
+    poisson_mesh,
+    surface_points,
+)
+from stc_service.reconstruction.refine import RefineParams, carved_field, colour_views, space_carve
+from stc_service.reconstruction.silhouette import (
+    SilhouetteError,
+    SilhouetteParams,
+    signed_distance,
+    silhouette,
+)
+
+STAGES: tuple[str, ...] = ("silhouettes", "hull", "refinement", "poisson")
+
+
+@dataclass(frozen=True)
+class ReconstructionParams:
+    """Everything a frame's reconstruction runs with (picklable, for remote workers).
+
+    volume : the capture volume (the rig's ``volume`` box); the hull lives inside it
+    unit_box : the normalisation of the method; None = the volume's (one for the rig, so
+        every frame of a sequence shares it)
+    refine : photo-consistency refinement settings; None skips the refinement
+    on_bad_view : "fail" (the frame fails) or "drop" (up to ``max_dropped_views``)
+    max_silhouette_fraction : a silhouette covering more of its image than this marks
+        the image as bad
+    """
+
+    silhouette: SilhouetteParams = field(default_factory=SilhouetteParams)
+    hull: HullParams = field(default_factory=HullParams)
+    refine: RefineParams | None = field(default_factory=RefineParams)
+    mesh: MeshParams = field(default_factory=MeshParams)
+    volume: VolumeBox = field(default_factory=VolumeBox)
+    unit_box: UnitBox | None = None
+    on_bad_view: Literal["fail", "drop"] = "fail"
+    max_dropped_views: int = 3
+    max_silhouette_fraction: float = 0.6
+
+    def __post_init__(self) -> None:
+        if self.on_bad_view not in ("fail", "drop"):
+            raise ValueError(f"on_bad_view must be 'fail' or 'drop', got {self.on_bad_view!r}")
+        if self.max_dropped_views < 0 or not 0 < self.max_silhouette_fraction <= 1:
+            raise ValueError("max_dropped_views >= 0 and max_silhouette_fraction in (0, 1]")
+
+
+@dataclass(frozen=True)
+class FrameStats:
+    """What happened to one frame.
+
+    views_used : cameras whose silhouettes went into the hull
+    views_missing : cameras of the rig without an image in the frame set
+    views_dropped : camera id -> why its image was not used (``on_bad_view="drop"``)
+    views_touching_border : cameras whose silhouette touches the image border (the person
+        may leave their field of view)
+    counts : sizes along the way (hull voxels, carved voxels, surface points, ...)
+    watertight : the output mesh is closed and consistently oriented
+    """
+
+    views_used: tuple[str, ...]
+    views_missing: tuple[str, ...]
+    views_dropped: Mapping[str, str]
+    views_touching_border: tuple[str, ...]
+    counts: Mapping[str, float]
+    watertight: bool
+
+
+@dataclass(frozen=True)
+class FrameMesh:
+    """The body mesh of one frame.
+
+    vertices : (V, 3) float64, world metres
+    faces : (F, 3) int64, outward-facing triangles
+    stats : :class:`FrameStats`
+    timings : seconds by stage (``STAGES``) and ``total``
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    stats: FrameStats
+    timings: Mapping[str, float]
+
+
+def _bad(message: str) -> ReconstructionError:
+    return ReconstructionError(FailureReason.CORRUPTED_IMAGE, message)
+
+
+def _check_image(cam: CameraCalib, image: np.ndarray, what: str) -> str | None:
+    """Why ``image`` cannot be used with ``cam`` (None if it can)."""
+    image = np.asarray(image)
+    if image.dtype != np.uint8:
+        return f"{what} of camera {cam.id} has pixel type {image.dtype}, expected uint8"
+    if image.ndim not in (2, 3) or (image.ndim == 3 and image.shape[2] != 3):
+        return f"{what} of camera {cam.id} has shape {image.shape}, expected (H, W[, 3])"
+    if image.shape[:2] != cam.shape:
+        return (
+            f"{what} of camera {cam.id} is {image.shape[1]}x{image.shape[0]}, its calibration "
+            f"says {cam.width}x{cam.height}"
+        )
+    return None
+
+
+def _touches_border(mask: np.ndarray) -> bool:
+    return bool(mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any())
+
+
+def reconstruct_frame(
+    images: Mapping[str, np.ndarray],
+    backgrounds: Mapping[str, np.ndarray],
+    cameras: Sequence[CameraCalib],
+    params: ReconstructionParams | None = None,
+) -> FrameMesh:
+    """Reconstruct the body of one synchronized frame set.
+
+    images : camera id -> (H, W, 3) RGB or (H, W) mono uint8, the frame (missing views absent)
+    backgrounds : camera id -> clean plate of the empty studio, same shape as the image
+    cameras : the rig's calibrations (a camera without an image counts as missing)
+    returns : :class:`FrameMesh` in world metres
+    raises : ReconstructionError (EMPTY_FRAME_SET, CORRUPTED_IMAGE, TOO_FEW_VIEWS,
+        NO_PERSON, OUTSIDE_VOLUME, MESHING_FAILED)
+    """
+    params = params or ReconstructionParams()
+    start = time.perf_counter()
+    timings: dict[str, float] = {}
+    known = [cam for cam in cameras if cam.id in images]
+    if not images or not known:
+        raise ReconstructionError(
+            FailureReason.EMPTY_FRAME_SET,
+            "the frame set has no image of any calibrated camera"
+            + (f" (images for {sorted(images)[:5]}...)" if images else ""),
+        )
+    missing = tuple(cam.id for cam in cameras if cam.id not in images)
+
+    t0 = time.perf_counter()
+    dropped: dict[str, str] = {}
+    masks: dict[str, np.ndarray] = {}
+    sdfs: dict[str, np.ndarray] = {}
+    for cam in known:
+        problem = _check_image(cam, images[cam.id], "image")
+        if problem is None and cam.id not in backgrounds:
+            problem = f"no clean plate for camera {cam.id}"
+        if problem is None:
+            problem = _check_image(cam, backgrounds[cam.id], "clean plate")
+        mask = None
+        if problem is None:
+            try:
+                mask = silhouette(images[cam.id], backgrounds[cam.id], params.silhouette)
+            except SilhouetteError as exc:
+                problem = f"camera {cam.id}: {exc}"
+        if mask is not None and mask.mean() > params.max_silhouette_fraction:
+            problem = (
+                f"camera {cam.id}: {100 * mask.mean():.0f}% of the image differs from the clean "
+                "plate (noise, exposure or a different scene)"
+            )
+        if problem is not None:
+            if params.on_bad_view == "fail":
+                raise _bad(problem + "; fix the file, or pass on_bad_view='drop'")
+            dropped[cam.id] = problem
+            if len(dropped) > params.max_dropped_views:
+                raise _bad(
+                    f"{len(dropped)} unusable images (more than max_dropped_views="
+                    f"{params.max_dropped_views}): " + "; ".join(dropped.values())
+                )
+            continue
+        assert mask is not None
+        masks[cam.id] = mask
+        sdfs[cam.id] = signed_distance(mask)
+    used = [cam for cam in known if cam.id in masks]
+    if not any(m.any() for m in masks.values()):
+        raise ReconstructionError(
+            FailureReason.NO_PERSON, "no silhouette in any view: nobody in front of the cameras"
+        )
+    timings["silhouettes"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    views = [SilhouetteView(cam, sdfs[cam.id]) for cam in used]
+    hull = visual_hull(views, params.volume, params.hull)
+    timings["hull"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    refined: VoxelField = hull
+    counts = dict(hull.stats)
+    if params.refine is not None:
+        colour = colour_views(used, images, sdfs, params.refine.blur_sigma_px)
+        carve = space_carve(hull, colour, params.refine)
+        refined = carved_field(hull, carve)
+        counts.update(carve.stats)
+    timings["refinement"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    points, normals = surface_points(refined)
+    box = params.unit_box or UnitBox.from_volume(params.volume)
+    vertices, faces = poisson_mesh(points, normals, box, params.mesh)
+    vertices, faces, mesh_stats = crop_to_support(vertices, faces, points, params.mesh)
+    counts.update(mesh_stats)
+    counts.update(
+        {"surface_points": float(len(points)), "mesh_vertices": float(len(vertices)),
+         "mesh_faces": float(len(faces))}
+    )
+    timings["poisson"] = time.perf_counter() - t0
+    timings["total"] = time.perf_counter() - start
+
+    stats = FrameStats(
+        views_used=tuple(cam.id for cam in used),
+        views_missing=missing,
+        views_dropped=dropped,
+        views_touching_border=tuple(c for c, m in masks.items() if _touches_border(m)),
+        counts=counts,
+        watertight=is_watertight(faces),
+    )
+    return FrameMesh(vertices=vertices, faces=faces, stats=stats, timings=timings)
