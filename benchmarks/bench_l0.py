@@ -44,23 +44,25 @@ def piecewise_linear(n_frames: int, rng: np.random.Generator, noise: float) -> n
 
 
 def bench_timing(sizes: tuple[int, ...]) -> None:
-    print("L0 solve time (20 joints x 3 coordinates, per-frame weights, refit on)")
-    print(f"{'T':>8} {'steps':>6} {'seconds':>9} {'us/frame':>9}   {'group':>9} {'us/frame':>9}")
+    variants = (
+        ("paper: HQS", L0Params(alpha=1 / 0.05**2, refit=False)),
+        ("group+refit", L0Params(alpha=1 / 0.05**2, group_sparse=True, prune=False)),
+        ("group+refit+prune", L0Params(alpha=1 / 0.05**2, group_sparse=True)),
+    )
+    print("L0 solve time, 20 joints x 3 coordinates, per-frame weights: seconds (us per frame)")
+    print(f"{'T':>8} {'steps':>6}" + "".join(f"  {name:>22}" for name, _ in variants))
     rng = np.random.default_rng(1)
     for n_frames in sizes:
         joints = piecewise_linear(n_frames, rng, 0.005)
-        row = f"{n_frames:>8}"
-        for group in (False, True):
-            params = L0Params(alpha=1 / 0.05**2, group_sparse=group)
+        cells = []
+        steps = 0
+        for _, params in variants:
             start = time.perf_counter()
             result = l0_solve(joints, params)
             elapsed = time.perf_counter() - start
-            if not group:
-                row += f" {result.n_steps:>6}"
-            row += f" {elapsed:>9.3f} {1e6 * elapsed / n_frames:>9.1f}"
-            if not group:
-                row += "  "
-        print(row)
+            steps = result.n_steps
+            cells.append(f"  {elapsed:>10.3f} ({1e6 * elapsed / n_frames:>7.1f} us)")
+        print(f"{n_frames:>8} {steps:>6}" + "".join(cells))
 
 
 def corrupted_case(motion: str, seed: int, n_frames: int = 150, noise: float = 0.01):
@@ -104,6 +106,10 @@ def calibrate() -> None:
         "outlier_floor": [(str(v), replace(base, outlier_floor=v)) for v in (0.03, 0.06, 0.1)],
         "l0_noise_factor": [("no L0", replace(base, l0=None))]
         + [(str(v), replace(base, l0_noise_factor=v)) for v in (1.0, 2.0, 3.0, 5.0, 10.0)],
+        "l0 prune": [
+            (f"f={v}", replace(base, l0_noise_factor=v, l0=L0Params(group_sparse=True)))
+            for v in (0.5, 2.0)
+        ],
         "l0 robust (no rejection)": [
             ("robust", replace(base, reject_outliers=False, l0=L0Params(robust=True)))
         ],

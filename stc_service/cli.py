@@ -240,6 +240,32 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+# --- stc export --------------------------------------------------------------------
+def _add_export(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    from stc_service.export.formats import FORMAT_NAMES
+
+    p = sub.add_parser("export", help="convert a skeleton JSON to BVH, TRC, C3D, glTF or CSV")
+    p.add_argument("skeleton", type=Path, help="skeleton JSON")
+    p.add_argument("--format", required=True, choices=FORMAT_NAMES, help="output format")
+    p.add_argument("-o", "--out", type=Path, required=True, help="file to write")
+    p.set_defaults(func=_cmd_export)
+
+
+def _cmd_export(args: argparse.Namespace) -> int:
+    from stc_service.capture.fileio import atomic_write_bytes
+    from stc_service.export.checks import ExportError
+    from stc_service.export.formats import export_sequence
+
+    sequence = _read_skeleton_arg(args.skeleton)
+    try:
+        data = export_sequence(sequence, args.format)
+    except ExportError as exc:
+        raise UserError(str(exc)) from None
+    atomic_write_bytes(args.out, data)
+    _out(f"wrote {args.out} ({args.format}, {sequence.n_frames} frames, {len(data)} bytes)")
+    return 0
+
+
 # --- stc rig -----------------------------------------------------------------------
 def _add_rig(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser("rig", help="cameras and trigger devices")
@@ -277,6 +303,7 @@ COMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (  # type: 
     _add_capture,
     _add_plot,
     _add_eval,
+    _add_export,
     _add_rig,
 )
 

@@ -11,15 +11,14 @@ import pytest
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
 
-from stc_service.api.app import create_app
 from stc_service.skeleton.joints import JOINT_NAMES
 from stc_service.store import SequenceKind, SequenceStatus, SkeletonDocument
-from tests.test_api_helpers import AUTH, make_settings, service, wait_for
+from tests.test_api_helpers import AUTH, make_app, service, wait_for
 
 
 @pytest.fixture
 def app(tmp_path: Path) -> FastAPI:
-    return create_app(make_settings(tmp_path))
+    return make_app(tmp_path)
 
 
 @pytest.fixture
@@ -151,7 +150,7 @@ def test_writes_need_the_token(client: TestClient) -> None:
 
 
 def test_protected_reads_accept_header_or_cookie(tmp_path: Path) -> None:
-    app = create_app(make_settings(tmp_path, protect_reads=True))
+    app = make_app(tmp_path, protect_reads=True)
     with TestClient(app) as client:
         assert client.get("/sequences").status_code == 401
         assert client.get("/rig", headers={"Authorization": "Bearer bad"}).status_code == 403

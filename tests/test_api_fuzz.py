@@ -11,15 +11,14 @@ import schemathesis
 from hypothesis import HealthCheck, given, settings
 from schemathesis.specs.openapi.checks import positive_data_acceptance
 
-from stc_service.api.app import create_app
-from tests.test_api_helpers import AUTH, live_server, make_settings
+from tests.test_api_helpers import AUTH, live_server, make_app
 
 
 @pytest.fixture(scope="module")
 def live_url(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     tmp = tmp_path_factory.mktemp("fuzz")
     # short captures only: a fuzzed POST /capture really records on the small sim rig
-    app = create_app(make_settings(Path(tmp), max_capture_frames=6, max_upload_mb=1.0))
+    app = make_app(Path(tmp), max_capture_frames=6, max_upload_mb=1.0)
     with live_server(app) as url:
         yield url
 

@@ -14,6 +14,8 @@ import uvicorn
 from fastapi import FastAPI
 
 from drivers.config import dump_rig
+from stc_service.api.app import create_app
+from stc_service.api.processing import PendingProcessor, Processor
 from stc_service.api.state import ServiceState
 from stc_service.settings import Settings
 from tests.rigs import small_sim_rig
@@ -40,6 +42,13 @@ def make_settings(tmp_path: Path, **overrides: object) -> Settings:
     }
     values.update(overrides)
     return Settings(**values)  # type: ignore[arg-type]
+
+
+def make_app(tmp_path: Path, processor: Processor | None = None, **overrides: object) -> FastAPI:
+    """The service on the small rig. Processing is the real "pending" state by default (no
+    worker queue), so tests of capture and storage do not start a Dask cluster; pass a
+    processor (``stc_service.jobs.processor.create_processor``) to process for real."""
+    return create_app(make_settings(tmp_path, **overrides), processor=processor or PendingProcessor())
 
 
 def service(app: FastAPI) -> ServiceState:

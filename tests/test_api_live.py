@@ -11,8 +11,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from stc_service.api.app import create_app
-from tests.test_api_helpers import AUTH, TOKEN, live_server, make_settings
+from tests.test_api_helpers import AUTH, TOKEN, live_server, make_app
 
 
 def _events(response: httpx.Response) -> Iterator[tuple[str, dict[str, object]]]:
@@ -31,7 +30,7 @@ def _events(response: httpx.Response) -> Iterator[tuple[str, dict[str, object]]]
 
 @pytest.fixture
 def base_url(tmp_path: Path) -> Iterator[str]:
-    with live_server(create_app(make_settings(tmp_path))) as url:
+    with live_server(make_app(tmp_path)) as url:
         yield url
 
 
@@ -106,7 +105,7 @@ def test_the_token_never_reaches_the_logs(tmp_path: Path) -> None:
     root_level = root.level
     root.setLevel(logging.DEBUG)
     try:
-        app = create_app(make_settings(tmp_path))
+        app = make_app(tmp_path)
         with live_server(app, log_level="debug") as url:
             # uvicorn configured its loggers at start-up; listen to them from now on
             for name in names[1:]:

@@ -7,6 +7,7 @@ import os
 import signal
 import subprocess
 import sys
+from datetime import datetime
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -87,29 +88,40 @@ def test_sigkill_mid_capture_keeps_complete_frame_sets(tmp_path: Path) -> None:
         again = httpx.post(f"{url}/capture", json={"frames": 2}, headers=AUTH)
         assert again.status_code == 202
         new = again.json()["sequence_id"]
-        wait_for(lambda: httpx.get(f"{url}/sequences/{new}").json()["status"] == "captured", 60)
+        wait_for(lambda: httpx.get(f"{url}/sequences/{new}").json()["status"] != "capturing", 60)
 
 
-def test_unfinished_processing_is_picked_up_again_on_start(tmp_path: Path) -> None:
-    """A sequence that was processing when the service died is queued again on start; with
-    no worker queue in this build it goes back to ``captured`` with the reason."""
+def test_sigkill_mid_processing_resumes_by_itself(tmp_path: Path) -> None:
+    """A sequence that was processing when the service died is queued again on start (the
+    worker queue reuses frames already finished); without a worker queue in the build it
+    goes back to ``captured`` with the reason."""
     rig_path = write_small_rig(tmp_path)
     data = tmp_path / "data"
     with service_process(tmp_path, rig_path) as (url, proc):
+        available = httpx.get(f"{url}/healthz").json()["processing_available"]
         started = httpx.post(f"{url}/capture", json={"frames": 3}, headers=AUTH)
         sid = started.json()["sequence_id"]
-        wait_for(lambda: httpx.get(f"{url}/sequences/{sid}").json()["status"] == "captured", 60)
+        settled = ("processing", "done", "failed") if available else ("captured",)
+        wait_for(lambda: httpx.get(f"{url}/sequences/{sid}").json()["status"] in settled, 60)
         proc.send_signal(signal.SIGKILL)
         proc.wait(10)
     store = SequenceStore.open(f"sqlite:///{data / 'stc.sqlite3'}", data)
-    store.set_status(sid, SequenceStatus.PROCESSING, "queued for processing")  # as a worker run
+    # whatever processing had reached, the service died with the sequence unfinished
+    store.set_status(sid, SequenceStatus.PROCESSING, "queued for processing")
+    killed_at = store.get(sid).updated_at
     store.close()
     with service_process(tmp_path, rig_path) as (url, _):
-        seq = httpx.get(f"{url}/sequences/{sid}").json()
-        health = httpx.get(f"{url}/healthz").json()
-        if health["processing_available"]:
-            assert seq["status"] in ("processing", "done"), seq
+        if available:
+            seq = wait_for(lambda: (s := httpx.get(f"{url}/sequences/{sid}").json())["status"]
+                           in ("done", "failed") and s, 120)
+            # it ran again after the restart, over the kept frames, and reported back
+            assert seq["progress"]["frames"] == {"done": 3, "total": 3}, seq
+            assert datetime.fromisoformat(seq["updated_at"]) > killed_at
+            if seq["status"] == "done":
+                skeleton = httpx.get(f"{url}/sequences/{sid}/skeleton")
+                assert skeleton.status_code == 200 and len(skeleton.json()["frames"]) == 3
         else:
+            seq = httpx.get(f"{url}/sequences/{sid}").json()
             assert seq["status"] == "captured" and "not available" in seq["message"], seq
         assert seq["frames_captured"] == 3
         assert len(complete_frame_indices(data / "sequences" / sid / "capture")) == 3

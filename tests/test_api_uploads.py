@@ -17,17 +17,16 @@ from fastapi import FastAPI
 from fastapi.testclient import TestClient
 
 from drivers.config import dump_rig
-from stc_service.api.app import create_app
 from stc_service.export.ply import ply_bytes
 from tests.rigs import small_sim_rig
-from tests.test_api_helpers import AUTH, make_settings, service
+from tests.test_api_helpers import AUTH, make_app, service
 
 CAMERAS = ("cam00", "cam12")
 
 
 @pytest.fixture
 def app(tmp_path: Path) -> FastAPI:
-    return create_app(make_settings(tmp_path, max_upload_mb=2.0))
+    return make_app(tmp_path, max_upload_mb=2.0)
 
 
 @pytest.fixture

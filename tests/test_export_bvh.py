@@ -10,7 +10,7 @@ from stc_service.export.bvh import WORLD_TO_BVH, bvh_bytes, bvh_joint_names
 from stc_service.export.checks import ExportError
 from stc_service.skeleton.joints import JOINT_NAMES, N_JOINTS, PARENTS, Joint
 from stc_service.skeleton.sequence import SkeletonSequence
-from tests.skeleton_synth import MOTIONS
+from tests.skeleton_synth import MOTIONS, Motion
 from tests.test_export_helpers import FPS, bone_vectors, fixed_length_joints, synthetic_take
 
 _AXES = {"X": 0, "Y": 1, "Z": 2}
@@ -67,11 +67,11 @@ def _to_world(positions: dict[str, np.ndarray], scale: float) -> np.ndarray:
 
 
 @pytest.mark.parametrize("motion", MOTIONS)
-def test_bvh_round_trip_reproduces_the_joints(motion: str) -> None:
-    take = synthetic_take(motion, 40, np.random.default_rng(7))  # type: ignore[arg-type]
+def test_bvh_round_trip_reproduces_the_joints(motion: Motion) -> None:
+    take = synthetic_take(motion, 40, np.random.default_rng(7))
     positions, _ = bvh_forward_kinematics(bvh_bytes(take).decode("utf-8"))
     error = np.linalg.norm(_to_world(positions, 100.0) - take.joints, axis=2)
-    print(f"{motion}: BVH round trip max {error.max() * 1000:.4f} mm")
+    print(f"{motion}: BVH round trip max {error.max() * 1e6:.2f} um")
     assert error.max() < 0.01
     assert error.max() < 1e-4  # in practice limited by the 6-decimal text only
 
@@ -118,27 +118,25 @@ def test_bvh_of_noisy_joints_keeps_lengths_fixed_and_directions_measured() -> No
     expected = fixed_length_joints(noisy_joints)
     error = np.linalg.norm(posed - expected, axis=2)
     raw = np.linalg.norm(posed - noisy_joints, axis=2)
-    print(f"noisy input: vs fixed-length {error.max() * 1000:.4f} mm, vs raw mean "
-          f"{raw.mean() * 1000:.2f} mm max {raw.max() * 1000:.2f} mm")
+    print(
+        f"noisy input: vs fixed-length {error.max() * 1e6:.2f} um, vs raw mean "
+        f"{raw.mean() * 1000:.2f} mm max {raw.max() * 1000:.2f} mm"
+    )
     assert error.max() < 1e-4
 
 
 def test_a_t_pose_take_exports_zero_rotations_below_the_body_frames() -> None:
-    joints = np.zeros((3, N_JOINTS, 3))
-    t_pose = {
-        Joint.HIP_CENTER: (0, 0, 1.0), Joint.SPINE: (0, 0, 1.2), Joint.SHOULDER_CENTER: (0, 0, 1.45),
-        Joint.HEAD: (0, 0, 1.62), Joint.SHOULDER_LEFT: (-0.18, 0, 1.42),
-        Joint.ELBOW_LEFT: (-0.46, 0, 1.42), Joint.WRIST_LEFT: (-0.72, 0, 1.42),
-        Joint.HAND_LEFT: (-0.8, 0, 1.42), Joint.SHOULDER_RIGHT: (0.18, 0, 1.42),
-        Joint.ELBOW_RIGHT: (0.46, 0, 1.42), Joint.WRIST_RIGHT: (0.72, 0, 1.42),
-        Joint.HAND_RIGHT: (0.8, 0, 1.42), Joint.HIP_LEFT: (-0.09, 0, 0.94),
-        Joint.KNEE_LEFT: (-0.09, 0, 0.52), Joint.ANKLE_LEFT: (-0.09, 0, 0.1),
-        Joint.FOOT_LEFT: (-0.09, 0.15, 0.1), Joint.HIP_RIGHT: (0.09, 0, 0.94),
-        Joint.KNEE_RIGHT: (0.09, 0, 0.52), Joint.ANKLE_RIGHT: (0.09, 0, 0.1),
-        Joint.FOOT_RIGHT: (0.09, 0.15, 0.1),
-    }
-    for joint, point in t_pose.items():
-        joints[:, joint] = point
+    # rows in joint-table order: arms out sideways, legs straight, feet forward, facing +y
+    t_pose = np.array(
+        [
+            [0, 0, 1.0], [0, 0, 1.2], [0, 0, 1.45], [0, 0, 1.62],
+            [-0.18, 0, 1.42], [-0.46, 0, 1.42], [-0.72, 0, 1.42], [-0.8, 0, 1.42],
+            [0.18, 0, 1.42], [0.46, 0, 1.42], [0.72, 0, 1.42], [0.8, 0, 1.42],
+            [-0.09, 0, 0.94], [-0.09, 0, 0.52], [-0.09, 0, 0.1], [-0.09, 0.15, 0.1],
+            [0.09, 0, 0.94], [0.09, 0, 0.52], [0.09, 0, 0.1], [0.09, 0.15, 0.1],
+        ]
+    )  # fmt: skip
+    joints = np.tile(t_pose, (3, 1, 1))
     joints[:, :, 1] += np.arange(3)[:, None] * 0.1  # walking forward, rotations unchanged
     doc = bvh.Bvh(bvh_bytes(SkeletonSequence.from_arrays(joints, FPS, "final")).decode())
     values = np.array(doc.frames, dtype=float)

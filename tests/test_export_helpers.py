@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from stc_service.skeleton.joints import N_JOINTS, PARENTS
+from stc_service.skeleton.joints import N_JOINTS, PARENTS, Joint
 from stc_service.skeleton.sequence import SkeletonSequence
 from tests.skeleton_synth import Motion, synth_motion
 
@@ -28,15 +28,26 @@ def bone_vectors(joints: np.ndarray) -> np.ndarray:
     return bones
 
 
-def fixed_length_joints(joints: np.ndarray) -> np.ndarray:
+BRANCH_BONES = frozenset(
+    {Joint.SPINE, Joint.HIP_LEFT, Joint.HIP_RIGHT, Joint.HEAD, Joint.SHOULDER_LEFT,
+     Joint.SHOULDER_RIGHT}
+)  # fmt: skip
+"""The bones leaving hip_center and shoulder_center (glTF animates them as measured)."""
+
+
+def fixed_length_joints(joints: np.ndarray, measured: frozenset[int] = frozenset()) -> np.ndarray:
     """joints : (T, 20, 3) rebuilt from the root with each bone's median length along its
-    measured direction: what a one-length-per-bone skeleton can reproduce."""
+    measured direction: what a one-length-per-bone skeleton can reproduce. Bones ending at a
+    joint in ``measured`` keep their measured vector instead."""
     bones = bone_vectors(joints)
     lengths = np.linalg.norm(bones, axis=2)
     median = np.median(lengths, axis=0)
     out = np.empty_like(joints)
     out[:, 0] = joints[:, 0]
     for j in range(1, N_JOINTS):
-        direction = bones[:, j] / lengths[:, j, None]
-        out[:, j] = out[:, PARENTS[j]] + median[j] * direction
+        if j in measured:
+            out[:, j] = out[:, PARENTS[j]] + bones[:, j]
+        else:
+            direction = bones[:, j] / lengths[:, j, None]
+            out[:, j] = out[:, PARENTS[j]] + median[j] * direction
     return out

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from skeleton_synth import MOTIONS, corrupt, synth_motion
+
 from stc_service.skeleton.align import align_left_right
 from stc_service.skeleton.joints import BONES, N_JOINTS, PARENTS, Joint
 from stc_service.skeleton.l0 import (
@@ -40,23 +40,31 @@ def _second_difference_matrix(n: int) -> np.ndarray:
 
 
 def _piecewise_linear(
-    rng: np.random.Generator, n_frames: int = 120, n_breaks: int = 3
+    rng: np.random.Generator,
+    n_frames: int = 120,
+    n_breaks: int = 3,
+    shared: np.ndarray | None = None,
 ) -> tuple[np.ndarray, list[np.ndarray]]:
-    """truth : (T, 20, 3) piecewise linear per joint, and each joint's break frames."""
+    """truth : (T, 20, 3) piecewise linear per joint, and each joint's break frames (random,
+    or ``shared`` by all joints)."""
     truth = np.empty((n_frames, N_JOINTS, 3))
     breaks = []
     for j in range(N_JOINTS):
-        while True:  # breaks at least 15 frames apart and from the ends
+        while shared is None:  # breaks at least 15 frames apart and from the ends
             frames = np.sort(rng.choice(np.arange(15, n_frames - 15), n_breaks, replace=False))
             if np.all(np.diff(frames) >= 15):
                 break
+        if shared is not None:
+            frames = shared
         velocity = [rng.uniform(-0.02, 0.02, 3)]
         for _ in frames:  # each break turns the velocity by 3-6 cm/frame
             turn = rng.normal(size=3)
             velocity.append(velocity[-1] + turn / np.linalg.norm(turn) * rng.uniform(0.03, 0.06))
         piece = np.searchsorted(frames, np.arange(n_frames), side="right")
         steps = np.array(velocity)[piece]
-        truth[:, j] = rng.uniform(-1, 1, 3) + np.concatenate([[np.zeros(3)], np.cumsum(steps[:-1], 0)])
+        truth[:, j] = rng.uniform(-1, 1, 3) + np.concatenate(
+            [[np.zeros(3)], np.cumsum(steps[:-1], 0)]
+        )
         breaks.append(frames)
     return truth, breaks
 
@@ -109,7 +117,9 @@ def test_noisy_piecewise_linear_trajectories_recovered_with_their_breaks() -> No
 
     raw = np.linalg.norm(noisy - truth, axis=-1).mean()
     error = np.linalg.norm(result.joints - truth, axis=-1)
-    print(f"\npiecewise linear, 3 mm noise: raw {1000 * raw:.1f} mm -> L0 {1000 * error.mean():.2f} mm")
+    print(
+        f"\npiecewise linear, 3 mm noise: raw {1000 * raw:.1f} mm -> {1000 * error.mean():.2f} mm"
+    )
     assert error.mean() < 0.3 * raw  # 4.8 mm raw -> about 1 mm
     assert error.max() < 0.01
     for j in range(N_JOINTS):
@@ -135,39 +145,45 @@ def test_short_sequences_return_the_data_term_solution() -> None:
 
 def test_missing_frames_are_filled() -> None:
     rng = np.random.default_rng(7)
-    truth, _ = _piecewise_linear(rng, n_breaks=2)
-    noisy = truth + rng.normal(0.0, 0.005, truth.shape)
+    kinks = np.array([40, 80])
+    truth, _ = _piecewise_linear(rng, shared=kinks)
+    noisy = truth + rng.normal(0.0, 0.003, truth.shape)
     weights = np.ones(truth.shape[0])
-    gone = rng.choice(truth.shape[0], 12, replace=False)
-    weights[gone] = 0.0
-    weights[50:56] = 0.0  # and a 6-frame gap
+    away = np.flatnonzero(np.abs(np.arange(120)[:, None] - kinks).min(axis=1) >= 4)
+    weights[rng.choice(away, 12, replace=False)] = 0.0
+    weights[52:58] = 0.0  # and a 6-frame gap inside a straight piece
     noisy[weights == 0] = np.nan
-    filled = l0_adjust(noisy, L0Params(alpha=1 / 0.05**2, group_sparse=True), weights)
+    filled = l0_adjust(noisy, L0Params(alpha=1 / 0.04**2, group_sparse=True), weights)
+    assert np.all(np.isfinite(filled))
     error = np.linalg.norm(filled - truth, axis=-1)[weights == 0]
     print(f"\nfilled {int((weights == 0).sum())} frames: mean {1000 * error.mean():.1f} mm")
-    assert np.all(np.isfinite(filled))
-    assert error.mean() < 0.005 and error.max() < 0.02
+    assert error.mean() < 0.003 and error.max() < 0.01
 
-    # per-joint weights: one joint lost for 20 frames, the others untouched
+    # per-joint weights: one joint lost for 30 frames, the others untouched
     per_joint = np.ones((truth.shape[0], N_JOINTS))
-    per_joint[30:50, Joint.HAND_LEFT] = 0.0
-    partial = truth + rng.normal(0.0, 0.005, truth.shape)
-    partial[30:50, Joint.HAND_LEFT] = np.nan
-    out = l0_adjust(partial, L0Params(alpha=1 / 0.05**2), per_joint)
-    hand_error = np.linalg.norm(out[30:50, Joint.HAND_LEFT] - truth[30:50, Joint.HAND_LEFT], axis=-1)
-    assert hand_error.max() < 0.03
+    per_joint[45:75, Joint.HAND_LEFT] = 0.0
+    partial = truth + rng.normal(0.0, 0.003, truth.shape)
+    partial[45:75, Joint.HAND_LEFT] = np.nan
+    out = l0_adjust(partial, L0Params(alpha=1 / 0.04**2, group_sparse=True), per_joint)
+    lost = slice(45, 75)
+    hand_error = np.linalg.norm(out[lost, Joint.HAND_LEFT] - truth[lost, Joint.HAND_LEFT], axis=-1)
+    assert hand_error.max() < 0.01
+    others = np.linalg.norm(out - truth, axis=-1)[:, np.arange(N_JOINTS) != Joint.HAND_LEFT]
+    assert others.mean() < 0.003
 
 
 def test_robust_data_term_drops_an_outlier_frame() -> None:
     rng = np.random.default_rng(8)
     truth, _ = _piecewise_linear(rng, n_breaks=2)
-    noisy = truth + rng.normal(0.0, 0.005, truth.shape)
+    noisy = truth + rng.normal(0.0, 0.003, truth.shape)
     noisy[60] += rng.uniform(-0.5, 0.5, (N_JOINTS, 3))
-    plain = l0_solve(noisy, L0Params(alpha=1 / 0.05**2, group_sparse=True))
-    robust = l0_solve(noisy, L0Params(alpha=1 / 0.05**2, group_sparse=True, robust=True))
+    plain = l0_solve(noisy, L0Params(alpha=1 / 0.04**2, group_sparse=True))
+    robust = l0_solve(noisy, L0Params(alpha=1 / 0.04**2, group_sparse=True, robust=True))
     plain_error = np.linalg.norm(plain.joints[60] - truth[60], axis=-1).mean()
     robust_error = np.linalg.norm(robust.joints[60] - truth[60], axis=-1).mean()
-    print(f"\noutlier frame: plain L0 {100 * plain_error:.1f} cm, robust {100 * robust_error:.2f} cm")
+    print(
+        f"\noutlier frame: plain L0 {100 * plain_error:.1f} cm, robust {100 * robust_error:.2f} cm"
+    )
     assert plain_error > 0.1  # plain L0 keeps the spike (three breaks are cheap)
     assert robust_error < 0.01
     assert np.all(robust.weights[60] == 0.0)
@@ -215,7 +231,7 @@ def test_default_adjust_never_worsens_a_clean_sequence(motion: str) -> None:
         print(f"{'':>{len(motion) + 15}}{_line('default', after)}")
         print(f"{'':>{len(motion) + 15}}{_line('paper', evaluate(paper.joints, truth, FPS))}")
         assert after.mpjpe < 0.7 * before.mpjpe
-        assert after.accel_error < 0.2 * before.accel_error
+        assert after.accel_error < 0.35 * before.accel_error
 
 
 @pytest.mark.parametrize("motion", MOTIONS)

@@ -6,11 +6,10 @@ import json
 
 import numpy as np
 import pytest
+from skeleton_synth import REST_POSE
 
 from stc_service.skeleton.joints import JOINT_NAMES, LEFT_ARM, RIGHT_ARM, Joint
 from stc_service.skeleton.metrics import MetricsInputError, evaluate, format_table
-
-from skeleton_synth import REST_POSE
 
 
 def _static(n_frames: int) -> np.ndarray:

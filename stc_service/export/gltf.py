@@ -11,8 +11,11 @@ Conventions:
   drives no mesh: importers build an armature from it.
 * **Animation** ``"take"``: LINEAR samplers, times = frame index / fps (the skeleton JSON's
   ``t``). Channels: rotation of every node; translation of hip_center (its world position) and
-  of the six children of hip_center and shoulder_center, whose direction from the parent one
-  rotation cannot carry (their length stays the rest length).
+  of the six children of hip_center and shoulder_center (spine, hips, head, shoulders), whose
+  directions one rotation cannot carry. Those six translations are the measured per-frame
+  vectors, so the pelvis and shoulder girdle keep their true shape (clavicles move); every other
+  bone keeps its rest length. The keyframes therefore reproduce the input joints wherever the
+  limb bones keep their length, unlike BVH, whose branches have fixed lengths too.
 
 The buffer is written by hand (JSON chunk + BIN chunk, little-endian float32), no glTF library.
 """
@@ -128,7 +131,9 @@ def glb_bytes(sequence: SkeletonSequence) -> bytes:
     def animate(node_index: int, path: str, values: np.ndarray, kind: str) -> None:
         output = buffer.add(values, kind)
         samplers.append({"input": time_accessor, "output": output, "interpolation": "LINEAR"})
-        channels.append({"sampler": len(samplers) - 1, "target": {"node": node_index, "path": path}})
+        channels.append(
+            {"sampler": len(samplers) - 1, "target": {"node": node_index, "path": path}}
+        )
 
     for j in range(N_JOINTS):
         parent_frame = posed.rotations[:, PARENTS[j]] if j > 0 else np.eye(3)
@@ -138,7 +143,7 @@ def glb_bytes(sequence: SkeletonSequence) -> bytes:
         if j == 0:
             animate(j, "translation", posed.root_positions @ to_gltf.T, "VEC3")
         elif j in ANIMATED_TRANSLATIONS:
-            bone = posed.branch_rotations[:, j] @ posed.rest.offsets[j]
+            bone = sequence.joints[:, j] - sequence.joints[:, PARENTS[j]]
             local_offset = np.einsum("tji,tj->ti", parent_frame, bone)
             animate(j, "translation", local_offset @ to_gltf.T, "VEC3")
 

@@ -35,7 +35,7 @@ from stc_service.export.checks import ExportError
 from stc_service.skeleton.joints import JOINT_NAMES, N_JOINTS, PARENTS, Joint
 
 CHILDREN: tuple[tuple[int, ...], ...] = tuple(
-    tuple(int(c) for c in np.flatnonzero(PARENTS == j)) for j in range(N_JOINTS)
+    tuple(int(c) for c in np.flatnonzero(np.equal(PARENTS, j))) for j in range(N_JOINTS)
 )
 """children : for each joint, the joints whose parent it is."""
 BRANCHING: tuple[int, ...] = tuple(j for j in range(N_JOINTS) if len(CHILDREN[j]) > 1)

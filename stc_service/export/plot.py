@@ -12,7 +12,7 @@ from stc_service.skeleton.sequence import SkeletonSequence
 
 _LEFT = {int(j) for j in LEFT_ARM + LEFT_LEG}
 _RIGHT = {int(j) for j in RIGHT_ARM + RIGHT_LEG}
-VIEWS = (("front", 10.0, -90.0), ("side", 10.0, 0.0))
+VIEWS = (("front", 10.0, 90.0), ("side", 10.0, 0.0))  # the actor faces +y
 
 
 def pick_frames(n_frames: int, count: int) -> list[int]:

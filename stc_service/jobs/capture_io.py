@@ -83,8 +83,7 @@ def read_image(path: Path) -> np.ndarray:
     if image.dtype != np.uint8 or image.ndim not in (2, 3):
         raise ReconstructionError(
             FailureReason.CORRUPTED_IMAGE,
-            f"{path}: expected an 8-bit (H, W) or (H, W, 3) image, got {image.dtype} "
-            f"{image.shape}",
+            f"{path}: expected an 8-bit (H, W) or (H, W, 3) image, got {image.dtype} {image.shape}",
         )
     return image
 
@@ -171,9 +170,11 @@ class Capture:
             listed = [int(f["index"]) for f in frames if isinstance(f, dict) and "index" in f]
         if not listed:
             folder = self.root / "frames"
-            listed = sorted(
-                int(p.name) for p in folder.iterdir() if p.is_dir() and p.name.isdigit()
-            ) if folder.is_dir() else []
+            listed = (
+                sorted(int(p.name) for p in folder.iterdir() if p.is_dir() and p.name.isdigit())
+                if folder.is_dir()
+                else []
+            )
         return tuple(sorted(set(listed)))
 
     def recorded_missing(self, index: int) -> tuple[str, ...]:
@@ -194,9 +195,7 @@ class Capture:
                 plates[cam.id] = read_image(path)
         return plates
 
-    def frame(
-        self, index: int, on_unreadable: Literal["fail", "skip"] = "fail"
-    ) -> CaptureFrame:
+    def frame(self, index: int, on_unreadable: Literal["fail", "skip"] = "fail") -> CaptureFrame:
         """Read frame set ``index``.
 
         on_unreadable : "fail" raises ReconstructionError(CORRUPTED_IMAGE) for a damaged

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
+from stc_service.reconstruction.pipeline import ReconstructionParams
 from stc_service.skeleton.align import AlignParams
 from stc_service.skeleton.initial import InitialParams
 from stc_service.skeleton.temporal import AdjustParams
@@ -37,8 +38,8 @@ class MeshReading:
 class PipelineParams:
     """Everything the tasks run with; picklable, so it travels to remote workers.
 
-    reconstruction : the parameters object of ``reconstruct_frame`` (its own type), None for
-        its defaults.
+    reconstruction : the parameters of ``reconstruct_frame``, None for its defaults (the
+        capture volume always comes from the capture's rig.yaml).
     skeleton : the parameters of ``initial_skeleton``, None for its defaults.
     align : left/right alignment of the sequence.
     temporal : the parameters of ``adjust_sequence`` (alignment's successor: outlier
@@ -53,7 +54,7 @@ class PipelineParams:
         ``actor.facing`` for captures and +y for imported meshes.
     """
 
-    reconstruction: object | None = None
+    reconstruction: ReconstructionParams | None = None
     skeleton: InitialParams | None = None
     align: AlignParams = field(default_factory=AlignParams)
     temporal: AdjustParams | None = None

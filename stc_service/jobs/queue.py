@@ -92,22 +92,30 @@ class JobSummary:
         return {stage: sum(v) / len(v) for stage, v in sorted(totals.items())}
 
 
-def _outcome_of(future: Any, index: int) -> FrameOutcome:
-    """The outcome a finished future holds, or a failure saying how the task ended."""
+ENDED = ("finished", "error", "cancelled")
+
+
+def _outcome_of(future: Any, index: int) -> FrameOutcome | None:
+    """The outcome a finished future holds, a failure saying how the task ended, or None
+    when its result was lost with a worker and is being computed again."""
+    if future.status not in ENDED:
+        return None
     if future.status == "cancelled":
         reason = "the task was cancelled on the cluster (scheduler restarted or lost)"
+    elif future.status == "error":
+        exc = future.exception()
+        reason = f"the task failed on the cluster: {type(exc).__name__}: {exc}"
     else:
         try:
-            if future.status == "finished":
-                outcome = future.result()
-                if isinstance(outcome, FrameOutcome):
-                    return outcome
-                reason = f"the task returned {type(outcome).__name__}, not a FrameOutcome"
-            else:
-                exc = future.exception()
-                reason = f"the task failed on the cluster: {type(exc).__name__}: {exc}"
-        except Exception as exc:  # noqa: BLE001 -- e.g. the connection to the scheduler broke
+            outcome = future.result()
+        except Exception as exc:  # noqa: BLE001 -- e.g. the worker holding it just died
+            if future.status not in ENDED:
+                return None
             reason = f"the result could not be fetched: {type(exc).__name__}: {exc}"
+        else:
+            if isinstance(outcome, FrameOutcome):
+                return outcome
+            reason = f"the task returned {type(outcome).__name__}, not a FrameOutcome"
     return FrameOutcome.failure(index, "worker", reason, {}, "")
 
 
@@ -181,8 +189,7 @@ class SequenceJob:
                     pure=False,
                 )
                 self._running[index] = future
-                # called once, in a Dask thread, when the task has ended in any way
-                future.add_done_callback(lambda _f, k=index: self._ended.put(k))
+                self._watch(index, future)
             total = len(self._submitted)
         self.on_event(JobEvent("submitted", self.name, frame=index, total=total))
         self._ended.put(-1)
@@ -194,13 +201,21 @@ class SequenceJob:
             self._closed = True
         self._ended.put(-1)
 
+    def _watch(self, index: int, future: Any) -> None:
+        # called once, in a Dask thread, when the task has ended in any way
+        future.add_done_callback(lambda _f: self._ended.put(index))
+
     def _collect(self, index: int) -> None:
         with self._lock:
-            future = self._running.pop(index, None)
+            future = self._running.get(index)
         if future is None:
             return
         outcome = _outcome_of(future, index)
+        if outcome is None:  # lost with its worker: the scheduler recomputes it
+            self._watch(index, future)
+            return
         with self._lock:
+            self._running.pop(index, None)
             self._results[index] = outcome
             done, total = len(self._results), len(self._submitted)
         if outcome.ok:

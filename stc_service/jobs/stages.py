@@ -1,19 +1,19 @@
 """The calls into the reconstruction and skeleton packages, one small function per stage.
 
 The tasks go through these so that each stage's inputs, outputs and errors are in one place.
-A stage whose module is not installed raises :class:`StageUnavailableError` (recorded as the
-frame's failure, like any other).
 """
 
 from __future__ import annotations
 
 import importlib
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
-from types import ModuleType
 
 import numpy as np
 
+from stc_service.jobs.capture_io import Capture, CaptureFrame, reconstruct_frame_set
+from stc_service.reconstruction.pipeline import FrameStats, ReconstructionParams
 from stc_service.skeleton.align import AlignParams, align_left_right
 from stc_service.skeleton.initial import FrameSkeleton, InitialParams, initial_skeleton
 from stc_service.skeleton.temporal import AdjustParams, adjust_sequence
@@ -22,27 +22,12 @@ DEFAULT_FACING = (0.0, 1.0, 0.0)
 """The simulated actor's start orientation (+y), used when nothing else says."""
 
 
-class StageUnavailableError(RuntimeError):
-    """A pipeline stage whose implementation is missing from this installation."""
-
-
-def _module(name: str) -> ModuleType:
-    try:
-        return importlib.import_module(name)
-    except ModuleNotFoundError as exc:
-        raise StageUnavailableError(
-            f"{name} is not available ({exc}); install the complete stc-capture package"
-        ) from None
-
-
 def describe_failure(exc: BaseException) -> str:
     """One line saying why a stage failed: the typed reason where the error carries one."""
     reason = getattr(exc, "reason", None)
     detail = getattr(exc, "detail", None)
     if reason is not None and detail:
         return f"{getattr(reason, 'value', reason)}: {detail}"
-    if isinstance(exc, StageUnavailableError):
-        return str(exc)
     return f"{type(exc).__name__}: {exc}"
 
 
@@ -65,43 +50,61 @@ def preload() -> list[str]:
 
 
 @dataclass(frozen=True)
-class FrameInput:
-    """What reconstruction needs of one frame (built by ``capture_io``) plus the facing.
-
-    data : capture_io's frame object, passed to ``reconstruct_frame`` as is
-    facing : (3,) float, the actor's expected forward direction in world coordinates
-    """
-
-    data: object
-    facing: np.ndarray
-
-
-@dataclass(frozen=True)
 class ReconstructedMesh:
-    """vertices : (V, 3) float world metres; faces : (F, 3) int; timings : s by sub-stage."""
+    """vertices : (V, 3) float world metres; faces : (F, 3) int; timings : s by sub-stage;
+    problems : what the reconstruction noted about the views (missing, dropped, cut off)."""
 
     vertices: np.ndarray
     faces: np.ndarray
     timings: dict[str, float] = field(default_factory=dict)
+    problems: tuple[str, ...] = ()
 
 
-def read_frame(capture_dir: Path, index: int) -> FrameInput:
-    """Frame ``index`` of a recorded capture directory, through ``capture_io``."""
-    capture_io = _module("stc_service.jobs.capture_io")
-    data = capture_io.read_frame_set(Path(capture_dir), index)
-    facing = np.asarray(getattr(data, "facing", DEFAULT_FACING), dtype=np.float64)
-    return FrameInput(data=data, facing=facing)
+@lru_cache(maxsize=2)
+def _open_capture(capture_dir: str, rig_mtime_ns: int, meta_mtime_ns: int) -> Capture:
+    # one per worker process and state of the capture: clean plates are read once per take
+    return Capture(Path(capture_dir))
 
 
-def reconstruct(frame: FrameInput, params: object | None) -> ReconstructedMesh:
+def _mtime_ns(path: Path) -> int:
+    try:
+        return path.stat().st_mtime_ns
+    except OSError:
+        return -1
+
+
+def read_frame(capture_dir: Path, index: int) -> CaptureFrame:
+    """Frame ``index`` of a recorded capture directory (raises ``ReconstructionError`` for
+    an empty frame set or an unreadable image, ``CaptureReadError`` for a bad directory)."""
+    root = Path(capture_dir).resolve()
+    capture = _open_capture(
+        str(root), _mtime_ns(root / "rig.yaml"), _mtime_ns(root / "capture.json")
+    )
+    return capture.frame(index)
+
+
+def _view_problems(stats: FrameStats) -> tuple[str, ...]:
+    problems = []
+    if stats.views_missing:
+        problems.append("views missing: " + ", ".join(stats.views_missing))
+    problems += [f"view {cam} dropped: {why}" for cam, why in stats.views_dropped.items()]
+    if stats.views_touching_border:
+        problems.append(
+            "silhouette touches the image border in: " + ", ".join(stats.views_touching_border)
+        )
+    if not stats.watertight:
+        problems.append("mesh is not watertight")
+    return tuple(problems)
+
+
+def reconstruct(frame: CaptureFrame, params: ReconstructionParams | None) -> ReconstructedMesh:
     """A frame set -> the body mesh in world metres (raises ``ReconstructionError``)."""
-    pipeline = _module("stc_service.reconstruction.pipeline")
-    result = pipeline.reconstruct_frame(frame.data, params)
-    timings = {str(k): float(v) for k, v in dict(getattr(result, "timings", {}) or {}).items()}
+    mesh = reconstruct_frame_set(frame, params)
     return ReconstructedMesh(
-        vertices=np.asarray(result.vertices, dtype=np.float64),
-        faces=np.asarray(result.faces, dtype=np.int64),
-        timings=timings,
+        vertices=np.asarray(mesh.vertices, dtype=np.float64),
+        faces=np.asarray(mesh.faces, dtype=np.int64),
+        timings={str(k): float(v) for k, v in mesh.timings.items() if k != "total"},
+        problems=_view_problems(mesh.stats),
     )
 
 

@@ -62,14 +62,17 @@ def worker_name() -> str:
 
 def _skeleton_outcome(
     index: int,
-    vertices: np.ndarray,
-    faces: np.ndarray,
+    mesh: tuple[np.ndarray, np.ndarray],
     mesh_path: str,
     facing: np.ndarray,
     params: PipelineParams,
     timings: dict[str, float],
     worker: str,
+    noted: tuple[str, ...] = (),
 ) -> FrameOutcome:
+    """Run the initial skeleton on ``mesh`` (vertices (V, 3), faces (F, 3)) and wrap it up;
+    ``noted`` are earlier stages' remarks, kept in ``problems`` before the extractor's."""
+    vertices, faces = mesh
     skeleton = _timed(
         "skeleton",
         timings,
@@ -82,7 +85,7 @@ def _skeleton_outcome(
         joints=points_from_array(skeleton.joints),
         confidence=tuple(float(c) for c in np.nan_to_num(skeleton.confidence)),
         graph_ok=bool(skeleton.graph_ok),
-        problems=tuple(skeleton.problems),
+        problems=noted + tuple(skeleton.problems),
         timings=timings,
         worker=worker,
     )
@@ -115,33 +118,37 @@ def frame_task(capture_dir: str, index: int, out_dir: str, params: PipelineParam
     worker = worker_name()
     outputs = JobOutputs(Path(out_dir), params.mesh_folder)
     try:
-        frame_input = _timed("read", timings, lambda: stages.read_frame(Path(capture_dir), index))
+        frame = _timed("read", timings, lambda: stages.read_frame(Path(capture_dir), index))
         mesh = _timed(
-            "reconstruct", timings, lambda: stages.reconstruct(frame_input, params.reconstruction)
+            "reconstruct", timings, lambda: stages.reconstruct(frame, params.reconstruction)
         )
-        for name, seconds in mesh.timings.items():
-            timings[f"reconstruct.{name}"] = seconds
+        timings.update({f"reconstruct.{name}": s for name, s in mesh.timings.items()})
         mesh_path = ""
         if params.keep_meshes:
-            target = outputs.mesh_path(index)
-            _timed(
+            written = _timed(
                 "write_mesh", timings, lambda: outputs.write_mesh(index, mesh.vertices, mesh.faces)
             )
-            mesh_path = str(target)
+            mesh_path = str(written)
         if params.extract_skeleton:
+            facing = np.asarray(params.facing or frame.facing, dtype=np.float64)
             outcome = _skeleton_outcome(
                 index,
-                mesh.vertices,
-                mesh.faces,
+                (mesh.vertices, mesh.faces),
                 mesh_path,
-                frame_input.facing,
+                facing,
                 params,
                 timings,
                 worker,
+                mesh.problems,
             )
         else:
             outcome = FrameOutcome(
-                index=index, ok=True, mesh_path=mesh_path, timings=timings, worker=worker
+                index=index,
+                ok=True,
+                mesh_path=mesh_path,
+                problems=mesh.problems,
+                timings=timings,
+                worker=worker,
             )
     except _StageFailedError as failed:
         outcome = FrameOutcome.failure(index, failed.stage, failed.reason, timings, worker)
@@ -168,7 +175,7 @@ def mesh_task(mesh_path: str, index: int, out_dir: str, params: PipelineParams) 
             raise
         facing = np.asarray(params.facing or stages.DEFAULT_FACING, dtype=np.float64)
         outcome = _skeleton_outcome(
-            index, vertices, faces, str(mesh_path), facing, params, timings, worker
+            index, (vertices, faces), str(mesh_path), facing, params, timings, worker
         )
     except _StageFailedError as failed:
         outcome = FrameOutcome.failure(index, failed.stage, failed.reason, timings, worker)

@@ -44,15 +44,21 @@ class RefineParams:
     blur_sigma_px : image blur before sampling colours
     silhouette_margin_px : colour samples this close to a view's outline are not used
         (they mix the person with the background)
+    crease_window, crease_fill : only voxels in a crease may be carved: the solid fills
+        more than ``crease_fill`` of the cube of side ``crease_window`` (metres) around
+        them (a flat surface fills half, a convex one less). Webs sit in creases, and the
+        gate keeps colour noise on the arms and the trunk from digging pits.
     """
 
-    colour_threshold: float = 18.0
-    min_views: int = 4
-    max_view_angle_deg: float = 70.0
+    colour_threshold: float = 8.0
+    min_views: int = 3
+    max_view_angle_deg: float = 60.0
     max_depth: float = 0.06
     max_rounds: int = 8
     blur_sigma_px: float = 0.7
     silhouette_margin_px: float = 1.0
+    crease_window: float = 0.072
+    crease_fill: float = 0.6
 
     def __post_init__(self) -> None:
         if self.colour_threshold <= 0 or self.min_views < 2 or self.max_rounds < 0:
@@ -159,18 +165,22 @@ def photo_scores(
     corner: np.ndarray,
     size: float,
     index: np.ndarray,
+    depth_below_surface: np.ndarray,
     views: Sequence[ColourView],
     params: RefineParams,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Colour disagreement of surface voxels between the cameras that see them.
 
     index : (N, 3) int voxel indices
-    returns : score (N,) float32 grey levels (NaN where too few cameras see it),
-        views_seen (N,) int
+    depth_below_surface : (N,) float, metres from each voxel centre out to the surface
+        (colours are sampled there, on the surface, not at the centre)
+    returns : score (N,) float32, RMS grey levels per channel (NaN where fewer than three
+        cameras see the voxel), views_seen (N,) int
     """
     n = len(index)
     centres = (corner + (index + 0.5) * size).astype(np.float32)
     normals = _normals(solid, index).astype(np.float32)
+    on_surface = centres + normals * depth_below_surface.astype(np.float32)[:, None]
     vertices, triangles = boundary_faces(solid, corner, size)
     scene = o3d.t.geometry.RaycastingScene()
     scene.add_triangles(o3d.core.Tensor(vertices), o3d.core.Tensor(triangles))
@@ -179,11 +189,10 @@ def photo_scores(
     for row, view in enumerate(views):
         to_cam = view.camera.center.astype(np.float32) - centres
         dist = np.linalg.norm(to_cam, axis=1)
-        facing = np.einsum("ij,ij->i", to_cam, normals) > cos_max * dist
-        if not facing.any():
+        sel = np.flatnonzero(np.einsum("ij,ij->i", to_cam, normals) > cos_max * dist)
+        if len(sel) == 0:
             continue
-        sel = np.flatnonzero(facing)
-        uv, _, valid = view.camera.project(centres[sel])
+        uv, _, valid = view.camera.project(on_surface[sel])
         sel, uv = sel[valid], uv[valid]
         inner = bilinear(view.signed_distance, uv) > params.silhouette_margin_px
         sel, uv = sel[inner], uv[inner]
@@ -197,51 +206,61 @@ def photo_scores(
         blocked = scene.test_occlusions(o3d.core.Tensor(rays), tnear=0.0, tfar=1.0).numpy()
         seen = ~blocked.astype(bool)
         colours[row, sel[seen]] = bilinear(view.image, uv[seen])
-    return _spread(colours), np.isfinite(colours[:, :, 0]).sum(axis=0)
+    return colour_spread(colours), np.isfinite(colours[:, :, 0]).sum(axis=0)
 
 
-def _spread(colours: np.ndarray) -> np.ndarray:
-    """RMS distance to the mean after dropping the farthest sample: (V, N, 3) -> (N,)."""
+def colour_spread(colours: np.ndarray) -> np.ndarray:
+    """Per-channel RMS spread of each point's samples, the one farthest from the mean
+    dropped (a single wrong visibility call must not condemn a voxel).
+
+    colours : (V, N, 3) float, NaN where view V does not see point N
+    returns : (N,) float32, NaN where fewer than three views see the point
+    """
     seen = np.isfinite(colours[:, :, 0])
     count = seen.sum(axis=0)
     filled = np.where(seen[:, :, None], colours, 0.0)
     mean = filled.sum(axis=0) / np.maximum(count, 1)[:, None]
     d2 = np.where(seen, ((filled - mean) ** 2).sum(axis=2), -1.0)
-    worst = d2.max(axis=0)
-    trimmed_count = count - 1
-    # the mean without the worst sample, then the RMS of the others around it
-    worst_idx = d2.argmax(axis=0)
     keep = seen.copy()
-    keep[worst_idx, np.arange(colours.shape[1])] = False
-    filled_k = np.where(keep[:, :, None], colours, 0.0)
-    mean_k = filled_k.sum(axis=0) / np.maximum(trimmed_count, 1)[:, None]
-    d2_k = np.where(keep, ((filled_k - mean_k) ** 2).sum(axis=2), 0.0)
-    rms = np.sqrt(d2_k.sum(axis=0) / np.maximum(trimmed_count, 1)).astype(np.float32)
-    del worst
+    keep[d2.argmax(axis=0), np.arange(colours.shape[1])] = False
+    kept = np.maximum(count - 1, 1)
+    filled = np.where(keep[:, :, None], colours, 0.0)
+    mean = filled.sum(axis=0) / kept[:, None]
+    d2 = np.where(keep, ((filled - mean) ** 2).sum(axis=2), 0.0)
+    rms = np.sqrt(d2.sum(axis=0) / (3.0 * kept))
     return np.where(count >= 3, rms, np.nan).astype(np.float32)
+
+
+def crease_mask(solid: np.ndarray, size: float, params: RefineParams) -> np.ndarray:
+    """(nx, ny, nz) bool, voxels whose neighbourhood the solid fills beyond ``crease_fill``."""
+    window = max(3, int(round(params.crease_window / size)) | 1)
+    fill = ndimage.uniform_filter(solid.astype(np.float32), size=window, mode="constant")
+    return fill > params.crease_fill
 
 
 def space_carve(
     hull: VoxelField, views: Sequence[ColourView], params: RefineParams | None = None
 ) -> CarveResult:
-    """Carve photo-inconsistent voxels from the hull's occupancy.
+    """Carve photo-inconsistent voxels in the hull's creases.
 
     returns : the carved solid on the hull's grid, the carved voxels, and statistics
     """
     params = params or RefineParams()
+    size = hull.voxel_size
     solid = hull.inside().copy()
-    depth = ndimage.distance_transform_edt(solid) * hull.voxel_size
-    carvable = depth <= params.max_depth
+    carvable = ndimage.distance_transform_edt(solid) * size <= params.max_depth
+    below = np.clip(hull.values, 0.0, size)
     carved = np.zeros_like(solid)
-    rounds = 0
-    tested = 0
+    rounds = tested = 0
     candidates = _surface_voxels(solid)
     for rounds in range(1, params.max_rounds + 1):
-        index = np.argwhere(candidates & carvable)
+        index = np.argwhere(candidates & carvable & crease_mask(solid, size, params))
         if len(index) == 0:
             rounds -= 1
             break
-        score, seen = photo_scores(solid, hull.corner, hull.voxel_size, index, views, params)
+        score, seen = photo_scores(
+            solid, hull.corner, size, index, below[tuple(index.T)], views, params
+        )
         tested += len(index)
         bad = (seen >= params.min_views) & (score > params.colour_threshold)
         if not bad.any():
@@ -249,9 +268,10 @@ def space_carve(
         remove = index[bad]
         solid[tuple(remove.T)] = False
         carved[tuple(remove.T)] = True
-        # next round: the newly exposed voxels and the surface around the carved ones
-        near = ndimage.binary_dilation(carved, iterations=2) & solid
-        candidates = _surface_voxels(solid) & near
+        # the voxels exposed by the carving: their surface is the carved voxel's face
+        exposed = ndimage.binary_dilation(carved) & solid
+        below[exposed] = 0.5 * size
+        candidates = _surface_voxels(solid) & ndimage.binary_dilation(carved, iterations=2)
     return CarveResult(
         solid=solid,
         carved=carved,

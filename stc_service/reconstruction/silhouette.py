@@ -45,6 +45,7 @@ class SilhouetteParams:
     high_threshold: float = 22.0
     shadow_min_ratio: float = 0.55
     outline_threshold: float = 12.0
+    sharp_everywhere: bool = False
     close_radius_px: int = 0
     max_hole_area_px: int = 4
     min_area_fraction: float = 0.02
@@ -174,7 +175,10 @@ def silhouette(
     mask = clean_mask(_hysteresis(score, params.low_threshold, params.high_threshold), params)
     if params.blur_sigma_px > 0:
         sharp = foreground_score(image, background, replace(params, blur_sigma_px=0.0))
-        mask = _trim_outline(mask, sharp, params.outline_threshold)
+        if params.sharp_everywhere:
+            mask = _fill_small_holes(mask & (sharp >= params.outline_threshold), params.max_hole_area_px)
+        else:
+            mask = _trim_outline(mask, sharp, params.outline_threshold)
     return _drop_specks(mask, params.min_area_fraction)
 
 

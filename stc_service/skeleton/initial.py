@@ -59,22 +59,22 @@ class RingPlacement:
 
     hand_ring: float = 0.15
     wrist_ring: float = 0.25
-    elbow_ring: float = 0.535
-    shoulder_ring: float = 0.795
+    elbow_ring: float = 0.54
+    shoulder_ring: float = 0.805
     foot_ring: float = 0.115
     ankle_ring: float = 0.25
-    knee_ring: float = 0.615
+    knee_ring: float = 0.62
     head_ring: float = 0.07
     neck_ring: float = 0.175
     thigh_axis: tuple[float, float] = (0.72, 0.88)
     upper_arm_axis: tuple[float, float] = (0.60, 0.72)
-    hip_offset: Vec3 = (0.4327, -0.0045, 0.0042)
-    shoulder_offset: Vec3 = (0.2813, -0.0094, -0.0089)
-    hip_center_offset: tuple[float, float] = (0.0111, 0.0036)
-    spine_fraction: float = 0.2623
-    spine_forward: float = -0.005
+    hip_offset: Vec3 = (0.4319, 0.0113, -0.0138)
+    shoulder_offset: Vec3 = (0.2815, -0.0074, -0.004)
+    hip_center_offset: tuple[float, float] = (0.0088, 0.0028)
+    spine_fraction: float = 0.2548
+    spine_forward: float = -0.0049
     shoulder_center_offset: tuple[float, float] = (0.0137, -0.0126)
-    shoulder_trunk_offset: Vec3 = (-0.03, 0.09, 0.0)
+    shoulder_trunk_offset: Vec3 = (-0.0115, 0.0902, 0.0099)
     """shoulder minus neck ring (up, outward, forward), head-scale units"""
     max_ring_growth: float = 1.6
     """upper-arm rings wider than this times the elbow ring are webbed to the trunk"""

@@ -90,10 +90,10 @@ class SegmentParams:
     girth_depth: float = 0.12
     """metres from a tip where its girth (ring radius) is measured: the head is the widest"""
     wrist_cut: float = 0.25
-    elbow_cut: float = 0.535
+    elbow_cut: float = 0.54
     shoulder_cut: float = 0.795
     ankle_cut: float = 0.25
-    knee_cut: float = 0.615
+    knee_cut: float = 0.62
     hip_cut: float = 0.9
     neck_cut: float = 0.175
     torso_split: float = 0.38

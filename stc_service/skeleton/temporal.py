@@ -10,7 +10,7 @@
    their median lengths gets weight 0 (real fast motion keeps its bone lengths), and so does a
    whole frame when more than ``frame_outlier_share`` of its joints are that far. The L0 model
    cannot do this itself: it keeps a garbage frame as a spike, which costs only a few breaks.
-3. **L0 model** (``l0.py``, the paper's, group-sparse, with the refit) on the surviving
+3. **L0 model** (``l0.py``, the paper's, group-sparse, HQS + exact refit) on the surviving
    weights, with α tied to the measured noise, α = 1 / (``l0_noise_factor`` · σ̂)²; it fills
    the gaps and marks where trajectories break. Skipped on clean data (σ̂ < ``min_noise``),
    where it could only flatten real motion below the noise floor.
@@ -36,11 +36,13 @@ Calibration, reproduced by ``benchmarks/bench_l0.py --calibrate``: the synthetic
 noise-only and corrupted as in the tests (10 % swapped frames, 5 % missing, one garbage frame,
 then ``align_left_right``). Each knob was swept with the others at their defaults; the defaults
 are the best (lowest mean MPJPE, then acceleration error) or, within 0.01 cm, the most
-conservative. Measured there: relaxing the smoother at L0 breaks (``break_relax`` < 1) and
-larger ``l0_noise_factor`` (L0 flattening real motion) both make results worse, ``robust`` L0
-instead of step 2 is worse on noisy data, and at the default factor L0 changes the final
-figures by less than 0.01 cm: on these sequences rejection + smoothing + bone lengths do the
-work, and the L0 step is kept as the paper's model, not for a measured gain.
+conservative. Measured there: relaxing the smoother at L0 breaks (``break_relax`` < 1),
+a larger ``l0_noise_factor`` and solving L0 more exactly (``prune``) all make results worse,
+because the L0 model flattens smooth motion into straight pieces (1 cm noise, f = 2 with prune:
+MPJPE 0.66 vs 0.53 cm, acceleration error 3.8 vs 1.4 m/s²); ``robust`` L0 instead of step 2 is
+worse on noisy data. At the defaults L0 changes the final figures by less than 0.01 cm: on
+these sequences rejection + smoothing + bone lengths do the work, and the L0 step is kept as
+the paper's model and for its gap filling, not for a measured gain.
 """
 
 from __future__ import annotations
@@ -377,7 +379,7 @@ class AdjustParams:
     outlier_factor: float = 5.0
     outlier_floor: float = 0.06
     frame_outlier_share: float = 0.5
-    l0: L0Params | None = field(default_factory=lambda: L0Params(group_sparse=True))
+    l0: L0Params | None = field(default_factory=lambda: L0Params(group_sparse=True, prune=False))
     l0_noise_factor: float | None = 2.0
     smoothing: bool = True
     smoothing_strength: float | None = None
