@@ -28,9 +28,10 @@ from skeleton_synth import MOTIONS, corrupt, synth_motion  # noqa: E402
 from stc_service.skeleton.align import align_left_right  # noqa: E402
 from stc_service.skeleton.l0 import L0Params, l0_solve  # noqa: E402
 from stc_service.skeleton.metrics import EvalReport, evaluate  # noqa: E402
-from stc_service.skeleton.temporal import AdjustParams, adjust_sequence  # noqa: E402
+from stc_service.skeleton.temporal import AdjustParams, BoneMode, adjust_sequence  # noqa: E402
 
 FPS = 30.0
+BONE_MODES: tuple[BoneMode, ...] = ("symmetric", "parent_to_child", "off")
 
 
 def piecewise_linear(n_frames: int, rng: np.random.Generator, noise: float) -> np.ndarray:
@@ -117,9 +118,7 @@ def calibrate() -> None:
             (str(v), replace(base, l0_noise_factor=10.0, break_relax=v)) for v in (1.0, 0.3, 0.0)
         ],
         "min_noise": [(str(v), replace(base, min_noise=v)) for v in (0.0005, 0.001, 0.002)],
-        "bone_lengths": [
-            (v, replace(base, bone_lengths=v)) for v in ("symmetric", "parent_to_child", "off")
-        ],  # type: ignore[arg-type]
+        "bone_lengths": [(mode, replace(base, bone_lengths=mode)) for mode in BONE_MODES],
         "smoothing": [("off", replace(base, smoothing=False))]
         + [(f"mu={v}", replace(base, smoothing_strength=v)) for v in (1.0, 10.0)],
     }
@@ -129,7 +128,7 @@ def calibrate() -> None:
         for motion in MOTIONS:
             for noise in noises:
                 rng = np.random.default_rng(seed * 7 + int(1000 * noise))
-                truth = synth_motion(150, FPS, motion, rng)  # type: ignore[arg-type]
+                truth = synth_motion(150, FPS, motion, rng)
                 bad = corrupt(truth, rng, noise, 0.1, 0.05, 1)
                 aligned = align_left_right(bad.joints, bad.confidence)
                 clean = corrupt(truth, rng, noise)

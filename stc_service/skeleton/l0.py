@@ -390,18 +390,18 @@ def _knot_removal_costs(
             z2[i] = -ell[i] * z1[i + 1]
         z0[i] = 1.0 / d[i] - ell[i] * z1[i]
     g0, g1, g2 = np.array(z0), np.array(z1), np.array(z2)
-    i = np.arange(1, n_knots - 1)
-    h_left = (knots[i] - knots[i - 1]).astype(float)
-    h_right = (knots[i + 1] - knots[i]).astype(float)
+    idx = np.arange(1, n_knots - 1)
+    h_left = (knots[idx] - knots[idx - 1]).astype(float)
+    h_right = (knots[idx + 1] - knots[idx]).astype(float)
     c_prev, c_next = -h_right / (h_left + h_right), -h_left / (h_left + h_right)
-    violation = c_prev[:, None] * beta[i - 1] + beta[i] + c_next[:, None] * beta[i + 1]
+    violation = c_prev[:, None] * beta[idx - 1] + beta[idx] + c_next[:, None] * beta[idx + 1]
     variance = (
-        c_prev**2 * g0[i - 1]
-        + g0[i]
-        + c_next**2 * g0[i + 1]
-        + 2 * c_prev * g1[i - 1]
-        + 2 * c_next * g1[i]
-        + 2 * c_prev * c_next * g2[i - 1]
+        c_prev**2 * g0[idx - 1]
+        + g0[idx]
+        + c_next**2 * g0[idx + 1]
+        + 2 * c_prev * g1[idx - 1]
+        + 2 * c_next * g1[idx]
+        + 2 * c_prev * c_next * g2[idx - 1]
     )
     return np.asarray(np.sum(violation**2, axis=1) / variance)
 

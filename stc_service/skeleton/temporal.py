@@ -174,7 +174,8 @@ def broken_bones(
         off = both & (deviation > threshold)
     broken = np.zeros(observed.shape, dtype=bool)
     broken[:, children] |= off
-    np.logical_or.at(broken, (slice(None), parents), off)
+    for bone, parent in enumerate(parents):
+        broken[:, parent] |= off[:, bone]
     return broken
 
 
