@@ -107,6 +107,10 @@ def calibrate() -> None:
         "outlier_floor": [(str(v), replace(base, outlier_floor=v)) for v in (0.03, 0.06, 0.1)],
         "l0_noise_factor": [("no L0", replace(base, l0=None))]
         + [(str(v), replace(base, l0_noise_factor=v)) for v in (1.0, 2.0, 3.0, 5.0, 10.0)],
+        "epsilon (paper beta)": [
+            (str(v), replace(base, l0=L0Params(group_sparse=True, prune=False, epsilon=v)))
+            for v in (0.02, 0.05)
+        ],
         "l0 prune": [
             (f"f={v}", replace(base, l0_noise_factor=v, l0=L0Params(group_sparse=True)))
             for v in (0.5, 2.0)
@@ -114,7 +118,7 @@ def calibrate() -> None:
         "l0 robust (no rejection)": [
             ("robust", replace(base, reject_outliers=False, l0=L0Params(robust=True)))
         ],
-        "break_relax": [
+        "break_relax (f=10)": [
             (str(v), replace(base, l0_noise_factor=10.0, break_relax=v)) for v in (1.0, 0.3, 0.0)
         ],
         "min_noise": [(str(v), replace(base, min_noise=v)) for v in (0.0005, 0.001, 0.002)],

@@ -3,7 +3,8 @@
 Prints, per render scale, the one-time setup (pixel rays through the distortion and the
 empty studio, per camera) and the mean time per frame set broken down by stage (rays, cast,
 shading, noise), and the peak resident memory of the process that rendered it (each scale
-runs in its own process, so the peaks do not mix).
+runs in its own process, so the peaks do not mix). Wall times depend on what else runs on
+the machine; the CPU time per frame set (all threads) is printed too, for comparison.
 
     .venv/bin/python benchmarks/bench_render.py                    # scales 0.25 and 1.0
     .venv/bin/python benchmarks/bench_render.py --scales 0.25 --frames 5
@@ -32,6 +33,7 @@ class Result:
     person_faces: int
     setup_s: float
     frame_s: float
+    frame_cpu_s: float
     rays_s: float
     cast_s: float
     shading_s: float
@@ -72,14 +74,14 @@ def run_scale(scale: float, frames: int, rig_path: str) -> Result:
     renderer = Renderer(cameras, seed=0, noise_sigma=2.0)
     renderer.render(meshes[0], 0)  # builds the per-camera caches
     setup = renderer.timings.setup
-    totals = np.zeros(5)
+    totals = np.zeros(6)
     person_pixels = 0.0
     for k in range(1, frames + 1):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         _, masks = renderer.render_with_masks(meshes[k], k)
-        elapsed = time.perf_counter() - start
+        elapsed, cpu = time.perf_counter() - start, time.process_time() - start_cpu
         t = renderer.timings
-        totals += (elapsed, t.rays, t.cast, t.shading, t.noise)
+        totals += (elapsed, t.rays, t.cast, t.shading, t.noise, cpu)
         person_pixels += float(np.mean([m.mean() for m in masks.values()]))
     mean = totals / frames
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # kB on Linux
@@ -91,6 +93,7 @@ def run_scale(scale: float, frames: int, rig_path: str) -> Result:
         person_faces=len(meshes[0].faces),
         setup_s=setup,
         frame_s=float(mean[0]),
+        frame_cpu_s=float(mean[5]),
         rays_s=float(mean[1]),
         cast_s=float(mean[2]),
         shading_s=float(mean[3]),
@@ -119,6 +122,7 @@ def main() -> None:
             f"  per frame set:             {r.frame_s:7.3f} s  = rays {r.rays_s:.3f} + "
             f"cast {r.cast_s:.3f} + shading {r.shading_s:.3f} + noise {r.noise_s:.3f}"
         )
+        print(f"  CPU time per frame set:    {r.frame_cpu_s:7.3f} s  (all threads)")
         print(f"  peak memory (RSS):         {r.peak_rss_mb:7.0f} MB")
 
 

@@ -11,8 +11,10 @@ import pytest
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
 
+from drivers.config import dump_rig
 from stc_service.skeleton.joints import JOINT_NAMES
 from stc_service.store import SequenceKind, SequenceStatus, SkeletonDocument
+from tests.rigs import small_sim_rig
 from tests.test_api_helpers import AUTH, make_app, service, wait_for
 
 
@@ -263,3 +265,25 @@ def test_metrics_are_prometheus_text(client: TestClient) -> None:
     assert values['stc_camera_frames_grabbed_total{camera="cam00"}'] >= 2
     key = 'stc_http_requests_total{method="GET",route="/sequences/{sequence_id}",status="404"}'
     assert values[key] == 1
+
+
+def test_a_rig_whose_cameras_are_absent_still_serves_and_explains(tmp_path: Path) -> None:
+    rig = small_sim_rig(n_cameras=2, scale=0.0625)
+    absent = rig.model_copy(update={"cameras": tuple(
+        c.model_copy(update={"backend": "v4l2", "serial": f"/dev/stc-absent-{i}"})
+        for i, c in enumerate(rig.cameras))})
+    path = tmp_path / "absent.yaml"
+    dump_rig(absent, path)
+    with TestClient(make_app(tmp_path, rig=path)) as client:
+        assert client.get("/healthz").status_code == 200
+        cameras = client.get("/rig").json()["cameras"]
+        assert all(c["state"] == "closed" for c in cameras)
+        response = client.post("/capture", json={"frames": 2}, headers=AUTH)
+        if response.status_code == 202:  # the rig exists; every camera fails to arm
+            sid = response.json()["sequence_id"]
+            seq = wait_for(lambda: (s := client.get(f"/sequences/{sid}").json())["status"]
+                           == "failed" and s, 30)
+            assert "no camera could be armed" in seq["message"]
+        else:
+            assert response.status_code == 409 and "could not be opened" in response.text
+        assert client.post("/capture", json={"frames": 2}, headers=AUTH).status_code in (202, 409)

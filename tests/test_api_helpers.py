@@ -34,13 +34,11 @@ def write_small_rig(folder: Path, n_cameras: int = 4, scale: float = 0.0625,
 
 
 def make_settings(tmp_path: Path, **overrides: object) -> Settings:
-    values: dict[str, object] = {
-        "data_dir": tmp_path / "data",
-        "rig": write_small_rig(tmp_path),
-        "render_scale": 1.0,
-        "api_token": TOKEN,
-    }
+    values: dict[str, object] = {"data_dir": tmp_path / "data", "render_scale": 1.0,
+                                 "api_token": TOKEN}
     values.update(overrides)
+    if "rig" not in values:
+        values["rig"] = write_small_rig(tmp_path)
     return Settings(**values)  # type: ignore[arg-type]
 
 
@@ -48,7 +46,8 @@ def make_app(tmp_path: Path, processor: Processor | None = None, **overrides: ob
     """The service on the small rig. Processing is the real "pending" state by default (no
     worker queue), so tests of capture and storage do not start a Dask cluster; pass a
     processor (``stc_service.jobs.processor.create_processor``) to process for real."""
-    return create_app(make_settings(tmp_path, **overrides), processor=processor or PendingProcessor())
+    settings = make_settings(tmp_path, **overrides)
+    return create_app(settings, processor=processor or PendingProcessor())
 
 
 def service(app: FastAPI) -> ServiceState:

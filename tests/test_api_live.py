@@ -11,7 +11,13 @@ from pathlib import Path
 import httpx
 import pytest
 
-from tests.test_api_helpers import AUTH, TOKEN, live_server, make_app
+from drivers.registry import RigOptions
+from drivers.sim.faults import FaultConfig
+from drivers.sim.scene import SimOptions
+from stc_service.api.app import create_app
+from stc_service.api.processing import PendingProcessor
+from tests.rigs import small_sim_rig
+from tests.test_api_helpers import AUTH, TOKEN, live_server, make_app, make_settings
 
 
 def _events(response: httpx.Response) -> Iterator[tuple[str, dict[str, object]]]:
@@ -62,6 +68,36 @@ def test_events_stream_capture_progress_live(base_url: str) -> None:
     assert progress == list(range(1, n_frames + 1))
     final = httpx.get(f"{base_url}/sequences/{sid}").json()
     assert final["status"] == "captured" and final["frames_captured"] == n_frames
+
+
+def test_a_camera_that_drops_out_is_reported_live_and_recorded(tmp_path: Path) -> None:
+    victim = small_sim_rig(n_cameras=4, scale=0.0625).cameras[1].id
+    options = RigOptions(backend_options={"sim": SimOptions(faults=FaultConfig(
+        disconnect_at={victim: 2}))})
+    app = create_app(make_settings(tmp_path), rig_options=options, processor=PendingProcessor())
+    with live_server(app) as url, httpx.stream("GET", f"{url}/events", timeout=30) as stream:
+        events = _events(stream)
+        next(events)
+        sid = httpx.post(f"{url}/capture", json={"frames": 5}, headers=AUTH).json()["sequence_id"]
+        missing: list[list[str]] = []
+        states: dict[str, list[str]] = {}
+        for kind, data in events:
+            if kind == "capture" and data["phase"] == "capturing":
+                missing.append(list(data["missing"]))  # type: ignore[call-overload]
+            if kind == "camera":
+                states.setdefault(str(data["id"]), []).append(str(data["state"]))
+            if len(missing) == 5 and "disconnected" in states.get(victim, []):
+                break
+        assert missing == [[], [], [victim], [victim], [victim]]
+        # only the victim was reported disconnected
+        assert all("disconnected" not in v for cam, v in states.items() if cam != victim)
+        seq = httpx.get(f"{url}/sequences/{sid}").json()
+        assert seq["frames_captured"] == 5
+        assert seq["missing_views"] == [{"frame": k, "cameras": [victim]} for k in (2, 3, 4)]
+        rig = {c["id"]: c for c in httpx.get(f"{url}/rig").json()["cameras"]}
+        assert rig[victim]["state"] == "disconnected" and rig[victim]["last_error"]
+        assert httpx.get(f"{url}/sequences/{sid}/frames/3/images/{victim}").status_code == 404
+        assert httpx.get(f"{url}/sequences/{sid}/frames/1/images/{victim}").status_code == 200
 
 
 def test_every_client_gets_the_events(base_url: str) -> None:

@@ -7,13 +7,14 @@ import os
 import signal
 import subprocess
 import sys
-from datetime import datetime
 from collections.abc import Iterator
 from contextlib import contextmanager
+from datetime import datetime
 from pathlib import Path
 
 import cv2
 import httpx
+import pytest
 
 from drivers.config import load_rig
 from stc_service.store import SequenceStatus, SequenceStore
@@ -21,6 +22,7 @@ from stc_service.store.files import complete_frame_indices
 from tests.test_api_helpers import AUTH, TOKEN, free_port, wait_for, write_small_rig
 
 REPO = Path(__file__).resolve().parent.parent
+pytestmark = pytest.mark.slow
 
 
 @contextmanager
@@ -95,7 +97,7 @@ def test_sigkill_mid_processing_resumes_by_itself(tmp_path: Path) -> None:
     """A sequence that was processing when the service died is queued again on start (the
     worker queue reuses frames already finished); without a worker queue in the build it
     goes back to ``captured`` with the reason."""
-    rig_path = write_small_rig(tmp_path)
+    rig_path = write_small_rig(tmp_path, n_cameras=8)  # enough views to finish
     data = tmp_path / "data"
     with service_process(tmp_path, rig_path) as (url, proc):
         available = httpx.get(f"{url}/healthz").json()["processing_available"]
@@ -117,9 +119,9 @@ def test_sigkill_mid_processing_resumes_by_itself(tmp_path: Path) -> None:
             # it ran again after the restart, over the kept frames, and reported back
             assert seq["progress"]["frames"] == {"done": 3, "total": 3}, seq
             assert datetime.fromisoformat(seq["updated_at"]) > killed_at
-            if seq["status"] == "done":
-                skeleton = httpx.get(f"{url}/sequences/{sid}/skeleton")
-                assert skeleton.status_code == 200 and len(skeleton.json()["frames"]) == 3
+            assert seq["status"] == "done", seq
+            skeleton = httpx.get(f"{url}/sequences/{sid}/skeleton")
+            assert skeleton.status_code == 200 and len(skeleton.json()["frames"]) == 3
         else:
             seq = httpx.get(f"{url}/sequences/{sid}").json()
             assert seq["status"] == "captured" and "not available" in seq["message"], seq

@@ -8,9 +8,22 @@ import numpy as np
 import pytest
 
 from stc_service.export.skeleton_json import read_skeleton
-from stc_service.jobs.commands import format_summary, skeleton_command, work_dir_for
+from stc_service.jobs.commands import (
+    format_summary,
+    process_command,
+    reconstruct_command,
+    skeleton_command,
+    work_dir_for,
+)
 from stc_service.jobs.errors import JobInputError
-from tests.test_jobs_helpers import FPS, body_sequence, write_mesh_folder
+from tests.test_jobs_helpers import (
+    FAST,
+    FPS,
+    body_sequence,
+    record_capture,
+    small_rig,
+    write_mesh_folder,
+)
 
 
 def test_skeleton_command_on_a_y_up_centimetre_sequence(
@@ -45,3 +58,40 @@ def test_skeleton_command_input_errors(tmp_path: Path) -> None:
         skeleton_command(tmp_path / "empty", FPS, "z", "inch", tmp_path / "s.json", False)  # type: ignore[arg-type]
     with pytest.raises(JobInputError, match="fps must be > 0"):
         skeleton_command(tmp_path / "empty", 0.0, "z", "m", tmp_path / "s.json", False)
+
+
+@pytest.fixture(scope="module")
+def capture(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("capture") / "take"
+    record_capture(root, 3, small_rig(n_cameras=8, scale=0.125))
+    return root
+
+
+def test_reconstruct_then_skeleton_matches_process(capture: Path, tmp_path: Path) -> None:
+    truth = read_skeleton(capture / "ground_truth.json").joints
+    mesh_dir = tmp_path / "meshes"
+    rec = reconstruct_command(capture, mesh_dir, 2, "", False, params=FAST)
+    assert rec.ok and [o.ok for o in rec.outcomes] == [True] * 3
+    assert sorted(p.name for p in mesh_dir.glob("*.ply")) == [f"{k:06d}.ply" for k in range(3)]
+    assert not list(mesh_dir.glob("skeleton_*.json"))  # meshes only
+
+    from_meshes = tmp_path / "from_meshes.json"
+    skeleton_command(mesh_dir, FPS, "z", "m", from_meshes, False, workers=2, scheduler="")
+    from_images = tmp_path / "from_images.json"
+    summary = process_command(capture, from_images, 2, "", False, params=FAST)
+    assert summary.ok and summary.n_frames == 3
+
+    a, b = read_skeleton(from_meshes).joints, read_skeleton(from_images).joints
+    # the same meshes (PLY rounds to float32): the same skeleton
+    assert np.abs(a - b).max() < 0.005
+    mpjpe = np.linalg.norm(b - truth, axis=-1).mean()
+    assert mpjpe < 0.10, f"MPJPE {mpjpe:.3f} m (8 cameras at 1/8 scale, coarse settings)"
+    work = work_dir_for(from_images)
+    assert sorted(p.name for p in (work / "meshes").iterdir()) == [f"{k:06d}.ply" for k in range(3)]
+
+
+def test_commands_refuse_a_folder_that_is_not_a_capture(tmp_path: Path) -> None:
+    with pytest.raises(JobInputError, match="not a recorded capture directory"):
+        process_command(tmp_path, tmp_path / "s.json", 1, "", False)
+    with pytest.raises(JobInputError, match="not a recorded capture directory"):
+        reconstruct_command(tmp_path, tmp_path / "m", 1, "", False)

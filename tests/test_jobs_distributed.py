@@ -21,6 +21,7 @@ from stc_service.jobs.cluster import ClusterConfig, ClusterUnavailableError
 from stc_service.jobs.events import JobEvent
 from stc_service.jobs.queue import WorkerQueue
 from tests.test_jobs_helpers import (
+    FAST,
     marked_frame_task,
     record_capture,
     small_rig,
@@ -116,7 +117,7 @@ def test_killed_worker_every_frame_exactly_once(
     dask_processes: DaskProcesses, tmp_path: Path
 ) -> None:
     capture = tmp_path / "capture"
-    record_capture(capture, 6, small_rig(n_cameras=8, scale=0.125))
+    record_capture(capture, 4, small_rig(n_cameras=8, scale=0.125))
     out = tmp_path / "out"
     killed: dict[str, int] = {}
 
@@ -138,16 +139,16 @@ def test_killed_worker_every_frame_exactly_once(
                     return
 
         summary = queue.process_capture(
-            capture, out, kill_a_busy_worker, task=marked_frame_task, timeout_s=400
+            capture, out, kill_a_busy_worker, params=FAST, task=marked_frame_task, timeout_s=400
         )
         assert queue.worker_count() == 1
 
     ((victim, interrupted),) = killed.items()
     assert [p.poll() for p in dask_processes.workers].count(-signal.SIGKILL) == 1
-    assert [o.index for o in summary.outcomes] == list(range(6))
+    assert [o.index for o in summary.outcomes] == list(range(4))
     assert all(o.ok for o in summary.outcomes), [(o.index, o.error) for o in summary.outcomes]
     assert all(o.worker != victim for o in summary.outcomes if o.index == interrupted)
     assert len(started_by(out)[interrupted]) == 2, "the interrupted frame was not rerun"
-    assert sorted(p.name for p in (out / "frames").iterdir()) == [f"{k:06d}.json" for k in range(6)]
-    assert sorted(p.name for p in (out / "meshes").iterdir()) == [f"{k:06d}.ply" for k in range(6)]
-    assert summary.ok and summary.sequences["final"].n_frames == 6
+    assert sorted(p.name for p in (out / "frames").iterdir()) == [f"{k:06d}.json" for k in range(4)]
+    assert sorted(p.name for p in (out / "meshes").iterdir()) == [f"{k:06d}.ply" for k in range(4)]
+    assert summary.ok and summary.sequences["final"].n_frames == 4

@@ -30,11 +30,22 @@ from stc_service.jobs.meshes import Y_UP_TO_Z_UP
 from stc_service.jobs.outcome import FrameOutcome
 from stc_service.jobs.params import UNIT_TO_METRES, PipelineParams
 from stc_service.jobs.tasks import frame_task, mesh_task
+from stc_service.reconstruction.hull import HullParams
+from stc_service.reconstruction.mesh import MeshParams
+from stc_service.reconstruction.pipeline import ReconstructionParams
 from tests.rigs import small_sim_rig
 
 cloudpickle.register_pickle_by_value(sys.modules[__name__])
 
 FPS = 15.0
+
+FAST = PipelineParams(
+    reconstruction=ReconstructionParams(
+        hull=HullParams(voxel_size=0.012), mesh=MeshParams(poisson_depth=7, downsample_voxel=0.01)
+    )
+)
+"""The real pipeline at coarser voxels and Poisson depth: about 3x faster per frame on the
+small test rigs (8 cameras at 1/8 scale)."""
 
 
 def wait_until(condition: Callable[[], bool], timeout_s: float, what: str) -> None:
@@ -191,3 +202,10 @@ def marked_truth_mesh_task(
 ) -> FrameOutcome:
     _mark_start(out_dir, index)
     return truth_mesh_task(capture_dir, index, out_dir, params)
+
+
+def truncate_image(capture_dir: Path, index: int, camera_id: str) -> None:
+    """Cut a stored image short, as a transfer or disk that failed mid-write leaves it."""
+    path = capture_dir / "frames" / f"{index:06d}" / f"{camera_id}.png"
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 3])

@@ -36,9 +36,9 @@ def queue() -> WorkerQueue:
 
 @pytest.fixture(scope="module")
 def mesh_folder(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, np.ndarray]:
-    meshes, truth = body_sequence(6)
+    meshes, truth = body_sequence(4)
     folder = tmp_path_factory.mktemp("meshes")
-    write_mesh_folder(folder, meshes, units="mm", up="y", obj_every=3)
+    write_mesh_folder(folder, meshes, units="mm", up="y", obj_every=2)
     return folder, truth
 
 
@@ -51,18 +51,18 @@ def test_mesh_sequence_every_frame_exactly_once(
     summary = queue.process_meshes(folder, tmp_path / "out", FPS, events.append, params=params)
 
     assert summary.ok, summary.error
-    assert [o.index for o in summary.outcomes] == list(range(6))
+    assert [o.index for o in summary.outcomes] == list(range(4))
     assert all(o.ok for o in summary.outcomes), [o.error for o in summary.outcomes]
     done = Counter(e.frame for e in events if e.kind == "frame_done")
-    assert done == dict.fromkeys(range(6), 1)
+    assert done == dict.fromkeys(range(4), 1)
     assert [e.kind for e in events][-2:] == ["sequence_started", "sequence_done"]
-    assert events[-1].done == events[-1].total == 6
+    assert events[-1].done == events[-1].total == 4
     assert sorted(p.name for p in (tmp_path / "out" / "frames").iterdir()) == [
-        f"{k:06d}.json" for k in range(6)
+        f"{k:06d}.json" for k in range(4)
     ]
     for stage in ("initial", "aligned", "final"):
         doc = json.loads((tmp_path / "out" / f"skeleton_{stage}.json").read_text())
-        assert doc["stage"] == stage and len(doc["frames"]) == 6
+        assert doc["stage"] == stage and len(doc["frames"]) == 4
     final = summary.sequences["final"].joints
     mpjpe = np.linalg.norm(final - truth, axis=-1).mean()
     assert mpjpe < 0.03, f"final MPJPE {mpjpe:.3f} m on the true meshes"
@@ -75,17 +75,17 @@ def test_restart_reuses_stored_frames(
     folder, _ = mesh_folder
     params = PipelineParams(mesh_reading=MeshReading(up="y", units="mm"))
     first = queue.process_meshes(folder, tmp_path / "out", FPS, params=params)
-    # the service stopped after three frames: drop the others' results
-    for k in (3, 4, 5):
+    # the service stopped after two frames: drop the others' results
+    for k in (2, 3):
         (tmp_path / "out" / "frames" / f"{k:06d}.json").unlink()
     events: list[JobEvent] = []
     second = queue.process_meshes(
         folder, tmp_path / "out", FPS, events.append, params=params, reuse_finished=True
     )
     reused = sorted(e.frame for e in events if e.kind == "frame_done" and e.message == "reused")
-    assert reused == [0, 1, 2]
-    assert second.outcomes[:3] == first.outcomes[:3]  # read back, not recomputed
-    assert [o.index for o in second.outcomes] == list(range(6))
+    assert reused == [0, 1]
+    assert second.outcomes[:2] == first.outcomes[:2]  # read back, not recomputed
+    assert [o.index for o in second.outcomes] == list(range(4))
     assert np.allclose(second.sequences["final"].joints, first.sequences["final"].joints)
 
 

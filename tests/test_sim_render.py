@@ -9,6 +9,7 @@ import open3d as o3d
 import pytest
 
 from drivers.config import CameraConfig
+from drivers.sim.body import GT_JOINT_NAMES, BodyAssetError, BodyModel, load_body_asset
 from drivers.sim.layout import look_at
 from drivers.sim.render import Renderer, RenderError, SurfaceMesh
 from drivers.sim.studio import Studio, StudioError
@@ -283,14 +284,17 @@ def test_vignetting_darkens_the_corners() -> None:
 
 
 def test_renders_the_makehuman_body() -> None:
-    body_module = pytest.importorskip("drivers.sim.body")
-    model = body_module.BodyModel(body_module.load_body_asset())
+    try:
+        asset = load_body_asset()
+    except BodyAssetError as exc:
+        pytest.skip(f"packaged body asset not built: {exc}")
+    model = BodyModel(asset)
     body = model.pose(model.identity_pose())
     mesh = SurfaceMesh(body.vertices, body.faces, body.texcoords, body.material)
     cams = ring_cameras(3, width=120, height=160, focal=170.0)
     renderer = Renderer(cams, noise_sigma=0.0)
     images, masks = renderer.render_with_masks(mesh, 0)
-    head = body.joints[body_module.GT_JOINT_NAMES.index("head")]
+    head = body.joints[GT_JOINT_NAMES.index("head")]
     for cam in cams:
         mask = masks[cam.id]
         u, v = np.rint(project(cam, head[None])[0]).astype(int)

@@ -169,12 +169,42 @@ class _CameraView:
 
 @dataclass(frozen=True)
 class _FloorShadow:
-    """Brightness of the floor relative to unshadowed, on a grid: ratio (ny, nx, 3)."""
+    """Brightness of the floor relative to unshadowed, on a grid of floor cells.
+
+    ratio : (ny, nx, 3) float32, at the cell corners (x0 + j cell, y0 + i cell)
+    needed : (ny, nx) bool, the bilinear patch from corner (i, j) touches some shadow
+    """
 
     x0: float
     y0: float
     cell: float
     ratio: np.ndarray
+    needed: np.ndarray
+
+    @classmethod
+    def from_ratio(
+        cls, x0: float, y0: float, cell: float, ratio: np.ndarray
+    ) -> _FloorShadow | None:
+        """The map cut to its shadowed cells plus a border of ones; None if no shadow."""
+        shadowed = np.any(ratio < 1.0 - 1e-5, axis=2)
+        rows = np.flatnonzero(shadowed.any(axis=1))
+        cols = np.flatnonzero(shadowed.any(axis=0))
+        if len(rows) == 0:
+            return None
+        ny, nx = shadowed.shape
+        r0, r1 = max(rows[0] - 1, 0), min(rows[-1] + 2, ny)
+        c0, c1 = max(cols[0] - 1, 0), min(cols[-1] + 2, nx)
+        shadowed = shadowed[r0:r1, c0:c1]
+        needed = shadowed.copy()
+        needed[:-1] |= shadowed[1:]
+        needed[:, :-1] |= needed[:, 1:].copy()
+        return cls(
+            x0 + c0 * cell,
+            y0 + r0 * cell,
+            cell,
+            np.ascontiguousarray(ratio[r0:r1, c0:c1]),
+            needed,
+        )
 
     def corners(self) -> np.ndarray:
         """The grid's rectangle on the floor: (4, 3) float64."""
@@ -183,40 +213,25 @@ class _FloorShadow:
         y1 = self.y0 + (ny - 1) * self.cell
         return np.array([[self.x0, self.y0, 0], [x1, self.y0, 0], [x1, y1, 0], [self.x0, y1, 0]])
 
-    def lookup(self, xy: np.ndarray) -> np.ndarray:
-        """Bilinear ratio at floor points (N, 2) -> (N, 3) float32.
+    def lookup(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The shadowed ones of floor points (N, 2) and their bilinear ratio.
 
-        The grid's outer cells are unshadowed (ratio 1), so clamping outside points to the
-        border gives 1 there.
+        returns : indices (M,) into xy, ratio (M, 3) float32 (< 1 somewhere on each patch)
+        The grid's outer cells are unshadowed, so points outside it are clamped to ones.
         """
         ny, nx = self.ratio.shape[:2]
         col = np.clip((xy[:, 0] - self.x0) / self.cell, 0.0, nx - 1.000001)
         row = np.clip((xy[:, 1] - self.y0) / self.cell, 0.0, ny - 1.000001)
         c0, r0 = col.astype(np.intp), row.astype(np.intp)
-        fc = (col - c0).astype(np.float32)[:, None]
-        fr = (row - r0).astype(np.float32)[:, None]
-        flat = self.ratio.reshape(-1, 3)
         base = r0 * nx + c0
+        inside = np.flatnonzero(self.needed.ravel()[base])
+        base = base[inside]
+        fc = (col[inside] - c0[inside]).astype(np.float32)[:, None]
+        fr = (row[inside] - r0[inside]).astype(np.float32)[:, None]
+        flat = self.ratio.reshape(-1, 3)
         top = flat[base] + fc * (flat[base + 1] - flat[base])
         bottom = flat[base + nx] + fc * (flat[base + nx + 1] - flat[base + nx])
-        return top + fr * (bottom - top)
-
-    def cropped(self) -> _FloorShadow | None:
-        """The same map cut to the shadowed cells plus a border of ones; None if no shadow."""
-        shadowed = np.any(self.ratio < 1.0 - 1e-5, axis=2)
-        rows = np.flatnonzero(shadowed.any(axis=1))
-        cols = np.flatnonzero(shadowed.any(axis=0))
-        if len(rows) == 0:
-            return None
-        ny, nx = shadowed.shape
-        r0, r1 = max(rows[0] - 1, 0), min(rows[-1] + 2, ny)
-        c0, c1 = max(cols[0] - 1, 0), min(cols[-1] + 2, nx)
-        return _FloorShadow(
-            self.x0 + c0 * self.cell,
-            self.y0 + r0 * self.cell,
-            self.cell,
-            np.ascontiguousarray(self.ratio[r0:r1, c0:c1]),
-        )
+        return inside, top + fr * (bottom - top)
 
 
 @dataclass
@@ -472,7 +487,7 @@ class Renderer:
             occluded = person.scene.test_occlusions(_tensor(rays)).numpy()
             visible[:, k] = 1.0 - occluded.reshape(len(dirs), -1).mean(axis=0)
         ratio = studio.floor_shadow_ratio(visible).reshape(ny, nx, 3).astype(np.float32)
-        return _FloorShadow(float(lo[0]), float(lo[1]), float(cell), ratio).cropped()
+        return _FloorShadow.from_ratio(float(lo[0]), float(lo[1]), float(cell), ratio)
 
     def _expose(self, view: _CameraView, linear: np.ndarray, stream: int, index: int) -> np.ndarray:
         """Vignetting, sensor noise and 8-bit quantisation: (P, 3) float32 -> (H, W, 3) uint8."""
@@ -636,7 +651,8 @@ def _apply_shadow(view: _CameraView, shadow: _FloorShadow, image: np.ndarray) ->
     rays = xy @ view.R[:2].astype(np.float32) + view.R[2].astype(np.float32)
     center = view.center.astype(np.float32)
     floor_xy = center[:2] - (center[2] / rays[:, 2])[:, None] * rays[:, :2]
-    image[candidates] *= shadow.lookup(floor_xy)
+    shadowed, ratio = shadow.lookup(floor_xy)
+    image[candidates[shadowed]] *= ratio
 
 
 def _box_corners(points: np.ndarray) -> np.ndarray:

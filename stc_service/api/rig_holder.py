@@ -8,14 +8,17 @@ on a real rig the action is only a label.
 from __future__ import annotations
 
 import importlib
+import logging
 import threading
 from collections.abc import Callable
 
+from drivers.base import CameraError
 from drivers.config import RigConfig
-from drivers.registry import RigOptions
+from drivers.registry import BackendUnavailableError, RigOptions
 from drivers.rig import Rig
 
 RigFactory = Callable[[RigConfig, RigOptions], Rig]
+log = logging.getLogger(__name__)
 
 
 def _default_factory(config: RigConfig, options: RigOptions) -> Rig:
@@ -50,6 +53,8 @@ class RigHolder:
         self._factory = factory
         self._lock = threading.Lock()
         self._rig: Rig | None = None
+        self.open_error: str | None = None
+        """Why the rig (or a camera of it) could not be opened at start-up."""
 
     @property
     def simulated(self) -> bool:
@@ -66,11 +71,24 @@ class RigHolder:
         return self._rig is not None
 
     def open(self) -> None:
+        """Build and open the rig. A backend that cannot be loaded leaves no rig (the service
+        runs degraded and refuses captures); cameras that fail to open are retried by each
+        capture, which records them as missing if they stay away."""
         with self._lock:
-            if self._rig is None:
+            if self._rig is not None:
+                return
+            try:
                 rig = self._factory(self.config, self.options)
+            except (BackendUnavailableError, CameraError, ValueError) as exc:
+                self.open_error = str(exc)
+                log.error("the rig cannot be built: %s", exc)
+                return
+            try:
                 rig.open()
-                self._rig = rig
+            except CameraError as exc:
+                self.open_error = str(exc)
+                log.error("not every camera opened (captures retry them): %s", exc)
+            self._rig = rig
 
     def close(self) -> None:
         with self._lock:

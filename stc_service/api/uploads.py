@@ -250,6 +250,8 @@ def check_capture_dir(root: Path) -> ImportedCapture:
     cameras = set(rig.camera_ids)
     indices: list[int] = []
     for entry in sorted(frames_dir.iterdir()):
+        if entry.name.startswith("."):  # e.g. a frame set a writer had not finished
+            continue
         if not entry.is_dir() or not FRAME_DIR_PATTERN.match(entry.name):
             raise UploadRejectedError(
                 f"frames/{entry.name}: expected folders named by frame number (000000)"

@@ -12,6 +12,7 @@ from __future__ import annotations
 import shutil
 from collections.abc import Iterator
 from contextlib import contextmanager
+from dataclasses import replace
 from pathlib import Path
 
 from stc_service.jobs.capture_watch import capture_state
@@ -86,14 +87,16 @@ def reconstruct_command(
     progress: bool = True,
     *,
     follow: bool = True,
+    params: PipelineParams | None = None,
 ) -> JobSummary:
     """``stc reconstruct CAPTURE_DIR -o MESH_DIR``: one PLY per frame set, ``<k:06d>.ply`` in
     ``out_dir`` (world metres), per-frame outcomes in ``out_dir/frames/``.
 
     follow : a capture still recording is followed until it stops.
+    params : reconstruction settings (meshes only: no skeleton is extracted).
     """
     capture_state(Path(capture_dir))  # fails early on a folder that is not a capture
-    params = PipelineParams(mesh_folder=".", extract_skeleton=False)
+    params = replace(params or PipelineParams(), mesh_folder=".", extract_skeleton=False)
     with _queue(workers, scheduler) as queue, _progress_bar(progress, "frame", "reconstruct") as cb:
         return queue.process_capture(
             Path(capture_dir), Path(out_dir), cb, params=params, follow=follow

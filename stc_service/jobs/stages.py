@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from stc_service.jobs.capture_io import Capture, CaptureFrame, reconstruct_frame_set
+from stc_service.jobs.errors import JobInputError
 from stc_service.reconstruction.pipeline import FrameStats, ReconstructionParams
 from stc_service.skeleton.align import AlignParams, align_left_right
 from stc_service.skeleton.initial import FrameSkeleton, InitialParams, initial_skeleton
@@ -28,6 +29,8 @@ def describe_failure(exc: BaseException) -> str:
     detail = getattr(exc, "detail", None)
     if reason is not None and detail:
         return f"{getattr(reason, 'value', reason)}: {detail}"
+    if isinstance(exc, JobInputError):  # its message already names the file and the fix
+        return str(exc)
     return f"{type(exc).__name__}: {exc}"
 
 

@@ -19,7 +19,7 @@ from typing import TypeVar
 import numpy as np
 
 from stc_service.jobs import stages
-from stc_service.jobs.meshes import MeshReadError, read_mesh
+from stc_service.jobs.meshes import read_mesh
 from stc_service.jobs.outcome import FrameOutcome, points_from_array
 from stc_service.jobs.outputs import JobOutputs
 from stc_service.jobs.params import PipelineParams
@@ -165,14 +165,9 @@ def mesh_task(mesh_path: str, index: int, out_dir: str, params: PipelineParams) 
     worker = worker_name()
     outputs = JobOutputs(Path(out_dir), params.mesh_folder)
     try:
-        try:
-            vertices, faces = _timed(
-                "read", timings, lambda: read_mesh(Path(mesh_path), params.mesh_reading)
-            )
-        except _StageFailedError as failed:
-            if isinstance(failed.__cause__, MeshReadError):
-                raise _StageFailedError("read", str(failed.__cause__)) from None
-            raise
+        vertices, faces = _timed(
+            "read", timings, lambda: read_mesh(Path(mesh_path), params.mesh_reading)
+        )
         facing = np.asarray(params.facing or stages.DEFAULT_FACING, dtype=np.float64)
         outcome = _skeleton_outcome(
             index, (vertices, faces), str(mesh_path), facing, params, timings, worker
@@ -180,9 +175,6 @@ def mesh_task(mesh_path: str, index: int, out_dir: str, params: PipelineParams) 
     except _StageFailedError as failed:
         outcome = FrameOutcome.failure(index, failed.stage, failed.reason, timings, worker)
     return _finish(outputs, outcome, started)
-
-
-STAGE_NAMES = ("initial", "aligned", "final")
 
 
 def sequence_task(

@@ -303,3 +303,12 @@ def carved_field(hull: VoxelField, result: CarveResult) -> VoxelField:
         exact=hull.exact,
         stats={**hull.stats, **result.stats},
     )
+
+
+def open_creases(solid: np.ndarray, size: float, radius_voxels: int, params: RefineParams) -> np.ndarray:
+    """Voxels of thin slivers in creases: in ``solid`` but not in its opening by a ball of
+    ``radius_voxels``, and inside a crease. returns : (nx, ny, nz) bool, to be removed."""
+    depth = ndimage.distance_transform_edt(solid)
+    centres = depth > radius_voxels + 0.5
+    opened = ndimage.distance_transform_edt(~centres) <= radius_voxels + 0.5
+    return solid & ~opened & crease_mask(solid, size, params)

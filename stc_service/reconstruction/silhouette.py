@@ -34,7 +34,10 @@ class SilhouetteParams:
     low_threshold : weak foreground score (kept where connected to strong pixels), > 0
     high_threshold : strong foreground score, >= low_threshold
     shadow_min_ratio : darkest brightness ratio still explained as a shadow, in (0, 1]
-    outline_threshold : unblurred score an outline pixel needs (the blur widens edges)
+    sharp_threshold : unblurred score every foreground pixel needs (the blur widens edges
+        and bridges one-pixel gaps); sensor noise alone stays below it
+    sharp_strong_threshold : unblurred score that makes a pixel weak foreground even where
+        the blur dilutes it (a finger one pixel wide)
     close_radius_px : radius of the morphological closing, pixels, >= 0
     max_hole_area_px : holes up to this area are filled (the person is solid there)
     min_area_fraction : connected parts smaller than this fraction of the largest are removed
@@ -44,8 +47,8 @@ class SilhouetteParams:
     low_threshold: float = 9.0
     high_threshold: float = 22.0
     shadow_min_ratio: float = 0.55
-    outline_threshold: float = 12.0
-    sharp_everywhere: bool = False
+    sharp_threshold: float = 12.0
+    sharp_strong_threshold: float = 24.0
     close_radius_px: int = 0
     max_hole_area_px: int = 4
     min_area_fraction: float = 0.02
@@ -103,12 +106,12 @@ def foreground_score(
     return np.where(shadow_like, chroma, full).astype(np.float32)
 
 
-def _hysteresis(score: np.ndarray, low: float, high: float) -> np.ndarray:
-    weak = (score > low).astype(np.uint8)
-    count, labels = cv2.connectedComponents(weak, connectivity=8)
+def _hysteresis(weak: np.ndarray, strong: np.ndarray) -> np.ndarray:
+    """The parts of ``weak`` (H, W) bool that contain a ``strong`` pixel."""
+    count, labels = cv2.connectedComponents(weak.astype(np.uint8), connectivity=8)
     if count <= 1:
-        return np.zeros(score.shape, dtype=bool)
-    strong_labels = np.unique(labels[score > high])
+        return np.zeros(weak.shape, dtype=bool)
+    strong_labels = np.unique(labels[strong & weak])
     keep = np.zeros(count, dtype=bool)
     keep[strong_labels] = True
     keep[0] = False
@@ -139,17 +142,6 @@ def _drop_specks(mask: np.ndarray, min_fraction: float) -> np.ndarray:
     return keep[labels]
 
 
-def _trim_outline(mask: np.ndarray, sharp_score: np.ndarray, threshold: float) -> np.ndarray:
-    """Drop outline pixels that only the blur made foreground.
-
-    The blur spreads a strong edge about one pixel outwards, so the outline is re-decided
-    on the unblurred score, pixel by pixel, at ``threshold``.
-    """
-    kernel = np.ones((3, 3), np.uint8)
-    inner = cv2.erode(mask.astype(np.uint8), kernel, borderType=cv2.BORDER_REPLICATE) > 0
-    return mask & ~(~inner & (sharp_score < threshold))
-
-
 def clean_mask(mask: np.ndarray, params: SilhouetteParams | None = None) -> np.ndarray:
     """Closing, small holes filled, specks removed: (H, W) bool -> (H, W) bool."""
     params = params or SilhouetteParams()
@@ -171,15 +163,15 @@ def silhouette(
     returns : (H, W) bool, True on the person
     """
     params = params or SilhouetteParams()
-    score = foreground_score(image, background, params)
-    mask = clean_mask(_hysteresis(score, params.low_threshold, params.high_threshold), params)
-    if params.blur_sigma_px > 0:
-        sharp = foreground_score(image, background, replace(params, blur_sigma_px=0.0))
-        if params.sharp_everywhere:
-            mask = _fill_small_holes(mask & (sharp >= params.outline_threshold), params.max_hole_area_px)
-        else:
-            mask = _trim_outline(mask, sharp, params.outline_threshold)
-    return _drop_specks(mask, params.min_area_fraction)
+    smooth = foreground_score(image, background, params)
+    sharp = foreground_score(image, background, replace(params, blur_sigma_px=0.0))
+    # a finger one pixel wide is diluted by the blur: it counts where it stands out sharply
+    weak = (smooth > params.low_threshold) | (sharp > params.sharp_strong_threshold)
+    mask = _hysteresis(weak, smooth > params.high_threshold)
+    # the blur spreads an edge a pixel outwards and bridges a one-pixel gap (an arm beside
+    # the trunk), so every pixel is finally decided on its unblurred score
+    mask &= sharp >= params.sharp_threshold
+    return _drop_specks(clean_mask(mask, params), params.min_area_fraction)
 
 
 def signed_distance(mask: np.ndarray) -> np.ndarray:

@@ -76,9 +76,17 @@ class RingPlacement:
     shoulder_center_offset: tuple[float, float] = (0.0137, -0.0126)
     shoulder_trunk_offset: Vec3 = (-0.0115, 0.0902, 0.0099)
     """shoulder minus neck ring (up, outward, forward), head-scale units"""
-    max_ring_growth: float = 1.6
-    """upper-arm rings wider than this times the elbow ring are webbed to the trunk"""
     merge_radius: float = 0.08
+    profile_levels: tuple[float, ...] = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9)
+    arm_radius: tuple[float, ...] = (0.0473, 0.0303, 0.0398, 0.0448, 0.0493, 0.054, 0.0668, 0.1125)
+    leg_radius: tuple[float, ...] = (0.0456, 0.0541, 0.0527, 0.0641, 0.0609, 0.065, 0.0778, 0.0882)
+    """typical ring radius (limb-scale units) at ``profile_levels`` on a clean body"""
+    ring_growth: float = 1.35
+    """a ring wider than this times the typical radius is webbed and gets trimmed"""
+    ring_trim: float = 1.6
+    """trimmed rings keep points within this times the typical radius of the limb axis"""
+    shoulders_from_trunk: bool = False
+    """place shoulders from the neck and trunk frame even when the upper arm is usable"""
 
 
 @dataclass(frozen=True)
@@ -190,8 +198,18 @@ def _ring_quality(ring: Ring | None, persistence: float, min_persistence: float)
     return round_score * limb_score
 
 
+def limb_tube_ring(seg: Segmentation, limb: Limb, fraction: float, rp: RingPlacement) -> tuple[Ring | None, bool]:
+    """Ring of an arm or leg at ``fraction``, trimmed to the limb when it is webbed."""
+    field = seg.limbs[limb]
+    if field is None:
+        return None, False
+    profile = rp.arm_radius if limb in (Limb.ARM_L, Limb.ARM_R) else rp.leg_radius
+    expected = float(np.interp(fraction, rp.profile_levels, profile)) * field.scale
+    return seg.tube_ring(limb, fraction, expected, rp.ring_growth, rp.ring_trim)
+
+
 def _axis_line(
-    seg: Segmentation, limb: Limb, span: tuple[float, float]
+    seg: Segmentation, limb: Limb, span: tuple[float, float], rp: RingPlacement | None = None
 ) -> tuple[np.ndarray, np.ndarray, float] | None:
     """Line through ring centroids of ``limb`` at levels in ``span``.
 
@@ -200,7 +218,7 @@ def _axis_line(
     """
     cents, radii = [], []
     for f in np.linspace(span[0], span[1], 5):
-        ring = seg.ring(limb, float(f))
+        ring = limb_tube_ring(seg, limb, float(f), rp)[0] if rp is not None else seg.ring(limb, float(f))
         if ring is not None:
             cents.append(ring.centroid)
             radii.append(ring.radius)
@@ -248,9 +266,15 @@ def _place_rings(seg: Segmentation, params: InitialParams) -> _Placer:
 
     def ring_joint(joint: Joint, limb: Limb, fraction: float, merge: float = 0.0) -> None:
         field = seg.limbs[limb]
-        ring = seg.ring(limb, fraction, merge)
+        trimmed = False
+        if merge > 0 or limb == Limb.HEAD:
+            ring = seg.ring(limb, fraction, merge)
+        else:
+            ring, trimmed = limb_tube_ring(seg, limb, fraction, rp)
         persistence = 0.0 if field is None else field.persistence
         quality = _ring_quality(ring, persistence, sp_.min_extremity_persistence)
+        if trimmed:
+            quality *= 0.5
         ring_q[joint] = quality
         placer.put(joint, None if ring is None else ring.centroid, quality)
 
@@ -268,7 +292,7 @@ def _place_rings(seg: Segmentation, params: InitialParams) -> _Placer:
 
     forward = seg.forward
     # hips from the thigh axis lines: the rings near the crotch are the webbed ones
-    axes = {limb: _axis_line(seg, limb, rp.thigh_axis) for limb in _LEG_JOINTS}
+    axes = {limb: _axis_line(seg, limb, rp.thigh_axis, rp) for limb in _LEG_JOINTS}
     for limb, (hip, knee, _, _) in _LEG_JOINTS.items():
         other = Limb.LEG_R if limb == Limb.LEG_L else Limb.LEG_L
         line, other_line, knee_p, leg = axes[limb], axes[other], placer.get(knee), seg.limbs[limb]
@@ -311,15 +335,8 @@ def _place_shoulders(placer: _Placer, seg: Segmentation, rp: RingPlacement, ring
             o = rp.shoulder_trunk_offset
             trunk_pos = neck + head.scale * (o[0] * up + side * o[1] * left + o[2] * fwd)
         arm, elbow_p = seg.limbs[limb], placer.get(el)
-        line = _axis_line(seg, limb, rp.upper_arm_axis) if arm is not None else None
-        elbow_ring = seg.ring(limb, rp.elbow_ring)
-        clean = (
-            line is not None
-            and elbow_p is not None
-            and elbow_ring is not None
-            and line[2] <= rp.max_ring_growth * elbow_ring.radius
-        )
-        if clean and line is not None and elbow_p is not None and arm is not None and axes is not None:
+        line = _axis_line(seg, limb, rp.upper_arm_axis, rp) if arm is not None else None
+        if not rp.shoulders_from_trunk and line is not None and elbow_p is not None and arm is not None and axes is not None:
             pos = _anchor_offset(elbow_p, line[1], side * axes[1], axes[2], rp.shoulder_offset, arm.scale)
             placer.put(sh, pos, 0.9 * ring_q.get(el, 0.0))
         elif trunk_pos is not None:

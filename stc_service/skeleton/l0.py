@@ -1,4 +1,4 @@
-"""The STC spatial-temporal adjustment: the L0 model of STC_METHOD.md §3, solved exactly as stated.
+"""The STC spatial-temporal adjustment: the L0 model of STC_METHOD.md §3, as stated.
 
 Per coordinate k, with X (T, 20) the trajectories and D the second-difference matrix (rows 1
 and T zero)::
@@ -11,6 +11,15 @@ coordinate, or each joint's 3-vector when ``group_sparse``), the X-step solves t
 system (α W + λ DᵀD) X = α W Z + λ Dᵀ Y with one banded Cholesky per distinct weight column
 (a single one for per-frame weights) for all right-hand sides: O(T) per step. λ grows from
 ``lambda_init·α`` by ``kappa`` up to ``lambda_max·α`` (Xu et al. 2011).
+
+HQS is a heuristic: it rounds each kink over two or three frames, commits early to breaks in
+noise and never revisits them. Two optional polishing steps (``refit``, ``prune``; on by
+default, off in the paper's form) descend on the exact objective from HQS's support: the
+exact least-squares fit on that support, then greedy removal of breaks not worth their cost and
+merging of close pairs. Measured on noisy piecewise-linear trajectories (3 mm noise, kinks of
+3-6 cm/frame, group-sparse, α = 1/(4 cm)²): every break found within ±1 frame in 200 of 200
+trajectories, error 0.2× the noise. Per coordinate (not group-sparse), HQS misses kinks that
+are small in one axis, and the polish cannot add breaks back.
 
 Short sequences (T < 4, where D has at most one non-zero row) get the data-term solution.
 

@@ -184,6 +184,22 @@ def surface_area(vertices: np.ndarray, faces: np.ndarray) -> float:
     return float(0.5 * np.linalg.norm(cross, axis=1).sum())
 
 
+def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Area-weighted unit vertex normals, flipped as a whole to point outwards.
+
+    vertices : (N, 3) float, faces : (F, 3) int -> (N, 3) float.  "Outwards" is decided by
+    the sign of the enclosed volume, so a mesh wound inside-out still gets outer normals.
+    """
+    v0, v1, v2 = vertices[faces[:, 0]], vertices[faces[:, 1]], vertices[faces[:, 2]]
+    face_n = np.cross(v1 - v0, v2 - v0)
+    signed_volume = float(np.einsum("ij,ij->", v0 - vertices.mean(axis=0), face_n)) / 6.0
+    normals = np.zeros_like(vertices)
+    for k in range(3):
+        np.add.at(normals, faces[:, k], face_n)
+    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
+    return normals if signed_volume >= 0 else -normals
+
+
 def coarsen_mesh(mesh: BodyMesh, max_vertices: int) -> BodyMesh:
     """Cluster vertices on a grid until at most ``max_vertices`` remain (no-op if fewer).
 

@@ -22,9 +22,10 @@ from stc_service.skeleton.geodesic import (
     geodesic_centre,
     level_set_rings,
     persistent_maxima,
+    ring_from_points,
     ring_through_edge,
 )
-from stc_service.skeleton.mesh import BodyMesh, MeshRejected, edge_graph
+from stc_service.skeleton.mesh import BodyMesh, MeshRejected, edge_graph, vertex_normals
 
 
 class Part(enum.IntEnum):
@@ -99,7 +100,7 @@ class SegmentParams:
     torso_split: float = 0.38
     arm_per_head_hand: float = 0.73
     leg_per_head_foot: float = 0.505
-    min_scale_ratio: float = 0.88
+    min_scale_ratio: float = 0.93
     """hand-to-hand (foot-to-foot) below this fraction of its head-based estimate is a
     shortcut through fused limbs; the head-based estimate is used instead"""
     max_limb_ring_radius: float = 0.2
@@ -142,6 +143,8 @@ class Segmentation:
     forward: np.ndarray
     sixth_persistence: float
     problems: tuple[str, ...]
+    normals: np.ndarray
+    """(N, 3) float, outward unit vertex normals of the working mesh"""
 
     def ring(self, limb: Limb, fraction: float, merge: float = 0.0) -> Ring | None:
         """Level-set ring of ``limb`` at ``fraction`` of its scale from the tip."""
@@ -149,6 +152,34 @@ class Segmentation:
         if field is None:
             return None
         return limb_ring(self.mesh, field, fraction * field.scale, merge * field.scale)
+
+    def tube_ring(
+        self, limb: Limb, fraction: float, expected_radius: float, growth: float, trim: float
+    ) -> tuple[Ring | None, bool]:
+        """The limb's ring at ``fraction``, trimmed to the limb where it is webbed.
+
+        A ring wider than ``growth * expected_radius`` (metres) runs onto whatever the
+        limb touches (trunk, other thigh).  Its points are then kept only within
+        ``trim * expected_radius`` of the limb's axis, first guessed one expected radius
+        inside the surface from the tip-to-trunk path, then re-centred twice.
+        Returns (ring, was_trimmed).
+        """
+        ring = self.ring(limb, fraction)
+        field = self.limbs[limb]
+        if ring is None or field is None or ring.radius <= growth * expected_radius:
+            return ring, False
+        level = fraction * field.scale
+        k = int(np.searchsorted(field.distance[field.path], level, side="left"))
+        on_path = int(field.path[min(max(k, 0), len(field.path) - 1)])
+        centre = self.mesh.vertices[on_path] - expected_radius * self.normals[on_path]
+        kept = ring
+        for _ in range(3):
+            close = np.linalg.norm(ring.points - centre, axis=1) < trim * expected_radius
+            if not close.any():
+                return ring, False
+            kept = ring_from_points(ring.points[close], ring.weights[close])
+            centre = kept.centroid
+        return kept, True
 
 
 def limb_ring(mesh: BodyMesh, field: LimbField, level: float, merge_radius: float = 0.0) -> Ring | None:
@@ -444,7 +475,8 @@ def segment_body(mesh: BodyMesh, params: SegmentParams, facing: np.ndarray) -> S
     problems += side_problems
     limbs = (field(lab.head, head_scale), arm_l, arm_r, legs[0], legs[1])
     labels = label_patches(limbs, mesh.n_vertices, params)
-    return Segmentation(mesh, graph, centre, limbs, labels, forward, sixth, tuple(problems))
+    normals = vertex_normals(mesh.vertices, mesh.faces)
+    return Segmentation(mesh, graph, centre, limbs, labels, forward, sixth, tuple(problems), normals)
 
 
 def patch_adjacency(labels: np.ndarray, faces: np.ndarray) -> np.ndarray:

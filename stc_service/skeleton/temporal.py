@@ -34,15 +34,22 @@ Calibration, reproduced by ``benchmarks/bench_l0.py --calibrate``: the synthetic
 ``tests/skeleton_synth.py`` (walk + arm raise, jumping jacks, reach-and-hold) with seeds 100-102
 (the tests use seeds below 100), 150 frames at 30 fps, per-axis noise 0, 0.5, 1 and 2 cm, both
 noise-only and corrupted as in the tests (10 % swapped frames, 5 % missing, one garbage frame,
-then ``align_left_right``). Each knob was swept with the others at their defaults; the defaults
-are the best (lowest mean MPJPE, then acceleration error) or, within 0.01 cm, the most
-conservative. Measured there: relaxing the smoother at L0 breaks (``break_relax`` < 1),
-a larger ``l0_noise_factor`` and solving L0 more exactly (``prune``) all make results worse,
-because the L0 model flattens smooth motion into straight pieces (1 cm noise, f = 2 with prune:
-MPJPE 0.66 vs 0.53 cm, acceleration error 3.8 vs 1.4 m/s²); ``robust`` L0 instead of step 2 is
-worse on noisy data. At the defaults L0 changes the final figures by less than 0.01 cm: on
-these sequences rejection + smoothing + bone lengths do the work, and the L0 step is kept as
-the paper's model and for its gap filling, not for a measured gain.
+then ``align_left_right``). Each knob was swept with the others at their defaults. At 1 cm
+noise (raw MPJPE 1.6 cm, acceleration error 35 m/s²) the defaults give 0.56 cm / 1.6 m/s².
+Measured there, per knob (MPJPE cm / accel m/s² at 1 cm noise):
+
+- smoothing off 1.30 / 27.5; a fixed μ = 1 or 10: 0.73 / 4.1 and 0.72 / 1.6 (GCV per joint wins);
+- bone lengths parent-to-child 0.76 / 1.8, off 0.66 / 1.7 (symmetric wins);
+- ε (paper β) 0.02: 0.74, 0.05: 1.29 — this truth carries no along-limb bias for the parent
+  term to correct, so ε = 0; it should be recalibrated on mesh-derived initial skeletons;
+- L0 α factor 1-3: no change, 5: 0.59 / 2.0, 10: 1.54 / 4.2; solved more exactly (``prune``)
+  at factor 2: 0.69 / 3.7 — the L0 model flattens smooth motion into straight pieces;
+- relaxing the smoother at L0 breaks (with factor 10): 0.3 → 1.63 / 8.1, 0 → 2.06 / 23.9;
+- robust L0 instead of the rejection step: 1.05 / 2.8;
+- outlier factor 3-8, floor 3-10 cm, min_noise 0.5-2 mm: no change on these sequences.
+
+So on these sequences rejection + smoothing + bone lengths do the work; the L0 step, at the
+setting where it does no harm, changes nothing measurable and is kept as the paper's model.
 """
 
 from __future__ import annotations

@@ -41,6 +41,12 @@ def start_capture(
         rig.validate_action(body.action)
     except UnknownActionError as exc:
         raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, str(exc)) from None
+    if not rig.is_open:
+        raise HTTPException(
+            status.HTTP_409_CONFLICT,
+            f"the rig could not be opened ({rig.open_error}); fix the cameras or the rig "
+            "config (STC_RIG) and restart the service",
+        )
     try:
         record = captures.start(action=body.action, n_frames=n_frames, fps=fps, notes=body.notes)
     except CaptureBusyError as exc:
