@@ -24,10 +24,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from stc_service.api.app import create_app  # noqa: E402
 from stc_service.skeleton.joints import N_JOINTS  # noqa: E402
 from stc_service.store import SequenceKind, SequenceStatus, SkeletonDocument  # noqa: E402
-from tests.test_api_helpers import live_server, make_settings, service  # noqa: E402
+from tests.test_api_helpers import live_server, make_app, service  # noqa: E402
 
 
 def skeleton_document(n_frames: int, rng: np.random.Generator) -> SkeletonDocument:
@@ -137,7 +136,7 @@ def main() -> None:
     parser.add_argument("--updates", type=int, default=5)
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
-        app = create_app(make_settings(Path(tmp), api_token=None))
+        app = make_app(Path(tmp), api_token=None)
         with live_server(app) as url:
             store = service(app).store
             record = store.create(

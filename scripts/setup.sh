@@ -15,19 +15,24 @@ apt_install() {
   as_root env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "$@" >/dev/null
 }
 
-# open3d's wheel and pyusb load libusb-1.0 at import time
-if ! ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; then
-  echo "setup: installing libusb-1.0 (system package)"
-  apt_install libusb-1.0-0
+# system libraries the wheels load at import time: open3d (libusb, libGL, libEGL, libudev,
+# libgomp) and pyusb (libusb); each is installed only when missing
+need=()
+for pair in libusb-1.0.so.0:libusb-1.0-0 libgomp.so.1:libgomp1 libGL.so.1:libgl1 \
+            libEGL.so.1:libegl1 libudev.so.1:libudev1; do
+  ldconfig -p 2>/dev/null | grep -q "${pair%%:*}" || need+=("${pair##*:}")
+done
+if [ ${#need[@]} -gt 0 ]; then
+  echo "setup: installing system packages: ${need[*]}"
+  apt_install "${need[@]}"
 fi
-# open3d also needs libGL/libgomp on minimal images
-ldconfig -p 2>/dev/null | grep -q 'libgomp.so.1' || apt_install libgomp1
 if [ "$dev" = 1 ] && ! command -v chromium >/dev/null 2>&1; then
   echo "setup: installing chromium (system package, for the browser tests)"
   apt_install chromium
 fi
 
 PY=${PYTHON:-python3}
+"$PY" -c 'import venv, ensurepip' 2>/dev/null || apt_install python3-venv
 if [ ! -x .venv/bin/python ]; then
   echo "setup: creating .venv with $($PY --version)"
   "$PY" -m venv .venv

@@ -24,19 +24,20 @@ def test_captured_sequence_is_processed_into_a_skeleton(tmp_path: Path) -> None:
         assert client.get("/healthz").json()["processing_available"] is True
         sid = client.post("/capture", json={"frames": 4}, headers=AUTH).json()["sequence_id"]
         seen: set[str] = set()
+        codes: set[int] = set()
 
         def finished() -> dict[str, object] | None:
             seq = client.get(f"/sequences/{sid}").json()
             seen.add(seq["status"])
             if seq["status"] in ("processing", "captured", "capturing"):
-                pending = client.get(f"/sequences/{sid}/skeleton")
-                assert pending.status_code == 202
+                # 202 until the final stage is stored (it may land just before "done")
+                codes.add(client.get(f"/sequences/{sid}/skeleton").status_code)
                 return None
             return seq  # type: ignore[no-any-return]
 
         seq = wait_for(finished, 240, 0.25)
         assert seq["status"] == "done", seq
-        assert "processing" in seen
+        assert "processing" in seen and 202 in codes and codes <= {200, 202}
         assert seq["progress"]["frames"] == {"done": 4, "total": 4}
         assert "elapsed" in seq["timings"] and "capture" in seq["timings"]
         response = client.get(f"/sequences/{sid}/skeleton")

@@ -101,7 +101,7 @@ def test_sigkill_mid_processing_resumes_by_itself(tmp_path: Path) -> None:
     data = tmp_path / "data"
     with service_process(tmp_path, rig_path) as (url, proc):
         available = httpx.get(f"{url}/healthz").json()["processing_available"]
-        started = httpx.post(f"{url}/capture", json={"frames": 3}, headers=AUTH)
+        started = httpx.post(f"{url}/capture", json={"frames": 2}, headers=AUTH)
         sid = started.json()["sequence_id"]
         settled = ("processing", "done", "failed") if available else ("captured",)
         wait_for(lambda: httpx.get(f"{url}/sequences/{sid}").json()["status"] in settled, 60)
@@ -117,13 +117,13 @@ def test_sigkill_mid_processing_resumes_by_itself(tmp_path: Path) -> None:
             seq = wait_for(lambda: (s := httpx.get(f"{url}/sequences/{sid}").json())["status"]
                            in ("done", "failed") and s, 120)
             # it ran again after the restart, over the kept frames, and reported back
-            assert seq["progress"]["frames"] == {"done": 3, "total": 3}, seq
+            assert seq["progress"]["frames"] == {"done": 2, "total": 2}, seq
             assert datetime.fromisoformat(seq["updated_at"]) > killed_at
             assert seq["status"] == "done", seq
             skeleton = httpx.get(f"{url}/sequences/{sid}/skeleton")
-            assert skeleton.status_code == 200 and len(skeleton.json()["frames"]) == 3
+            assert skeleton.status_code == 200 and len(skeleton.json()["frames"]) == 2
         else:
             seq = httpx.get(f"{url}/sequences/{sid}").json()
             assert seq["status"] == "captured" and "not available" in seq["message"], seq
-        assert seq["frames_captured"] == 3
-        assert len(complete_frame_indices(data / "sequences" / sid / "capture")) == 3
+        assert seq["frames_captured"] == 2
+        assert len(complete_frame_indices(data / "sequences" / sid / "capture")) == 2

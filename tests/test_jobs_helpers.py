@@ -197,13 +197,6 @@ def truth_mesh_task(
     return mesh_task(str(path), index, out_dir, params)
 
 
-def marked_truth_mesh_task(
-    capture_dir: str, index: int, out_dir: str, params: PipelineParams
-) -> FrameOutcome:
-    _mark_start(out_dir, index)
-    return truth_mesh_task(capture_dir, index, out_dir, params)
-
-
 def truncate_image(capture_dir: Path, index: int, camera_id: str) -> None:
     """Cut a stored image short, as a transfer or disk that failed mid-write leaves it."""
     path = capture_dir / "frames" / f"{index:06d}" / f"{camera_id}.png"

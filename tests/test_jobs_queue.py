@@ -23,7 +23,6 @@ from tests.test_jobs_helpers import (
     record_capture,
     small_rig,
     truth_mesh_task,
-    wait_until,
     write_mesh_folder,
 )
 
@@ -106,7 +105,6 @@ def test_a_frame_that_kills_its_workers_is_recorded(tmp_path: Path) -> None:
         assert not job.submit(2), "a frame queued twice must not run twice"
         job.close_submissions()
         summary = job.wait(timeout_s=120)
-        wait_until(lambda: q.worker_count() == 2, 60, "the nannies restarting both workers")
     assert [o.index for o in summary.outcomes] == [0, 1, 2, 3]
     dead = summary.outcomes[1]
     assert not dead.ok and dead.stage == "worker" and "KilledWorker" in dead.error

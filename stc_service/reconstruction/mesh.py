@@ -222,8 +222,85 @@ def crop_to_support(
     return v, f, stats
 
 
+def _pair_around_edge(
+    vertices: np.ndarray, faces: np.ndarray, a: int, b: int, half_edges: list[tuple[int, int]]
+) -> list[tuple[tuple[int, int], tuple[int, int]]]:
+    """Pair the half-edges of a non-manifold edge (a, b) into sheets.
+
+    half_edges : (face, corner) with the corner's edge running a -> b or b -> a.
+    Around the edge, a face running a -> b has the solid just before it in angle (its
+    normal points to increasing angle), so it pairs with the face preceding it; the
+    orientations must alternate, else the edge is left as it is.
+    """
+    e = vertices[b] - vertices[a]
+    e = e / max(float(np.linalg.norm(e)), 1e-12)
+    helper = np.array([1.0, 0.0, 0.0]) if abs(e[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    u1 = np.cross(helper, e)
+    u1 /= np.linalg.norm(u1)
+    u2 = np.cross(e, u1)
+    entries = []
+    for face, corner in half_edges:
+        third = faces[face, (corner + 2) % 3]
+        w = vertices[third] - vertices[a]
+        forward = faces[face, corner] == a
+        entries.append((float(np.arctan2(w @ u2, w @ u1)), forward, (face, corner)))
+    entries.sort()
+    if any(entries[i][1] == entries[i - 1][1] for i in range(len(entries))):
+        return []
+    return [
+        (entries[i][2], entries[i - 1][2]) for i in range(len(entries)) if entries[i][1]
+    ]
+
+
+def make_manifold(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Split pinches: where two sheets of a closed surface touch along an edge or at a
+    vertex (Poisson does this where two thighs touch), give each sheet its own copies.
+
+    returns : vertices (V', 3) (some duplicated), faces (F, 3) re-indexed
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components as cc
+
+    n_faces = len(faces)
+    if n_faces == 0:
+        return vertices, faces
+    n = int(faces.max()) + 1
+    start = faces.reshape(-1)  # corner (f, k) -> its vertex, the half-edge's start
+    end = faces[:, [1, 2, 0]].reshape(-1)
+    key = start.astype(np.int64) * n + end
+    undirected = np.minimum(start, end).astype(np.int64) * n + np.maximum(start, end)
+    _, inverse, uses = np.unique(undirected, return_inverse=True, return_counts=True)
+    regular = uses[inverse.ravel()] == 2
+    order = np.argsort(key)
+    sorted_keys = key[order]
+    twin_key = end.astype(np.int64) * n + start
+    pos = np.clip(np.searchsorted(sorted_keys, twin_key), 0, len(key) - 1)
+    has_twin = regular & (sorted_keys[pos] == twin_key)
+    h = np.flatnonzero(has_twin)
+    t = order[pos[h]]
+    pairs_h, pairs_t = [h], [t]
+    for edge in np.flatnonzero(uses > 2):
+        members = np.flatnonzero(inverse.ravel() == edge)
+        a, b = int(start[members[0]]), int(end[members[0]])
+        half = [(int(m) // 3, int(m) % 3) for m in members]
+        for (f1, k1), (f2, k2) in _pair_around_edge(vertices, faces, a, b, half):
+            pairs_h.append(np.array([3 * f1 + k1]))
+            pairs_t.append(np.array([3 * f2 + k2]))
+    hh, tt = np.concatenate(pairs_h), np.concatenate(pairs_t)
+    # corner of the start vertex of h joins the corner of the end vertex of its twin
+    next_of = lambda c: (c // 3) * 3 + (c % 3 + 1) % 3  # noqa: E731
+    rows = np.concatenate([hh, next_of(hh)])
+    cols = np.concatenate([next_of(tt), tt])
+    graph = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(3 * n_faces, 3 * n_faces))
+    _, corner_label = cc(graph, directed=False)
+    new_vertex = np.zeros(corner_label.max() + 1, dtype=np.int64)
+    new_vertex[corner_label] = start
+    return vertices[new_vertex], corner_label.reshape(-1, 3).astype(np.int64)
+
+
 def is_watertight(faces: np.ndarray) -> bool:
-    """Closed and consistently oriented: every directed edge appears once, its reverse once."""
+    """Closed, edge-manifold and consistently oriented: every directed edge appears once
+    and its reverse once (an edge shared by four faces fails)."""
     if len(faces) == 0:
         return False
     directed = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])

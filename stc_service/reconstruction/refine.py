@@ -36,7 +36,8 @@ from stc_service.reconstruction.sampling import bilinear
 class RefineParams:
     """Space-carving settings.
 
-    colour_threshold : RMS colour spread (8-bit grey levels) above which a voxel is carved
+    colour_threshold : RMS colour spread per channel (8-bit grey levels), averaged over the
+        surface around a voxel, above which it is carved
     min_views : cameras that must see a voxel before it may be carved, >= 2
     max_view_angle_deg : a camera sees a voxel only within this angle of its normal
     max_depth : deepest carving below the hull surface, metres
@@ -44,21 +45,17 @@ class RefineParams:
     blur_sigma_px : image blur before sampling colours
     silhouette_margin_px : colour samples this close to a view's outline are not used
         (they mix the person with the background)
-    crease_window, crease_fill : only voxels in a crease may be carved: the solid fills
-        more than ``crease_fill`` of the cube of side ``crease_window`` (metres) around
-        them (a flat surface fills half, a convex one less). Webs sit in creases, and the
-        gate keeps colour noise on the arms and the trunk from digging pits.
+    smoothing_window : the spread is averaged over this many voxels (a cube) of surface
     """
 
-    colour_threshold: float = 8.0
+    colour_threshold: float = 7.0
+    smoothing_window: int = 5
     min_views: int = 3
     max_view_angle_deg: float = 60.0
-    max_depth: float = 0.06
-    max_rounds: int = 8
+    max_depth: float = 0.08
+    max_rounds: int = 10
     blur_sigma_px: float = 0.7
     silhouette_margin_px: float = 1.0
-    crease_window: float = 0.072
-    crease_fill: float = 0.6
 
     def __post_init__(self) -> None:
         if self.colour_threshold <= 0 or self.min_views < 2 or self.max_rounds < 0:
@@ -231,17 +228,27 @@ def colour_spread(colours: np.ndarray) -> np.ndarray:
     return np.where(count >= 3, rms, np.nan).astype(np.float32)
 
 
-def crease_mask(solid: np.ndarray, size: float, params: RefineParams) -> np.ndarray:
-    """(nx, ny, nz) bool, voxels whose neighbourhood the solid fills beyond ``crease_fill``."""
-    window = max(3, int(round(params.crease_window / size)) | 1)
-    fill = ndimage.uniform_filter(solid.astype(np.float32), size=window, mode="constant")
-    return fill > params.crease_fill
+def smooth_over_surface(scores: np.ndarray, known: np.ndarray, window: int) -> np.ndarray:
+    """Mean of the known scores in a cube of ``window`` voxels around every voxel.
+
+    scores : (nx, ny, nz) float32, known : (nx, ny, nz) bool -> (nx, ny, nz) float32
+    (NaN where no known score is near)
+    """
+    values = np.where(known, scores, 0.0).astype(np.float32)
+    total = ndimage.uniform_filter(values, size=window, mode="constant")
+    count = ndimage.uniform_filter(known.astype(np.float32), size=window, mode="constant")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(count > 0, total / count, np.nan).astype(np.float32)
 
 
 def space_carve(
     hull: VoxelField, views: Sequence[ColourView], params: RefineParams | None = None
 ) -> CarveResult:
-    """Carve photo-inconsistent voxels in the hull's creases.
+    """Carve photo-inconsistent voxels from the hull's surface, layer by layer.
+
+    A voxel is carved when the colour spread, averaged over the surface voxels around it
+    (``smoothing_window``), exceeds ``colour_threshold``: a web is an extended patch of
+    disagreement, a texture edge on the true surface an isolated one.
 
     returns : the carved solid on the hull's grid, the carved voxels, and statistics
     """
@@ -251,10 +258,13 @@ def space_carve(
     carvable = ndimage.distance_transform_edt(solid) * size <= params.max_depth
     below = np.clip(hull.values, 0.0, size)
     carved = np.zeros_like(solid)
+    scores = np.zeros(solid.shape, dtype=np.float32)
+    known = np.zeros(solid.shape, dtype=bool)
+    window = max(1, int(params.smoothing_window))
     rounds = tested = 0
     candidates = _surface_voxels(solid)
     for rounds in range(1, params.max_rounds + 1):
-        index = np.argwhere(candidates & carvable & crease_mask(solid, size, params))
+        index = np.argwhere(candidates & carvable)
         if len(index) == 0:
             rounds -= 1
             break
@@ -262,12 +272,18 @@ def space_carve(
             solid, hull.corner, size, index, below[tuple(index.T)], views, params
         )
         tested += len(index)
-        bad = (seen >= params.min_views) & (score > params.colour_threshold)
+        at = tuple(index.T)
+        trusted = (seen >= params.min_views) & np.isfinite(score)
+        known[at] = trusted
+        scores[at] = np.where(trusted, score, 0.0)
+        smoothed = smooth_over_surface(scores, known & solid, window)[at]
+        bad = trusted & (smoothed > params.colour_threshold)
         if not bad.any():
             break
         remove = index[bad]
         solid[tuple(remove.T)] = False
         carved[tuple(remove.T)] = True
+        known[tuple(remove.T)] = False
         # the voxels exposed by the carving: their surface is the carved voxel's face
         exposed = ndimage.binary_dilation(carved) & solid
         below[exposed] = 0.5 * size
@@ -304,11 +320,3 @@ def carved_field(hull: VoxelField, result: CarveResult) -> VoxelField:
         stats={**hull.stats, **result.stats},
     )
 
-
-def open_creases(solid: np.ndarray, size: float, radius_voxels: int, params: RefineParams) -> np.ndarray:
-    """Voxels of thin slivers in creases: in ``solid`` but not in its opening by a ball of
-    ``radius_voxels``, and inside a crease. returns : (nx, ny, nz) bool, to be removed."""
-    depth = ndimage.distance_transform_edt(solid)
-    centres = depth > radius_voxels + 0.5
-    opened = ndimage.distance_transform_edt(~centres) <= radius_voxels + 0.5
-    return solid & ~opened & crease_mask(solid, size, params)

@@ -129,6 +129,46 @@ def ring_from_points(points: np.ndarray, weights: np.ndarray) -> Ring:
     return Ring(c, float(weights.sum()), radius, elong, points, weights)
 
 
+def robust_circle_centre(
+    points: np.ndarray, weights: np.ndarray, radius: float, iterations: int = 4
+) -> np.ndarray | None:
+    """Centre of the circle best fitting a partial, contaminated ring.
+
+    points : (P, 3) float, weights : (P,) float, radius : expected circle radius (metres).
+    Points are projected on their best-fit plane; an algebraic circle fit is re-weighted
+    by Tukey's biweight of the radial residual (cut-off half the expected radius), so a
+    limb's arc wins over the trunk surface it is fused to.  None when the fit degenerates
+    or its radius is implausible (outside 0.4-2.5 times ``radius``).
+    """
+    if len(points) < 6:
+        return None
+    w = weights / weights.sum()
+    mean = w @ points
+    d = points - mean
+    _, _, vt = np.linalg.svd(d * np.sqrt(w)[:, None], full_matrices=False)
+    uv = d @ vt[:2].T
+    robust = np.ones(len(points))
+    centre2, fitted = np.zeros(2), radius
+    for _ in range(iterations):
+        ww = w * robust
+        a = np.column_stack([uv, np.ones(len(uv))])
+        b = -(uv**2).sum(axis=1)
+        sw = np.sqrt(ww)
+        sol, *_ = np.linalg.lstsq(a * sw[:, None], b * sw, rcond=None)
+        centre2 = -0.5 * sol[:2]
+        r2 = float(centre2 @ centre2 - sol[2])
+        if r2 <= 0:
+            return None
+        fitted = float(np.sqrt(r2))
+        resid = np.abs(np.linalg.norm(uv - centre2, axis=1) - fitted) / (0.5 * radius)
+        robust = np.where(resid < 1.0, (1.0 - resid**2) ** 2, 0.0)
+        if robust.sum() < 3:
+            return None
+    if not 0.4 * radius <= fitted <= 2.5 * radius:
+        return None
+    return np.asarray(mean + centre2 @ vt[:2])
+
+
 def merge_rings(rings: list[Ring]) -> Ring:
     """One ring made of several components (e.g. fingers at the same level)."""
     return ring_from_points(

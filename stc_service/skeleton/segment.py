@@ -24,6 +24,7 @@ from stc_service.skeleton.geodesic import (
     persistent_maxima,
     ring_from_points,
     ring_through_edge,
+    robust_circle_centre,
 )
 from stc_service.skeleton.mesh import BodyMesh, MeshRejected, edge_graph, vertex_normals
 
@@ -179,6 +180,9 @@ class Segmentation:
                 return ring, False
             kept = ring_from_points(ring.points[close], ring.weights[close])
             centre = kept.centroid
+        circle = robust_circle_centre(kept.points, kept.weights, expected_radius)
+        if circle is not None and np.linalg.norm(circle - kept.centroid) < expected_radius:
+            kept = Ring(circle, kept.length, kept.radius, kept.elongation, kept.points, kept.weights)
         return kept, True
 
 
