@@ -49,6 +49,9 @@ class Settings(BaseSettings):
     dask_scheduler: str = Field(
         default="", description="tcp://host:8786; empty = embedded cluster."
     )
+    workers: int = Field(
+        default=2, ge=1, le=256, description="Workers of the embedded cluster (one per core)."
+    )
     max_upload_mb: float = Field(
         default=512.0, gt=0, description="Largest accepted archive upload."
     )

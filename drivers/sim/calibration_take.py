@@ -149,20 +149,68 @@ def carried_poses(
         p[2] = rng.uniform(*height_range)
         towards = centres[order[k]] - p
         normal = _tilted(towards / np.linalg.norm(towards), math.radians(tilt_deg), rng)
-        w_axis = -normal
-        helper = np.array([0.0, 0.0, 1.0]) if abs(w_axis[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
-        u0 = np.cross(helper, w_axis)
-        u0 /= np.linalg.norm(u0)
-        v0 = np.cross(w_axis, u0)
-        roll = rng.uniform(0.0, 2.0 * math.pi)
-        u_axis = math.cos(roll) * u0 + math.sin(roll) * v0
-        R = np.column_stack([u_axis, np.cross(w_axis, u_axis), w_axis])
+        R = _frame_facing(normal, rng.uniform(0.0, 2.0 * math.pi))
         t = p - R @ half
-        lowest = float((TargetPose(R, t).corners(target))[:, 2].min())
+        lowest = float(TargetPose(R, t).corners(target)[:, 2].min())
         if lowest < 0.05:  # keep it off the floor
             t[2] += 0.05 - lowest
         poses.append(TargetPose(R, t))
     return poses
+
+
+def closeup_poses(
+    rig: RigConfig,
+    target: PrintedTarget,
+    per_camera: int,
+    rng: np.random.Generator,
+    distance_range: tuple[float, float] = (1.5, 2.4),
+    tilt_range_deg: tuple[float, float] = (25.0, 50.0),
+) -> list[TargetPose]:
+    """Poses close in front of each camera in turn, strongly tilted and off-centre.
+
+    Like the intrinsics pass of a real calibration: a near, tilted board fills a good part
+    of one camera's image, which pins down its focal length, principal point and lens
+    distortion far better than distant views of the board shared by many cameras.
+    """
+    poses = []
+    half = np.array([target.width_m, target.height_m, 0.0]) / 2.0
+    for cam in rig.cameras:
+        axis = cam.R_array[2]  # optical axis in the world
+        for _ in range(per_camera):
+            ray = _tilted(axis, math.radians(12.0), rng)
+            p = cam.center + rng.uniform(*distance_range) * ray
+            towards = cam.center - p
+            towards /= np.linalg.norm(towards)
+            tilt = math.radians(rng.uniform(*tilt_range_deg))
+            normal = _tilted_exactly(towards, tilt, rng)
+            R = _frame_facing(normal, rng.uniform(0.0, 2.0 * math.pi))
+            t = p - R @ half
+            lowest = float(TargetPose(R, t).corners(target)[:, 2].min())
+            if lowest < 0.05:
+                t[2] += 0.05 - lowest
+            poses.append(TargetPose(R, t))
+    return poses
+
+
+def _frame_facing(normal: np.ndarray, roll: float) -> np.ndarray:
+    """Target -> world rotation whose printed face looks along ``normal``, rolled."""
+    w_axis = -normal
+    helper = np.array([0.0, 0.0, 1.0]) if abs(w_axis[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    u0 = np.cross(helper, w_axis)
+    u0 /= np.linalg.norm(u0)
+    v0 = np.cross(w_axis, u0)
+    u_axis = math.cos(roll) * u0 + math.sin(roll) * v0
+    return np.column_stack([u_axis, np.cross(w_axis, u_axis), w_axis])
+
+
+def _tilted_exactly(direction: np.ndarray, angle: float, rng: np.random.Generator) -> np.ndarray:
+    """A unit vector exactly ``angle`` (rad) from ``direction``, in a random azimuth."""
+    helper = np.array([1.0, 0.0, 0.0]) if abs(direction[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    a = np.cross(direction, helper)
+    a /= np.linalg.norm(a)
+    b = np.cross(direction, a)
+    phi = rng.uniform(0.0, 2.0 * math.pi)
+    return math.cos(angle) * direction + math.sin(angle) * (math.cos(phi) * a + math.sin(phi) * b)
 
 
 def _tilted(direction: np.ndarray, max_angle: float, rng: np.random.Generator) -> np.ndarray:
@@ -250,6 +298,7 @@ class TakeOptions(BaseModel):
     """How a calibration take is filmed.
 
     carried_poses : board poses carried through the volume (the floor frame comes last)
+    closeups_per_camera : board poses close in front of each camera (they come first)
     noise_sigma : sensor noise, 8-bit grey levels (the person's default)
     supersampling : rays per pixel side (1 = the renderer's own, fastest)
     """
@@ -257,6 +306,7 @@ class TakeOptions(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     carried_poses: int = Field(40, ge=1)
+    closeups_per_camera: int = Field(2, ge=0)
     seed: int = Field(0, ge=0)
     noise_sigma: float = Field(2.0, ge=0.0)
     supersampling: int = Field(1, ge=1, le=4)
@@ -322,8 +372,11 @@ def _supersampled(cam: CameraConfig, s: int) -> CameraConfig:
 class BoardTake:
     """The rig films a printed board carried through the volume, then lying on the floor.
 
-    Frames 0 .. carried_poses - 1 show the carried board, frame ``floor_frame`` (the
-    last) the board lying on the floor at ``floor_center_xy`` / ``floor_yaw_deg``.
+    The first frames show the board close in front of each camera in turn
+    (``closeups_per_camera`` each, for the lenses), then ``carried_poses`` frames the
+    board carried through the volume (shared by many cameras, for the rig), and the last
+    frame, ``floor_frame``, the board lying on the floor at ``floor_center_xy`` /
+    ``floor_yaw_deg`` (for the world frame).
     """
 
     def __init__(
@@ -333,9 +386,10 @@ class BoardTake:
         self.target = target
         self.options = options or TakeOptions()
         rng = np.random.default_rng([self.options.seed, 1])
-        poses = carried_poses(rig, target, self.options.carried_poses, rng, self.options.tilt_deg)
+        closeups = closeup_poses(rig, target, self.options.closeups_per_camera, rng)
+        carried = carried_poses(rig, target, self.options.carried_poses, rng, self.options.tilt_deg)
         floor = floor_pose(target, self.options.floor_center_xy, self.options.floor_yaw_deg)
-        self.poses: tuple[TargetPose, ...] = (*poses, floor)
+        self.poses: tuple[TargetPose, ...] = (*closeups, *carried, floor)
         texture = _TakeTexture(target=target.albedo_image(), target_px_per_m=target.px_per_m)
         self._filming = _Filming(rig.cameras, texture, self.options)
 

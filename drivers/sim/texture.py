@@ -71,9 +71,7 @@ class ValueNoise:
             return a + w * (b - a)
 
         # trilinear in the smoothstep weights: along z, then y, then x
-        x0 = lerp(
-            lerp(t[index], t[index + 1], wz), lerp(t[index + dy], t[index + dy + 1], wz), wy
-        )
+        x0 = lerp(lerp(t[index], t[index + 1], wz), lerp(t[index + dy], t[index + dy + 1], wz), wy)
         i1 = index + dx
         x1 = lerp(lerp(t[i1], t[i1 + 1], wz), lerp(t[i1 + dy], t[i1 + dy + 1], wz), wy)
         return lerp(x0, x1, wx)

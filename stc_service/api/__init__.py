@@ -1,1 +1,1 @@
-"""api."""
+"""The HTTP service: ``stc_service.api.app.create_app(settings)`` and ``serve(settings)``."""

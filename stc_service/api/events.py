@@ -11,8 +11,6 @@ import asyncio
 import itertools
 import threading
 import time
-from collections.abc import AsyncIterator
-from contextlib import asynccontextmanager
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -73,16 +71,38 @@ class EventBus:
                 self.dropped += 1
             queue.put_nowait(event)
 
-    @asynccontextmanager
-    async def subscribe(self) -> AsyncIterator[asyncio.Queue[Event | None]]:
-        """A queue of events for one client; ``None`` in it means the server is stopping."""
+    def subscribe(self) -> Subscription:
+        """``async with bus.subscribe() as queue``: the events for one client; ``None`` in
+        the queue means the server is stopping."""
+        return Subscription(self)
+
+    def _add(self) -> asyncio.Queue[Event | None]:
         queue: asyncio.Queue[Event | None] = asyncio.Queue(self.queue_size)
         self._clients.add(queue)
-        try:
-            yield queue
-        finally:
-            self._clients.discard(queue)
+        return queue
+
+    def _remove(self, queue: asyncio.Queue[Event | None]) -> None:
+        self._clients.discard(queue)
 
     def close(self) -> None:
         """Tell every client to end its stream (called on the loop, at shutdown)."""
         self._deliver(None)
+
+
+class Subscription:
+    """One client's registration. A class rather than a generator-based context manager:
+    at server shutdown the loop finalises every live async generator at once, and a
+    generator-based one could be finalised before the stream that uses it."""
+
+    def __init__(self, bus: EventBus) -> None:
+        self._bus = bus
+        self._queue: asyncio.Queue[Event | None] | None = None
+
+    async def __aenter__(self) -> asyncio.Queue[Event | None]:
+        self._queue = self._bus._add()
+        return self._queue
+
+    async def __aexit__(self, *exc: object) -> None:
+        if self._queue is not None:
+            self._bus._remove(self._queue)
+            self._queue = None

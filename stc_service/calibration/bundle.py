@@ -1,12 +1,16 @@
 """One sparse bundle adjustment over all cameras and board poses (scipy ``least_squares``).
 
-Unknowns: per camera its pose (rotation vector, t) and intrinsics (fx, fy, cx, cy, k1, k2,
+Unknowns: per camera its pose (rotation vector, centre) and intrinsics (fx, fy, cx, cy, k1, k2,
 p1, p2, k3; any of them can be held fixed), per board frame its pose in the world. Frames
 listed as fixed (the floor board, which defines the world) hold the gauge. Residuals are
 the reprojection errors of every detected corner, in pixels, under a robust loss so that
 a few bad detections cannot pull the rig. Each residual depends on one camera and one
 frame only; ``jac_sparsity`` tells scipy so, which makes the finite-difference Jacobian
 cost a few dozen residual evaluations whatever the rig's size.
+
+Poses are parameterised about points the data pins down — a camera by its centre, a
+board by the centroid of its observed corners — rather than by translations, which
+couple strongly with the rotations and slow the solver down in long, flat valleys.
 """
 
 from __future__ import annotations
@@ -30,7 +34,7 @@ from stc_service.calibration.camera_model import (
 from stc_service.calibration.errors import CalibrationError
 
 CAMERA_PARAMS = 15
-"""rvec (3), t (3), fx, fy, cx, cy, k1, k2, p1, p2, k3."""
+"""rvec (3), centre (3), fx, fy, cx, cy, k1, k2, p1, p2, k3."""
 FRAME_PARAMS = 6
 _K3 = 14
 _TANGENTIAL = (12, 13)
@@ -43,7 +47,7 @@ class BundleOptions:
     fix_intrinsics : refine poses only; fix_k3 / fix_tangential : hold those at their value
     """
 
-    loss: Literal["linear", "huber", "soft_l1", "cauchy"] = "huber"
+    loss: Literal["linear", "huber", "soft_l1", "cauchy"] = "soft_l1"
     loss_scale_px: float = 1.0
     fix_intrinsics: bool = False
     fix_k3: bool = True
@@ -138,29 +142,43 @@ class _Layout:
 
 
 def _camera_table(cameras: Sequence[CameraModel]) -> np.ndarray:
+    """(C, 15): rotation vector, centre, intrinsics."""
     return np.array(
         [
-            np.concatenate([rotation_vector(c.R), c.t, intrinsics_vector(c.K, c.dist)])
+            np.concatenate([rotation_vector(c.R), c.center, intrinsics_vector(c.K, c.dist)])
             for c in cameras
         ]
     )
 
 
-def _frame_table(frame_R: np.ndarray, frame_t: np.ndarray) -> np.ndarray:
+def frame_pivots(obs: Observations, n_frames: int) -> np.ndarray:
+    """Centroid of each frame's observed board points, board frame: (F, 3) float64."""
+    sums = np.zeros((n_frames, 3))
+    np.add.at(sums, obs.frame, obs.board_points)
+    counts = np.bincount(obs.frame, minlength=n_frames)[:, None]
+    return sums / np.maximum(counts, 1)
+
+
+def _frame_table(frame_R: np.ndarray, frame_t: np.ndarray, pivots: np.ndarray) -> np.ndarray:
+    """(F, 6): rotation vector, world position of the pivot."""
     return np.array(
-        [np.concatenate([rotation_vector(R), t]) for R, t in zip(frame_R, frame_t, strict=True)]
+        [
+            np.concatenate([rotation_vector(R), R @ p + t])
+            for R, t, p in zip(frame_R, frame_t, pivots, strict=True)
+        ]
     ).reshape(-1, FRAME_PARAMS)
 
 
 def reprojection_residuals(
-    camera_table: np.ndarray, frame_table: np.ndarray, obs: Observations
+    camera_table: np.ndarray, frame_table: np.ndarray, pivots: np.ndarray, obs: Observations
 ) -> np.ndarray:
     """Projected minus detected pixels of every observation: (M, 2) float64."""
     R_cam = rotations(camera_table[:, :3])
     R_frame = rotations(frame_table[:, :3])
-    world = np.einsum("mij,mj->mi", R_frame[obs.frame], obs.board_points)
-    world += frame_table[obs.frame, 3:6]
-    cam = np.einsum("mij,mj->mi", R_cam[obs.camera], world) + camera_table[obs.camera, 3:6]
+    local = obs.board_points - pivots[obs.frame]
+    world = np.einsum("mij,mj->mi", R_frame[obs.frame], local) + frame_table[obs.frame, 3:6]
+    world -= camera_table[obs.camera, 3:6]
+    cam = np.einsum("mij,mj->mi", R_cam[obs.camera], world)
     cam[:, 2] = np.maximum(cam[:, 2], _MIN_DEPTH)
     return project_camera_points(cam, camera_table[obs.camera, 6:]) - obs.pixels
 
@@ -184,12 +202,13 @@ def bundle_adjust(
     if len(obs) == 0:
         raise CalibrationError("bundle adjustment has no observations")
     camera_table = _camera_table(cameras)
-    frame_table = _frame_table(frame_R, frame_t)
+    pivots = frame_pivots(obs, len(frame_R))
+    frame_table = _frame_table(frame_R, frame_t, pivots)
     layout = _Layout(len(cameras), len(frame_table), fixed_frames, options)
 
     def residuals(x: np.ndarray) -> np.ndarray:
         cams, frames = layout.unpack(x, camera_table, frame_table)
-        return reprojection_residuals(cams, frames, obs).ravel()
+        return reprojection_residuals(cams, frames, pivots, obs).ravel()
 
     solution = least_squares(
         residuals,
@@ -209,14 +228,14 @@ def bundle_adjust(
     refined = []
     for camera, row in zip(cameras, cams, strict=True):
         K, dist = intrinsics_from_vector(row[6:])
-        refined.append(
-            CameraModel(camera.id, camera.width, camera.height, K, dist, rotations(row[:3])[0], row[3:6])
-        )
+        R = rotations(row[:3])[0]
+        refined.append(CameraModel(camera.id, camera.width, camera.height, K, dist, R, -R @ row[3:6]))
+    R_frames = rotations(frames[:, :3])
     return BundleResult(
         cameras=tuple(refined),
-        frame_R=rotations(frames[:, :3]),
-        frame_t=frames[:, 3:6].copy(),
-        residuals=reprojection_residuals(cams, frames, obs),
+        frame_R=R_frames,
+        frame_t=frames[:, 3:6] - np.einsum("fij,fj->fi", R_frames, pivots),
+        residuals=reprojection_residuals(cams, frames, pivots, obs),
         cost=float(solution.cost),
         evaluations=int(solution.nfev),
         message=str(solution.message),

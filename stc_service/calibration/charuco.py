@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -219,25 +219,24 @@ def _adjust(
     floor_frame: int,
     options: CharucoOptions,
 ) -> tuple[BundleResult, list[Sighting]]:
-    """Two rounds: adjust, drop the sightings that still do not fit, adjust again."""
+    """Two rounds: a plain least-squares adjustment from the pose-graph guess (it converges
+    fast from far away), drop the sightings that still do not fit, then the robust one."""
     camera_index = {c.id: k for k, c in enumerate(cameras)}
     frame_index = {f: k for k, f in enumerate(frame_ids)}
     frame_R = np.stack([frames[f][0] for f in frame_ids])
     frame_t = np.stack([frames[f][1] for f in frame_ids])
     fixed = [frame_index[floor_frame]]
     obs = _observations(sightings, camera_index, frame_index, spec)
-    result = bundle_adjust(cameras, frame_R, frame_t, obs, fixed, options.bundle)
-    rms = _sighting_rms(result.residuals, sightings)
+    plain = replace(options.bundle, loss="linear")
+    first = bundle_adjust(cameras, frame_R, frame_t, obs, fixed, plain)
+    rms = _sighting_rms(first.residuals, sightings)
     limit = max(options.outlier_rms_px, 4.0 * float(np.median(rms)))
-    keep = rms <= limit
-    if keep.all():
-        return result, sightings
-    kept = [s for s, k in zip(sightings, keep, strict=True) if k]
+    kept = [s for s, r in zip(sightings, rms, strict=True) if r <= limit]
     obs = _observations(kept, camera_index, frame_index, spec)
-    again = bundle_adjust(
-        list(result.cameras), result.frame_R, result.frame_t, obs, fixed, options.bundle
+    final = bundle_adjust(
+        list(first.cameras), first.frame_R, first.frame_t, obs, fixed, options.bundle
     )
-    return again, kept
+    return final, kept
 
 
 def _report(

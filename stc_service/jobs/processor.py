@@ -155,4 +155,6 @@ class QueueProcessor:
 
 def create_processor(settings: Settings) -> QueueProcessor:
     """The service's worker queue: ``settings.dask_scheduler`` or an embedded cluster."""
-    return QueueProcessor(ClusterConfig(scheduler=settings.dask_scheduler))
+    return QueueProcessor(
+        ClusterConfig(scheduler=settings.dask_scheduler, workers=settings.workers)
+    )

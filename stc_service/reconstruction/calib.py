@@ -4,7 +4,8 @@ Reconstruction never imports ``drivers``: the I/O layer (``stc_service.jobs.capt
 converts a rig config into :class:`CameraCalib` values. The model is OpenCV's: a world point
 ``X`` goes to camera coordinates ``x_cam = R X + t``, is divided by depth, distorted with
 ``dist`` (k1, k2, p1, p2[, k3[, k4, k5, k6[, s1..s4[, tx, ty]]]]) and mapped through ``K``.
-Pixel (row i, column j) is centred on image point (u, v) = (j, i).
+Pixel (row i, column j) is centred on image point (u, v) = (j, i). As in OpenCV's
+``projectPoints``, a skew entry K[0, 1] is ignored.
 """
 
 from __future__ import annotations
@@ -166,7 +167,7 @@ class CameraCalib:
         xy2 = 2 * x * y
         xd = x * radial + p1 * xy2 + p2 * (r2 + 2 * x * x)
         yd = y * radial + p1 * (r2 + 2 * y * y) + p2 * xy2
-        return K[0, 0] * xd + K[0, 1] * yd + K[0, 2], K[1, 1] * yd + K[1, 2]
+        return K[0, 0] * xd + K[0, 2], K[1, 1] * yd + K[1, 2]
 
     @property
     def _max_r2(self) -> float:

@@ -246,7 +246,10 @@ def fill_cavities(values: np.ndarray) -> int:
         return 0
     border = np.concatenate(
         [
-            labels[0].ravel(), labels[-1].ravel(), labels[:, 0].ravel(), labels[:, -1].ravel(),
+            labels[0].ravel(),
+            labels[-1].ravel(),
+            labels[:, 0].ravel(),
+            labels[:, -1].ravel(),
             labels[:, :, -1].ravel(),
         ]
     )

@@ -6,8 +6,9 @@
    frame of a sequence shares scale, centre and axes); the transform is kept and undone.
 3. Voxel down-sampling (points and normals of a cell merged), then screened Poisson surface
    reconstruction (open3d) with fixed settings, so the same input gives the same mesh.
-4. Crop to the support of the points (whole components far from every point are dropped),
-   keep the body (the largest component by area) and check that it is watertight.
+4. Make it manifold (double triangles dropped, pinches where two sheets touch split),
+   crop to the support of the points (whole components far from every point are
+   dropped), keep the body (the largest component by area) and check it is watertight.
 """
 
 from __future__ import annotations
@@ -87,7 +88,7 @@ def surface_points(field: VoxelField) -> tuple[np.ndarray, np.ndarray]:
     padded = np.pad(v, 1, mode="constant", constant_values=-abs(float(np.abs(v).max())) - 1.0)
     bottom = v[:, :, 0]
     padded[1:-1, 1:-1, 0] = np.where(bottom > 0, -bottom, bottom)
-    gradient = np.stack(np.gradient(padded), axis=-1)
+    gradient = np.stack(list(np.gradient(padded)), axis=-1)
     points, normals = [], []
     for axis in range(3):
         first: list[slice] = [slice(None)] * 3
@@ -101,8 +102,12 @@ def surface_points(field: VoxelField) -> tuple[np.ndarray, np.ndarray]:
         pos[:, axis] += t
         g_left = gradient[tuple(first)][crossing]
         g_right = gradient[tuple(second)][crossing]
+        grad = (1 - t)[:, None] * g_left + t[:, None] * g_right
+        if axis == 2:  # the floor's crossings: the sole faces straight down
+            sole = pos[:, 2] < 1.0
+            grad[sole] = (0.0, 0.0, 1.0)
         points.append(pos)
-        normals.append((1 - t)[:, None] * g_left + t[:, None] * g_right)
+        normals.append(grad)
     index = np.concatenate(points)
     grad = np.concatenate(normals).astype(np.float64)
     world = field.corner + (index - 1.0 + 0.5) * field.voxel_size
@@ -141,7 +146,7 @@ def poisson_mesh(
         )
     vertices = box.to_world(np.asarray(mesh.vertices))
     faces = drop_double_faces(np.asarray(mesh.triangles, dtype=np.int64))
-    return vertices, faces
+    return make_manifold(vertices, faces)
 
 
 def drop_double_faces(faces: np.ndarray) -> np.ndarray:
@@ -247,9 +252,7 @@ def _pair_around_edge(
     entries.sort()
     if any(entries[i][1] == entries[i - 1][1] for i in range(len(entries))):
         return []
-    return [
-        (entries[i][2], entries[i - 1][2]) for i in range(len(entries)) if entries[i][1]
-    ]
+    return [(entries[i][2], entries[i - 1][2]) for i in range(len(entries)) if entries[i][1]]
 
 
 def make_manifold(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -317,4 +320,3 @@ def mesh_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
     """Signed volume enclosed by a closed mesh (m^3; > 0 for outward-facing triangles)."""
     v = vertices[faces]
     return float(np.einsum("ij,ij->i", v[:, 0], np.cross(v[:, 1], v[:, 2])).sum() / 6.0)
-

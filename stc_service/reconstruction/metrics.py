@@ -52,10 +52,10 @@ def sample_surface(
 def _distance_to(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray) -> np.ndarray:
     scene = o3d.t.geometry.RaycastingScene()
     scene.add_triangles(
-        o3d.core.Tensor(np.asarray(vertices, dtype=np.float32)),
-        o3d.core.Tensor(np.asarray(faces, dtype=np.uint32)),
+        o3d.core.Tensor.from_numpy(np.ascontiguousarray(vertices, dtype=np.float32)),
+        o3d.core.Tensor.from_numpy(np.ascontiguousarray(faces, dtype=np.uint32)),
     )
-    query = o3d.core.Tensor(np.asarray(points, dtype=np.float32))
+    query = o3d.core.Tensor.from_numpy(np.ascontiguousarray(points, dtype=np.float32))
     return np.asarray(scene.compute_distance(query).numpy(), dtype=np.float64)
 
 

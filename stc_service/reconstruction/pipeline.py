@@ -231,8 +231,11 @@ def reconstruct_frame(
     vertices, faces, mesh_stats = crop_to_support(vertices, faces, points, params.mesh)
     counts.update(mesh_stats)
     counts.update(
-        {"surface_points": float(len(points)), "mesh_vertices": float(len(vertices)),
-         "mesh_faces": float(len(faces))}
+        {
+            "surface_points": float(len(points)),
+            "mesh_vertices": float(len(vertices)),
+            "mesh_faces": float(len(faces)),
+        }
     )
     timings["poisson"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - start

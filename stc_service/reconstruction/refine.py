@@ -112,7 +112,9 @@ _NEIGHBOURS = np.array(
 )
 
 
-def boundary_faces(solid: np.ndarray, corner: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray]:
+def boundary_faces(
+    solid: np.ndarray, corner: np.ndarray, size: float
+) -> tuple[np.ndarray, np.ndarray]:
     """The faces between solid and empty voxels as triangles (2 per face).
 
     solid : (nx, ny, nz) bool; corner : (3,) world position of the grid's lower corner
@@ -180,7 +182,7 @@ def photo_scores(
     on_surface = centres + normals * depth_below_surface.astype(np.float32)[:, None]
     vertices, triangles = boundary_faces(solid, corner, size)
     scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(o3d.core.Tensor(vertices), o3d.core.Tensor(triangles))
+    scene.add_triangles(o3d.core.Tensor.from_numpy(vertices), o3d.core.Tensor.from_numpy(triangles))
     cos_max = np.float32(np.cos(np.radians(params.max_view_angle_deg)))
     colours = np.full((len(views), n, 3), np.nan, dtype=np.float32)
     for row, view in enumerate(views):
@@ -200,7 +202,9 @@ def photo_scores(
         offset = np.float32(0.9 * size) / dist[sel]
         origin = centres[sel] + direction * offset[:, None]
         rays = np.concatenate([origin, direction * (1.0 - offset)[:, None]], axis=1)
-        blocked = scene.test_occlusions(o3d.core.Tensor(rays), tnear=0.0, tfar=1.0).numpy()
+        blocked = scene.test_occlusions(
+            o3d.core.Tensor.from_numpy(rays), tnear=0.0, tfar=1.0
+        ).numpy()
         seen = ~blocked.astype(bool)
         colours[row, sel[seen]] = bilinear(view.image, uv[seen])
     return colour_spread(colours), np.isfinite(colours[:, :, 0]).sum(axis=0)
@@ -319,4 +323,3 @@ def carved_field(hull: VoxelField, result: CarveResult) -> VoxelField:
         exact=hull.exact,
         stats={**hull.stats, **result.stats},
     )
-

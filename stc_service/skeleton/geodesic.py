@@ -66,7 +66,7 @@ def persistent_maxima(graph: sp.csr_matrix, values: np.ndarray) -> tuple[np.ndar
     span = float(level.max() - level.min()) + 1.0
     tree = minimum_spanning_tree(sp.coo_matrix((span - level + 1e-9, (coo.row, coo.col)), shape=(n, n)))
     tree = tree.tocoo()
-    tree_level = span - tree.data + 1e-9
+    tree_level = np.minimum(values[tree.row], values[tree.col])
     order = np.argsort(-tree_level, kind="stable")
     # plain lists: scalar access to numpy arrays is what makes union-find slow in Python
     parent = list(range(n))

@@ -59,22 +59,22 @@ class RingPlacement:
 
     hand_ring: float = 0.15
     wrist_ring: float = 0.25
-    elbow_ring: float = 0.54
+    elbow_ring: float = 0.535
     shoulder_ring: float = 0.805
     foot_ring: float = 0.115
     ankle_ring: float = 0.25
-    knee_ring: float = 0.62
+    knee_ring: float = 0.625
     head_ring: float = 0.07
     neck_ring: float = 0.175
     thigh_axis: tuple[float, float] = (0.72, 0.88)
     upper_arm_axis: tuple[float, float] = (0.60, 0.72)
-    hip_offset: Vec3 = (0.4319, 0.0113, -0.0138)
-    shoulder_offset: Vec3 = (0.2815, -0.0074, -0.004)
-    hip_center_offset: tuple[float, float] = (0.0088, 0.0028)
-    spine_fraction: float = 0.2548
-    spine_forward: float = -0.0049
+    hip_offset: Vec3 = (0.4327, 0.0109, -0.0155)
+    shoulder_offset: Vec3 = (0.2861, -0.0048, 0.0019)
+    hip_center_offset: tuple[float, float] = (0.0092, 0.0038)
+    spine_fraction: float = 0.255
+    spine_forward: float = -0.0079
     shoulder_center_offset: tuple[float, float] = (0.0137, -0.0126)
-    shoulder_trunk_offset: Vec3 = (-0.0115, 0.0902, 0.0099)
+    shoulder_trunk_offset: Vec3 = (-0.0235, 0.0918, 0.0045)
     """shoulder minus neck ring (up, outward, forward), head-scale units"""
     merge_radius: float = 0.08
     profile_levels: tuple[float, ...] = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9)
@@ -85,8 +85,9 @@ class RingPlacement:
     """a ring wider than this times the typical radius is webbed and gets trimmed"""
     ring_trim: float = 1.6
     """trimmed rings keep points within this times the typical radius of the limb axis"""
-    shoulders_from_trunk: bool = False
-    """place shoulders from the neck and trunk frame even when the upper arm is usable"""
+    shoulder_source: Literal["auto", "axis", "trunk"] = "auto"
+    """shoulders from the upper-arm axis, from the neck and trunk frame, or (auto) from the
+    axis unless its rings are webbed to the trunk"""
 
 
 @dataclass(frozen=True)
@@ -213,12 +214,17 @@ def _axis_line(
 ) -> tuple[np.ndarray, np.ndarray, float] | None:
     """Line through ring centroids of ``limb`` at levels in ``span``.
 
-    Returns (point, unit direction pointing away from the extremity, widest ring radius),
-    or None when fewer than two rings exist.
+    Returns (point, unit direction pointing away from the extremity, number of rings that
+    had to be trimmed), or None when fewer than two rings exist.
     """
     cents, radii = [], []
+    n_trimmed = 0
     for f in np.linspace(span[0], span[1], 5):
-        ring = limb_tube_ring(seg, limb, float(f), rp)[0] if rp is not None else seg.ring(limb, float(f))
+        if rp is not None:
+            ring, trimmed = limb_tube_ring(seg, limb, float(f), rp)
+            n_trimmed += int(trimmed)
+        else:
+            ring = seg.ring(limb, float(f))
         if ring is not None:
             cents.append(ring.centroid)
             radii.append(ring.radius)
@@ -230,7 +236,7 @@ def _axis_line(
     direction = vt[0]
     if float(direction @ (pts[-1] - pts[0])) < 0:
         direction = -direction
-    return mean, direction, float(max(radii))
+    return mean, direction, float(n_trimmed)
 
 
 class _Placer:
@@ -336,7 +342,8 @@ def _place_shoulders(placer: _Placer, seg: Segmentation, rp: RingPlacement, ring
             trunk_pos = neck + head.scale * (o[0] * up + side * o[1] * left + o[2] * fwd)
         arm, elbow_p = seg.limbs[limb], placer.get(el)
         line = _axis_line(seg, limb, rp.upper_arm_axis, rp) if arm is not None else None
-        if not rp.shoulders_from_trunk and line is not None and elbow_p is not None and arm is not None and axes is not None:
+        use_axis = rp.shoulder_source == "axis" or (rp.shoulder_source == "auto" and line is not None and line[2] == 0)
+        if use_axis and line is not None and elbow_p is not None and arm is not None and axes is not None:
             pos = _anchor_offset(elbow_p, line[1], side * axes[1], axes[2], rp.shoulder_offset, arm.scale)
             placer.put(sh, pos, 0.9 * ring_q.get(el, 0.0))
         elif trunk_pos is not None:

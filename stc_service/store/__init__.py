@@ -10,7 +10,12 @@ from stc_service.store.repository import (
     SequenceStore,
     StoreError,
 )
-from stc_service.store.skeleton_doc import SkeletonDocument, SkeletonFrame, skeleton_csv
+from stc_service.store.skeleton_doc import (
+    SkeletonDocument,
+    SkeletonFrame,
+    skeleton_csv,
+    skeleton_csv_from_json,
+)
 
 __all__ = [
     "FrameError",
@@ -27,4 +32,5 @@ __all__ = [
     "atomic_write_bytes",
     "atomic_write_text",
     "skeleton_csv",
+    "skeleton_csv_from_json",
 ]

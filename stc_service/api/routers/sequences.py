@@ -10,6 +10,7 @@ import numpy as np
 from fastapi import APIRouter, HTTPException, Path, Query, Request, Response, status
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
+from starlette.requests import ClientDisconnect
 
 from stc_service.api.errors import error_responses
 from stc_service.api.pipeline import NotProcessableError
@@ -50,7 +51,7 @@ from stc_service.store import (
     SequenceStatus,
     SequenceStore,
     SkeletonDocument,
-    skeleton_csv,
+    skeleton_csv_from_json,
 )
 
 router = APIRouter(prefix="/sequences", tags=["sequences"])
@@ -198,9 +199,8 @@ def get_skeleton(
         )
     data = path.read_bytes()
     if format == "csv":
-        document = SkeletonDocument.model_validate_json(data)
         return Response(
-            skeleton_csv(document),
+            skeleton_csv_from_json(data),
             media_type="text/csv",
             headers={"Content-Disposition": f'inline; filename="{sequence_id}-{stage}.csv"'},
         )
@@ -326,6 +326,10 @@ async def import_sequence(
             raise HTTPException(status.HTTP_413_CONTENT_TOO_LARGE, str(exc)) from None
         except UploadRejectedError as exc:
             raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, str(exc)) from None
+        except ClientDisconnect:
+            raise HTTPException(
+                status.HTTP_422_UNPROCESSABLE_CONTENT, "the upload was cut off; send it again"
+            ) from None
         try:
             record = await run_in_threadpool(
                 _import_archive, archive, work / "unpacked", store, fps, up, units, action
