@@ -301,7 +301,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     _out(format_table(report))
     _out(json.dumps(doc))
     if args.json_out:
-        from stc_service.capture.fileio import atomic_write_json
+        from stc_service.fileio import atomic_write_json
 
         atomic_write_json(args.json_out, doc)
     return 0
@@ -319,9 +319,9 @@ def _add_export(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
-    from stc_service.capture.fileio import atomic_write_bytes
     from stc_service.export.checks import ExportError
     from stc_service.export.formats import export_sequence
+    from stc_service.fileio import atomic_write_bytes
 
     sequence = _read_skeleton_arg(args.skeleton)
     try:

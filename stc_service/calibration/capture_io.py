@@ -69,7 +69,7 @@ def read_take_info(capture_dir: Path) -> TakeInfo:
 
 
 def write_take_info(capture_dir: Path, info: TakeInfo) -> None:
-    from stc_service.capture.fileio import atomic_write_json
+    from stc_service.fileio import atomic_write_json
 
     atomic_write_json(Path(capture_dir) / TAKE_FILE, info.to_json())
 

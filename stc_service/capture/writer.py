@@ -27,9 +27,9 @@ import numpy as np
 from drivers.base import GroundTruth
 from drivers.config import RigConfig, dump_rig
 from drivers.rig import FrameSet
-from stc_service.capture.fileio import atomic_write_bytes, atomic_write_json
 from stc_service.export.ply import write_ply
 from stc_service.export.skeleton_json import write_skeleton
+from stc_service.fileio import atomic_write_bytes, atomic_write_json
 from stc_service.skeleton.joints import JOINT_NAMES
 from stc_service.skeleton.sequence import SkeletonSequence
 

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from stc_service.capture.fileio import atomic_write_bytes
+from stc_service.fileio import atomic_write_bytes
 
 
 def ply_bytes(vertices: np.ndarray, faces: np.ndarray) -> bytes:

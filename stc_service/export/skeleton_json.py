@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from stc_service.capture.fileio import atomic_write_json
+from stc_service.fileio import atomic_write_json
 from stc_service.skeleton.sequence import SkeletonFormatError, SkeletonSequence
 
 

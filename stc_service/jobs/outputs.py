@@ -18,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-from stc_service.capture.fileio import atomic_write_json
 from stc_service.export.ply import write_ply
 from stc_service.export.skeleton_json import write_skeleton
+from stc_service.fileio import atomic_write_json
 from stc_service.jobs.outcome import FrameOutcome, OutcomeFormatError
 from stc_service.skeleton.sequence import SkeletonSequence
 

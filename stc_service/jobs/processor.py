@@ -1,4 +1,4 @@
-"""The worker queue as the service sees it (``stc_service.api.processing.Processor``).
+"""The worker queue as the service sees it (``stc_service.jobs.protocol.Processor``).
 
 ``create_processor(settings)`` is what the API's lifespan calls. The Dask cluster starts on
 the first submitted sequence (an API that only serves results never starts one); each
@@ -13,10 +13,10 @@ import logging
 import threading
 from collections.abc import Callable
 
-from stc_service.api.processing import ProcessingEvent, ProcessingJob, QueueCounts
 from stc_service.jobs.cluster import ClusterConfig
 from stc_service.jobs.events import JobEvent
 from stc_service.jobs.params import PipelineParams
+from stc_service.jobs.protocol import ProcessingEvent, ProcessingJob, QueueCounts
 from stc_service.jobs.queue import JobSummary, WorkerQueue
 from stc_service.settings import Settings
 

@@ -1,6 +1,7 @@
 """The store: sequence metadata in SQLAlchemy (SQLite by default) and files on disk."""
 
-from stc_service.store.files import SequenceFiles, atomic_write_bytes, atomic_write_text
+from stc_service.fileio import atomic_write_bytes, atomic_write_text
+from stc_service.store.files import SequenceFiles
 from stc_service.store.models import SequenceKind, SequenceStatus
 from stc_service.store.repository import (
     FrameError,

@@ -17,13 +17,9 @@ from pathlib import Path
 from sqlalchemy import Engine, func, select
 from sqlalchemy.orm import Session, sessionmaker
 
+from stc_service.fileio import atomic_write_text
 from stc_service.store.database import make_engine, make_session_factory
-from stc_service.store.files import (
-    SEQUENCE_ID_PATTERN,
-    SequenceFiles,
-    atomic_write_text,
-    complete_frame_indices,
-)
+from stc_service.store.files import SEQUENCE_ID_PATTERN, SequenceFiles, complete_frame_indices
 from stc_service.store.models import FrameErrorRow, SequenceKind, SequenceRow, SequenceStatus
 from stc_service.store.skeleton_doc import SkeletonDocument
 

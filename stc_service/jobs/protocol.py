@@ -1,0 +1,102 @@
+"""The narrow interface between the service and the worker queue.
+
+The service (``stc_service.api``) submits :class:`ProcessingJob` s to a :class:`Processor`
+and hears back through :class:`ProcessingEvent` s; ``stc_service.jobs.processor`` is the
+Dask implementation, :class:`PendingProcessor` the switched-off one.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, Protocol, runtime_checkable
+
+ProcessingEventKind = Literal["progress", "frame_error", "skeleton", "timing", "finished"]
+
+
+@dataclass(frozen=True)
+class ProcessingEvent:
+    """What the worker queue reports about one sequence.
+
+    kind progress    : ``stage`` advanced to ``done`` of ``total`` frames
+    kind frame_error : frame ``frame_index`` failed in ``stage`` with ``message``
+    kind skeleton    : the skeleton JSON of ``stage`` is ready in ``skeleton`` (a dict in
+                       the DESIGN.md skeleton JSON form)
+    kind timing      : ``stage`` took ``seconds``
+    kind finished    : processing ended; ``ok`` says whether it succeeded, ``message`` why not
+    """
+
+    kind: ProcessingEventKind
+    sequence_id: str
+    stage: str = ""
+    done: int = 0
+    total: int = 0
+    frame_index: int = -1
+    message: str = ""
+    seconds: float = 0.0
+    ok: bool = True
+    skeleton: dict[str, Any] | None = field(default=None, repr=False)
+
+
+@dataclass(frozen=True)
+class QueueCounts:
+    queued: int = 0
+    running: int = 0
+    workers: int = 0
+
+
+@dataclass(frozen=True)
+class ProcessingJob:
+    """One sequence to process.
+
+    capture_dir : the recorded capture directory (images), or None for a mesh sequence
+    mesh_dir : imported per-frame meshes ``<frame:06d>.ply``, or None
+    output_dir : where the worker may write per-frame meshes (``reconstruction/``)
+    frame_indices : the frames to process (complete frame sets of an interrupted capture)
+    """
+
+    sequence_id: str
+    capture_dir: Path | None
+    mesh_dir: Path | None
+    output_dir: Path
+    fps: float
+    frame_indices: tuple[int, ...]
+
+
+@runtime_checkable
+class Processor(Protocol):
+    """The worker queue as the service sees it. ``on_event`` may be called from any thread."""
+
+    @property
+    def available(self) -> bool:
+        """False when nothing will process submitted sequences."""
+        ...
+
+    def submit(self, job: ProcessingJob, on_event: Callable[[ProcessingEvent], None]) -> None: ...
+
+    def counts(self) -> QueueCounts: ...
+
+    def close(self) -> None: ...
+
+
+class PendingProcessor:
+    """Processing switched off: nothing is processed, sequences stay ``captured``."""
+
+    reason = (
+        "processing is switched off in this service; the sequence is kept as captured "
+        "and is processed once the service runs with a worker queue"
+    )
+
+    @property
+    def available(self) -> bool:
+        return False
+
+    def submit(self, job: ProcessingJob, on_event: Callable[[ProcessingEvent], None]) -> None:
+        return None
+
+    def counts(self) -> QueueCounts:
+        return QueueCounts()
+
+    def close(self) -> None:
+        return None

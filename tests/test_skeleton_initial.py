@@ -1,0 +1,337 @@
+"""The initial 20-joint skeleton (STC stage 1) against the simulated body's true joints.
+
+Meshes: the posed MakeHuman body (drivers.sim.body + actions), and the same body rebuilt
+as a visual hull (voxel carving from orthographic silhouettes, marching cubes), which webs
+the crotch and the armpits and fuses arms that touch the trunk, as a studio hull does.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from drivers.sim.actions import make_action
+from drivers.sim.body import BODY_SHAPES, BodyModel, PosedBody, load_body_asset
+from stc_service.skeleton.initial import FrameSkeleton, InitialParams, MeshRejected, initial_skeleton
+from stc_service.skeleton.joints import JOINT_NAMES, LEFT_ARM, LEFT_LEG, MIRROR, N_JOINTS
+from stc_service.skeleton.segment import UNLABELLED
+
+
+@functools.cache
+def _body(shape: str) -> BodyModel:
+    return BodyModel(load_body_asset(), BODY_SHAPES[shape])
+
+
+@functools.cache
+def _posed(shape: str, action: str, t: float) -> PosedBody:
+    body = _body(shape)
+    return body.pose(make_action(action, body).pose_at(t))
+
+
+# --- webbed meshes: a visual hull of the posed body ---------------------------------------
+
+
+def _surface_samples(vertices: np.ndarray, faces: np.ndarray, spacing: float) -> np.ndarray:
+    """Points on every triangle no farther apart than ``spacing``: (P, 3)."""
+    a, b, c = (vertices[faces[:, k]] for k in range(3))
+    longest = np.max([np.linalg.norm(b - a, axis=1), np.linalg.norm(c - a, axis=1), np.linalg.norm(c - b, axis=1)], axis=0)
+    steps = np.maximum(1, np.ceil(longest / spacing).astype(int))
+    out = [vertices]
+    for k in np.unique(steps):
+        sel = steps == k
+        u, w = np.meshgrid(np.arange(k + 1), np.arange(k + 1), indexing="ij")
+        keep = (u + w) <= k
+        u, w = u[keep] / k, w[keep] / k
+        bary = np.stack([1 - u - w, u, w])
+        out.append(np.einsum("kp,fkc->fpc", bary, np.stack([a[sel], b[sel], c[sel]], axis=1)).reshape(-1, 3))
+    return np.concatenate(out)
+
+
+def view_directions(n_around: int = 16, elevations_deg: tuple[float, ...] = (0.0, 25.0, 50.0)) -> np.ndarray:
+    """Unit viewing directions of a studio ring (cameras around and above): (D, 3)."""
+    dirs = [[0.0, 0.0, -1.0]]
+    for k, elevation in enumerate(np.radians(elevations_deg)):
+        az = np.radians(np.arange(n_around) * 360.0 / n_around + (11.25 if k % 2 else 0.0))
+        dirs += [[np.cos(elevation) * np.cos(t), np.cos(elevation) * np.sin(t), -np.sin(elevation)] for t in az]
+    return np.asarray(dirs)
+
+
+def visual_hull(
+    vertices: np.ndarray, faces: np.ndarray, voxel: float = 0.01, close_voxels: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
+    """A visual hull of a closed mesh: (vertices (N, 3), faces (M, 3)) in metres.
+
+    The body is voxelised (surface samples, holes filled); a voxel of the bounding grid is
+    kept when its orthographic projection falls on the body's silhouette in every view of
+    :func:`view_directions`; marching cubes gives the surface.  ``close_voxels`` > 0 also
+    closes the hull morphologically (a cruder hull: gaps that narrow fuse).
+    """
+    skimage_measure = pytest.importorskip("skimage.measure")
+    pts = _surface_samples(vertices, faces, 0.5 * voxel)
+    pad = 3 + close_voxels
+    lo = pts.min(axis=0) - pad * voxel
+    idx = np.floor((pts - lo) / voxel).astype(int)
+    body = np.zeros(idx.max(axis=0) + pad + 1, dtype=bool)
+    body[tuple(idx.T)] = True
+    body = ndimage.binary_fill_holes(body)
+    centres = (np.stack(np.nonzero(np.ones_like(body)), axis=1) + 0.5) * voxel
+    inside = np.ones(len(centres), dtype=bool)
+    body_centres = centres[body.reshape(-1)]
+    for d in view_directions():
+        u = np.cross(d, [0.0, 0.0, 1.0]) if abs(d[2]) < 0.9 else np.cross(d, [1.0, 0.0, 0.0])
+        u /= np.linalg.norm(u)
+        plane = np.stack([u, np.cross(d, u)], axis=1)
+        q = np.floor(body_centres @ plane / voxel).astype(int)
+        q0 = q.min(axis=0)
+        silhouette = np.zeros(q.max(axis=0) - q0 + 1, dtype=bool)
+        silhouette[tuple((q - q0).T)] = True
+        todo = np.flatnonzero(inside)
+        qc = np.floor(centres[todo] @ plane / voxel).astype(int) - q0
+        ok = (qc >= 0).all(axis=1) & (qc < silhouette.shape).all(axis=1)
+        seen = np.zeros(len(todo), dtype=bool)
+        seen[ok] = silhouette[tuple(qc[ok].T)]
+        inside[todo[~seen]] = False
+    hull = inside.reshape(body.shape)
+    if close_voxels:
+        r = close_voxels
+        ball = (np.mgrid[-r : r + 1, -r : r + 1, -r : r + 1] ** 2).sum(axis=0) <= r * r
+        hull = ndimage.binary_closing(hull, structure=ball)
+    verts, tris, _, _ = skimage_measure.marching_cubes(hull.astype(np.float32), 0.5)
+    return verts * voxel + lo, tris.astype(np.int64)
+
+
+# --- scoring ------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Scored:
+    name: str
+    errors: np.ndarray  # (20,) metres, NaN where not found
+    skeleton: FrameSkeleton
+    truth: np.ndarray
+
+
+def _score(name: str, vertices: np.ndarray, faces: np.ndarray, truth: np.ndarray, params: InitialParams | None = None) -> Scored:
+    sk = initial_skeleton(vertices, faces, params)
+    return Scored(name, np.linalg.norm(sk.joints - truth, axis=1), sk, truth)
+
+
+def _print_table(title: str, results: list[Scored]) -> None:
+    errors = np.array([r.errors for r in results]) * 100
+    print(f"\n{title}: {len(results)} frames, MPJPE {np.nanmean(errors):.2f} cm, worst joint {np.nanmax(errors):.1f} cm")
+    for j in range(N_JOINTS):
+        print(f"  {JOINT_NAMES[j]:16s} mean {np.nanmean(errors[:, j]):5.2f}  max {np.nanmax(errors[:, j]):5.2f} cm")
+
+
+def _sides_correct(skeleton: FrameSkeleton, truth: np.ndarray) -> bool:
+    """Every found limb joint is nearer its own true joint than the mirrored one."""
+    for j in (*LEFT_ARM, *LEFT_LEG):
+        for joint in (j, MIRROR[j]):
+            p = skeleton.joints[joint]
+            if np.isfinite(p).all() and np.linalg.norm(p - truth[joint]) > np.linalg.norm(p - truth[MIRROR[joint]]):
+                return False
+    return True
+
+
+_CLEAN_FRAMES = [
+    (shape, action, t)
+    for shape in ("default", "tall-male")
+    for action, t in (
+        ("arm-stretch", 0.0),  # arms down
+        ("arm-stretch", 1.2),  # arms overhead
+        ("arm-stretch", 2.1),  # arms out
+        ("walk", 1.0),
+        ("squat", 1.5),
+    )
+]
+
+
+@pytest.fixture(scope="module")
+def clean_results() -> list[Scored]:
+    out = []
+    for shape, action, t in _CLEAN_FRAMES:
+        posed = _posed(shape, action, t)
+        out.append(_score(f"{shape} {action}@{t}", posed.vertices, posed.faces, posed.joints))
+    _print_table("clean posed bodies, rings placement", out)
+    return out
+
+
+def test_clean_bodies_mpjpe_within_2_5_cm(clean_results: list[Scored]) -> None:
+    for r in clean_results:
+        assert np.nanmean(r.errors) <= 0.025, (r.name, np.round(r.errors * 100, 1))
+        assert np.nanmax(r.errors) <= 0.08, (r.name, JOINT_NAMES[int(np.nanargmax(r.errors))])
+    assert np.nanmean([r.errors for r in clean_results]) <= 0.022
+
+
+def test_clean_bodies_all_joints_found_with_correct_sides(clean_results: list[Scored]) -> None:
+    for r in clean_results:
+        assert np.isfinite(r.skeleton.joints).all(), r.name
+        assert (r.skeleton.confidence > 0).all(), r.name
+        assert (r.skeleton.confidence <= 1).all()
+        assert _sides_correct(r.skeleton, r.truth), r.name
+        assert r.skeleton.graph_ok, (r.name, r.skeleton.problems)
+
+
+def test_labels_cover_every_input_vertex(clean_results: list[Scored]) -> None:
+    posed = _posed(*_CLEAN_FRAMES[0])
+    labels = clean_results[0].skeleton.labels
+    assert labels.shape == (len(posed.vertices),)
+    assert (labels != UNLABELLED).all()
+    assert set(np.unique(labels).tolist()) == set(range(15))
+
+
+def test_turned_body_gets_left_and_right_from_its_feet() -> None:
+    posed = _posed("default", "walk", 2.0)
+    c, s = np.cos(np.radians(135)), np.sin(np.radians(135))
+    rot = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+    r = _score("turned", posed.vertices @ rot.T, posed.faces, posed.joints @ rot.T)
+    assert _sides_correct(r.skeleton, r.truth)
+    assert np.nanmean(r.errors) <= 0.025
+
+
+def test_paper_placement_runs_and_rings_measure_better() -> None:
+    frames = [_posed("default", "arm-stretch", 2.1), _posed("tall-male", "walk", 1.0)]
+    paper = [_score("paper", p.vertices, p.faces, p.joints, InitialParams(placement="paper")) for p in frames]
+    rings = [_score("rings", p.vertices, p.faces, p.joints) for p in frames]
+    _print_table("paper placement (patch centroids, CShoulder split, completion)", paper)
+    for r in paper:
+        assert np.isfinite(r.skeleton.joints).all()
+        assert np.nanmean(r.errors) < 0.15
+    assert np.nanmean([r.errors for r in rings]) < 0.5 * np.nanmean([r.errors for r in paper])
+
+
+# --- webbed meshes ------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def hull_results() -> list[Scored]:
+    out = []
+    for shape, action, t in (("default", "arm-stretch", 0.0), ("default", "walk", 1.0), ("tall-male", "arm-stretch", 2.1)):
+        posed = _posed(shape, action, t)
+        hv, hf = visual_hull(posed.vertices.astype(np.float64), posed.faces)
+        out.append(_score(f"hull {shape} {action}@{t}", hv, hf, posed.joints))
+    _print_table("visual hull (1 cm voxels, 49 views), rings placement", out)
+    return out
+
+
+def test_webbed_hull_mpjpe_within_4_cm(hull_results: list[Scored]) -> None:
+    for r in hull_results:
+        found = np.isfinite(r.errors)
+        assert found.sum() >= 16, (r.name, r.skeleton.problems)
+        assert np.nanmean(r.errors) <= 0.04, (r.name, np.round(r.errors * 100, 1))
+        assert _sides_correct(r.skeleton, r.truth), r.name
+    assert np.nanmean([r.errors for r in hull_results]) <= 0.035
+
+
+def test_hull_webbing_is_reported() -> None:
+    posed = _posed("default", "arm-stretch", 0.0)  # arms down, touching the hips
+    hv, hf = visual_hull(posed.vertices.astype(np.float64), posed.faces, close_voxels=2)
+    r = _score("closed hull", hv, hf, posed.joints)
+    print(f"\nclosed hull (2-voxel closing): MPJPE {np.nanmean(r.errors) * 100:.2f} cm, problems {r.skeleton.problems}")
+    assert r.skeleton.problems
+    assert not r.skeleton.graph_ok
+    assert np.nanmean(r.errors) <= 0.06
+
+
+# --- rejected and damaged input -----------------------------------------------------------
+
+
+def _o3d_mesh(kind: str) -> tuple[np.ndarray, np.ndarray]:
+    o3d = pytest.importorskip("open3d")
+    if kind == "sphere":
+        mesh = o3d.geometry.TriangleMesh.create_sphere(0.5, 40)
+    elif kind == "box":
+        mesh = o3d.geometry.TriangleMesh.create_box(0.5, 0.3, 1.7).subdivide_midpoint(4)
+    else:
+        mesh = o3d.geometry.TriangleMesh.create_cylinder(0.15, 1.7, 40, 20)
+    return np.asarray(mesh.vertices), np.asarray(mesh.triangles)
+
+
+@pytest.mark.parametrize(
+    ("case", "reason"),
+    [
+        ("empty", "empty"),
+        ("nan", "NaN"),
+        ("no faces", "no faces"),
+        ("sphere", "persistent extremities"),
+        ("box", "persistent extremities"),
+        ("cylinder", "persistent extremities"),
+        ("millimetres", "metres"),
+    ],
+)
+def test_rejects_what_is_not_a_body(case: str, reason: str) -> None:
+    posed = _posed("default", "walk", 0.0)
+    if case == "empty":
+        v, f = np.zeros((0, 3)), np.zeros((0, 3), dtype=int)
+    elif case == "nan":
+        v, f = posed.vertices.astype(np.float64).copy(), posed.faces
+        v[100] = np.nan
+    elif case == "no faces":
+        v, f = posed.vertices, np.zeros((0, 3), dtype=int)
+    elif case == "millimetres":
+        v, f = posed.vertices * 1000.0, posed.faces
+    else:
+        v, f = _o3d_mesh(case)
+    with pytest.raises(MeshRejected, match=reason) as info:
+        initial_skeleton(v, f)
+    assert info.value.reason
+
+
+def test_copes_with_holes_blobs_noise_and_shuffled_vertices() -> None:
+    rng = np.random.default_rng(7)
+    posed = _posed("tall-male", "walk", 1.5)
+    v = posed.vertices.astype(np.float64) + rng.normal(0.0, 0.002, posed.vertices.shape)
+    f = posed.faces[rng.random(len(posed.faces)) > 0.03]  # 3 % of faces gone: holes
+    blobs_v, blobs_f = [], []
+    for k in range(3):  # small floating blobs (reconstruction debris)
+        centre = rng.uniform([-0.8, -0.8, 0.2], [0.8, 0.8, 1.8])
+        bv = centre + 0.02 * rng.normal(size=(12, 3))
+        blobs_f.append(np.array([[0, 1, 2], [2, 3, 4], [4, 5, 6], [6, 7, 8]]) + len(v) + 12 * k)
+        blobs_v.append(bv)
+    v = np.concatenate([v, *blobs_v])
+    f = np.concatenate([f, *blobs_f])
+    order = rng.permutation(len(v))
+    inverse = np.argsort(order)
+    v, f = v[order], inverse[f]
+    r = _score("damaged", v, f, posed.joints)
+    print(f"\nholes + blobs + 2 mm noise: MPJPE {np.nanmean(r.errors) * 100:.2f} cm")
+    assert np.isfinite(r.skeleton.joints).all()
+    assert np.nanmean(r.errors) <= 0.03
+    assert _sides_correct(r.skeleton, r.truth)
+    blob_vertices = inverse[len(posed.vertices) :]
+    assert (r.skeleton.labels[blob_vertices] == UNLABELLED).all()
+
+
+def test_dense_and_uneven_meshes_are_coarsened_to_the_same_answer() -> None:
+    posed = _posed("default", "arm-stretch", 2.1)
+    v, f = posed.vertices.astype(np.float64), posed.faces.astype(np.int64)
+    # split every face of the upper body in four: uneven sampling, 2x the vertices there
+    upper = v[f].mean(axis=1)[:, 2] > 1.0
+    e = np.sort(np.concatenate([f[upper][:, [0, 1]], f[upper][:, [1, 2]], f[upper][:, [2, 0]]]), axis=1)
+    edges, inv = np.unique(e, axis=0, return_inverse=True)
+    mids = len(v) + np.arange(len(edges))
+    v2 = np.concatenate([v, 0.5 * (v[edges[:, 0]] + v[edges[:, 1]])])
+    m = inv.reshape(3, -1).T + len(v)
+    a, b, c = f[upper].T
+    split = np.concatenate([np.c_[a, m[:, 0], m[:, 2]], np.c_[m[:, 0], b, m[:, 1]], np.c_[m[:, 2], m[:, 1], c], m])
+    f2 = np.concatenate([f[~upper], split])
+    assert len(mids) > 5000
+    base = _score("base", v, f, posed.joints)
+    uneven = _score("uneven", v2, f2, posed.joints)
+    coarse = _score("coarse", v2, f2, posed.joints, InitialParams(segment=InitialParams().segment.__class__(max_graph_vertices=6000)))
+    print(f"\nMPJPE base {np.nanmean(base.errors) * 100:.2f}, uneven {np.nanmean(uneven.errors) * 100:.2f}, coarsened to 6k {np.nanmean(coarse.errors) * 100:.2f} cm")
+    assert np.nanmean(uneven.errors) <= 0.025
+    assert np.nanmean(coarse.errors) <= 0.03
+    assert coarse.skeleton.labels.shape == (len(v2),)
+
+
+def test_same_mesh_same_skeleton() -> None:
+    posed = _posed("default", "squat", 0.8)
+    a = initial_skeleton(posed.vertices, posed.faces)
+    b = initial_skeleton(posed.vertices.copy(), posed.faces.copy())
+    assert np.array_equal(a.joints, b.joints)
+    assert np.array_equal(a.labels, b.labels)
