@@ -406,9 +406,11 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
     def progress(stage: str, done: int, total: int) -> None:
         bar = bars.get(stage)
+        if bar is not None and bar.n == done and bar.total == max(total, 1):
+            return
         if bar is None:
             bar = bars[stage] = tqdm(
-                total=total, desc=f"{stage:>11}", unit="frame", position=len(bars)
+                total=total, desc=f"{stage:>14}", unit="frame", position=len(bars)
             )
         bar.total = max(total, 1)
         bar.n = done

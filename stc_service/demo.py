@@ -101,8 +101,9 @@ def run_demo(
         while time.monotonic() - start < request.timeout_s:
             detail = client.get(f"/sequences/{sequence_id}").json()
             if on_progress is not None:
+                on_progress("capture", detail["frames_captured"], detail["frames_planned"])
                 for stage, p in detail.get("progress", {}).items():
-                    on_progress(stage, int(p["done"]), int(p["total"]))
+                    on_progress(f"process {stage}", int(p["done"]), int(p["total"]))
             if detail["status"] in TERMINAL:
                 break
             time.sleep(1.0)

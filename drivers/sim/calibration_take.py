@@ -100,8 +100,15 @@ class TargetPose:
 
     def corners(self, target: PrintedTarget) -> np.ndarray:
         """The printed image's corners in the world: (4, 3) float64."""
-        uv = np.array([[0, 0, 0], [target.width_m, 0, 0], [target.width_m, target.height_m, 0],
-                       [0, target.height_m, 0]], dtype=np.float64)
+        uv = np.array(
+            [
+                [0, 0, 0],
+                [target.width_m, 0, 0],
+                [target.width_m, target.height_m, 0],
+                [0, target.height_m, 0],
+            ],
+            dtype=np.float64,
+        )
         return uv @ self.R.T + self.t
 
 
@@ -139,7 +146,9 @@ def carried_poses(
     lo = np.array(rig.volume.min, dtype=np.float64)
     hi = np.array(rig.volume.max, dtype=np.float64)
     centres = np.array([c.center for c in rig.cameras])
-    order = np.concatenate([rng.permutation(len(centres)) for _ in range(count // len(centres) + 1)])
+    order = np.concatenate(
+        [rng.permutation(len(centres)) for _ in range(count // len(centres) + 1)]
+    )
     half = np.array([target.width_m, target.height_m, 0.0]) / 2.0
     poses = []
     for k in range(count):
@@ -365,7 +374,11 @@ def _supersampled(cam: CameraConfig, s: int) -> CameraConfig:
     K[0, 2] = s * K[0, 2] + (s - 1) / 2.0  # pixel centres: block of pixel j spans s*j .. s*j+s-1
     K[1, 2] = s * K[1, 2] + (s - 1) / 2.0
     return cam.model_copy(
-        update={"width": cam.width * s, "height": cam.height * s, "K": tuple(map(tuple, K.tolist()))}
+        update={
+            "width": cam.width * s,
+            "height": cam.height * s,
+            "K": tuple(map(tuple, K.tolist())),
+        }
     )
 
 

@@ -214,7 +214,9 @@ def _write_pdf(spec: BoardSpec, path: Path, margin_m: float) -> None:
     black = {"facecolor": "black", "edgecolor": "none", "linewidth": 0}
     for col, row in _black_squares(spec):
         ax.add_patch(
-            Rectangle((col * spec.square_m, row * spec.square_m), spec.square_m, spec.square_m, **black)
+            Rectangle(
+                (col * spec.square_m, row * spec.square_m), spec.square_m, spec.square_m, **black
+            )
         )
     for x0, y0, cell, bits in _marker_cells(spec):
         for i, j in zip(*np.nonzero(bits), strict=True):

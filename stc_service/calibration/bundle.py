@@ -229,7 +229,9 @@ def bundle_adjust(
     for camera, row in zip(cameras, cams, strict=True):
         K, dist = intrinsics_from_vector(row[6:])
         R = rotations(row[:3])[0]
-        refined.append(CameraModel(camera.id, camera.width, camera.height, K, dist, R, -R @ row[3:6]))
+        refined.append(
+            CameraModel(camera.id, camera.width, camera.height, K, dist, R, -R @ row[3:6])
+        )
     R_frames = rotations(frames[:, :3])
     return BundleResult(
         cameras=tuple(refined),

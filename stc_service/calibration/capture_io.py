@@ -63,7 +63,9 @@ def read_take_info(capture_dir: Path) -> TakeInfo:
             else None
         )
         frame = raw.get("floor_frame")
-        return TakeInfo(board, None if frame is None else int(frame), placement, raw.get("scene", "board"))
+        return TakeInfo(
+            board, None if frame is None else int(frame), placement, raw.get("scene", "board")
+        )
     except (ValueError, KeyError, TypeError) as exc:
         raise CalibrationError(f"{path}: malformed calibration take file ({exc})") from None
 

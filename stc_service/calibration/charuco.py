@@ -142,9 +142,7 @@ def calibrate_charuco(
     report = _report(
         slots, by_camera, intrinsics, failures, result, used, frame_ids, floor_frame, spec
     )
-    frames = {
-        f: (result.frame_R[k], result.frame_t[k]) for k, f in enumerate(frame_ids)
-    }
+    frames = {f: (result.frame_R[k], result.frame_t[k]) for k, f in enumerate(frame_ids)}
     calibrated = {c.camera_id for c in report.calibrated}
     return CharucoCalibration(
         cameras=tuple(c for c in result.cameras if c.id in calibrated),

@@ -137,13 +137,20 @@ def take_command(
         supersampling=supersampling,
     )
     take: BoardTake | TexturedSceneTake = (
-        BoardTake(rig, target, options) if scene == "board" else TexturedSceneTake(rig, target, options)
+        BoardTake(rig, target, options)
+        if scene == "board"
+        else TexturedSceneTake(rig, target, options)
     )
     fps = rig.trigger.fps
     try:
         writer = CaptureWriter(
-            Path(out), rig, fps=fps, frames_planned=take.frame_count,
-            action=f"calibration-{scene}", source="sim calibration take", overwrite=overwrite,
+            Path(out),
+            rig,
+            fps=fps,
+            frames_planned=take.frame_count,
+            action=f"calibration-{scene}",
+            source="sim calibration take",
+            overwrite=overwrite,
         )
     except CaptureExistsError as exc:
         raise CalibrationError(str(exc)) from None
@@ -151,7 +158,9 @@ def take_command(
     period_ns = round(1e9 / fps)
     for k, images in take.frames():
         frames = {
-            cid: Frame(image=img, camera_id=cid, frame_id=k, trigger_index=k, timestamp_ns=k * period_ns)
+            cid: Frame(
+                image=img, camera_id=cid, frame_id=k, trigger_index=k, timestamp_ns=k * period_ns
+            )
             for cid, img in images.items()
         }
         writer.write_frame_set(FrameSet(k, frames, (), 0, True))
@@ -159,11 +168,18 @@ def take_command(
             progress("take", k + 1, take.frame_count)
     writer.finish("complete")
     floor = FloorPlacement(
-        center_xy=options.floor_center_xy, yaw_deg=options.floor_yaw_deg, thickness_m=target.thickness_m
+        center_xy=options.floor_center_xy,
+        yaw_deg=options.floor_yaw_deg,
+        thickness_m=target.thickness_m,
     )
     write_take_info(Path(out), TakeInfo(board, take.floor_frame, floor, scene))
     return TakeSummary(
-        Path(out), scene, take.frame_count, len(sim), take.floor_frame, board,
+        Path(out),
+        scene,
+        take.frame_count,
+        len(sim),
+        take.floor_frame,
+        board,
         time.perf_counter() - start,
     )
 

@@ -45,9 +45,7 @@ class RigError:
         ]
 
 
-def compare_cameras(
-    estimated: Sequence[CameraModel], reference: Sequence[CameraModel]
-) -> RigError:
+def compare_cameras(estimated: Sequence[CameraModel], reference: Sequence[CameraModel]) -> RigError:
     """Errors of every estimated camera against the reference camera of the same id."""
     by_id = {c.id: c for c in reference}
     rows = []

@@ -94,9 +94,7 @@ def _orthonormal(R: np.ndarray) -> np.ndarray:
     return out if np.linalg.det(out) > 0 else U @ np.diag([1.0, 1.0, -1.0]) @ Vt
 
 
-def _rig(
-    cameras: list[CameraConfig], template: RigConfig | None, name: str
-) -> RigConfig:
+def _rig(cameras: list[CameraConfig], template: RigConfig | None, name: str) -> RigConfig:
     if not cameras:
         raise InterchangeError(f"{name}: no cameras in the file")
     base: dict[str, object] = {"name": name}
@@ -255,7 +253,14 @@ def import_colmap(
         R = Rotation.from_quat([qx, qy, qz, qw]).as_matrix()
         out.append(
             _camera(
-                camera_id, width, height, K, dist, R, np.array([tx, ty, tz]), backend,
+                camera_id,
+                width,
+                height,
+                K,
+                dist,
+                R,
+                np.array([tx, ty, tz]),
+                backend,
                 _template_camera(template, camera_id),
             )
         )
@@ -369,7 +374,7 @@ def export_toml(rig: RigConfig, path: Path) -> Path:
         dist = d[:4] if len(d) < 5 or d[4] == 0 else d[:5]
         rvec = Rotation.from_matrix(cam.R_array).as_rotvec()
         lines += [
-            f'[{cam.id}]',
+            f"[{cam.id}]",
             f'name = "{cam.id}"',
             f"size = {array([cam.width, cam.height])}",
             "matrix = [ " + ", ".join(array(row) for row in cam.K_array) + "]",
@@ -488,7 +493,5 @@ def max_difference(a: RigConfig, b: RigConfig) -> dict[str, float]:
         worst["dist"] = max(worst["dist"], float(np.abs(da - db).max()))
         worst["R"] = max(worst["R"], float(np.abs(cam.R_array - other.R_array).max()))
         worst["t"] = max(worst["t"], float(np.abs(cam.t_array - other.t_array).max()))
-        worst["center"] = max(
-            worst["center"], float(np.linalg.norm(cam.center - other.center))
-        )
+        worst["center"] = max(worst["center"], float(np.linalg.norm(cam.center - other.center)))
     return {k: (v if math.isfinite(v) else math.inf) for k, v in worst.items()}

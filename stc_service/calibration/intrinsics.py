@@ -106,7 +106,12 @@ def _calibrate(
     criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-10)
     try:
         rms, K, dist, rvecs, tvecs = cv2.calibrateCamera(
-            object_points, image_points, image_size, None, None, flags=_flags(options),
+            object_points,
+            image_points,
+            image_size,
+            None,
+            None,
+            flags=_flags(options),
             criteria=criteria,
         )
     except cv2.error as exc:

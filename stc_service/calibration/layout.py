@@ -66,20 +66,35 @@ def draw_layout(rig: RigConfig, path: Path, dpi: int = 120) -> Path:
     axes = np.array([c.R_array[2] for c in rig.cameras])
     lo, hi = np.array(rig.volume.min), np.array(rig.volume.max)
     arrow = 0.6
-    for ax, (i, j), labels in ((top, (0, 1), ("x (m)", "y (m)")), (side, (0, 2), ("x (m)", "z (m)"))):
+    for ax, (i, j), labels in (
+        (top, (0, 1), ("x (m)", "y (m)")),
+        (side, (0, 2), ("x (m)", "z (m)")),
+    ):
         ax.add_patch(
-            Rectangle((lo[i], lo[j]), hi[i] - lo[i], hi[j] - lo[j], fill=False, ls="--", color="0.5")
+            Rectangle(
+                (lo[i], lo[j]), hi[i] - lo[i], hi[j] - lo[j], fill=False, ls="--", color="0.5"
+            )
         )
         ax.quiver(
-            centres[:, i], centres[:, j], axes[:, i] * arrow, axes[:, j] * arrow,
-            angles="xy", scale_units="xy", scale=1, width=0.003, color="tab:blue",
+            centres[:, i],
+            centres[:, j],
+            axes[:, i] * arrow,
+            axes[:, j] * arrow,
+            angles="xy",
+            scale_units="xy",
+            scale=1,
+            width=0.003,
+            color="tab:blue",
         )
         ax.scatter(centres[:, i], centres[:, j], s=14, c=centres[:, 2], cmap="viridis", zorder=3)
         for cam, c in zip(rig.cameras, centres, strict=True):
             ax.annotate(cam.id, (c[i], c[j]), fontsize=6, xytext=(2, 2), textcoords="offset points")
         ax.annotate("", xy=(0.5, 0), xytext=(0, 0), arrowprops={"color": "red", "width": 1})
         ax.annotate(
-            "", xy=(0, 0.5), xytext=(0, 0), arrowprops={"color": "green" if j == 1 else "blue", "width": 1}
+            "",
+            xy=(0, 0.5),
+            xytext=(0, 0),
+            arrowprops={"color": "green" if j == 1 else "blue", "width": 1},
         )
         ax.set_xlabel(labels[0])
         ax.set_ylabel(labels[1])

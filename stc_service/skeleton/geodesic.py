@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components, dijkstra, minimum_spanning_tree
+from scipy.spatial import cKDTree
 
 
 def geodesic_distances(graph: sp.csr_matrix, sources: np.ndarray | list[int]) -> np.ndarray:
@@ -241,12 +242,15 @@ def ring_through_edge(
     level: float,
     edge: tuple[int, int],
     merge_radius: float = 0.0,
+    gap: float = 0.0,
 ) -> Ring | None:
     """The level-set component that crosses mesh edge ``edge`` (e.g. a geodesic path edge).
 
     Components whose centroid lies within ``merge_radius`` of that one's are merged in
-    (fingers or toes cut by the same level).  Falls back to the component nearest the
-    edge midpoint when the edge itself is not crossed (ties).  None if nothing crosses.
+    (fingers or toes cut by the same level); open pieces (ending on holes) that come
+    within ``gap`` metres of an open chosen piece are merged too (a ring broken by holes).  Falls back to the component
+    nearest the edge midpoint when the edge itself is not crossed (ties).  None if
+    nothing crosses.
     """
     mid, seg_len, comp, keys, n_comp = _level_set_segments(vertices, faces, values, level)
     if n_comp == 0:
@@ -259,14 +263,28 @@ def ring_through_edge(
     else:
         target = 0.5 * (vertices[i] + vertices[j])
         chosen = int(comp[np.argmin(np.linalg.norm(mid - target, axis=1))])
-    main = ring_from_points(mid[comp == chosen], seg_len[comp == chosen])
-    if merge_radius <= 0 or n_comp == 1:
-        return main
     take = comp == chosen
-    for k in range(n_comp):
-        sel = comp == k
-        if k != chosen and sel.any():
+    if n_comp == 1 or (merge_radius <= 0 and gap <= 0):
+        return ring_from_points(mid[take], seg_len[take])
+    # a piece is open where it ends on a hole: one of its crossed edges belongs to one face
+    _, key_inv, key_count = np.unique(keys.reshape(-1), return_inverse=True, return_counts=True)
+    seg_open = (key_count[key_inv.reshape(-1, 2)] == 1).any(axis=1)
+    comp_open = np.zeros(n_comp, dtype=bool)
+    comp_open[comp[seg_open]] = True
+    centre = (seg_len[take] @ mid[take]) / seg_len[take].sum()
+    pending = [k for k in range(n_comp) if k != chosen and (comp == k).any()]
+    grew = True
+    while grew and pending:
+        grew = False
+        tree = cKDTree(mid[take]) if gap > 0 else None
+        for k in list(pending):
+            sel = comp == k
             c = (seg_len[sel] @ mid[sel]) / seg_len[sel].sum()
-            if np.linalg.norm(c - main.centroid) < merge_radius:
+            near = np.linalg.norm(c - centre) < merge_radius
+            if not near and tree is not None and comp_open[k] and comp_open[chosen]:
+                near = bool(tree.query(mid[sel], k=1)[0].min() < gap)
+            if near:
                 take |= sel
+                pending.remove(k)
+                grew = True
     return ring_from_points(mid[take], seg_len[take])

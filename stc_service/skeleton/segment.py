@@ -186,8 +186,13 @@ class Segmentation:
         return kept, True
 
 
+HOLE_GAP = 0.03
+"""metres: level-set pieces this close to a ring are the same ring broken by a hole"""
+
+
 def limb_ring(mesh: BodyMesh, field: LimbField, level: float, merge_radius: float = 0.0) -> Ring | None:
-    """The ring {distance = level} that the limb's tip-to-trunk path crosses."""
+    """The ring {distance = level} that the limb's tip-to-trunk path crosses (pieces of it
+    split by holes in the mesh joined back)."""
     d = field.distance
     path_d = d[field.path]
     k = int(np.searchsorted(path_d, level, side="left"))
@@ -195,7 +200,7 @@ def limb_ring(mesh: BodyMesh, field: LimbField, level: float, merge_radius: floa
         return None
     edge = (int(field.path[k - 1]), int(field.path[k]))
     near = (field.face_range[:, 0] < level) & (field.face_range[:, 1] >= level)
-    return ring_through_edge(mesh.vertices, mesh.faces[near], d, level, edge, merge_radius)
+    return ring_through_edge(mesh.vertices, mesh.faces[near], d, level, edge, merge_radius, HOLE_GAP)
 
 
 def _path(predecessors: np.ndarray, source: int, target: int) -> np.ndarray:
