@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Generator, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -124,7 +124,7 @@ class Rig:
         self._pool.shutdown(wait=False)
 
     # --- capture -------------------------------------------------------------------
-    def capture(self, n_frames: int, fps: float | None = None) -> Iterator[FrameSet]:
+    def capture(self, n_frames: int, fps: float | None = None) -> Generator[FrameSet, None, None]:
         """Fire ``n_frames`` triggers at ``fps`` and yield one frame set per trigger.
 
         The generator arms the cameras on first iteration and disarms them when it is

@@ -11,8 +11,13 @@ import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from stc_service.settings import Settings
+    from stc_service.skeleton.sequence import SkeletonSequence
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
@@ -33,7 +38,7 @@ def _out(text: str) -> None:
 
 
 # --- stc capture -------------------------------------------------------------------
-def _add_capture(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def _add_capture(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "capture",
         help="record an action into a capture directory",
@@ -175,7 +180,7 @@ def _add_workers(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
-def _add_pipeline(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def _add_pipeline(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("reconstruct", help="capture directory -> one body mesh (PLY) per frame")
     p.add_argument("capture_dir", type=Path)
     p.add_argument("-o", "--out", type=Path, required=True, help="mesh directory to write")
@@ -234,7 +239,7 @@ def _cmd_pipeline(args: argparse.Namespace) -> int:
 
 
 # --- stc plot ----------------------------------------------------------------------
-def _add_plot(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def _add_plot(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("plot", help="draw selected frames of a skeleton JSON to a PNG")
     p.add_argument("skeleton", type=Path, help="skeleton JSON")
     p.add_argument("-o", "--out", type=Path, required=True, help="PNG to write")
@@ -261,7 +266,7 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
-def _read_skeleton_arg(path: Path):  # type: ignore[no-untyped-def]
+def _read_skeleton_arg(path: Path) -> SkeletonSequence:
     from stc_service.export.skeleton_json import read_skeleton
     from stc_service.skeleton.sequence import SkeletonFormatError
 
@@ -272,7 +277,7 @@ def _read_skeleton_arg(path: Path):  # type: ignore[no-untyped-def]
 
 
 # --- stc eval ----------------------------------------------------------------------
-def _add_eval(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def _add_eval(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "eval",
         help="compare a skeleton JSON with the ground truth",
@@ -308,7 +313,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
 
 # --- stc export --------------------------------------------------------------------
-def _add_export(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def _add_export(sub: argparse._SubParsersAction) -> None:
     from stc_service.export.formats import FORMAT_NAMES
 
     p = sub.add_parser("export", help="convert a skeleton JSON to BVH, TRC, C3D, glTF or CSV")
@@ -334,7 +339,7 @@ def _cmd_export(args: argparse.Namespace) -> int:
 
 
 # --- stc serve / stc demo ------------------------------------------------------------
-def _add_service(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def _add_service(sub: argparse._SubParsersAction) -> None:
     for name, helptext in (
         ("serve", "run the REST API and the status page"),
         ("demo", "the main job: serve, record an action through POST /capture, fetch the skeleton"),
@@ -353,7 +358,7 @@ def _add_service(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-
     p.add_argument("--exit", action="store_true", help="stop the service when done")
 
 
-def _service_settings(args: argparse.Namespace, **extra: object):  # type: ignore[no-untyped-def]
+def _service_settings(args: argparse.Namespace, **extra: object) -> Settings:
     from pydantic import ValidationError
 
     from stc_service.settings import Settings
@@ -456,7 +461,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 
 # --- stc rig -----------------------------------------------------------------------
-def _add_rig(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def _add_rig(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("rig", help="cameras and trigger devices")
     rig_sub = p.add_subparsers(dest="rig_command", required=True, metavar="RIG_COMMAND")
     ls = rig_sub.add_parser("list", help="enumerate the devices each backend sees")
@@ -488,7 +493,7 @@ def _cmd_rig_list(args: argparse.Namespace) -> int:
 
 
 # --- entry point ---------------------------------------------------------------------
-COMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (  # type: ignore[type-arg]
+COMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
     _add_capture,
     _add_pipeline,
     _add_plot,

@@ -20,19 +20,22 @@ from stc_service.reconstruction.mesh import (
 )
 
 
-def _sphere_field(center: np.ndarray, radius: float, size: float, corner: np.ndarray,
-                  shape: tuple[int, int, int]) -> VoxelField:
+def _sphere_field(
+    center: np.ndarray, radius: float, size: float, corner: np.ndarray, shape: tuple[int, int, int]
+) -> VoxelField:
     idx = np.indices(shape).reshape(3, -1).T
     centres = corner + (idx + 0.5) * size
     values = (radius - np.linalg.norm(centres - center, axis=1)).reshape(shape)
-    return VoxelField(corner=corner, voxel_size=size, values=values.astype(np.float32),
-                      exact=np.ones(shape, bool))
+    return VoxelField(
+        corner=corner, voxel_size=size, values=values.astype(np.float32), exact=np.ones(shape, bool)
+    )
 
 
 @pytest.fixture(scope="module")
 def sphere() -> VoxelField:
-    return _sphere_field(np.array([0.02, -0.01, 0.5]), 0.2, 0.01,
-                         np.array([-0.25, -0.25, 0.25]), (50, 50, 50))
+    return _sphere_field(
+        np.array([0.02, -0.01, 0.5]), 0.2, 0.01, np.array([-0.25, -0.25, 0.25]), (50, 50, 50)
+    )
 
 
 def test_surface_points_lie_on_the_zero_level_with_outward_normals(sphere: VoxelField) -> None:
@@ -46,8 +49,9 @@ def test_surface_points_lie_on_the_zero_level_with_outward_normals(sphere: Voxel
 
 def test_floor_closes_the_surface_at_z_zero() -> None:
     # a hemisphere standing on the floor: the grid starts at z = 0 where it is inside
-    field = _sphere_field(np.array([0.0, 0.0, 0.0]), 0.2, 0.01,
-                          np.array([-0.25, -0.25, 0.0]), (50, 50, 25))
+    field = _sphere_field(
+        np.array([0.0, 0.0, 0.0]), 0.2, 0.01, np.array([-0.25, -0.25, 0.0]), (50, 50, 25)
+    )
     points, normals = surface_points(field)
     cap = points[:, 2] < 1e-6
     assert cap.sum() > 300
@@ -75,12 +79,14 @@ def test_poisson_sphere_is_closed_accurate_and_reproducible(sphere: VoxelField) 
 
 def test_crop_keeps_the_body_and_drops_a_far_blob(sphere: VoxelField) -> None:
     points, normals = surface_points(sphere)
-    blob = _sphere_field(np.array([0.6, 0.6, 1.5]), 0.05, 0.01,
-                         np.array([0.5, 0.5, 1.4]), (20, 20, 20))
+    blob = _sphere_field(
+        np.array([0.6, 0.6, 1.5]), 0.05, 0.01, np.array([0.5, 0.5, 1.4]), (20, 20, 20)
+    )
     blob_points, blob_normals = surface_points(blob)
     all_points = np.concatenate([points, blob_points])
-    v, f = poisson_mesh(all_points, np.concatenate([normals, blob_normals]),
-                        UnitBox.from_volume(VolumeBox()))
+    v, f = poisson_mesh(
+        all_points, np.concatenate([normals, blob_normals]), UnitBox.from_volume(VolumeBox())
+    )
     kept_v, kept_f, stats = crop_to_support(v, f, all_points)
     assert stats["mesh_components"] >= 2
     assert stats["mesh_dropped_area_m2"] == pytest.approx(4 * np.pi * 0.05**2, rel=0.25)

@@ -17,7 +17,12 @@ from stc_service.jobs.capture_io import camera_calibs
 from stc_service.reconstruction.errors import FailureReason, ReconstructionError
 from stc_service.reconstruction.hull import VolumeBox
 from stc_service.reconstruction.metrics import surface_distance
-from stc_service.reconstruction.pipeline import STAGES, ReconstructionParams, reconstruct_frame
+from stc_service.reconstruction.pipeline import (
+    STAGES,
+    FrameMesh,
+    ReconstructionParams,
+    reconstruct_frame,
+)
 from stc_service.reconstruction.silhouette import silhouette
 
 SIM_50 = Path(__file__).resolve().parent.parent / "rig_config" / "sim-50.yaml"
@@ -42,7 +47,7 @@ def frame() -> dict[str, object]:
     }
 
 
-def _distance(result: object, frame: dict) -> float:
+def _distance(result: FrameMesh, frame: dict) -> float:
     vertices, faces = frame["truth"]
     measured = surface_distance(
         result.vertices, result.faces, vertices, faces, rng=np.random.default_rng(0)

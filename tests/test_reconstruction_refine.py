@@ -43,7 +43,8 @@ def dented_box(n: int = 80) -> tuple[np.ndarray, np.ndarray]:
     """A textured box with a spherical dent in its +y face: vertices (V, 3), faces (F, 3)."""
     u, v = np.meshgrid(np.linspace(0, 1, n), np.linspace(0, 1, n), indexing="ij")
     lo, hi = CENTRE - HALF, CENTRE + HALF
-    vertices, faces = [], []
+    vertices: list[np.ndarray] = []
+    faces: list[np.ndarray] = []
     for axis in range(3):
         for value in (lo[axis], hi[axis]):
             a, b = [k for k in range(3) if k != axis]
@@ -55,7 +56,7 @@ def dented_box(n: int = 80) -> tuple[np.ndarray, np.ndarray]:
                 r = np.hypot(p[:, 0] - CENTRE[0], p[:, 2] - CENTRE[2])
                 cap = np.sqrt(np.maximum(_SPHERE_R**2 - r**2, 0)) - (_SPHERE_R - DENT_DEPTH)
                 p[:, 1] -= np.where(r < DENT_RADIUS, cap, 0.0)
-            faces.append(_grid_faces(n, sum(len(x) for x in vertices)))
+            faces.append(_grid_faces(n, int(sum(len(x) for x in vertices))))
             vertices.append(p)
     return np.concatenate(vertices), np.concatenate(faces)
 

@@ -96,7 +96,9 @@ def test_one_pixel_gap_stays_open(scene: dict[str, np.ndarray]) -> None:
     """A blurred decision bridges the gap (and webs the hull); the sharp one does not."""
     mask = silhouette(scene["frame"], scene["plate"])
     assert mask[scene["gap"]].mean() < 0.02
-    blurred_only = foreground_score(scene["frame"], scene["plate"]) > SilhouetteParams().low_threshold
+    blurred_only = (
+        foreground_score(scene["frame"], scene["plate"]) > SilhouetteParams().low_threshold
+    )
     assert blurred_only[scene["gap"]].mean() > 0.9  # the trap this guards against is real
 
 

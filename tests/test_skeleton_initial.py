@@ -16,9 +16,14 @@ from scipy import ndimage
 
 from drivers.sim.actions import make_action
 from drivers.sim.body import BODY_SHAPES, BodyModel, PosedBody, load_body_asset
-from stc_service.skeleton.initial import FrameSkeleton, InitialParams, MeshRejected, initial_skeleton
+from stc_service.skeleton.initial import (
+    FrameSkeleton,
+    InitialParams,
+    MeshRejected,
+    initial_skeleton,
+)
 from stc_service.skeleton.joints import JOINT_NAMES, LEFT_ARM, LEFT_LEG, MIRROR, N_JOINTS
-from stc_service.skeleton.segment import UNLABELLED
+from stc_service.skeleton.segment import UNLABELLED, SegmentParams
 
 
 @functools.cache
@@ -38,7 +43,14 @@ def _posed(shape: str, action: str, t: float) -> PosedBody:
 def _surface_samples(vertices: np.ndarray, faces: np.ndarray, spacing: float) -> np.ndarray:
     """Points on every triangle no farther apart than ``spacing``: (P, 3)."""
     a, b, c = (vertices[faces[:, k]] for k in range(3))
-    longest = np.max([np.linalg.norm(b - a, axis=1), np.linalg.norm(c - a, axis=1), np.linalg.norm(c - b, axis=1)], axis=0)
+    longest = np.max(
+        [
+            np.linalg.norm(b - a, axis=1),
+            np.linalg.norm(c - a, axis=1),
+            np.linalg.norm(c - b, axis=1),
+        ],
+        axis=0,
+    )
     steps = np.maximum(1, np.ceil(longest / spacing).astype(int))
     out = [vertices]
     for k in np.unique(steps):
@@ -47,16 +59,25 @@ def _surface_samples(vertices: np.ndarray, faces: np.ndarray, spacing: float) ->
         keep = (u + w) <= k
         u, w = u[keep] / k, w[keep] / k
         bary = np.stack([1 - u - w, u, w])
-        out.append(np.einsum("kp,fkc->fpc", bary, np.stack([a[sel], b[sel], c[sel]], axis=1)).reshape(-1, 3))
+        out.append(
+            np.einsum("kp,fkc->fpc", bary, np.stack([a[sel], b[sel], c[sel]], axis=1)).reshape(
+                -1, 3
+            )
+        )
     return np.concatenate(out)
 
 
-def view_directions(n_around: int = 16, elevations_deg: tuple[float, ...] = (0.0, 25.0, 50.0)) -> np.ndarray:
+def view_directions(
+    n_around: int = 16, elevations_deg: tuple[float, ...] = (0.0, 25.0, 50.0)
+) -> np.ndarray:
     """Unit viewing directions of a studio ring (cameras around and above): (D, 3)."""
     dirs = [[0.0, 0.0, -1.0]]
     for k, elevation in enumerate(np.radians(elevations_deg)):
         az = np.radians(np.arange(n_around) * 360.0 / n_around + (11.25 if k % 2 else 0.0))
-        dirs += [[np.cos(elevation) * np.cos(t), np.cos(elevation) * np.sin(t), -np.sin(elevation)] for t in az]
+        dirs += [
+            [np.cos(elevation) * np.cos(t), np.cos(elevation) * np.sin(t), -np.sin(elevation)]
+            for t in az
+        ]
     return np.asarray(dirs)
 
 
@@ -115,16 +136,28 @@ class Scored:
     truth: np.ndarray
 
 
-def _score(name: str, vertices: np.ndarray, faces: np.ndarray, truth: np.ndarray, params: InitialParams | None = None) -> Scored:
+def _score(
+    name: str,
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    truth: np.ndarray,
+    params: InitialParams | None = None,
+) -> Scored:
     sk = initial_skeleton(vertices, faces, params)
     return Scored(name, np.linalg.norm(sk.joints - truth, axis=1), sk, truth)
 
 
 def _print_table(title: str, results: list[Scored]) -> None:
     errors = np.array([r.errors for r in results]) * 100
-    print(f"\n{title}: {len(results)} frames, MPJPE {np.nanmean(errors):.2f} cm, worst joint {np.nanmax(errors):.1f} cm")
+    print(
+        f"\n{title}: {len(results)} frames, MPJPE {np.nanmean(errors):.2f} cm, "
+        f"worst joint {np.nanmax(errors):.1f} cm"
+    )
     for j in range(N_JOINTS):
-        print(f"  {JOINT_NAMES[j]:16s} mean {np.nanmean(errors[:, j]):5.2f}  max {np.nanmax(errors[:, j]):5.2f} cm")
+        print(
+            f"  {JOINT_NAMES[j]:16s} mean {np.nanmean(errors[:, j]):5.2f}  "
+            f"max {np.nanmax(errors[:, j]):5.2f} cm"
+        )
 
 
 def _sides_correct(skeleton: FrameSkeleton, truth: np.ndarray) -> bool:
@@ -132,7 +165,9 @@ def _sides_correct(skeleton: FrameSkeleton, truth: np.ndarray) -> bool:
     for j in (*LEFT_ARM, *LEFT_LEG):
         for joint in (j, MIRROR[j]):
             p = skeleton.joints[joint]
-            if np.isfinite(p).all() and np.linalg.norm(p - truth[joint]) > np.linalg.norm(p - truth[MIRROR[joint]]):
+            if np.isfinite(p).all() and np.linalg.norm(p - truth[joint]) > np.linalg.norm(
+                p - truth[MIRROR[joint]]
+            ):
                 return False
     return True
 
@@ -195,7 +230,10 @@ def test_turned_body_gets_left_and_right_from_its_feet() -> None:
 
 def test_paper_placement_runs_and_rings_measure_better() -> None:
     frames = [_posed("default", "arm-stretch", 2.1), _posed("tall-male", "walk", 1.0)]
-    paper = [_score("paper", p.vertices, p.faces, p.joints, InitialParams(placement="paper")) for p in frames]
+    paper = [
+        _score("paper", p.vertices, p.faces, p.joints, InitialParams(placement="paper"))
+        for p in frames
+    ]
     rings = [_score("rings", p.vertices, p.faces, p.joints) for p in frames]
     _print_table("paper placement (patch centroids, CShoulder split, completion)", paper)
     for r in paper:
@@ -210,7 +248,11 @@ def test_paper_placement_runs_and_rings_measure_better() -> None:
 @pytest.fixture(scope="module")
 def hull_results() -> list[Scored]:
     out = []
-    for shape, action, t in (("default", "arm-stretch", 0.0), ("default", "walk", 1.0), ("tall-male", "arm-stretch", 2.1)):
+    for shape, action, t in (
+        ("default", "arm-stretch", 0.0),
+        ("default", "walk", 1.0),
+        ("tall-male", "arm-stretch", 2.1),
+    ):
         posed = _posed(shape, action, t)
         hv, hf = visual_hull(posed.vertices.astype(np.float64), posed.faces)
         out.append(_score(f"hull {shape} {action}@{t}", hv, hf, posed.joints))
@@ -231,7 +273,10 @@ def test_hull_webbing_is_reported() -> None:
     posed = _posed("default", "arm-stretch", 0.0)  # arms down, touching the hips
     hv, hf = visual_hull(posed.vertices.astype(np.float64), posed.faces, close_voxels=2)
     r = _score("closed hull", hv, hf, posed.joints)
-    print(f"\nclosed hull (2-voxel closing): MPJPE {np.nanmean(r.errors) * 100:.2f} cm, problems {r.skeleton.problems}")
+    print(
+        f"\nclosed hull (2-voxel closing): MPJPE {np.nanmean(r.errors) * 100:.2f} cm, "
+        f"problems {r.skeleton.problems}"
+    )
     assert r.skeleton.problems
     assert not r.skeleton.graph_ok
     assert np.nanmean(r.errors) <= 0.06
@@ -311,19 +356,33 @@ def test_dense_and_uneven_meshes_are_coarsened_to_the_same_answer() -> None:
     v, f = posed.vertices.astype(np.float64), posed.faces.astype(np.int64)
     # split every face of the upper body in four: uneven sampling, 2x the vertices there
     upper = v[f].mean(axis=1)[:, 2] > 1.0
-    e = np.sort(np.concatenate([f[upper][:, [0, 1]], f[upper][:, [1, 2]], f[upper][:, [2, 0]]]), axis=1)
+    e = np.sort(
+        np.concatenate([f[upper][:, [0, 1]], f[upper][:, [1, 2]], f[upper][:, [2, 0]]]), axis=1
+    )
     edges, inv = np.unique(e, axis=0, return_inverse=True)
     mids = len(v) + np.arange(len(edges))
     v2 = np.concatenate([v, 0.5 * (v[edges[:, 0]] + v[edges[:, 1]])])
     m = inv.reshape(3, -1).T + len(v)
     a, b, c = f[upper].T
-    split = np.concatenate([np.c_[a, m[:, 0], m[:, 2]], np.c_[m[:, 0], b, m[:, 1]], np.c_[m[:, 2], m[:, 1], c], m])
+    split = np.concatenate(
+        [np.c_[a, m[:, 0], m[:, 2]], np.c_[m[:, 0], b, m[:, 1]], np.c_[m[:, 2], m[:, 1], c], m]
+    )
     f2 = np.concatenate([f[~upper], split])
     assert len(mids) > 5000
     base = _score("base", v, f, posed.joints)
     uneven = _score("uneven", v2, f2, posed.joints)
-    coarse = _score("coarse", v2, f2, posed.joints, InitialParams(segment=InitialParams().segment.__class__(max_graph_vertices=6000)))
-    print(f"\nMPJPE base {np.nanmean(base.errors) * 100:.2f}, uneven {np.nanmean(uneven.errors) * 100:.2f}, coarsened to 6k {np.nanmean(coarse.errors) * 100:.2f} cm")
+    coarse = _score(
+        "coarse",
+        v2,
+        f2,
+        posed.joints,
+        InitialParams(segment=SegmentParams(max_graph_vertices=6000)),
+    )
+    print(
+        f"\nMPJPE base {np.nanmean(base.errors) * 100:.2f}, "
+        f"uneven {np.nanmean(uneven.errors) * 100:.2f}, "
+        f"coarsened to 6k {np.nanmean(coarse.errors) * 100:.2f} cm"
+    )
     assert np.nanmean(uneven.errors) <= 0.025
     assert np.nanmean(coarse.errors) <= 0.03
     assert coarse.skeleton.labels.shape == (len(v2),)

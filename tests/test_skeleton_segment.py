@@ -55,7 +55,9 @@ def _bone_part(name: str) -> Part | None:
     for prefixes, parts in table:
         if side and name.startswith(prefixes):
             return parts[side]
-    if name.startswith(("head", "jaw", "eye", "tongue", "special", "levator", "oris", "temporalis")):
+    if name.startswith(
+        ("head", "jaw", "eye", "tongue", "special", "levator", "oris", "temporalis")
+    ):
         return Part.HEAD
     return None
 
@@ -177,7 +179,9 @@ def test_coarsen_mesh_bounds_vertices_and_maps_every_input_vertex() -> None:
     assert (coarse.source_index >= 0).mean() > 0.999
     # each input vertex maps to a coarse vertex nearby (within about one cell)
     mapped = coarse.source_index >= 0
-    gap = np.linalg.norm(posed.vertices[mapped] - coarse.vertices[coarse.source_index[mapped]], axis=1)
+    gap = np.linalg.norm(
+        posed.vertices[mapped] - coarse.vertices[coarse.source_index[mapped]], axis=1
+    )
     assert np.percentile(gap, 99) < 0.03
 
 
@@ -216,7 +220,10 @@ def test_extremities_are_labelled_with_the_right_side(shape, action, t, yaw_deg,
         tip = seg.mesh.vertices[field.tip]
         # the tip is the end of the right limb: nearer its own end joint than any other
         dists = {j: np.linalg.norm(tip - joints[j]) for j in _TIPS.values()}
-        assert min(dists, key=dists.get) == joint, (limb, {k.name: round(v, 3) for k, v in dists.items()})
+        assert min(dists, key=dists.get) == joint, (
+            limb,
+            {k.name: round(v, 3) for k, v in dists.items()},
+        )
         assert dists[joint] < 0.15
     true_forward = rot @ np.array([0.0, 1.0, 0.0])
     assert float(seg.forward @ true_forward) > 0.9
@@ -236,7 +243,10 @@ def test_patches_agree_with_the_skin_weights(shape, action, t) -> None:
     truth = _true_parts()
     scored = truth >= 0
     agreement = float((labels[scored] == truth[scored]).mean())
-    print(f"{shape} {action}@{t}: patch labels agree with skin weights on {agreement:.1%} of limb vertices")
+    print(
+        f"{shape} {action}@{t}: patch labels agree with skin weights "
+        f"on {agreement:.1%} of limb vertices"
+    )
     assert agreement > 0.85
     # each limb patch is mostly right (no patch swapped with its mirror)
     for part in Part:

@@ -81,7 +81,7 @@ class PrintedTarget:
 
     def albedo_image(self) -> np.ndarray:
         """Reflectance of the print, blurred: (H, W) float32."""
-        albedo = _PAPER_BLACK + (_PAPER_WHITE - _PAPER_BLACK) * (
+        albedo: np.ndarray = _PAPER_BLACK + (_PAPER_WHITE - _PAPER_BLACK) * (
             self.image.astype(np.float32) / 255.0
         )
         sigma = self.blur_m * self.px_per_m
@@ -314,12 +314,12 @@ class TakeOptions(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    carried_poses: int = Field(40, ge=1)
-    closeups_per_camera: int = Field(2, ge=0)
-    seed: int = Field(0, ge=0)
-    noise_sigma: float = Field(2.0, ge=0.0)
-    supersampling: int = Field(1, ge=1, le=4)
-    tilt_deg: float = Field(40.0, ge=0.0, le=80.0)
+    carried_poses: int = Field(default=40, ge=1)
+    closeups_per_camera: int = Field(default=2, ge=0)
+    seed: int = Field(default=0, ge=0)
+    noise_sigma: float = Field(default=2.0, ge=0.0)
+    supersampling: int = Field(default=1, ge=1, le=4)
+    tilt_deg: float = Field(default=40.0, ge=0.0, le=80.0)
     floor_center_xy: tuple[float, float] = (0.0, 0.0)
     floor_yaw_deg: float = 0.0
 
@@ -433,9 +433,9 @@ class SceneOptions(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    pillars: int = Field(6, ge=1, le=16)
+    pillars: int = Field(default=6, ge=1, le=16)
     pillar_size_m: tuple[float, float, float] = (0.35, 0.35, 1.9)
-    pattern_cell_m: float = Field(0.05, gt=0.0)
+    pattern_cell_m: float = Field(default=0.05, gt=0.0)
     """Feature size of the random pattern on the props."""
     with_floor_target: bool = True
     """Lay the printed target on the floor too (it gives SfM the world frame and scale)."""
@@ -529,7 +529,9 @@ def _box(
     c, s = math.cos(yaw), math.sin(yaw)
     axes = np.array([[c, s], [-s, c]])
     corners = np.array([[-sx, -sy], [sx, -sy], [sx, sy], [-sx, sy]]) / 2.0 @ axes + base_xy
-    vertices, texcoords, faces = [], [], []
+    vertices: list[list[float]] = []
+    texcoords: list[list[float]] = []
+    faces: list[list[int]] = []
     along = 0.0
     for i in range(4):
         a, b = corners[i], corners[(i + 1) % 4]

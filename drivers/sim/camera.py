@@ -21,6 +21,7 @@ from drivers.base import (
 )
 from drivers.config import CameraConfig, RigConfig
 from drivers.registry import RigOptions, register_backend
+from drivers.sim.faults import FaultConfig
 from drivers.sim.scene import SimOptions, SimScene
 
 _EPOCH_NS = 1_700_000_000_000_000_000  # device clocks start at an arbitrary epoch
@@ -68,7 +69,7 @@ class SimCamera(Camera):
         )
 
     @property
-    def faults(self):  # type: ignore[no-untyped-def]
+    def faults(self) -> FaultConfig:
         return self.scene.options.faults
 
     def _do_open(self) -> None:

@@ -11,6 +11,7 @@ import threading
 from collections import OrderedDict
 from functools import cached_property
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
@@ -18,6 +19,11 @@ from pydantic import BaseModel, ConfigDict, Field
 from drivers.base import GroundTruth
 from drivers.config import RigConfig
 from drivers.sim.faults import FaultConfig
+
+if TYPE_CHECKING:
+    from drivers.sim.body import BodyModel, PosedBody
+    from drivers.sim.motion import Motion
+    from drivers.sim.render import Renderer
 
 
 class SimOptions(BaseModel):
@@ -55,7 +61,7 @@ class SimScene:
 
     # heavy parts are built on first use, so listing or opening a rig stays cheap
     @cached_property
-    def body(self):  # type: ignore[no-untyped-def]
+    def body(self) -> BodyModel:
         from drivers.sim.body import BODY_SHAPES, BodyModel, load_body_asset
 
         if self.options.body_shape not in BODY_SHAPES:
@@ -66,7 +72,7 @@ class SimScene:
         return BodyModel(load_body_asset(), BODY_SHAPES[self.options.body_shape])
 
     @cached_property
-    def motion(self):  # type: ignore[no-untyped-def]
+    def motion(self) -> Motion:
         if self.options.bvh is not None:
             from drivers.sim.bvh import bvh_motion
 
@@ -76,7 +82,7 @@ class SimScene:
         return make_action(self.options.action, self.body)
 
     @cached_property
-    def renderer(self):  # type: ignore[no-untyped-def]
+    def renderer(self) -> Renderer:
         from drivers.sim.render import Renderer
 
         return Renderer(self.cameras, seed=self.options.seed, noise_sigma=self.options.noise_sigma)
@@ -97,7 +103,7 @@ class SimScene:
         """Motion time of a trigger, held at the motion's end for longer captures."""
         return min(trigger_index / self.fps, float(self.motion.duration_s))
 
-    def posed(self, trigger_index: int):  # type: ignore[no-untyped-def]
+    def posed(self, trigger_index: int) -> PosedBody:
         return self.body.pose(self.motion.pose_at(self.time_of(trigger_index)))
 
     def images(self, trigger_index: int) -> dict[str, np.ndarray]:

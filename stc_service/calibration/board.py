@@ -160,7 +160,9 @@ def _marker_cells(spec: BoardSpec) -> list[tuple[float, float, float, np.ndarray
     dictionary = spec.cv_dictionary()
     cells = dictionary.markerSize + 2  # one border cell each side
     out = []
-    for marker_id, corners in zip(board.getIds().ravel(), board.getObjPoints(), strict=True):
+    for marker_id, corners in zip(
+        np.asarray(board.getIds()).ravel(), board.getObjPoints(), strict=True
+    ):
         top_left = np.asarray(corners).reshape(-1, 3)[0]
         bits = cv2.aruco.generateImageMarker(dictionary, int(marker_id), cells, borderBits=1)
         out.append((float(top_left[0]), float(top_left[1]), spec.marker_m / cells, bits < 128))
@@ -211,16 +213,16 @@ def _write_pdf(spec: BoardSpec, path: Path, margin_m: float) -> None:
     ax.set_xlim(-margin_m, width + margin_m)
     ax.set_ylim(height + margin_m, -margin_m)  # board y runs down the page
     ax.set_axis_off()
-    black = {"facecolor": "black", "edgecolor": "none", "linewidth": 0}
+
+    def black(x: float, y: float, w: float, h: float) -> Rectangle:
+        return Rectangle((x, y), w, h, facecolor="black", edgecolor="none", linewidth=0)
+
+    side = spec.square_m
     for col, row in _black_squares(spec):
-        ax.add_patch(
-            Rectangle(
-                (col * spec.square_m, row * spec.square_m), spec.square_m, spec.square_m, **black
-            )
-        )
+        ax.add_patch(black(col * side, row * side, side, side))
     for x0, y0, cell, bits in _marker_cells(spec):
         for i, j in zip(*np.nonzero(bits), strict=True):
-            ax.add_patch(Rectangle((x0 + j * cell, y0 + i * cell), cell, cell, **black))
+            ax.add_patch(black(x0 + j * cell, y0 + i * cell, cell, cell))
     if caption_m:
         ax.text(
             0.0,

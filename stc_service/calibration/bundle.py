@@ -76,12 +76,13 @@ class Observations:
 
 @dataclass(frozen=True, eq=False)
 class BundleResult:
-    """Refined cameras and frames (board -> world R (F, 3, 3), t (F, 3)); residuals (M, 2)
+    """Refined cameras and frames (board -> world rotations (F, 3, 3), translations (F, 3));
+    residuals (M, 2)
     pixels at the solution; the optimiser's cost, evaluations and message."""
 
     cameras: tuple[CameraModel, ...]
-    frame_R: np.ndarray
-    frame_t: np.ndarray
+    frame_rotations: np.ndarray
+    frame_translations: np.ndarray
     residuals: np.ndarray
     cost: float
     evaluations: int
@@ -235,8 +236,8 @@ def bundle_adjust(
     R_frames = rotations(frames[:, :3])
     return BundleResult(
         cameras=tuple(refined),
-        frame_R=R_frames,
-        frame_t=frames[:, 3:6] - np.einsum("fij,fj->fi", R_frames, pivots),
+        frame_rotations=R_frames,
+        frame_translations=frames[:, 3:6] - np.einsum("fij,fj->fi", R_frames, pivots),
         residuals=reprojection_residuals(cams, frames, pivots, obs),
         cost=float(solution.cost),
         evaluations=int(solution.nfev),

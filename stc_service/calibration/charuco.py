@@ -21,7 +21,7 @@ from stc_service.calibration.detect import Sighting
 from stc_service.calibration.errors import CalibrationError
 from stc_service.calibration.extrinsics import BoardPose, board_pose, build_pose_graph
 from stc_service.calibration.intrinsics import (
-    CameraCalibrationFailed,
+    CameraCalibrationError,
     IntrinsicsOptions,
     IntrinsicsResult,
     calibrate_intrinsics,
@@ -95,13 +95,13 @@ def calibrate_charuco(
             intrinsics[slot.id] = calibrate_intrinsics(
                 slot.id, views, spec, (slot.width, slot.height), options.intrinsics
             )
-        except CameraCalibrationFailed as exc:
+        except CameraCalibrationError as exc:
             failures[slot.id] = exc.reason
     _check_board_fits(intrinsics, options)
 
     poses: dict[str, list[BoardPose]] = {}
-    for camera_id, result in intrinsics.items():
-        found = (board_pose(s, spec, result.K, result.dist) for s in result.sightings)
+    for camera_id, lens in intrinsics.items():
+        found = (board_pose(s, spec, lens.K, lens.dist) for s in lens.sightings)
         poses[camera_id] = [p for p in found if p is not None]
     floor_views = [cid for cid, ps in poses.items() if any(_on(p, floor_frame) for p in ps)]
     if not floor_views:
@@ -142,7 +142,10 @@ def calibrate_charuco(
     report = _report(
         slots, by_camera, intrinsics, failures, result, used, frame_ids, floor_frame, spec
     )
-    frames = {f: (result.frame_R[k], result.frame_t[k]) for k, f in enumerate(frame_ids)}
+    frames = {
+        f: (result.frame_rotations[k], result.frame_translations[k])
+        for k, f in enumerate(frame_ids)
+    }
     calibrated = {c.camera_id for c in report.calibrated}
     return CharucoCalibration(
         cameras=tuple(c for c in result.cameras if c.id in calibrated),
@@ -185,7 +188,9 @@ def _sighting_rms(residuals: np.ndarray, sightings: Sequence[Sighting]) -> np.nd
     """RMS of each sighting's block of residual rows: (S,) float64."""
     bounds = np.cumsum([0] + [s.count for s in sightings])
     squared = np.sum(residuals**2, axis=1)
-    return np.array([math.sqrt(squared[a:b].mean()) for a, b in zip(bounds[:-1], bounds[1:])])
+    return np.array(
+        [math.sqrt(squared[a:b].mean()) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+    )
 
 
 def _drop_far_sightings(
@@ -232,7 +237,12 @@ def _adjust(
     kept = [s for s, r in zip(sightings, rms, strict=True) if r <= limit]
     obs = _observations(kept, camera_index, frame_index, spec)
     final = bundle_adjust(
-        list(first.cameras), first.frame_R, first.frame_t, obs, fixed, options.bundle
+        list(first.cameras),
+        first.frame_rotations,
+        first.frame_translations,
+        obs,
+        fixed,
+        options.bundle,
     )
     return final, kept
 

@@ -383,8 +383,7 @@ def convert_command(
         raise CalibrationError(f"{target} exists; pass overwrite to replace it")
     if target.is_dir() and overwrite:
         shutil.rmtree(target)
-    fmt = "rig" if target.name.endswith(".rig.yaml") else None
-    export_calibration(rig, target, fmt)
+    export_calibration(rig, target, "rig" if target.name.endswith(".rig.yaml") else None)
     return ConvertSummary(Path(source), target, len(rig.cameras))
 
 

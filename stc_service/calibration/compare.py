@@ -37,8 +37,8 @@ class RigError:
 
     def lines(self, title: str) -> list[str]:
         return [
-            f"{title}: {len(self.cameras)} cameras; centre median {1000 * self.median('centre_m'):.2f}"
-            f" / max {1000 * self.worst('centre_m'):.2f} mm, rotation median "
+            f"{title}: {len(self.cameras)} cameras; centre median "
+            f"{1000 * self.median('centre_m'):.2f} / max {1000 * self.worst('centre_m'):.2f} mm, rotation median "
             f"{self.median('rotation_deg'):.3f} / max {self.worst('rotation_deg'):.3f} deg, focal "
             f"median {100 * self.median('focal_rel'):.3f} / max {100 * self.worst('focal_rel'):.3f}"
             f" %, principal point max {self.worst('principal_px'):.2f} px"

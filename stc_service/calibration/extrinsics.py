@@ -112,7 +112,7 @@ def build_pose_graph(
             # camera <- world = (camera <- board) o (board <- world)
             R_wb, t_wb = frames[via.sighting.frame_index]
             cameras[node] = compose(via.R, via.t, *invert(R_wb, t_wb))
-        elif via is not None:
+        elif via is not None and isinstance(node, int):
             # world <- board = (world <- camera) o (camera <- board)
             R_cw, t_cw = cameras[via.sighting.camera_id]
             frames[node] = compose(*invert(R_cw, t_cw), via.R, via.t)

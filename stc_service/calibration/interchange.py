@@ -19,7 +19,7 @@ convention (OpenCV pinhole + k1, k2, p1, p2, k3; x_cam = R x_world + t; metres).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Literal
 
@@ -363,7 +363,7 @@ def export_toml(rig: RigConfig, path: Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
 
-    def array(values: Sequence[float]) -> str:
+    def array(values: Iterable[float]) -> str:
         return "[ " + ", ".join(_num(v) for v in values) + "]"
 
     lines = []

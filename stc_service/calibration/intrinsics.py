@@ -14,7 +14,7 @@ from stc_service.calibration.detect import Sighting
 from stc_service.calibration.errors import CalibrationError
 
 
-class CameraCalibrationFailed(CalibrationError):
+class CameraCalibrationError(CalibrationError):
     """One camera could not be calibrated; ``reason`` is what the report prints."""
 
     def __init__(self, camera_id: str, reason: str) -> None:
@@ -62,12 +62,12 @@ def calibrate_intrinsics(
     """Zhang's method on the sightings of one camera, with one round of outlier rejection.
 
     image_size : (width, height) pixels
-    Raises :class:`CameraCalibrationFailed` with the reason when it cannot.
+    Raises :class:`CameraCalibrationError` with the reason when it cannot.
     """
     options = options or IntrinsicsOptions()
     views = list(sightings)
     if len(views) < options.min_sightings:
-        raise CameraCalibrationFailed(
+        raise CameraCalibrationError(
             camera_id,
             f"{len(views)} usable board sighting(s), needs {options.min_sightings}; "
             "show it the board in more places and tilts",
@@ -115,14 +115,14 @@ def _calibrate(
             criteria=criteria,
         )
     except cv2.error as exc:
-        raise CameraCalibrationFailed(
+        raise CameraCalibrationError(
             camera_id, f"OpenCV could not calibrate from {len(views)} sightings ({exc.err})"
         ) from None
     dist = np.asarray(dist, dtype=np.float64).ravel()
     full = np.zeros(5)
     full[: min(5, len(dist))] = dist[:5]
     if not (np.isfinite(K).all() and K[0, 0] > 0 and K[1, 1] > 0):
-        raise CameraCalibrationFailed(camera_id, "the intrinsics came out degenerate")
+        raise CameraCalibrationError(camera_id, "the intrinsics came out degenerate")
     return IntrinsicsResult(
         camera_id=camera_id,
         K=np.asarray(K, dtype=np.float64),

@@ -193,11 +193,7 @@ def reconstruct(
 def _set_initial_intrinsics(database: Path, initial: Mapping[str, CameraModel]) -> None:
     import pycolmap
 
-    db = (
-        pycolmap.Database.open(database)
-        if hasattr(pycolmap.Database, "open")
-        else pycolmap.Database(database)
-    )
+    db = pycolmap.Database.open(database)
     try:
         for image in db.read_all_images():
             camera_id = image.name.split("/")[0]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -81,7 +82,7 @@ def plot_sequence(
     return out
 
 
-def _draw(ax, pts: np.ndarray, grey: bool) -> None:  # type: ignore[no-untyped-def]
+def _draw(ax: Any, pts: np.ndarray, grey: bool) -> None:
     for parent, child in BONES:
         a, b = pts[parent], pts[child]
         if np.isfinite(a).all() and np.isfinite(b).all():

@@ -24,7 +24,9 @@ def geodesic_distances(graph: sp.csr_matrix, sources: np.ndarray | list[int]) ->
     return np.atleast_2d(dijkstra(graph, directed=False, indices=idx))
 
 
-def farthest_point_samples(graph: sp.csr_matrix, start: int, count: int) -> tuple[np.ndarray, np.ndarray]:
+def farthest_point_samples(
+    graph: sp.csr_matrix, start: int, count: int
+) -> tuple[np.ndarray, np.ndarray]:
     """Geodesic farthest-point sampling.
 
     Returns (samples (count,) int, distances (count, N) float from each sample).  The first
@@ -65,7 +67,9 @@ def persistent_maxima(graph: sp.csr_matrix, values: np.ndarray) -> tuple[np.ndar
     level = np.minimum(values[coo.row], values[coo.col])
     # the superlevel merge tree lives on the maximum spanning tree of edge levels
     span = float(level.max() - level.min()) + 1.0
-    tree = minimum_spanning_tree(sp.coo_matrix((span - level + 1e-9, (coo.row, coo.col)), shape=(n, n)))
+    tree = minimum_spanning_tree(
+        sp.coo_matrix((span - level + 1e-9, (coo.row, coo.col)), shape=(n, n))
+    )
     tree = tree.tocoo()
     tree_level = np.minimum(values[tree.row], values[tree.col])
     order = np.argsort(-tree_level, kind="stable")
@@ -74,7 +78,9 @@ def persistent_maxima(graph: sp.csr_matrix, values: np.ndarray) -> tuple[np.ndar
     top = list(range(n))  # for a root: the vertex of its component's maximum
     vals = values.tolist()
     deaths: dict[int, float] = {}
-    for a, b, c in zip(tree.row[order].tolist(), tree.col[order].tolist(), tree_level[order].tolist(), strict=True):
+    for a, b, c in zip(
+        tree.row[order].tolist(), tree.col[order].tolist(), tree_level[order].tolist(), strict=True
+    ):
         while parent[a] != a:
             parent[a] = parent[parent[a]]
             a = parent[a]
@@ -248,9 +254,9 @@ def ring_through_edge(
 
     Components whose centroid lies within ``merge_radius`` of that one's are merged in
     (fingers or toes cut by the same level); open pieces (ending on holes) that come
-    within ``gap`` metres of an open chosen piece are merged too (a ring broken by holes).  Falls back to the component
-    nearest the edge midpoint when the edge itself is not crossed (ties).  None if
-    nothing crosses.
+    within ``gap`` metres of an open chosen piece are merged too (a ring broken by
+    holes).  Falls back to the component nearest the edge midpoint when the edge itself
+    is not crossed (ties).  None if nothing crosses.
     """
     mid, seg_len, comp, keys, n_comp = _level_set_segments(vertices, faces, values, level)
     if n_comp == 0:
@@ -280,7 +286,7 @@ def ring_through_edge(
         for k in list(pending):
             sel = comp == k
             c = (seg_len[sel] @ mid[sel]) / seg_len[sel].sum()
-            near = np.linalg.norm(c - centre) < merge_radius
+            near = bool(np.linalg.norm(c - centre) < merge_radius)
             if not near and tree is not None and comp_open[k] and comp_open[chosen]:
                 near = bool(tree.query(mid[sel], k=1)[0].min() < gap)
             if near:

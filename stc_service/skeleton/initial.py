@@ -167,9 +167,15 @@ def check_patch_graph(labels: np.ndarray, faces: np.ndarray) -> list[str]:
     extra = sorted(found - expected)
     missing = sorted(expected - found)
     if extra:
-        problems.append("unexpected patch contacts: " + ", ".join(f"{a.name.lower()}-{b.name.lower()}" for a, b in extra))
+        problems.append(
+            "unexpected patch contacts: "
+            + ", ".join(f"{a.name.lower()}-{b.name.lower()}" for a, b in extra)
+        )
     if missing:
-        problems.append("missing patch contacts: " + ", ".join(f"{a.name.lower()}-{b.name.lower()}" for a, b in missing))
+        problems.append(
+            "missing patch contacts: "
+            + ", ".join(f"{a.name.lower()}-{b.name.lower()}" for a, b in missing)
+        )
     degree = adj.sum(axis=1)
     top = np.flatnonzero(degree == degree.max())
     if len(top) != 1 or top[0] != Part.UPPER_TORSO:
@@ -199,7 +205,9 @@ def _ring_quality(ring: Ring | None, persistence: float, min_persistence: float)
     return round_score * limb_score
 
 
-def limb_tube_ring(seg: Segmentation, limb: Limb, fraction: float, rp: RingPlacement) -> tuple[Ring | None, bool]:
+def limb_tube_ring(
+    seg: Segmentation, limb: Limb, fraction: float, rp: RingPlacement
+) -> tuple[Ring | None, bool]:
     """Ring of an arm or leg at ``fraction``, trimmed to the limb when it is webbed."""
     field = seg.limbs[limb]
     if field is None:
@@ -257,7 +265,12 @@ class _Placer:
 
 
 def _anchor_offset(
-    anchor: np.ndarray, axis: np.ndarray, outward: np.ndarray, forward: np.ndarray, offset: Vec3, scale: float
+    anchor: np.ndarray,
+    axis: np.ndarray,
+    outward: np.ndarray,
+    forward: np.ndarray,
+    offset: Vec3,
+    scale: float,
 ) -> np.ndarray:
     """anchor + scale * (a * axis + b * outward + c * forward), frame made orthonormal."""
     out = _orthogonal(outward, axis)
@@ -304,7 +317,9 @@ def _place_rings(seg: Segmentation, params: InitialParams) -> _Placer:
         line, other_line, knee_p, leg = axes[limb], axes[other], placer.get(knee), seg.limbs[limb]
         if line is None or knee_p is None or leg is None:
             continue
-        outward = line[0] - (other_line[0] if other_line is not None else seg.mesh.vertices[seg.centre])
+        outward = line[0] - (
+            other_line[0] if other_line is not None else seg.mesh.vertices[seg.centre]
+        )
         pos = _anchor_offset(knee_p, line[1], outward, forward, rp.hip_offset, leg.scale)
         placer.put(hip, pos, 0.9 * ring_q[knee])
     _place_shoulders(placer, seg, rp, ring_q)
@@ -312,9 +327,15 @@ def _place_rings(seg: Segmentation, params: InitialParams) -> _Placer:
     return placer
 
 
-def _trunk_axes(placer: _Placer, seg: Segmentation) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+def _trunk_axes(
+    placer: _Placer, seg: Segmentation
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """(up, left, forward) unit vectors of the trunk from the hips and the neck ring."""
-    hl, hr, neck = placer.get(Joint.HIP_LEFT), placer.get(Joint.HIP_RIGHT), placer.get(Joint.SHOULDER_CENTER)
+    hl, hr, neck = (
+        placer.get(Joint.HIP_LEFT),
+        placer.get(Joint.HIP_RIGHT),
+        placer.get(Joint.SHOULDER_CENTER),
+    )
     if hl is None or hr is None or neck is None:
         return None
     up = _unit(neck - 0.5 * (hl + hr))
@@ -323,7 +344,9 @@ def _trunk_axes(placer: _Placer, seg: Segmentation) -> tuple[np.ndarray, np.ndar
     return up, left, fwd
 
 
-def _place_shoulders(placer: _Placer, seg: Segmentation, rp: RingPlacement, ring_q: dict[Joint, float]) -> None:
+def _place_shoulders(
+    placer: _Placer, seg: Segmentation, rp: RingPlacement, ring_q: dict[Joint, float]
+) -> None:
     """Shoulders from the upper-arm axis where its rings are clean, else from the trunk.
 
     An upper arm fused to the trunk (arms at the sides, armpit webbing) widens its rings;
@@ -342,9 +365,19 @@ def _place_shoulders(placer: _Placer, seg: Segmentation, rp: RingPlacement, ring
             trunk_pos = neck + head.scale * (o[0] * up + side * o[1] * left + o[2] * fwd)
         arm, elbow_p = seg.limbs[limb], placer.get(el)
         line = _axis_line(seg, limb, rp.upper_arm_axis, rp) if arm is not None else None
-        use_axis = rp.shoulder_source == "axis" or (rp.shoulder_source == "auto" and line is not None and line[2] == 0)
-        if use_axis and line is not None and elbow_p is not None and arm is not None and axes is not None:
-            pos = _anchor_offset(elbow_p, line[1], side * axes[1], axes[2], rp.shoulder_offset, arm.scale)
+        use_axis = rp.shoulder_source == "axis" or (
+            rp.shoulder_source == "auto" and line is not None and line[2] == 0
+        )
+        if (
+            use_axis
+            and line is not None
+            and elbow_p is not None
+            and arm is not None
+            and axes is not None
+        ):
+            pos = _anchor_offset(
+                elbow_p, line[1], side * axes[1], axes[2], rp.shoulder_offset, arm.scale
+            )
             placer.put(sh, pos, 0.9 * ring_q.get(el, 0.0))
         elif trunk_pos is not None:
             base = placer.confidence[Joint.SHOULDER_CENTER]
@@ -385,8 +418,14 @@ def _place_trunk(placer: _Placer, seg: Segmentation, rp: RingPlacement) -> None:
     placer.put(Joint.HIP_CENTER, hc, conf)
     sc = neck
     if sc is None and sl is not None and sr is not None:
-        sc = 0.5 * (sl + sr) + scale * (rp.shoulder_center_offset[0] * up + rp.shoulder_center_offset[1] * fwd)
-        placer.put(Joint.SHOULDER_CENTER, sc, float(min(placer.confidence[[Joint.SHOULDER_LEFT, Joint.SHOULDER_RIGHT]])))
+        sc = 0.5 * (sl + sr) + scale * (
+            rp.shoulder_center_offset[0] * up + rp.shoulder_center_offset[1] * fwd
+        )
+        placer.put(
+            Joint.SHOULDER_CENTER,
+            sc,
+            float(min(placer.confidence[[Joint.SHOULDER_LEFT, Joint.SHOULDER_RIGHT]])),
+        )
     if sc is not None:
         spine = hc + rp.spine_fraction * (sc - hc) + scale * rp.spine_forward * fwd
         placer.put(Joint.SPINE, spine, conf)
@@ -443,7 +482,9 @@ def _place_paper(seg: Segmentation, graph_ok: bool) -> _Placer:
         e = seg.mesh.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
         la, lb = labels[e[:, 0]], labels[e[:, 1]]
         border = np.zeros(seg.mesh.n_vertices, dtype=bool)
-        touch = ((la == thigh) & (lb == Part.LOWER_TORSO)) | ((lb == thigh) & (la == Part.LOWER_TORSO))
+        touch = ((la == thigh) & (lb == Part.LOWER_TORSO)) | (
+            (lb == thigh) & (la == Part.LOWER_TORSO)
+        )
         border[e[touch].reshape(-1)] = True
         placer.put(joints[0], centroid(border), 0.5 * conf)
     return placer
@@ -466,16 +507,22 @@ def initial_skeleton(
     params = params or InitialParams()
     cleaned = clean_mesh(vertices, faces)
     if cleaned.n_vertices < 100:
-        raise MeshRejected(f"only {cleaned.n_vertices} vertices in the largest piece: too small for a body")
+        raise MeshRejected(
+            f"only {cleaned.n_vertices} vertices in the largest piece: too small for a body"
+        )
     working = coarsen_mesh(cleaned, params.segment.max_graph_vertices)
     seg = segment_body(working, params.segment, np.asarray(facing, dtype=np.float64))
     graph_problems = check_patch_graph(seg.labels, working.faces)
     graph_ok = not graph_problems
-    placer = _place_paper(seg, graph_ok) if params.placement == "paper" else _place_rings(seg, params)
+    placer = (
+        _place_paper(seg, graph_ok) if params.placement == "paper" else _place_rings(seg, params)
+    )
     labels = np.full(working.source_index.shape[0], UNLABELLED, dtype=np.int64)
     mapped = working.source_index >= 0
     labels[mapped] = seg.labels[working.source_index[mapped]]
-    missing = [Joint(j).name.lower() for j in range(N_JOINTS) if not np.isfinite(placer.joints[j]).all()]
+    missing = [
+        Joint(j).name.lower() for j in range(N_JOINTS) if not np.isfinite(placer.joints[j]).all()
+    ]
     problems = list(seg.problems) + graph_problems
     if missing:
         problems.append("joints not found: " + ", ".join(missing))

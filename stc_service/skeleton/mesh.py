@@ -16,7 +16,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 
-class MeshRejected(ValueError):
+class MeshRejected(ValueError):  # noqa: N818 (the name the service API documents)
     """The input cannot be a body mesh; ``reason`` says why and what to check."""
 
     def __init__(self, reason: str) -> None:
@@ -64,9 +64,8 @@ def validate_input(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray,
         raise MeshRejected("mesh has no faces: a point cloud needs surface reconstruction first")
     if f.ndim != 2 or f.shape[1] != 3:
         raise MeshRejected(f"faces must be triangles with shape (F, 3), got {f.shape}")
-    if not np.issubdtype(f.dtype, np.integer):
-        if not np.array_equal(f, np.round(f)):
-            raise MeshRejected("face indices must be integers")
+    if not np.issubdtype(f.dtype, np.integer) and not np.array_equal(f, np.round(f)):
+        raise MeshRejected("face indices must be integers")
     f = f.astype(np.int64)
     if f.min() < 0 or f.max() >= v.shape[0]:
         raise MeshRejected(
@@ -126,7 +125,10 @@ def edge_graph(vertices: np.ndarray, faces: np.ndarray) -> sp.csr_matrix:
     w = np.maximum(w, 1e-9)
     n = vertices.shape[0]
     g = sp.coo_matrix(
-        (np.concatenate([w, w]), (np.concatenate([e[:, 0], e[:, 1]]), np.concatenate([e[:, 1], e[:, 0]]))),
+        (
+            np.concatenate([w, w]),
+            (np.concatenate([e[:, 0], e[:, 1]]), np.concatenate([e[:, 1], e[:, 0]])),
+        ),
         shape=(n, n),
     )
     return g.tocsr()
@@ -180,7 +182,9 @@ def clean_mesh(
 
 def surface_area(vertices: np.ndarray, faces: np.ndarray) -> float:
     """Total triangle area (square metres)."""
-    cross = np.cross(vertices[faces[:, 1]] - vertices[faces[:, 0]], vertices[faces[:, 2]] - vertices[faces[:, 0]])
+    cross = np.cross(
+        vertices[faces[:, 1]] - vertices[faces[:, 0]], vertices[faces[:, 2]] - vertices[faces[:, 0]]
+    )
     return float(0.5 * np.linalg.norm(cross, axis=1).sum())
 
 
@@ -203,7 +207,7 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
 def coarsen_mesh(mesh: BodyMesh, max_vertices: int) -> BodyMesh:
     """Cluster vertices on a grid until at most ``max_vertices`` remain (no-op if fewer).
 
-    The cell size starts from the mean vertex spacing implied by the surface area and
+    The cell size starts at half the mean vertex spacing implied by the surface area and
     grows by 10 % until the count fits.  Cluster positions are vertex means; faces that
     collapse are dropped; the largest piece is kept.  ``source_index`` of the result
     maps the *caller's* vertices (through ``mesh.source_index``) to the coarse vertices.
@@ -211,7 +215,8 @@ def coarsen_mesh(mesh: BodyMesh, max_vertices: int) -> BodyMesh:
     if mesh.n_vertices <= max_vertices:
         return mesh
     v, f = mesh.vertices, mesh.faces
-    cell = float(np.sqrt(surface_area(v, f) / max_vertices))
+    # a surface occupies fewer grid cells than area / cell^2: start small, grow by 10 %
+    cell = 0.5 * float(np.sqrt(surface_area(v, f) / max_vertices))
     while True:
         cells = np.floor((v - v.min(axis=0)) / cell).astype(np.int64)
         _, cluster = np.unique(_row_keys(cells), return_inverse=True)
@@ -221,10 +226,12 @@ def coarsen_mesh(mesh: BodyMesh, max_vertices: int) -> BodyMesh:
             break
         cell *= 1.1
     counts = np.bincount(cluster, minlength=n_clusters).astype(np.float64)
-    cv = np.stack([np.bincount(cluster, weights=v[:, k], minlength=n_clusters) for k in range(3)], axis=1)
-    cv /= counts[:, None]
+    sums = [np.bincount(cluster, weights=v[:, k], minlength=n_clusters) for k in range(3)]
+    cv = np.stack(sums, axis=1).astype(np.float64) / counts[:, None]
     cf = _drop_bad_faces(cv, cluster[f], min_area=0.0)
     keep = _largest_component(n_clusters, cf)
     kv, kf, new_index = _compact(cv, cf, keep)
-    through = np.where(mesh.source_index >= 0, new_index[cluster[np.maximum(mesh.source_index, 0)]], -1)
+    through = np.where(
+        mesh.source_index >= 0, new_index[cluster[np.maximum(mesh.source_index, 0)]], -1
+    )
     return BodyMesh(vertices=kv, faces=kf, source_index=through)

@@ -182,7 +182,9 @@ class Segmentation:
             centre = kept.centroid
         circle = robust_circle_centre(kept.points, kept.weights, expected_radius)
         if circle is not None and np.linalg.norm(circle - kept.centroid) < expected_radius:
-            kept = Ring(circle, kept.length, kept.radius, kept.elongation, kept.points, kept.weights)
+            kept = Ring(
+                circle, kept.length, kept.radius, kept.elongation, kept.points, kept.weights
+            )
         return kept, True
 
 
@@ -190,7 +192,9 @@ HOLE_GAP = 0.03
 """metres: level-set pieces this close to a ring are the same ring broken by a hole"""
 
 
-def limb_ring(mesh: BodyMesh, field: LimbField, level: float, merge_radius: float = 0.0) -> Ring | None:
+def limb_ring(
+    mesh: BodyMesh, field: LimbField, level: float, merge_radius: float = 0.0
+) -> Ring | None:
     """The ring {distance = level} that the limb's tip-to-trunk path crosses (pieces of it
     split by holes in the mesh joined back)."""
     d = field.distance
@@ -200,7 +204,9 @@ def limb_ring(mesh: BodyMesh, field: LimbField, level: float, merge_radius: floa
         return None
     edge = (int(field.path[k - 1]), int(field.path[k]))
     near = (field.face_range[:, 0] < level) & (field.face_range[:, 1] >= level)
-    return ring_through_edge(mesh.vertices, mesh.faces[near], d, level, edge, merge_radius, HOLE_GAP)
+    return ring_through_edge(
+        mesh.vertices, mesh.faces[near], d, level, edge, merge_radius, HOLE_GAP
+    )
 
 
 def _path(predecessors: np.ndarray, source: int, target: int) -> np.ndarray:
@@ -272,10 +278,14 @@ def label_extremities(pairwise: np.ndarray, girth: np.ndarray) -> ExtremityLabel
     if k == 5:
         central = int(np.argmin(pairwise.sum(axis=1)))
         if central != head:
-            problems.append("the widest extremity is not the most central one: head label uncertain")
+            problems.append(
+                "the widest extremity is not the most central one: head label uncertain"
+            )
     runner_up = max((girth[i] for i in others), default=0.0)
     if girth[head] < 1.3 * runner_up:
-        problems.append(f"head hardly wider than a hand or foot ({girth[head]:.3f} vs {runner_up:.3f} m)")
+        problems.append(
+            f"head hardly wider than a hand or foot ({girth[head]:.3f} vs {runner_up:.3f} m)"
+        )
     feet = (others[-1], others[-2])
     hands = tuple(others[:-2])
     nearest_foot = min(pairwise[head, feet[0]], pairwise[head, feet[1]])
@@ -297,7 +307,9 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / n if n > 0 else v
 
 
-def _body_forward(mesh: BodyMesh, legs: tuple[LimbField, LimbField], facing: np.ndarray, params: SegmentParams) -> tuple[np.ndarray, list[str]]:
+def _body_forward(
+    mesh: BodyMesh, legs: tuple[LimbField, LimbField], facing: np.ndarray, params: SegmentParams
+) -> tuple[np.ndarray, list[str]]:
     """Forward from the feet (ankle ring -> toe tip); ``facing`` where the feet disagree."""
     toe_dirs = []
     for leg in legs:
@@ -320,7 +332,9 @@ def resolve_sides(
     legs: tuple[LimbField, LimbField],
     facing: np.ndarray,
     params: SegmentParams,
-) -> tuple[tuple[LimbField | None, LimbField | None], tuple[LimbField, LimbField], np.ndarray, list[str]]:
+) -> tuple[
+    tuple[LimbField | None, LimbField | None], tuple[LimbField, LimbField], np.ndarray, list[str]
+]:
     """Order arms and legs as (left, right) and estimate the body's forward direction.
 
     The left leg is the one whose upper thigh lies on the up x forward side; an arm is
@@ -352,7 +366,9 @@ def resolve_sides(
     right_arm: LimbField | None = None
     if len(arms) == 2:
         sh_lateral = _horizontal(shoulders[0] - shoulders[1])
-        left_arm, right_arm = (arms[0], arms[1]) if float(sh_lateral @ lateral) >= 0 else (arms[1], arms[0])
+        left_arm, right_arm = (
+            (arms[0], arms[1]) if float(sh_lateral @ lateral) >= 0 else (arms[1], arms[0])
+        )
         if abs(float(_unit(sh_lateral) @ _unit(lateral))) < 0.3:
             problems.append("shoulder line far from the hip line: left/right of the arms uncertain")
     elif len(arms) == 1:
@@ -363,7 +379,9 @@ def resolve_sides(
     return (left_arm, right_arm), legs, forward, problems
 
 
-def label_patches(seg_limbs: tuple[LimbField | None, ...], n_vertices: int, params: SegmentParams) -> np.ndarray:
+def label_patches(
+    seg_limbs: tuple[LimbField | None, ...], n_vertices: int, params: SegmentParams
+) -> np.ndarray:
     """Patch label per working-mesh vertex from the limb level-set cuts.
 
     A vertex belongs to the limb whose (distance / outer cut) is smallest and below one;
@@ -387,7 +405,9 @@ def label_patches(seg_limbs: tuple[LimbField | None, ...], n_vertices: int, para
     inside = rel[owner, np.arange(n_vertices)] < 1.0
     head = seg_limbs[Limb.HEAD]
     assert head is not None
-    labels = np.where(head.distance < params.torso_split * head.scale, Part.UPPER_TORSO, Part.LOWER_TORSO)
+    labels = np.where(
+        head.distance < params.torso_split * head.scale, Part.UPPER_TORSO, Part.LOWER_TORSO
+    )
     for limb in present:
         field = seg_limbs[limb]
         assert field is not None
@@ -408,13 +428,23 @@ def _scales(
     leg_guess = params.leg_per_head_foot * head_foot
     leg = 0.5 * float(pairwise[f0, f1])
     if leg < params.min_scale_ratio * leg_guess:
-        problems.append(f"foot-to-foot geodesic is short ({2 * leg:.2f} m): legs fused or webbed low; leg scale from the head")
+        problems.append(
+            f"foot-to-foot geodesic is short ({2 * leg:.2f} m): legs fused or webbed low; "
+            "leg scale from the head"
+        )
         leg = leg_guess
-    arm_guess = params.arm_per_head_hand * float(np.mean([pairwise[h, k] for k in lab.hands])) if lab.hands else 0.0
+    arm_guess = (
+        params.arm_per_head_hand * float(np.mean([pairwise[h, k] for k in lab.hands]))
+        if lab.hands
+        else 0.0
+    )
     if len(lab.hands) == 2:
         arm = 0.5 * float(pairwise[lab.hands[0], lab.hands[1]])
         if arm < params.min_scale_ratio * arm_guess:
-            problems.append(f"hand-to-hand geodesic is short ({2 * arm:.2f} m): arms fused to the body; arm scale from the head")
+            problems.append(
+                f"hand-to-hand geodesic is short ({2 * arm:.2f} m): arms fused to the body; "
+                "arm scale from the head"
+            )
             arm = arm_guess
     else:
         arm = arm_guess
@@ -444,7 +474,10 @@ def segment_body(mesh: BodyMesh, params: SegmentParams, facing: np.ndarray) -> S
     if n_strong > 5:
         problems.append(f"a sixth persistent extremity ({sixth:.2f} m): a prop, or a limb split")
     if n_strong < 5:
-        problems.append(f"only {n_strong} persistent extremities (persistence in m: {shown}): a hand fused to the body?")
+        problems.append(
+            f"only {n_strong} persistent extremities (persistence in m: {shown}): "
+            "a hand fused to the body?"
+        )
     tips = maxima[: min(n_strong, 5)]
     dist, pred = dijkstra(graph, directed=False, indices=tips, return_predecessors=True)
     pairwise = dist[:, tips]
@@ -472,12 +505,15 @@ def segment_body(mesh: BodyMesh, params: SegmentParams, facing: np.ndarray) -> S
 
     arms = tuple(field(k, arm_scale) for k in lab.hands)
     legs = (field(lab.feet[0], leg_scale), field(lab.feet[1], leg_scale))
-    for limb_field, cut in [(a, params.elbow_cut) for a in arms] + [(g, params.knee_cut) for g in legs]:
+    for limb_field, cut in [(a, params.elbow_cut) for a in arms] + [
+        (g, params.knee_cut) for g in legs
+    ]:
         ring = limb_ring(mesh, limb_field, cut * limb_field.scale)
         if ring is None or ring.radius > params.max_limb_ring_radius * limb_field.scale:
             radius = "none" if ring is None else f"{ring.radius:.2f} m"
             raise MeshRejected(
-                f"extremity at {np.round(mesh.vertices[limb_field.tip], 2).tolist()} is not the end "
+                f"extremity at {np.round(mesh.vertices[limb_field.tip], 2).tolist()} "
+                "is not the end "
                 f"of a limb (ring radius {radius} halfway along): not a person"
             )
     (arm_l, arm_r), legs, forward, side_problems = resolve_sides(mesh, arms, legs, facing, params)
@@ -485,7 +521,9 @@ def segment_body(mesh: BodyMesh, params: SegmentParams, facing: np.ndarray) -> S
     limbs = (field(lab.head, head_scale), arm_l, arm_r, legs[0], legs[1])
     labels = label_patches(limbs, mesh.n_vertices, params)
     normals = vertex_normals(mesh.vertices, mesh.faces)
-    return Segmentation(mesh, graph, centre, limbs, labels, forward, sixth, tuple(problems), normals)
+    return Segmentation(
+        mesh, graph, centre, limbs, labels, forward, sixth, tuple(problems), normals
+    )
 
 
 def patch_adjacency(labels: np.ndarray, faces: np.ndarray) -> np.ndarray:

@@ -295,6 +295,9 @@ class SequenceStore:
 
     def skeleton_file(self, sequence_id: str, stage: str) -> Path | None:
         path = self.files.skeleton_path(sequence_id, stage)
+        if not path.is_file() and stage == "truth":
+            # a simulated capture brings its ground truth in the capture directory
+            path = self.files.capture_dir(sequence_id) / "ground_truth.json"
         return path if path.is_file() else None
 
     # --- delete and recovery -------------------------------------------------------

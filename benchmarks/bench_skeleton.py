@@ -1,0 +1,317 @@
+"""Benchmark of the per-frame STC skeleton (stage 1): time per stage and MPJPE per variant.
+
+    python benchmarks/bench_skeleton.py              # timing at 10k/30k/100k vertices + MPJPE
+    python benchmarks/bench_skeleton.py --no-hull    # skip the (slower) visual-hull meshes
+    python benchmarks/bench_skeleton.py --calibrate  # refit RingPlacement on the sim body
+
+Meshes: the simulated MakeHuman body (drivers.sim) posed by the built-in actions, four body
+shapes; resampled to 10k / 30k / 100k vertices (midpoint subdivision + grid clustering);
+and rebuilt as a visual hull (tests/test_skeleton_initial.visual_hull, 1 cm voxels), which
+webs the crotch and armpits.  Prints figures only; asserts nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import TypeVar
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "tests"))
+
+from drivers.sim.actions import ACTIONS, make_action  # noqa: E402
+from drivers.sim.body import BODY_SHAPES, BodyModel, load_body_asset  # noqa: E402
+from stc_service.skeleton import initial as init  # noqa: E402
+from stc_service.skeleton.joints import JOINT_NAMES, N_JOINTS, Joint  # noqa: E402
+from stc_service.skeleton.mesh import clean_mesh, coarsen_mesh, edge_graph  # noqa: E402
+from stc_service.skeleton.segment import Limb, find_extremities, segment_body  # noqa: E402
+
+Frame = tuple[str, np.ndarray, np.ndarray, np.ndarray]  # name, vertices, faces, true joints
+T = TypeVar("T")
+
+
+def frames(shapes: list[str], per_action: int) -> list[Frame]:
+    out = []
+    for shape in shapes:
+        body = BodyModel(load_body_asset(), BODY_SHAPES[shape])
+        for action in ACTIONS:
+            motion = make_action(action, body)
+            for t in np.linspace(0.0, motion.duration_s, per_action + 1)[:-1]:
+                p = body.pose(motion.pose_at(float(t)))
+                out.append(
+                    (f"{shape} {action}@{t:.2f}", p.vertices.astype(np.float64), p.faces, p.joints)
+                )
+    return out
+
+
+def subdivide(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Split every triangle in four at its edge midpoints."""
+    e = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
+    edges, inv = np.unique(e, axis=0, return_inverse=True)
+    mid = inv.reshape(3, -1).T + len(vertices)
+    v = np.concatenate([vertices, 0.5 * (vertices[edges[:, 0]] + vertices[edges[:, 1]])])
+    a, b, c = faces.T
+    f = np.concatenate(
+        [
+            np.c_[a, mid[:, 0], mid[:, 2]],
+            np.c_[mid[:, 0], b, mid[:, 1]],
+            np.c_[mid[:, 2], mid[:, 1], c],
+            mid,
+        ]
+    )
+    return v, f
+
+
+def resample(vertices: np.ndarray, faces: np.ndarray, target: int) -> tuple[np.ndarray, np.ndarray]:
+    """About ``target`` vertices: subdivide until above it, then cluster down to it."""
+    v, f = vertices, faces.astype(np.int64)
+    while len(v) < target:
+        v, f = subdivide(v, f)
+    m = coarsen_mesh(clean_mesh(v, f), target)
+    return m.vertices, m.faces
+
+
+def timed(fn: Callable[..., T], *args: object) -> tuple[T, float]:
+    t0 = time.perf_counter()
+    out = fn(*args)
+    return out, time.perf_counter() - t0
+
+
+def stage_times(
+    v: np.ndarray, f: np.ndarray, params: init.InitialParams
+) -> tuple[list[float], init.FrameSkeleton]:
+    """Seconds per stage for one mesh, and the skeleton."""
+    facing = np.array([0.0, 1.0, 0.0])
+    cleaned, t_clean = timed(clean_mesh, v, f)
+    working, t_coarse = timed(coarsen_mesh, cleaned, params.segment.max_graph_vertices)
+    graph, t_graph = timed(edge_graph, working.vertices, working.faces)
+    _, t_ext = timed(find_extremities, graph, working.vertices, params.segment)
+    seg, t_seg = timed(segment_body, working, params.segment, facing)
+    _, t_rings = timed(init._place_rings, seg, params)
+    _, t_paper = timed(init._place_paper, seg, True)
+    sk, t_total = timed(init.initial_skeleton, v, f, params)
+    return [
+        t_clean,
+        t_coarse,
+        t_graph,
+        t_ext,
+        t_seg - t_graph - t_ext,
+        t_rings,
+        t_paper,
+        t_total,
+    ], sk
+
+
+def bench_stages(
+    frame: Frame, targets: tuple[int, ...] = (10_000, 30_000, 100_000), repeats: int = 3
+) -> None:
+    params = init.InitialParams()
+    print("\nper-stage time per frame (s), median of", repeats, "runs, one core")
+    heads = ("clean", "coarsen", "graph", "extrem.", "segment", "rings", "paper", "total")
+    print(f"{'vertices':>9} " + " ".join(f"{h:>7s}" for h in heads) + "  MPJPE")
+    for target in targets:
+        v, f = resample(frame[1], frame[2], target)
+        runs = [stage_times(v, f, params) for _ in range(repeats)]
+        med = np.median(np.array([r[0] for r in runs]), axis=0)
+        err = np.nanmean(np.linalg.norm(runs[-1][1].joints - frame[3], axis=1)) * 100
+        print(f"{len(v):>9d} " + " ".join(f"{x:>7.3f}" for x in med) + f"  {err:.2f} cm")
+    print(
+        "  segment = distance fields, labelling, sides, patches (graph and extremities excluded);"
+    )
+    print("  total = initial_skeleton end to end (meshes above 30k vertices are coarsened first)")
+
+
+def evaluate(
+    data: list[Frame],
+    params: init.InitialParams,
+    label: str,
+    mesh: Callable[[Frame], tuple[np.ndarray, np.ndarray]] | None = None,
+) -> np.ndarray:
+    errors, rejected, flagged, seconds = [], 0, 0, []
+    for frame in data:
+        v, f = mesh(frame) if mesh is not None else (frame[1], frame[2])
+        t0 = time.perf_counter()
+        try:
+            sk = init.initial_skeleton(v, f, params)
+        except init.MeshRejected:
+            rejected += 1
+            continue
+        seconds.append(time.perf_counter() - t0)
+        flagged += int(not sk.graph_ok)
+        errors.append(np.linalg.norm(sk.joints - frame[3], axis=1))
+    e = np.array(errors) * 100
+    found = np.isfinite(e)
+    print(
+        f"\n{label}: {len(data)} frames, {rejected} rejected, {flagged} flagged, "
+        f"MPJPE {np.nanmean(e):.2f} cm, PCK@5cm {np.mean(e[found] < 5) * 100:.1f} %, "
+        f"PCK@10cm {np.mean(e[found] < 10) * 100:.1f} %, completeness {found.mean() * 100:.1f} %, "
+        f"{np.mean(seconds):.2f} s/frame"
+    )
+    return e
+
+
+def joint_table(results: dict[str, np.ndarray]) -> None:
+    names = list(results)
+    print("\nper-joint MPJPE (cm), mean / max")
+    print(f"  {'joint':16s} " + " ".join(f"{n:>16s}" for n in names))
+    for j in range(N_JOINTS):
+        cells = [
+            f"{np.nanmean(results[n][:, j]):7.2f} /{np.nanmax(results[n][:, j]):6.1f}"
+            for n in names
+        ]
+        print(f"  {JOINT_NAMES[j]:16s} " + " ".join(f"{c:>16s}" for c in cells))
+
+
+# --- calibration --------------------------------------------------------------------------
+
+_RING_FIELDS = {
+    "hand_ring": ((Limb.ARM_L, Joint.HAND_LEFT), (Limb.ARM_R, Joint.HAND_RIGHT)),
+    "wrist_ring": ((Limb.ARM_L, Joint.WRIST_LEFT), (Limb.ARM_R, Joint.WRIST_RIGHT)),
+    "elbow_ring": ((Limb.ARM_L, Joint.ELBOW_LEFT), (Limb.ARM_R, Joint.ELBOW_RIGHT)),
+    "foot_ring": ((Limb.LEG_L, Joint.FOOT_LEFT), (Limb.LEG_R, Joint.FOOT_RIGHT)),
+    "ankle_ring": ((Limb.LEG_L, Joint.ANKLE_LEFT), (Limb.LEG_R, Joint.ANKLE_RIGHT)),
+    "knee_ring": ((Limb.LEG_L, Joint.KNEE_LEFT), (Limb.LEG_R, Joint.KNEE_RIGHT)),
+    "head_ring": ((Limb.HEAD, Joint.HEAD),),
+    "neck_ring": ((Limb.HEAD, Joint.SHOULDER_CENTER),),
+}
+
+
+def calibrate(data: list[Frame], rp: init.RingPlacement) -> init.RingPlacement:
+    """Refit ring levels (grid search) and local-frame offsets (means) on ``data``."""
+    params = init.InitialParams(rings=rp)
+    segs = []
+    for _, v, f, truth in data:
+        working = coarsen_mesh(clean_mesh(v, f), params.segment.max_graph_vertices)
+        segs.append((segment_body(working, params.segment, np.array([0.0, 1.0, 0.0])), truth))
+    levels = {}
+    for name, pairs in _RING_FIELDS.items():
+        grid = np.arange(max(0.02, getattr(rp, name) - 0.05), getattr(rp, name) + 0.05, 0.005)
+        cost = np.zeros(len(grid))
+        for seg, truth in segs:
+            for limb, joint in pairs:
+                merge = rp.merge_radius if name in ("hand_ring", "foot_ring") else 0.0
+                for k, level in enumerate(grid):
+                    ring = seg.ring(limb, float(level), merge)
+                    cost[k] += (
+                        1.0 if ring is None else float(np.linalg.norm(ring.centroid - truth[joint]))
+                    )
+        levels[name] = round(float(grid[int(np.argmin(cost))]), 3)
+    rp = dataclasses.replace(rp, **levels)
+    params = init.InitialParams(rings=rp)
+    hip, shoulder, trunk_sh, hip_c = [], [], [], []
+    for seg, truth in segs:
+        placer = init._place_rings(seg, params)
+        axes = init._trunk_axes(placer, seg)
+        neck = placer.get(Joint.SHOULDER_CENTER)
+        head = seg.limbs[Limb.HEAD]
+        if axes is None or neck is None or head is None:
+            continue
+        up, left, fwd = axes
+        for limb, (hip_j, knee_j, _, _) in (
+            (Limb.LEG_L, init._LEG_JOINTS[Limb.LEG_L]),
+            (Limb.LEG_R, init._LEG_JOINTS[Limb.LEG_R]),
+        ):
+            line, knee, field = (
+                init._axis_line(seg, limb, rp.thigh_axis, rp),
+                placer.get(knee_j),
+                seg.limbs[limb],
+            )
+            if line is None or knee is None or field is None:
+                continue
+            other = init._axis_line(
+                seg, Limb.LEG_R if limb == Limb.LEG_L else Limb.LEG_L, rp.thigh_axis, rp
+            )
+            out = init._orthogonal(line[0] - (other[0] if other else neck), line[1])
+            fw = init._orthogonal(seg.forward - (seg.forward @ out) * out, line[1])
+            d = truth[hip_j] - knee
+            hip.append(np.array([d @ line[1], d @ out, d @ fw]) / field.scale)
+        for limb, side, (sh_j, el_j, _, _) in (
+            (Limb.ARM_L, 1, init._ARM_JOINTS[Limb.ARM_L]),
+            (Limb.ARM_R, -1, init._ARM_JOINTS[Limb.ARM_R]),
+        ):
+            d = truth[sh_j] - neck
+            trunk_sh.append(np.array([d @ up, side * (d @ left), d @ fwd]) / head.scale)
+            line, elbow, field = (
+                init._axis_line(seg, limb, rp.upper_arm_axis, rp),
+                placer.get(el_j),
+                seg.limbs[limb],
+            )
+            if line is not None and elbow is not None and field is not None:
+                out = init._orthogonal(side * left, line[1])
+                fw = init._orthogonal(fwd - (fwd @ out) * out, line[1])
+                d = truth[sh_j] - elbow
+                shoulder.append(np.array([d @ line[1], d @ out, d @ fw]) / field.scale)
+        hl, hr = placer.get(Joint.HIP_LEFT), placer.get(Joint.HIP_RIGHT)
+        if hl is not None and hr is not None:
+            d = truth[Joint.HIP_CENTER] - 0.5 * (hl + hr)
+            hip_c.append(np.array([d @ up, d @ fwd]) / head.scale)
+
+    def mean(rows: list) -> tuple[float, ...]:
+        return tuple(round(float(x), 4) for x in np.mean(rows, axis=0))
+
+    return dataclasses.replace(
+        rp,
+        hip_offset=mean(hip),  # type: ignore[arg-type]
+        shoulder_offset=mean(shoulder),  # type: ignore[arg-type]
+        shoulder_trunk_offset=mean(trunk_sh),  # type: ignore[arg-type]
+        hip_center_offset=mean(hip_c),  # type: ignore[arg-type]
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--per-action", type=int, default=4, help="frames per action and shape")
+    parser.add_argument("--no-hull", action="store_true", help="skip visual-hull meshes")
+    parser.add_argument("--no-timing", action="store_true", help="skip the 10k/30k/100k timing")
+    parser.add_argument("--calibrate", action="store_true", help="refit RingPlacement and print it")
+    args = parser.parse_args()
+    shapes = list(BODY_SHAPES)
+    data = frames(shapes, args.per_action)
+    if args.calibrate:
+        for train in (shapes[:2], shapes[2:]):
+            rp = calibrate([d for d in data if d[0].split()[0] in train], init.RingPlacement())
+            test = [d for d in data if d[0].split()[0] not in train]
+            evaluate(
+                test,
+                init.InitialParams(rings=rp),
+                f"calibrated on {train}, tested on the other shapes",
+            )
+        print("\nfitted on all shapes:", calibrate(data, init.RingPlacement()))
+        return
+    if not args.no_timing:
+        bench_stages(data[0])
+    results = {
+        "rings (clean)": evaluate(data, init.InitialParams(), "rings placement, clean bodies"),
+        "paper (clean)": evaluate(
+            data, init.InitialParams(placement="paper"), "paper placement, clean bodies"
+        ),
+    }
+    if not args.no_hull:
+        from test_skeleton_initial import visual_hull
+
+        hull_data = [d for d in data if d[0].split()[0] in ("default", "broad")]
+        cache: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+
+        def hull(frame: Frame) -> tuple[np.ndarray, np.ndarray]:
+            if frame[0] not in cache:
+                cache[frame[0]] = visual_hull(frame[1], frame[2])
+            return cache[frame[0]]
+
+        results["rings (hull)"] = evaluate(
+            hull_data, init.InitialParams(), "rings placement, visual hull", hull
+        )
+        results["paper (hull)"] = evaluate(
+            hull_data, init.InitialParams(placement="paper"), "paper placement, visual hull", hull
+        )
+    joint_table(results)
+
+
+if __name__ == "__main__":
+    main()
