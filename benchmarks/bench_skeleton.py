@@ -203,7 +203,7 @@ def calibrate(data: list[Frame], rp: init.RingPlacement) -> init.RingPlacement:
                         1.0 if ring is None else float(np.linalg.norm(ring.centroid - truth[joint]))
                     )
         levels[name] = round(float(grid[int(np.argmin(cost))]), 3)
-    rp = dataclasses.replace(rp, **levels)
+    rp = dataclasses.replace(rp, **levels)  # type: ignore[arg-type]
     params = init.InitialParams(rings=rp)
     hip, shoulder, trunk_sh, hip_c = [], [], [], []
     for seg, truth in segs:

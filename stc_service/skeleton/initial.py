@@ -2,13 +2,17 @@
 
 ``initial_skeleton(vertices, faces)`` cleans the mesh, segments it into semantic patches
 (:mod:`stc_service.skeleton.segment`), checks the paper's patch graph (CShoulder = unique
-max-degree patch, Waist = unique degree-3 patch) and places the joints:
+max-degree patch, Waist = unique degree-3 patch; a different graph is flagged, not forced)
+and places the joints:
 
 * ``placement="rings"`` (default): limb joints at centroids of geodesic level-set rings at
-  calibrated fractions of each limb's scale from its extremity; hips and shoulders from
-  the thigh / upper-arm axis lines (rings near the crotch and armpit are the ones a visual
-  hull webs); hip_center, spine and shoulder_center from calibrated offsets in the trunk
-  frame.  Calibrated on the MakeHuman body (coefficients in :class:`RingPlacement`).
+  calibrated fractions of each limb's scale from its extremity.  A ring much wider than a
+  clean limb's there (arm fused to the trunk, webbed crotch) is trimmed to the limb and
+  re-centred by a robust circle fit.  Hips come from the thigh axis line (the rings near
+  the crotch are the webbed ones); shoulders from the upper-arm axis line, or, when those
+  rings are webbed, from the neck ring in the trunk frame; hip_center and spine from
+  calibrated offsets in the trunk frame.  Constants in :class:`RingPlacement`, calibrated
+  on the MakeHuman body (``benchmarks/bench_skeleton.py --calibrate``).
 * ``placement="paper"``: the paper's pseudo-skeletons (patch centroids), the three-way
   split of the CShoulder patch for the shoulders, and standard completion to 20 joints.
 """

@@ -1,11 +1,14 @@
-"""Segment a body mesh into the 14 semantic patches of the STC method.
+"""Segment a body mesh into the 15 semantic patches of the STC method.
 
-Route (STC_METHOD.md section 1, geometric): geodesic centre -> extremities as the five
-most persistent maxima of geodesic distance from it -> head, hands, feet from their
-pairwise geodesic distances -> left/right from the body (toes point forward, up x forward
-= left) with the caller's facing as fallback -> limbs cut along geodesic level sets from
-each extremity, at fractions of a per-limb scale (half the hand-to-hand geodesic for arms,
-half the foot-to-foot one for legs, head-to-feet for the head and trunk).
+Route (STC_METHOD.md section 1, geometric): geodesic centre -> extremities as the most
+persistent maxima of geodesic distance from it (five on a free body; a hand fused to the
+trunk is no extremity and leaves its arm out) -> head = the widest tip (its ring radius a
+few cm in), feet = the two tips geodesically farthest from the head, hands = the others
+(cross-checked against "head = smallest sum of distances") -> left/right from the body
+(toes point forward, up x forward = left; the caller's facing only as fallback) -> limbs
+cut along geodesic level sets from each extremity, at fractions of a per-limb scale (half
+the hand-to-hand geodesic for arms, half the foot-to-foot one for legs, head-to-feet for
+the head and trunk; head-based estimates where fused limbs shortcut those geodesics).
 """
 
 from __future__ import annotations
