@@ -108,6 +108,7 @@ def run(frames, params: ReconstructionParams, label: str) -> None:  # type: igno
         "(knees, wristL-hip, wristR-hip, elbowL-spine, elbowR-spine)"
     )
     totals: dict[str, list[float]] = {"hull": [], "refined": []}
+    cpu_totals: dict[str, list[float]] = {"hull": [], "refined": []}
     for name, images, plates, cameras, true_v, true_f, joints in frames:
         if joints:
             truth = webbing(np.asarray(true_v, float), true_f, joints)
@@ -116,11 +117,14 @@ def run(frames, params: ReconstructionParams, label: str) -> None:  # type: igno
                 + " ".join(f"{r:5.2f}" for r in truth)
             )
         for variant, p in (("hull", replace(params, refine=None)), ("refined", params)):
+            cpu = time.process_time()
             result = reconstruct_frame(images, plates, cameras, p)
+            cpu = time.process_time() - cpu
             sd = surface_distance(
                 result.vertices, result.faces, true_v, true_f, rng=np.random.default_rng(0)
             )
             totals[variant].append(result.timings["total"])
+            cpu_totals[variant].append(cpu)
             times = " ".join(f"{result.timings.get(s, 0.0):11.2f}" for s in (*STAGES, "total"))
             web = webbing(result.vertices, result.faces, joints) if joints else []
             print(
@@ -131,7 +135,10 @@ def run(frames, params: ReconstructionParams, label: str) -> None:  # type: igno
             )
     for variant, values in totals.items():
         if values:
-            print(f"mean seconds per frame, {variant}: {np.mean(values):.2f}")
+            print(
+                f"mean seconds per frame, {variant}: {np.mean(values):.2f} wall, "
+                f"{np.mean(cpu_totals[variant]):.2f} CPU (all threads)"
+            )
 
 
 def main() -> None:

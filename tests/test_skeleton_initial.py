@@ -22,7 +22,7 @@ from stc_service.skeleton.initial import (
     MeshRejected,
     initial_skeleton,
 )
-from stc_service.skeleton.joints import JOINT_NAMES, LEFT_ARM, LEFT_LEG, MIRROR, N_JOINTS
+from stc_service.skeleton.joints import JOINT_NAMES, LEFT_ARM, LEFT_LEG, MIRROR, N_JOINTS, Joint
 from stc_service.skeleton.segment import UNLABELLED, SegmentParams
 
 
@@ -394,3 +394,29 @@ def test_same_mesh_same_skeleton() -> None:
     b = initial_skeleton(posed.vertices.copy(), posed.faces.copy())
     assert np.array_equal(a.joints, b.joints)
     assert np.array_equal(a.labels, b.labels)
+
+
+def test_hand_fused_to_the_thigh_leaves_that_arm_out_and_says_so() -> None:
+    posed = _posed("default", "arm-stretch", 0.0)  # arms down, hands beside the thighs
+    v, f, truth = posed.vertices.astype(np.float64), posed.faces.astype(np.int64), posed.joints
+    hand = np.flatnonzero(np.linalg.norm(v - truth[Joint.HAND_LEFT], axis=1) < 0.05)
+    knee, hip = truth[Joint.KNEE_LEFT], truth[Joint.HIP_LEFT]
+    u = np.clip((v - knee) @ (hip - knee) / np.sum((hip - knee) ** 2), 0, 1)
+    on_thigh = np.linalg.norm(v - (knee + u[:, None] * (hip - knee)), axis=1) < 0.12
+    thigh = np.flatnonzero(on_thigh & (u > 0.2) & (u < 0.9))
+    # bridge triangles from every hand vertex to the thigh vertex nearest it: fused skin
+    nearest = thigh[np.argmin(np.linalg.norm(v[hand][:, None] - v[thigh][None], axis=2), axis=1)]
+    bridge = np.c_[hand, nearest, np.roll(hand, 1)]
+    sk = initial_skeleton(v, np.concatenate([f, bridge]))
+    errors = np.linalg.norm(sk.joints - truth, axis=1)
+    print(f"\nfused left hand: problems {sk.problems}")
+    assert not sk.graph_ok
+    assert any("extremities" in p for p in sk.problems)
+    assert np.isnan(sk.joints[[Joint.HAND_LEFT, Joint.WRIST_LEFT, Joint.ELBOW_LEFT]]).all()
+    assert (sk.confidence[[Joint.HAND_LEFT, Joint.WRIST_LEFT, Joint.ELBOW_LEFT]] == 0).all()
+    free = [
+        j for j in range(N_JOINTS) if j not in (Joint.HAND_LEFT, Joint.WRIST_LEFT, Joint.ELBOW_LEFT)
+    ]
+    assert np.isfinite(sk.joints[free]).all()
+    assert np.nanmean(errors[free]) <= 0.03
+    assert _sides_correct(sk, truth)

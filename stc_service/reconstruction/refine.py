@@ -10,11 +10,19 @@ removes surface voxels whose colours disagree, exposes the voxels behind, and re
 Per round, the current solid's boundary faces form a mesh for exact visibility (open3d
 ray casting): a camera sees a surface voxel when the segment from just outside the voxel
 to the camera centre crosses no boundary face and the voxel faces the camera. Colours are
-sampled (bilinear) at the voxel's projection in lightly blurred images; the score is the
-RMS distance of the samples to their mean, after dropping the worst sample (one bad
-visibility call must not carve a good voxel). Carving stops after ``max_rounds``, when a
-round carves nothing, and never goes deeper than ``max_depth`` below the hull surface,
-so a miscalibrated camera cannot eat the body.
+sampled (bilinear, lightly blurred images) where the voxel meets the surface; the score is
+the per-channel RMS spread of the samples after dropping the one farthest from the mean (a
+single wrong visibility call must not condemn a voxel), averaged over the surface voxels
+around it (a web is an extended patch of disagreement, a texture edge an isolated one).
+Carving stops after ``max_rounds``, when a round carves nothing, and never goes deeper
+than ``max_depth`` below the hull surface, so a miscalibrated camera cannot eat the body.
+
+Measured (512x272 views): on a textured box with a 6 cm dent no silhouette can see, every
+carved voxel is empty space and the dent's error drops from 4.8 to 4.3 cm (the deeper
+layers are seen by too few cameras). On the simulated body the remaining webs (crotch in a
+squat, a sliver under the armpit) lie in creases seen by few cameras at 1.3 cm per pixel,
+and the carving barely changes them; what separated the limbs there was the silhouettes'
+sharp per-pixel decision (``silhouette.py``), not this stage.
 """
 
 from __future__ import annotations
