@@ -100,15 +100,15 @@ def capture_frames(path: Path, n_frames: int):  # type: ignore[no-untyped-def]
         )
 
 
-def run(frames, params: ReconstructionParams, label: str) -> None:  # type: ignore[no-untyped-def]
+def run(frames, params: ReconstructionParams, label: str, missing: int = 0) -> None:  # type: ignore[no-untyped-def]
     print(f"\n== {label}")
     header = " ".join(f"{s:>11}" for s in (*STAGES, "total"))
     print(
         f"{'frame':<18} {'variant':<8} {header}   dist cm  worst cm  webbing "
         "(knees, wristL-hip, wristR-hip, elbowL-spine, elbowR-spine)"
     )
-    totals: dict[str, list[float]] = {"hull": [], "refined": []}
-    cpu_totals: dict[str, list[float]] = {"hull": [], "refined": []}
+    totals: dict[str, list[float]] = {}
+    cpu_totals: dict[str, list[float]] = {}
     for name, images, plates, cameras, true_v, true_f, joints in frames:
         if joints:
             truth = webbing(np.asarray(true_v, float), true_f, joints)
@@ -116,15 +116,21 @@ def run(frames, params: ReconstructionParams, label: str) -> None:  # type: igno
                 f"{name:<18} {'truth':<8} {'':>{12 * 5}}                     "
                 + " ".join(f"{r:5.2f}" for r in truth)
             )
-        for variant, p in (("hull", replace(params, refine=None)), ("refined", params)):
+        variants = [("hull", images, replace(params, refine=None)), ("refined", images, params)]
+        if missing:
+            rng = np.random.default_rng(len(name))
+            gone = set(rng.choice(sorted(images), size=missing, replace=False).tolist())
+            fewer = {k: v for k, v in images.items() if k not in gone}
+            variants.append((f"miss{missing}", fewer, params))
+        for variant, views, p in variants:
             cpu = time.process_time()
-            result = reconstruct_frame(images, plates, cameras, p)
+            result = reconstruct_frame(views, plates, cameras, p)
             cpu = time.process_time() - cpu
             sd = surface_distance(
                 result.vertices, result.faces, true_v, true_f, rng=np.random.default_rng(0)
             )
-            totals[variant].append(result.timings["total"])
-            cpu_totals[variant].append(cpu)
+            totals.setdefault(variant, []).append(result.timings["total"])
+            cpu_totals.setdefault(variant, []).append(cpu)
             times = " ".join(f"{result.timings.get(s, 0.0):11.2f}" for s in (*STAGES, "total"))
             web = webbing(result.vertices, result.faces, joints) if joints else []
             print(
@@ -149,6 +155,7 @@ def main() -> None:
     parser.add_argument("--voxel", type=float, default=None, help="hull voxel (m)")
     parser.add_argument("--depth", type=int, default=None, help="Poisson depth")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--missing", type=int, default=5, help="also run with N views gone")
     args = parser.parse_args()
     params = ReconstructionParams()
     if args.voxel:
@@ -156,10 +163,20 @@ def main() -> None:
     if args.depth:
         params = replace(params, mesh=MeshParams(poisson_depth=args.depth))
     if args.capture is not None:
-        run(capture_frames(args.capture, args.frames), params, f"capture {args.capture}")
+        run(
+            capture_frames(args.capture, args.frames),
+            params,
+            f"capture {args.capture}",
+            args.missing,
+        )
         return
     for scale in args.scale:
-        run(rendered_frames(scale, args.frames, args.seed), params, f"sim-50, scale {scale}")
+        run(
+            rendered_frames(scale, args.frames, args.seed),
+            params,
+            f"sim-50, scale {scale}",
+            args.missing,
+        )
 
 
 if __name__ == "__main__":

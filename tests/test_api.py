@@ -202,7 +202,7 @@ def test_skeleton_is_202_until_stored_then_json_and_csv(client: TestClient, app:
     pending = client.get(f"/sequences/{sid}/skeleton")
     assert pending.status_code == 202
     body = pending.json()
-    assert body["status"] == "captured" and "not available" in body["message"]
+    assert body["status"] == "captured" and "switched off" in body["message"]
     store = service(app).store
     truth = _truth_document(client, app, sid, "final")
     store.save_skeleton(sid, truth)

@@ -168,7 +168,7 @@ def carried_poses(
 
 
 def closeup_poses(
-    rig: RigConfig,
+    cameras: Sequence[CameraConfig],
     target: PrintedTarget,
     per_camera: int,
     rng: np.random.Generator,
@@ -183,7 +183,7 @@ def closeup_poses(
     """
     poses = []
     half = np.array([target.width_m, target.height_m, 0.0]) / 2.0
-    for cam in rig.cameras:
+    for cam in cameras:
         axis = cam.R_array[2]  # optical axis in the world
         for _ in range(per_camera):
             ray = _tilted(axis, math.radians(12.0), rng)
@@ -316,6 +316,8 @@ class TakeOptions(BaseModel):
 
     carried_poses: int = Field(default=40, ge=1)
     closeups_per_camera: int = Field(default=2, ge=0)
+    closeup_cameras: tuple[str, ...] | None = None
+    """Cameras that get close-ups (None: every camera)."""
     seed: int = Field(default=0, ge=0)
     noise_sigma: float = Field(default=2.0, ge=0.0)
     supersampling: int = Field(default=1, ge=1, le=4)
@@ -399,7 +401,9 @@ class BoardTake:
         self.target = target
         self.options = options or TakeOptions()
         rng = np.random.default_rng([self.options.seed, 1])
-        closeups = closeup_poses(rig, target, self.options.closeups_per_camera, rng)
+        chosen = self.options.closeup_cameras
+        near = [c for c in rig.cameras if chosen is None or c.id in chosen]
+        closeups = closeup_poses(near, target, self.options.closeups_per_camera, rng)
         carried = carried_poses(rig, target, self.options.carried_poses, rng, self.options.tilt_deg)
         floor = floor_pose(target, self.options.floor_center_xy, self.options.floor_yaw_deg)
         self.poses: tuple[TargetPose, ...] = (*closeups, *carried, floor)
@@ -434,7 +438,9 @@ class SceneOptions(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     pillars: int = Field(default=6, ge=1, le=16)
-    pillar_size_m: tuple[float, float, float] = (0.35, 0.35, 1.9)
+    pillar_size_m: tuple[float, float, float] = (0.3, 0.3, 1.6)
+    pillar_ring_m: float = Field(default=1.5, gt=0.0)
+    """Distance of the pillars from the volume's vertical axis (clear of the floor board)."""
     pattern_cell_m: float = Field(default=0.05, gt=0.0)
     """Feature size of the random pattern on the props."""
     with_floor_target: bool = True
@@ -505,12 +511,10 @@ def _random_pattern(rng: np.random.Generator, cell_m: float) -> tuple[np.ndarray
 
 
 def _pillars(rig: RigConfig, scene: SceneOptions, rng: np.random.Generator) -> list[SurfaceMesh]:
-    """Upright textured boxes spread around the edge of the volume (their faces' texcoords
+    """Upright textured boxes on a ring around the volume's axis (their faces' texcoords
     are metres into the pattern, each face its own part of it)."""
-    lo = np.array(rig.volume.min)
-    hi = np.array(rig.volume.max)
-    centre = (lo + hi) / 2.0
-    radius = 0.8 * float(np.min(hi[:2] - lo[:2])) / 2.0
+    centre = (np.array(rig.volume.min) + np.array(rig.volume.max)) / 2.0
+    radius = scene.pillar_ring_m
     sx, sy, sz = scene.pillar_size_m
     meshes = []
     for k in range(scene.pillars):

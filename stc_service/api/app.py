@@ -63,7 +63,10 @@ class _CountRequests:
 
 async def _watch_cameras(state: ServiceState) -> None:
     """Publish camera state changes at once, and a rig snapshot every few seconds."""
-    previous: dict[str, str] = {}
+    # start from the states at start-up, so a change before the first poll is not missed
+    previous: dict[str, str] = (
+        {cam.camera_id: cam.state for cam in state.rig.rig.status()} if state.rig.is_open else {}
+    )
     loop = asyncio.get_running_loop()
     last_snapshot = 0.0
     while True:

@@ -53,7 +53,9 @@ class BundleOptions:
     fix_k3: bool = True
     fix_tangential: bool = False
     max_nfev: int = 100
-    tolerance: float = 1e-10
+    cost_tolerance: float = 1e-6
+    """Stop when an iteration lowers the cost by less than this fraction (1e-6 of ~1000
+    squared pixels is far below what moves a camera)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -221,9 +223,9 @@ def bundle_adjust(
         method="trf",
         tr_solver="lsmr",
         max_nfev=options.max_nfev,
-        ftol=options.tolerance,
-        xtol=options.tolerance,
-        gtol=options.tolerance,
+        ftol=options.cost_tolerance,
+        xtol=1e-10,
+        gtol=1e-10,
     )
     cams, frames = layout.unpack(solution.x, camera_table, frame_table)
     refined = []

@@ -18,7 +18,12 @@ from typing import TypeVar
 import numpy as np
 
 from drivers.config import RigConfig, RigConfigError, load_rig
-from drivers.replay.camera import CaptureFormatError, read_capture_index, read_image
+from drivers.replay.camera import (
+    CaptureFormatError,
+    RecordedCapture,
+    read_capture_index,
+    read_image,
+)
 from stc_service.calibration.board import BoardSpec
 from stc_service.calibration.errors import CalibrationError
 from stc_service.calibration.world import FloorPlacement
@@ -85,9 +90,10 @@ class CalibrationTakeFiles:
     rig: RigConfig
     frames: tuple[int, ...]
     views: dict[int, tuple[str, ...]]
+    index: RecordedCapture
 
     def image_path(self, frame: int, camera_id: str) -> Path | None:
-        return read_capture_index(self.root).image_path(frame, camera_id)
+        return self.index.image_path(frame, camera_id)
 
 
 def open_take(capture_dir: Path) -> CalibrationTakeFiles:
@@ -97,13 +103,13 @@ def open_take(capture_dir: Path) -> CalibrationTakeFiles:
         raise CalibrationError(f"{capture_dir}: no such capture directory")
     try:
         rig = load_rig(root / "rig.yaml")
-        index = read_capture_index(root)
+        index = read_capture_index.__wrapped__(root)  # not the cache: a take may be re-recorded
     except (RigConfigError, CaptureFormatError) as exc:
         raise CalibrationError(str(exc)) from None
     if not index.frame_indices:
         raise CalibrationError(f"{capture_dir}: the capture has no frames")
     views = {f: tuple(sorted(index.views[f])) for f in index.frame_indices}
-    return CalibrationTakeFiles(root, rig, index.frame_indices, views)
+    return CalibrationTakeFiles(root, rig, index.frame_indices, views, index)
 
 
 def read_view(take: CalibrationTakeFiles, frame: int, camera_id: str) -> np.ndarray:

@@ -99,6 +99,7 @@ def take_command(
     board: BoardSpec | None = None,
     carried_poses: int = 40,
     closeups_per_camera: int = 2,
+    closeup_cameras: tuple[str, ...] | None = None,
     seed: int = 0,
     noise_sigma: float = 2.0,
     supersampling: int = 1,
@@ -132,6 +133,7 @@ def take_command(
     options = TakeOptions(
         carried_poses=carried_poses,
         closeups_per_camera=closeups_per_camera,
+        closeup_cameras=closeup_cameras,
         seed=seed,
         noise_sigma=noise_sigma,
         supersampling=supersampling,

@@ -36,12 +36,15 @@ class RigError:
         return float(np.median([getattr(c, field) for c in self.cameras]))
 
     def lines(self, title: str) -> list[str]:
+        centre = (
+            f"{1000 * self.median('centre_m'):.2f} / max {1000 * self.worst('centre_m'):.2f} mm"
+        )
+        rotation = f"{self.median('rotation_deg'):.3f} / max {self.worst('rotation_deg'):.3f} deg"
+        focal = f"{100 * self.median('focal_rel'):.3f} / max {100 * self.worst('focal_rel'):.3f} %"
         return [
-            f"{title}: {len(self.cameras)} cameras; centre median "
-            f"{1000 * self.median('centre_m'):.2f} / max {1000 * self.worst('centre_m'):.2f} mm, rotation median "
-            f"{self.median('rotation_deg'):.3f} / max {self.worst('rotation_deg'):.3f} deg, focal "
-            f"median {100 * self.median('focal_rel'):.3f} / max {100 * self.worst('focal_rel'):.3f}"
-            f" %, principal point max {self.worst('principal_px'):.2f} px"
+            f"{title}: {len(self.cameras)} cameras; centre median {centre}, rotation median "
+            f"{rotation}, focal median {focal}, principal point max "
+            f"{self.worst('principal_px'):.2f} px"
         ]
 
 

@@ -19,6 +19,7 @@ import shutil
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -50,11 +51,12 @@ class KnownDistance:
 
 @dataclass(frozen=True)
 class SfmOptions:
-    """max_features : SIFT features per image; refine_principal_point : in the final
-    global bundle adjustment (COLMAP holds it at the image centre while mapping)."""
+    """max_features : SIFT features per image; refine_principal_point : free the principal
+    points in one last global bundle adjustment (COLMAP holds them at the image centre;
+    on the simulated rig freeing them made focal lengths worse, 0.6 % -> 4 %)."""
 
     max_features: int = 8192
-    refine_principal_point: bool = True
+    refine_principal_point: bool = False
     seed: int = 0
     threads: int = -1
     floor: FloorPlacement = field(default_factory=FloorPlacement)
@@ -128,11 +130,13 @@ def reconstruct(
 
     image_files : camera id -> its images, one per frame set (same order for every camera)
     sizes : camera id -> (width, height)
-    initial : intrinsics to start from (``--refine``); None = COLMAP's own guess
+    initial : intrinsics to hold (``--refine``: e.g. a ChArUco calibration's); None =
+        COLMAP estimates them from its own guess
     """
     import pycolmap
 
     options = options or SfmOptions()
+    pycolmap.logging.minloglevel = 2  # COLMAP logs every registration at INFO; keep errors
     work_dir = Path(work_dir)
     images_dir = work_dir / "images"
     if images_dir.exists():
@@ -172,6 +176,10 @@ def reconstruct(
     pycolmap.match_exhaustive(database, matching_options=matching, device=pycolmap.Device.cpu)
 
     pipeline = pycolmap.IncrementalPipelineOptions()
+    if initial:  # refine mode: keep the given lenses, let SfM place the cameras
+        pipeline.ba_refine_focal_length = False
+        pipeline.ba_refine_extra_params = False
+        pipeline.ba_refine_principal_point = False
     pipeline.random_seed = options.seed
     pipeline.num_threads = options.threads
     pipeline.multiple_models = False
@@ -184,10 +192,23 @@ def reconstruct(
         )
     model = max(models.values(), key=lambda m: m.num_reg_images())
     if options.refine_principal_point:
-        ba = pycolmap.BundleAdjustmentOptions()
-        ba.refine_principal_point = True
-        pycolmap.bundle_adjustment(model, ba)
+        _refine_with_principal_point(model)
     return _read_model(model, image_files, sizes)
+
+
+def _refine_with_principal_point(model: Any) -> None:
+    """One last global bundle adjustment that also frees the principal points (COLMAP
+    holds them at the image centre while mapping); two cameras fix the gauge."""
+    import pycolmap
+
+    config = pycolmap.BundleAdjustmentConfig()
+    for image_id in model.reg_image_ids():
+        config.add_image(image_id)
+    config.fix_gauge(pycolmap.BundleAdjustmentGauge.TWO_CAMS_FROM_WORLD)
+    options = pycolmap.BundleAdjustmentOptions()
+    options.refine_principal_point = True
+    options.print_summary = False
+    pycolmap.create_default_bundle_adjuster(options, config, model).solve()
 
 
 def _set_initial_intrinsics(database: Path, initial: Mapping[str, CameraModel]) -> None:
@@ -298,6 +319,22 @@ def align_to_floor_board(
     residual = s * sfm_points @ R.T + t - world_points
     rms = float(np.sqrt(np.mean(np.sum(residual**2, axis=1))))
     return WorldAlignment(s, R, t, rms, len(ids), sfm_points.mean(axis=0))
+
+
+def align_to_cameras(
+    cameras: Mapping[str, CameraModel], reference: Mapping[str, CameraModel]
+) -> WorldAlignment:
+    """The similarity that puts the SfM camera centres onto a reference calibration's
+    (refine mode keeps the reference's world frame)."""
+    ids = sorted(set(cameras) & set(reference))
+    if len(ids) < 3:
+        raise CalibrationError("refining needs at least 3 cameras registered by SfM")
+    source = np.array([cameras[c].center for c in ids])
+    target = np.array([reference[c].center for c in ids])
+    s, R, t = similarity_transform(source, target)
+    residual = s * source @ R.T + t - target
+    rms = float(np.sqrt(np.mean(np.sum(residual**2, axis=1))))
+    return WorldAlignment(s, R, t, rms, len(ids), source.mean(axis=0))
 
 
 def to_world(

@@ -24,6 +24,7 @@ from stc_service.calibration.rigio import models_from_rig
 from stc_service.calibration.sfm import (
     SfmModel,
     SfmOptions,
+    align_to_cameras,
     align_to_floor_board,
     reconstruct,
     to_world,
@@ -73,19 +74,24 @@ def run_sfm_take(
         )
         if d.sighting is not None
     ]
-    alignment = align_to_floor_board(model.cameras, floor_sightings, board, floor)
+    if initial is not None:
+        alignment = align_to_cameras(model.cameras, initial)
+        how = f"world frame from {alignment.corners} camera centres of {refine}"
+    else:
+        alignment = align_to_floor_board(model.cameras, floor_sightings, board, floor)
+        how = f"world frame from {alignment.corners} floor-board corners"
     world = to_world(model.cameras, alignment, options.known_distance)
     cameras = tuple(world[s.id] for s in slots if s.id in world)
     check_floor_frame(cameras, floor_frame)
-    return cameras, _report(slots, model, floor_sightings, alignment.residual_m, alignment.corners)
+    return cameras, _report(slots, model, floor_sightings, how, alignment.residual_m)
 
 
 def _report(
     slots: Sequence[CameraSlot],
     model: SfmModel,
     floor_sightings: Sequence[Sighting],
-    board_residual_m: float,
-    board_corners: int,
+    how: str,
+    residual_m: float,
 ) -> CalibrationReport:
     rows = []
     squared, total = 0.0, 0
@@ -121,7 +127,6 @@ def _report(
         floor_frame=None,
         floor_cameras=len({s.camera_id for s in floor_sightings}),
         notes=(
-            f"{len(model.points)} scene points; world frame from {board_corners} floor-board "
-            f"corners, fit residual {1000 * board_residual_m:.1f} mm",
+            f"{len(model.points)} scene points; {how}, fit residual {1000 * residual_m:.1f} mm",
         ),
     )

@@ -203,6 +203,10 @@ def reconstruct_frame(
         masks[cam.id] = mask
         sdfs[cam.id] = signed_distance(mask)
     used = [cam for cam in known if cam.id in masks]
+    if not masks:
+        raise ReconstructionError(
+            FailureReason.TOO_FEW_VIEWS, "no usable view: " + "; ".join(dropped.values())
+        )
     if not any(m.any() for m in masks.values()):
         raise ReconstructionError(
             FailureReason.NO_PERSON, "no silhouette in any view: nobody in front of the cameras"

@@ -48,6 +48,9 @@ class SilhouetteParams:
     close_radius_px : radius of the morphological closing, pixels, >= 0
     max_hole_area_px : holes up to this area are filled (the person is solid there)
     min_area_fraction : connected parts smaller than this fraction of the largest are removed
+    roi_size_px : the person is first located on the images shrunk to about this size
+        (longer side, pixels; 0 = work on the whole image), then segmented at full
+        resolution inside that box grown by ``roi_margin_px``
     """
 
     blur_sigma_px: float = 0.8
@@ -58,6 +61,8 @@ class SilhouetteParams:
     sharp_strong_threshold: float = 24.0
     close_radius_px: int = 0
     max_hole_area_px: int = 4
+    roi_size_px: int = 256
+    roi_margin_px: int = 16
     min_area_fraction: float = 0.02
 
     def __post_init__(self) -> None:
@@ -166,6 +171,37 @@ def clean_mask(mask: np.ndarray, params: SilhouetteParams | None = None) -> np.n
     return _fill_small_holes(out, params.max_hole_area_px)
 
 
+def person_region(
+    image: np.ndarray, background: np.ndarray, params: SilhouetteParams | None = None
+) -> tuple[slice, slice] | None:
+    """Where the person can be: a box found on images shrunk to ``roi_size_px``.
+
+    The person covers a few per cent of a full-resolution view, so the careful per-pixel
+    work runs only inside this box (grown by ``roi_margin_px``).
+    returns : (rows, cols) slices, or None when nothing differs from the plate
+    """
+    params = params or SilhouetteParams()
+    h, w = image.shape[:2]
+    factor = int(round(max(h, w) / params.roi_size_px)) if params.roi_size_px > 0 else 1
+    if factor <= 1:
+        return (slice(0, h), slice(0, w))
+    size = (max(1, w // factor), max(1, h // factor))
+    small = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+    small_bg = cv2.resize(background, size, interpolation=cv2.INTER_AREA)
+    # area averaging already divided the noise by the factor: no blur needed
+    score = foreground_score(small, small_bg, replace(params, blur_sigma_px=0.0))
+    found = _hysteresis(score > 0.5 * params.low_threshold, score > params.high_threshold)
+    found = _drop_specks(found, params.min_area_fraction)
+    if not found.any():
+        return None
+    rows, cols = np.nonzero(found)
+    margin = params.roi_margin_px + factor
+    sx, sy = w / size[0], h / size[1]
+    top, bottom = int(rows.min() * sy) - margin, int((rows.max() + 1) * sy) + margin
+    left, right = int(cols.min() * sx) - margin, int((cols.max() + 1) * sx) + margin
+    return (slice(max(top, 0), min(bottom, h)), slice(max(left, 0), min(right, w)))
+
+
 def silhouette(
     image: np.ndarray, background: np.ndarray, params: SilhouetteParams | None = None
 ) -> np.ndarray:
@@ -176,6 +212,16 @@ def silhouette(
     returns : (H, W) bool, True on the person
     """
     params = params or SilhouetteParams()
+    image, background = np.asarray(image), np.asarray(background)
+    if image.shape != background.shape:
+        raise SilhouetteError(
+            f"image {image.shape} and clean plate {background.shape} differ in size"
+        )
+    full = np.zeros(image.shape[:2], dtype=bool)
+    region = person_region(image, background, params)
+    if region is None:
+        return full
+    image, background = image[region], background[region]
     smooth = foreground_score(image, background, params)
     sharp = foreground_score(image, background, replace(params, blur_sigma_px=0.0))
     # a finger one pixel wide is diluted by the blur: it counts where it stands out sharply
@@ -184,7 +230,8 @@ def silhouette(
     # the blur spreads an edge a pixel outwards and bridges a one-pixel gap (an arm beside
     # the trunk), so every pixel is finally decided on its unblurred score
     mask &= sharp >= params.sharp_threshold
-    return _drop_specks(clean_mask(mask, params), params.min_area_fraction)
+    full[region] = _drop_specks(clean_mask(mask, params), params.min_area_fraction)
+    return full
 
 
 def signed_distance(mask: np.ndarray) -> np.ndarray:

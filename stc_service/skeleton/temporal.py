@@ -21,7 +21,10 @@
    clean sequence is barely touched; below σ̂ = ``min_noise`` only the gaps are filled.
 5. **Bone lengths**: bones set to their median lengths over the sequence by a few rounds of
    symmetric projection (both ends move), which keeps errors local, unlike a parent-to-child
-   projection that carries every correction down to the hands and feet.
+   projection that carries every correction down to the hands and feet. Skipped on clean
+   data (σ̂ < ``min_noise``): per-frame mesh skeletons do not keep their bone lengths exactly,
+   and projecting them frame by frame adds jitter (measured on clean simulated mesh
+   sequences, tests/test_skeleton_sequence.py: acceleration error up to 16 % worse).
 6. **Filling**: a joint never observed copies its parent (the root: the mean of the others).
 
 ``AdjustParams.paper()`` is the paper's form: the L0 model with its ε/β parent term, per
@@ -503,7 +506,7 @@ def adjust_sequence(
         smoothed = whittaker_smooth(source, weights, strength, row_scale)
         current = np.where(np.isfinite(smoothed), smoothed, current)
 
-    if params.bone_lengths != "off":
+    if params.bone_lengths != "off" and not clean:
         lengths = median_bone_lengths(current)
         if params.bone_lengths == "symmetric":
             current = enforce_bone_lengths(current, lengths)
