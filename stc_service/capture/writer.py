@@ -17,14 +17,16 @@ it stopped.
 from __future__ import annotations
 
 import datetime as dt
+import os
 import shutil
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any, Literal
 
 import cv2
 import numpy as np
 
-from drivers.base import GroundTruth
+from drivers.base import Frame, GroundTruth
 from drivers.config import RigConfig, dump_rig
 from drivers.rig import FrameSet
 from stc_service.export.ply import write_ply
@@ -87,6 +89,7 @@ class CaptureWriter:
             shutil.rmtree(self.out_dir)
         (self.out_dir / "frames").mkdir(parents=True, exist_ok=True)
         self.image_format = image_format
+        self._pool = ThreadPoolExecutor(max_workers=min(8, os.cpu_count() or 1))
         self._truth: list[tuple[int, np.ndarray]] = []
         self._meta: dict[str, Any] = {
             "format": CAPTURE_FORMAT,
@@ -128,10 +131,14 @@ class CaptureWriter:
         if staging.exists():
             shutil.rmtree(staging)
         staging.mkdir()
-        for cam_id, frame in frame_set.frames.items():
-            (staging / f"{cam_id}.{self.image_format}").write_bytes(
-                encode_image(frame.image, self.image_format)
-            )
+
+        def write(item: tuple[str, Frame]) -> None:
+            cam_id, frame = item
+            data = encode_image(frame.image, self.image_format)
+            (staging / f"{cam_id}.{self.image_format}").write_bytes(data)
+
+        # PNG encoding releases the GIL: one frame set's views are encoded in parallel
+        list(self._pool.map(write, frame_set.frames.items()))
         if final.exists():
             shutil.rmtree(final)
         staging.rename(final)
@@ -186,4 +193,5 @@ class CaptureWriter:
             self._write_truth()
         for leftover in (self.out_dir / "frames").glob(".staging-*"):
             shutil.rmtree(leftover, ignore_errors=True)
+        self._pool.shutdown(wait=True)
         return meta
