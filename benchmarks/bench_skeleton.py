@@ -1,19 +1,31 @@
-"""Benchmark of the per-frame STC skeleton (stage 1): time per stage and MPJPE per variant.
+"""Benchmark of the per-frame STC skeleton (stage 1): time per stage and MPJPE per variant,
+with skeletor's TEASAR beside it as a baseline.
 
     python benchmarks/bench_skeleton.py              # timing at 10k/30k/100k vertices + MPJPE
     python benchmarks/bench_skeleton.py --no-hull    # skip the (slower) visual-hull meshes
+    python benchmarks/bench_skeleton.py --no-teasar  # skip the TEASAR baseline
     python benchmarks/bench_skeleton.py --calibrate  # refit RingPlacement on the sim body
 
 Meshes: the simulated MakeHuman body (drivers.sim) posed by the built-in actions, four body
 shapes; resampled to 10k / 30k / 100k vertices (midpoint subdivision + grid clustering);
-and rebuilt as a visual hull (tests/test_skeleton_initial.visual_hull, 1 cm voxels), which
-webs the crotch and armpits.  Prints figures only; asserts nothing.
+and rebuilt as a visual hull (tests/hull_meshes.visual_hull, 1 cm voxels), which webs the
+crotch and armpits.  Prints figures only; asserts nothing.
+
+Baseline: TEASAR (``skeletor.skeletonize.by_teasar``, ``pip install skeletor``; skipped with
+a message when it is missing) on the same meshes in the same run.  TEASAR gives a tree of
+surface vertices, not labelled joints, so its error is an *oracle* error: the distance from
+each true joint to its nearest skeleton node, a lower bound on what any joint labelling of
+that skeleton could reach.  Ours is the plain per-joint error (MPJPE).  TEASAR's nodes lie on
+the surface by construction, so joints inside the trunk stay far from them; skeletor's
+``recenter_vertices`` left them in place on these meshes (it counts surface nodes as inside,
+and its inward step is one mesh unit, sized for nanometre meshes).
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import importlib.util
 import sys
 import time
 from collections.abc import Callable
@@ -24,7 +36,6 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
-sys.path.insert(0, str(REPO / "tests"))
 
 from drivers.sim.actions import ACTIONS, make_action  # noqa: E402
 from drivers.sim.body import BODY_SHAPES, BodyModel, load_body_asset  # noqa: E402
@@ -32,9 +43,14 @@ from stc_service.skeleton import initial as init  # noqa: E402
 from stc_service.skeleton.joints import JOINT_NAMES, N_JOINTS, Joint  # noqa: E402
 from stc_service.skeleton.mesh import clean_mesh, coarsen_mesh, edge_graph  # noqa: E402
 from stc_service.skeleton.segment import Limb, find_extremities, segment_body  # noqa: E402
+from tests.hull_meshes import visual_hull  # noqa: E402
 
 Frame = tuple[str, np.ndarray, np.ndarray, np.ndarray]  # name, vertices, faces, true joints
 T = TypeVar("T")
+
+TEASAR_INV_DIST_M = 0.05
+"""TEASAR's invalidation distance (m): the level of detail of its skeleton (3 cm gave 0.1-0.3 cm
+lower oracle errors at 2-3x the time, 10 cm 0.2-0.5 cm higher)."""
 
 
 def frames(shapes: list[str], per_action: int) -> list[Frame]:
@@ -110,22 +126,89 @@ def stage_times(
 
 
 def bench_stages(
-    frame: Frame, targets: tuple[int, ...] = (10_000, 30_000, 100_000), repeats: int = 3
+    frame: Frame,
+    targets: tuple[int, ...] = (10_000, 30_000, 100_000),
+    repeats: int = 3,
+    teasar: bool = True,
 ) -> None:
     params = init.InitialParams()
     print("\nper-stage time per frame (s), median of", repeats, "runs, one core")
     heads = ("clean", "coarsen", "graph", "extrem.", "segment", "rings", "paper", "total")
     print(f"{'vertices':>9} " + " ".join(f"{h:>7s}" for h in heads) + "  MPJPE")
+    baseline = []
     for target in targets:
         v, f = resample(frame[1], frame[2], target)
         runs = [stage_times(v, f, params) for _ in range(repeats)]
         med = np.median(np.array([r[0] for r in runs]), axis=0)
         err = np.nanmean(np.linalg.norm(runs[-1][1].joints - frame[3], axis=1)) * 100
         print(f"{len(v):>9d} " + " ".join(f"{x:>7.3f}" for x in med) + f"  {err:.2f} cm")
+        if teasar:
+            seconds, nodes, oracle = teasar_oracle(v, f, frame[3])
+            baseline.append((len(v), med[-1], err, seconds, nodes, oracle))
     print(
         "  segment = distance fields, labelling, sides, patches (graph and extremities excluded);"
     )
     print("  total = initial_skeleton end to end (meshes above 30k vertices are coarsened first)")
+    if baseline:
+        print(
+            f"\nTEASAR baseline on the same meshes ({frame[0]}; inv_dist {TEASAR_INV_DIST_M} m, "
+            "one run)"
+        )
+        print(
+            f"{'vertices':>9} {'ours s':>8} {'ours MPJPE':>11} {'TEASAR s':>9} {'nodes':>6} "
+            f"{'oracle mean':>12} {'oracle max':>11}"
+        )
+        for n, ours_s, ours_err, seconds, nodes, oracle in baseline:
+            print(
+                f"{n:>9d} {ours_s:>8.3f} {ours_err:>8.2f} cm {seconds:>9.2f} {nodes:>6d} "
+                f"{np.mean(oracle):>9.2f} cm {np.max(oracle):>8.2f} cm"
+            )
+
+
+def teasar_available() -> bool:
+    if importlib.util.find_spec("skeletor") is None:
+        print("\nskeletor is not installed: TEASAR baseline skipped (pip install skeletor)")
+        return False
+    return True
+
+
+def teasar_oracle(
+    vertices: np.ndarray, faces: np.ndarray, truth: np.ndarray
+) -> tuple[float, int, np.ndarray]:
+    """TEASAR on one mesh: (seconds, skeleton nodes, oracle error (20,) cm), where the oracle
+    error of a true joint is its distance to the nearest skeleton node."""
+    import skeletor
+    from scipy.spatial import cKDTree
+
+    t0 = time.perf_counter()
+    skeleton = skeletor.skeletonize.by_teasar(
+        (vertices, faces), inv_dist=TEASAR_INV_DIST_M, progress=False
+    )
+    seconds = time.perf_counter() - t0
+    nodes = np.asarray(skeleton.vertices, dtype=np.float64)
+    distance, _ = cKDTree(nodes).query(truth)
+    return seconds, len(nodes), distance * 100
+
+
+def evaluate_teasar(
+    data: list[Frame],
+    label: str,
+    mesh: Callable[[Frame], tuple[np.ndarray, np.ndarray]] | None = None,
+) -> np.ndarray:
+    """TEASAR's oracle error (N, 20) cm on ``data``, with its time per frame printed."""
+    errors, seconds = [], []
+    for frame in data:
+        v, f = mesh(frame) if mesh is not None else (frame[1], frame[2])
+        s, _, oracle = teasar_oracle(v, f, frame[3])
+        seconds.append(s)
+        errors.append(oracle)
+    e = np.array(errors)
+    print(
+        f"\n{label}: {len(data)} frames, oracle error {e.mean():.2f} cm "
+        f"(nearest node to each true joint), within 5 cm {np.mean(e < 5) * 100:.1f} %, "
+        f"within 10 cm {np.mean(e < 10) * 100:.1f} %, {np.mean(seconds):.2f} s/frame"
+    )
+    return e
 
 
 def evaluate(
@@ -270,6 +353,7 @@ def main() -> None:
     parser.add_argument("--per-action", type=int, default=4, help="frames per action and shape")
     parser.add_argument("--no-hull", action="store_true", help="skip visual-hull meshes")
     parser.add_argument("--no-timing", action="store_true", help="skip the 10k/30k/100k timing")
+    parser.add_argument("--no-teasar", action="store_true", help="skip the TEASAR baseline")
     parser.add_argument("--calibrate", action="store_true", help="refit RingPlacement and print it")
     args = parser.parse_args()
     shapes = list(BODY_SHAPES)
@@ -285,17 +369,18 @@ def main() -> None:
             )
         print("\nfitted on all shapes:", calibrate(data, init.RingPlacement()))
         return
+    teasar = not args.no_teasar and teasar_available()
     if not args.no_timing:
-        bench_stages(data[0])
+        bench_stages(data[0], teasar=teasar)
     results = {
         "rings (clean)": evaluate(data, init.InitialParams(), "rings placement, clean bodies"),
         "paper (clean)": evaluate(
             data, init.InitialParams(placement="paper"), "paper placement, clean bodies"
         ),
     }
+    if teasar:
+        results["TEASAR* (clean)"] = evaluate_teasar(data, "TEASAR oracle, clean bodies")
     if not args.no_hull:
-        from test_skeleton_initial import visual_hull
-
         hull_data = [d for d in data if d[0].split()[0] in ("default", "broad")]
         cache: dict[str, tuple[np.ndarray, np.ndarray]] = {}
 
@@ -310,7 +395,13 @@ def main() -> None:
         results["paper (hull)"] = evaluate(
             hull_data, init.InitialParams(placement="paper"), "paper placement, visual hull", hull
         )
+        if teasar:
+            results["TEASAR* (hull)"] = evaluate_teasar(
+                hull_data, "TEASAR oracle, visual hull", hull
+            )
     joint_table(results)
+    if teasar:
+        print("  TEASAR* = oracle error: distance from each true joint to the nearest node")
 
 
 if __name__ == "__main__":

@@ -82,13 +82,8 @@ def test_each_fault_is_a_recorded_frame_error_and_the_rest_finish(faulty_run) ->
     assert problems[2] == f"read: {damaged.error}"
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="reconstruction flags a garbled view only when its silhouette covers > 60 % of the "
-    "image (max_silhouette_fraction); FaultConfig.corrupt garbles 30-70 %, here 56 %, and the "
-    "hull's one tolerated miss absorbs it, so the frame passes as clean",
-)
 def test_a_garbled_transfer_is_recorded(faulty_run) -> None:
     _, summary, _ = faulty_run
     garbled = summary.outcomes[1]
     assert not garbled.ok and garbled.error.startswith("corrupted_image:")
+    assert "pixel noise" in garbled.error

@@ -127,3 +127,19 @@ def test_the_error_keeps_its_reason_across_pickling() -> None:
     error = ReconstructionError(FailureReason.OUTSIDE_VOLUME, "the person reaches past +x")
     copy = pickle.loads(pickle.dumps(error))
     assert copy.reason is FailureReason.OUTSIDE_VOLUME and str(copy) == str(error)
+
+
+def test_garbled_transfer_detector_separates_noise_from_real_views() -> None:
+    from drivers.sim.faults import FaultConfig
+    from stc_service.reconstruction.pipeline import MAX_GARBLED_FRACTION, garbled_fraction
+
+    rng = np.random.default_rng(3)
+    ramp = np.tile(np.linspace(0, 255, 320, dtype=np.uint8)[None, :, None], (240, 1, 3))
+    rows, cols = np.indices((240, 320)) // 8
+    checker = ((rows + cols) % 2 * 255).astype(np.uint8)  # a full-contrast board, 8 px squares
+    noisy = np.clip(ramp + rng.normal(0, 6, ramp.shape), 0, 255).astype(np.uint8)
+    for real in (ramp, checker, noisy):
+        assert garbled_fraction(real) < MAX_GARBLED_FRACTION / 2
+    for seed in range(5):
+        broken = FaultConfig().corrupt_image(noisy, np.random.default_rng(seed))
+        assert garbled_fraction(broken) > 2 * MAX_GARBLED_FRACTION

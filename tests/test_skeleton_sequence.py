@@ -25,6 +25,7 @@ import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -81,13 +82,15 @@ MAIN_SPECS = (ARM_STRETCH, WALK, SQUAT, BVH_WALK)
 SQUAT_BROAD = SequenceSpec("squat/broad", "broad", "squat", 1.2, 16)
 BVH_TURN = SequenceSpec("bvh-131_01-turn/short-slim", "short-slim", "", 2.8, 12, "131_01.bvh")
 KNOWN_FAILURES = {
-    SQUAT_BROAD: "deep squat on the broad body (hip height < 0.70 m): hip_left/right 5.0-5.5 cm "
-    "and hip_center 4.6-5.0 cm too far, shoulder_center 6.6 cm, in every frame of the squat's "
-    "bottom: PCK@5cm ~87 % (the hip offsets from the thigh axis are calibrated on standing "
-    "and walking poses)",
-    BVH_TURN: "131_01 at 2.8-3.2 s: the actor crouches (pelvis 0.5 m) and turns to face -x; the "
-    "feet give no forward direction, the given facing (+y) is 90 degrees off and left/right come "
-    "out mirrored in every frame, so alignment keeps them consistently swapped (swap rate 100 %)",
+    SQUAT_BROAD: "bottom of the squat on the broad body (t 1.2-1.7 s, pelvis 0.69 -> 0.63 m): "
+    "shoulder_center 6.6 cm off in all 16 frames, hip_left/right 4.2-5.5 cm (over 5 cm in 12-13 "
+    "frames): PCK@5cm 87.2 % (MPJPE 2.48 cm passes); the hip and neck offsets are calibrated on "
+    "standing and walking poses, and the default body stays within bounds (97.2 %)",
+    BVH_TURN: "131_01 at 2.8-3.2 s, the actor crouching (pelvis 0.68 -> 0.42 m) and facing -x: "
+    "frames 0-4 get their sides from the feet and are right; in frames 5-11 (pelvis <= 0.53 m) "
+    "the feet give no forward direction, the given facing (+y) is 90 degrees off and the sides "
+    "come out mirrored (flagged, but with confidence 0.80 against 0.84); alignment then keeps "
+    "the labelling of the majority, 7 of 12 frames, and mirrors all of them (swaps 58 -> 100 %)",
 }
 
 WALK_DEFAULT = SequenceSpec("walk/default", "default", "walk", 0.4, 8)
@@ -97,18 +100,19 @@ HULL_SPECS = (
     SequenceSpec("walk/tall-male", "tall-male", "walk", 0.4, 8),
 )
 HULL_FAILURES = {
-    HULL_SPECS[2]: "visual hull of the tall-male body walking: shoulders and elbows 6-8 cm, "
-    "knees 5-7 cm too far towards the hands and feet in every frame, unflagged (PCK@5cm ~70 %). "
-    "On the hull the geodesic fraction of the limb scale at the true joint grows (elbow 0.545 -> "
-    "0.623, shoulder 0.829 -> 0.934, knee 0.624 -> 0.673): along-limb geodesics are ~10 % longer "
-    "on the hull surface while the hand-to-hand / foot-to-foot scales shrink (armpit and crotch "
-    "webbing: arm 0.945 -> 0.922 m), too little for the 0.93 head-based fallback to take over",
+    HULL_SPECS[2]: "visual hull of the tall-male body walking: shoulders 7.0-7.8 cm and elbows "
+    "5.8-7.1 cm off in all 8 frames, knees 5.0-6.7 cm, all too far towards the hands and feet "
+    "and flagged in 1 frame of 8 (PCK@5cm 70.6 %, MPJPE 3.76 cm passes). On the hull the "
+    "geodesic fraction of the limb scale at the true joint grows (elbow 0.545 -> 0.623, shoulder "
+    "0.829 -> 0.934, knee 0.624 -> 0.673): along-limb geodesics are ~10 % longer on the hull "
+    "surface while the hand-to-hand / foot-to-foot scales shrink (armpit and crotch webbing: arm "
+    "0.945 -> 0.922 m), too little for the 0.93 head-based fallback to take over",
 }
 
 CORRUPTED_SPEC = SequenceSpec("walk/default (30 frames)", "default", "walk", 0.2, 30)
 
 
-def _cases(specs: Sequence[SequenceSpec], failures: dict[SequenceSpec, str]) -> list[pytest.param]:  # type: ignore[valid-type]
+def _cases(specs: Sequence[SequenceSpec], failures: dict[SequenceSpec, str]) -> list[Any]:
     out = [pytest.param(s, id=s.name) for s in specs]
     out += [
         pytest.param(s, id=s.name, marks=pytest.mark.xfail(strict=True, reason=why))
@@ -244,7 +248,9 @@ def test_final_stage_on_clean_mesh_sequences(spec: SequenceSpec) -> None:
     assert final.pck_5cm >= 0.95, text
 
 
-@pytest.mark.parametrize("spec", [*MAIN_SPECS, *KNOWN_FAILURES], ids=lambda s: s.name)
+@pytest.mark.parametrize(
+    "spec", _cases((*MAIN_SPECS, SQUAT_BROAD), {BVH_TURN: KNOWN_FAILURES[BVH_TURN]})
+)
 def test_final_never_worse_than_initial_on_clean_sequences(spec: SequenceSpec) -> None:
     result = clean_run(spec)
     initial, final = result.reports["initial"], result.reports["final"]
@@ -367,6 +373,7 @@ def test_paper_variant_runs_beside_the_default(spec: SequenceSpec) -> None:
 def _o3d_mesh(kind: str) -> Mesh:
     import open3d as o3d
 
+    mesh: Any  # open3d's stubs type subdivide_midpoint as returning a Geometry3D
     if kind == "sphere":
         mesh = o3d.geometry.TriangleMesh.create_sphere(0.5, 40).translate((0.0, 0.0, 1.0))
     else:

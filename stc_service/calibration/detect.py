@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass, field
 
 import cv2
@@ -46,35 +47,44 @@ class Detection:
 
 
 class BoardDetector:
-    """Finds one ChArUco board in images (reuse one detector for many images)."""
+    """Finds one ChArUco board in images; safe to share between threads (each thread gets
+    its own OpenCV detector)."""
 
     def __init__(self, spec: BoardSpec, min_corners: int = MIN_CORNERS) -> None:
         self.spec = spec
         self.min_corners = min_corners
-        params = cv2.aruco.DetectorParameters()
-        # tiny markers (a few pixels per bit at 512 px wide) need the small threshold windows
-        params.adaptiveThreshWinSizeMin = 3
-        params.adaptiveThreshWinSizeStep = 4
-        params.minMarkerPerimeterRate = 0.02
-        charuco = cv2.aruco.CharucoParameters()
-        charuco.tryRefineMarkers = True
-        self._board = spec.cv_board()
-        self._detector = cv2.aruco.CharucoDetector(self._board, charuco, params)
         self._marker_limit = spec.marker_count
+        self._local = threading.local()
+
+    def _opencv(self) -> tuple[cv2.aruco.CharucoBoard, cv2.aruco.CharucoDetector]:
+        made = getattr(self._local, "detector", None)
+        if made is None:
+            params = cv2.aruco.DetectorParameters()
+            # tiny markers (a few pixels per bit at 512 px wide) need small threshold windows
+            params.adaptiveThreshWinSizeMin = 3
+            params.adaptiveThreshWinSizeStep = 4
+            params.minMarkerPerimeterRate = 0.02
+            charuco = cv2.aruco.CharucoParameters()
+            charuco.tryRefineMarkers = True
+            board = self.spec.cv_board()
+            made = (board, cv2.aruco.CharucoDetector(board, charuco, params))
+            self._local.detector = made
+        return made
 
     def detect(self, image: np.ndarray, camera_id: str = "", frame_index: int = 0) -> Detection:
         """Detect the board in an image.
 
         image : (H, W) or (H, W, 3) uint8, RGB
         """
+        board, detector = self._opencv()
         grey = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY) if image.ndim == 3 else image
-        corners, corner_ids, _, marker_ids = self._detector.detectBoard(grey)
+        corners, corner_ids, _, marker_ids = detector.detectBoard(grey)
         markers = np.zeros(0, np.int64) if marker_ids is None else marker_ids.ravel().astype(int)
         foreign = tuple(sorted({int(m) for m in markers if m >= self._marker_limit}))
         if corner_ids is None or len(corner_ids) < self.min_corners:
             return Detection(None, len(markers), foreign)
         ids = corner_ids.ravel().astype(np.int64)
-        if self._board.checkCharucoCornersCollinear(corner_ids):
+        if board.checkCharucoCornersCollinear(corner_ids):
             return Detection(None, len(markers), foreign)  # a line of corners fixes no pose
         points = corners.reshape(-1, 2).astype(np.float64)
         order = np.argsort(ids)

@@ -46,13 +46,19 @@ def guess_format(path: Path) -> Format:
     if suffix == ".toml":
         return "toml"
     if suffix in _OPENCV_SUFFIXES:
-        if suffix != ".json" and path.is_file() and "%YAML:1.0" not in path.read_text()[:40]:
+        if suffix != ".json" and path.is_file() and not _is_filestorage_yaml(path):
             return "rig"
         return "opencv"
     raise InterchangeError(
         f"{path}: cannot tell the calibration format; use a COLMAP model folder, "
         ".toml (Pose2Sim) or .yaml/.yml/.json (OpenCV)"
     )
+
+
+def _is_filestorage_yaml(path: Path) -> bool:
+    """OpenCV writes '%YAML:1.0' (4.x) or '%YAML 1.2' (5.x) and '!!opencv-matrix' tags."""
+    head = path.read_text(encoding="utf-8", errors="replace")[:4000]
+    return head.startswith("%YAML") or "!!opencv-matrix" in head
 
 
 def _camera(
@@ -228,6 +234,8 @@ def import_colmap(
         try:
             K, dist = _colmap_intrinsics(parts[1], [float(p) for p in parts[4:]])
             cameras[int(parts[0])] = (int(parts[2]), int(parts[3]), K, dist)
+        except InterchangeError:
+            raise
         except (ValueError, IndexError):
             raise InterchangeError(f"{folder / 'cameras.txt'}: malformed line {line!r}") from None
     lines = _data_lines(folder / "images.txt")

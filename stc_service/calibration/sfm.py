@@ -306,10 +306,12 @@ def align_to_floor_board(
             by_corner.setdefault(int(corner_id), []).append((camera, pixel))
     usable = {k: v for k, v in by_corner.items() if len(v) >= min_views}
     if len(usable) < 4:
+        seen_by = len({s.camera_id for s in floor_sightings if s.camera_id in cameras})
         raise CalibrationError(
-            f"only {len(usable)} floor-board corners were seen by {min_views}+ registered "
-            "cameras; SfM needs the board lying on the floor in view of several cameras to "
-            "set the world frame and scale"
+            f"only {len(usable)} floor-board corners were seen by {min_views}+ of the "
+            f"{len(cameras)} cameras SfM registered (the board was found by {seen_by} of "
+            "them); SfM needs the board lying on the floor in view of several registered "
+            "cameras to set the world frame and scale"
         )
     ids = sorted(usable)
     sfm_points = np.array([triangulate(usable[k]) for k in ids])

@@ -137,6 +137,25 @@ def _check_image(cam: CameraCalib, image: np.ndarray, what: str) -> str | None:
     return None
 
 
+GARBLED_STEP = 96
+"""Grey-level jump to both the right and the lower neighbour that marks a pixel as noise."""
+MAX_GARBLED_FRACTION = 0.05
+
+
+def garbled_fraction(image: np.ndarray) -> float:
+    """Fraction of pixels that jump by more than ``GARBLED_STEP`` to both neighbours.
+
+    Random bytes from a broken transfer do so on about 70 % of their pixels; a rendered or
+    real image only on the corners of sharp edges (sim-50 views: at most 0.05 %).
+    """
+    px = np.asarray(image, dtype=np.int16)
+    if px.ndim == 2:
+        px = px[..., None]
+    right = np.abs(np.diff(px, axis=1))[:-1].max(axis=2)
+    down = np.abs(np.diff(px, axis=0))[:, :-1].max(axis=2)
+    return float(np.mean((right > GARBLED_STEP) & (down > GARBLED_STEP)))
+
+
 def _touches_border(mask: np.ndarray) -> bool:
     return bool(mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any())
 
@@ -178,6 +197,11 @@ def reconstruct_frame(
             problem = f"no clean plate for camera {cam.id}"
         if problem is None:
             problem = _check_image(cam, backgrounds[cam.id], "clean plate")
+        if problem is None and (garbled := garbled_fraction(images[cam.id])) > MAX_GARBLED_FRACTION:
+            problem = (
+                f"camera {cam.id}: {100 * garbled:.0f}% of the image is pixel noise "
+                "(a broken transfer: check the link and the packet size)"
+            )
         mask = None
         if problem is None:
             try:

@@ -234,17 +234,34 @@ def silhouette(
     return full
 
 
-def signed_distance(mask: np.ndarray) -> np.ndarray:
+def signed_distance(mask: np.ndarray, band_px: int = 64) -> np.ndarray:
     """Signed distance to the silhouette outline, pixels (> 0 inside): (H, W) float32.
 
     The outline runs half-way between a foreground and a background pixel centre, so a
-    foreground pixel next to the background is at +0.5 and its neighbour at -0.5.
+    foreground pixel next to the background is at +0.5 and its neighbour at -0.5. The
+    distance is exact within ``band_px`` of the silhouette's bounding box; farther out it
+    is the distance to that box, never more than the true distance (the hull's
+    coarse-to-fine descent then subdivides a little more, never wrongly).
     """
     inside = np.asarray(mask, dtype=np.uint8)
     if not inside.any():
         return np.full(inside.shape, -1e6, dtype=np.float32)
     if inside.all():
         return np.full(inside.shape, 1e6, dtype=np.float32)
-    d_in = cv2.distanceTransform(inside, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-    d_out = cv2.distanceTransform(1 - inside, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-    return np.where(inside > 0, d_in - 0.5, 0.5 - d_out).astype(np.float32)
+    h, w = inside.shape
+    rows, cols = np.nonzero(inside.any(axis=1))[0], np.nonzero(inside.any(axis=0))[0]
+    r0, r1, c0, c1 = rows[0], rows[-1], cols[0], cols[-1]
+    box = (
+        slice(max(r0 - band_px, 0), min(r1 + band_px + 1, h)),
+        slice(max(c0 - band_px, 0), min(c1 + band_px + 1, w)),
+    )
+    dy = np.maximum(np.maximum(r0 - np.arange(h), np.arange(h) - r1), 0).astype(np.float32)
+    dx = np.maximum(np.maximum(c0 - np.arange(w), np.arange(w) - c1), 0).astype(np.float32)
+    out = 0.5 - np.sqrt(dy[:, None] ** 2 + dx[None, :] ** 2)
+    crop = inside[box]
+    d_in = cv2.distanceTransform(crop, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    d_out = cv2.distanceTransform(1 - crop, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    if crop.all():  # the silhouette fills its box and the box the image: no background
+        d_out = np.zeros_like(d_in)
+    out[box] = np.where(crop > 0, d_in - 0.5, 0.5 - d_out)
+    return out.astype(np.float32)
