@@ -217,8 +217,14 @@ def test_skeleton_is_202_until_stored_then_json_and_csv(client: TestClient, app:
     csv = client.get(f"/sequences/{sid}/skeleton?format=csv")
     assert csv.status_code == 200 and csv.headers["content-type"].startswith("text/csv")
     lines = csv.text.strip().splitlines()
-    assert len(lines) == 4 and float(lines[1].split(",")[2 + 3 * 3 + 2]) == pytest.approx(
+    # columns: frame, t, then x, y, z, confidence per joint
+    assert len(lines) == 4 and float(lines[1].split(",")[2 + 4 * 3 + 2]) == pytest.approx(
         head[2], abs=1e-5)
+    bvh = client.get(f"/sequences/{sid}/skeleton?format=bvh")
+    assert bvh.status_code == 200 and bvh.text.startswith("HIERARCHY")
+    assert bvh.headers["content-disposition"].endswith('-final.bvh"')
+    glb = client.get(f"/sequences/{sid}/skeleton?format=gltf")
+    assert glb.status_code == 200 and glb.content[:4] == b"glTF"
     missing = client.get(f"/sequences/{sid}/skeleton?stage=aligned")
     assert missing.status_code == 404 and "final" in missing.json()["detail"]
     assert client.get(f"/sequences/{sid}/skeleton?stage=bogus").status_code == 422

@@ -9,6 +9,7 @@ import shutil
 from collections.abc import Iterator
 from pathlib import Path
 
+import httpx
 import pytest
 
 from stc_service.api.app import create_app
@@ -116,5 +117,9 @@ def test_status_page_live_capture_and_viewer(browser_page: object, tmp_path: Pat
         page.wait_for_function(f"{canvas}.dataset.frame === '5'",  # type: ignore[attr-defined]
                                timeout=5_000)
         assert page.text_content("#viewer-frame") == "6 / 8"  # type: ignore[attr-defined]
+        # the download buttons fetch the shown sequence in each export format
+        bvh_href = page.get_attribute("#viewer-downloads a[data-format=bvh]", "href")  # type: ignore[attr-defined]
+        bvh = httpx.get(f"{url}{bvh_href}")
+        assert bvh.status_code == 200 and bvh.text.startswith("HIERARCHY")
         ARTIFACTS.mkdir(exist_ok=True)
         page.screenshot(path=str(ARTIFACTS / "status-page.png"), full_page=True)  # type: ignore[attr-defined]

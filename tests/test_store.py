@@ -18,7 +18,6 @@ from stc_service.store import (
     SequenceStore,
     SkeletonDocument,
     atomic_write_bytes,
-    skeleton_csv,
 )
 from stc_service.store.files import InvalidIdentifierError, complete_frame_indices
 
@@ -99,13 +98,6 @@ def test_skeleton_round_trip_and_csv(tmp_path: Path) -> None:
     assert store.get(rec.id).skeleton_stages == ("final",)
     loaded = SkeletonDocument.model_validate_json(path.read_bytes())
     assert loaded == doc
-    rows = skeleton_csv(loaded).splitlines()
-    assert len(rows) == 5 and rows[0].split(",")[2] == f"{JOINT_NAMES[0]}_x"
-    assert len(rows[1].split(",")) == 2 + 3 * N_JOINTS
-    # the missing joint is three empty cells; others are the stored numbers
-    cells = rows[2].split(",")
-    assert cells[2 + 3 * 7: 5 + 3 * 7] == ["", "", ""]
-    assert float(cells[2]) == pytest.approx(doc.frames[1].joints[0][0], abs=1e-6)
 
 
 def test_skeleton_documents_are_validated(tmp_path: Path) -> None:

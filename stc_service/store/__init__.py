@@ -14,8 +14,6 @@ from stc_service.store.repository import (
 from stc_service.store.skeleton_doc import (
     SkeletonDocument,
     SkeletonFrame,
-    skeleton_csv,
-    skeleton_csv_from_json,
 )
 
 __all__ = [
@@ -32,6 +30,4 @@ __all__ = [
     "StoreError",
     "atomic_write_bytes",
     "atomic_write_text",
-    "skeleton_csv",
-    "skeleton_csv_from_json",
 ]

@@ -2,10 +2,7 @@
 
 from __future__ import annotations
 
-import io
-import json
 import math
-from collections.abc import Iterable, Sequence
 from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
@@ -55,30 +52,3 @@ class SkeletonDocument(BaseModel):
         if tuple(self.joint_names) != JOINT_NAMES or self.parents != PARENTS.tolist():
             raise ValueError("joint_names and parents must be the standard 20-joint table")
         return self
-
-
-def skeleton_csv(document: SkeletonDocument) -> str:
-    """One row per frame: ``frame,t,<joint>_x,<joint>_y,<joint>_z,...``; empty = not found."""
-    return _csv((f.index, f.t, f.joints) for f in document.frames)
-
-
-def skeleton_csv_from_json(data: bytes) -> str:
-    """:func:`skeleton_csv` of a stored document (already validated when it was stored),
-    without building the model again: long takes convert several times faster."""
-    doc = json.loads(data)
-    return _csv((f["index"], f["t"], f["joints"]) for f in doc["frames"])
-
-
-def _csv(frames: Iterable[tuple[int, float, Sequence[Sequence[float] | None]]]) -> str:
-    out = io.StringIO()
-    header = ["frame", "t"] + [f"{name}_{axis}" for name in JOINT_NAMES for axis in "xyz"]
-    out.write(",".join(header) + "\n")
-    empty = ",,"
-    for index, t, joints in frames:
-        cells = [str(index), f"{t:.6f}"]
-        for point in joints:
-            cells.append(
-                empty if point is None else f"{point[0]:.6f},{point[1]:.6f},{point[2]:.6f}"
-            )
-        out.write(",".join(cells) + "\n")
-    return out.getvalue()

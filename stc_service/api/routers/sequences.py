@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 from typing import Annotated, Literal
 
@@ -44,6 +45,9 @@ from stc_service.api.uploads import (
     remove_tree,
     unpack_archive,
 )
+from stc_service.export.checks import ExportError
+from stc_service.export.formats import FORMATS, get_format
+from stc_service.skeleton.sequence import SkeletonSequence
 from stc_service.store import (
     SequenceKind,
     SequenceNotFoundError,
@@ -51,7 +55,6 @@ from stc_service.store import (
     SequenceStatus,
     SequenceStore,
     SkeletonDocument,
-    skeleton_csv_from_json,
 )
 
 router = APIRouter(prefix="/sequences", tags=["sequences"])
@@ -164,8 +167,12 @@ def process_sequence(
     response_model=SkeletonDocument,
     responses={
         200: {
-            "content": {"text/csv": {"schema": {"type": "string"}}},
-            "description": "The skeleton JSON (or CSV with format=csv).",
+            "content": {
+                media: {"schema": {"type": "string"}}
+                for media in sorted({f.media_type for f in FORMATS.values()} - {"application/json"})
+            },
+            "description": "The skeleton JSON, or the format asked for (csv, bvh, trc, c3d, "
+            "gltf: see `stc export`).",
         },
         202: {"model": SkeletonPending, "description": "Not ready yet: progress so far."},
         **error_responses(401, 403, 404, 409, 422),
@@ -176,7 +183,7 @@ def get_skeleton(
     sequence_id: SequenceId,
     store: StoreDep,
     stage: Literal["initial", "aligned", "final", "truth"] = "final",
-    format: Literal["json", "csv"] = "json",
+    format: Literal["json", "csv", "bvh", "trc", "c3d", "gltf"] = "json",
 ) -> Response:
     record = _with_files(store, sequence_id)
     path = store.skeleton_file(sequence_id, stage)
@@ -198,14 +205,22 @@ def get_skeleton(
             f"sequence {sequence_id} has no {stage} skeleton; stages available: {available}",
         )
     data = path.read_bytes()
-    if format == "csv":
-        return Response(
-            skeleton_csv_from_json(data),
-            media_type="text/csv",
-            headers={"Content-Disposition": f'inline; filename="{sequence_id}-{stage}.csv"'},
-        )
-    # the file was validated when stored, so it is served as it is (fast for long takes)
-    return Response(data, media_type="application/json")
+    if format == "json":
+        # the file was validated when stored, so it is served as it is (fast for long takes)
+        return Response(data, media_type="application/json")
+    exporter = get_format(format)
+    try:
+        content = exporter.export(SkeletonSequence.from_dict(json.loads(data)))
+    except ExportError as exc:
+        raise HTTPException(
+            status.HTTP_409_CONFLICT, f"the {stage} skeleton cannot be written as {format}: {exc}"
+        ) from None
+    filename = f"{sequence_id}-{stage}{exporter.suffix}"
+    return Response(
+        content,
+        media_type=exporter.media_type,
+        headers={"Content-Disposition": f'attachment; filename="{filename}"'},
+    )
 
 
 @router.get(

@@ -119,6 +119,10 @@ async function loadSkeleton(id, stage) {
   $("#viewer-stage").value = stage;
   viewer.load(body);
   $("#viewer-title").textContent = `${id} · ${stage} · ${body.frames.length} frames`;
+  for (const link of document.querySelectorAll("#viewer-downloads a")) {
+    link.href = `/sequences/${id}/skeleton?stage=${stage}&format=${link.dataset.format}`;
+  }
+  $("#viewer-downloads").hidden = false;
   const scrub = $("#viewer-scrub");
   scrub.max = Math.max(0, body.frames.length - 1);
   scrub.value = 0;
