@@ -57,6 +57,8 @@ class CameraStatus:
     frames_dropped: int
     last_frame_ns: int | None
     last_error: str | None
+    sync_flags: int = 0
+    """Frame sets in which this camera was off the others' timestamps or out of step."""
 
 
 class Rig:
@@ -82,6 +84,7 @@ class Rig:
         self.grab_timeout_s = grab_timeout_s
         self.fps = config.trigger.fps if config else 30.0
         self._last_error: dict[str, str] = {}
+        self._sync_flags: dict[str, int] = {}
         self._pool = ThreadPoolExecutor(max_workers=min(16, max(1, len(self.cameras))))
 
     @classmethod
@@ -155,6 +158,8 @@ class Rig:
                 report = check_sync(frames, self.sync_tolerance_ns, expected)
                 for cam, frame in frames.items():
                     last_ids[cam] = (index, frame.frame_id)
+                for cam in report.off_step:
+                    self._sync_flags[cam] = self._sync_flags.get(cam, 0) + 1
                 yield FrameSet(
                     trigger_index=index,
                     frames=frames,
@@ -253,6 +258,7 @@ class Rig:
                     frames_dropped=cam.frames_dropped,
                     last_frame_ns=cam.last_frame_ns,
                     last_error=self._last_error.get(cam.camera_id),
+                    sync_flags=self._sync_flags.get(cam.camera_id, 0),
                 )
             )
         return out

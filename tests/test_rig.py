@@ -56,13 +56,19 @@ def test_drops_and_skew_are_flagged() -> None:
     options = RigOptions(backend_options={"sim": SimOptions(seed=3, faults=faults)})
     with Rig.from_config(config, options) as rig:
         sets = list(rig.capture(8, fps=30))
+        status = {c.camera_id: c for c in rig.status()}
     n_missing = sum(len(s.missing) for s in sets)
     assert 0 < n_missing < 8 * 4
-    spread_flagged = [s for s in sets if skewed in s.frames and len(s.frames) > 1]
+    spread_flagged = [s for s in sets if skewed in s.frames and len(s.frames) > 2]
     assert spread_flagged and all(
-        s.timestamp_spread_ns >= 5_000_000 and any("spread" in f for f in s.flags)
+        s.timestamp_spread_ns >= 5_000_000 and any(f"median: {skewed}" in f for f in s.flags)
         for s in spread_flagged
     )
+    # the rig status names the skewed camera, not the others
+    assert status[skewed].sync_flags >= len(spread_flagged)
+    # (with only two views there is no majority: both are off the median)
+    pairs = sum(1 for s in sets if skewed in s.frames and len(s.frames) == 2)
+    assert all(c.sync_flags <= pairs for cam, c in status.items() if cam != skewed)
 
 
 def test_missed_trigger_puts_frame_ids_out_of_step() -> None:

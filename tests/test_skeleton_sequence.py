@@ -84,8 +84,8 @@ BVH_TURN = SequenceSpec("bvh-131_01-turn/short-slim", "short-slim", "", 2.8, 12,
 KNOWN_FAILURES = {
     SQUAT_BROAD: "bottom of the squat on the broad body (t 1.2-1.7 s, pelvis 0.69 -> 0.63 m): "
     "shoulder_center 6.6 cm off in all 16 frames, hip_left/right 4.2-5.5 cm (over 5 cm in 12-13 "
-    "frames): PCK@5cm 87.2 % (MPJPE 2.48 cm passes); the hip and neck offsets are calibrated on "
-    "standing and walking poses, and the default body stays within bounds (97.2 %)",
+    "frames): PCK@5cm 87.2 % (MPJPE 2.48 cm passes); the hip and neck offsets are one mean over "
+    "12 calibration poses per shape, 1 of them a deep squat; the default body passes (97.2 %)",
     BVH_TURN: "131_01 at 2.8-3.2 s, the actor crouching (pelvis 0.68 -> 0.42 m) and facing -x: "
     "frames 0-4 get their sides from the feet and are right; in frames 5-11 (pelvis <= 0.53 m) "
     "the feet give no forward direction, the given facing (+y) is 90 degrees off and the sides "
@@ -93,17 +93,16 @@ KNOWN_FAILURES = {
     "the labelling of the majority, 7 of 12 frames, and mirrors all of them (swaps 58 -> 100 %)",
 }
 
-WALK_DEFAULT = SequenceSpec("walk/default", "default", "walk", 0.4, 8)
 HULL_SPECS = (
     SequenceSpec("arm-stretch/default", "default", "arm-stretch", 0.0, 8),
-    WALK_DEFAULT,
+    SequenceSpec("walk/default", "default", "walk", 0.4, 8),
     SequenceSpec("walk/tall-male", "tall-male", "walk", 0.4, 8),
 )
 HULL_FAILURES = {
     HULL_SPECS[2]: "visual hull of the tall-male body walking: shoulders 7.0-7.8 cm and elbows "
     "5.8-7.1 cm off in all 8 frames, knees 5.0-6.7 cm, all too far towards the hands and feet "
-    "and flagged in 1 frame of 8 (PCK@5cm 70.6 %, MPJPE 3.76 cm passes). On the hull the "
-    "geodesic fraction of the limb scale at the true joint grows (elbow 0.545 -> 0.623, shoulder "
+    "and flagged in 1 frame of 8 (PCK@5cm 70.6 %, MPJPE 3.76 cm passes). At t = 0.5 s, on the "
+    "hull the geodesic fraction of the limb scale at the true joint grows (elbow 0.545 -> 0.623, shoulder "
     "0.829 -> 0.934, knee 0.624 -> 0.673): along-limb geodesics are ~10 % longer on the hull "
     "surface while the hand-to-hand / foot-to-foot scales shrink (armpit and crotch webbing: arm "
     "0.945 -> 0.922 m), too little for the 0.93 head-based fallback to take over",

@@ -26,7 +26,8 @@ def test_spread_is_max_minus_min_and_flagged_over_tolerance() -> None:
     assert (ok.spread_ns, ok.frame_ids_agree, ok.flags) == (2_500_000, True, ())
     late = check_sync(frames, tolerance_ns=1_000_000)
     assert late.spread_ns == 2_500_000
-    assert late.flags == ("timestamp spread 2.500 ms > tolerance 1.000 ms",)
+    assert late.flags == ("timestamp spread 2.500 ms > tolerance 1.000 ms (off the median: c)",)
+    assert late.off_step == ("c",)
 
 
 def test_frame_ids_are_checked_against_each_cameras_expected_id() -> None:

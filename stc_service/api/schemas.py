@@ -200,6 +200,9 @@ class CameraOut(BaseModel):
     last_frame_ns: int | None = Field(description="Device timestamp of the last frame.")
     last_frame_at: datetime | None = Field(description="Host time the last frame arrived.")
     last_error: str | None
+    sync_flags: int = Field(
+        default=0, description="Frame sets in which this camera was off the others' timestamps."
+    )
     thumbnail_url: str
 
 

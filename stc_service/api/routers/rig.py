@@ -46,6 +46,7 @@ def get_rig(state: StateDep) -> RigOut:
                     last_frame_ns=cam.last_frame_ns,
                     last_frame_at=datetime.fromtimestamp(seen, timezone.utc) if seen else None,
                     last_error=cam.last_error,
+                    sync_flags=cam.sync_flags,
                     thumbnail_url=f"/rig/cameras/{cam.camera_id}/thumbnail",
                 )
             )
