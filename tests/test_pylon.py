@@ -38,6 +38,8 @@ from drivers.sim.scene import SimOptions, SimScene
 from drivers.trigger.software import SoftwareFanOutTrigger
 from stc_service.capture.session import CaptureProgress, run_capture
 from stc_service.capture.writer import CaptureWriter
+from stc_service.jobs.capture_io import Capture, reconstruct_frame_set
+from stc_service.reconstruction.pipeline import ReconstructionParams
 from tests.rigs import small_sim_rig
 
 REPO = Path(__file__).resolve().parent.parent
@@ -327,7 +329,7 @@ def test_removal_missed_trigger_and_lost_frame_are_recorded_and_capture_finishes
 def test_emulator_serving_sim_renders_gives_a_capture_the_replay_backend_reads(
     tmp_path: Path,
 ) -> None:
-    sim_config = small_sim_rig(n_cameras=4, scale=0.0625)
+    sim_config = small_sim_rig(n_cameras=8, scale=0.0625)
     scene = SimScene(sim_config, SimOptions(seed=2))
     n_frames = 3
     renders = tmp_path / "renders"
@@ -370,6 +372,18 @@ def test_emulator_serving_sim_renders_gives_a_capture_the_replay_backend_reads(
         assert frame_set.complete
         for cam, frame in frame_set.frames.items():
             np.testing.assert_array_equal(frame.image, expected[k][cam])
+
+    # with the clean plates of an empty-studio take, the reconstruction reads the capture
+    for cam in sim_config.camera_ids:
+        plate = cv2.cvtColor(scene.clean_plate(cam), cv2.COLOR_RGB2BGR)
+        (out / "background").mkdir(exist_ok=True)
+        cv2.imwrite(str(out / "background" / f"{cam}.png"), plate)
+    frame = Capture(out).frame(1)
+    assert sorted(frame.images) == sorted(sim_config.camera_ids)
+    mesh = reconstruct_frame_set(frame, ReconstructionParams(refine=None))
+    height = float(mesh.vertices[:, 2].max())
+    truth = float(scene.ground_truth(1).vertices[:, 2].max())
+    assert abs(height - truth) < 0.1  # metres: the actor's height comes back
 
 
 # --- config, registry, discovery ---------------------------------------------------------

@@ -102,8 +102,8 @@ HULL_FAILURES = {
     HULL_SPECS[2]: "visual hull of the tall-male body walking: shoulders 7.0-7.8 cm and elbows "
     "5.8-7.1 cm off in all 8 frames, knees 5.0-6.7 cm, all too far towards the hands and feet "
     "and flagged in 1 frame of 8 (PCK@5cm 70.6 %, MPJPE 3.76 cm passes). At t = 0.5 s, on the "
-    "hull the geodesic fraction of the limb scale at the true joint grows (elbow 0.545 -> 0.623, shoulder "
-    "0.829 -> 0.934, knee 0.624 -> 0.673): along-limb geodesics are ~10 % longer on the hull "
+    "hull the geodesic fraction of the limb scale at the true joint grows (elbow 0.545 -> "
+    "0.623, shoulder 0.829 -> 0.934, knee 0.624 -> 0.673): along-limb geodesics are ~10 % longer on the hull "
     "surface while the hand-to-hand / foot-to-foot scales shrink (armpit and crotch webbing: arm "
     "0.945 -> 0.922 m), too little for the 0.93 head-based fallback to take over",
 }
