@@ -96,16 +96,17 @@ KNOWN_FAILURES = {
 HULL_SPECS = (
     SequenceSpec("arm-stretch/default", "default", "arm-stretch", 0.0, 8),
     SequenceSpec("walk/default", "default", "walk", 0.4, 8),
-    SequenceSpec("walk/tall-male", "tall-male", "walk", 0.4, 8),
 )
+HULL_TALL = SequenceSpec("walk/tall-male", "tall-male", "walk", 0.4, 8)
 HULL_FAILURES = {
-    HULL_SPECS[2]: "visual hull of the tall-male body walking: shoulders 7.0-7.8 cm and elbows "
-    "5.8-7.1 cm off in all 8 frames, knees 5.0-6.7 cm, all too far towards the hands and feet "
-    "and flagged in 1 frame of 8 (PCK@5cm 70.6 %, MPJPE 3.76 cm passes). At t = 0.5 s, on the "
-    "hull the geodesic fraction of the limb scale at the true joint grows (elbow 0.545 -> "
-    "0.623, shoulder 0.829 -> 0.934, knee 0.624 -> 0.673): along-limb geodesics are ~10 % longer on the hull "
-    "surface while the hand-to-hand / foot-to-foot scales shrink (armpit and crotch webbing: arm "
-    "0.945 -> 0.922 m), too little for the 0.93 head-based fallback to take over",
+    HULL_TALL: "visual hull of the tall-male body walking: shoulders 7.0-7.8 cm and "
+    "elbows 5.8-7.1 cm off in all 8 frames, knees 5.0-6.7 cm, all too far towards the "
+    "hands and feet, and flagged in 1 frame of 8 (PCK@5cm 70.6 %, MPJPE 3.76 cm passes). "
+    "At t = 0.5 s, on the hull the geodesic fraction of the limb scale at the true joint "
+    "grows (elbow 0.545 -> 0.623, shoulder 0.829 -> 0.934, knee 0.624 -> 0.673): along-limb "
+    "geodesics are ~10 % longer on the hull surface while the hand-to-hand / foot-to-foot "
+    "scales shrink (armpit and crotch webbing: arm 0.945 -> 0.922 m), too little for the "
+    "0.93 head-based fallback to take over",
 }
 
 CORRUPTED_SPEC = SequenceSpec("walk/default (30 frames)", "default", "walk", 0.2, 30)
@@ -263,7 +264,7 @@ def test_final_never_worse_than_initial_on_clean_sequences(spec: SequenceSpec) -
 # --- 2: webbed meshes (visual hulls) ------------------------------------------------------
 
 
-@pytest.mark.parametrize("spec", _cases(HULL_SPECS[:2], HULL_FAILURES))
+@pytest.mark.parametrize("spec", _cases(HULL_SPECS, HULL_FAILURES))
 def test_final_stage_on_visual_hull_sequences(spec: SequenceSpec) -> None:
     result = hull_run(spec)
     final, text = result.reports["final"], result.describe()
