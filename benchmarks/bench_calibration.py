@@ -149,16 +149,32 @@ def _mpjpe(true_rig_take: Path, estimated_rig: Path, args: argparse.Namespace) -
         process_command(folder, work / f"skeleton-{name}.json", progress=False)
         print(f"mpjpe: processed with the {name} calibration [{time.perf_counter() - start:.0f} s]")
         results[name] = json.loads((work / f"skeleton-{name}.json").read_text())
-    a, b = (
-        np.array([[j if j is not None else [np.nan] * 3 for j in f["joints"]] for f in r["frames"]])
-        for r in (results["true"], results["estimated"])
-    )
+
+    def joints(doc: dict) -> np.ndarray:  # type: ignore[type-arg]
+        return np.array(
+            [[j if j is not None else [np.nan] * 3 for j in f["joints"]] for f in doc["frames"]],
+            dtype=np.float64,
+        )
+
+    a, b = joints(results["true"]), joints(results["estimated"])
     error = np.linalg.norm(a - b, axis=-1)
     print(
         f"mpjpe: final skeleton, estimated vs true calibration: {100 * np.nanmean(error):.2f} cm "
         f"mean, {100 * np.nanmax(error):.2f} cm max over {len(a)} frames "
         f"(acceptance <= 0.5 cm: {'PASS' if np.nanmean(error) <= 0.005 else 'FAIL'})"
     )
+    names = results["true"]["joint_names"]
+    worst = np.argsort(-np.nanmean(error, axis=0))[:3]
+    print(
+        "  largest: "
+        + ", ".join(f"{names[k]} {100 * np.nanmean(error[:, k]):.1f} cm" for k in worst)
+    )
+    truth_path = capture / "ground_truth.json"
+    if truth_path.is_file():
+        truth = joints(json.loads(truth_path.read_text()))
+        for name, x in (("true", a), ("estimated", b)):
+            e = np.linalg.norm(x - truth[: len(x)], axis=-1)
+            print(f"  against the true joints, {name} calibration: {100 * np.nanmean(e):.2f} cm")
 
 
 def main() -> None:

@@ -338,6 +338,79 @@ def _cmd_export(args: argparse.Namespace) -> int:
     return 0
 
 
+# --- stc calibrate -------------------------------------------------------------------
+def _add_calibrate(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "calibrate",
+        help="ChArUco / SfM rig calibration, boards and simulated calibration takes",
+        description="stc calibrate board -o board.pdf|png: print a ChArUco board.  "
+        "stc calibrate take --rig RIG -o DIR: film a calibration take on the simulated rig.  "
+        "stc calibrate CAPTURE_DIR -o rig.yaml [--method charuco|sfm]: calibrate a take.",
+    )
+    p.add_argument("target", help="'board', 'take', or a recorded calibration take directory")
+    p.add_argument("-o", "--out", type=Path, required=True)
+    p.add_argument("--squares", default=None, help="board squares COLSxROWS (default 7x5)")
+    p.add_argument("--square-mm", type=float, default=None, help="square side (default 80)")
+    p.add_argument("--marker-mm", type=float, default=None, help="marker side (default 60)")
+    p.add_argument("--dict", dest="dictionary", default=None, help="e.g. DICT_5X5_100")
+    p.add_argument("--method", choices=("charuco", "sfm"), default="charuco")
+    p.add_argument("--allow-missing", action="store_true", help="leave out unseen cameras")
+    p.add_argument("--report", type=Path, default=None, help="write the per-camera report")
+    p.add_argument("--rig", type=Path, default=None, help="take: the simulated rig")
+    p.add_argument("--scale", type=float, default=0.25, help="take: render scale")
+    p.add_argument("--scene", choices=("board", "sfm"), default="board", help="take: scene")
+    p.add_argument("--seed", type=int, default=0, help="take: seed")
+    p.add_argument("--overwrite", action="store_true")
+    p.set_defaults(func=_cmd_calibrate)
+
+
+def _cmd_calibrate(args: argparse.Namespace) -> int:
+    from stc_service.calibration import commands
+    from stc_service.calibration.board import BoardSpec
+    from stc_service.calibration.errors import CalibrationError
+
+    try:
+        board = None
+        given = {
+            k: v
+            for k, v in {
+                "squares": args.squares,
+                "square_mm": args.square_mm,
+                "marker_mm": args.marker_mm,
+                "dictionary": args.dictionary,
+            }.items()
+            if v is not None
+        }
+        if given or args.target == "board":
+            board = BoardSpec.from_cli(**given)
+        if args.target == "board":
+            summary = commands.board_command(args.out, board)
+        elif args.target == "take":
+            summary = commands.take_command(
+                args.rig or default_rig_path(),
+                args.out,
+                scale=args.scale,
+                scene=args.scene,
+                board=board,
+                seed=args.seed,
+                overwrite=args.overwrite,
+            )
+        else:
+            summary = commands.calibrate_command(
+                Path(args.target),
+                args.out,
+                board=board,
+                method=args.method,
+                allow_missing=args.allow_missing,
+                report_path=args.report,
+            )
+    except CalibrationError as exc:
+        raise UserError(str(exc)) from None
+    for line in summary.lines():
+        _out(line)
+    return 0
+
+
 # --- stc serve / stc demo ------------------------------------------------------------
 def _add_service(sub: argparse._SubParsersAction) -> None:
     for name, helptext in (
@@ -471,6 +544,42 @@ def _add_rig(sub: argparse._SubParsersAction) -> None:
     ls.add_argument("--cti", type=Path, action="append", default=[], help="GenTL producer")
     ls.add_argument("--emulated", type=int, default=0, help="also list N emulated Basler cameras")
     ls.set_defaults(func=_cmd_rig_list)
+    show = rig_sub.add_parser("show", help="summarise a calibration and draw the camera layout")
+    show.add_argument("rig", type=Path, help="rig YAML, COLMAP folder, OpenCV file or TOML")
+    show.add_argument("-o", "--out", type=Path, default=None, help="layout PNG")
+    show.set_defaults(func=_cmd_rig_show)
+    conv = rig_sub.add_parser("convert", help="convert a calibration between formats")
+    conv.add_argument("source", type=Path)
+    conv.add_argument("target", type=Path, help="folder = COLMAP, .toml, .yaml/.json, .rig.yaml")
+    conv.add_argument("--template", type=Path, default=None, help="rig YAML for device fields")
+    conv.add_argument("--overwrite", action="store_true")
+    conv.set_defaults(func=_cmd_rig_convert)
+
+
+def _cmd_rig_show(args: argparse.Namespace) -> int:
+    from stc_service.calibration.commands import rig_show_command
+    from stc_service.calibration.errors import CalibrationError
+
+    try:
+        summary = rig_show_command(args.rig, args.out)
+    except (CalibrationError, ValueError) as exc:
+        raise UserError(str(exc)) from None
+    for line in summary.lines():
+        _out(line)
+    return 0
+
+
+def _cmd_rig_convert(args: argparse.Namespace) -> int:
+    from stc_service.calibration.commands import convert_command
+    from stc_service.calibration.errors import CalibrationError
+
+    try:
+        summary = convert_command(args.source, args.target, args.template, args.overwrite)
+    except (CalibrationError, ValueError) as exc:
+        raise UserError(str(exc)) from None
+    for line in summary.lines():
+        _out(line)
+    return 0
 
 
 def _cmd_rig_list(args: argparse.Namespace) -> int:
@@ -495,6 +604,7 @@ def _cmd_rig_list(args: argparse.Namespace) -> int:
 # --- entry point ---------------------------------------------------------------------
 COMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
     _add_capture,
+    _add_calibrate,
     _add_pipeline,
     _add_plot,
     _add_eval,
@@ -524,6 +634,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         sys.stderr.write(f"stc {args.command}: interrupted\n")
         return 130
+    except BrokenPipeError:  # the reader (e.g. `| head`) went away
+        return 0
 
 
 if __name__ == "__main__":

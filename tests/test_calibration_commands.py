@@ -30,6 +30,7 @@ from stc_service.calibration.commands import (
 from stc_service.calibration.compare import aligned, compare_cameras
 from stc_service.calibration.errors import CalibrationError
 from stc_service.calibration.rigio import models_from_rig
+from stc_service.calibration.sfm import KnownDistance
 from tests.rigs import SIM_50
 
 SECTOR = ("cam00", "cam12", "cam13", "cam25", "cam26", "cam39", "cam40", "cam49")
@@ -207,6 +208,17 @@ def test_sfm_route_calibrates_a_textured_scene(sector: dict[str, Path], tmp_path
     assert errors.worst("centre_m") < 0.15
     assert errors.worst("rotation_deg") < 2.0
     assert errors.worst("focal_rel") < 0.05
+
+    # a tape-measured distance between two cameras can set the scale instead of the board
+    by_id = {c.id: c for c in truth}
+    metres = float(np.linalg.norm(by_id["cam12"].center - by_id["cam26"].center))
+    scaled = calibrate_command(
+        take, tmp_path / "sfm-tape.yaml", method="sfm", allow_missing=True,
+        known_distance=KnownDistance("cam12", "cam26", metres),
+    )  # fmt: skip
+    tape = {c.id: c for c in models_from_rig(scaled.rig)}
+    assert np.linalg.norm(tape["cam12"].center - tape["cam26"].center) == pytest.approx(metres)
+    assert compare_cameras(list(tape.values()), truth).worst("centre_m") < 0.15
 
 
 def test_rig_show_summarises_and_draws_the_layout(

@@ -76,3 +76,18 @@ def test_skeleton_file_errors_exit_2(
     assert main(["export", str(pred_path), "--format", "bvh", "-o", str(tmp_path / "p.bvh")]) == 2
     assert not (tmp_path / "p.bvh").exists()
     assert main(["plot", str(gt_path), "-o", str(tmp_path / "y.png"), "--frames", "99"]) == 2
+
+
+def test_calibrate_board_and_rig_show(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from tests.rigs import SIM_50
+
+    board = tmp_path / "board.png"
+    assert main(["calibrate", "board", "-o", str(board), "--squares", "5x4"]) == 0
+    assert board.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    layout = tmp_path / "layout.png"
+    assert main(["rig", "show", str(SIM_50), "-o", str(layout)]) == 0
+    assert "50 cameras" in capsys.readouterr().out and layout.stat().st_size > 10_000
+    assert main(["calibrate", str(tmp_path / "nothing"), "-o", str(tmp_path / "r.yaml")]) == 2
+    assert "no such capture directory" in capsys.readouterr().err
+    assert main(["calibrate", "board", "-o", str(board), "--squares", "7"]) == 2
+    assert not (tmp_path / "r.yaml").exists()

@@ -36,6 +36,7 @@ from stc_service.calibration.errors import CalibrationError
 from stc_service.calibration.layout import draw_layout, rig_summary
 from stc_service.calibration.report import CalibrationReport, format_report
 from stc_service.calibration.rigio import rig_with_cameras
+from stc_service.calibration.sfm import KnownDistance
 from stc_service.calibration.world import FloorPlacement
 
 SIM_TAKE_BOARD = BoardSpec(
@@ -267,6 +268,7 @@ def calibrate_command(
     floor: FloorPlacement | None = None,
     allow_missing: bool = False,
     refine: Path | None = None,
+    known_distance: KnownDistance | None = None,
     report_path: Path | None = None,
     progress: Progress | None = None,
 ) -> CalibrateSummary:
@@ -276,7 +278,9 @@ def calibrate_command(
     the CLI's default board, the take's last frame and the board centred at the origin.
     allow_missing : write the cameras that could be calibrated even if some could not
     (they are listed in the report); otherwise any failure raises and nothing is written.
-    refine (sfm only) : a rig YAML whose calibration the SfM route starts from and refines.
+    refine (sfm only) : a rig YAML whose lenses the SfM route holds while it places the
+    cameras, keeping that rig's world frame.
+    known_distance (sfm only) : two cameras' centre distance, for the scale.
     """
     start = time.perf_counter()
     take = open_take(Path(capture_dir))
@@ -302,9 +306,13 @@ def calibrate_command(
         )
         cameras, report = result.cameras, result.report
     elif method == "sfm":
+        from stc_service.calibration.sfm import SfmOptions
         from stc_service.calibration.sfm_command import run_sfm_take
 
-        cameras, report = run_sfm_take(take, slots, board, floor_frame, floor, refine, progress)
+        options = SfmOptions(floor=floor, known_distance=known_distance)
+        cameras, report = run_sfm_take(
+            take, slots, board, floor_frame, floor, refine, progress, options
+        )
     else:
         raise CalibrationError(f"unknown calibration method {method!r}; use charuco or sfm")
 
