@@ -64,7 +64,8 @@ def main() -> None:
             wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
         complete = sum(s.complete for s in sets)
         print(f"{width}x{height} x 50 cameras: {args.frames / wall:.2f} frame sets/s sustained, "
-              f"CPU {cpu / args.frames * 1e3:.0f} ms per frame set, {complete}/{len(sets)} complete")
+              f"CPU {cpu / args.frames * 1e3:.0f} ms per frame set, "
+              f"{complete}/{len(sets)} complete")
 
     config = pylon_rig(1024, 544)
     with tempfile.TemporaryDirectory(dir=REPO) as tmp:

@@ -13,9 +13,10 @@ from drivers.sim.scene import SimOptions
 from tests.rigs import small_sim_rig
 
 
-def _rig(faults: FaultConfig = FaultConfig(), n_cameras: int = 4, seed: int = 0) -> Rig:
+def _rig(faults: FaultConfig | None = None, n_cameras: int = 4, seed: int = 0) -> Rig:
     config = small_sim_rig(n_cameras=n_cameras, scale=0.0625)
-    options = RigOptions(backend_options={"sim": SimOptions(seed=seed, faults=faults)})
+    sim = SimOptions(seed=seed, faults=faults or FaultConfig())
+    options = RigOptions(backend_options={"sim": sim})
     return Rig.from_config(config, options)
 
 
