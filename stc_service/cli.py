@@ -383,6 +383,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
         }
         if given or args.target == "board":
             board = BoardSpec.from_cli(**given)
+        summary: commands.BoardSummary | commands.TakeSummary | commands.CalibrateSummary
         if args.target == "board":
             summary = commands.board_command(args.out, board)
         elif args.target == "take":
