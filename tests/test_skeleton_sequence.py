@@ -87,10 +87,10 @@ KNOWN_FAILURES = {
     "frames): PCK@5cm 87.2 % (MPJPE 2.48 cm passes); the hip and neck offsets are one mean over "
     "12 calibration poses per shape, 1 of them a deep squat; the default body passes (97.2 %)",
     BVH_TURN: "131_01 at 2.8-3.2 s, the actor crouching (pelvis 0.68 -> 0.42 m) and facing -x: "
-    "frames 0-4 get their sides from the feet and are right; in frames 5-11 (pelvis <= 0.53 m) "
-    "the feet give no forward direction, the given facing (+y) is 90 degrees off and the sides "
-    "come out mirrored (flagged, but with confidence 0.80 against 0.84); alignment then keeps "
-    "the labelling of the majority, 7 of 12 frames, and mirrors all of them (swaps 58 -> 100 %)",
+    "in frames 5-11 the feet give no forward direction and the given facing (+y) is 90 degrees "
+    "off, so those frames come out mirrored; their limb confidence is now cut (sides guessed) "
+    "and alignment repairs them (swaps 58 -> 0 %, MPJPE 25.6 -> 2.06 cm), but PCK@5cm is "
+    "93.8 % < 95 %",
 }
 
 HULL_SPECS = (
@@ -248,9 +248,7 @@ def test_final_stage_on_clean_mesh_sequences(spec: SequenceSpec) -> None:
     assert final.pck_5cm >= 0.95, text
 
 
-@pytest.mark.parametrize(
-    "spec", _cases((*MAIN_SPECS, SQUAT_BROAD), {BVH_TURN: KNOWN_FAILURES[BVH_TURN]})
-)
+@pytest.mark.parametrize("spec", _cases((*MAIN_SPECS, SQUAT_BROAD, BVH_TURN), {}))
 def test_final_never_worse_than_initial_on_clean_sequences(spec: SequenceSpec) -> None:
     result = clean_run(spec)
     initial, final = result.reports["initial"], result.reports["final"]

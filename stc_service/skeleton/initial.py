@@ -25,7 +25,14 @@ from typing import Literal
 import numpy as np
 
 from stc_service.skeleton.geodesic import Ring
-from stc_service.skeleton.joints import N_JOINTS, Joint
+from stc_service.skeleton.joints import (
+    LEFT_ARM,
+    LEFT_LEG,
+    N_JOINTS,
+    RIGHT_ARM,
+    RIGHT_LEG,
+    Joint,
+)
 from stc_service.skeleton.mesh import BodyMesh, MeshRejected, clean_mesh, coarsen_mesh
 from stc_service.skeleton.segment import (
     UNLABELLED,
@@ -48,6 +55,10 @@ __all__ = [
 ]
 
 Vec3 = tuple[float, float, float]
+
+SIDED_JOINTS = tuple(int(j) for j in (*LEFT_ARM, *RIGHT_ARM, *LEFT_LEG, *RIGHT_LEG))
+SIDES_GUESSED_CONFIDENCE = 0.3
+"""Factor on the limb confidences of a frame whose left/right came from the given facing."""
 
 
 @dataclass(frozen=True)
@@ -530,9 +541,14 @@ def initial_skeleton(
     problems = list(seg.problems) + graph_problems
     if missing:
         problems.append("joints not found: " + ", ".join(missing))
+    confidence = placer.confidence.copy()
+    if seg.sides_from_given_facing:
+        # left/right came from the rig's facing, not from the body: a guess that the
+        # sequence's alignment should overrule from frames whose sides the body decided
+        confidence[list(SIDED_JOINTS)] *= SIDES_GUESSED_CONFIDENCE
     return FrameSkeleton(
         joints=placer.joints,
-        confidence=placer.confidence,
+        confidence=confidence,
         labels=labels,
         graph_ok=graph_ok,
         problems=tuple(problems),

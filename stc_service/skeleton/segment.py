@@ -129,6 +129,9 @@ class LimbField:
     """(F, 2) float, min and max distance over each face's vertices (ring look-ups)"""
 
 
+GIVEN_FACING_USED = "feet do not agree on a forward direction; used the given facing"
+
+
 @dataclass(frozen=True)
 class Segmentation:
     """Result of :func:`segment_body` on the working (cleaned, maybe coarsened) mesh.
@@ -149,6 +152,11 @@ class Segmentation:
     problems: tuple[str, ...]
     normals: np.ndarray
     """(N, 3) float, outward unit vertex normals of the working mesh"""
+
+    @property
+    def sides_from_given_facing(self) -> bool:
+        """Left/right were decided by the caller's facing, not by the body's feet."""
+        return GIVEN_FACING_USED in self.problems
 
     def ring(self, limb: Limb, fraction: float, merge: float = 0.0) -> Ring | None:
         """Level-set ring of ``limb`` at ``fraction`` of its scale from the tip."""
@@ -326,7 +334,7 @@ def _body_forward(
         est = _unit(toe_dirs[0] + toe_dirs[1])
         if np.linalg.norm(est) > 0:
             return est, []
-    return fallback, ["feet do not agree on a forward direction; used the given facing"]
+    return fallback, [GIVEN_FACING_USED]
 
 
 def resolve_sides(
