@@ -11,7 +11,7 @@ import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -557,30 +557,31 @@ def _add_rig(sub: argparse._SubParsersAction) -> None:
     conv.set_defaults(func=_cmd_rig_convert)
 
 
-def _cmd_rig_show(args: argparse.Namespace) -> int:
-    from stc_service.calibration.commands import rig_show_command
+def _print_calibration_summary(run: Callable[[], Any]) -> int:
+    """Run a calibration command; its errors become one-line user errors."""
     from stc_service.calibration.errors import CalibrationError
 
     try:
-        summary = rig_show_command(args.rig, args.out)
+        summary = run()
     except (CalibrationError, ValueError) as exc:
         raise UserError(str(exc)) from None
     for line in summary.lines():
         _out(line)
     return 0
+
+
+def _cmd_rig_show(args: argparse.Namespace) -> int:
+    from stc_service.calibration.commands import rig_show_command
+
+    return _print_calibration_summary(lambda: rig_show_command(args.rig, args.out))
 
 
 def _cmd_rig_convert(args: argparse.Namespace) -> int:
     from stc_service.calibration.commands import convert_command
-    from stc_service.calibration.errors import CalibrationError
 
-    try:
-        summary = convert_command(args.source, args.target, args.template, args.overwrite)
-    except (CalibrationError, ValueError) as exc:
-        raise UserError(str(exc)) from None
-    for line in summary.lines():
-        _out(line)
-    return 0
+    return _print_calibration_summary(
+        lambda: convert_command(args.source, args.target, args.template, args.overwrite)
+    )
 
 
 def _cmd_rig_list(args: argparse.Namespace) -> int:
