@@ -36,6 +36,8 @@ from pathlib import Path
 
 import numpy as np
 
+from drivers.sim.texture import Material
+
 DEFAULT_SHARED = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "makehuman"
 DEFAULT_OUTPUT = (
     Path(__file__).resolve().parents[1] / "drivers" / "sim" / "assets" / "makehuman_body.npz"
@@ -52,7 +54,7 @@ MAKEHUMAN_TO_WORLD = np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 0.0
 The subject's own left (+x in MakeHuman, facing +z) lands at world -x, facing +y.
 """
 
-SKIN, SHIRT, TROUSERS, SHOES, HAIR = 0, 1, 2, 3, 4
+SKIN, SHIRT, TROUSERS, SHOES, HAIR = (int(m) for m in Material)
 SHIRT_BONES = (
     "spine04",
     "spine03",

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import re
-import socket
 from pathlib import Path
 
 import numpy as np
@@ -13,12 +12,7 @@ from drivers.config import dump_rig
 from stc_service.cli import main
 from stc_service.export.skeleton_json import read_skeleton
 from tests.rigs import small_sim_rig
-
-
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
+from tests.test_api_helpers import free_port
 
 
 @pytest.mark.slow
@@ -29,7 +23,7 @@ def test_demo_records_processes_and_reports(
     rig = tmp_path / "rig.yaml"
     dump_rig(small_sim_rig(n_cameras=12, scale=0.5), rig)  # the service renders it at 0.25
     out = tmp_path / "demo"
-    argv = ["demo", "--rig", str(rig), "--port", str(_free_port()), "--seconds", "0.2",
+    argv = ["demo", "--rig", str(rig), "--port", str(free_port()), "--seconds", "0.2",
             "--fps", "15", "--workers", "1", "-o", str(out), "--exit"]
     assert main(argv) == 0
     printed = capsys.readouterr().out

@@ -15,13 +15,13 @@ import pytest
 from drivers.sim.body import (
     BODY_SHAPES,
     GT_JOINT_NAMES,
-    SHOES,
     BodyModel,
     BodyShape,
     Pose,
     load_body_asset,
 )
 from drivers.sim.motion import axis_angle
+from drivers.sim.texture import Material
 
 ROOT = Path(__file__).resolve().parents[1]
 MAKEHUMAN = ROOT.parent / "shared" / "data" / "makehuman"
@@ -172,7 +172,7 @@ def test_shape_presets_have_the_height_asked(name: str) -> None:
     low, high = body.rest_vertices.min(axis=0), body.rest_vertices.max(axis=0)
     assert (body.rest_joints > low).all() and (body.rest_joints < high).all()
     assert len(body.sole_vertex_indices()) > 100
-    assert (body.material[body.sole_vertex_indices()] == SHOES).all()
+    assert (body.material[body.sole_vertex_indices()] == Material.SHOES).all()
 
 
 def test_shape_parameters_change_the_body() -> None:

@@ -63,18 +63,36 @@ class RecordedCapture:
 
 
 def read_image(path: Path) -> np.ndarray:
-    """An image file as RGB (H, W, 3) or mono (H, W) uint8."""
-    if path.suffix == ".npy":
-        image = np.load(path, allow_pickle=False)
-        if image.dtype != np.uint8:
-            raise CaptureFormatError(f"{path}: raw frames must be uint8, got {image.dtype}")
-        return image
-    data = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if data is None:
-        raise CaptureFormatError(f"{path}: not a readable image")
-    if data.ndim == 3:
-        data = cv2.cvtColor(data[..., :3], cv2.COLOR_BGR2RGB)
-    return data
+    """An image file (.png/.jpg/.npy) as RGB (H, W, 3) or mono (H, W) uint8.
+
+    16-bit images keep their top byte, an alpha channel is dropped; raises
+    :class:`CaptureFormatError` naming the file when it cannot be decoded.
+    """
+    path = Path(path)
+    try:
+        if path.suffix.lower() == ".npy":
+            image = np.load(path, allow_pickle=False)
+        else:
+            data = np.fromfile(path, dtype=np.uint8)
+            image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+            if image is not None and image.ndim == 3:
+                code = cv2.COLOR_BGRA2RGB if image.shape[2] == 4 else cv2.COLOR_BGR2RGB
+                image = cv2.cvtColor(image, code)
+    except (OSError, ValueError) as exc:
+        raise CaptureFormatError(f"{path}: cannot be read ({exc})") from None
+    if image is None:
+        raise CaptureFormatError(
+            f"{path}: not a decodable image (truncated or damaged file); re-export it or "
+            "delete it so the view counts as missing"
+        )
+    image = np.asarray(image)
+    if image.dtype == np.uint16:  # 16-bit PNGs of some cameras: keep the top byte
+        image = (image >> 8).astype(np.uint8)
+    if image.dtype != np.uint8 or image.ndim not in (2, 3):
+        raise CaptureFormatError(
+            f"{path}: expected an 8-bit (H, W) or (H, W, 3) image, got {image.dtype} {image.shape}"
+        )
+    return image
 
 
 @lru_cache(maxsize=8)

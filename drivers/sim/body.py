@@ -31,9 +31,9 @@ from typing import IO
 import numpy as np
 import scipy.sparse
 
+from drivers.sim.texture import Material
+
 ASSET_NAME = "makehuman_body.npz"
-SKIN, SHIRT, TROUSERS, SHOES, HAIR = 0, 1, 2, 3, 4
-"""Material codes of ``PosedBody.material``."""
 
 GT_JOINT_NAMES: tuple[str, ...] = (
     "hip_center", "spine", "shoulder_center", "head",
@@ -431,7 +431,7 @@ class BodyModel:
         returns (S,) int
         """
         low = self.rest_vertices[:, 2] < max_height_m
-        return np.flatnonzero(low & (self.material == SHOES))
+        return np.flatnonzero(low & (self.material == Material.SHOES))
 
     def leg_length_m(self) -> float:
         """Mean hip-to-knee plus knee-to-ankle length at rest."""

@@ -22,16 +22,15 @@ from functools import cached_property
 from pathlib import Path
 from typing import Literal
 
-import cv2
 import numpy as np
 
 from drivers.config import RigConfig, RigConfigError, load_rig
+from drivers.replay.camera import IMAGE_SUFFIXES, CaptureFormatError
+from drivers.replay.camera import read_image as read_capture_image
 from stc_service.reconstruction.calib import CameraCalib
 from stc_service.reconstruction.errors import FailureReason, ReconstructionError
 from stc_service.reconstruction.hull import VolumeBox
 from stc_service.reconstruction.pipeline import FrameMesh, ReconstructionParams, reconstruct_frame
-
-IMAGE_SUFFIXES: tuple[str, ...] = (".png", ".jpg", ".jpeg", ".npy")
 
 
 class CaptureReadError(ValueError):
@@ -53,39 +52,14 @@ def volume_box(rig: RigConfig) -> VolumeBox:
 
 
 def read_image(path: Path) -> np.ndarray:
-    """An image file -> (H, W, 3) RGB or (H, W) mono uint8.
+    """An image file -> (H, W, 3) RGB or (H, W) mono uint8 (``drivers.replay`` reads it).
 
     raises : ReconstructionError(CORRUPTED_IMAGE) when the file cannot be decoded
     """
-    path = Path(path)
     try:
-        if path.suffix.lower() == ".npy":
-            image = np.load(path, allow_pickle=False)
-        else:
-            data = np.fromfile(path, dtype=np.uint8)
-            image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
-            if image is not None and image.ndim == 3:
-                code = cv2.COLOR_BGRA2RGB if image.shape[2] == 4 else cv2.COLOR_BGR2RGB
-                image = cv2.cvtColor(image, code)
-    except (OSError, ValueError) as exc:
-        raise ReconstructionError(
-            FailureReason.CORRUPTED_IMAGE, f"{path}: cannot be read ({exc})"
-        ) from None
-    if image is None:
-        raise ReconstructionError(
-            FailureReason.CORRUPTED_IMAGE,
-            f"{path}: not a decodable image (truncated or damaged file); re-export it or "
-            "delete it so the view counts as missing",
-        )
-    image = np.asarray(image)
-    if image.dtype == np.uint16:  # 16-bit PNGs of some cameras: keep the top byte
-        image = (image >> 8).astype(np.uint8)
-    if image.dtype != np.uint8 or image.ndim not in (2, 3):
-        raise ReconstructionError(
-            FailureReason.CORRUPTED_IMAGE,
-            f"{path}: expected an 8-bit (H, W) or (H, W, 3) image, got {image.dtype} {image.shape}",
-        )
-    return image
+        return read_capture_image(Path(path))
+    except CaptureFormatError as exc:
+        raise ReconstructionError(FailureReason.CORRUPTED_IMAGE, str(exc)) from None
 
 
 def _find_image(folder: Path, camera_id: str) -> Path | None:

@@ -24,7 +24,7 @@ from pathlib import Path
 SEQUENCE_ID_PATTERN = re.compile(r"^[0-9]{8}T[0-9]{6}-[0-9a-f]{6}$")
 CAMERA_ID_PATTERN = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 FRAME_DIR_PATTERN = re.compile(r"^[0-9]{6}$")
-IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".npy")
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".npy")  # the capture-directory contract
 
 
 class InvalidIdentifierError(ValueError):
