@@ -42,7 +42,12 @@ from drivers.sim.body import BODY_SHAPES, BodyModel, load_body_asset  # noqa: E4
 from stc_service.skeleton import initial as init  # noqa: E402
 from stc_service.skeleton.joints import JOINT_NAMES, N_JOINTS, Joint  # noqa: E402
 from stc_service.skeleton.mesh import clean_mesh, coarsen_mesh, edge_graph  # noqa: E402
-from stc_service.skeleton.segment import Limb, find_extremities, segment_body  # noqa: E402
+from stc_service.skeleton.segment import (  # noqa: E402
+    Limb,
+    Segmentation,
+    find_extremities,
+    segment_body,
+)
 from tests.hull_meshes import visual_hull  # noqa: E402
 
 Frame = tuple[str, np.ndarray, np.ndarray, np.ndarray]  # name, vertices, faces, true joints
@@ -262,8 +267,78 @@ _RING_FIELDS = {
     "ankle_ring": ((Limb.LEG_L, Joint.ANKLE_LEFT), (Limb.LEG_R, Joint.ANKLE_RIGHT)),
     "knee_ring": ((Limb.LEG_L, Joint.KNEE_LEFT), (Limb.LEG_R, Joint.KNEE_RIGHT)),
     "head_ring": ((Limb.HEAD, Joint.HEAD),),
-    "neck_ring": ((Limb.HEAD, Joint.SHOULDER_CENTER),),
 }
+
+
+_BENT_JOINTS = {
+    "knee_bend_offset": (
+        ("shin_axis", "thigh_axis"),
+        ((Limb.LEG_L, Joint.KNEE_LEFT), (Limb.LEG_R, Joint.KNEE_RIGHT)),
+    ),
+}
+
+
+def fit_bend_offsets(
+    segs: list[tuple[Segmentation, np.ndarray]], rp: init.RingPlacement
+) -> init.RingPlacement:
+    """Least-squares shifts of the two bone axes of knees bent past the blend
+    start: the meeting point is linear in the shifts, so one solve per joint kind."""
+    out = {}
+    for name, (span_names, pairs) in _BENT_JOINTS.items():
+        spans = tuple(getattr(rp, n) for n in span_names)
+        rows, rhs = [], []
+        for seg, truth in segs:
+            for limb, joint in pairs:
+                axes = init.bent_joint(seg, limb, spans[0], spans[1], rp)
+                field = seg.limbs[limb]
+                if axes is None or field is None or axes.bend < rp.bend_blend[0]:
+                    continue
+                m0 = axes.meet((0.0, 0.0), field.scale)
+                rows.append(
+                    np.stack(
+                        [
+                            axes.meet((1.0, 0.0), field.scale) - m0,
+                            axes.meet((0.0, 1.0), field.scale) - m0,
+                        ],
+                        axis=1,
+                    )
+                )
+                rhs.append(truth[joint] - m0)
+        if len(rows) < 4:
+            continue  # too few bent examples to fit: keep the current offsets
+        x, *_ = np.linalg.lstsq(np.concatenate(rows), np.concatenate(rhs), rcond=None)
+        out[name] = (round(float(x[0]), 4), round(float(x[1]), 4))
+        print(f"  {name}: {out[name]} from {len(rows)} bent joints")
+    return dataclasses.replace(rp, **out)  # type: ignore[arg-type]
+
+
+def fit_neck_line(
+    segs: list[tuple[Segmentation, np.ndarray]], rp: init.RingPlacement
+) -> init.RingPlacement:
+    """Grid over the neck ring's level (0.15-0.25 of the head scale); per level the offset
+    along the line is the mean projection of the true joint; keep the level that scores best."""
+    best: tuple[float, float, float] | None = None
+    for level in np.arange(0.15, 0.2501, 0.01):
+        line = (rp.neck_line[0], round(float(level), 3))
+        projections = []
+        for seg, truth in segs:
+            at_zero = init.neck_joint(seg, line, 0.0)
+            at_one = init.neck_joint(seg, line, 1.0)
+            if at_zero is not None and at_one is not None:
+                step = at_one - at_zero
+                d = truth[Joint.SHOULDER_CENTER] - at_zero
+                projections.append(float(d @ step) / float(step @ step))
+        offset = float(np.mean(projections))
+        cost = 0.0
+        for seg, truth in segs:
+            p = init.neck_joint(seg, line, offset)
+            cost += 1.0 if p is None else float(np.linalg.norm(p - truth[Joint.SHOULDER_CENTER]))
+        if best is None or cost < best[0]:
+            best = (cost, line[1], offset)
+    assert best is not None
+    return dataclasses.replace(
+        rp, neck_line=(rp.neck_line[0], best[1]), neck_offset=round(best[2], 4)
+    )
 
 
 def calibrate(data: list[Frame], rp: init.RingPlacement) -> init.RingPlacement:
@@ -287,6 +362,7 @@ def calibrate(data: list[Frame], rp: init.RingPlacement) -> init.RingPlacement:
                     )
         levels[name] = round(float(grid[int(np.argmin(cost))]), 3)
     rp = dataclasses.replace(rp, **levels)  # type: ignore[arg-type]
+    rp = fit_neck_line(segs, fit_bend_offsets(segs, rp))
     params = init.InitialParams(rings=rp)
     hip, shoulder, trunk_sh, hip_c = [], [], [], []
     for seg, truth in segs:

@@ -13,9 +13,6 @@ constants were calibrated on still frames of the built-in actions
 (``benchmarks/bench_skeleton.py --calibrate``), the temporal step's on synthetic stick
 figures (``benchmarks/bench_l0.py --calibrate``); the BVH motion and the visual hulls are in
 neither calibration (docs/skeleton-method.md).
-
-Cases marked ``xfail(strict=True)`` are measured failures of the product, kept with their
-diagnosis instead of a looser bound; they turn into errors once fixed (remove the mark).
 """
 
 from __future__ import annotations
@@ -77,48 +74,20 @@ ARM_STRETCH = SequenceSpec("arm-stretch/default", "default", "arm-stretch", 0.6,
 WALK = SequenceSpec("walk/tall-male", "tall-male", "walk", 0.4, 16)
 SQUAT = SequenceSpec("squat/default", "default", "squat", 1.2, 16)
 BVH_WALK = SequenceSpec("bvh-131_01-walk/short-slim", "short-slim", "", 4.6, 16, "131_01.bvh")
-MAIN_SPECS = (ARM_STRETCH, WALK, SQUAT, BVH_WALK)
-
+# the bottom of the squat on the broad body (pelvis 0.69 -> 0.63 m, knees bent 86-93 degrees)
 SQUAT_BROAD = SequenceSpec("squat/broad", "broad", "squat", 1.2, 16)
+# crouching (pelvis 0.68 -> 0.42 m) while facing -x, 90 degrees off the rig's facing: in
+# frames 5-11 the feet give no forward direction, so left/right come from the alignment
 BVH_TURN = SequenceSpec("bvh-131_01-turn/short-slim", "short-slim", "", 2.8, 12, "131_01.bvh")
-KNOWN_FAILURES = {
-    SQUAT_BROAD: "bottom of the squat on the broad body (t 1.2-1.7 s, pelvis 0.69 -> 0.63 m): "
-    "shoulder_center 6.6 cm off in all 16 frames, hip_left/right 4.2-5.5 cm (over 5 cm in 12-13 "
-    "frames): PCK@5cm 87.2 % (MPJPE 2.48 cm passes); the hip and neck offsets are one mean over "
-    "12 calibration poses per shape, 1 of them a deep squat; the default body passes (97.2 %)",
-    BVH_TURN: "131_01 at 2.8-3.2 s, the actor crouching (pelvis 0.68 -> 0.42 m) and facing -x: "
-    "in frames 5-11 the feet give no forward direction and the given facing (+y) is 90 degrees "
-    "off, so those frames come out mirrored; their limb confidence is now cut (sides guessed) "
-    "and alignment repairs them (swaps 58 -> 0 %, MPJPE 25.6 -> 2.06 cm), but PCK@5cm is "
-    "93.8 % < 95 %",
-}
+MAIN_SPECS = (ARM_STRETCH, WALK, SQUAT, BVH_WALK, SQUAT_BROAD, BVH_TURN)
 
 HULL_SPECS = (
     SequenceSpec("arm-stretch/default", "default", "arm-stretch", 0.0, 8),
     SequenceSpec("walk/default", "default", "walk", 0.4, 8),
+    SequenceSpec("walk/tall-male", "tall-male", "walk", 0.4, 8),
 )
-HULL_TALL = SequenceSpec("walk/tall-male", "tall-male", "walk", 0.4, 8)
-HULL_FAILURES = {
-    HULL_TALL: "visual hull of the tall-male body walking: shoulders 7.0-7.8 cm and "
-    "elbows 5.8-7.1 cm off in all 8 frames, knees 5.0-6.7 cm, all too far towards the "
-    "hands and feet, and flagged in 1 frame of 8 (PCK@5cm 70.6 %, MPJPE 3.76 cm passes). "
-    "At t = 0.5 s, on the hull the geodesic fraction of the limb scale at the true joint "
-    "grows (elbow 0.545 -> 0.623, shoulder 0.829 -> 0.934, knee 0.624 -> 0.673): along-limb "
-    "geodesics are ~10 % longer on the hull surface while the hand-to-hand / foot-to-foot "
-    "scales shrink (armpit and crotch webbing: arm 0.945 -> 0.922 m), too little for the "
-    "0.93 head-based fallback to take over",
-}
 
 CORRUPTED_SPEC = SequenceSpec("walk/default (30 frames)", "default", "walk", 0.2, 30)
-
-
-def _cases(specs: Sequence[SequenceSpec], failures: dict[SequenceSpec, str]) -> list[Any]:
-    out = [pytest.param(s, id=s.name) for s in specs]
-    out += [
-        pytest.param(s, id=s.name, marks=pytest.mark.xfail(strict=True, reason=why))
-        for s, why in failures.items()
-    ]
-    return out
 
 
 # --- takes and runs -----------------------------------------------------------------------
@@ -236,7 +205,7 @@ def hull_run(spec: SequenceSpec) -> Run:
 # --- 1, 3: clean mesh sequences -----------------------------------------------------------
 
 
-@pytest.mark.parametrize("spec", _cases(MAIN_SPECS, KNOWN_FAILURES))
+@pytest.mark.parametrize("spec", MAIN_SPECS, ids=lambda s: s.name)
 def test_final_stage_on_clean_mesh_sequences(spec: SequenceSpec) -> None:
     result = clean_run(spec)
     final, text = result.reports["final"], result.describe()
@@ -248,7 +217,7 @@ def test_final_stage_on_clean_mesh_sequences(spec: SequenceSpec) -> None:
     assert final.pck_5cm >= 0.95, text
 
 
-@pytest.mark.parametrize("spec", _cases((*MAIN_SPECS, SQUAT_BROAD, BVH_TURN), {}))
+@pytest.mark.parametrize("spec", MAIN_SPECS, ids=lambda s: s.name)
 def test_final_never_worse_than_initial_on_clean_sequences(spec: SequenceSpec) -> None:
     result = clean_run(spec)
     initial, final = result.reports["initial"], result.reports["final"]
@@ -262,7 +231,7 @@ def test_final_never_worse_than_initial_on_clean_sequences(spec: SequenceSpec) -
 # --- 2: webbed meshes (visual hulls) ------------------------------------------------------
 
 
-@pytest.mark.parametrize("spec", _cases(HULL_SPECS, HULL_FAILURES))
+@pytest.mark.parametrize("spec", HULL_SPECS, ids=lambda s: s.name)
 def test_final_stage_on_visual_hull_sequences(spec: SequenceSpec) -> None:
     result = hull_run(spec)
     final, text = result.reports["final"], result.describe()

@@ -8,10 +8,12 @@ and places the joints:
 * ``placement="rings"`` (default): limb joints at centroids of geodesic level-set rings at
   calibrated fractions of each limb's scale from its extremity.  A ring much wider than a
   clean limb's there (arm fused to the trunk, webbed crotch) is trimmed to the limb and
-  re-centred by a robust circle fit.  Hips come from the thigh axis line (the rings near
-  the crotch are the webbed ones); shoulders from the upper-arm axis line, or, when those
-  rings are webbed, from the neck ring in the trunk frame; hip_center and spine from
-  calibrated offsets in the trunk frame.  Constants in :class:`RingPlacement`, calibrated
+  re-centred by a robust circle fit.  A bent knee sits where the shin and thigh axes meet
+  (its ring slides up the thigh as the knee bends); shoulder_center on the line from the
+  head's centre through a low neck ring (the rings tilt with the head).  Hips come from
+  the thigh axis line (the rings near the crotch are the webbed ones); shoulders from the
+  upper-arm axis line, or, when those rings are webbed, from the neck in the trunk frame;
+  hip_center and spine from calibrated offsets in the trunk frame.  Constants in :class:`RingPlacement`, calibrated
   on the MakeHuman body (``benchmarks/bench_skeleton.py --calibrate``).
 * ``placement="paper"``: the paper's pseudo-skeletons (patch centroids), the three-way
   split of the CShoulder patch for the shoulders, and standard completion to 20 joints.
@@ -55,6 +57,8 @@ __all__ = [
 ]
 
 Vec3 = tuple[float, float, float]
+AxisLine = tuple[np.ndarray, np.ndarray, float]
+"""(point (3,), unit direction (3,) away from the extremity, number of trimmed rings)"""
 
 SIDED_JOINTS = tuple(int(j) for j in (*LEFT_ARM, *RIGHT_ARM, *LEFT_LEG, *RIGHT_LEG))
 SIDES_GUESSED_CONFIDENCE = 0.3
@@ -72,24 +76,36 @@ class RingPlacement:
     / elbow; trunk joints (up, forward) in the trunk frame.
     """
 
-    hand_ring: float = 0.15
-    wrist_ring: float = 0.25
+    hand_ring: float = 0.155
+    wrist_ring: float = 0.245
     elbow_ring: float = 0.535
     shoulder_ring: float = 0.805
     foot_ring: float = 0.115
     ankle_ring: float = 0.25
-    knee_ring: float = 0.625
+    knee_ring: float = 0.63
     head_ring: float = 0.07
-    neck_ring: float = 0.175
+    neck_line: tuple[float, float] = (0.05, 0.19)
+    """head levels of the two rings whose centroids give the neck line"""
+    neck_offset: float = -0.0198
+    """shoulder_center along the neck line from its second ring, head-scale units"""
     thigh_axis: tuple[float, float] = (0.72, 0.88)
+    shin_axis: tuple[float, float] = (0.35, 0.50)
+    bend_blend: tuple[float, float] = (20.0, 35.0)
+    """degrees: a knee bent less than the first stays at its ring, bent more than the second
+    sits where its bone axes meet, blended in between"""
+    knee_bend_offset: tuple[float, float] = (-0.0393, 0.0016)
+    """(shin, thigh): bone line minus ring-centroid axis towards the inside of the bend,
+    limb-scale units (the calf puts the shin's centroids behind the tibia)"""
+    max_bend_shift: float = 0.25
+    """limb-scale units: axes meeting farther than this from the knee ring are not trusted"""
     upper_arm_axis: tuple[float, float] = (0.60, 0.72)
-    hip_offset: Vec3 = (0.4327, 0.0109, -0.0155)
-    shoulder_offset: Vec3 = (0.2861, -0.0048, 0.0019)
-    hip_center_offset: tuple[float, float] = (0.0092, 0.0038)
+    hip_offset: Vec3 = (0.4419, 0.0086, -0.0199)
+    shoulder_offset: Vec3 = (0.2875, -0.0019, 0.0093)
+    hip_center_offset: tuple[float, float] = (0.0108, -0.0002)
     spine_fraction: float = 0.255
     spine_forward: float = -0.0079
     shoulder_center_offset: tuple[float, float] = (0.0137, -0.0126)
-    shoulder_trunk_offset: Vec3 = (-0.0235, 0.0918, 0.0045)
+    shoulder_trunk_offset: Vec3 = (-0.0423, 0.0934, 0.0028)
     """shoulder minus neck ring (up, outward, forward), head-scale units"""
     merge_radius: float = 0.08
     profile_levels: tuple[float, ...] = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9)
@@ -234,7 +250,7 @@ def limb_tube_ring(
 
 def _axis_line(
     seg: Segmentation, limb: Limb, span: tuple[float, float], rp: RingPlacement | None = None
-) -> tuple[np.ndarray, np.ndarray, float] | None:
+) -> AxisLine | None:
     """Line through ring centroids of ``limb`` at levels in ``span``.
 
     Returns (point, unit direction pointing away from the extremity, number of rings that
@@ -322,9 +338,18 @@ def _place_rings(seg: Segmentation, params: InitialParams) -> _Placer:
         ring_joint(an, limb, rp.ankle_ring)
         ring_joint(kn, limb, rp.knee_ring)
     ring_joint(Joint.HEAD, Limb.HEAD, rp.head_ring)
-    ring_joint(Joint.SHOULDER_CENTER, Limb.HEAD, rp.neck_ring)
+    ring_joint(Joint.SHOULDER_CENTER, Limb.HEAD, rp.neck_line[1])
+    placer.put(
+        Joint.SHOULDER_CENTER,
+        neck_joint(seg, rp.neck_line, rp.neck_offset),
+        placer.confidence[Joint.SHOULDER_CENTER],
+    )
 
     forward = seg.forward
+    for limb, (_, kn, _, _) in _LEG_JOINTS.items():
+        _place_bent_joint(
+            placer, seg, rp, limb, kn, (rp.shin_axis, rp.thigh_axis), rp.knee_bend_offset
+        )
     # hips from the thigh axis lines: the rings near the crotch are the webbed ones
     axes = {limb: _axis_line(seg, limb, rp.thigh_axis, rp) for limb in _LEG_JOINTS}
     for limb, (hip, knee, _, _) in _LEG_JOINTS.items():
@@ -340,6 +365,108 @@ def _place_rings(seg: Segmentation, params: InitialParams) -> _Placer:
     _place_shoulders(placer, seg, rp, ring_q)
     _place_trunk(placer, seg, rp)
     return placer
+
+
+def _closest_point_of_lines(a: AxisLine, b: AxisLine) -> np.ndarray:
+    """Midpoint of the shortest segment between two non-parallel lines, (3,) float."""
+    p, u, _ = a
+    q, w, _ = b
+    d = p - q
+    uw = float(u @ w)
+    den = max(1.0 - uw * uw, 1e-9)
+    s = (uw * float(w @ d) - float(u @ d)) / den
+    t = (float(w @ d) - uw * float(u @ d)) / den
+    return np.asarray(0.5 * ((p + s * u) + (q + t * w)))
+
+
+@dataclass(frozen=True)
+class BentJoint:
+    """The two bone axes of a bent limb joint (a knee).
+
+    lower / upper : axis lines of the bone on the extremity's side and of the one towards
+    the trunk; bend : degrees between them (0 = straight); inside_lower / inside_upper :
+    (3,) unit directions, in the bend plane and orthogonal to each line, towards the inside
+    of the bend.
+    """
+
+    lower: AxisLine
+    upper: AxisLine
+    bend: float
+    inside_lower: np.ndarray
+    inside_upper: np.ndarray
+
+    def meet(self, offsets: tuple[float, float], scale: float) -> np.ndarray:
+        """Where the axes meet once each is moved ``offsets`` (limb-scale units) towards
+        the inside of the bend: the joint centre, (3,) float."""
+        lo, lu = self.lower, self.upper
+        shifted_lower = (lo[0] + offsets[0] * scale * self.inside_lower, lo[1], lo[2])
+        shifted_upper = (lu[0] + offsets[1] * scale * self.inside_upper, lu[1], lu[2])
+        return _closest_point_of_lines(shifted_lower, shifted_upper)
+
+
+def bent_joint(
+    seg: Segmentation,
+    limb: Limb,
+    lower_span: tuple[float, float],
+    upper_span: tuple[float, float],
+    rp: RingPlacement,
+) -> BentJoint | None:
+    """The bone axes of ``limb`` through its rings at ``lower_span`` and ``upper_span``
+    (fractions of the limb scale), or None when either has fewer than two rings."""
+    lower = _axis_line(seg, limb, lower_span, rp)
+    upper = _axis_line(seg, limb, upper_span, rp)
+    if lower is None or upper is None:
+        return None
+    w, u = lower[1], upper[1]
+    bend = float(np.degrees(np.arccos(np.clip(w @ u, -1.0, 1.0))))
+    return BentJoint(lower, upper, bend, _orthogonal(u, w), _orthogonal(-w, u))
+
+
+def _place_bent_joint(
+    placer: _Placer,
+    seg: Segmentation,
+    rp: RingPlacement,
+    limb: Limb,
+    joint: Joint,
+    spans: tuple[tuple[float, float], tuple[float, float]],
+    offsets: tuple[float, float],
+) -> None:
+    """Move a bent knee towards where its two bone axes meet.
+
+    On a bent joint the shortest paths from the extremity run round the inside of the bend,
+    so the ring at the calibrated level slides up the upper bone; the bone axes do not.
+    Between ``rp.bend_blend`` degrees the joint blends from the ring to the axes' meeting
+    point (parallel axes meet nowhere useful).
+    """
+    ring_p, field = placer.get(joint), seg.limbs[limb]
+    if ring_p is None or field is None:
+        return
+    axes = bent_joint(seg, limb, spans[0], spans[1], rp)
+    if axes is None:
+        return
+    lo, hi = rp.bend_blend
+    weight = float(np.clip((axes.bend - lo) / (hi - lo), 0.0, 1.0))
+    if weight == 0.0:
+        return
+    meet = axes.meet(offsets, field.scale)
+    if np.linalg.norm(meet - ring_p) > rp.max_bend_shift * field.scale:
+        return  # the axes cross far from the ring: one of them is off, keep the ring
+    placer.put(joint, (1.0 - weight) * ring_p + weight * meet, placer.confidence[joint])
+
+
+def neck_joint(seg: Segmentation, levels: tuple[float, float], offset: float) -> np.ndarray | None:
+    """shoulder_center on the line from the head's centre through a neck ring, (3,) float.
+
+    The head's level-set rings tilt with the head, so a ring at a fixed level slides along
+    the neck as the head nods or the trunk leans (a squat: 6 cm off); the straight line
+    from the head's centre through a low neck ring follows the neck itself.
+    """
+    head = seg.limbs[Limb.HEAD]
+    top, low = seg.ring(Limb.HEAD, levels[0]), seg.ring(Limb.HEAD, levels[1])
+    if head is None or top is None or low is None:
+        return None
+    direction = _unit(low.centroid - top.centroid)
+    return np.asarray(low.centroid + offset * head.scale * direction)
 
 
 def _trunk_axes(
