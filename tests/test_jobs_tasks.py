@@ -14,7 +14,7 @@ from stc_service.jobs.meshes import MeshReadError, list_mesh_files, read_mesh
 from stc_service.jobs.outcome import FrameOutcome, points_from_array
 from stc_service.jobs.outputs import JobOutputs
 from stc_service.jobs.params import MeshReading, PipelineParams
-from stc_service.jobs.tasks import mesh_task, sequence_task
+from stc_service.jobs.tasks import LOST_FRAME, mesh_task, sequence_task
 from stc_service.skeleton.joints import LEFT_ARM, N_JOINTS, RIGHT_ARM
 from tests.test_jobs_helpers import body_sequence, write_mesh_folder
 
@@ -128,6 +128,22 @@ def test_sequence_task_aligns_and_fills_failed_frames(bodies) -> None:
     filled = np.linalg.norm(final[5] - truth[5], axis=1)
     assert filled.mean() < 0.03, f"filled frame 5 is {filled.mean():.3f} m off"
     assert stages["final"].confidence[5].max() == 0.0  # filled, not measured
+
+
+def test_sequence_task_keeps_a_lost_index_as_a_gap(bodies) -> None:
+    _, truth = bodies
+    outcomes = [o for o in _outcomes_from(truth, failed=set()) if o.index != 4]
+
+    stages = sequence_task(outcomes, FPS, PipelineParams())
+
+    final = stages["final"]
+    assert list(final.frame_indices) == list(range(8))  # still 1/fps apart
+    assert final.problems == ((4, f"lost: {LOST_FRAME}"),)
+    assert np.isnan(stages["initial"].joints[4]).all()
+    filled = np.linalg.norm(final.joints[4] - truth[4], axis=1)
+    assert filled.mean() < 0.03, f"lost frame 4 filled {filled.mean():.3f} m off"
+    # its neighbours keep their own poses: nothing shifted into the gap
+    assert np.abs(final.joints[5] - truth[5]).max() < 0.01
 
 
 def test_sequence_task_without_any_skeleton_says_why() -> None:

@@ -23,7 +23,8 @@ class FrameOutcome:
 
     index : the capture's frame number
     ok : whether the frame produced a skeleton
-    stage : where it failed (``read``, ``reconstruct``, ``write_mesh``, ``skeleton``), or ""
+    stage : where it failed (``read``, ``reconstruct``, ``write_mesh``, ``skeleton``; ``lost``
+        for an index the sequence never received), or ""
     error : the reason it failed, or ""
     mesh_path : the frame's mesh (PLY, world metres), or "" when none was written
     joints : 20 points (x, y, z) in world metres, None where the joint was not found;

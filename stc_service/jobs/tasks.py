@@ -177,6 +177,9 @@ def mesh_task(mesh_path: str, index: int, out_dir: str, params: PipelineParams) 
     return _finish(outputs, outcome, started)
 
 
+LOST_FRAME = "no outcome for this frame index (lost between the frame tasks and the sequence)"
+
+
 def sequence_task(
     outcomes: Sequence[FrameOutcome], fps: float, params: PipelineParams
 ) -> dict[str, SkeletonSequence]:
@@ -184,12 +187,16 @@ def sequence_task(
 
     Frames are ordered by index (one per index: the last outcome of an index wins). A failed
     frame stays in the sequence with no joints and confidence 0: the temporal adjustment
-    fills it, and it is listed in ``problems``. Raises ``ValueError`` when no frame produced
-    a skeleton (there is nothing to adjust).
+    fills it, and it is listed in ``problems``. So does an index between the first and the
+    last that has no outcome at all (a lost frame), so that frames stay 1/fps apart.
+    Raises ``ValueError`` when no frame produced a skeleton (there is nothing to adjust).
     """
     by_index = {o.index: o for o in outcomes}
     if not by_index:
         raise ValueError("no frame outcomes: nothing to build a skeleton sequence from")
+    for k in range(min(by_index), max(by_index)):
+        if k not in by_index:
+            by_index[k] = FrameOutcome.failure(k, "lost", LOST_FRAME, {}, "")
     ordered = [by_index[k] for k in sorted(by_index)]
     indices = np.array([o.index for o in ordered], dtype=np.int64)
     joints = np.stack([o.joints_array() for o in ordered])

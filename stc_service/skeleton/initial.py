@@ -13,8 +13,9 @@ and places the joints:
   head's centre through a low neck ring (the rings tilt with the head).  Hips come from
   the thigh axis line (the rings near the crotch are the webbed ones); shoulders from the
   upper-arm axis line, or, when those rings are webbed, from the neck in the trunk frame;
-  hip_center and spine from calibrated offsets in the trunk frame.  Constants in :class:`RingPlacement`, calibrated
-  on the MakeHuman body (``benchmarks/bench_skeleton.py --calibrate``).
+  hip_center and spine from calibrated offsets in the trunk frame.  Constants in
+  :class:`RingPlacement`, calibrated on the MakeHuman body
+  (``benchmarks/bench_skeleton.py --calibrate``).
 * ``placement="paper"``: the paper's pseudo-skeletons (patch centroids), the three-way
   split of the CShoulder patch for the shoulders, and standard completion to 20 joints.
 """
