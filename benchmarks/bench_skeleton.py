@@ -58,13 +58,27 @@ TEASAR_INV_DIST_M = 0.05
 lower oracle errors at 2-3x the time, 10 cm 0.2-0.5 cm higher)."""
 
 
-def frames(shapes: list[str], per_action: int) -> list[Frame]:
+CALIBRATION_TIMES: dict[str, tuple[float, ...]] = {
+    "arm-stretch": (0.35, 1.6, 2.1, 2.6),
+    "walk": (0.0, 5 / 3, 10 / 3, 5.0),
+    "squat": (0.0, 0.8, 1.0, 2.3),
+}
+"""Seconds into each built-in action of the calibration frames.  They stay out of every
+window the tests score (tests/test_skeleton_sequence.py checks it), and out of the poses
+those windows hold: no arms-overhead (arm-stretch 1.0-1.4 s) and no squat bottom
+(1.4-1.9 s, knees at 86-89 degrees) is calibrated on."""
+
+
+def frames(
+    shapes: list[str], times: dict[str, tuple[float, ...]] = CALIBRATION_TIMES
+) -> list[Frame]:
+    """The posed body of every shape at ``times[action]`` of every built-in action."""
     out = []
     for shape in shapes:
         body = BodyModel(load_body_asset(), BODY_SHAPES[shape])
         for action in ACTIONS:
             motion = make_action(action, body)
-            for t in np.linspace(0.0, motion.duration_s, per_action + 1)[:-1]:
+            for t in times[action]:
                 p = body.pose(motion.pose_at(float(t)))
                 out.append(
                     (f"{shape} {action}@{t:.2f}", p.vertices.astype(np.float64), p.faces, p.joints)
@@ -426,14 +440,13 @@ def calibrate(data: list[Frame], rp: init.RingPlacement) -> init.RingPlacement:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--per-action", type=int, default=4, help="frames per action and shape")
     parser.add_argument("--no-hull", action="store_true", help="skip visual-hull meshes")
     parser.add_argument("--no-timing", action="store_true", help="skip the 10k/30k/100k timing")
     parser.add_argument("--no-teasar", action="store_true", help="skip the TEASAR baseline")
     parser.add_argument("--calibrate", action="store_true", help="refit RingPlacement and print it")
     args = parser.parse_args()
     shapes = list(BODY_SHAPES)
-    data = frames(shapes, args.per_action)
+    data = frames(shapes)
     if args.calibrate:
         for train in (shapes[:2], shapes[2:]):
             rp = calibrate([d for d in data if d[0].split()[0] in train], init.RingPlacement())

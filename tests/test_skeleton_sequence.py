@@ -18,6 +18,7 @@ neither calibration (docs/skeleton-method.md).
 from __future__ import annotations
 
 import functools
+import importlib.util
 import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
@@ -319,6 +320,29 @@ def test_corrupted_sequence_is_repaired_and_the_broken_frame_reported(
     assert final.swap_rate_arms == 0.0 and final.swap_rate_legs == 0.0, text
     assert final.mpjpe <= 1.5 * clean.reports["final"].mpjpe, text
     assert initial.accel_error >= 3.0 * final.accel_error, text
+
+
+# --- calibration held out --------------------------------------------------------------
+
+
+def _calibration_times() -> dict[str, tuple[float, ...]]:
+    path = Path(__file__).resolve().parent.parent / "benchmarks" / "bench_skeleton.py"
+    spec = importlib.util.spec_from_file_location("bench_skeleton", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return dict(module.CALIBRATION_TIMES)
+
+
+def test_no_calibration_frame_lies_in_a_tested_window() -> None:
+    times = _calibration_times()
+    margin = 0.1  # seconds: not even a neighbouring frame
+    for spec in (*MAIN_SPECS, *HULL_SPECS, CORRUPTED_SPEC):
+        if spec.bvh:
+            continue  # no BVH motion is calibrated on
+        end = spec.start_s + (spec.n_frames - 1) / FPS
+        inside = [t for t in times[spec.motion] if spec.start_s - margin <= t <= end + margin]
+        assert not inside, f"{spec.name}: calibration frames at {inside} s in {spec.start_s}-{end}"
 
 
 # --- 5: the paper's variant beside the default --------------------------------------------

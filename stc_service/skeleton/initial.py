@@ -77,7 +77,7 @@ class RingPlacement:
     / elbow; trunk joints (up, forward) in the trunk frame.
     """
 
-    hand_ring: float = 0.155
+    hand_ring: float = 0.15
     wrist_ring: float = 0.245
     elbow_ring: float = 0.535
     shoulder_ring: float = 0.805
@@ -87,26 +87,26 @@ class RingPlacement:
     head_ring: float = 0.07
     neck_line: tuple[float, float] = (0.05, 0.19)
     """head levels of the two rings whose centroids give the neck line"""
-    neck_offset: float = -0.0198
+    neck_offset: float = -0.02
     """shoulder_center along the neck line from its second ring, head-scale units"""
     thigh_axis: tuple[float, float] = (0.72, 0.88)
     shin_axis: tuple[float, float] = (0.35, 0.50)
     bend_blend: tuple[float, float] = (20.0, 35.0)
     """degrees: a knee bent less than the first stays at its ring, bent more than the second
     sits where its bone axes meet, blended in between"""
-    knee_bend_offset: tuple[float, float] = (-0.0393, 0.0016)
+    knee_bend_offset: tuple[float, float] = (-0.0397, 0.0011)
     """(shin, thigh): bone line minus ring-centroid axis towards the inside of the bend,
     limb-scale units (the calf puts the shin's centroids behind the tibia)"""
     max_bend_shift: float = 0.25
     """limb-scale units: axes meeting farther than this from the knee ring are not trusted"""
     upper_arm_axis: tuple[float, float] = (0.60, 0.72)
-    hip_offset: Vec3 = (0.4419, 0.0086, -0.0199)
-    shoulder_offset: Vec3 = (0.2875, -0.0019, 0.0093)
-    hip_center_offset: tuple[float, float] = (0.0108, -0.0002)
+    hip_offset: Vec3 = (0.4425, 0.0083, -0.0204)
+    shoulder_offset: Vec3 = (0.2876, -0.0012, 0.0121)
+    hip_center_offset: tuple[float, float] = (0.0074, 0.0024)
     spine_fraction: float = 0.255
     spine_forward: float = -0.0079
     shoulder_center_offset: tuple[float, float] = (0.0137, -0.0126)
-    shoulder_trunk_offset: Vec3 = (-0.0423, 0.0934, 0.0028)
+    shoulder_trunk_offset: Vec3 = (-0.0433, 0.0932, 0.0034)
     """shoulder minus neck ring (up, outward, forward), head-scale units"""
     merge_radius: float = 0.08
     profile_levels: tuple[float, ...] = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9)
