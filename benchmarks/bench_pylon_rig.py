@@ -63,15 +63,23 @@ def main() -> None:
             sets = list(rig.capture(args.frames, fps=1000.0))  # unpaced: as fast as it goes
             wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
         complete = sum(s.complete for s in sets)
-        print(f"{width}x{height} x 50 cameras: {args.frames / wall:.2f} frame sets/s sustained, "
-              f"CPU {cpu / args.frames * 1e3:.0f} ms per frame set, "
-              f"{complete}/{len(sets)} complete")
+        print(
+            f"{width}x{height} x 50 cameras: {args.frames / wall:.2f} frame sets/s sustained, "
+            f"CPU {cpu / args.frames * 1e3:.0f} ms per frame set, "
+            f"{complete}/{len(sets)} complete"
+        )
 
     config = pylon_rig(1024, 544)
     with tempfile.TemporaryDirectory(dir=REPO) as tmp:
         out = Path(tmp) / "cap"
-        writer = CaptureWriter(out, config, fps=15.0, frames_planned=args.frames, action="bench",
-                               image_format=args.format)
+        writer = CaptureWriter(
+            out,
+            config,
+            fps=15.0,
+            frames_planned=args.frames,
+            action="bench",
+            image_format=args.format,
+        )
         with Rig.from_config(config, sync_tolerance_ns=100_000_000, grab_timeout_s=5.0) as rig:
             summary = run_capture(rig, writer, args.frames, fps=1000.0)
         sync_start = time.perf_counter()
@@ -80,9 +88,11 @@ def main() -> None:
         size = sum(p.stat().st_size for p in (out / "frames").rglob("*") if p.is_file())
         capture_mb_s = size / (summary.timings["write_s"] + flush_s) / 1e6
         raw = raw_write_mb_s(Path(tmp), max(size, 256 << 20))
-    print(f"capture path ({args.format}, 1024x544 x 50): {size / args.frames / 1e6:.1f} MB per "
-          f"frame set, {capture_mb_s:.0f} MB/s written; raw sequential write {raw:.0f} MB/s; "
-          f"ratio {capture_mb_s / raw:.2f}")
+    print(
+        f"capture path ({args.format}, 1024x544 x 50): {size / args.frames / 1e6:.1f} MB per "
+        f"frame set, {capture_mb_s:.0f} MB/s written; raw sequential write {raw:.0f} MB/s; "
+        f"ratio {capture_mb_s / raw:.2f}"
+    )
 
 
 if __name__ == "__main__":

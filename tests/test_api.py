@@ -45,15 +45,27 @@ def _decode_png(data: bytes) -> np.ndarray:
 
 def test_health_and_openapi(client: TestClient) -> None:
     health = client.get("/healthz").json()
-    assert health == {"status": "ok", "rig_open": True, "capturing": False,
-                      "processing_available": False, "event_clients": 0}
+    assert health == {
+        "status": "ok",
+        "rig_open": True,
+        "capturing": False,
+        "processing_available": False,
+        "event_clients": 0,
+    }
     paths = client.get("/openapi.json").json()["paths"]
-    for path in ("/capture", "/sequences", "/sequences/{sequence_id}",
-                 "/sequences/{sequence_id}/skeleton",
-                 "/sequences/{sequence_id}/frames/{frame_index}/mesh",
-                 "/sequences/{sequence_id}/frames/{frame_index}/images/{camera_id}",
-                 "/rig", "/rig/cameras/{camera_id}/thumbnail", "/events", "/healthz",
-                 "/metrics"):
+    for path in (
+        "/capture",
+        "/sequences",
+        "/sequences/{sequence_id}",
+        "/sequences/{sequence_id}/skeleton",
+        "/sequences/{sequence_id}/frames/{frame_index}/mesh",
+        "/sequences/{sequence_id}/frames/{frame_index}/images/{camera_id}",
+        "/rig",
+        "/rig/cameras/{camera_id}/thumbnail",
+        "/events",
+        "/healthz",
+        "/metrics",
+    ):
         assert path in paths, path
 
 
@@ -83,8 +95,9 @@ def test_capture_records_frames_and_serves_images(client: TestClient, app: FastA
     assert seq["notes"] == "first take" and seq["kind"] == "capture"
     assert seq["missing_views"] == [] and seq["timings"]["capture"] > 0
     capture_dir = service(app).store.files.capture_dir(sid)
-    stored = cv2.cvtColor(cv2.imread(str(capture_dir / "frames" / "000002" / "cam00.png")),
-                          cv2.COLOR_BGR2RGB)
+    stored = cv2.cvtColor(
+        cv2.imread(str(capture_dir / "frames" / "000002" / "cam00.png")), cv2.COLOR_BGR2RGB
+    )
     response = client.get(f"/sequences/{sid}/frames/2/images/cam00")
     assert response.status_code == 200 and response.headers["content-type"] == "image/png"
     served = cv2.cvtColor(_decode_png(response.content), cv2.COLOR_BGR2RGB)
@@ -130,8 +143,9 @@ def test_second_capture_while_one_runs_is_409(client: TestClient) -> None:
         ({"frames": 3, "action": "moonwalk"}, "unknown action"),
     ],
 )
-def test_bad_capture_bodies_are_422_with_reasons(client: TestClient, body: dict[str, object],
-                                                 reason: str) -> None:
+def test_bad_capture_bodies_are_422_with_reasons(
+    client: TestClient, body: dict[str, object], reason: str
+) -> None:
     response = client.post("/capture", json=body, headers=AUTH)
     assert response.status_code == 422
     assert reason in json.dumps(response.json())
@@ -178,8 +192,10 @@ def test_unknown_sequences_are_404(client: TestClient) -> None:
 
 def test_list_pages_and_filters(client: TestClient, app: FastAPI) -> None:
     store = service(app).store
-    made = [store.create(kind=SequenceKind.CAPTURE, status=SequenceStatus.CAPTURED, fps=30).id
-            for _ in range(5)]
+    made = [
+        store.create(kind=SequenceKind.CAPTURE, status=SequenceStatus.CAPTURED, fps=30).id
+        for _ in range(5)
+    ]
     store.set_status(made[1], SequenceStatus.FAILED, "disk full")
     page = client.get("/sequences?limit=2&offset=0").json()
     assert page["total"] == 5 and len(page["items"]) == 2
@@ -219,7 +235,8 @@ def test_skeleton_is_202_until_stored_then_json_and_csv(client: TestClient, app:
     lines = csv.text.strip().splitlines()
     # columns: frame, t, then x, y, z, confidence per joint
     assert len(lines) == 4 and float(lines[1].split(",")[2 + 4 * 3 + 2]) == pytest.approx(
-        head[2], abs=1e-5)
+        head[2], abs=1e-5
+    )
     bvh = client.get(f"/sequences/{sid}/skeleton?format=bvh")
     assert bvh.status_code == 200 and bvh.text.startswith("HIERARCHY")
     assert bvh.headers["content-disposition"].endswith('-final.bvh"')
@@ -275,9 +292,14 @@ def test_metrics_are_prometheus_text(client: TestClient) -> None:
 
 def test_a_rig_whose_cameras_are_absent_still_serves_and_explains(tmp_path: Path) -> None:
     rig = small_sim_rig(n_cameras=2, scale=0.0625)
-    absent = rig.model_copy(update={"cameras": tuple(
-        c.model_copy(update={"backend": "v4l2", "serial": f"/dev/stc-absent-{i}"})
-        for i, c in enumerate(rig.cameras))})
+    absent = rig.model_copy(
+        update={
+            "cameras": tuple(
+                c.model_copy(update={"backend": "v4l2", "serial": f"/dev/stc-absent-{i}"})
+                for i, c in enumerate(rig.cameras)
+            )
+        }
+    )
     path = tmp_path / "absent.yaml"
     dump_rig(absent, path)
     with TestClient(make_app(tmp_path, rig=path)) as client:
@@ -287,8 +309,10 @@ def test_a_rig_whose_cameras_are_absent_still_serves_and_explains(tmp_path: Path
         response = client.post("/capture", json={"frames": 2}, headers=AUTH)
         if response.status_code == 202:  # the rig exists; every camera fails to arm
             sid = response.json()["sequence_id"]
-            seq = wait_for(lambda: (s := client.get(f"/sequences/{sid}").json())["status"]
-                           == "failed" and s, 30)
+            seq = wait_for(
+                lambda: (s := client.get(f"/sequences/{sid}").json())["status"] == "failed" and s,
+                30,
+            )
             assert "no camera could be armed" in seq["message"]
         else:
             assert response.status_code == 409 and "could not be opened" in response.text

@@ -39,8 +39,13 @@ def _fuzz(operation: schemathesis.APIOperation) -> None:
     excluded = [positive_data_acceptance] if operation.label in CONTENT_CHECKED else []
 
     @given(case=operation.as_strategy())
-    @settings(max_examples=12, deadline=None, derandomize=True, database=None,
-              suppress_health_check=list(HealthCheck))
+    @settings(
+        max_examples=12,
+        deadline=None,
+        derandomize=True,
+        database=None,
+        suppress_health_check=list(HealthCheck),
+    )
     def check(case: schemathesis.Case) -> None:
         case.call_and_validate(headers=AUTH, timeout=30, excluded_checks=excluded)
 

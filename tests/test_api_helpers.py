@@ -25,8 +25,9 @@ AUTH = {"Authorization": f"Bearer {TOKEN}"}
 T = TypeVar("T")
 
 
-def write_small_rig(folder: Path, n_cameras: int = 4, scale: float = 0.0625,
-                    fps: float = 15.0) -> Path:
+def write_small_rig(
+    folder: Path, n_cameras: int = 4, scale: float = 0.0625, fps: float = 15.0
+) -> Path:
     """A few sim cameras of the 50-camera rig at a tiny resolution (128x68 at 0.0625)."""
     path = folder / "rig-small.yaml"
     dump_rig(small_sim_rig(n_cameras=n_cameras, scale=scale, fps=fps), path)
@@ -34,8 +35,11 @@ def write_small_rig(folder: Path, n_cameras: int = 4, scale: float = 0.0625,
 
 
 def make_settings(tmp_path: Path, **overrides: object) -> Settings:
-    values: dict[str, object] = {"data_dir": tmp_path / "data", "render_scale": 1.0,
-                                 "api_token": TOKEN}
+    values: dict[str, object] = {
+        "data_dir": tmp_path / "data",
+        "render_scale": 1.0,
+        "api_token": TOKEN,
+    }
     values.update(overrides)
     if "rig" not in values:
         values["rig"] = write_small_rig(tmp_path)
@@ -76,8 +80,14 @@ def free_port() -> int:
 @contextmanager
 def live_server(app: FastAPI, log_level: str = "warning") -> Iterator[str]:
     """Serve ``app`` with uvicorn on 127.0.0.1 in a thread; yields the base URL."""
-    config = uvicorn.Config(app, host="127.0.0.1", port=free_port(), log_level=log_level,
-                            timeout_graceful_shutdown=1, ws="none")
+    config = uvicorn.Config(
+        app,
+        host="127.0.0.1",
+        port=free_port(),
+        log_level=log_level,
+        timeout_graceful_shutdown=1,
+        ws="none",
+    )
     server = uvicorn.Server(config)
     thread = threading.Thread(target=server.run, name="uvicorn-test", daemon=True)
     thread.start()

@@ -42,8 +42,10 @@ def base_url(tmp_path: Path) -> Iterator[str]:
 
 def test_events_stream_capture_progress_live(base_url: str) -> None:
     n_frames = 5
-    with httpx.Client(base_url=base_url, timeout=30) as client, \
-            client.stream("GET", "/events") as stream:
+    with (
+        httpx.Client(base_url=base_url, timeout=30) as client,
+        client.stream("GET", "/events") as stream,
+    ):
         assert stream.status_code == 200
         assert stream.headers["content-type"].startswith("text/event-stream")
         events = _events(stream)
@@ -72,8 +74,9 @@ def test_events_stream_capture_progress_live(base_url: str) -> None:
 
 def test_a_camera_that_drops_out_is_reported_live_and_recorded(tmp_path: Path) -> None:
     victim = small_sim_rig(n_cameras=4, scale=0.0625).cameras[1].id
-    options = RigOptions(backend_options={"sim": SimOptions(faults=FaultConfig(
-        disconnect_at={victim: 2}))})
+    options = RigOptions(
+        backend_options={"sim": SimOptions(faults=FaultConfig(disconnect_at={victim: 2}))}
+    )
     app = create_app(make_settings(tmp_path), rig_options=options, processor=PendingProcessor())
     with live_server(app) as url, httpx.stream("GET", f"{url}/events", timeout=30) as stream:
         events = _events(stream)
@@ -146,8 +149,11 @@ def test_the_token_never_reaches_the_logs(tmp_path: Path) -> None:
             # uvicorn configured its loggers at start-up; listen to them from now on
             for name in names[1:]:
                 logging.getLogger(name).addHandler(handler)
-            wrong = httpx.post(f"{url}/capture", json={"frames": 1},
-                               headers={"Authorization": f"Bearer {TOKEN}-wrong"})
+            wrong = httpx.post(
+                f"{url}/capture",
+                json={"frames": 1},
+                headers={"Authorization": f"Bearer {TOKEN}-wrong"},
+            )
             assert wrong.status_code == 403
             ok = httpx.post(f"{url}/capture", json={"frames": 1}, headers=AUTH)
             assert ok.status_code == 202

@@ -44,10 +44,13 @@ def test_captured_sequence_is_processed_into_a_skeleton(tmp_path: Path) -> None:
         assert response.status_code == 200
         doc = response.json()
         assert doc["stage"] == "final" and len(doc["frames"]) == 4
-        truth = json.loads((service(app).store.files.capture_dir(sid) / "ground_truth.json")
-                           .read_text())
-        got = np.array([[p if p is not None else [np.nan] * 3 for p in f["joints"]]
-                        for f in doc["frames"]], dtype=float)
+        truth = json.loads(
+            (service(app).store.files.capture_dir(sid) / "ground_truth.json").read_text()
+        )
+        got = np.array(
+            [[p if p is not None else [np.nan] * 3 for p in f["joints"]] for f in doc["frames"]],
+            dtype=float,
+        )
         want = np.array([f["joints"] for f in truth["frames"]], dtype=float)
         error = np.linalg.norm(got - want, axis=2)
         assert np.isfinite(error).all()

@@ -28,13 +28,32 @@ pytestmark = pytest.mark.slow
 @contextmanager
 def service_process(tmp_path: Path, rig: Path) -> Iterator[tuple[str, subprocess.Popen[bytes]]]:
     port = free_port()
-    env = {**os.environ, "STC_DATA_DIR": str(tmp_path / "data"), "STC_RIG": str(rig),
-           "STC_RENDER_SCALE": "1.0", "STC_API_TOKEN": TOKEN}
+    env = {
+        **os.environ,
+        "STC_DATA_DIR": str(tmp_path / "data"),
+        "STC_RIG": str(rig),
+        "STC_RENDER_SCALE": "1.0",
+        "STC_API_TOKEN": TOKEN,
+    }
     log = (tmp_path / f"service-{port}.log").open("wb")
     proc = subprocess.Popen(
-        [sys.executable, "-m", "uvicorn", "--factory", "stc_service.api.app:create_app_from_env",
-         "--host", "127.0.0.1", "--port", str(port), "--log-level", "warning"],
-        cwd=tmp_path, env=env, stdout=log, stderr=subprocess.STDOUT,
+        [
+            sys.executable,
+            "-m",
+            "uvicorn",
+            "--factory",
+            "stc_service.api.app:create_app_from_env",
+            "--host",
+            "127.0.0.1",
+            "--port",
+            str(port),
+            "--log-level",
+            "warning",
+        ],
+        cwd=tmp_path,
+        env=env,
+        stdout=log,
+        stderr=subprocess.STDOUT,
     )
     url = f"http://127.0.0.1:{port}"
 
@@ -114,8 +133,14 @@ def test_sigkill_mid_processing_resumes_by_itself(tmp_path: Path) -> None:
     store.close()
     with service_process(tmp_path, rig_path) as (url, _):
         if available:
-            seq = wait_for(lambda: (s := httpx.get(f"{url}/sequences/{sid}").json())["status"]
-                           in ("done", "failed") and s, 120)
+            seq = wait_for(
+                lambda: (
+                    (s := httpx.get(f"{url}/sequences/{sid}").json())["status"]
+                    in ("done", "failed")
+                    and s
+                ),
+                120,
+            )
             # it ran again after the restart, over the kept frames, and reported back
             assert seq["progress"]["frames"] == {"done": 2, "total": 2}, seq
             assert datetime.fromisoformat(seq["updated_at"]) > killed_at

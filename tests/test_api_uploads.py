@@ -44,14 +44,21 @@ def _png(rng: np.random.Generator, shape: tuple[int, int] = (68, 128)) -> bytes:
 def _capture_files(rng: np.random.Generator, n_frames: int = 3) -> dict[str, bytes]:
     """A recorded capture directory (DESIGN.md format) as name -> bytes."""
     rig = small_sim_rig(n_cameras=2, scale=0.0625)
-    rig = rig.model_copy(update={"cameras": tuple(
-        c.model_copy(update={"id": cid}) for c, cid in zip(rig.cameras, CAMERAS, strict=True))})
+    rig = rig.model_copy(
+        update={
+            "cameras": tuple(
+                c.model_copy(update={"id": cid})
+                for c, cid in zip(rig.cameras, CAMERAS, strict=True)
+            )
+        }
+    )
     files: dict[str, bytes] = {}
     with tempfile.TemporaryDirectory() as tmp:
         dump_rig(rig, Path(tmp) / "rig.yaml")
         files["take/rig.yaml"] = (Path(tmp) / "rig.yaml").read_bytes()
-    files["take/capture.json"] = json.dumps({"fps": 24.0, "action": "walk",
-                                             "frame_count": n_frames}).encode()
+    files["take/capture.json"] = json.dumps(
+        {"fps": 24.0, "action": "walk", "frame_count": n_frames}
+    ).encode()
     for k in range(n_frames):
         for cam in CAMERAS:
             files[f"take/frames/{k:06d}/{cam}.png"] = _png(rng)
@@ -77,10 +84,25 @@ def _zip(files: dict[str, bytes]) -> bytes:
 
 
 def _box(size: float) -> tuple[np.ndarray, np.ndarray]:
-    corners = np.array([[x, y, z] for x in (0, size) for y in (0, size) for z in (0, 2 * size)],
-                       dtype=np.float64)
-    faces = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
-                      [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+    corners = np.array(
+        [[x, y, z] for x in (0, size) for y in (0, size) for z in (0, 2 * size)], dtype=np.float64
+    )
+    faces = np.array(
+        [
+            [0, 1, 3],
+            [0, 3, 2],
+            [4, 6, 7],
+            [4, 7, 5],
+            [0, 4, 5],
+            [0, 5, 1],
+            [2, 3, 7],
+            [2, 7, 6],
+            [0, 2, 6],
+            [0, 6, 4],
+            [1, 5, 7],
+            [1, 7, 3],
+        ]
+    )
     return corners, faces
 
 
@@ -175,7 +197,7 @@ def _zip_symlink() -> bytes:
     out = io.BytesIO()
     with zipfile.ZipFile(out, "w") as zf:
         info = zipfile.ZipInfo("take/link")
-        info.external_attr = (0o120777 << 16)
+        info.external_attr = 0o120777 << 16
         zf.writestr(info, "/etc/passwd")
     return out.getvalue()
 
@@ -212,8 +234,11 @@ HOSTILE: dict[str, tuple[Callable[[], bytes], int, str]] = {
     "neither format": (lambda: _tar({"notes/readme.txt": b"hello"}), 422, "neither"),
     "fake image": (_bad_png_capture, 422, "not a png"),
     "unknown camera": (_unknown_camera_capture, 422, "not in rig.yaml"),
-    "bad rig": (lambda: _tar({"take/rig.yaml": b"cameras: 3\n", "take/capture.json": b"{}"}),
-                422, "rig.yaml"),
+    "bad rig": (
+        lambda: _tar({"take/rig.yaml": b"cameras: 3\n", "take/capture.json": b"{}"}),
+        422,
+        "rig.yaml",
+    ),
     "empty body": (lambda: b"", 422, "empty"),
 }
 

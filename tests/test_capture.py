@@ -22,9 +22,7 @@ from stc_service.export.skeleton_json import read_skeleton
 from tests.rigs import small_sim_rig
 
 
-def _capture(
-    out: Path, n: int, faults: FaultConfig | None = None, stop_after: int | None = None
-):  # type: ignore[no-untyped-def]
+def _capture(out: Path, n: int, faults: FaultConfig | None = None, stop_after: int | None = None):  # type: ignore[no-untyped-def]
     config = small_sim_rig(n_cameras=4, scale=0.0625)
     options = RigOptions(backend_options={"sim": SimOptions(faults=faults or FaultConfig())})
     writer = CaptureWriter(out, config, fps=15, frames_planned=n, action="arm-stretch")

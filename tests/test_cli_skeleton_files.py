@@ -29,7 +29,8 @@ def truth_and_pred(tmp_path: Path) -> tuple[Path, Path, np.ndarray]:
 
 
 def test_eval_reports_the_planted_error(
-    truth_and_pred: tuple[Path, Path, np.ndarray], tmp_path: Path,
+    truth_and_pred: tuple[Path, Path, np.ndarray],
+    tmp_path: Path,
     capsys: pytest.CaptureFixture[str],
 ) -> None:
     gt_path, pred_path, _ = truth_and_pred
@@ -62,7 +63,8 @@ def test_plot_and_export_write_files(
 
 
 def test_skeleton_file_errors_exit_2(
-    truth_and_pred: tuple[Path, Path, np.ndarray], tmp_path: Path,
+    truth_and_pred: tuple[Path, Path, np.ndarray],
+    tmp_path: Path,
     capsys: pytest.CaptureFixture[str],
 ) -> None:
     gt_path, pred_path, _ = truth_and_pred

@@ -23,8 +23,22 @@ def test_demo_records_processes_and_reports(
     rig = tmp_path / "rig.yaml"
     dump_rig(small_sim_rig(n_cameras=12, scale=0.5), rig)  # the service renders it at 0.25
     out = tmp_path / "demo"
-    argv = ["demo", "--rig", str(rig), "--port", str(free_port()), "--seconds", "0.2",
-            "--fps", "15", "--workers", "1", "-o", str(out), "--exit"]
+    argv = [
+        "demo",
+        "--rig",
+        str(rig),
+        "--port",
+        str(free_port()),
+        "--seconds",
+        "0.2",
+        "--fps",
+        "15",
+        "--workers",
+        "1",
+        "-o",
+        str(out),
+        "--exit",
+    ]
     assert main(argv) == 0
     printed = capsys.readouterr().out
     assert "done, 3 frames" in printed and "status page: http://127.0.0.1:" in printed

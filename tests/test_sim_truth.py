@@ -17,8 +17,9 @@ from tests.rigs import small_sim_rig
 
 def _project(cam: CameraConfig, points: np.ndarray) -> np.ndarray:
     rvec, _ = cv2.Rodrigues(cam.R_array)
-    pix, _ = cv2.projectPoints(points.astype(np.float64), rvec, cam.t_array, cam.K_array,
-                               cam.dist_array)
+    pix, _ = cv2.projectPoints(
+        points.astype(np.float64), rvec, cam.t_array, cam.K_array, cam.dist_array
+    )
     return pix.reshape(-1, 2)
 
 
@@ -68,8 +69,9 @@ def test_shoulder_left_is_the_subjects_own_left_in_a_front_camera() -> None:
     mask = masks[front.id]
 
     # the raised hand is where the image shows the person, the lowered side's mirror is empty
-    pix = _project(front, np.stack([hand_l, hand_r, posed.joints[Joint.HEAD],
-                                    posed.joints[Joint.HIP_CENTER]]))
+    pix = _project(
+        front, np.stack([hand_l, hand_r, posed.joints[Joint.HEAD], posed.joints[Joint.HIP_CENTER]])
+    )
     assert _inside(mask, pix[:2]).all()
     mirrored = hand_l * np.array([-1.0, 1.0, 1.0])  # where a raised right hand would be
     assert not _inside(mask, _project(front, mirrored[None]))[0]

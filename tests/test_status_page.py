@@ -20,8 +20,14 @@ from tests.test_api_helpers import TOKEN, live_server, service
 pytestmark = pytest.mark.browser
 REPO = Path(__file__).resolve().parent.parent
 ARTIFACTS = REPO / "test-artifacts"
-CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                 "--disable-component-update", "--disable-sync", "--no-first-run"]
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
 
 
 @pytest.fixture
@@ -41,20 +47,27 @@ def browser_page() -> Iterator[object]:
 
 def test_status_page_live_capture_and_viewer(browser_page: object, tmp_path: Path) -> None:
     page = browser_page
-    settings = Settings(data_dir=tmp_path / "data", render_scale=0.0625,  # the sim-50 rig
-                        api_token=TOKEN)
+    settings = Settings(
+        data_dir=tmp_path / "data",
+        render_scale=0.0625,  # the sim-50 rig
+        api_token=TOKEN,
+    )
     app = create_app(settings)
     with live_server(app) as url:
         page.goto(url)  # type: ignore[attr-defined]
         tiles = page.locator(".camera-tile")  # type: ignore[attr-defined]
         assert tiles.count() == 50
         page.wait_for_function(  # type: ignore[attr-defined]
-            "document.querySelector('#conn').textContent === 'live'", timeout=20_000)
+            "document.querySelector('#conn').textContent === 'live'", timeout=20_000
+        )
         page.wait_for_function(  # type: ignore[attr-defined]
             "[...document.querySelectorAll('.camera-tile img')].filter("
-            "i => i.complete && i.naturalWidth > 0).length === 50", timeout=60_000)
+            "i => i.complete && i.naturalWidth > 0).length === 50",
+            timeout=60_000,
+        )
         page.wait_for_function(  # type: ignore[attr-defined]
-            "document.querySelector('.camera-tile').dataset.state === 'open'", timeout=20_000)
+            "document.querySelector('.camera-tile').dataset.state === 'open'", timeout=20_000
+        )
         # watch the progress text change without the page reloading
         page.evaluate("""() => {  // type: ignore
             window.__noReload = true;
@@ -71,7 +84,8 @@ def test_status_page_live_capture_and_viewer(browser_page: object, tmp_path: Pat
         page.click("#capture-start")  # type: ignore[attr-defined]
         page.wait_for_function(  # type: ignore[attr-defined]
             "document.querySelector('#capture-progress').textContent.startsWith('complete')",
-            timeout=60_000)
+            timeout=60_000,
+        )
         progress = page.evaluate("window.__progress")  # type: ignore[attr-defined]
         counts = [p for p in progress if p.endswith("/ 8 frames")]
         assert len(set(counts)) >= 4, progress  # updates arrived one by one, live
@@ -86,12 +100,20 @@ def test_status_page_live_capture_and_viewer(browser_page: object, tmp_path: Pat
         # the worker queue reports the finished skeleton; the page loads it by itself
         truth = json.loads((store.files.capture_dir(sid) / "ground_truth.json").read_text())
         pipeline = service(app).pipeline
-        pipeline.on_event(ProcessingEvent(kind="skeleton", sequence_id=sid, stage="final",
-                                          skeleton={**truth, "stage": "final"}))
+        pipeline.on_event(
+            ProcessingEvent(
+                kind="skeleton",
+                sequence_id=sid,
+                stage="final",
+                skeleton={**truth, "stage": "final"},
+            )
+        )
         pipeline.on_event(ProcessingEvent(kind="finished", sequence_id=sid, ok=True))
         canvas = "document.querySelector('#viewer-canvas')"
-        page.wait_for_function(f"{canvas}.dataset.jointsDrawn === '20'",  # type: ignore[attr-defined]
-                               timeout=20_000)
+        page.wait_for_function(
+            f"{canvas}.dataset.jointsDrawn === '20'",  # type: ignore[attr-defined]
+            timeout=20_000,
+        )
         lit = """() => {
             const c = document.querySelector('#viewer-canvas');
             const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
@@ -110,12 +132,16 @@ def test_status_page_live_capture_and_viewer(browser_page: object, tmp_path: Pat
         assert page.evaluate(lit) != before  # type: ignore[attr-defined]
         # play advances the frames; scrubbing sets one
         page.click("#viewer-play")  # type: ignore[attr-defined]
-        page.wait_for_function(f"{canvas}.dataset.frame !== '0'",  # type: ignore[attr-defined]
-                               timeout=10_000)
+        page.wait_for_function(
+            f"{canvas}.dataset.frame !== '0'",  # type: ignore[attr-defined]
+            timeout=10_000,
+        )
         page.click("#viewer-play")  # type: ignore[attr-defined]
         page.fill("#viewer-scrub", "5")  # type: ignore[attr-defined]
-        page.wait_for_function(f"{canvas}.dataset.frame === '5'",  # type: ignore[attr-defined]
-                               timeout=5_000)
+        page.wait_for_function(
+            f"{canvas}.dataset.frame === '5'",  # type: ignore[attr-defined]
+            timeout=5_000,
+        )
         assert page.text_content("#viewer-frame") == "6 / 8"  # type: ignore[attr-defined]
         # the download buttons fetch the shown sequence in each export format
         bvh_href = page.get_attribute("#viewer-downloads a[data-format=bvh]", "href")  # type: ignore[attr-defined]

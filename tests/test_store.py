@@ -39,11 +39,21 @@ def _document(n_frames: int, rng: np.random.Generator, stage: str = "final") -> 
 
 def test_create_update_and_read_back(tmp_path: Path) -> None:
     store = _store(tmp_path)
-    rec = store.create(kind=SequenceKind.CAPTURE, status=SequenceStatus.CAPTURING, fps=30,
-                       n_frames_planned=5, action="arm-stretch", notes="take 1")
+    rec = store.create(
+        kind=SequenceKind.CAPTURE,
+        status=SequenceStatus.CAPTURING,
+        fps=30,
+        n_frames_planned=5,
+        action="arm-stretch",
+        notes="take 1",
+    )
     for k in range(5):
-        store.record_frame_set(rec.id, k, missing=["cam03"] if k == 2 else [],
-                               flags=["timestamp spread 3.1 ms > 1.0 ms"] if k == 4 else [])
+        store.record_frame_set(
+            rec.id,
+            k,
+            missing=["cam03"] if k == 2 else [],
+            flags=["timestamp spread 3.1 ms > 1.0 ms"] if k == 4 else [],
+        )
     store.set_progress(rec.id, "initial", 3, 5)
     store.set_timing(rec.id, "capture", 1.25)
     store.add_frame_error(rec.id, 3, "initial", "no silhouette in 2 views")
@@ -64,14 +74,17 @@ def test_create_update_and_read_back(tmp_path: Path) -> None:
 
 def test_list_pages_newest_first_and_filters(tmp_path: Path) -> None:
     store = _store(tmp_path)
-    ids = [store.create(kind=SequenceKind.CAPTURE, status=SequenceStatus.CAPTURED, fps=30).id
-           for _ in range(7)]
+    ids = [
+        store.create(kind=SequenceKind.CAPTURE, status=SequenceStatus.CAPTURED, fps=30).id
+        for _ in range(7)
+    ]
     store.set_status(ids[0], SequenceStatus.FAILED, "disk full")
     page, total = store.list(offset=0, limit=3)
     assert total == 7 and len(page) == 3
     everything = store.list(limit=50)[0]
-    assert [r.created_at for r in everything] == sorted((r.created_at for r in everything),
-                                                        reverse=True)
+    assert [r.created_at for r in everything] == sorted(
+        (r.created_at for r in everything), reverse=True
+    )
     assert {r.id for r in everything} == set(ids)
     failed, n_failed = store.list(status=SequenceStatus.FAILED)
     assert n_failed == 1 and failed[0].id == ids[0] and failed[0].message == "disk full"
@@ -126,8 +139,9 @@ def test_delete_removes_files_keeps_a_tombstone(tmp_path: Path) -> None:
 
 def test_recovery_marks_capturing_interrupted_and_requeues_processing(tmp_path: Path) -> None:
     store = _store(tmp_path)
-    capturing = store.create(kind=SequenceKind.CAPTURE, status=SequenceStatus.CAPTURING, fps=30,
-                             n_frames_planned=10)
+    capturing = store.create(
+        kind=SequenceKind.CAPTURE, status=SequenceStatus.CAPTURING, fps=30, n_frames_planned=10
+    )
     frames = store.files.capture_dir(capturing.id) / "frames"
     for k in range(3):  # three complete frame sets and one the writer had not renamed yet
         (frames / f"{k:06d}").mkdir(parents=True)
