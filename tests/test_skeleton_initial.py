@@ -9,7 +9,7 @@ trunk, as a studio hull does.
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pytest
@@ -20,6 +20,7 @@ from stc_service.skeleton.initial import (
     FrameSkeleton,
     InitialParams,
     MeshRejected,
+    RingPlacement,
     initial_skeleton,
 )
 from stc_service.skeleton.joints import JOINT_NAMES, LEFT_ARM, LEFT_LEG, MIRROR, N_JOINTS, Joint
@@ -139,6 +140,21 @@ def test_turned_body_gets_left_and_right_from_its_feet() -> None:
     r = _score("turned", posed.vertices @ rot.T, posed.faces, posed.joints @ rot.T)
     assert _sides_correct(r.skeleton, r.truth)
     assert np.nanmean(r.errors) <= 0.025
+
+
+@pytest.mark.parametrize("shape", ["broad", "short-slim"])
+def test_bent_knee_sits_where_shin_and_thigh_axes_meet(shape: str) -> None:
+    # the squat's bottom (knees at 86 degrees) is in no calibration frame
+    posed = _posed(shape, "squat", 1.6)
+    straight_only = InitialParams(rings=replace(RingPlacement(), bend_blend=(179.0, 180.0)))
+    axes = _score("axes", posed.vertices, posed.faces, posed.joints)
+    rings = _score("rings only", posed.vertices, posed.faces, posed.joints, straight_only)
+    knees = [Joint.KNEE_LEFT, Joint.KNEE_RIGHT]
+    hips = [Joint.HIP_LEFT, Joint.HIP_RIGHT]
+    print(f"\n{shape} knees: axes {axes.errors[knees]} m, rings {rings.errors[knees]} m")
+    assert axes.errors[knees].max() < 0.02
+    assert rings.errors[knees].min() > 0.025  # the ring slid up the thigh
+    assert axes.errors[hips].max() < 0.04  # hips hang off the knees
 
 
 def test_paper_placement_runs_and_rings_measure_better() -> None:

@@ -107,7 +107,7 @@ class RingPlacement:
     spine_forward: float = -0.0079
     shoulder_center_offset: tuple[float, float] = (0.0137, -0.0126)
     shoulder_trunk_offset: Vec3 = (-0.0433, 0.0932, 0.0034)
-    """shoulder minus neck ring (up, outward, forward), head-scale units"""
+    """shoulder minus shoulder_center (up, outward, forward), head-scale units"""
     merge_radius: float = 0.08
     profile_levels: tuple[float, ...] = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9)
     arm_radius: tuple[float, ...] = (0.0473, 0.0303, 0.0398, 0.0448, 0.0493, 0.054, 0.0668, 0.1125)
@@ -347,10 +347,8 @@ def _place_rings(seg: Segmentation, params: InitialParams) -> _Placer:
     )
 
     forward = seg.forward
-    for limb, (_, kn, _, _) in _LEG_JOINTS.items():
-        _place_bent_joint(
-            placer, seg, rp, limb, kn, (rp.shin_axis, rp.thigh_axis), rp.knee_bend_offset
-        )
+    for limb, (_, knee, _, _) in _LEG_JOINTS.items():
+        _place_bent_knee(placer, seg, rp, limb, knee)
     # hips from the thigh axis lines: the rings near the crotch are the webbed ones
     axes = {limb: _axis_line(seg, limb, rp.thigh_axis, rp) for limb in _LEG_JOINTS}
     for limb, (hip, knee, _, _) in _LEG_JOINTS.items():
@@ -423,36 +421,31 @@ def bent_joint(
     return BentJoint(lower, upper, bend, _orthogonal(u, w), _orthogonal(-w, u))
 
 
-def _place_bent_joint(
-    placer: _Placer,
-    seg: Segmentation,
-    rp: RingPlacement,
-    limb: Limb,
-    joint: Joint,
-    spans: tuple[tuple[float, float], tuple[float, float]],
-    offsets: tuple[float, float],
+def _place_bent_knee(
+    placer: _Placer, seg: Segmentation, rp: RingPlacement, limb: Limb, knee: Joint
 ) -> None:
-    """Move a bent knee towards where its two bone axes meet.
+    """Move a bent knee towards where its shin and thigh axes meet.
 
-    On a bent joint the shortest paths from the extremity run round the inside of the bend,
-    so the ring at the calibrated level slides up the upper bone; the bone axes do not.
-    Between ``rp.bend_blend`` degrees the joint blends from the ring to the axes' meeting
-    point (parallel axes meet nowhere useful).
+    On a bent knee the shortest paths from the foot run round the inside of the bend, so
+    the ring at the calibrated level slides up the thigh (3-4 cm at 90 degrees); the bone
+    axes do not.  Between ``rp.bend_blend`` degrees the knee blends from the ring to the
+    axes' meeting point (near-parallel axes meet nowhere useful).  Elbows keep their rings:
+    on the CMU motions they stay within 1.3-2.7 cm at bends up to 133 degrees.
     """
-    ring_p, field = placer.get(joint), seg.limbs[limb]
+    ring_p, field = placer.get(knee), seg.limbs[limb]
     if ring_p is None or field is None:
         return
-    axes = bent_joint(seg, limb, spans[0], spans[1], rp)
+    axes = bent_joint(seg, limb, rp.shin_axis, rp.thigh_axis, rp)
     if axes is None:
         return
     lo, hi = rp.bend_blend
     weight = float(np.clip((axes.bend - lo) / (hi - lo), 0.0, 1.0))
     if weight == 0.0:
         return
-    meet = axes.meet(offsets, field.scale)
+    meet = axes.meet(rp.knee_bend_offset, field.scale)
     if np.linalg.norm(meet - ring_p) > rp.max_bend_shift * field.scale:
         return  # the axes cross far from the ring: one of them is off, keep the ring
-    placer.put(joint, (1.0 - weight) * ring_p + weight * meet, placer.confidence[joint])
+    placer.put(knee, (1.0 - weight) * ring_p + weight * meet, placer.confidence[knee])
 
 
 def neck_joint(seg: Segmentation, levels: tuple[float, float], offset: float) -> np.ndarray | None:
