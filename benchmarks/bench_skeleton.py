@@ -355,6 +355,27 @@ def fit_neck_line(
     )
 
 
+def scale_ratios(data: list[Frame]) -> tuple[float, float]:
+    """(arm_per_head_hand, leg_per_head_foot) of SegmentParams: means over ``data`` of half
+    the hand-to-hand (foot-to-foot) geodesic over the mean head-to-hand (head-to-foot)."""
+    sp_ = init.SegmentParams()
+    arm, leg = [], []
+    for _, v, f, _ in data:
+        seg = segment_body(
+            coarsen_mesh(clean_mesh(v, f), sp_.max_graph_vertices), sp_, np.array([0.0, 1.0, 0.0])
+        )
+        head, al, ar, ll, lr = seg.limbs
+        assert head is not None and ll is not None and lr is not None
+        leg.append(
+            0.5 * ll.distance[lr.tip] / (0.5 * (head.distance[ll.tip] + head.distance[lr.tip]))
+        )
+        if al is not None and ar is not None:
+            arm.append(
+                0.5 * al.distance[ar.tip] / (0.5 * (head.distance[al.tip] + head.distance[ar.tip]))
+            )
+    return round(float(np.mean(arm)), 4), round(float(np.mean(leg)), 4)
+
+
 def calibrate(data: list[Frame], rp: init.RingPlacement) -> init.RingPlacement:
     """Refit ring levels (grid search) and local-frame offsets (means) on ``data``."""
     params = init.InitialParams(rings=rp)
@@ -456,6 +477,8 @@ def main() -> None:
                 init.InitialParams(rings=rp),
                 f"calibrated on {train}, tested on the other shapes",
             )
+        arm_ratio, leg_ratio = scale_ratios(data)
+        print(f"\nSegmentParams: arm_per_head_hand={arm_ratio}, leg_per_head_foot={leg_ratio}")
         print("\nfitted on all shapes:", calibrate(data, init.RingPlacement()))
         return
     teasar = not args.no_teasar and teasar_available()

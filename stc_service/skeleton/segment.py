@@ -6,9 +6,10 @@ trunk is no extremity and leaves its arm out) -> head = the widest tip (its ring
 few cm in), feet = the two tips geodesically farthest from the head, hands = the others
 (cross-checked against "head = smallest sum of distances") -> left/right from the body
 (toes point forward, up x forward = left; the caller's facing only as fallback) -> limbs
-cut along geodesic level sets from each extremity, at fractions of a per-limb scale (half
-the hand-to-hand geodesic for arms, half the foot-to-foot one for legs, head-to-feet for
-the head and trunk; head-based estimates where fused limbs shortcut those geodesics).
+cut along geodesic level sets from each extremity, at fractions of a per-limb scale (for
+arms the geometric mean of half the hand-to-hand geodesic and a head-to-hand estimate, for
+legs of half the foot-to-foot one and a head-to-foot estimate, head-to-feet for the head
+and trunk; the head-based estimate alone where fused limbs shortcut the pair geodesic).
 """
 
 from __future__ import annotations
@@ -80,12 +81,14 @@ LIMB_PARTS: dict[Limb, tuple[Part, ...]] = {
 class SegmentParams:
     """Settings of the segmentation; lengths in metres, cuts as fractions of limb scales.
 
-    Arm cuts are fractions of the arm scale (half the hand-to-hand geodesic), leg cuts of
-    the leg scale (half the foot-to-foot geodesic), head and torso cuts of the head scale
-    (mean head-to-foot geodesic), all measured from the extremity.  When fused or webbed
-    limbs shortcut hand-to-hand or foot-to-foot, the scales fall back to the head-to-hand
-    and head-to-foot geodesics times ``arm_per_head_hand`` / ``leg_per_head_foot``.
-    Defaults calibrated on the MakeHuman body (benchmarks/bench_skeleton.py).
+    Arm cuts are fractions of the arm scale, leg cuts of the leg scale, head and torso cuts
+    of the head scale (mean head-to-foot geodesic), all measured from the extremity.  The
+    arm (leg) scale blends half the hand-to-hand (foot-to-foot) geodesic with the
+    head-to-hand (head-to-foot) geodesic times ``arm_per_head_hand`` / ``leg_per_head_foot``
+    (``*_pair_weight``): armpit and crotch webbing shorten the pair geodesics, deep squats
+    the head-based ones.  When the pair geodesic is clearly short (fused limbs), the
+    head-based estimate alone is used.  Ratios are means over the clean calibration frames
+    of ``benchmarks/bench_skeleton.py`` (MakeHuman body, four shapes, 48 frames).
     """
 
     min_extremity_persistence: float = 0.14
@@ -102,11 +105,18 @@ class SegmentParams:
     hip_cut: float = 0.9
     neck_cut: float = 0.175
     torso_split: float = 0.38
-    arm_per_head_hand: float = 0.73
-    leg_per_head_foot: float = 0.505
+    arm_per_head_hand: float = 0.7335
+    leg_per_head_foot: float = 0.5021
     min_scale_ratio: float = 0.93
     """hand-to-hand (foot-to-foot) below this fraction of its head-based estimate is a
     shortcut through fused limbs; the head-based estimate is used instead"""
+    arm_pair_weight: float = 0.5
+    leg_pair_weight: float = 0.5
+    """weight of half hand-to-hand (foot-to-foot) against the head-based estimate in the
+    limb scale (weighted geometric mean).  On the clean calibration frames 0.5 gives the
+    steadiest joint fractions: CV of the best-fitting ring level over the 48 frames, wrist /
+    elbow / shoulder 2.2 / 1.9 / 1.6 % (pair only 2.9 / 2.8 / 2.3 %, head only 3.0 / 2.6 /
+    2.7 %), ankle / knee 1.5 / 3.1 % (pair only 2.1 / 3.0 %, head only 2.2 / 3.9 %)"""
     max_limb_ring_radius: float = 0.2
     """fraction of the limb scale; a wider ring halfway down a limb is not a limb"""
 
@@ -429,6 +439,11 @@ def label_patches(
     return labels.astype(np.int64)
 
 
+def _blend(pair: float, from_head: float, pair_weight: float) -> float:
+    """Weighted geometric mean of the two estimates of a limb scale (metres)."""
+    return float(pair**pair_weight * from_head ** (1.0 - pair_weight))
+
+
 def _scales(
     pairwise: np.ndarray, lab: ExtremityLabels, params: SegmentParams
 ) -> tuple[float, float, float, list[str]]:
@@ -444,6 +459,8 @@ def _scales(
             "leg scale from the head"
         )
         leg = leg_guess
+    else:
+        leg = _blend(leg, leg_guess, params.leg_pair_weight)
     arm_guess = (
         params.arm_per_head_hand * float(np.mean([pairwise[h, k] for k in lab.hands]))
         if lab.hands
@@ -457,6 +474,8 @@ def _scales(
                 "arm scale from the head"
             )
             arm = arm_guess
+        else:
+            arm = _blend(arm, arm_guess, params.arm_pair_weight)
     else:
         arm = arm_guess
     return arm, leg, head_foot, problems
