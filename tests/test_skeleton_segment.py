@@ -23,9 +23,11 @@ from stc_service.skeleton.initial import EXPECTED_PATCH_EDGES, check_patch_graph
 from stc_service.skeleton.joints import Joint
 from stc_service.skeleton.mesh import MeshRejected, clean_mesh, coarsen_mesh, edge_graph
 from stc_service.skeleton.segment import (
+    HEAD_FROM_CENTRAL,
     Limb,
     Part,
     SegmentParams,
+    label_extremities,
     patch_adjacency,
     segment_body,
 )
@@ -256,6 +258,31 @@ def test_patches_agree_with_the_skin_weights(shape, action, t) -> None:
         assert mine.any()
         # the knee and elbow cuts are level sets, the skin-weight borders are not: 0.6
         assert float((truth[mine] == part).mean()) > 0.6, part.name
+
+
+def _layout(head: np.ndarray, hands: np.ndarray, feet: np.ndarray) -> np.ndarray:
+    """Geodesic distances (5, 5) between tips of a stick body: tips in order head, hand,
+    hand, foot, foot, every path through a trunk point at ``hands``/``feet`` lengths."""
+    to_trunk = np.array([head, hands[0], hands[1], feet[0], feet[1]])
+    return to_trunk[:, None] + to_trunk[None, :] - 2 * np.diag(to_trunk)
+
+
+def test_extremity_labels_fall_back_to_the_central_tip_when_girth_misleads() -> None:
+    pairwise = _layout(np.array(0.35), np.array([0.6, 0.65]), np.array([1.05, 1.1]))
+    # the head's tip in the mouth measures no girth; a foot is "widest"
+    girth = np.array([0.033, 0.033, 0.033, 0.039, 0.038])
+    lab = label_extremities(pairwise, girth)
+    assert lab.head == 0 and set(lab.hands) == {1, 2} and set(lab.feet) == {3, 4}
+    assert HEAD_FROM_CENTRAL in lab.problems
+    # a clearly widest head is kept and nothing is flagged
+    clear = label_extremities(pairwise, np.array([0.09, 0.033, 0.033, 0.039, 0.038]))
+    assert clear.head == 0 and clear.problems == ()
+
+
+def test_extremity_labels_reject_a_layout_no_body_has() -> None:
+    pairwise = _layout(np.array(0.35), np.array([1.0, 1.05]), np.array([1.05, 1.1]))
+    with pytest.raises(MeshRejected, match="layout fits no body"):
+        label_extremities(pairwise, np.array([0.09, 0.033, 0.033, 0.039, 0.038]))
 
 
 def test_clean_body_has_the_paper_patch_graph() -> None:

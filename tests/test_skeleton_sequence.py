@@ -80,7 +80,10 @@ SQUAT_BROAD = SequenceSpec("squat/broad", "broad", "squat", 1.2, 16)
 # crouching (pelvis 0.68 -> 0.42 m) while facing -x, 90 degrees off the rig's facing: in
 # frames 5-11 the feet give no forward direction, so left/right come from the alignment
 BVH_TURN = SequenceSpec("bvh-131_01-turn/short-slim", "short-slim", "", 2.8, 12, "131_01.bvh")
-MAIN_SPECS = (ARM_STRETCH, WALK, SQUAT, BVH_WALK, SQUAT_BROAD, BVH_TURN)
+# hands low in front (CMU 01_01, 22 s): in frames 3-4 the head's maximum lies in the open
+# mouth, whose tip has no head girth, so the head is taken as the most central extremity
+BVH_HANDS_LOW = SequenceSpec("bvh-01_01-hands-low/broad", "broad", "", 21.9, 12, "01_01.bvh")
+MAIN_SPECS = (ARM_STRETCH, WALK, SQUAT, BVH_WALK, SQUAT_BROAD, BVH_TURN, BVH_HANDS_LOW)
 
 HULL_SPECS = (
     SequenceSpec("arm-stretch/default", "default", "arm-stretch", 0.0, 8),

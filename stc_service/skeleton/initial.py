@@ -64,6 +64,9 @@ AxisLine = tuple[np.ndarray, np.ndarray, float]
 SIDED_JOINTS = tuple(int(j) for j in (*LEFT_ARM, *RIGHT_ARM, *LEFT_LEG, *RIGHT_LEG))
 SIDES_GUESSED_CONFIDENCE = 0.3
 """Factor on the limb confidences of a frame whose left/right came from the given facing."""
+HEAD_GUESSED_CONFIDENCE = 0.3
+"""Factor on head and shoulder_center confidences of a frame whose head tip was not the
+widest extremity."""
 
 
 @dataclass(frozen=True)
@@ -663,6 +666,9 @@ def initial_skeleton(
     if missing:
         problems.append("joints not found: " + ", ".join(missing))
     confidence = placer.confidence.copy()
+    if seg.head_from_central:
+        # measured from a tip that may lie in the face (an open mouth): weak head and neck
+        confidence[[Joint.HEAD, Joint.SHOULDER_CENTER]] *= HEAD_GUESSED_CONFIDENCE
     if seg.sides_from_given_facing:
         # left/right came from the rig's facing, not from the body: a guess that the
         # sequence's alignment should overrule from frames whose sides the body decided

@@ -140,6 +140,9 @@ class LimbField:
 
 
 GIVEN_FACING_USED = "feet do not agree on a forward direction; used the given facing"
+HEAD_FROM_CENTRAL = (
+    "the head is the most central extremity, not the widest (its tip may sit in the face)"
+)
 
 
 @dataclass(frozen=True)
@@ -162,6 +165,11 @@ class Segmentation:
     problems: tuple[str, ...]
     normals: np.ndarray
     """(N, 3) float, outward unit vertex normals of the working mesh"""
+
+    @property
+    def head_from_central(self) -> bool:
+        """The head tip was chosen as the most central extremity: its girth did not show."""
+        return HEAD_FROM_CENTRAL in self.problems
 
     @property
     def sides_from_given_facing(self) -> bool:
@@ -287,36 +295,46 @@ def label_extremities(pairwise: np.ndarray, girth: np.ndarray) -> ExtremityLabel
     """Head, hands and feet among 3-5 extremities.
 
     pairwise : (K, K) geodesic distances, girth : (K,) ring radius near each tip.
-    Head = the widest tip (cross-checked with the smallest sum of distances when all five
-    are there); feet = the two tips farthest from the head; hands = the others, which
-    must be clearly nearer the head than the feet.  Raises :class:`MeshRejected` when
-    the layout fits no body.
+    Head = the widest tip, cross-checked with the most central one (smallest sum of
+    distances) when all five are there; feet = the two tips farthest from the head; hands
+    = the others, which must be clearly nearer the head than the feet.  When the widest
+    tip is hardly wider than the rest (a tip in the mouth or under the chin measures no
+    head girth) or gives no body layout, the central tip is tried as the head.  Raises
+    :class:`MeshRejected` when no candidate gives a body layout.
     """
     k = len(girth)
     problems: list[str] = []
-    head = int(np.argmax(girth))
-    others = sorted((i for i in range(k) if i != head), key=lambda i: pairwise[head, i])
+    widest = int(np.argmax(girth))
+    runner_up = max((girth[i] for i in range(k) if i != widest), default=0.0)
+    clearly_widest = girth[widest] >= 1.3 * runner_up
+    candidates = [widest]
     if k == 5:
         central = int(np.argmin(pairwise.sum(axis=1)))
-        if central != head:
+        if central != widest:
             problems.append(
                 "the widest extremity is not the most central one: head label uncertain"
             )
-    runner_up = max((girth[i] for i in others), default=0.0)
-    if girth[head] < 1.3 * runner_up:
+            candidates = [widest, central] if clearly_widest else [central, widest]
+    if not clearly_widest:
         problems.append(
-            f"head hardly wider than a hand or foot ({girth[head]:.3f} vs {runner_up:.3f} m)"
+            f"head hardly wider than a hand or foot ({girth[widest]:.3f} vs {runner_up:.3f} m)"
         )
-    feet = (others[-1], others[-2])
-    hands = tuple(others[:-2])
-    nearest_foot = min(pairwise[head, feet[0]], pairwise[head, feet[1]])
-    for h in hands:
-        if pairwise[head, h] > 0.8 * nearest_foot:
-            raise MeshRejected(
-                f"three extremities are about as far from the head as feet are "
-                f"({pairwise[head, h]:.2f} vs {nearest_foot:.2f} m): the layout fits no body"
-            )
-    return ExtremityLabels(head, hands, feet, tuple(problems))
+    failures = []
+    for head in candidates:
+        others = sorted((i for i in range(k) if i != head), key=lambda i: pairwise[head, i])
+        feet = (others[-1], others[-2])
+        hands = tuple(others[:-2])
+        nearest_foot = min(pairwise[head, feet[0]], pairwise[head, feet[1]])
+        far = [h for h in hands if pairwise[head, h] > 0.8 * nearest_foot]
+        if not far:
+            if head != widest:
+                problems.append(HEAD_FROM_CENTRAL)
+            return ExtremityLabels(head, hands, feet, tuple(problems))
+        failures.append(
+            f"three extremities are about as far from the head as feet are "
+            f"({pairwise[head, far[0]]:.2f} vs {nearest_foot:.2f} m)"
+        )
+    raise MeshRejected(f"{failures[0]}: the layout fits no body")
 
 
 def _horizontal(v: np.ndarray) -> np.ndarray:
