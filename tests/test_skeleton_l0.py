@@ -27,7 +27,12 @@ from stc_service.skeleton.l0 import (
     solve_penalised,
 )
 from stc_service.skeleton.metrics import EvalReport, evaluate
-from stc_service.skeleton.temporal import AdjustError, AdjustParams, adjust_sequence
+from stc_service.skeleton.temporal import (
+    AdjustError,
+    AdjustParams,
+    adjust_sequence,
+    jittery_joints,
+)
 
 FPS = 30.0
 
@@ -260,6 +265,29 @@ def test_align_and_adjust_repair_a_corrupted_sequence(motion: str) -> None:
     assert final.accel_error * 3 <= corrupted.accel_error
     assert np.all(result.rejected[bad.garbage])  # the garbage frame was dropped
     assert result.rejected.mean() < 0.02
+
+
+def test_a_joint_that_jitters_alone_is_smoothed_in_a_clean_sequence() -> None:
+    rng = np.random.default_rng(31)
+    t = np.arange(30) / FPS
+    # smooth motion (0.5 Hz, 20 cm), one joint fast (2 Hz, 30 cm): real motion, not noise
+    phase = rng.uniform(0, 2 * np.pi, (1, N_JOINTS, 3))
+    frequency = np.full((1, N_JOINTS, 1), 0.5)
+    amplitude = np.full((1, N_JOINTS, 1), 0.2)
+    frequency[0, 11], amplitude[0, 11] = 2.0, 0.3
+    truth = amplitude * np.sin(2 * np.pi * frequency * t[:, None, None] + phase) + 1.0
+    jittery = truth.copy()
+    jittery[:, 7] += rng.normal(0.0, 0.004, (30, 3))  # one joint wobbles by 4 mm
+    observed = np.ones((30, N_JOINTS), dtype=bool)
+
+    assert not jittery_joints(truth, observed, 0.001).any()
+    assert np.flatnonzero(jittery_joints(jittery, observed, 0.001)).tolist() == [7]
+    before = np.linalg.norm(jittery[:, 7] - truth[:, 7], axis=-1).mean()
+    adjusted = adjust_sequence(jittery).joints
+    after = np.linalg.norm(adjusted[:, 7] - truth[:, 7], axis=-1).mean()
+    assert after < 0.8 * before, f"jittery joint {1000 * before:.1f} -> {1000 * after:.1f} mm"
+    # the other joints are left as they were
+    assert np.abs(np.delete(adjusted - truth, 7, axis=1)).max() < 1e-4
 
 
 def test_adjust_short_and_incomplete_sequences() -> None:

@@ -97,19 +97,19 @@ class RingPlacement:
     bend_blend: tuple[float, float] = (20.0, 35.0)
     """degrees: a knee bent less than the first stays at its ring, bent more than the second
     sits where its bone axes meet, blended in between"""
-    knee_bend_offset: tuple[float, float] = (-0.0396, 0.001)
+    knee_bend_offset: tuple[float, float] = (-0.0397, 0.0011)
     """(shin, thigh): bone line minus ring-centroid axis towards the inside of the bend,
     limb-scale units (the calf puts the shin's centroids behind the tibia)"""
     max_bend_shift: float = 0.25
     """limb-scale units: axes meeting farther than this from the knee ring are not trusted"""
     upper_arm_axis: tuple[float, float] = (0.60, 0.72)
-    hip_offset: Vec3 = (0.4408, 0.0085, -0.0206)
+    hip_offset: Vec3 = (0.4425, 0.0083, -0.0204)
     shoulder_offset: Vec3 = (0.287, -0.0027, 0.0125)
-    hip_center_offset: tuple[float, float] = (0.0061, 0.0023)
+    hip_center_offset: tuple[float, float] = (0.008, 0.0025)
     spine_fraction: float = 0.255
     spine_forward: float = -0.0079
     shoulder_center_offset: tuple[float, float] = (0.0137, -0.0126)
-    shoulder_trunk_offset: Vec3 = (-0.0433, 0.0932, 0.0034)
+    shoulder_trunk_offset: Vec3 = (-0.0433, 0.0932, 0.0035)
     """shoulder minus shoulder_center (up, outward, forward), head-scale units"""
     merge_radius: float = 0.08
     profile_levels: tuple[float, ...] = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9)

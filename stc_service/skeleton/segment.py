@@ -4,12 +4,13 @@ Route (STC_METHOD.md section 1, geometric): geodesic centre -> extremities as th
 persistent maxima of geodesic distance from it (five on a free body; a hand fused to the
 trunk is no extremity and leaves its arm out) -> head = the widest tip (its ring radius a
 few cm in), feet = the two tips geodesically farthest from the head, hands = the others
-(cross-checked against "head = smallest sum of distances") -> left/right from the body
+(cross-checked against "head = smallest sum of distances", which wins when the widest
+is hardly wider or gives no body layout) -> left/right from the body
 (toes point forward, up x forward = left; the caller's facing only as fallback) -> limbs
 cut along geodesic level sets from each extremity, at fractions of a per-limb scale (for
 arms the geometric mean of half the hand-to-hand geodesic and a head-to-hand estimate, for
-legs of half the foot-to-foot one and a head-to-foot estimate, head-to-feet for the head
-and trunk; the head-based estimate alone where fused limbs shortcut the pair geodesic).
+legs half the foot-to-foot one, head-to-feet for the head and trunk; the head-based
+estimate alone where fused limbs shortcut the pair geodesic).
 """
 
 from __future__ import annotations
@@ -85,10 +86,11 @@ class SegmentParams:
     of the head scale (mean head-to-foot geodesic), all measured from the extremity.  The
     arm (leg) scale blends half the hand-to-hand (foot-to-foot) geodesic with the
     head-to-hand (head-to-foot) geodesic times ``arm_per_head_hand`` / ``leg_per_head_foot``
-    (``*_pair_weight``): armpit and crotch webbing shorten the pair geodesics, deep squats
-    the head-based ones.  When the pair geodesic is clearly short (fused limbs), the
-    head-based estimate alone is used.  Ratios are means over the clean calibration frames
-    of ``benchmarks/bench_skeleton.py`` (MakeHuman body, four shapes, 48 frames).
+    (``*_pair_weight``; legs use the pair alone): armpit webbing shortens the pair
+    geodesic, deep squats the head-based ones.  When the pair geodesic is clearly short
+    (fused limbs), the head-based estimate alone is used.  Ratios are means over the clean
+    calibration frames of ``benchmarks/bench_skeleton.py`` (MakeHuman body, four shapes, 48
+    frames).
     """
 
     min_extremity_persistence: float = 0.14
@@ -111,12 +113,15 @@ class SegmentParams:
     """hand-to-hand (foot-to-foot) below this fraction of its head-based estimate is a
     shortcut through fused limbs; the head-based estimate is used instead"""
     arm_pair_weight: float = 0.5
-    leg_pair_weight: float = 0.5
-    """weight of half hand-to-hand (foot-to-foot) against the head-based estimate in the
-    limb scale (weighted geometric mean).  On the clean calibration frames 0.5 gives the
-    steadiest joint fractions: CV of the best-fitting ring level over the 48 frames, wrist /
-    elbow / shoulder 2.2 / 1.9 / 1.6 % (pair only 2.9 / 2.8 / 2.3 %, head only 3.0 / 2.6 /
-    2.7 %), ankle / knee 1.5 / 3.1 % (pair only 2.1 / 3.0 %, head only 2.2 / 3.9 %)"""
+    """weight of half hand-to-hand against the head-based estimate in the arm scale
+    (weighted geometric mean).  On the clean calibration frames 0.5 gives the steadiest
+    joint fractions: CV of the best-fitting ring level over the 48 frames, wrist / elbow /
+    shoulder 2.2 / 1.9 / 1.6 % (pair only 2.9 / 2.8 / 2.3 %, head only 3.0 / 2.6 / 2.7 %)"""
+    leg_pair_weight: float = 1.0
+    """the same for the leg scale.  For legs the blend did not steady the knee's level
+    (CV 3.1 % against 3.0 % from the pair alone), and on the product's reconstructed meshes
+    (50 views, arm-stretch) it moved the knees up the thigh: per-frame MPJPE 2.70 cm with
+    the pair alone, 2.94 cm blended at 0.5"""
     max_limb_ring_radius: float = 0.2
     """fraction of the limb scale; a wider ring halfway down a limb is not a limb"""
 

@@ -18,7 +18,10 @@
    Whittaker smoother per joint on the L0 output, (W + μ_j DᵀD) X_j = W Z_j, with the same
    banded solver; gaps (W = 0) get its smooth (discrete cubic-spline) fill. μ_j is chosen per
    joint by generalised cross-validation, so slow joints are smoothed more than fast ones and a
-   clean sequence is barely touched; below σ̂ = ``min_noise`` only the gaps are filled.
+   clean sequence is barely touched; below σ̂ = ``min_noise`` only the gaps are filled,
+   except in joints that jitter on their own (σ̂_j ≥ ``min_noise`` with alternating third
+   differences, :func:`jittery_joints`; on a visual hull of the tall-male body walking the
+   shoulders and knees do: acceleration error 12.4 -> 3.3 m/s²).
 5. **Bone lengths**: bones set to their median lengths over the sequence by a few rounds of
    symmetric projection (both ends move), which keeps errors local, unlike a parent-to-child
    projection that carries every correction down to the hands and feet. Skipped on clean
@@ -103,28 +106,71 @@ def _nan_median_last(values: np.ndarray) -> np.ndarray:
 # Noise estimate
 
 
-def estimate_noise(
-    joints: np.ndarray, observed: np.ndarray | None = None, quantile: float = 0.25
-) -> float:
-    """Per-axis noise σ̂ (m) of joints : (T, 20, 3) from third differences.
+def joint_noise(joints: np.ndarray, observed: np.ndarray | None = None) -> np.ndarray:
+    """Per-joint, per-axis noise σ̂_j (m) of joints : (T, 20, 3) from third differences.
 
-    Per joint, σ̂_j = median |Δ³x| / (0.6745 √20) over its observed runs of 4 frames (exact for
-    white noise on a quadratic trajectory); the result is the ``quantile`` of the σ̂_j, because
-    real motion inflates the estimate of fast joints (hands, feet) while the noise is shared.
-    observed : (T, 20) bool (default: the finite entries). 0 when nothing can be estimated.
+    σ̂_j = median |Δ³x| / (0.6745 √20) over the joint's observed runs of 4 frames (exact for
+    white noise on a quadratic trajectory).  observed : (T, 20) bool (default: the finite
+    entries).  Returns (20,) float, NaN where a joint has no run of 4 observed frames.
     """
+    d3, _ = _third_differences(joints, observed)
+    if d3 is None:
+        return np.full(N_JOINTS, np.nan)
+    per_joint = _nan_median_last(np.moveaxis(np.abs(d3), 0, -1).reshape(N_JOINTS, -1))
+    return np.asarray(per_joint / (0.6745 * np.sqrt(20.0)))
+
+
+def jittery_joints(
+    joints: np.ndarray, observed: np.ndarray, min_noise: float, max_correlation: float = -0.5
+) -> np.ndarray:
+    """Joints : (T, 20, 3) whose frame-to-frame wobble is noise, not motion: (20,) bool.
+
+    A joint jitters when its σ̂_j reaches ``min_noise`` and its third differences alternate
+    (lag-1 correlation at most ``max_correlation``; white noise gives -0.75).  Real fast
+    motion (a hand, a hop) raises σ̂_j too, but its third differences change smoothly.
+    """
+    d3, ok = _third_differences(joints, observed)
+    out = np.zeros(N_JOINTS, dtype=bool)
+    if d3 is None or d3.shape[0] < 3:
+        return out
+    sigma = joint_noise(joints, observed)
+    both = ok[1:] & ok[:-1]  # (T-4, 20)
+    a, b = d3[1:], d3[:-1]
+    for j in np.flatnonzero(sigma >= min_noise):
+        pairs = both[:, j]
+        if pairs.sum() < 2:
+            continue
+        x, y = a[pairs, j].reshape(-1), b[pairs, j].reshape(-1)
+        denom = float(np.sqrt((x @ x) * (y @ y)))
+        out[j] = denom > 0 and float(x @ y) / denom <= max_correlation
+    return out
+
+
+def _third_differences(
+    joints: np.ndarray, observed: np.ndarray | None
+) -> tuple[np.ndarray | None, np.ndarray]:
+    """Δ³ of joints : (T, 20, 3) where 4 frames in a row are observed (NaN elsewhere), and
+    that mask (T-3, 20); (None, empty) below 4 frames."""
     if observed is None:
         observed = np.all(np.isfinite(joints), axis=-1)
     if joints.shape[0] < 4:
-        return 0.0
-    d3 = np.abs(joints[3:] - 3 * joints[2:-1] + 3 * joints[1:-2] - joints[:-3])
+        return None, np.zeros((0, N_JOINTS), dtype=bool)
+    d3 = joints[3:] - 3 * joints[2:-1] + 3 * joints[1:-2] - joints[:-3]
     ok = observed[3:] & observed[2:-1] & observed[1:-2] & observed[:-3]
-    samples = np.where(ok[..., None], d3, np.nan)  # (T-3, 20, 3)
-    per_joint = _nan_median_last(np.moveaxis(samples, 0, -1).reshape(N_JOINTS, -1))
+    return np.where(ok[..., None], d3, np.nan), ok
+
+
+def estimate_noise(
+    joints: np.ndarray, observed: np.ndarray | None = None, quantile: float = 0.25
+) -> float:
+    """Per-axis noise σ̂ (m) of the whole sequence: the ``quantile`` of :func:`joint_noise`,
+    because real motion inflates the estimate of fast joints (hands, feet) while sensor or
+    reconstruction noise is shared.  0 when nothing can be estimated."""
+    per_joint = joint_noise(joints, observed)
     per_joint = per_joint[np.isfinite(per_joint)]
     if per_joint.size == 0:
         return 0.0
-    return float(np.quantile(per_joint, quantile) / (0.6745 * np.sqrt(20.0)))
+    return float(np.quantile(per_joint, quantile))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -474,6 +520,7 @@ def adjust_sequence(
     kept = weights > 0
     data = np.where(kept[..., None], x, np.nan)
     sigma = estimate_noise(data, kept)
+    quiet = ~jittery_joints(data, kept, params.min_noise)
 
     current = data
     breaks = np.zeros_like(observed)
@@ -497,8 +544,13 @@ def adjust_sequence(
         source = current  # the L0 output where it ran (same as the data at α → ∞), else data
         row_scale = np.where(breaks, params.break_relax, 1.0)
         if clean:
-            # Clean data: keep them, and only fill the gaps (a vanishing penalty).
+            # Clean data: keep them, and only fill the gaps (a vanishing penalty); a joint
+            # that jitters on its own (a trimmed ring, an offset joint on a webbed mesh)
+            # still gets its cross-validated smoothing.
             strength = np.full(N_JOINTS, GAP_FILL_STRENGTH)
+            if not quiet.all():
+                gcv = gcv_strength(source, weights, np.asarray(params.gcv_grid), row_scale)
+                strength = np.where(quiet, GAP_FILL_STRENGTH, gcv)
         elif params.smoothing_strength is None:
             strength = gcv_strength(source, weights, np.asarray(params.gcv_grid), row_scale)
         else:
