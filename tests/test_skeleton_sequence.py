@@ -1,6 +1,6 @@
 """The STC skeleton core end to end, through the product's own tasks.
 
-Posed MakeHuman meshes (drivers.sim: built-in actions and a CMU BVH motion, four body
+Posed MakeHuman meshes (drivers.sim: built-in actions and CMU BVH motions, four body
 shapes) are written as PLY files, one per frame, and go through what ``stc skeleton
 MESH_DIR`` runs: ``mesh_task`` per frame (read -> initial 20-joint skeleton) and
 ``sequence_task`` per sequence (left/right alignment -> temporal adjustment), which gives the
@@ -9,10 +9,10 @@ joints with ``stc_service.skeleton.metrics.evaluate``; the figures print with ``
 and are repeated in the assertion messages.
 
 Sequences are short (8-30 frames at 30 fps) to keep the suite fast. The initial skeleton's
-constants were calibrated on still frames of the built-in actions
-(``benchmarks/bench_skeleton.py --calibrate``), the temporal step's on synthetic stick
-figures (``benchmarks/bench_l0.py --calibrate``); the BVH motion and the visual hulls are in
-neither calibration (docs/skeleton-method.md).
+constants were calibrated on still frames of the built-in actions outside every window
+scored here (``benchmarks/bench_skeleton.py --calibrate``; checked below), the temporal
+step's on synthetic stick figures (``benchmarks/bench_l0.py --calibrate``); the BVH motions
+and the visual hulls are in neither calibration (docs/skeleton-method.md).
 """
 
 from __future__ import annotations
