@@ -284,46 +284,28 @@ _RING_FIELDS = {
 }
 
 
-_BENT_JOINTS = {
-    "knee_bend_offset": (
-        ("shin_axis", "thigh_axis"),
-        ((Limb.LEG_L, Joint.KNEE_LEFT), (Limb.LEG_R, Joint.KNEE_RIGHT)),
-    ),
-}
-
-
-def fit_bend_offsets(
+def fit_knee_offsets(
     segs: list[tuple[Segmentation, np.ndarray]], rp: init.RingPlacement
 ) -> init.RingPlacement:
-    """Least-squares shifts of the two bone axes of knees bent past the blend
-    start: the meeting point is linear in the shifts, so one solve per joint kind."""
-    out = {}
-    for name, (span_names, pairs) in _BENT_JOINTS.items():
-        spans = tuple(getattr(rp, n) for n in span_names)
-        rows, rhs = [], []
-        for seg, truth in segs:
-            for limb, joint in pairs:
-                axes = init.bent_joint(seg, limb, spans[0], spans[1], rp)
-                field = seg.limbs[limb]
-                if axes is None or field is None or axes.bend < rp.bend_blend[0]:
-                    continue
-                m0 = axes.meet((0.0, 0.0), field.scale)
-                rows.append(
-                    np.stack(
-                        [
-                            axes.meet((1.0, 0.0), field.scale) - m0,
-                            axes.meet((0.0, 1.0), field.scale) - m0,
-                        ],
-                        axis=1,
-                    )
-                )
-                rhs.append(truth[joint] - m0)
-        if len(rows) < 4:
-            continue  # too few bent examples to fit: keep the current offsets
-        x, *_ = np.linalg.lstsq(np.concatenate(rows), np.concatenate(rhs), rcond=None)
-        out[name] = (round(float(x[0]), 4), round(float(x[1]), 4))
-        print(f"  {name}: {out[name]} from {len(rows)} bent joints")
-    return dataclasses.replace(rp, **out)  # type: ignore[arg-type]
+    """Least-squares shifts of the shin and thigh axes of the knees bent past the blend
+    start: the axes' meeting point is linear in the two shifts, so one solve."""
+    rows, rhs = [], []
+    for seg, truth in segs:
+        for limb, joint in ((Limb.LEG_L, Joint.KNEE_LEFT), (Limb.LEG_R, Joint.KNEE_RIGHT)):
+            axes = init.bent_joint(seg, limb, rp.shin_axis, rp.thigh_axis, rp)
+            field = seg.limbs[limb]
+            if axes is None or field is None or axes.bend < rp.bend_blend[0]:
+                continue
+            m0 = axes.meet((0.0, 0.0), field.scale)
+            shifted = [axes.meet(o, field.scale) - m0 for o in ((1.0, 0.0), (0.0, 1.0))]
+            rows.append(np.stack(shifted, axis=1))
+            rhs.append(truth[joint] - m0)
+    if len(rows) < 4:
+        return rp  # too few bent knees to fit: keep the current shifts
+    x, *_ = np.linalg.lstsq(np.concatenate(rows), np.concatenate(rhs), rcond=None)
+    offset = (round(float(x[0]), 4), round(float(x[1]), 4))
+    print(f"  knee_bend_offset: {offset} from {len(rows)} bent knees")
+    return dataclasses.replace(rp, knee_bend_offset=offset)
 
 
 def fit_neck_line(
@@ -355,30 +337,31 @@ def fit_neck_line(
     )
 
 
-def scale_ratios(data: list[Frame]) -> tuple[float, float]:
-    """(arm_per_head_hand, leg_per_head_foot) of SegmentParams: means over ``data`` of half
-    the hand-to-hand (foot-to-foot) geodesic over the mean head-to-hand (head-to-foot)."""
+def fit_scale_ratios(data: list[Frame]) -> init.SegmentParams:
+    """SegmentParams with ``arm_per_head_hand`` / ``leg_per_head_foot`` refit on ``data``:
+    means of half the hand-to-hand (foot-to-foot) geodesic over the mean head-to-hand
+    (head-to-foot) one."""
     sp_ = init.SegmentParams()
     arm, leg = [], []
     for _, v, f, _ in data:
-        seg = segment_body(
-            coarsen_mesh(clean_mesh(v, f), sp_.max_graph_vertices), sp_, np.array([0.0, 1.0, 0.0])
-        )
-        head, al, ar, ll, lr = seg.limbs
+        working = coarsen_mesh(clean_mesh(v, f), sp_.max_graph_vertices)
+        head, al, ar, ll, lr = segment_body(working, sp_, np.array([0.0, 1.0, 0.0])).limbs
         assert head is not None and ll is not None and lr is not None
-        leg.append(
-            0.5 * ll.distance[lr.tip] / (0.5 * (head.distance[ll.tip] + head.distance[lr.tip]))
-        )
+        leg.append(ll.distance[lr.tip] / (head.distance[ll.tip] + head.distance[lr.tip]))
         if al is not None and ar is not None:
-            arm.append(
-                0.5 * al.distance[ar.tip] / (0.5 * (head.distance[al.tip] + head.distance[ar.tip]))
-            )
-    return round(float(np.mean(arm)), 4), round(float(np.mean(leg)), 4)
+            arm.append(al.distance[ar.tip] / (head.distance[al.tip] + head.distance[ar.tip]))
+    return dataclasses.replace(
+        sp_,
+        arm_per_head_hand=round(float(np.mean(arm)), 4),
+        leg_per_head_foot=round(float(np.mean(leg)), 4),
+    )
 
 
-def calibrate(data: list[Frame], rp: init.RingPlacement) -> init.RingPlacement:
+def calibrate(
+    data: list[Frame], rp: init.RingPlacement, segment: init.SegmentParams
+) -> init.RingPlacement:
     """Refit ring levels (grid search) and local-frame offsets (means) on ``data``."""
-    params = init.InitialParams(rings=rp)
+    params = init.InitialParams(segment=segment, rings=rp)
     segs = []
     for _, v, f, truth in data:
         working = coarsen_mesh(clean_mesh(v, f), params.segment.max_graph_vertices)
@@ -397,8 +380,8 @@ def calibrate(data: list[Frame], rp: init.RingPlacement) -> init.RingPlacement:
                     )
         levels[name] = round(float(grid[int(np.argmin(cost))]), 3)
     rp = dataclasses.replace(rp, **levels)  # type: ignore[arg-type]
-    rp = fit_neck_line(segs, fit_bend_offsets(segs, rp))
-    params = init.InitialParams(rings=rp)
+    rp = fit_neck_line(segs, fit_knee_offsets(segs, rp))
+    params = init.InitialParams(segment=segment, rings=rp)
     hip, shoulder, trunk_sh, hip_c = [], [], [], []
     for seg, truth in segs:
         placer = init._place_rings(seg, params)
@@ -470,16 +453,21 @@ def main() -> None:
     data = frames(shapes)
     if args.calibrate:
         for train in (shapes[:2], shapes[2:]):
-            rp = calibrate([d for d in data if d[0].split()[0] in train], init.RingPlacement())
+            fit_on = [d for d in data if d[0].split()[0] in train]
+            segment = fit_scale_ratios(fit_on)
+            rp = calibrate(fit_on, init.RingPlacement(), segment)
             test = [d for d in data if d[0].split()[0] not in train]
             evaluate(
                 test,
-                init.InitialParams(rings=rp),
+                init.InitialParams(segment=segment, rings=rp),
                 f"calibrated on {train}, tested on the other shapes",
             )
-        arm_ratio, leg_ratio = scale_ratios(data)
-        print(f"\nSegmentParams: arm_per_head_hand={arm_ratio}, leg_per_head_foot={leg_ratio}")
-        print("\nfitted on all shapes:", calibrate(data, init.RingPlacement()))
+        segment = fit_scale_ratios(data)
+        print(
+            f"\nfitted on all shapes: SegmentParams(arm_per_head_hand="
+            f"{segment.arm_per_head_hand}, leg_per_head_foot={segment.leg_per_head_foot})"
+        )
+        print(calibrate(data, init.RingPlacement(), segment))
         return
     teasar = not args.no_teasar and teasar_available()
     if not args.no_timing:

@@ -105,7 +105,7 @@ class RingPlacement:
     upper_arm_axis: tuple[float, float] = (0.60, 0.72)
     hip_offset: Vec3 = (0.4425, 0.0083, -0.0204)
     shoulder_offset: Vec3 = (0.287, -0.0027, 0.0125)
-    hip_center_offset: tuple[float, float] = (0.008, 0.0025)
+    hip_center_offset: tuple[float, float] = (0.0073, 0.0027)
     spine_fraction: float = 0.255
     spine_forward: float = -0.0079
     shoulder_center_offset: tuple[float, float] = (0.0137, -0.0126)
