@@ -342,6 +342,8 @@ def _place_rings(seg: Segmentation, params: InitialParams) -> _Placer:
         ring_joint(an, limb, rp.ankle_ring)
         ring_joint(kn, limb, rp.knee_ring)
     ring_joint(Joint.HEAD, Limb.HEAD, rp.head_ring)
+    # the neck ring scores the joint (and stands in when the head ring is missing); the
+    # joint itself moves onto the head-to-neck line
     ring_joint(Joint.SHOULDER_CENTER, Limb.HEAD, rp.neck_line[1])
     placer.put(
         Joint.SHOULDER_CENTER,

@@ -462,46 +462,46 @@ def label_patches(
     return labels.astype(np.int64)
 
 
-def _blend(pair: float, from_head: float, pair_weight: float) -> float:
-    """Weighted geometric mean of the two estimates of a limb scale (metres)."""
-    return float(pair**pair_weight * from_head ** (1.0 - pair_weight))
+def _limb_scale(
+    pair: float, from_head: float, pair_weight: float, params: SegmentParams, what: str
+) -> tuple[float, list[str]]:
+    """One limb's scale (m) from half its pair geodesic and its head-based estimate.
+
+    A pair geodesic below ``min_scale_ratio`` of the estimate is a shortcut (``what`` says
+    through which limbs) and the estimate is used alone; otherwise the two blend as a
+    geometric mean weighted ``pair_weight`` towards the pair.
+    """
+    if pair < params.min_scale_ratio * from_head:
+        return from_head, [f"{what} ({2 * pair:.2f} m); scale from the head"]
+    return float(pair**pair_weight * from_head ** (1.0 - pair_weight)), []
 
 
 def _scales(
     pairwise: np.ndarray, lab: ExtremityLabels, params: SegmentParams
 ) -> tuple[float, float, float, list[str]]:
     """(arm, leg, head) scales in metres, with head-based fallbacks for shortcuts."""
-    problems = []
     h, (f0, f1) = lab.head, lab.feet
     head_foot = 0.5 * float(pairwise[h, f0] + pairwise[h, f1])
-    leg_guess = params.leg_per_head_foot * head_foot
-    leg = 0.5 * float(pairwise[f0, f1])
-    if leg < params.min_scale_ratio * leg_guess:
-        problems.append(
-            f"foot-to-foot geodesic is short ({2 * leg:.2f} m): legs fused or webbed low; "
-            "leg scale from the head"
-        )
-        leg = leg_guess
-    else:
-        leg = _blend(leg, leg_guess, params.leg_pair_weight)
-    arm_guess = (
-        params.arm_per_head_hand * float(np.mean([pairwise[h, k] for k in lab.hands]))
-        if lab.hands
-        else 0.0
+    leg, problems = _limb_scale(
+        0.5 * float(pairwise[f0, f1]),
+        params.leg_per_head_foot * head_foot,
+        params.leg_pair_weight,
+        params,
+        "foot-to-foot geodesic is short: legs fused or webbed low",
     )
-    if len(lab.hands) == 2:
-        arm = 0.5 * float(pairwise[lab.hands[0], lab.hands[1]])
-        if arm < params.min_scale_ratio * arm_guess:
-            problems.append(
-                f"hand-to-hand geodesic is short ({2 * arm:.2f} m): arms fused to the body; "
-                "arm scale from the head"
-            )
-            arm = arm_guess
-        else:
-            arm = _blend(arm, arm_guess, params.arm_pair_weight)
-    else:
-        arm = arm_guess
-    return arm, leg, head_foot, problems
+    if not lab.hands:
+        return 0.0, leg, head_foot, problems
+    arm_guess = params.arm_per_head_hand * float(np.mean([pairwise[h, k] for k in lab.hands]))
+    if len(lab.hands) < 2:
+        return arm_guess, leg, head_foot, problems
+    arm, arm_problems = _limb_scale(
+        0.5 * float(pairwise[lab.hands[0], lab.hands[1]]),
+        arm_guess,
+        params.arm_pair_weight,
+        params,
+        "hand-to-hand geodesic is short: arms fused to the body",
+    )
+    return arm, leg, head_foot, problems + arm_problems
 
 
 def segment_body(mesh: BodyMesh, params: SegmentParams, facing: np.ndarray) -> Segmentation:
