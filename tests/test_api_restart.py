@@ -17,8 +17,8 @@ import httpx
 import pytest
 
 from drivers.config import load_rig
+from drivers.recording import complete_frames
 from stc_service.store import SequenceStatus, SequenceStore
-from stc_service.store.files import complete_frame_indices
 from tests.test_api_helpers import AUTH, TOKEN, free_port, wait_for, write_small_rig
 
 REPO = Path(__file__).resolve().parent.parent
@@ -87,7 +87,7 @@ def test_sigkill_mid_capture_keeps_complete_frame_sets(tmp_path: Path) -> None:
         proc.send_signal(signal.SIGKILL)
         proc.wait(10)
     capture_dir = data / "sequences" / sid / "capture"
-    on_disk = complete_frame_indices(capture_dir)
+    on_disk = complete_frames(capture_dir)
     assert len(on_disk) >= 6 and on_disk == list(range(len(on_disk)))
 
     with service_process(tmp_path, rig_path) as (url, _):
@@ -151,4 +151,4 @@ def test_sigkill_mid_processing_resumes_by_itself(tmp_path: Path) -> None:
             seq = httpx.get(f"{url}/sequences/{sid}").json()
             assert seq["status"] == "captured" and "not available" in seq["message"], seq
         assert seq["frames_captured"] == 2
-        assert len(complete_frame_indices(data / "sequences" / sid / "capture")) == 2
+        assert len(complete_frames(data / "sequences" / sid / "capture")) == 2

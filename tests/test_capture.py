@@ -70,7 +70,7 @@ def test_replay_yields_identical_frame_sets(tmp_path: Path) -> None:
         assert list(s.missing) == entry["missing"]
         assert {c: f.timestamp_ns for c, f in s.frames.items()} == entry["timestamps_ns"]
         for cam, frame in s.frames.items():
-            from drivers.replay.camera import read_image
+            from drivers.recording import read_image
 
             on_disk = read_image(root / "frames" / f"{s.trigger_index:06d}" / f"{cam}.png")
             assert np.array_equal(frame.image, on_disk)

@@ -19,12 +19,13 @@ import cloudpickle
 import numpy as np
 
 from drivers.config import RigConfig
+from drivers.recording import encode_image
 from drivers.registry import RigOptions
 from drivers.rig import Rig
 from drivers.sim.faults import FaultConfig
 from drivers.sim.scene import SimOptions, SimScene
 from stc_service.capture.session import run_capture
-from stc_service.capture.writer import CaptureWriter, encode_image
+from stc_service.capture.writer import CaptureWriter
 from stc_service.export.ply import write_ply
 from stc_service.jobs.meshes import Y_UP_TO_Z_UP
 from stc_service.jobs.outcome import FrameOutcome

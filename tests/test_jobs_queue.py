@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from stc_service.jobs.capture_watch import capture_state
+from drivers.recording import CaptureLayout, read_index
 from stc_service.jobs.cluster import ClusterConfig
 from stc_service.jobs.events import JobEvent
 from stc_service.jobs.params import MeshReading, PipelineParams
@@ -123,18 +123,18 @@ def test_frames_are_processed_while_the_capture_records(queue: WorkerQueue, tmp_
 
     def on_event(event: JobEvent) -> None:
         if event.kind == "submitted":
-            status_at_submit.append(capture_state(capture).status)
+            status_at_submit.append(read_index(capture).status)
 
     recorder.start()
     try:
-        while not (capture / "capture.json").exists():
+        while not CaptureLayout(capture).has_index:
             recorder.join(0.05)
         summary = queue.process_capture(
             capture, tmp_path / "out", on_event, follow=True, task=truth_mesh_task, timeout_s=240
         )
     finally:
         recorder.join()
-    assert capture_state(capture).status == "complete"
+    assert read_index(capture).status == "complete"
     assert [o.index for o in summary.outcomes] == list(range(5))
     assert all(o.ok for o in summary.outcomes), [o.error for o in summary.outcomes]
     assert len(status_at_submit) == 5

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 from drivers.config import CameraConfig, RigConfig, dump_rig
+from drivers.recording import CaptureFormatError
 from stc_service.jobs.capture_io import (
     Capture,
-    CaptureReadError,
     read_frame_set,
     reconstruct_frame_set,
 )
@@ -152,7 +152,7 @@ def test_a_damaged_file_is_a_typed_frame_error_or_skipped(capture: Path, tmp_pat
 
 
 def test_not_a_capture_and_absent_frames(capture: Path, tmp_path: Path) -> None:
-    with pytest.raises(CaptureReadError, match="rig.yaml"):
+    with pytest.raises(CaptureFormatError, match="rig.yaml"):
         Capture(tmp_path)
     with pytest.raises(ReconstructionError) as info:
         read_frame_set(capture, 7)

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
+from drivers.recording import complete_frames
 from stc_service.skeleton.joints import JOINT_NAMES, N_JOINTS
 from stc_service.store import (
     SequenceKind,
@@ -19,7 +20,7 @@ from stc_service.store import (
     SkeletonDocument,
     atomic_write_bytes,
 )
-from stc_service.store.files import InvalidIdentifierError, complete_frame_indices
+from stc_service.store.files import InvalidIdentifierError
 
 
 def _store(tmp_path: Path) -> SequenceStore:
@@ -159,7 +160,7 @@ def test_recovery_marks_capturing_interrupted_and_requeues_processing(tmp_path: 
     rec = store.get(capturing.id)
     assert rec.status is SequenceStatus.INTERRUPTED and rec.n_frames_captured == 3
     assert "3 complete frame sets" in rec.message
-    assert complete_frame_indices(store.files.capture_dir(capturing.id)) == [0, 1, 2]
+    assert complete_frames(store.files.capture_dir(capturing.id)) == [0, 1, 2]
     assert store.get(done.id).status is SequenceStatus.DONE
     assert not any(store.files.tmp_root.iterdir())
 

@@ -6,6 +6,7 @@ import logging
 
 from pydantic import ValidationError
 
+from drivers.recording import complete_frames
 from stc_service.api.events import EventBus
 from stc_service.api.processing import (
     PendingProcessor,
@@ -14,7 +15,6 @@ from stc_service.api.processing import (
     Processor,
 )
 from stc_service.store import SequenceKind, SequenceStatus, SequenceStore, SkeletonDocument
-from stc_service.store.files import complete_frame_indices
 
 log = logging.getLogger(__name__)
 
@@ -54,7 +54,7 @@ class ProcessingPipeline:
             capture_dir = None
         else:
             capture_dir = files.capture_dir(sequence_id)
-            frames = tuple(complete_frame_indices(capture_dir))
+            frames = tuple(complete_frames(capture_dir))
             mesh_dir = None
         return ProcessingJob(
             sequence_id=sequence_id,

@@ -9,7 +9,6 @@ it moved into the sequence's folder; on any failure the temporary folder is remo
 
 from __future__ import annotations
 
-import json
 import shutil
 import stat
 import tarfile
@@ -23,7 +22,15 @@ from typing import IO, Literal
 import numpy as np
 
 from drivers.config import RigConfigError, load_rig
-from stc_service.store.files import CAMERA_ID_PATTERN, FRAME_DIR_PATTERN, IMAGE_SUFFIXES
+from drivers.recording import (
+    FRAME_DIR_PATTERN,
+    IMAGE_SUFFIXES,
+    CaptureFormatError,
+    CaptureLayout,
+    iter_frame_dirs,
+    read_index,
+)
+from stc_service.store.files import CAMERA_ID_PATTERN
 
 MAX_MEMBERS = 200_000
 UNPACK_RATIO_LIMIT = 20
@@ -230,28 +237,26 @@ def _image_magic_ok(path: Path) -> bool:
 
 
 def check_capture_dir(root: Path) -> ImportedCapture:
-    """Validate a recorded capture directory (DESIGN.md); raise :class:`UploadRejectedError`."""
+    """Validate a recorded capture directory (``drivers.recording``); raise
+    :class:`UploadRejectedError`."""
     try:
         rig = load_rig(root / "rig.yaml")
     except RigConfigError as exc:
         raise UploadRejectedError(f"rig.yaml: {exc}") from None
     try:
-        meta = json.loads((root / "capture.json").read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise UploadRejectedError(f"capture.json is not readable JSON: {exc}") from None
-    if not isinstance(meta, dict):
-        raise UploadRejectedError("capture.json must be a JSON object")
-    fps = meta.get("fps")
-    if not isinstance(fps, int | float) or not 0 < fps <= 1000:
-        raise UploadRejectedError("capture.json: 'fps' must be a number in (0, 1000]")
-    frames_dir = root / "frames"
+        index = read_index(root)
+    except CaptureFormatError as exc:  # the message without the server's temporary path
+        raise UploadRejectedError(
+            str(exc).replace(f"{root}/", "").replace(str(root), ".")
+        ) from None
+    if not index.fps <= 1000:
+        raise UploadRejectedError("the capture index: 'fps' must be a number in (0, 1000]")
+    frames_dir = CaptureLayout(root).frames_dir
     if not frames_dir.is_dir():
         raise UploadRejectedError("a capture directory needs a frames/ folder")
     cameras = set(rig.camera_ids)
     indices: list[int] = []
-    for entry in sorted(frames_dir.iterdir()):
-        if entry.name.startswith("."):  # e.g. a frame set a writer had not finished
-            continue
+    for entry in iter_frame_dirs(root):  # not the staging folders of unfinished sets
         if not entry.is_dir() or not FRAME_DIR_PATTERN.match(entry.name):
             raise UploadRejectedError(
                 f"frames/{entry.name}: expected folders named by frame number (000000)"
@@ -271,8 +276,7 @@ def check_capture_dir(root: Path) -> ImportedCapture:
         indices.append(int(entry.name))
     if not indices:
         raise UploadRejectedError("frames/ holds no frame set")
-    action = meta.get("action", "")
-    return ImportedCapture(root, float(fps), tuple(indices), str(action)[:64])
+    return ImportedCapture(root, index.fps, tuple(indices), index.action[:64])
 
 
 def check_mesh_sequence(root: Path) -> ImportedMeshes:
@@ -296,7 +300,8 @@ def check_mesh_sequence(root: Path) -> ImportedMeshes:
 
 def recognise(folder: Path) -> ImportedCapture | ImportedMeshes:
     root = content_root(folder)
-    if (root / "capture.json").is_file() or (root / "rig.yaml").is_file():
+    layout = CaptureLayout(root)
+    if layout.has_index or layout.rig_path.is_file():
         return check_capture_dir(root)
     return check_mesh_sequence(root)
 

@@ -1,8 +1,8 @@
 """Reading a recorded calibration take: its rig, its frames, and what the take says of itself.
 
-A calibration take is an ordinary recorded capture directory (DESIGN.md); a simulated one
-also holds ``calibration_take.json`` (the board, which frame shows it on the floor and
-where it lies), which ``stc calibrate`` uses as defaults.
+A calibration take is an ordinary recorded capture directory (``drivers.recording``); a
+simulated one also holds ``calibration_take.json`` (the board, which frame shows it on the
+floor and where it lies), which ``stc calibrate`` uses as defaults.
 """
 
 from __future__ import annotations
@@ -18,12 +18,7 @@ from typing import TypeVar
 import numpy as np
 
 from drivers.config import RigConfig, RigConfigError, load_rig
-from drivers.replay.camera import (
-    CaptureFormatError,
-    RecordedCapture,
-    read_capture_index,
-    read_image,
-)
+from drivers.recording import CaptureFormatError, CaptureLayout, read_image, read_index
 from stc_service.calibration.board import BoardSpec
 from stc_service.calibration.errors import CalibrationError
 from stc_service.calibration.world import FloorPlacement
@@ -90,10 +85,9 @@ class CalibrationTakeFiles:
     rig: RigConfig
     frames: tuple[int, ...]
     views: dict[int, tuple[str, ...]]
-    index: RecordedCapture
 
     def image_path(self, frame: int, camera_id: str) -> Path | None:
-        return self.index.image_path(frame, camera_id)
+        return CaptureLayout(self.root).image_path(frame, camera_id)
 
 
 def open_take(capture_dir: Path) -> CalibrationTakeFiles:
@@ -102,14 +96,14 @@ def open_take(capture_dir: Path) -> CalibrationTakeFiles:
     if not root.is_dir():
         raise CalibrationError(f"{capture_dir}: no such capture directory")
     try:
-        rig = load_rig(root / "rig.yaml")
-        index = read_capture_index.__wrapped__(root)  # not the cache: a take may be re-recorded
+        rig = load_rig(CaptureLayout(root).rig_path)
+        index = read_index(root)
     except (RigConfigError, CaptureFormatError) as exc:
         raise CalibrationError(str(exc)) from None
     if not index.frame_indices:
         raise CalibrationError(f"{capture_dir}: the capture has no frames")
-    views = {f: tuple(sorted(index.views[f])) for f in index.frame_indices}
-    return CalibrationTakeFiles(root, rig, index.frame_indices, views, index)
+    views = {f.index: tuple(sorted(f.timestamps_ns)) for f in index.frames}
+    return CalibrationTakeFiles(root, rig, index.frame_indices, views)
 
 
 def read_view(take: CalibrationTakeFiles, frame: int, camera_id: str) -> np.ndarray:

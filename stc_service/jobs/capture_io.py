@@ -1,11 +1,4 @@
-"""Read a recorded capture directory (DESIGN.md) into arrays for reconstruction.
-
-::
-
-    rig.yaml                              calibration (drivers.config.load_rig)
-    capture.json                          fps, frames, missing views
-    frames/<frame:06d>/<camera_id>.png    8-bit RGB or mono; .jpg/.jpeg and raw .npy also read
-    background/<camera_id>.png            clean plates
+"""Read a recorded capture directory (``drivers.recording``) into arrays for reconstruction.
 
 This is the I/O side of ``stc_service.reconstruction`` (which is pure and never touches
 files or ``drivers``): it turns the rig config into :class:`CameraCalib` values, reads the
@@ -15,7 +8,6 @@ caller catches one exception type per frame.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from functools import cached_property
@@ -25,16 +17,19 @@ from typing import Literal
 import numpy as np
 
 from drivers.config import RigConfig, RigConfigError, load_rig
-from drivers.replay.camera import IMAGE_SUFFIXES, CaptureFormatError
-from drivers.replay.camera import read_image as read_capture_image
+from drivers.recording import (
+    CaptureFormatError,
+    CaptureIndex,
+    CaptureLayout,
+    complete_frames,
+    find_image,
+    read_index,
+)
+from drivers.recording import read_image as read_capture_image
 from stc_service.reconstruction.calib import CameraCalib
 from stc_service.reconstruction.errors import FailureReason, ReconstructionError
 from stc_service.reconstruction.hull import VolumeBox
 from stc_service.reconstruction.pipeline import FrameMesh, ReconstructionParams, reconstruct_frame
-
-
-class CaptureReadError(ValueError):
-    """A directory that is not a readable recorded capture (rig.yaml, capture.json)."""
 
 
 def camera_calibs(rig: RigConfig) -> tuple[CameraCalib, ...]:
@@ -60,14 +55,6 @@ def read_image(path: Path) -> np.ndarray:
         return read_capture_image(Path(path))
     except CaptureFormatError as exc:
         raise ReconstructionError(FailureReason.CORRUPTED_IMAGE, str(exc)) from None
-
-
-def _find_image(folder: Path, camera_id: str) -> Path | None:
-    for suffix in IMAGE_SUFFIXES:
-        path = folder / f"{camera_id}{suffix}"
-        if path.is_file():
-            return path
-    return None
 
 
 def _fit_to_image(cam: CameraCalib, shape: tuple[int, ...]) -> CameraCalib:
@@ -104,67 +91,48 @@ class CaptureFrame:
 
 
 class Capture:
-    """A recorded capture directory, opened for reading (clean plates read once)."""
+    """A recorded capture directory, opened for reading (clean plates read once).
+
+    raises : CaptureFormatError (``drivers.recording``) for a directory that is not a
+        readable capture: no or a bad rig.yaml, no or a bad index
+    """
 
     def __init__(self, root: Path) -> None:
         self.root = Path(root)
-        if not (self.root / "rig.yaml").is_file():
-            raise CaptureReadError(f"{self.root}: no rig.yaml; is this a capture directory?")
+        self.layout = CaptureLayout(self.root)
+        if not self.layout.rig_path.is_file():
+            raise CaptureFormatError(f"{self.root}: no rig.yaml; is this a capture directory?")
         try:
-            self.rig = load_rig(self.root / "rig.yaml")
+            self.rig = load_rig(self.layout.rig_path)
         except RigConfigError as exc:
-            raise CaptureReadError(f"{self.root}: {exc}") from None
-        self.meta = self._read_meta()
+            raise CaptureFormatError(f"{self.root}: {exc}") from None
+        self.index: CaptureIndex = read_index(self.root)
         self.cameras = camera_calibs(self.rig)
         self.volume = volume_box(self.rig)
         self.facing = np.asarray(self.rig.actor.facing, dtype=np.float64)
 
-    def _read_meta(self) -> dict[str, object]:
-        path = self.root / "capture.json"
-        if not path.is_file():
-            raise CaptureReadError(f"{self.root}: no capture.json; is this a capture directory?")
-        try:
-            meta = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, ValueError) as exc:
-            raise CaptureReadError(f"{path}: not readable JSON ({exc})") from None
-        if not isinstance(meta, dict):
-            raise CaptureReadError(f"{path}: expected a JSON object")
-        return meta
-
     @property
     def fps(self) -> float:
-        return float(self.meta.get("fps", self.rig.trigger.fps))  # type: ignore[arg-type]
+        return self.index.fps
 
-    @cached_property
+    @property
     def frame_indices(self) -> tuple[int, ...]:
-        """The frame sets on disk, in order (capture.json's list, else the folders)."""
-        frames = self.meta.get("frames")
-        listed = []
-        if isinstance(frames, list):
-            listed = [int(f["index"]) for f in frames if isinstance(f, dict) and "index" in f]
-        if not listed:
-            folder = self.root / "frames"
-            listed = (
-                sorted(int(p.name) for p in folder.iterdir() if p.is_dir() and p.name.isdigit())
-                if folder.is_dir()
-                else []
-            )
-        return tuple(sorted(set(listed)))
+        """The frame sets on disk, in order (the index's list, else the folders)."""
+        return self.index.frame_indices or tuple(complete_frames(self.root))
 
     def recorded_missing(self, index: int) -> tuple[str, ...]:
-        frames = self.meta.get("frames")
-        if isinstance(frames, list):
-            for entry in frames:
-                if isinstance(entry, dict) and entry.get("index") == index:
-                    return tuple(str(c) for c in entry.get("missing", ()))
-        return ()
+        record = self.index.record(index)
+        if record is None and self.index.recording:  # landed since the index was read
+            self.index = read_index(self.root)
+            record = self.index.record(index)
+        return record.missing if record is not None else ()
 
     @cached_property
     def backgrounds(self) -> dict[str, np.ndarray]:
         """camera id -> clean plate (cameras without a plate file are absent)."""
         plates = {}
         for cam in self.cameras:
-            path = _find_image(self.root / "background", cam.id)
+            path = self.layout.background_path(cam.id)
             if path is not None:
                 plates[cam.id] = read_image(path)
         return plates
@@ -176,7 +144,7 @@ class Capture:
             file; "skip" treats that view as missing and records why
         raises : ReconstructionError(EMPTY_FRAME_SET) when the frame has no folder or files
         """
-        folder = self.root / "frames" / f"{index:06d}"
+        folder = self.layout.frame_dir(index)
         if not folder.is_dir():
             raise ReconstructionError(
                 FailureReason.EMPTY_FRAME_SET,
@@ -187,7 +155,7 @@ class Capture:
         unreadable: dict[str, str] = {}
         missing = list(self.recorded_missing(index))
         for cam in self.cameras:
-            path = _find_image(folder, cam.id)
+            path = find_image(folder, cam.id)
             if path is None:
                 if cam.id not in missing:
                     missing.append(cam.id)

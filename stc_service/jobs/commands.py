@@ -15,7 +15,7 @@ from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
 
-from stc_service.jobs.capture_watch import capture_state
+from drivers.recording import CaptureFormatError, read_index
 from stc_service.jobs.cluster import ClusterConfig
 from stc_service.jobs.errors import JobInputError
 from stc_service.jobs.events import EventCallback, JobEvent
@@ -79,6 +79,14 @@ def _copy_final(summary: JobSummary, out_json: Path) -> None:
         tmp.replace(out_json)
 
 
+def _require_capture(capture_dir: Path) -> None:
+    """Fail early, with the reason, on a folder that is not a recorded capture."""
+    try:
+        read_index(capture_dir)
+    except CaptureFormatError as exc:
+        raise JobInputError(str(exc)) from None
+
+
 def reconstruct_command(
     capture_dir: Path,
     out_dir: Path,
@@ -95,7 +103,7 @@ def reconstruct_command(
     follow : a capture still recording is followed until it stops.
     params : reconstruction settings (meshes only: no skeleton is extracted).
     """
-    capture_state(Path(capture_dir))  # fails early on a folder that is not a capture
+    _require_capture(Path(capture_dir))
     params = replace(params or PipelineParams(), mesh_folder=".", extract_skeleton=False)
     with _queue(workers, scheduler) as queue, _progress_bar(progress, "frame", "reconstruct") as cb:
         return queue.process_capture(
@@ -119,7 +127,7 @@ def process_command(
     kept in :func:`work_dir_for` ``(out_json)``; the final stage is also written to
     ``out_json``.
     """
-    capture_state(Path(capture_dir))
+    _require_capture(Path(capture_dir))
     out_json = Path(out_json)
     with _queue(workers, scheduler) as queue, _progress_bar(progress, "frame", "process") as cb:
         summary = queue.process_capture(

@@ -30,8 +30,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from drivers.recording import complete_frames, read_index
 from stc_service.jobs import stages
-from stc_service.jobs.capture_watch import capture_state, complete_frames
 from stc_service.jobs.cluster import ClusterConfig, close_client, open_client
 from stc_service.jobs.events import EventCallback, JobEvent, ignore_event
 from stc_service.jobs.meshes import list_mesh_files
@@ -423,15 +423,15 @@ class WorkerQueue:
         """Every complete frame set of a capture (or ``frames``) -> meshes, skeleton files.
 
         follow : the capture may still be recording: keep submitting frame sets as they land
-            until ``capture.json`` says it stopped, or no new frame set came for
+            until its index says it stopped, or no new frame set came for
             ``follow_stall_s`` (a recorder that died leaves ``capturing`` behind).
         """
         capture_dir = Path(capture_dir)
-        state = capture_state(capture_dir)
+        recorded = read_index(capture_dir)  # CaptureFormatError: not a capture folder
         job = self.start_capture_job(
             capture_dir,
             out_dir,
-            state.fps,
+            recorded.fps,
             params,
             on_event,
             name=name,
@@ -448,13 +448,13 @@ class WorkerQueue:
 
         def refresh() -> bool:
             nonlocal last_new
-            ended = not follow or not capture_state(capture_dir).recording
+            ended = not follow or not read_index(capture_dir).recording
             for index in complete_frames(capture_dir):  # after reading the status: none missed
                 if job.submit(index):
                     last_new = time.monotonic()
             if not ended and time.monotonic() - last_new > follow_stall_s:
                 log.warning(
-                    "%s: no new frame set for %.0f s while capture.json says capturing; "
+                    "%s: no new frame set for %.0f s while the index says capturing; "
                     "processing what is there",
                     capture_dir,
                     follow_stall_s,

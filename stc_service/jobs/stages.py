@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from drivers.recording import CaptureFormatError, CaptureLayout
 from stc_service.jobs.capture_io import Capture, CaptureFrame, reconstruct_frame_set
 from stc_service.jobs.errors import JobInputError
 from stc_service.reconstruction.pipeline import FrameStats, ReconstructionParams
@@ -29,7 +30,7 @@ def describe_failure(exc: BaseException) -> str:
     detail = getattr(exc, "detail", None)
     if reason is not None and detail:
         return f"{getattr(reason, 'value', reason)}: {detail}"
-    if isinstance(exc, JobInputError):  # its message already names the file and the fix
+    if isinstance(exc, JobInputError | CaptureFormatError):  # names the file and the fix
         return str(exc)
     return f"{type(exc).__name__}: {exc}"
 
@@ -64,8 +65,9 @@ class ReconstructedMesh:
 
 
 @lru_cache(maxsize=2)
-def _open_capture(capture_dir: str, rig_mtime_ns: int, meta_mtime_ns: int) -> Capture:
-    # one per worker process and state of the capture: clean plates are read once per take
+def _open_capture(capture_dir: str, rig_mtime_ns: int, finished: bool) -> Capture:
+    # one per worker process and take: clean plates are read once; a frame set that lands
+    # while the take records is looked up in the index afresh (Capture.recorded_missing)
     return Capture(Path(capture_dir))
 
 
@@ -78,11 +80,10 @@ def _mtime_ns(path: Path) -> int:
 
 def read_frame(capture_dir: Path, index: int) -> CaptureFrame:
     """Frame ``index`` of a recorded capture directory (raises ``ReconstructionError`` for
-    an empty frame set or an unreadable image, ``CaptureReadError`` for a bad directory)."""
+    an empty frame set or an unreadable image, ``CaptureFormatError`` for a bad directory)."""
     root = Path(capture_dir).resolve()
-    capture = _open_capture(
-        str(root), _mtime_ns(root / "rig.yaml"), _mtime_ns(root / "capture.json")
-    )
+    layout = CaptureLayout(root)
+    capture = _open_capture(str(root), _mtime_ns(layout.rig_path), layout.summary_path.is_file())
     return capture.frame(index)
 
 

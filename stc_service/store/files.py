@@ -4,7 +4,7 @@ Layout::
 
     <data_dir>/stc.sqlite3
     <data_dir>/tmp/                       uploads and imports being checked
-    <data_dir>/sequences/<id>/capture/    the recorded capture directory (DESIGN.md format)
+    <data_dir>/sequences/<id>/capture/    the recorded capture directory (drivers.recording)
     <data_dir>/sequences/<id>/meshes/     an imported mesh sequence, <frame:06d>.ply
     <data_dir>/sequences/<id>/reconstruction/   per-frame meshes written by processing
     <data_dir>/sequences/<id>/skeleton/<stage>.json
@@ -21,10 +21,10 @@ import shutil
 import tempfile
 from pathlib import Path
 
+from drivers.recording import CaptureLayout
+
 SEQUENCE_ID_PATTERN = re.compile(r"^[0-9]{8}T[0-9]{6}-[0-9a-f]{6}$")
 CAMERA_ID_PATTERN = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
-FRAME_DIR_PATTERN = re.compile(r"^[0-9]{6}$")
-IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".npy")  # the capture-directory contract
 
 
 class InvalidIdentifierError(ValueError):
@@ -66,12 +66,7 @@ class SequenceFiles:
             raise InvalidIdentifierError(f"{camera_id!r} is not a camera id")
         if frame_index < 0:
             return None
-        folder = self.capture_dir(sequence_id) / "frames" / f"{frame_index:06d}"
-        for suffix in IMAGE_SUFFIXES:
-            candidate = folder / f"{camera_id}{suffix}"
-            if candidate.is_file():
-                return candidate
-        return None
+        return CaptureLayout(self.capture_dir(sequence_id)).image_path(frame_index, camera_id)
 
     def frame_mesh(self, sequence_id: str, frame_index: int) -> Path | None:
         """The mesh of one frame: the reconstruction if processed, else an imported one."""
@@ -101,19 +96,3 @@ class SequenceFiles:
                 shutil.rmtree(entry, ignore_errors=True)
             else:
                 entry.unlink(missing_ok=True)
-
-
-def complete_frame_indices(capture_dir: Path) -> list[int]:
-    """Indices of the frame sets fully written in a capture directory, sorted.
-
-    The capture writer renames a frame set's folder into place only once every image is
-    written, so a folder named ``<frame:06d>`` is a complete set.
-    """
-    frames = capture_dir / "frames"
-    if not frames.is_dir():
-        return []
-    return sorted(
-        int(entry.name)
-        for entry in frames.iterdir()
-        if entry.is_dir() and FRAME_DIR_PATTERN.match(entry.name)
-    )

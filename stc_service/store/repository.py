@@ -17,9 +17,10 @@ from pathlib import Path
 from sqlalchemy import Engine, func, select
 from sqlalchemy.orm import Session, sessionmaker
 
+from drivers.recording import complete_frames
 from stc_service.fileio import atomic_write_text
 from stc_service.store.database import make_engine, make_session_factory
-from stc_service.store.files import SEQUENCE_ID_PATTERN, SequenceFiles, complete_frame_indices
+from stc_service.store.files import SEQUENCE_ID_PATTERN, SequenceFiles
 from stc_service.store.models import FrameErrorRow, SequenceKind, SequenceRow, SequenceStatus
 from stc_service.store.skeleton_doc import SkeletonDocument
 
@@ -333,7 +334,7 @@ class SequenceStore:
             ).all()
             for row in rows:
                 if row.status == SequenceStatus.CAPTURING.value:
-                    kept = complete_frame_indices(self.files.capture_dir(row.id))
+                    kept = complete_frames(self.files.capture_dir(row.id))
                     row.status = SequenceStatus.INTERRUPTED.value
                     row.n_frames_captured = len(kept)
                     row.message = (
