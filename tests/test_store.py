@@ -111,7 +111,13 @@ def test_skeleton_round_trip_and_csv(tmp_path: Path) -> None:
     assert path.parent.parent == store.files.sequence_dir(rec.id)
     assert store.get(rec.id).skeleton_stages == ("final",)
     loaded = SkeletonDocument.model_validate_json(path.read_bytes())
-    assert loaded == doc
+    # the one skeleton writer keeps coordinates to the micrometre
+    assert loaded.model_dump(exclude={"frames"}) == doc.model_dump(exclude={"frames"})
+    for got, want in zip(loaded.frames, doc.frames, strict=True):
+        assert got.index == want.index and got.t == pytest.approx(want.t, abs=1e-6)
+        assert [p is None for p in got.joints] == [p is None for p in want.joints]
+        for p, q in zip(got.joints, want.joints, strict=True):
+            assert p is None or q is None or np.allclose(p, q, atol=1e-6)
 
 
 def test_skeleton_documents_are_validated(tmp_path: Path) -> None:

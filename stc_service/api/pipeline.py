@@ -14,7 +14,8 @@ from stc_service.api.processing import (
     ProcessingJob,
     Processor,
 )
-from stc_service.store import SequenceKind, SequenceStatus, SequenceStore, SkeletonDocument
+from stc_service.skeleton.sequence import SkeletonSequence
+from stc_service.store import SequenceKind, SequenceStatus, SequenceStore
 
 log = logging.getLogger(__name__)
 
@@ -122,7 +123,7 @@ class ProcessingPipeline:
         elif event.kind == "skeleton":
             if event.skeleton is None:
                 raise ValueError("a skeleton event without a skeleton")
-            self.store.save_skeleton(sid, SkeletonDocument.model_validate(event.skeleton))
+            self.store.save_skeleton(sid, SkeletonSequence.from_dict(event.skeleton))
         elif event.kind == "finished":
             status = SequenceStatus.DONE if event.ok else SequenceStatus.FAILED
             self.store.set_status(sid, status, event.message)

@@ -1,16 +1,17 @@
-"""A skeleton sequence and its skeleton-JSON form (DESIGN.md, "Skeleton JSON")."""
+"""A skeleton sequence (arrays) and its skeleton-JSON form (``skeleton.document``)."""
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from pydantic import ValidationError
 
+from stc_service.skeleton.document import SKELETON_STAGES, SkeletonDocument
 from stc_service.skeleton.joints import JOINT_NAMES, N_JOINTS, PARENTS
 
-STAGES = ("truth", "initial", "aligned", "final")
+STAGES = SKELETON_STAGES
 
 
 class SkeletonFormatError(ValueError):
@@ -102,36 +103,32 @@ class SkeletonSequence:
 
     @classmethod
     def from_dict(cls, doc: Any) -> SkeletonSequence:
-        if not isinstance(doc, dict):
-            raise SkeletonFormatError("a skeleton JSON document is an object")
+        """A skeleton JSON document (validated by :class:`SkeletonDocument`) -> arrays."""
         try:
-            names = tuple(doc["joint_names"])
-            if names != JOINT_NAMES:
-                raise SkeletonFormatError(
-                    "joint_names must be the 20 standard joints in Kinect v1 order"
-                )
-            if doc.get("units", "m") != "m":
-                raise SkeletonFormatError("units must be 'm'")
-            frames = doc["frames"]
-            T = len(frames)
-            joints = np.full((T, N_JOINTS, 3), np.nan)
-            confidence = np.zeros((T, N_JOINTS))
-            indices = np.zeros(T, dtype=np.int64)
-            for i, frame in enumerate(frames):
-                indices[i] = int(frame["index"])
-                pts = frame["joints"]
-                if len(pts) != N_JOINTS:
-                    raise SkeletonFormatError(f"frame {i}: expected 20 joints, got {len(pts)}")
-                for j, p in enumerate(pts):
-                    if p is not None:
-                        if len(p) != 3 or not all(math.isfinite(float(v)) for v in p):
-                            raise SkeletonFormatError(f"frame {i} joint {j}: not a finite 3-vector")
-                        joints[i, j] = p
-                conf = frame.get("confidence")
-                confidence[i] = conf if conf is not None else np.isfinite(joints[i, :, 0])
-            problems = tuple((int(p["index"]), str(p["reason"])) for p in doc.get("problems", []))
-            return cls(joints, confidence, float(doc["fps"]), str(doc["stage"]), indices, problems)
-        except (KeyError, TypeError, ValueError) as exc:
-            if isinstance(exc, SkeletonFormatError):
-                raise
-            raise SkeletonFormatError(f"not a skeleton JSON document: {exc}") from None
+            document = SkeletonDocument.model_validate(doc)
+        except ValidationError as exc:
+            reasons = "; ".join(
+                f"{'.'.join(str(p) for p in e['loc']) or 'document'}: {e['msg']}"
+                for e in exc.errors()[:3]
+            )
+            raise SkeletonFormatError(f"not a skeleton JSON document: {reasons}") from None
+        return cls.from_document(document)
+
+    @classmethod
+    def from_document(cls, document: SkeletonDocument) -> SkeletonSequence:
+        T = len(document.frames)
+        joints = np.full((T, N_JOINTS, 3), np.nan)
+        confidence = np.zeros((T, N_JOINTS))
+        indices = np.zeros(T, dtype=np.int64)
+        for i, frame in enumerate(document.frames):
+            indices[i] = frame.index
+            for j, p in enumerate(frame.joints):
+                if p is not None:
+                    joints[i, j] = p
+            given = "confidence" in frame.model_fields_set
+            confidence[i] = frame.confidence if given else np.isfinite(joints[i, :, 0])
+        problems = tuple((p.index, p.reason) for p in document.problems)
+        return cls(joints, confidence, document.fps, document.stage, indices, problems)
+
+    def to_document(self) -> SkeletonDocument:
+        return SkeletonDocument.model_validate(self.to_dict())

@@ -1,6 +1,10 @@
 """The store: sequence metadata in SQLAlchemy (SQLite by default) and files on disk."""
 
 from stc_service.fileio import atomic_write_bytes, atomic_write_text
+from stc_service.skeleton.document import (
+    SkeletonDocument,
+    SkeletonFrame,
+)
 from stc_service.store.files import SequenceFiles
 from stc_service.store.models import SequenceKind, SequenceStatus
 from stc_service.store.repository import (
@@ -10,10 +14,6 @@ from stc_service.store.repository import (
     SequenceRecord,
     SequenceStore,
     StoreError,
-)
-from stc_service.store.skeleton_doc import (
-    SkeletonDocument,
-    SkeletonFrame,
 )
 
 __all__ = [

@@ -18,11 +18,12 @@ from sqlalchemy import Engine, func, select
 from sqlalchemy.orm import Session, sessionmaker
 
 from drivers.recording import complete_frames
-from stc_service.fileio import atomic_write_text
+from stc_service.export.skeleton_json import write_skeleton
+from stc_service.skeleton.document import SkeletonDocument
+from stc_service.skeleton.sequence import SkeletonSequence
 from stc_service.store.database import make_engine, make_session_factory
 from stc_service.store.files import SEQUENCE_ID_PATTERN, SequenceFiles
 from stc_service.store.models import FrameErrorRow, SequenceKind, SequenceRow, SequenceStatus
-from stc_service.store.skeleton_doc import SkeletonDocument
 
 
 class StoreError(Exception):
@@ -282,15 +283,20 @@ class SequenceStore:
             )
 
     # --- skeletons -----------------------------------------------------------------
-    def save_skeleton(self, sequence_id: str, document: SkeletonDocument) -> Path:
-        """Store one stage's skeleton JSON (validated) atomically and note the stage."""
+    def save_skeleton(
+        self, sequence_id: str, skeleton: SkeletonSequence | SkeletonDocument
+    ) -> Path:
+        """Store one stage's skeleton JSON atomically (the one writer,
+        ``export.skeleton_json.write_skeleton``, problems included) and note the stage."""
         self.get(sequence_id)
-        path = self.files.skeleton_path(sequence_id, document.stage)
-        atomic_write_text(path, document.model_dump_json())
+        if isinstance(skeleton, SkeletonDocument):
+            skeleton = SkeletonSequence.from_document(skeleton)
+        path = self.files.skeleton_path(sequence_id, skeleton.stage)
+        write_skeleton(path, skeleton)
         with self._writing() as session:
             row = self._load(session, sequence_id)
-            if document.stage not in row.skeleton_stages:
-                row.skeleton_stages = [*row.skeleton_stages, document.stage]
+            if skeleton.stage not in row.skeleton_stages:
+                row.skeleton_stages = [*row.skeleton_stages, skeleton.stage]
             row.updated_at = _now()
         return path
 

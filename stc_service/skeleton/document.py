@@ -1,11 +1,17 @@
-"""The skeleton JSON document (DESIGN.md "Skeleton JSON"): typed model and CSV rendering."""
+"""The skeleton JSON document: the one schema of a skeleton file, upload and API response.
+
+``SkeletonSequence`` (the array form, ``skeleton.sequence``) is read from it
+(:meth:`SkeletonSequence.from_dict` validates through :class:`SkeletonDocument`) and
+written in it (:meth:`SkeletonSequence.to_dict`); ``problems`` lists the frames that were
+flagged or rejected, on every path (CLI files, the API, exports).
+"""
 
 from __future__ import annotations
 
 import math
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from stc_service.skeleton.joints import JOINT_NAMES, N_JOINTS, PARENTS
 
@@ -34,6 +40,15 @@ class SkeletonFrame(BaseModel):
         return self
 
 
+class SkeletonProblem(BaseModel):
+    """A frame that was flagged or rejected, and why."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    index: int
+    reason: str
+
+
 class SkeletonDocument(BaseModel):
     """A 20-joint skeleton per frame, in world metres, +z up."""
 
@@ -46,9 +61,18 @@ class SkeletonDocument(BaseModel):
     up: Literal["+z"] = "+z"
     stage: SkeletonStage
     frames: list[SkeletonFrame]
+    problems: list[SkeletonProblem] = Field(default_factory=list)
 
-    @model_validator(mode="after")
-    def _joint_table(self) -> SkeletonDocument:
-        if tuple(self.joint_names) != JOINT_NAMES or self.parents != PARENTS.tolist():
-            raise ValueError("joint_names and parents must be the standard 20-joint table")
-        return self
+    @field_validator("joint_names")
+    @classmethod
+    def _standard_names(cls, names: list[str]) -> list[str]:
+        if tuple(names) != JOINT_NAMES:
+            raise ValueError("joint_names must be the 20 standard joints in Kinect v1 order")
+        return names
+
+    @field_validator("parents")
+    @classmethod
+    def _standard_parents(cls, parents: list[int]) -> list[int]:
+        if parents != PARENTS.tolist():
+            raise ValueError("parents must be the standard 20-joint table")
+        return parents
