@@ -15,8 +15,8 @@ from fastapi import FastAPI
 
 from drivers.config import dump_rig
 from stc_service.api.app import create_app
-from stc_service.api.processing import PendingProcessor, Processor
 from stc_service.api.state import ServiceState
+from stc_service.jobs.protocol import PendingProcessor, Processor
 from stc_service.settings import Settings
 from tests.rigs import small_sim_rig
 

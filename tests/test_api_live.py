@@ -15,7 +15,7 @@ from drivers.registry import RigOptions
 from drivers.sim.faults import FaultConfig
 from drivers.sim.scene import SimOptions
 from stc_service.api.app import create_app
-from stc_service.api.processing import PendingProcessor
+from stc_service.jobs.protocol import PendingProcessor
 from tests.rigs import small_sim_rig
 from tests.test_api_helpers import AUTH, TOKEN, live_server, make_app, make_settings
 

@@ -3,18 +3,19 @@
 from __future__ import annotations
 
 import threading
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from stc_service.api.processing import ProcessingEvent, ProcessingJob, Processor
 from stc_service.export.ply import write_ply
 from stc_service.jobs.cluster import ClusterConfig
 from stc_service.jobs.processor import QueueProcessor, create_processor
+from stc_service.jobs.protocol import ProcessingEvent, ProcessingJob, Processor
 from stc_service.settings import Settings
 from stc_service.skeleton.sequence import SkeletonSequence
 from stc_service.store import SkeletonDocument
-from tests.test_jobs_helpers import FPS, body_sequence
+from tests.test_jobs_helpers import FAST, FPS, body_sequence, record_capture, small_rig
 
 
 def test_processor_runs_a_mesh_sequence_and_reports_it(tmp_path: Path) -> None:
@@ -63,3 +64,48 @@ def test_create_processor_follows_the_scheduler_setting(tmp_path: Path) -> None:
     processor = create_processor(settings)
     assert processor.config.scheduler == "tcp://10.0.0.5:8786" and processor.available
     processor.close()  # never connected: nothing to close
+
+
+def test_a_streamed_take_is_processed_frame_set_by_frame_set(tmp_path: Path) -> None:
+    capture = tmp_path / "capture"
+    record_capture(capture, 2, small_rig(n_cameras=6, scale=0.0625))
+    job = ProcessingJob(
+        sequence_id="20240101T000000-abcdef",
+        capture_dir=capture,
+        mesh_dir=None,
+        output_dir=tmp_path / "reconstruction",
+        fps=FPS,
+        frame_indices=(),
+    )
+    events: list[ProcessingEvent] = []
+    progressed = threading.Condition()
+
+    def on_event(event: ProcessingEvent) -> None:
+        with progressed:
+            events.append(event)
+            progressed.notify_all()
+
+    def frames_done() -> int:
+        done = [e.done for e in events if e.kind == "progress" and e.stage == "frames"]
+        return max(done, default=0)
+
+    processor = QueueProcessor(
+        ClusterConfig(workers=1), replace(FAST, mesh_folder=".", extract_skeleton=False)
+    )
+    try:
+        stream = processor.open_stream(job, on_event)
+        for k in range(2):  # each frame set is processed before the next one is handed over
+            stream.add(k)
+            with progressed:
+                assert progressed.wait_for(lambda k=k: frames_done() == k + 1, 120), events
+        assert not any(e.kind == "finished" for e in events), "finished before the take ended"
+        stream.close()
+        with progressed:
+            assert progressed.wait_for(lambda: events[-1].kind == "finished", 60)
+    finally:
+        processor.close()
+    assert events[-1].ok, events[-1].message
+    assert not [e for e in events if e.kind == "frame_error"], events
+    assert sorted(p.name for p in job.output_dir.glob("*.ply")) == [
+        f"{k:06d}.ply" for k in range(2)
+    ]

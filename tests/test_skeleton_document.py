@@ -10,9 +10,9 @@ import pytest
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
 
-from stc_service.api.processing import ProcessingEvent
 from stc_service.export.formats import export_sequence
 from stc_service.export.skeleton_json import read_skeleton, write_skeleton
+from stc_service.jobs.protocol import ProcessingEvent
 from stc_service.skeleton.document import SkeletonDocument
 from stc_service.skeleton.sequence import SkeletonFormatError, SkeletonSequence
 from stc_service.store import SequenceKind, SequenceStatus

@@ -13,7 +13,7 @@ import httpx
 import pytest
 
 from stc_service.api.app import create_app
-from stc_service.api.processing import ProcessingEvent
+from stc_service.jobs.protocol import ProcessingEvent
 from stc_service.settings import Settings
 from tests.test_api_helpers import TOKEN, live_server, service
 

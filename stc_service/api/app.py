@@ -20,15 +20,15 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from drivers.config import load_rig
 from drivers.registry import RigOptions
-from stc_service.api.capture_manager import CaptureManager
 from stc_service.api.events import EventBus
 from stc_service.api.metrics import RequestCounter
 from stc_service.api.pipeline import ProcessingPipeline
-from stc_service.api.processing import Processor, create_processor
-from stc_service.api.rig_holder import RigFactory, RigHolder
 from stc_service.api.routers import capture, events, health, page, rig, sequences
 from stc_service.api.state import ServiceState
 from stc_service.api.thumbnails import ThumbnailCache
+from stc_service.capture.controller import CaptureController
+from stc_service.capture.rig_holder import RigFactory, RigHolder
+from stc_service.jobs.protocol import Processor
 from stc_service.settings import Settings, get_settings
 from stc_service.store import SequenceNotFoundError, SequenceStore
 from stc_service.store.files import InvalidIdentifierError
@@ -37,6 +37,13 @@ log = logging.getLogger(__name__)
 STATIC_DIR = Path(__file__).resolve().parent / "static"
 CAMERA_POLL_S = 0.5
 RIG_SNAPSHOT_S = 2.0
+
+
+def _default_processor(settings: Settings) -> Processor:
+    """The Dask worker queue (imported here: an app given its processor never loads Dask)."""
+    from stc_service.jobs.processor import create_processor
+
+    return create_processor(settings)
 
 
 class _CountRequests:
@@ -154,7 +161,7 @@ def create_app(
         )
         bus = EventBus()
         bus.bind(asyncio.get_running_loop())
-        queue = processor or create_processor(settings)
+        queue = processor or _default_processor(settings)
         pipeline = ProcessingPipeline(store, queue, bus)
         thumbnails = ThumbnailCache()
         state = ServiceState(
@@ -163,7 +170,7 @@ def create_app(
             rig=holder,
             bus=bus,
             pipeline=pipeline,
-            captures=CaptureManager(holder, store, bus, pipeline, thumbnails),
+            captures=CaptureController(holder, store, bus.publish, pipeline, thumbnails),
             thumbnails=thumbnails,
             requests=counter,
         )

@@ -1,4 +1,6 @@
-"""Hands sequences to the worker queue and records what it reports in the store."""
+"""The one adapter between the service and the worker queue: hands sequences (or a take's
+frame sets as they land) to a ``jobs.protocol.Processor`` and records what it reports in the
+store and on the event stream."""
 
 from __future__ import annotations
 
@@ -8,7 +10,8 @@ from pydantic import ValidationError
 
 from drivers.recording import complete_frames
 from stc_service.api.events import EventBus
-from stc_service.api.processing import (
+from stc_service.jobs.protocol import (
+    FrameStream,
     PendingProcessor,
     ProcessingEvent,
     ProcessingJob,
@@ -82,6 +85,20 @@ class ProcessingPipeline:
         self.bus.publish("sequence", {"id": sequence_id, "status": "processing"})
         self.processor.submit(job, self.on_event)
         return True
+
+    def open_stream(self, sequence_id: str) -> FrameStream | None:
+        """Start processing a take that is still recording; its frame sets are added to the
+        returned stream as they land. None when there is no worker queue."""
+        if not self.available:
+            return None
+        job = self.job_for(sequence_id)
+        return self.processor.open_stream(job, self.on_event)
+
+    def close_stream(self, sequence_id: str, stream: FrameStream) -> None:
+        """The take ended: the sequence is processing until its last frames are in."""
+        self.store.set_status(sequence_id, SequenceStatus.PROCESSING, "processing")
+        self.bus.publish("sequence", {"id": sequence_id, "status": "processing"})
+        stream.close()
 
     def resume(self, sequence_ids: tuple[str, ...]) -> None:
         """Queue again the sequences whose processing a previous run did not finish."""

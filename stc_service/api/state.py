@@ -9,13 +9,13 @@ from fastapi import Depends, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from drivers.rig import Rig
-from stc_service.api.capture_manager import CaptureManager
 from stc_service.api.events import EventBus
 from stc_service.api.metrics import RequestCounter
 from stc_service.api.pipeline import ProcessingPipeline
-from stc_service.api.rig_holder import RigHolder
 from stc_service.api.security import check_token, read_token
 from stc_service.api.thumbnails import ThumbnailCache
+from stc_service.capture.controller import CaptureController
+from stc_service.capture.rig_holder import RigHolder
 from stc_service.settings import Settings
 from stc_service.store import SequenceStore
 
@@ -27,7 +27,7 @@ class ServiceState:
     rig: RigHolder
     bus: EventBus
     pipeline: ProcessingPipeline
-    captures: CaptureManager
+    captures: CaptureController
     thumbnails: ThumbnailCache
     requests: RequestCounter
 
@@ -60,7 +60,7 @@ def get_bus(state: StateDep) -> EventBus:
     return state.bus
 
 
-def get_captures(state: StateDep) -> CaptureManager:
+def get_captures(state: StateDep) -> CaptureController:
     return state.captures
 
 
@@ -73,7 +73,7 @@ StoreDep = Annotated[SequenceStore, Depends(get_store)]
 RigHolderDep = Annotated[RigHolder, Depends(get_rig_holder)]
 RigDep = Annotated[Rig, Depends(get_rig)]
 BusDep = Annotated[EventBus, Depends(get_bus)]
-CapturesDep = Annotated[CaptureManager, Depends(get_captures)]
+CapturesDep = Annotated[CaptureController, Depends(get_captures)]
 PipelineDep = Annotated[ProcessingPipeline, Depends(get_pipeline)]
 
 

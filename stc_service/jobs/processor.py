@@ -2,7 +2,8 @@
 
 ``create_processor(settings)`` is what the API's lifespan calls. The Dask cluster starts on
 the first submitted sequence (an API that only serves results never starts one); each
-sequence is waited for on its own thread, and what the queue reports is translated into
+sequence is waited for on its own thread (a streamed one takes its frame sets as the capture
+stores them, ``open_stream``), and what the queue reports is translated into
 the service's ``ProcessingEvent``s. Results already on disk are reused, so a sequence
 resumed after a restart only runs the frames that were not finished.
 """
@@ -10,13 +11,14 @@ resumed after a restart only runs the frames that were not finished.
 from __future__ import annotations
 
 import logging
+import queue as thread_queue
 import threading
 from collections.abc import Callable
 
 from stc_service.jobs.cluster import ClusterConfig
-from stc_service.jobs.events import JobEvent
+from stc_service.jobs.events import EventCallback, JobEvent
 from stc_service.jobs.params import PipelineParams
-from stc_service.jobs.protocol import ProcessingEvent, ProcessingJob, QueueCounts
+from stc_service.jobs.protocol import FrameStream, ProcessingEvent, ProcessingJob, QueueCounts
 from stc_service.jobs.queue import JobSummary, WorkerQueue
 from stc_service.settings import Settings
 
@@ -61,6 +63,26 @@ def _report(summary: JobSummary, sequence_id: str, on_event: OnEvent) -> None:
         on_event(ProcessingEvent("finished", sequence_id, ok=False, message=summary.error))
 
 
+class _Stream:
+    """Frame indices handed over by the capture thread, drained by the job's thread."""
+
+    def __init__(self) -> None:
+        self._new: thread_queue.SimpleQueue[int] = thread_queue.SimpleQueue()
+        self.closed = threading.Event()
+
+    def add(self, index: int) -> None:
+        self._new.put(index)
+
+    def close(self) -> None:
+        self.closed.set()
+
+    def drain(self) -> list[int]:
+        out = []
+        while not self._new.empty():
+            out.append(self._new.get())
+        return out
+
+
 class QueueProcessor:
     """Runs the service's sequences on a :class:`WorkerQueue`, one waiting thread each."""
 
@@ -84,20 +106,28 @@ class QueueProcessor:
             return self._queue
 
     def submit(self, job: ProcessingJob, on_event: OnEvent) -> None:
+        self._start(job, on_event, None)
+
+    def open_stream(self, job: ProcessingJob, on_event: OnEvent) -> FrameStream:
+        stream = _Stream()
+        self._start(job, on_event, stream)
+        return stream
+
+    def _start(self, job: ProcessingJob, on_event: OnEvent, stream: _Stream | None) -> None:
         with self._lock:
             if job.sequence_id in self._running:
                 log.info("sequence %s is already being processed", job.sequence_id)
                 return
             thread = threading.Thread(
                 target=self._run,
-                args=(job, on_event),
+                args=(job, on_event, stream),
                 name=f"stc-job-{job.sequence_id}",
                 daemon=True,
             )
             self._running[job.sequence_id] = thread
         thread.start()
 
-    def _run(self, job: ProcessingJob, on_event: OnEvent) -> None:
+    def _run(self, job: ProcessingJob, on_event: OnEvent, stream: _Stream | None) -> None:
         sid = job.sequence_id
         try:
             queue = self._ensure_queue()
@@ -105,7 +135,9 @@ class QueueProcessor:
             def forward(event: JobEvent) -> None:
                 _translate(event, sid, on_event)
 
-            if job.capture_dir is not None:
+            if stream is not None and job.capture_dir is not None:
+                summary = self._follow(queue, job, forward, stream)
+            elif job.capture_dir is not None:
                 summary = queue.process_capture(
                     job.capture_dir,
                     job.output_dir,
@@ -138,6 +170,29 @@ class QueueProcessor:
         finally:
             with self._lock:
                 self._running.pop(sid, None)
+
+    def _follow(
+        self, queue: WorkerQueue, job: ProcessingJob, forward: EventCallback, stream: _Stream
+    ) -> JobSummary:
+        """Submit the stream's frame sets as they come, until it is closed."""
+        assert job.capture_dir is not None
+        sequence_job = queue.start_capture_job(
+            job.capture_dir,
+            job.output_dir,
+            job.fps,
+            self.params,
+            forward,
+            name=job.sequence_id,
+            reuse_finished=True,
+        )
+
+        def refresh() -> bool:
+            closed = stream.closed.is_set()  # before draining: no frame set is missed
+            for index in stream.drain():
+                sequence_job.submit(index)
+            return closed
+
+        return sequence_job.wait(refresh=refresh)
 
     def counts(self) -> QueueCounts:
         with self._lock:

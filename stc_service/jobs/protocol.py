@@ -22,7 +22,7 @@ class ProcessingEvent:
     kind progress    : ``stage`` advanced to ``done`` of ``total`` frames
     kind frame_error : frame ``frame_index`` failed in ``stage`` with ``message``
     kind skeleton    : the skeleton JSON of ``stage`` is ready in ``skeleton`` (a dict in
-                       the DESIGN.md skeleton JSON form)
+                       the ``skeleton.document.SkeletonDocument`` form)
     kind timing      : ``stage`` took ``seconds``
     kind finished    : processing ended; ``ok`` says whether it succeeded, ``message`` why not
     """
@@ -64,6 +64,18 @@ class ProcessingJob:
     frame_indices: tuple[int, ...]
 
 
+class FrameStream(Protocol):
+    """The frame sets of a sequence still being recorded, fed to the queue as they land."""
+
+    def add(self, index: int) -> None:
+        """Queue frame set ``index`` (on disk and in the capture's index); returns at once."""
+        ...
+
+    def close(self) -> None:
+        """No more frame sets: the sequence task runs once every queued frame is in."""
+        ...
+
+
 @runtime_checkable
 class Processor(Protocol):
     """The worker queue as the service sees it. ``on_event`` may be called from any thread."""
@@ -74,6 +86,12 @@ class Processor(Protocol):
         ...
 
     def submit(self, job: ProcessingJob, on_event: Callable[[ProcessingEvent], None]) -> None: ...
+
+    def open_stream(
+        self, job: ProcessingJob, on_event: Callable[[ProcessingEvent], None]
+    ) -> FrameStream:
+        """Start ``job`` with no frames yet (``job.frame_indices`` is ignored)."""
+        ...
 
     def counts(self) -> QueueCounts: ...
 
@@ -94,6 +112,11 @@ class PendingProcessor:
 
     def submit(self, job: ProcessingJob, on_event: Callable[[ProcessingEvent], None]) -> None:
         return None
+
+    def open_stream(
+        self, job: ProcessingJob, on_event: Callable[[ProcessingEvent], None]
+    ) -> FrameStream:
+        raise RuntimeError(self.reason)
 
     def counts(self) -> QueueCounts:
         return QueueCounts()

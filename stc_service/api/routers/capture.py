@@ -6,11 +6,11 @@ from typing import Annotated
 
 from fastapi import APIRouter, Body, HTTPException, status
 
-from stc_service.api.capture_manager import CaptureBusyError
 from stc_service.api.errors import error_responses
-from stc_service.api.rig_holder import UnknownActionError
 from stc_service.api.schemas import CaptureAccepted, CaptureRequest
 from stc_service.api.state import CapturesDep, RigHolderDep, SettingsDep, WriteAuth
+from stc_service.capture.controller import CaptureBusyError
+from stc_service.capture.rig_holder import UnknownActionError
 
 router = APIRouter(tags=["capture"])
 

@@ -8,8 +8,8 @@ from fastapi import APIRouter, Request
 from fastapi.responses import HTMLResponse
 from fastapi.templating import Jinja2Templates
 
-from stc_service.api.rig_holder import simulated_actions
 from stc_service.api.state import StateDep
+from stc_service.capture.rig_holder import simulated_actions
 from stc_service.skeleton.joints import JOINT_NAMES, PARENTS
 
 TEMPLATES = Jinja2Templates(directory=str(Path(__file__).resolve().parents[1] / "templates"))

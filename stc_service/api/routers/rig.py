@@ -9,11 +9,11 @@ from fastapi import APIRouter, HTTPException, Response, status
 from fastapi.concurrency import run_in_threadpool
 
 from drivers.base import CameraError
-from stc_service.api.capture_manager import CaptureBusyError
 from stc_service.api.errors import error_responses
-from stc_service.api.rig_holder import simulated_actions
 from stc_service.api.schemas import CameraOut, RigOut
 from stc_service.api.state import CapturesDep, ReadAuth, RigHolderDep, StateDep
+from stc_service.capture.controller import CaptureBusyError
+from stc_service.capture.rig_holder import simulated_actions
 from stc_service.store.files import CAMERA_ID_PATTERN
 
 router = APIRouter(prefix="/rig", tags=["rig"], dependencies=[ReadAuth])

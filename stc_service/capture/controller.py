@@ -1,22 +1,63 @@
-"""Runs one capture at a time on a background thread (the rig is one physical resource)."""
+"""The service's captures: one take at a time on a background thread (the rig is one
+physical resource), each complete frame set handed to the worker queue as it lands.
+
+The API starts a take (:meth:`CaptureController.start`) and observes it (``active``, the
+events it publishes); the take itself is ``capture.session.run_capture`` into a
+``capture.writer.CaptureWriter``. The controller reaches the rest of the service only
+through the small interfaces below, so it imports nothing of ``stc_service.api``.
+"""
 
 from __future__ import annotations
 
 import logging
 import threading
 import time
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from typing import Any, Literal, Protocol
+
+import numpy as np
 
 from drivers.rig import FrameSet
-from stc_service.api.events import EventBus
-from stc_service.api.pipeline import ProcessingPipeline
-from stc_service.api.rig_holder import RigHolder
-from stc_service.api.thumbnails import ThumbnailCache
+from stc_service.capture.rig_holder import RigHolder
 from stc_service.capture.session import CaptureProgress, run_capture
 from stc_service.capture.writer import CaptureWriter
 from stc_service.store import SequenceKind, SequenceRecord, SequenceStatus, SequenceStore
 
 log = logging.getLogger(__name__)
+
+Publish = Callable[[Literal["capture"], dict[str, Any]], None]
+"""(event type, payload) -> None: the service's event stream; callable from any thread."""
+
+
+class FrameSink(Protocol):
+    """Frame sets of a take that is still recording, on their way to the worker queue."""
+
+    def add(self, index: int) -> None: ...
+
+    def close(self) -> None:
+        """No more frame sets: the sequence is finished once the queued ones are in."""
+        ...
+
+
+class Processing(Protocol):
+    """The hand-off to the worker queue (``api.pipeline.ProcessingPipeline``)."""
+
+    def open_stream(self, sequence_id: str) -> FrameSink | None:
+        """A sink for the take's frame sets, or None when nothing processes them."""
+        ...
+
+    def close_stream(self, sequence_id: str, sink: FrameSink) -> None: ...
+
+    def submit(self, sequence_id: str) -> bool: ...
+
+
+class Previews(Protocol):
+    """The status page's camera thumbnails (``api.thumbnails.ThumbnailCache``)."""
+
+    def due(self) -> bool: ...
+
+    def update(self, images: Mapping[str, np.ndarray], force: bool = False) -> None: ...
 
 
 class CaptureBusyError(RuntimeError):
@@ -39,20 +80,20 @@ class ActiveCapture:
     missing_total: int = 0
 
 
-class CaptureManager:
+class CaptureController:
     def __init__(
         self,
         rig: RigHolder,
         store: SequenceStore,
-        bus: EventBus,
-        pipeline: ProcessingPipeline,
-        thumbnails: ThumbnailCache,
+        publish: Publish,
+        processing: Processing,
+        previews: Previews,
     ) -> None:
         self.rig = rig
         self.store = store
-        self.bus = bus
-        self.pipeline = pipeline
-        self.thumbnails = thumbnails
+        self.publish = publish
+        self.processing = processing
+        self.previews = previews
         self._busy = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -93,11 +134,12 @@ class CaptureManager:
             self.active = None
             self._busy.release()
             raise
-        self.bus.publish("capture", self._progress_payload("started"))
+        self.publish("capture", self._progress_payload("started"))
         return record
 
     def _run(self, record: SequenceRecord, n_frames: int, fps: float) -> None:
         sid = record.id
+        sink: FrameSink | None = None
         try:
             rig = self.rig.prepare(record.action)
             writer = CaptureWriter(
@@ -109,13 +151,22 @@ class CaptureManager:
                 notes=record.notes,
                 source=f"rig {self.rig.config.name}",
             )
+            sink = self._open_sink(sid)
             summary = run_capture(
-                rig, writer, n_frames, fps, on_progress=self._on_progress, stop=self._stop
+                rig,
+                writer,
+                n_frames,
+                fps,
+                on_progress=self._on_progress,
+                on_stored=lambda frame_set: self._on_stored(sid, frame_set, sink),
+                stop=self._stop,
             )
         except Exception as exc:  # the rig or the disk failed: record why, keep serving
             log.exception("capture %s failed", sid)
             self.store.set_status(sid, SequenceStatus.FAILED, f"capture failed: {exc}")
             self._finish("failed", str(exc))
+            if sink is not None:  # the frame sets already on disk are processed
+                self.processing.close_stream(sid, sink)
             return
         self.store.set_frames_captured(sid, summary.frames_written)
         self.store.set_timing(sid, "capture", summary.elapsed_s)
@@ -128,35 +179,47 @@ class CaptureManager:
                 f"capture stopped after {summary.frames_written} of {n_frames} frame sets",
             )
         self._finish(summary.status, "")
-        if summary.status == "complete":
-            try:
-                self.pipeline.submit(sid)
-            except Exception:  # noqa: BLE001 - a queue failure must not kill the capture thread
-                log.exception("could not queue sequence %s for processing", sid)
+        try:
+            if sink is not None:
+                self.processing.close_stream(sid, sink)
+            elif summary.status == "complete":
+                self.processing.submit(sid)  # notes why nothing processes it
+        except Exception:  # noqa: BLE001 - a queue failure must not kill the capture thread
+            log.exception("could not queue sequence %s for processing", sid)
+
+    def _open_sink(self, sid: str) -> FrameSink | None:
+        try:
+            return self.processing.open_stream(sid)
+        except Exception:  # noqa: BLE001 - the take is recorded even without a queue
+            log.exception("sequence %s: frame sets cannot be streamed to the queue", sid)
+            return None
 
     def _on_progress(self, progress: CaptureProgress) -> None:
+        """On the trigger loop, between triggers: keep it cheap."""
         active = self.active
         frame_set: FrameSet | None = progress.last_frame_set
         if active is None or frame_set is None:
             return
         active.frames_done = progress.frames_done
         active.missing_total += len(frame_set.missing)
-        self.frame_sets_written += 1
         now = time.time()
         for cam in frame_set.frames:
             self.last_frame_at[cam] = now
-        self.store.record_frame_set(
-            active.sequence_id,
-            frame_set.trigger_index,
-            missing=frame_set.missing,
-            flags=frame_set.flags,
-        )
-        if self.thumbnails.due():
-            self.thumbnails.update({c: f.image for c, f in frame_set.frames.items()})
         payload = self._progress_payload("capturing")
         payload["missing"] = list(frame_set.missing)
         payload["flags"] = list(frame_set.flags)
-        self.bus.publish("capture", payload)
+        self.publish("capture", payload)
+
+    def _on_stored(self, sid: str, frame_set: FrameSet, sink: FrameSink | None) -> None:
+        """On the writer's thread, once the frame set is on disk and in the index."""
+        self.frame_sets_written += 1
+        self.store.record_frame_set(
+            sid, frame_set.trigger_index, missing=frame_set.missing, flags=frame_set.flags
+        )
+        if sink is not None:
+            sink.add(frame_set.trigger_index)
+        if self.previews.due():
+            self.previews.update({c: f.image for c, f in frame_set.frames.items()})
 
     def _progress_payload(self, phase: str) -> dict[str, object]:
         active = self.active
@@ -176,7 +239,7 @@ class CaptureManager:
     def _finish(self, phase: str, message: str) -> None:
         payload = self._progress_payload(phase)
         payload["message"] = message
-        self.bus.publish("capture", payload)
+        self.publish("capture", payload)
         self.active = None
         self._busy.release()
 
@@ -186,7 +249,7 @@ class CaptureManager:
             raise CaptureBusyError(self.active.sequence_id if self.active else None)
         try:
             for frame_set in self.rig.rig.capture(1):
-                self.thumbnails.update({c: f.image for c, f in frame_set.frames.items()}, True)
+                self.previews.update({c: f.image for c, f in frame_set.frames.items()}, True)
         finally:
             self._busy.release()
 
