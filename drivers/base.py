@@ -103,6 +103,23 @@ class CameraInfo:
     trigger_modes: frozenset[TriggerMode] = frozenset()
 
 
+@dataclass(frozen=True)
+class DeviceInfo:
+    """One device a backend can open (``stc rig list``); ``serial`` is what the rig YAML
+    names it by."""
+
+    backend: str
+    serial: str
+    model: str
+    vendor: str = ""
+    name: str = ""
+    """Friendly name, or the device node for V4L2 (``/dev/video0``)."""
+    transport: str = ""
+    """pylon device class, GenTL transport type, ``v4l2`` or ``usb``."""
+    accessible: bool = True
+    """False when the device is visible but cannot be opened (in use, no permission)."""
+
+
 @dataclass
 class Frame:
     """One image from one camera.

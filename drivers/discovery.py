@@ -12,25 +12,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from drivers.base import DeviceInfo
+
+__all__ = ["BACKEND_NAMES", "BackendScan", "DeviceInfo", "DiscoveryOptions", "scan_backends"]
+
 # libusb must be loaded before pypylon: once pylon's own USB stack is in the process,
 # pyusb's libusb-1.0 backend fails to initialise (seen with pypylon 26.10)
 BACKEND_NAMES: tuple[str, ...] = ("trigger-box", "pylon", "genicam", "v4l2")
-
-
-@dataclass(frozen=True)
-class DeviceInfo:
-    """One device a backend can open; ``serial`` is what the rig YAML names it by."""
-
-    backend: str
-    serial: str
-    model: str
-    vendor: str = ""
-    name: str = ""
-    """Friendly name, or the device node for V4L2 (``/dev/video0``)."""
-    transport: str = ""
-    """pylon device class, GenTL transport type, ``v4l2`` or ``usb``."""
-    accessible: bool = True
-    """False when the device is visible but cannot be opened (in use, no permission)."""
 
 
 @dataclass(frozen=True)

@@ -24,7 +24,7 @@ class RigOptions:
     """Backend options that are not part of the rig YAML.
 
     ``backend_options`` holds one typed options object per backend name (for example
-    ``drivers.sim.SimOptions`` under ``"sim"``); each backend documents its own.
+    ``drivers.sim.scene.SimOptions`` under ``"sim"``); each backend documents its own.
     """
 
     replay_dir: Path | None = None

@@ -85,7 +85,7 @@ class Rig:
         self.fps = config.trigger.fps if config else 30.0
         self._last_error: dict[str, str] = {}
         self._sync_flags: dict[str, int] = {}
-        self._pool = ThreadPoolExecutor(max_workers=min(16, max(1, len(self.cameras))))
+        self._pool: ThreadPoolExecutor | None = None
 
     @classmethod
     def from_config(
@@ -111,12 +111,17 @@ class Rig:
             raise
 
     def close(self) -> None:
+        """Close every camera and the trigger, and stop the grab threads (a later
+        ``open`` or ``capture`` starts new ones)."""
         for cam in self.cameras.values():
             try:
                 cam.close()
             except CameraError as exc:
                 self._last_error[cam.camera_id] = str(exc)
         self.trigger.close()
+        pool, self._pool = self._pool, None
+        if pool is not None:
+            pool.shutdown(wait=True)
 
     def __enter__(self) -> Rig:
         self.open()
@@ -124,7 +129,13 @@ class Rig:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-        self._pool.shutdown(wait=False)
+
+    def _grab_pool(self) -> ThreadPoolExecutor:
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(
+                max_workers=min(16, max(1, len(self.cameras))), thread_name_prefix="rig-grab"
+            )
+        return self._pool
 
     # --- capture -------------------------------------------------------------------
     def capture(self, n_frames: int, fps: float | None = None) -> Generator[FrameSet, None, None]:
@@ -213,7 +224,7 @@ class Rig:
 
         frames: dict[str, Frame] = {}
         missing: list[str] = []
-        for cam, result in zip(cameras, self._pool.map(grab, cameras), strict=True):
+        for cam, result in zip(cameras, self._grab_pool().map(grab, cameras), strict=True):
             if isinstance(result, Frame):
                 frames[cam.camera_id] = result
             else:

@@ -6,4 +6,5 @@ cd "$(dirname "$0")/.."
 .venv/bin/ruff check .
 .venv/bin/ruff format --check .
 .venv/bin/mypy
+.venv/bin/lint-imports  # the import rules of docs/architecture.md (.importlinter)
 exec .venv/bin/python -m pytest "$@"

@@ -96,3 +96,20 @@ def test_software_trigger_on_free_running_camera_is_refused() -> None:
         frame = cam.grab()
         assert frame.image.ndim == 3
         cam.disarm()
+
+
+def test_close_releases_the_grab_threads_and_the_rig_reopens() -> None:
+    import threading
+
+    def grab_threads() -> int:
+        return sum(1 for t in threading.enumerate() if t.name.startswith("rig-grab"))
+
+    before = grab_threads()
+    rig = _rig(n_cameras=2)
+    with rig:
+        assert len(list(rig.capture(1, fps=30))) == 1
+        assert grab_threads() > before
+    assert grab_threads() == before
+    with rig:  # closed is not finished: a second take starts new threads
+        assert list(rig.capture(1, fps=30))[0].complete
+    assert grab_threads() == before

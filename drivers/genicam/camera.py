@@ -39,8 +39,7 @@ from drivers.genicam.errors import IncompleteFrameError
 from drivers.genicam.pixels import PixelFormatError, decode, device_pixel_format
 from drivers.genicam.sdk import swig_import_guard
 from drivers.registry import BackendUnavailableError, RigOptions, register_backend
-from drivers.trigger.action import ActionKeys
-from drivers.trigger.factory import parse_action_device
+from drivers.trigger.action import ActionKeys, parse_action_device
 
 try:
     with swig_import_guard():

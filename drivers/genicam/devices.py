@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from drivers.discovery import DeviceInfo
+from drivers.base import DeviceInfo
 from drivers.genicam import producer
 
 

@@ -40,8 +40,7 @@ from drivers.genicam.pixels import PixelFormatError, decode, device_pixel_format
 from drivers.pylon import devices
 from drivers.pylon.emulator import DEVICE_CLASS as EMULATOR_CLASS
 from drivers.registry import RigOptions, register_backend
-from drivers.trigger.action import ActionKeys
-from drivers.trigger.factory import parse_action_device
+from drivers.trigger.action import ActionKeys, parse_action_device
 
 pylon, genicam = devices.import_pypylon()
 

@@ -7,7 +7,7 @@ import time
 from types import ModuleType
 from typing import Any
 
-from drivers.discovery import DeviceInfo
+from drivers.base import DeviceInfo
 from drivers.genicam.sdk import swig_import_guard
 from drivers.pylon.emulator import is_emulator_serial, present_emulated_cameras
 from drivers.registry import BackendUnavailableError

@@ -66,6 +66,15 @@ class ActionKeys:
         return cls(device_key, group_key, group_mask)
 
 
+def parse_action_device(text: str | None) -> tuple[ActionKeys, str]:
+    """``"keys@address"`` -> (keys, broadcast address); either part may be left out."""
+    if not text:
+        return ActionKeys(), "255.255.255.255"
+    keys_text, _, address = text.partition("@")
+    keys = ActionKeys.parse(keys_text) if keys_text else ActionKeys()
+    return keys, address or "255.255.255.255"
+
+
 @dataclass(frozen=True)
 class ActionCommand:
     """One decoded ``ACTION_CMD`` packet."""

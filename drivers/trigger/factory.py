@@ -18,9 +18,15 @@ from typing import Any
 
 from drivers.base import Trigger, TriggerMode
 from drivers.config import TriggerConfig
-from drivers.trigger.action import ActionCommandSender, ActionCommandTrigger, ActionKeys
+from drivers.trigger.action import (
+    ActionCommandSender,
+    ActionCommandTrigger,
+    parse_action_device,
+)
 from drivers.trigger.software import SoftwareFanOutTrigger
 from drivers.trigger.usb_box import BoxIdentity, UsbTriggerBox, UsbTriggerBoxTrigger
+
+__all__ = ["ExternalTrigger", "create_trigger", "parse_action_device"]
 
 
 class ExternalTrigger(Trigger):
@@ -30,15 +36,6 @@ class ExternalTrigger(Trigger):
 
     def _do_fire(self, index: int) -> None:
         return None
-
-
-def parse_action_device(text: str | None) -> tuple[ActionKeys, str]:
-    """``"keys@address"`` -> (keys, broadcast address); either part may be left out."""
-    if not text:
-        return ActionKeys(), "255.255.255.255"
-    keys_text, _, address = text.partition("@")
-    keys = ActionKeys.parse(keys_text) if keys_text else ActionKeys()
-    return keys, address or "255.255.255.255"
 
 
 def create_trigger(

@@ -22,7 +22,7 @@ from drivers.base import Camera, Trigger, TriggerMode
 from drivers.trigger import box_protocol as proto
 
 if TYPE_CHECKING:
-    from drivers.discovery import DeviceInfo
+    from drivers.base import DeviceInfo
 
 UDEV_RULE_PATH = "/etc/udev/rules.d/99-stc-trigger.rules"
 
@@ -291,7 +291,7 @@ def list_trigger_boxes(
     identity: BoxIdentity | None = None, *, backend: Any = None
 ) -> list[DeviceInfo]:
     """Trigger boxes on USB, for ``stc rig list`` (unreadable serials show as accessible=False)."""
-    from drivers.discovery import DeviceInfo
+    from drivers.base import DeviceInfo
 
     identity = identity or BoxIdentity()
     try:

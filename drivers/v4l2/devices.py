@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from drivers.discovery import DeviceInfo
+from drivers.base import DeviceInfo
 from drivers.v4l2 import ioctl
 
 DEV = Path("/dev")
