@@ -231,6 +231,19 @@ class Camera(abc.ABC):
                 raise ValueError(f"camera {self.camera_id}: trigger rate must be > 0")
             self._do_expect_trigger_rate(fps)
 
+    def prepare_take(self, action: str) -> None:
+        """Get ready for the next take, labelled ``action`` (between takes, not while armed).
+
+        A real camera has nothing to do (the action is only the take's label); the
+        simulator makes its body perform that motion.
+        """
+        with self._lock:
+            if self._state is CameraState.ARMED:
+                raise IncompatibleStateError(
+                    self.camera_id, "cannot prepare a take while armed; disarm() first"
+                )
+            self._do_prepare_take(action)
+
     def arm(self, mode: TriggerMode) -> None:
         with self._lock:
             self._require(CameraState.OPEN, verb="arm")
@@ -324,6 +337,9 @@ class Camera(abc.ABC):
             )
 
     def _do_expect_trigger_rate(self, fps: float) -> None:
+        return None
+
+    def _do_prepare_take(self, action: str) -> None:
         return None
 
     @abc.abstractmethod

@@ -137,6 +137,11 @@ class Rig:
             )
         return self._pool
 
+    def prepare_take(self, action: str) -> None:
+        """Every camera gets ready for a take labelled ``action`` (``Camera.prepare_take``)."""
+        for cam in self.cameras.values():
+            cam.prepare_take(action)
+
     # --- capture -------------------------------------------------------------------
     def capture(self, n_frames: int, fps: float | None = None) -> Generator[FrameSet, None, None]:
         """Fire ``n_frames`` triggers at ``fps`` and yield one frame set per trigger.

@@ -113,3 +113,28 @@ def test_close_releases_the_grab_threads_and_the_rig_reopens() -> None:
     with rig:  # closed is not finished: a second take starts new threads
         assert list(rig.capture(1, fps=30))[0].complete
     assert grab_threads() == before
+
+
+def test_prepare_take_sets_the_simulated_motion_without_reopening() -> None:
+    rig = _rig(n_cameras=2)
+    with rig:
+        cameras = dict(rig.cameras)
+        stretch = rig.ground_truth(20)
+        rig.prepare_take("squat")
+        squat = rig.ground_truth(20)
+        rig.prepare_take("arm-stretch")
+        again = rig.ground_truth(20)
+        assert rig.cameras == cameras and all(c.state is CameraState.OPEN for c in cameras.values())
+        assert list(rig.capture(1, fps=30))[0].complete  # the same, still open, rig records
+    assert stretch is not None and squat is not None and again is not None
+    moved = np.linalg.norm(squat.joints - stretch.joints, axis=1).max()
+    assert moved > 0.05, f"another action moved the joints by only {moved:.3f} m"
+    assert np.allclose(again.joints, stretch.joints)
+
+
+def test_prepare_take_is_refused_while_armed() -> None:
+    with _rig(n_cameras=2) as rig:
+        camera = next(iter(rig.cameras.values()))
+        camera.arm(TriggerMode.SOFTWARE)
+        with pytest.raises(IncompatibleStateError, match="prepare a take"):
+            camera.prepare_take("squat")

@@ -152,6 +152,12 @@ class SimCamera(Camera):
     def ground_truth(self, trigger_index: int) -> GroundTruth | None:
         return self.scene.ground_truth(trigger_index)
 
+    def _do_prepare_take(self, action: str) -> None:
+        # the body performs the take's action (a BVH take's action is only its label)
+        options = self.scene.options
+        if options.bvh is None and action != options.action:
+            self.scene = shared_scene(self.scene.rig, options.model_copy(update={"action": action}))
+
 
 def shared_scene(rig: RigConfig, options: SimOptions) -> SimScene:
     """The one scene of a rig config and options (the cameras of a rig share it)."""

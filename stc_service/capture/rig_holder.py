@@ -1,8 +1,7 @@
-"""The service's rig: opened in the lifespan, rebuilt when a simulated rig changes action.
+"""The service's rig: opened in the lifespan, prepared for each take.
 
-On the simulated rig ``action`` picks the motion the body performs (``SimOptions.action``
-is fixed per scene), so a capture with another action reopens the rig with new options;
-on a real rig the action is only a label.
+On the simulated rig ``action`` picks the motion the body performs; on a real rig it is
+only a label. Either way a take calls ``Rig.prepare_take(action)``: the rig stays open.
 """
 
 from __future__ import annotations
@@ -53,6 +52,7 @@ class RigHolder:
         self._factory = factory
         self._lock = threading.Lock()
         self._rig: Rig | None = None
+        self._action: str | None = None
         self.open_error: str | None = None
         """Why the rig (or a camera of it) could not be opened at start-up."""
 
@@ -93,13 +93,15 @@ class RigHolder:
     def close(self) -> None:
         with self._lock:
             if self._rig is not None:
-                self._rig.__exit__(None, None, None)
+                self._rig.close()
                 self._rig = None
 
     def current_action(self) -> str | None:
         """The motion the simulated rig performs now (None on a real rig)."""
         if not self.simulated:
             return None
+        if self._action is not None:
+            return self._action
         sim = self.options.backend_options.get("sim")
         if sim is None:
             from drivers.sim.scene import SimOptions
@@ -118,23 +120,11 @@ class RigHolder:
             )
 
     def prepare(self, action: str) -> Rig:
-        """The rig ready to record ``action`` (called by the capture thread only)."""
-        if not self.simulated or action == self.current_action():
-            return self.rig
-        from drivers.sim.scene import SimOptions
-
-        base = self.options.backend_options.get("sim") or SimOptions.model_validate({})
-        options = RigOptions(
-            replay_dir=self.options.replay_dir,
-            backend_options={
-                **self.options.backend_options,
-                "sim": base.model_copy(update={"action": action}),
-            },
-        )
+        """The rig ready to record ``action`` (called by the capture thread only): each
+        camera's ``prepare_take`` (the simulator sets its motion; real cameras do nothing)."""
+        rig = self.rig
         with self._lock:
-            new_rig = self._factory(self.config, options)
-            new_rig.open()
-            old, self._rig, self.options = self._rig, new_rig, options
-        if old is not None:
-            old.__exit__(None, None, None)
-        return new_rig
+            rig.prepare_take(action)
+            if self.simulated:
+                self._action = action
+        return rig
