@@ -13,6 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from stc_service.reconstruction.lens import distort
+
 DIST_SIZE = 5
 
 
@@ -80,13 +82,14 @@ def project_camera_points(points_cam: np.ndarray, intrinsics: np.ndarray) -> np.
     z = points_cam[:, 2]
     x = points_cam[:, 0] / z
     y = points_cam[:, 1] / z
-    fx, fy, cx, cy, k1, k2, p1, p2, k3 = (intrinsics[:, i] for i in range(9))
-    r2 = x * x + y * y
-    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    xy2 = 2.0 * x * y
-    xd = x * radial + p1 * xy2 + p2 * (r2 + 2.0 * x * x)
-    yd = y * radial + p1 * (r2 + 2.0 * y * y) + p2 * xy2
-    return np.column_stack([fx * xd + cx, fy * yd + cy])
+    u, v = distort(
+        x,
+        y,
+        intrinsics[:, 4:9],
+        (intrinsics[:, 0], intrinsics[:, 1]),
+        (intrinsics[:, 2], intrinsics[:, 3]),
+    )
+    return np.column_stack([u, v])
 
 
 def rotations(rvecs: np.ndarray) -> np.ndarray:

@@ -16,7 +16,9 @@ from typing import NamedTuple
 import cv2
 import numpy as np
 
-_DIST_LENGTHS = (0, 4, 5, 8, 12, 14)
+from stc_service.reconstruction.lens import COEFFICIENT_COUNTS, distort
+
+_DIST_LENGTHS = COEFFICIENT_COUNTS
 
 
 class CalibrationError(ValueError):
@@ -149,25 +151,10 @@ class CameraCalib:
 
     def _distort(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Normalised undistorted coordinates (N,), (N,) -> pixel u (N,), v (N,)."""
-        K = self.K.astype(x.dtype)
-        if len(x) == 0 or len(self.dist) not in (0, 4, 5, 8):
-            if len(x) == 0:
-                return x.copy(), y.copy()
-            homogeneous = np.column_stack([x, y, np.ones_like(x)]).astype(np.float64)
-            uv, _ = cv2.projectPoints(homogeneous, np.zeros(3), np.zeros(3), self.K, self.dist)
-            uv = np.asarray(uv, dtype=x.dtype).reshape(-1, 2)
-            return uv[:, 0], uv[:, 1]
-        d = np.zeros(8)
-        d[: len(self.dist)] = self.dist
-        k1, k2, p1, p2, k3, k4, k5, k6 = (x.dtype.type(c) for c in d)
-        r2 = x * x + y * y
-        radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        if k4 or k5 or k6:
-            radial /= 1 + r2 * (k4 + r2 * (k5 + r2 * k6))
-        xy2 = 2 * x * y
-        xd = x * radial + p1 * xy2 + p2 * (r2 + 2 * x * x)
-        yd = y * radial + p1 * (r2 + 2 * y * y) + p2 * xy2
-        return K[0, 0] * xd + K[0, 2], K[1, 1] * yd + K[1, 2]
+        if len(x) == 0:
+            return x.copy(), y.copy()
+        K = self.K
+        return distort(x, y, self.dist, (K[0, 0], K[1, 1]), (K[0, 2], K[1, 2]))
 
     @property
     def _max_r2(self) -> float:
