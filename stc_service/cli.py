@@ -88,6 +88,7 @@ def _cmd_capture(args: argparse.Namespace) -> int:
     from drivers.rig import Rig
     from drivers.sim.faults import FaultConfig
     from drivers.sim.scene import SimOptions
+    from stc_service.capture.plan import frames_for
     from stc_service.capture.session import CaptureProgress, run_capture
     from stc_service.capture.writer import CaptureExistsError, CaptureWriter
 
@@ -99,12 +100,10 @@ def _cmd_capture(args: argparse.Namespace) -> int:
     fps = args.fps or rig_config.trigger.fps
     if fps <= 0:
         raise UserError("--fps must be > 0")
-    if args.frames is not None:
-        n_frames = args.frames
-    else:
-        n_frames = round((args.seconds if args.seconds is not None else 2.0) * fps)
-    if n_frames < 1:
-        raise UserError("the take must have at least one frame (--seconds or --frames)")
+    try:
+        n_frames = frames_for(fps, seconds=args.seconds, frames=args.frames)
+    except ValueError:
+        raise UserError("the take must have at least one frame (--seconds or --frames)") from None
     if args.bvh is not None and not args.bvh.is_file():
         raise UserError(f"--bvh {args.bvh}: no such file")
     rig_config = rig_config.model_copy(

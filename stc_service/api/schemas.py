@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import math
 from datetime import datetime
 from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from stc_service.capture.plan import frames_for
 from stc_service.store import SequenceKind, SequenceRecord, SequenceStatus
 
 
@@ -48,7 +48,7 @@ class CaptureFrames(_CaptureCommon):
     frames: int = Field(ge=1, le=1_000_000)
 
     def n_frames(self, fps: float) -> int:
-        return self.frames
+        return frames_for(fps, frames=self.frames)
 
 
 class CaptureSeconds(_CaptureCommon):
@@ -57,7 +57,7 @@ class CaptureSeconds(_CaptureCommon):
     seconds: float = Field(gt=0, le=3600)
 
     def n_frames(self, fps: float) -> int:
-        return max(1, math.ceil(self.seconds * fps - 1e-9))
+        return frames_for(fps, seconds=self.seconds)
 
 
 CaptureRequest = CaptureFrames | CaptureSeconds

@@ -1,0 +1,27 @@
+"""How many frame sets a take records: the one rule the CLI and the API share."""
+
+from __future__ import annotations
+
+import math
+
+DEFAULT_SECONDS = 2.0
+"""The take's length when neither seconds nor frames are given (``stc capture``)."""
+
+
+def frames_for(fps: float, *, seconds: float | None = None, frames: int | None = None) -> int:
+    """Frame sets of a take: ``frames`` as given, else enough to cover ``seconds`` at ``fps``
+    (rounded up, so 1.01 s at 30 fps is 31 sets), else :data:`DEFAULT_SECONDS`.
+
+    raises : ValueError for fps <= 0 or a take of no frame set
+    """
+    if not fps > 0:
+        raise ValueError(f"fps must be > 0, got {fps}")
+    if frames is not None:
+        n = int(frames)
+    else:
+        length = DEFAULT_SECONDS if seconds is None else float(seconds)
+        # a product that lands a hair above a whole number (0.1 * 30) is that number
+        n = math.ceil(length * fps - 1e-9) if length > 0 else 0
+    if n < 1:
+        raise ValueError("the take must have at least one frame (seconds or frames)")
+    return n
