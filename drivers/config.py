@@ -1,6 +1,6 @@
 """Rig config / calibration YAML: typed models, validation and loading.
 
-Schema (DESIGN.md, "Rig config / calibration YAML")::
+Schema (the rig YAML; ``docs/architecture.md``, "Rig YAML")::
 
     world: {up: +z, units: m}
     cameras:

@@ -42,8 +42,9 @@ def _add_capture(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "capture",
         help="record an action into a capture directory",
-        description="Record a take on a rig into a recorded capture directory (DESIGN.md). "
-        "On the simulated rig the action picks the motion; on a real rig it is a label.",
+        description="Record a take on a rig into a recorded capture directory "
+        "(docs/architecture.md). On the simulated rig the action picks the motion; "
+        "on a real rig it is a label.",
     )
     p.add_argument("--rig", type=Path, default=None, help="rig YAML (default: STC_RIG or sim-50)")
     p.add_argument("--action", default="arm-stretch", help="action (sim: arm-stretch|walk|squat)")

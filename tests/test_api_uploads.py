@@ -42,7 +42,7 @@ def _png(rng: np.random.Generator, shape: tuple[int, int] = (68, 128)) -> bytes:
 
 
 def _capture_files(rng: np.random.Generator, n_frames: int = 3) -> dict[str, bytes]:
-    """A recorded capture directory (DESIGN.md format) as name -> bytes."""
+    """A recorded capture directory (``drivers.recording`` format) as name -> bytes."""
     rig = small_sim_rig(n_cameras=2, scale=0.0625)
     rig = rig.model_copy(
         update={

@@ -69,7 +69,8 @@ GT_JOINT_DEFINITIONS: Mapping[str, tuple[tuple[str, str], ...]] = types.MappingP
         **_side_definitions("right", "R"),
     }
 )
-"""Each ground-truth joint as the mean of bone heads / tails of the rig (DESIGN.md)."""
+"""Each ground-truth joint as the mean of bone heads / tails of the MakeHuman rig: the
+definition of the ground truth itself (``bench_skeleton`` and the tests score against it)."""
 
 
 class BodyAssetError(RuntimeError):

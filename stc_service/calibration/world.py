@@ -1,6 +1,6 @@
 """The world frame from the board lying on the floor, and similarity alignment of point sets.
 
-World (DESIGN.md): metres, right-handed, +z up, floor z = 0. The board lies printed face
+World (docs/architecture.md): metres, right-handed, +z up, floor z = 0. The board lies printed face
 up: its centre at world (x, y), its x axis (the square columns) at ``yaw_deg`` from world
 +x, its printed face ``thickness_m`` above the floor. The board frame's y axis runs down
 the printed page and its z axis into the board, so for yaw 0 they point along world -y

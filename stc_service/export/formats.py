@@ -39,7 +39,7 @@ class ExportFormat:
 
 
 def json_bytes(sequence: SkeletonSequence) -> bytes:
-    """The skeleton JSON document (DESIGN.md, "Skeleton JSON"), UTF-8."""
+    """The skeleton JSON document (``skeleton.document.SkeletonDocument``), UTF-8."""
     check_exportable(sequence, "JSON")
     return json.dumps(sequence.to_dict(), indent=1, allow_nan=False).encode("utf-8")
 

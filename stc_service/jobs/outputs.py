@@ -4,7 +4,7 @@
 
     <out_dir>/<mesh_folder>/<frame:06d>.ply     per-frame mesh, world metres
     <out_dir>/frames/<frame:06d>.json           per-frame outcome (FrameOutcome.to_dict)
-    <out_dir>/skeleton_initial.json             skeleton JSON (DESIGN.md), one per stage
+    <out_dir>/skeleton_initial.json             skeleton JSON (``skeleton.document``), one per stage
     <out_dir>/skeleton_aligned.json
     <out_dir>/skeleton_final.json
 

@@ -18,7 +18,7 @@ UNIT_TO_METRES: dict[str, float] = {"m": 1.0, "dm": 0.1, "cm": 0.01, "mm": 0.001
 
 @dataclass(frozen=True)
 class MeshReading:
-    """How to read an imported mesh sequence (DESIGN.md, "Mesh sequence").
+    """How to read an imported mesh sequence (``docs/architecture.md``, "Mesh sequence").
 
     up : the file's up axis; ``y`` files are turned to the world's +z up.
     units : the file's length unit; coordinates are scaled to metres.
