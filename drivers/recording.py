@@ -76,29 +76,27 @@ def find_image(folder: Path, name: str) -> Path | None:
 
 @dataclass(frozen=True)
 class CaptureLayout:
-    """The paths of one capture directory."""
+    """The paths of one capture directory (``root``)."""
 
     root: Path
+    rig_path: Path = field(init=False)
+    index_path: Path = field(init=False)
+    summary_path: Path = field(init=False)
+    frames_dir: Path = field(init=False)
+    background_dir: Path = field(init=False)
 
-    @property
-    def rig_path(self) -> Path:
-        return self.root / RIG_FILE
-
-    @property
-    def index_path(self) -> Path:
-        return self.root / INDEX_FILE
-
-    @property
-    def summary_path(self) -> Path:
-        return self.root / SUMMARY_FILE
-
-    @property
-    def frames_dir(self) -> Path:
-        return self.root / FRAMES_DIR
-
-    @property
-    def background_dir(self) -> Path:
-        return self.root / BACKGROUND_DIR
+    def __post_init__(self) -> None:
+        root = Path(self.root)
+        paths = {
+            "root": root,
+            "rig_path": root / RIG_FILE,
+            "index_path": root / INDEX_FILE,
+            "summary_path": root / SUMMARY_FILE,
+            "frames_dir": root / FRAMES_DIR,
+            "background_dir": root / BACKGROUND_DIR,
+        }
+        for name, path in paths.items():
+            object.__setattr__(self, name, path)
 
     def frame_dir(self, index: int) -> Path:
         return self.frames_dir / frame_dir_name(index)

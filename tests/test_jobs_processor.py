@@ -18,19 +18,28 @@ from stc_service.store import SkeletonDocument
 from tests.test_jobs_helpers import FAST, FPS, body_sequence, record_capture, small_rig
 
 
+def _job(
+    tmp_path: Path,
+    capture_dir: Path | None = None,
+    mesh_dir: Path | None = None,
+    frame_indices: tuple[int, ...] = (),
+) -> ProcessingJob:
+    return ProcessingJob(
+        "20240101T000000-abcdef",
+        capture_dir,
+        mesh_dir,
+        tmp_path / "reconstruction",
+        FPS,
+        frame_indices,
+    )
+
+
 def test_processor_runs_a_mesh_sequence_and_reports_it(tmp_path: Path) -> None:
     meshes, truth = body_sequence(3)
     mesh_dir = tmp_path / "meshes"
     for k, (vertices, faces) in enumerate(meshes):
         write_ply(mesh_dir / f"{k:06d}.ply", vertices, faces)
-    job = ProcessingJob(
-        sequence_id="20240101T000000-abcdef",
-        capture_dir=None,
-        mesh_dir=mesh_dir,
-        output_dir=tmp_path / "reconstruction",
-        fps=FPS,
-        frame_indices=(0, 1, 2),
-    )
+    job = _job(tmp_path, mesh_dir=mesh_dir, frame_indices=(0, 1, 2))
     events: list[ProcessingEvent] = []
     finished = threading.Event()
 
@@ -69,14 +78,7 @@ def test_create_processor_follows_the_scheduler_setting(tmp_path: Path) -> None:
 def test_a_streamed_take_is_processed_frame_set_by_frame_set(tmp_path: Path) -> None:
     capture = tmp_path / "capture"
     record_capture(capture, 2, small_rig(n_cameras=6, scale=0.0625))
-    job = ProcessingJob(
-        sequence_id="20240101T000000-abcdef",
-        capture_dir=capture,
-        mesh_dir=None,
-        output_dir=tmp_path / "reconstruction",
-        fps=FPS,
-        frame_indices=(),
-    )
+    job = _job(tmp_path, capture_dir=capture)
     events: list[ProcessingEvent] = []
     progressed = threading.Condition()
 

@@ -14,6 +14,7 @@ import logging
 import queue as thread_queue
 import threading
 from collections.abc import Callable
+from typing import TypedDict
 
 from stc_service.jobs.cluster import ClusterConfig
 from stc_service.jobs.events import EventCallback, JobEvent
@@ -61,6 +62,14 @@ def _report(summary: JobSummary, sequence_id: str, on_event: OnEvent) -> None:
         on_event(ProcessingEvent("finished", sequence_id, ok=True, message=note))
     else:
         on_event(ProcessingEvent("finished", sequence_id, ok=False, message=summary.error))
+
+
+class _JobOptions(TypedDict):
+    """What every job of the service runs with (results on disk are reused)."""
+
+    params: PipelineParams
+    reuse_finished: bool
+    name: str
 
 
 class _Stream:
@@ -135,17 +144,12 @@ class QueueProcessor:
             def forward(event: JobEvent) -> None:
                 _translate(event, sid, on_event)
 
+            common = _JobOptions(params=self.params, reuse_finished=True, name=sid)
             if stream is not None and job.capture_dir is not None:
                 summary = self._follow(queue, job, forward, stream)
             elif job.capture_dir is not None:
                 summary = queue.process_capture(
-                    job.capture_dir,
-                    job.output_dir,
-                    forward,
-                    params=self.params,
-                    frames=job.frame_indices,
-                    reuse_finished=True,
-                    name=sid,
+                    job.capture_dir, job.output_dir, forward, frames=job.frame_indices, **common
                 )
             elif job.mesh_dir is not None:
                 summary = queue.process_meshes(
@@ -153,10 +157,8 @@ class QueueProcessor:
                     job.output_dir,
                     job.fps,
                     forward,
-                    params=self.params,
                     indices=job.frame_indices,
-                    reuse_finished=True,
-                    name=sid,
+                    **common,
                 )
             else:
                 raise ValueError("a processing job needs a capture or a mesh directory")

@@ -46,7 +46,8 @@ def distort(
     if count not in COEFFICIENT_COUNTS:
         raise ValueError(f"{count} distortion coefficients; the OpenCV model takes 0-14")
     if count == 14 and d.ndim == 1 and np.any(d[12:]):
-        return _tilted(x, y, d, focal, centre)
+        K = np.array([[focal[0], 0.0, centre[0]], [0.0, focal[1], centre[1]], [0.0, 0.0, 1.0]])
+        return _tilted(x, y, d, K)
 
     def coef(i: int) -> np.ndarray | float:
         if i >= count:
@@ -72,18 +73,11 @@ def distort(
 
 
 def _tilted(
-    x: np.ndarray,
-    y: np.ndarray,
-    dist: np.ndarray,
-    focal: tuple[np.ndarray | float, np.ndarray | float],
-    centre: tuple[np.ndarray | float, np.ndarray | float],
+    x: np.ndarray, y: np.ndarray, dist: np.ndarray, K: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
+    """The tilted-sensor model, through OpenCV itself (one camera, scalar K)."""
     import cv2
 
-    K = np.array(
-        [[float(focal[0]), 0.0, float(centre[0])], [0.0, float(focal[1]), float(centre[1])]]
-        + [[0.0, 0.0, 1.0]]
-    )
     homogeneous = np.column_stack([x, y, np.ones_like(x)]).astype(np.float64)
     uv, _ = cv2.projectPoints(homogeneous, np.zeros(3), np.zeros(3), K, dist.astype(np.float64))
     uv = np.asarray(uv, dtype=x.dtype).reshape(-1, 2)
