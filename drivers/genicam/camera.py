@@ -35,6 +35,7 @@ from drivers.base import (
 )
 from drivers.config import CameraConfig, RigConfig
 from drivers.genicam import producer
+from drivers.genicam.device import SerialNumberCamera, trigger_modes
 from drivers.genicam.errors import IncompleteFrameError
 from drivers.genicam.pixels import PixelFormatError, decode, device_pixel_format
 from drivers.genicam.sdk import swig_import_guard
@@ -78,7 +79,7 @@ class GenTLOptions:
     action_keys: ActionKeys = ActionKeys()
 
 
-class GenTLCamera(Camera):
+class GenTLCamera(SerialNumberCamera):
     """One GenTL device, found by serial number (or GenTL device id, or user-defined name)."""
 
     backend = "genicam"
@@ -92,21 +93,12 @@ class GenTLCamera(Camera):
         height: int | None = None,
         options: GenTLOptions | None = None,
     ) -> None:
-        super().__init__(camera_id)
-        self.serial = serial
+        super().__init__(camera_id, serial, width=width, height=height)
         self.options = options or GenTLOptions()
-        self._size = (width, height) if width and height else None
         self._harvester: Any = None
         self._acquirer: Any = None
-        self._info = CameraInfo(
-            camera_id, self.backend, serial=serial, width=width or 0, height=height or 0
-        )
-        self._tick_ns = 1.0
 
     # --- features -------------------------------------------------------------------
-    def info(self) -> CameraInfo:
-        return self._info
-
     @property
     def node_map(self) -> Any:
         """The remote device's GenApi node map (None while closed)."""
@@ -145,15 +137,12 @@ class GenTLCamera(Camera):
         return tuple(self.node_map.get_node(name).symbolics)
 
     def _refresh_info(self, model: str) -> None:
-        modes = {TriggerMode.FREE_RUN}
-        sources = self._symbolics("TriggerSource")
-        triggerable = self._has("TriggerMode")
-        if triggerable and "Software" in sources and self._has("TriggerSoftware"):
-            modes.add(TriggerMode.SOFTWARE)
-        if triggerable and self.options.trigger_line in sources:
-            modes.add(TriggerMode.HARDWARE)
-        if triggerable and "Action1" in sources and self._has("ActionDeviceKey"):
-            modes.add(TriggerMode.ACTION)
+        modes = trigger_modes(
+            self._symbolics("TriggerSource") if self._has("TriggerMode") else (),
+            self.options.trigger_line,
+            software_command=self._has("TriggerSoftware"),
+            action_keys=self._has("ActionDeviceKey"),
+        )
         nm = self.node_map
         self._info = CameraInfo(
             camera_id=self.camera_id,
@@ -162,7 +151,7 @@ class GenTLCamera(Camera):
             serial=self.serial,
             width=int(nm.get_node("Width").value) if self._has("Width") else 0,
             height=int(nm.get_node("Height").value) if self._has("Height") else 0,
-            trigger_modes=frozenset(modes),
+            trigger_modes=modes,
         )
 
     # --- lifecycle ------------------------------------------------------------------

@@ -35,6 +35,7 @@ from drivers.base import (
     UnsupportedFeatureError,
 )
 from drivers.config import CameraConfig, RigConfig
+from drivers.genicam.device import SerialNumberCamera, trigger_modes
 from drivers.genicam.errors import IncompleteFrameError
 from drivers.genicam.pixels import PixelFormatError, decode, device_pixel_format
 from drivers.pylon import devices
@@ -85,12 +86,9 @@ class _RemovalHandler(pylon.ConfigurationEventHandler):  # type: ignore[name-def
         self.removed.set()
 
 
-class PylonCamera(Camera):
-    """One Basler camera, found by serial number.
-
-    width, height : the image size the rig config calibrates; set as the sensor ROI (at
-                    offset 0, 0) on open, unless ``None``
-    """
+class PylonCamera(SerialNumberCamera):
+    """One Basler camera, found by serial number; the rig config's size is set as the
+    sensor ROI (at offset 0, 0) on open."""
 
     backend = "pylon"
 
@@ -103,25 +101,16 @@ class PylonCamera(Camera):
         height: int | None = None,
         options: PylonOptions | None = None,
     ) -> None:
-        super().__init__(camera_id)
-        self.serial = serial
+        super().__init__(camera_id, serial, width=width, height=height)
         self.options = options or PylonOptions()
-        self._size = (width, height) if width and height else None
         self._camera: Any = None
         self._removal = _RemovalHandler()
-        self._info = CameraInfo(
-            camera_id, self.backend, serial=serial, width=width or 0, height=height or 0
-        )
         self._device_class = ""
         self._pixel_format = "Mono8"
-        self._tick_ns = 1.0
         self._last_trigger_ns: int | None = None
         self._first_block_id: int | None = None
 
     # --- introspection --------------------------------------------------------------
-    def info(self) -> CameraInfo:
-        return self._info
-
     @property
     def instant_camera(self) -> Any:
         """The underlying ``pylon.InstantCamera`` (None while closed), for features this
@@ -178,14 +167,11 @@ class PylonCamera(Camera):
             raise CameraError(self.camera_id, f"setting {name} = {value!r} failed: {exc}") from None
 
     def _refresh_info(self) -> None:
-        sources = self._symbolics("TriggerSource")
-        modes = {TriggerMode.FREE_RUN}
-        if "Software" in sources:
-            modes.add(TriggerMode.SOFTWARE)
-        if self.options.trigger_line in sources:
-            modes.add(TriggerMode.HARDWARE)
-        if "Action1" in sources and self._exists("ActionDeviceKey"):
-            modes.add(TriggerMode.ACTION)
+        modes = trigger_modes(
+            self._symbolics("TriggerSource"),
+            self.options.trigger_line,
+            action_keys=self._exists("ActionDeviceKey"),
+        )
         device_info = self._camera.GetDeviceInfo()
         self._info = CameraInfo(
             camera_id=self.camera_id,
@@ -194,7 +180,7 @@ class PylonCamera(Camera):
             serial=self.serial,
             width=int(self._node("Width").Value),
             height=int(self._node("Height").Value),
-            trigger_modes=frozenset(modes),
+            trigger_modes=modes,
         )
 
     # --- lifecycle ------------------------------------------------------------------

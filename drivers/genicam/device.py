@@ -1,0 +1,49 @@
+"""What the GenICam backends (pylon and GenTL) share: a device found by serial number, and
+the SFNC trigger sources that say which trigger modes it supports."""
+
+from __future__ import annotations
+
+from drivers.base import Camera, CameraInfo, TriggerMode
+
+
+class SerialNumberCamera(Camera):
+    """A GenICam camera found by serial number.
+
+    width, height : the image size the rig config calibrates; the backend sets it as the
+                    sensor ROI on open, unless ``None``
+    """
+
+    def __init__(
+        self, camera_id: str, serial: str, *, width: int | None = None, height: int | None = None
+    ) -> None:
+        super().__init__(camera_id)
+        self.serial = serial
+        self._size = (width, height) if width and height else None
+        self._info = CameraInfo(
+            camera_id, self.backend, serial=serial, width=width or 0, height=height or 0
+        )
+        self._tick_ns = 1.0
+        """Nanoseconds per device timestamp tick (``GevTimestampTickFrequency``)."""
+
+    def info(self) -> CameraInfo:
+        return self._info
+
+
+def trigger_modes(
+    sources: tuple[str, ...],
+    trigger_line: str,
+    *,
+    software_command: bool = True,
+    action_keys: bool = True,
+) -> frozenset[TriggerMode]:
+    """The modes a device supports, from its ``TriggerSource`` symbolics (empty: it cannot be
+    triggered, only run free). software_command : it has ``TriggerSoftware``; action_keys :
+    it has ``ActionDeviceKey``."""
+    modes = {TriggerMode.FREE_RUN}
+    if "Software" in sources and software_command:
+        modes.add(TriggerMode.SOFTWARE)
+    if trigger_line in sources:
+        modes.add(TriggerMode.HARDWARE)
+    if "Action1" in sources and action_keys:
+        modes.add(TriggerMode.ACTION)
+    return frozenset(modes)
