@@ -79,22 +79,15 @@ class GenTLOptions:
     action_keys: ActionKeys = ActionKeys()
 
 
-class GenTLCamera(SerialNumberCamera):
+class GenTLCamera(SerialNumberCamera[GenTLOptions]):
     """One GenTL device, found by serial number (or GenTL device id, or user-defined name)."""
 
     backend = "genicam"
 
-    def __init__(
-        self,
-        camera_id: str,
-        serial: str,
-        *,
-        width: int | None = None,
-        height: int | None = None,
-        options: GenTLOptions | None = None,
-    ) -> None:
-        super().__init__(camera_id, serial, width=width, height=height)
-        self.options = options or GenTLOptions()
+    def _default_options(self) -> GenTLOptions:
+        return GenTLOptions()
+
+    def _setup(self) -> None:
         self._harvester: Any = None
         self._acquirer: Any = None
 

@@ -3,27 +3,48 @@ the SFNC trigger sources that say which trigger modes it supports."""
 
 from __future__ import annotations
 
+import abc
+from typing import Generic, TypeVar
+
 from drivers.base import Camera, CameraInfo, TriggerMode
 
+OptionsT = TypeVar("OptionsT")
 
-class SerialNumberCamera(Camera):
+
+class SerialNumberCamera(Camera, Generic[OptionsT]):
     """A GenICam camera found by serial number.
 
     width, height : the image size the rig config calibrates; the backend sets it as the
                     sensor ROI on open, unless ``None``
+    options : the backend's options (``_default_options()`` when None)
     """
 
     def __init__(
-        self, camera_id: str, serial: str, *, width: int | None = None, height: int | None = None
+        self,
+        camera_id: str,
+        serial: str,
+        *,
+        width: int | None = None,
+        height: int | None = None,
+        options: OptionsT | None = None,
     ) -> None:
         super().__init__(camera_id)
         self.serial = serial
+        self.options: OptionsT = options if options is not None else self._default_options()
         self._size = (width, height) if width and height else None
         self._info = CameraInfo(
             camera_id, self.backend, serial=serial, width=width or 0, height=height or 0
         )
         self._tick_ns = 1.0
         """Nanoseconds per device timestamp tick (``GevTimestampTickFrequency``)."""
+
+        self._setup()
+
+    @abc.abstractmethod
+    def _default_options(self) -> OptionsT: ...
+
+    def _setup(self) -> None:
+        """The backend's own per-camera state, set up at the end of ``__init__``."""
 
     def info(self) -> CameraInfo:
         return self._info

@@ -86,23 +86,16 @@ class _RemovalHandler(pylon.ConfigurationEventHandler):  # type: ignore[name-def
         self.removed.set()
 
 
-class PylonCamera(SerialNumberCamera):
+class PylonCamera(SerialNumberCamera[PylonOptions]):
     """One Basler camera, found by serial number; the rig config's size is set as the
     sensor ROI (at offset 0, 0) on open."""
 
     backend = "pylon"
 
-    def __init__(
-        self,
-        camera_id: str,
-        serial: str,
-        *,
-        width: int | None = None,
-        height: int | None = None,
-        options: PylonOptions | None = None,
-    ) -> None:
-        super().__init__(camera_id, serial, width=width, height=height)
-        self.options = options or PylonOptions()
+    def _default_options(self) -> PylonOptions:
+        return PylonOptions()
+
+    def _setup(self) -> None:
         self._camera: Any = None
         self._removal = _RemovalHandler()
         self._device_class = ""
