@@ -37,7 +37,7 @@ from drivers.config import CameraConfig, RigConfig
 from drivers.genicam import producer
 from drivers.genicam.device import SerialNumberCamera, trigger_modes
 from drivers.genicam.errors import IncompleteFrameError
-from drivers.genicam.pixels import PixelFormatError, decode, device_pixel_format
+from drivers.genicam.pixels import PixelFormatError, decode
 from drivers.genicam.sdk import swig_import_guard
 from drivers.registry import BackendUnavailableError, RigOptions, register_backend
 from drivers.trigger.action import ActionKeys, parse_action_device
@@ -210,10 +210,7 @@ class GenTLCamera(SerialNumberCamera[GenTLOptions]):
                 self._set("GainAuto", "Off", "manual gain")
             self._set("Gain", float(settings.gain_db), "gain in dB")
         if settings.pixel_format is not None:
-            try:
-                name = device_pixel_format(settings.pixel_format, self._symbolics("PixelFormat"))
-            except PixelFormatError as exc:
-                raise UnsupportedFeatureError(self.camera_id, str(exc)) from None
+            name = self._device_pixel_format(settings.pixel_format, self._symbolics("PixelFormat"))
             self._set("PixelFormat", name, "pixel format")
         if settings.roi is not None:
             roi = settings.roi

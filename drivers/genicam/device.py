@@ -6,7 +6,8 @@ from __future__ import annotations
 import abc
 from typing import Generic, TypeVar
 
-from drivers.base import Camera, CameraInfo, TriggerMode
+from drivers.base import Camera, CameraInfo, TriggerMode, UnsupportedFeatureError
+from drivers.genicam.pixels import PixelFormatError, device_pixel_format
 
 OptionsT = TypeVar("OptionsT")
 
@@ -48,6 +49,14 @@ class SerialNumberCamera(Camera, Generic[OptionsT]):
 
     def info(self) -> CameraInfo:
         return self._info
+
+    def _device_pixel_format(self, wanted: str, offered: tuple[str, ...]) -> str:
+        """The device's name for the pixel format ``wanted`` (``CameraSettings.pixel_format``)
+        among the ``PixelFormat`` symbolics it ``offered``."""
+        try:
+            return device_pixel_format(wanted, offered)
+        except PixelFormatError as exc:
+            raise UnsupportedFeatureError(self.camera_id, str(exc)) from None
 
 
 def trigger_modes(

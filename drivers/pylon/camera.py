@@ -37,7 +37,7 @@ from drivers.base import (
 from drivers.config import CameraConfig, RigConfig
 from drivers.genicam.device import SerialNumberCamera, trigger_modes
 from drivers.genicam.errors import IncompleteFrameError
-from drivers.genicam.pixels import PixelFormatError, decode, device_pixel_format
+from drivers.genicam.pixels import PixelFormatError, decode
 from drivers.pylon import devices
 from drivers.pylon.emulator import DEVICE_CLASS as EMULATOR_CLASS
 from drivers.registry import RigOptions, register_backend
@@ -257,10 +257,7 @@ class PylonCamera(SerialNumberCamera[PylonOptions]):
             name = "Gain" if self._exists("Gain") else "GainAbs"
             self._set(name, float(settings.gain_db), "gain in dB")
         if settings.pixel_format is not None:
-            try:
-                name = device_pixel_format(settings.pixel_format, self._symbolics("PixelFormat"))
-            except PixelFormatError as exc:
-                raise UnsupportedFeatureError(self.camera_id, str(exc)) from None
+            name = self._device_pixel_format(settings.pixel_format, self._symbolics("PixelFormat"))
             self._set("PixelFormat", name, "pixel format")
         if settings.roi is not None:
             roi = settings.roi
