@@ -1,7 +1,9 @@
-"""How many frame sets a take records: the one rule the CLI and the API share."""
+"""What a take records (how many frame sets, which action): the rules the CLI and the API
+share."""
 
 from __future__ import annotations
 
+import importlib
 import math
 
 DEFAULT_SECONDS = 2.0
@@ -25,3 +27,29 @@ def frames_for(fps: float, *, seconds: float | None = None, frames: int | None =
     if n < 1:
         raise ValueError("the take must have at least one frame (seconds or frames)")
     return n
+
+
+class UnknownActionError(ValueError):
+    """A simulated rig was asked for a motion it does not know."""
+
+
+def simulated_actions() -> tuple[str, ...] | None:
+    """The sim backend's built-in motions, or None when the sim package does not list them."""
+    try:
+        actions = importlib.import_module("drivers.sim.actions")
+    except ImportError:
+        return None
+    names = getattr(actions, "ACTIONS", None)
+    return tuple(sorted(names)) if names is not None else None
+
+
+def check_action(action: str, *, simulated: bool) -> None:
+    """Raise :class:`UnknownActionError` when a simulated rig cannot perform ``action`` (on a
+    real rig the action is only a label)."""
+    if not simulated:
+        return
+    known = simulated_actions()
+    if known is not None and action not in known:
+        raise UnknownActionError(
+            f"unknown action {action!r} for the simulated rig; choose one of {', '.join(known)}"
+        )

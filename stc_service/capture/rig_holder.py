@@ -6,7 +6,6 @@ only a label. Either way a take calls ``Rig.prepare_take(action)``: the rig stay
 
 from __future__ import annotations
 
-import importlib
 import logging
 import threading
 from collections.abc import Callable
@@ -15,27 +14,15 @@ from drivers.base import CameraError
 from drivers.config import RigConfig
 from drivers.registry import BackendUnavailableError, RigOptions
 from drivers.rig import Rig
+from stc_service.capture.plan import UnknownActionError, check_action, simulated_actions
 
 RigFactory = Callable[[RigConfig, RigOptions], Rig]
+__all__ = ["RigFactory", "RigHolder", "UnknownActionError", "simulated_actions"]
 log = logging.getLogger(__name__)
 
 
 def _default_factory(config: RigConfig, options: RigOptions) -> Rig:
     return Rig.from_config(config, options)
-
-
-class UnknownActionError(ValueError):
-    """A simulated rig was asked for a motion it does not know."""
-
-
-def simulated_actions() -> tuple[str, ...] | None:
-    """The sim backend's built-in motions, or None when the sim package does not list them."""
-    try:
-        actions = importlib.import_module("drivers.sim.actions")
-    except ImportError:
-        return None
-    names = getattr(actions, "ACTIONS", None)
-    return tuple(sorted(names)) if names is not None else None
 
 
 class RigHolder:
@@ -111,13 +98,7 @@ class RigHolder:
 
     def validate_action(self, action: str) -> None:
         """Raise :class:`UnknownActionError` when a simulated rig cannot perform ``action``."""
-        if not self.simulated:
-            return
-        known = simulated_actions()
-        if known is not None and action not in known:
-            raise UnknownActionError(
-                f"unknown action {action!r} for the simulated rig; choose one of {', '.join(known)}"
-            )
+        check_action(action, simulated=self.simulated)
 
     def prepare(self, action: str) -> Rig:
         """The rig ready to record ``action`` (called by the capture thread only): each

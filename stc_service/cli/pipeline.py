@@ -1,0 +1,74 @@
+"""``stc reconstruct``, ``stc process``, ``stc skeleton``: the method on files, on the queue."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from stc_service.cli.common import UserError, out, read_skeleton_arg
+
+
+def _add_workers(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--workers", type=int, default=2, help="embedded Dask workers (default 2)")
+    p.add_argument(
+        "--scheduler", default=None, help="Dask scheduler tcp://host:port (default: embedded)"
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("reconstruct", help="capture directory -> one body mesh (PLY) per frame")
+    p.add_argument("capture_dir", type=Path)
+    p.add_argument("-o", "--out", type=Path, required=True, help="mesh directory to write")
+    _add_workers(p)
+    p.set_defaults(func=_cmd_pipeline, target="reconstruct")
+
+    p = sub.add_parser("process", help="capture directory -> skeleton JSON (the whole method)")
+    p.add_argument("capture_dir", type=Path)
+    p.add_argument("-o", "--out", type=Path, required=True, help="skeleton JSON (final stage)")
+    p.add_argument("--plot", type=Path, default=None, help="also draw the skeleton to this PNG")
+    _add_workers(p)
+    p.set_defaults(func=_cmd_pipeline, target="process")
+
+    p = sub.add_parser("skeleton", help="mesh sequence -> skeleton JSON")
+    p.add_argument("mesh_dir", type=Path, help="directory of .ply/.obj meshes, one per frame")
+    p.add_argument("--fps", type=float, required=True)
+    p.add_argument("--up", choices=("z", "y"), default="z", help="up axis of the meshes")
+    p.add_argument("--units", choices=("m", "dm", "cm", "mm"), default="m")
+    p.add_argument("-o", "--out", type=Path, required=True, help="skeleton JSON (final stage)")
+    _add_workers(p)
+    p.set_defaults(func=_cmd_pipeline, target="skeleton")
+
+
+def _cmd_pipeline(args: argparse.Namespace) -> int:
+    from stc_service.jobs import commands
+    from stc_service.jobs.cluster import ClusterUnavailableError
+    from stc_service.jobs.errors import JobInputError
+
+    if args.workers < 1:
+        raise UserError("--workers must be >= 1")
+    common = {"workers": args.workers, "scheduler": args.scheduler}
+    progress = not args.no_progress
+    try:
+        if args.target == "reconstruct":
+            summary = commands.reconstruct_command(
+                args.capture_dir, args.out, progress=progress, **common
+            )
+        elif args.target == "process":
+            summary = commands.process_command(
+                args.capture_dir, args.out, progress=progress, **common
+            )
+        else:
+            summary = commands.skeleton_command(
+                args.mesh_dir, args.fps, args.up, args.units, args.out, progress, **common
+            )
+    except (JobInputError, ClusterUnavailableError) as exc:
+        raise UserError(str(exc)) from None
+    for line in commands.format_summary(summary, args.out):
+        out(line)
+    if summary.ok and getattr(args, "plot", None):
+        from stc_service.export.plot import plot_sequence
+
+        plot_sequence(read_skeleton_arg(args.out), args.plot)
+        out(f"  plot -> {args.plot}")
+    return 0 if summary.ok else 1
