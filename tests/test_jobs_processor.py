@@ -96,10 +96,15 @@ def test_a_streamed_take_is_processed_frame_set_by_frame_set(tmp_path: Path) -> 
     )
     try:
         stream = processor.open_stream(job, on_event)
+        queued_seen = []
         for k in range(2):  # each frame set is processed before the next one is handed over
             stream.add(k)
             with progressed:
-                assert progressed.wait_for(lambda k=k: frames_done() == k + 1, 120), events
+                while not progressed.wait_for(lambda k=k: frames_done() == k + 1, 0.05):
+                    queued_seen.append(processor.counts().queued)
+                    assert len(queued_seen) < 2400, events
+        # while its frame was on the cluster the snapshot counted it
+        assert max(queued_seen) == 1 and processor.counts().queued == 0
         assert not any(e.kind == "finished" for e in events), "finished before the take ended"
         stream.close()
         with progressed:

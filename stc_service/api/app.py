@@ -97,7 +97,6 @@ async def _watch_cameras(state: ServiceState) -> None:
         now = loop.time()
         if state.bus.n_clients and now - last_snapshot >= RIG_SNAPSHOT_S:
             last_snapshot = now
-            counts = state.pipeline.processor.counts()
             state.bus.publish(
                 "rig",
                 {
@@ -114,15 +113,7 @@ async def _watch_cameras(state: ServiceState) -> None:
                     ],
                 },
             )
-            state.bus.publish(
-                "queue",
-                {
-                    "available": state.pipeline.available,
-                    "queued": counts.queued,
-                    "running": counts.running,
-                    "workers": counts.workers,
-                },
-            )
+            state.bus.publish("queue", state.pipeline.queue_snapshot())
 
 
 def create_app(

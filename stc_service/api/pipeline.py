@@ -49,6 +49,16 @@ class ProcessingPipeline:
     def available(self) -> bool:
         return self.processor.available
 
+    def queue_snapshot(self) -> dict[str, object]:
+        """The worker queue now, as the ``queue`` event and the ``hello`` snapshot give it."""
+        counts = self.processor.counts()
+        return {
+            "available": self.available,
+            "queued": counts.queued,
+            "running": counts.running,
+            "workers": counts.workers,
+        }
+
     def job_for(self, sequence_id: str) -> ProcessingJob:
         record = self.store.get(sequence_id)
         files = self.store.files

@@ -199,8 +199,11 @@ class QueueProcessor:
     def counts(self) -> QueueCounts:
         with self._lock:
             queue, running = self._queue, len(self._running)
-        workers = queue.worker_count() if queue is not None else 0
-        return QueueCounts(queued=0, running=running, workers=workers)
+        if queue is None:
+            return QueueCounts(queued=0, running=running, workers=0)
+        return QueueCounts(
+            queued=queue.frames_pending(), running=running, workers=queue.worker_count()
+        )
 
     def close(self) -> None:
         with self._lock:

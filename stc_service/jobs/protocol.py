@@ -41,6 +41,9 @@ class ProcessingEvent:
 
 @dataclass(frozen=True)
 class QueueCounts:
+    """queued : frames on the cluster whose outcome is not in yet; running : sequences being
+    processed; workers : workers of the cluster."""
+
     queued: int = 0
     running: int = 0
     workers: int = 0

@@ -25,6 +25,7 @@ import queue as thread_queue
 import threading
 import time
 import uuid
+import weakref
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -156,6 +157,13 @@ class SequenceJob:
         self._reused: list[int] = []
         self._closed = False
         self._started = time.monotonic()
+        queue.jobs.add(self)
+
+    @property
+    def frames_pending(self) -> int:
+        """Frames submitted to the cluster whose outcome is not in yet."""
+        with self._lock:
+            return len(self._running)
 
     def _reusable(self, index: int) -> FrameOutcome | None:
         stored = self.outputs.read_outcome(index)
@@ -327,6 +335,8 @@ class WorkerQueue:
         self.config = config or ClusterConfig()
         self.retries = retries
         self.client, self._cluster = open_client(self.config)
+        self.jobs: weakref.WeakSet[SequenceJob] = weakref.WeakSet()
+        """The jobs started on this queue that are still referenced (running or just done)."""
 
     @property
     def embedded(self) -> bool:
@@ -337,6 +347,10 @@ class WorkerQueue:
             return len(self.client.scheduler_info(n_workers=-1)["workers"])
         except (OSError, TimeoutError, KeyError, TypeError):
             return 0
+
+    def frames_pending(self) -> int:
+        """Frames queued or running on the cluster, over every job of this queue."""
+        return sum(job.frames_pending for job in list(self.jobs))
 
     def warm_up(self) -> dict[str, list[str]]:
         """Import the pipeline's modules on every worker now, so no frame pays for it;

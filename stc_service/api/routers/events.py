@@ -28,18 +28,12 @@ async def events(state: StateDep) -> AsyncIterator[ServerSentEvent]:
     bus = state.bus
     async with bus.subscribe() as queue:
         active = state.captures.active
-        counts = state.pipeline.processor.counts()
         yield ServerSentEvent(
             event="hello",
             data={
                 "capturing": state.captures.busy,
                 "active_sequence": active.sequence_id if active else None,
-                "queue": {
-                    "available": state.pipeline.available,
-                    "queued": counts.queued,
-                    "running": counts.running,
-                    "workers": counts.workers,
-                },
+                "queue": state.pipeline.queue_snapshot(),
             },
             retry=2000,
         )
