@@ -49,6 +49,10 @@ class Settings(BaseSettings):
     dask_scheduler: str = Field(
         default="", description="tcp://host:8786; empty = embedded cluster."
     )
+    dask_dashboard: bool = Field(
+        default=False,
+        description="Start the embedded cluster's dashboard (on 127.0.0.1; it has no login).",
+    )
     workers: int = Field(
         default=2, ge=1, le=256, description="Workers of the embedded cluster (one per core)."
     )

@@ -3,6 +3,13 @@
 Dask logs every worker start, stop and loss at INFO and WARNING on stderr; the queue
 reports those itself, so :func:`quiet_dask_logs` keeps only Dask's errors. Closing goes
 client first, then the embedded cluster, so no socket or process is left behind.
+
+The embedded cluster is private to the service: every scheduler, nanny and worker socket
+binds to 127.0.0.1 and speaks TLS with a certificate generated for this run only
+(``Security.temporary()``, kept in memory), so another local process, which cannot know
+the key, cannot connect and run code in the workers or the API server. The dashboard (an
+unauthenticated web server) is off unless asked for (``STC_DASK_DASHBOARD``), and then
+listens on loopback only.
 """
 
 from __future__ import annotations
@@ -37,6 +44,12 @@ worker gains nothing, and a worker that dies would take the queued frame's "allo
 failures" with it (a frame that crashes its worker could then fail an innocent one)."""
 
 
+NO_HTTP_ROUTES: dict[str, list[str]] = {
+    "distributed.scheduler.http.routes": [],
+    "distributed.worker.http.routes": [],
+}
+
+
 class ClusterUnavailableError(RuntimeError):
     """The Dask scheduler cannot be reached, or the embedded cluster does not start."""
 
@@ -52,6 +65,7 @@ class ClusterConfig:
         up (embedded cluster; a remote scheduler has its own setting, see docker/compose.yaml).
     connect_timeout_s : how long to wait for the scheduler.
     log_level : level of Dask's own loggers while the queue is open.
+    dashboard : start the embedded cluster's dashboard, on 127.0.0.1 (a free port).
     """
 
     scheduler: str = ""
@@ -59,6 +73,7 @@ class ClusterConfig:
     allowed_failures: int = 3
     connect_timeout_s: float = 30.0
     log_level: int = logging.ERROR
+    dashboard: bool = False
 
     def __post_init__(self) -> None:
         if self.workers < 1:
@@ -79,6 +94,7 @@ def open_client(config: ClusterConfig) -> tuple[Client, LocalCluster | None]:
     """Start or connect; returns ``(client, cluster)``, cluster None for a remote scheduler."""
     import dask
     from distributed import Client, LocalCluster
+    from distributed.security import Security
 
     quiet_dask_logs(config.log_level)
     if config.scheduler:
@@ -96,22 +112,27 @@ def open_client(config: ClusterConfig) -> tuple[Client, LocalCluster | None]:
         {
             "distributed.scheduler.allowed-failures": config.allowed_failures,
             "distributed.scheduler.worker-saturation": WORKER_SATURATION,
+            # Dask's HTTP server always listens; with no dashboard it serves nothing
+            **({} if config.dashboard else NO_HTTP_ROUTES),
         }
     ):
         try:
+            security = Security.temporary()
             cluster = LocalCluster(
                 n_workers=config.workers,
                 threads_per_worker=1,
                 processes=True,
                 host="127.0.0.1",
-                dashboard_address=":0",  # the HTTP server always binds: never on a fixed port
+                protocol="tls://",
+                security=security,
+                dashboard_address="127.0.0.1:0" if config.dashboard else None,
                 silence_logs=config.log_level,
             )
-        except (OSError, RuntimeError, TimeoutError) as exc:
+        except (OSError, RuntimeError, TimeoutError, ImportError) as exc:
             raise ClusterUnavailableError(
                 f"the embedded Dask cluster did not start: {exc}"
             ) from None
-    client = Client(cluster, set_as_default=False)
+    client = Client(cluster, security=security, set_as_default=False)
     return client, cluster
 
 

@@ -156,5 +156,9 @@ class QueueProcessor:
 def create_processor(settings: Settings) -> QueueProcessor:
     """The service's worker queue: ``settings.dask_scheduler`` or an embedded cluster."""
     return QueueProcessor(
-        ClusterConfig(scheduler=settings.dask_scheduler, workers=settings.workers)
+        ClusterConfig(
+            scheduler=settings.dask_scheduler,
+            workers=settings.workers,
+            dashboard=settings.dask_dashboard,
+        )
     )
