@@ -60,6 +60,10 @@ class Settings(BaseSettings):
         default=512.0, gt=0, description="Largest accepted archive upload."
     )
     max_capture_frames: int = Field(default=36_000, gt=0, description="Longest capture accepted.")
+    allow_open_bind: bool = Field(
+        default=False,
+        description="Serve on a non-loopback address without STC_API_TOKEN (refused otherwise).",
+    )
     host: str = "127.0.0.1"
     port: int = Field(default=8000, ge=0, le=65535)
 

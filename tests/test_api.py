@@ -136,7 +136,7 @@ def test_second_capture_while_one_runs_is_409(client: TestClient) -> None:
         ({"frames": 3, "seconds": 1}, "exactly one of"),
         ({"action": "arm-stretch"}, "exactly one of"),
         ({"frames": 0}, "greater than or equal to 1"),
-        ({"frames": 3, "fps": -5}, "greater than 0"),
+        ({"frames": 3, "fps": -5}, "greater than or equal to 0.1"),
         ({"frames": 3, "action": "../../etc"}, "pattern"),
         ({"frames": 3, "colour": "red"}, "Extra inputs"),
         ({"frames": 100_000}, "limit"),

@@ -22,6 +22,8 @@ from tests.rigs import small_sim_rig
 
 TOKEN = "test-token-5b1d"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
+UPLOAD = {**AUTH, "Content-Type": "application/octet-stream"}
+"""Headers of an archive upload (POST /sequences takes a binary content type only)."""
 T = TypeVar("T")
 
 

@@ -19,7 +19,7 @@ from fastapi.testclient import TestClient
 from drivers.config import dump_rig
 from stc_service.export.ply import ply_bytes
 from tests.rigs import small_sim_rig
-from tests.test_api_helpers import AUTH, make_app, service
+from tests.test_api_helpers import UPLOAD, make_app, service
 
 CAMERAS = ("cam00", "cam12")
 
@@ -118,7 +118,7 @@ def _snapshot_outside(tmp_path: Path, data_dir: Path) -> set[Path]:
 
 def test_import_capture_directory(client: TestClient, app: FastAPI) -> None:
     files = _capture_files(np.random.default_rng(5))
-    response = client.post("/sequences", content=_tar(files), headers=AUTH)
+    response = client.post("/sequences", content=_tar(files), headers=UPLOAD)
     assert response.status_code == 201, response.text
     body = response.json()
     assert body["kind"] == "imported_capture" and body["frames"] == 3 and body["fps"] == 24.0
@@ -135,7 +135,7 @@ def test_import_mesh_sequence_converts_units_and_up_axis(client: TestClient) -> 
     vertices, faces = _box(10.0)  # centimetres, y up
     files = {f"meshes/{k:03d}.ply": ply_bytes(vertices + [k, 0, 0], faces) for k in range(2)}
     files["meshes/002.obj"] = _obj(vertices + [2, 0, 0], faces)
-    response = client.post("/sequences?fps=25&up=y&units=cm", content=_zip(files), headers=AUTH)
+    response = client.post("/sequences?fps=25&up=y&units=cm", content=_zip(files), headers=UPLOAD)
     assert response.status_code == 201, response.text
     body = response.json()
     assert body["kind"] == "imported_meshes" and body["frames"] == 3 and body["fps"] == 25.0
@@ -251,7 +251,7 @@ def test_hostile_or_invalid_uploads_are_refused_and_leave_nothing(
     payload = make()
     data_dir = service(app).store.files.data_dir
     before = _snapshot_outside(tmp_path, data_dir)
-    response = client.post("/sequences", content=payload, headers=AUTH)
+    response = client.post("/sequences", content=payload, headers=UPLOAD)
     assert response.status_code == code, response.text
     assert reason in response.json()["detail"]
     assert _snapshot_outside(tmp_path, data_dir) == before
@@ -266,14 +266,14 @@ def test_oversized_uploads_are_413_with_or_without_content_length(
     client: TestClient, app: FastAPI
 ) -> None:
     big = bytes(3 << 20)  # the limit is 2 MiB
-    declared = client.post("/sequences", content=big, headers=AUTH)
+    declared = client.post("/sequences", content=big, headers=UPLOAD)
     assert declared.status_code == 413 and "limit" in declared.json()["detail"]
 
     def chunks() -> Iterator[bytes]:  # chunked transfer: the size is only known by reading
         for _ in range(12):
             yield bytes(256 << 10)
 
-    streamed = client.post("/sequences", content=chunks(), headers=AUTH)
+    streamed = client.post("/sequences", content=chunks(), headers=UPLOAD)
     assert streamed.status_code == 413
     files = service(app).store.files
     assert not any(files.tmp_root.iterdir()) and not any(files.sequences_root.iterdir())

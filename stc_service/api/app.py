@@ -14,19 +14,22 @@ from contextlib import asynccontextmanager
 from pathlib import Path
 
 from fastapi import FastAPI, Request
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, RedirectResponse
 from fastapi.staticfiles import StaticFiles
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from drivers.config import load_rig
 from drivers.registry import RigOptions
 from stc_service.api.capture_manager import CaptureManager
+from stc_service.api.error_handlers import install_error_handlers
 from stc_service.api.events import EventBus
+from stc_service.api.guard import RequestGuard
 from stc_service.api.metrics import RequestCounter
 from stc_service.api.pipeline import ProcessingPipeline
 from stc_service.api.processing import Processor, create_processor
 from stc_service.api.rig_holder import RigFactory, RigHolder
 from stc_service.api.routers import capture, events, health, page, rig, sequences
+from stc_service.api.startup import StartupError, check_startup
 from stc_service.api.state import ServiceState
 from stc_service.api.thumbnails import ThumbnailCache
 from stc_service.settings import Settings, get_settings
@@ -134,6 +137,7 @@ def create_app(
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        check_startup(settings)
         store = SequenceStore.open(settings.database_url, settings.data_dir)
         report = store.recover_after_restart()
         if report.interrupted:
@@ -188,6 +192,17 @@ def create_app(
         version="0.1.0",
         summary="Markerless 20-joint skeleton capture for multi-camera studios",
         lifespan=lifespan,
+        # Swagger UI and ReDoc load their scripts from a CDN, which a studio network cannot
+        # reach and the CSP forbids: /docs leads to the OpenAPI document itself instead
+        docs_url=None,
+        redoc_url=None,
+    )
+    app.add_middleware(
+        RequestGuard,
+        expected_token=lambda: (
+            settings.api_token.get_secret_value() if settings.api_token else None
+        ),
+        upload_limit=lambda: settings.max_upload_bytes,
     )
     app.add_middleware(_CountRequests, counter=counter)
     for router in (
@@ -200,6 +215,11 @@ def create_app(
     ):
         app.include_router(router)
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
+    install_error_handlers(app, settings.data_dir)
+
+    @app.get("/docs", include_in_schema=False)
+    def _docs() -> RedirectResponse:
+        return RedirectResponse("/openapi.json")
 
     @app.exception_handler(SequenceNotFoundError)
     async def _not_found(_: Request, exc: SequenceNotFoundError) -> JSONResponse:
@@ -219,8 +239,15 @@ def create_app_from_env() -> FastAPI:
 
 def serve(settings: Settings) -> None:
     """Run the service until Ctrl-C (used by ``stc serve``)."""
+    import sys
+
     import uvicorn
 
+    try:
+        check_startup(settings)
+    except StartupError as exc:
+        sys.stderr.write(f"stc serve: error: {exc}\n")
+        raise SystemExit(2) from None
     uvicorn.run(
         create_app(settings),
         host=settings.host,

@@ -21,8 +21,12 @@ class ValidationErrorResponse(BaseModel):
     detail: str | list[dict[str, Any]]
 
 
+MIN_FPS = 0.1
+"""The slowest frame rate accepted anywhere (a rate near zero overflows every duration)."""
+
+
 class _CaptureCommon(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     action: str = Field(
         default="arm-stretch",
@@ -31,7 +35,7 @@ class _CaptureCommon(BaseModel):
         pattern=r"^[A-Za-z0-9_.-]+$",
         description="On the simulated rig the motion to perform; on a real rig a label.",
     )
-    fps: float | None = Field(default=None, gt=0, le=1000, description="Default: the rig's.")
+    fps: float | None = Field(default=None, ge=MIN_FPS, le=1000, description="Default: the rig's.")
     notes: str = Field(default="", max_length=2000)
 
     @model_validator(mode="before")

@@ -21,6 +21,7 @@ from stc_service.fileio import atomic_write_text
 from stc_service.store.database import make_engine, make_session_factory
 from stc_service.store.files import SEQUENCE_ID_PATTERN, SequenceFiles, complete_frame_indices
 from stc_service.store.models import FrameErrorRow, SequenceKind, SequenceRow, SequenceStatus
+from stc_service.store.redact import PathRedactor
 from stc_service.store.skeleton_doc import SkeletonDocument
 
 
@@ -118,6 +119,7 @@ class SequenceStore:
     def __init__(self, engine: Engine, files: SequenceFiles) -> None:
         self.engine = engine
         self.files = files
+        self.redact = PathRedactor(files.data_dir)
         self._sessions: sessionmaker[Session] = make_session_factory(engine)
         # Updates read, merge and write JSON columns; one writer at a time keeps concurrent
         # updates from the capture thread, workers and requests from losing each other.
@@ -229,7 +231,7 @@ class SequenceStore:
         with self._writing() as session:
             row = self._load(session, sequence_id)
             row.status = status.value
-            row.message = message
+            row.message = self.redact(message)
             if status is SequenceStatus.PROCESSING:
                 row.process_attempts += 1
             row.updated_at = _now()
@@ -276,7 +278,10 @@ class SequenceStore:
             self._load(session, sequence_id)
             session.add(
                 FrameErrorRow(
-                    sequence_id=sequence_id, frame_index=frame_index, stage=stage, message=message
+                    sequence_id=sequence_id,
+                    frame_index=frame_index,
+                    stage=stage,
+                    message=self.redact(message),
                 )
             )
 

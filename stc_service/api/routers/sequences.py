@@ -16,6 +16,7 @@ from starlette.requests import ClientDisconnect
 from stc_service.api.errors import error_responses
 from stc_service.api.pipeline import NotProcessableError
 from stc_service.api.schemas import (
+    MIN_FPS,
     ImportAccepted,
     ProcessAccepted,
     SequenceDetail,
@@ -320,7 +321,9 @@ async def import_sequence(
     store: StoreDep,
     pipeline: PipelineDep,
     settings: SettingsDep,
-    fps: Annotated[float, Query(gt=0, le=1000, description="Mesh sequences only.")] = 30.0,
+    fps: Annotated[
+        float, Query(ge=MIN_FPS, le=1000, allow_inf_nan=False, description="Mesh sequences only.")
+    ] = 30.0,
     up: Annotated[Up, Query(description="Mesh sequences: the up axis of the files.")] = "z",
     units: Annotated[Units, Query(description="Mesh sequences: the files' units.")] = "m",
     action: Annotated[str, Query(max_length=64, pattern=r"^[A-Za-z0-9_.-]*$")] = "",
