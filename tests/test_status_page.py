@@ -15,7 +15,8 @@ import pytest
 from stc_service.api.app import create_app
 from stc_service.api.processing import ProcessingEvent
 from stc_service.settings import Settings
-from tests.test_api_helpers import TOKEN, live_server, service
+from stc_service.store.files import complete_frame_indices
+from tests.test_api_helpers import TOKEN, live_server, make_app, service, wait_for
 
 pytestmark = pytest.mark.browser
 REPO = Path(__file__).resolve().parent.parent
@@ -58,15 +59,15 @@ def test_status_page_live_capture_and_viewer(browser_page: object, tmp_path: Pat
         tiles = page.locator(".camera-tile")  # type: ignore[attr-defined]
         assert tiles.count() == 50
         page.wait_for_function(  # type: ignore[attr-defined]
-            "document.querySelector('#conn').textContent === 'live'", timeout=20_000
+            "() => document.querySelector('#conn').textContent === 'live'", timeout=20_000
         )
         page.wait_for_function(  # type: ignore[attr-defined]
-            "[...document.querySelectorAll('.camera-tile img')].filter("
+            "() => [...document.querySelectorAll('.camera-tile img')].filter("
             "i => i.complete && i.naturalWidth > 0).length === 50",
             timeout=60_000,
         )
         page.wait_for_function(  # type: ignore[attr-defined]
-            "document.querySelector('.camera-tile').dataset.state === 'open'", timeout=20_000
+            "() => document.querySelector('.camera-tile').dataset.state === 'open'", timeout=20_000
         )
         # watch the progress text change without the page reloading
         page.evaluate("""() => {  // type: ignore
@@ -83,7 +84,7 @@ def test_status_page_live_capture_and_viewer(browser_page: object, tmp_path: Pat
         page.fill("#capture-fps", "8")  # type: ignore[attr-defined]
         page.click("#capture-start")  # type: ignore[attr-defined]
         page.wait_for_function(  # type: ignore[attr-defined]
-            "document.querySelector('#capture-progress').textContent.startsWith('complete')",
+            "() => document.querySelector('#capture-progress').textContent.startsWith('complete')",
             timeout=60_000,
         )
         progress = page.evaluate("window.__progress")  # type: ignore[attr-defined]
@@ -111,7 +112,7 @@ def test_status_page_live_capture_and_viewer(browser_page: object, tmp_path: Pat
         pipeline.on_event(ProcessingEvent(kind="finished", sequence_id=sid, ok=True))
         canvas = "document.querySelector('#viewer-canvas')"
         page.wait_for_function(
-            f"{canvas}.dataset.jointsDrawn === '20'",  # type: ignore[attr-defined]
+            f"() => {canvas}.dataset.jointsDrawn === '20'",  # type: ignore[attr-defined]
             timeout=20_000,
         )
         lit = """() => {
@@ -133,13 +134,13 @@ def test_status_page_live_capture_and_viewer(browser_page: object, tmp_path: Pat
         # play advances the frames; scrubbing sets one
         page.click("#viewer-play")  # type: ignore[attr-defined]
         page.wait_for_function(
-            f"{canvas}.dataset.frame !== '0'",  # type: ignore[attr-defined]
+            f"() => {canvas}.dataset.frame !== '0'",  # type: ignore[attr-defined]
             timeout=10_000,
         )
         page.click("#viewer-play")  # type: ignore[attr-defined]
         page.fill("#viewer-scrub", "5")  # type: ignore[attr-defined]
         page.wait_for_function(
-            f"{canvas}.dataset.frame === '5'",  # type: ignore[attr-defined]
+            f"() => {canvas}.dataset.frame === '5'",  # type: ignore[attr-defined]
             timeout=5_000,
         )
         assert page.text_content("#viewer-frame") == "6 / 8"  # type: ignore[attr-defined]
@@ -149,3 +150,39 @@ def test_status_page_live_capture_and_viewer(browser_page: object, tmp_path: Pat
         assert bvh.status_code == 200 and bvh.text.startswith("HIERARCHY")
         ARTIFACTS.mkdir(exist_ok=True)
         page.screenshot(path=str(ARTIFACTS / "status-page.png"), full_page=True)  # type: ignore[attr-defined]
+
+
+def test_the_stop_button_ends_a_take_under_the_csp(browser_page: object, tmp_path: Path) -> None:
+    page = browser_page
+    csp_errors: list[str] = []
+    page.on(  # type: ignore[attr-defined]
+        "console",
+        lambda m: csp_errors.append(m.text) if "Content Security Policy" in m.text else None,
+    )
+    app = make_app(tmp_path)  # 4 cameras at 128x68
+    with live_server(app) as url:
+        page.goto(url)  # type: ignore[attr-defined]
+        page.wait_for_function(  # type: ignore[attr-defined]
+            "() => document.querySelector('#conn').textContent === 'live'", timeout=20_000
+        )
+        assert page.is_disabled("#capture-stop")  # type: ignore[attr-defined]
+        page.fill("#capture-token", TOKEN)  # type: ignore[attr-defined]
+        page.fill("#capture-seconds", "60")  # type: ignore[attr-defined]
+        page.fill("#capture-fps", "15")  # type: ignore[attr-defined]
+        page.click("#capture-start")  # type: ignore[attr-defined]
+        store = service(app).store
+        wait_for(lambda: store.list()[1] == 1 and store.list()[0][0].n_frames_captured >= 3, 60)
+        page.wait_for_function(  # type: ignore[attr-defined]
+            "() => !document.querySelector('#capture-stop').disabled", timeout=20_000
+        )
+        page.click("#capture-stop")  # type: ignore[attr-defined]
+        page.wait_for_function(  # type: ignore[attr-defined]
+            "() => document.querySelector('#capture-message').textContent.startsWith('stopped')",
+            timeout=30_000,
+        )
+        record = store.list()[0][0]
+        assert record.status.value == "captured" and 3 <= record.n_frames_captured < 900
+        kept = complete_frame_indices(store.files.capture_dir(record.id))
+        assert len(kept) == record.n_frames_captured
+        assert f"{record.n_frames_captured} of 900" in page.text_content("#capture-message")  # type: ignore[attr-defined]
+    assert csp_errors == []  # the page's scripts and styles all pass the policy

@@ -97,7 +97,7 @@ async def _watch_cameras(state: ServiceState) -> None:
             state.bus.publish(
                 "rig",
                 {
-                    "capturing": state.captures.busy,
+                    "capturing": state.captures.capturing,
                     "cameras": [
                         {
                             "id": c.camera_id,

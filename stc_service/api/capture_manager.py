@@ -15,8 +15,10 @@ from stc_service.api.thumbnails import ThumbnailCache
 from stc_service.capture.session import CaptureProgress, run_capture
 from stc_service.capture.writer import CaptureWriter
 from stc_service.store import SequenceKind, SequenceRecord, SequenceStatus, SequenceStore
+from stc_service.store.files import complete_frame_indices
 
 log = logging.getLogger(__name__)
+SNAPSHOT_WAIT_S = 5.0
 
 
 class CaptureBusyError(RuntimeError):
@@ -55,6 +57,7 @@ class CaptureManager:
         self.thumbnails = thumbnails
         self._busy = threading.Lock()
         self._stop = threading.Event()
+        self._operator_stop = False
         self._thread: threading.Thread | None = None
         self.active: ActiveCapture | None = None
         self.captures_started = 0
@@ -64,11 +67,18 @@ class CaptureManager:
 
     @property
     def busy(self) -> bool:
+        """A capture or a preview snapshot holds the rig."""
         return self._busy.locked()
+
+    @property
+    def capturing(self) -> bool:
+        """A capture (not a snapshot) is running."""
+        return self.active is not None
 
     def start(self, *, action: str, n_frames: int, fps: float, notes: str) -> SequenceRecord:
         """Create the sequence and start capturing it; raises :class:`CaptureBusyError`."""
-        if not self._busy.acquire(blocking=False):
+        # a preview snapshot holds the rig for one frame set: wait for it, not for a capture
+        if self.active is not None or not self._busy.acquire(timeout=SNAPSHOT_WAIT_S):
             raise CaptureBusyError(self.active.sequence_id if self.active else None)
         try:
             record = self.store.create(
@@ -81,6 +91,7 @@ class CaptureManager:
             )
             self.active = ActiveCapture(record.id, action, n_frames, fps, time.monotonic())
             self._stop.clear()
+            self._operator_stop = False
             self.captures_started += 1
             self._thread = threading.Thread(
                 target=self._run,
@@ -114,12 +125,26 @@ class CaptureManager:
             )
         except Exception as exc:  # the rig or the disk failed: record why, keep serving
             log.exception("capture %s failed", sid)
-            self.store.set_status(sid, SequenceStatus.FAILED, f"capture failed: {exc}")
-            self._finish("failed", str(exc))
+            message = self.store.redact(str(exc))
+            try:  # the count agrees with the complete frame sets that reached the disk
+                kept = complete_frame_indices(self.store.files.capture_dir(sid))
+                self.store.set_frames_captured(sid, len(kept))
+                self.store.set_status(sid, SequenceStatus.FAILED, f"capture failed: {message}")
+            except Exception:  # noqa: BLE001 - the store itself is failing; keep the thread alive
+                log.exception("could not record the failure of capture %s", sid)
+            self._finish("failed", message)
             return
         self.store.set_frames_captured(sid, summary.frames_written)
         self.store.set_timing(sid, "capture", summary.elapsed_s)
-        if summary.status == "complete":
+        stopped = summary.status == "interrupted" and self._operator_stop
+        stop_note = (
+            f"stopped by the operator after {summary.frames_written} of {n_frames} frame sets"
+        )
+        if stopped and summary.frames_written:
+            self.store.set_status(
+                sid, SequenceStatus.CAPTURED, f"{stop_note}; waiting for processing"
+            )
+        elif summary.status == "complete":
             self.store.set_status(sid, SequenceStatus.CAPTURED, "captured; waiting for processing")
         else:
             self.store.set_status(
@@ -127,8 +152,8 @@ class CaptureManager:
                 SequenceStatus.INTERRUPTED,
                 f"capture stopped after {summary.frames_written} of {n_frames} frame sets",
             )
-        self._finish(summary.status, "")
-        if summary.status == "complete":
+        self._finish("stopped" if stopped else summary.status, stop_note if stopped else "")
+        if summary.status == "complete" or (stopped and summary.frames_written):
             try:
                 self.pipeline.submit(sid)
             except Exception:  # noqa: BLE001 - a queue failure must not kill the capture thread
@@ -196,6 +221,16 @@ class CaptureManager:
             self._busy.release()
             return True
         return False
+
+    def stop_by_operator(self, timeout_s: float = 10.0) -> str | None:
+        """End the running capture after its current frame set (its complete frame sets are
+        kept and processed); returns its sequence id, None when none was running."""
+        active = self.active
+        if active is None:
+            return None
+        self._operator_stop = True
+        self.stop(timeout_s)
+        return active.sequence_id
 
     def stop(self, timeout_s: float = 10.0) -> None:
         """Ask a running capture to stop after its current frame set, and wait for it."""

@@ -78,6 +78,16 @@ class CaptureAccepted(BaseModel):
     skeleton_url: str
 
 
+class CaptureStopped(BaseModel):
+    """The capture ended early; ``frames`` complete frame sets were kept."""
+
+    sequence_id: str
+    status: SequenceStatus
+    frames: int
+    frames_planned: int
+    message: str
+
+
 class StageProgress(BaseModel):
     done: int
     total: int

@@ -7,6 +7,7 @@ records, never live ORM objects, so callers on any thread can use the results.
 from __future__ import annotations
 
 import secrets
+import shutil
 import threading
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
@@ -180,10 +181,25 @@ class SequenceStore:
             skeleton_stages=[],
             process_attempts=0,
         )
-        with self._writing() as session:
-            session.add(row)
-        self.files.sequence_dir(row.id).mkdir(parents=True, exist_ok=True)
+        # the folder first: a sequence whose folder cannot be made leaves no row behind
+        folder = self.files.sequence_dir(row.id)
+        folder.mkdir(parents=True, exist_ok=True)
+        try:
+            with self._writing() as session:
+                session.add(row)
+        except BaseException:
+            shutil.rmtree(folder, ignore_errors=True)
+            raise
         return _record(row)
+
+    def discard(self, sequence_id: str) -> None:
+        """Remove a sequence that never got its content (a failed import): row and files."""
+        self.files.remove_sequence(sequence_id)
+        with self._writing() as session:
+            session.query(FrameErrorRow).filter(FrameErrorRow.sequence_id == sequence_id).delete()
+            row = session.get(SequenceRow, sequence_id)
+            if row is not None:
+                session.delete(row)
 
     def get(self, sequence_id: str) -> SequenceRecord:
         with self._sessions() as session:

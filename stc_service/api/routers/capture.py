@@ -1,4 +1,4 @@
-"""POST /capture: record a sequence on the rig."""
+"""POST /capture: record a sequence on the rig; POST /capture/stop ends it early."""
 
 from __future__ import annotations
 
@@ -9,10 +9,11 @@ from fastapi import APIRouter, Body, HTTPException, status
 from stc_service.api.capture_manager import CaptureBusyError
 from stc_service.api.errors import error_responses
 from stc_service.api.rig_holder import UnknownActionError
-from stc_service.api.schemas import CaptureAccepted, CaptureRequest
-from stc_service.api.state import CapturesDep, RigHolderDep, SettingsDep, WriteAuth
+from stc_service.api.schemas import CaptureAccepted, CaptureRequest, CaptureStopped
+from stc_service.api.state import CapturesDep, RigHolderDep, SettingsDep, StoreDep, WriteAuth
 
 router = APIRouter(tags=["capture"])
+STOP_TIMEOUT_S = 15.0
 
 
 @router.post(
@@ -59,4 +60,30 @@ def start_capture(
         fps=fps,
         sequence_url=f"/sequences/{record.id}",
         skeleton_url=f"/sequences/{record.id}/skeleton",
+    )
+
+
+@router.post(
+    "/capture/stop",
+    response_model=CaptureStopped,
+    dependencies=[WriteAuth],
+    responses=error_responses(401, 403, 409),
+    summary="Stop the running capture; its complete frame sets are kept and processed",
+)
+def stop_capture(captures: CapturesDep, store: StoreDep) -> CaptureStopped:
+    sequence_id = captures.stop_by_operator(timeout_s=STOP_TIMEOUT_S)
+    if sequence_id is None:
+        raise HTTPException(status.HTTP_409_CONFLICT, "no capture is running")
+    if not captures.wait_idle(STOP_TIMEOUT_S):
+        raise HTTPException(
+            status.HTTP_409_CONFLICT,
+            f"sequence {sequence_id} is still finishing its last frame set; ask again",
+        )
+    record = store.get(sequence_id)
+    return CaptureStopped(
+        sequence_id=sequence_id,
+        status=record.status,
+        frames=record.n_frames_captured,
+        frames_planned=record.n_frames_planned,
+        message=record.message,
     )

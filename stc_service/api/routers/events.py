@@ -32,7 +32,7 @@ async def events(state: StateDep) -> AsyncIterator[ServerSentEvent]:
         yield ServerSentEvent(
             event="hello",
             data={
-                "capturing": state.captures.busy,
+                "capturing": state.captures.capturing,
                 "active_sequence": active.sequence_id if active else None,
                 "queue": {
                     "available": state.pipeline.available,

@@ -18,7 +18,7 @@ def healthz(state: StateDep) -> Health:
     return Health(
         status="ok" if rig_open else "degraded",
         rig_open=rig_open,
-        capturing=state.captures.busy,
+        capturing=state.captures.capturing,
         processing_available=state.pipeline.available,
         event_clients=state.bus.n_clients,
     )
@@ -55,7 +55,7 @@ def metrics(state: StateDep) -> Response:
             "Frame sets written by captures.",
             captures.frame_sets_written,
         ),
-        Sample("stc_capture_active", "gauge", "1 while a capture runs.", int(captures.busy)),
+        Sample("stc_capture_active", "gauge", "1 while a capture runs.", int(captures.capturing)),
         Sample("stc_event_clients", "gauge", "Connected /events clients.", state.bus.n_clients),
         Sample("stc_events_published_total", "counter", "Events published.", state.bus.published),
         Sample(

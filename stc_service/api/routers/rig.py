@@ -56,7 +56,7 @@ def get_rig(state: StateDep) -> RigOut:
         simulated=holder.simulated,
         trigger_source=holder.config.trigger.source,
         fps=holder.config.trigger.fps,
-        capturing=captures.busy,
+        capturing=captures.capturing,
         active_sequence=active.sequence_id if active else None,
         actions=list(simulated_actions() or []) if holder.simulated else None,
         cameras=cameras,

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+from collections.abc import Iterator
 from typing import Annotated, Literal
 
 import cv2
@@ -369,6 +371,16 @@ async def import_sequence(
     )
 
 
+@contextlib.contextmanager
+def _discard_on_failure(store: SequenceStore, sequence_id: str) -> Iterator[None]:
+    """An import that fails after its row was made leaves no row (or files) behind."""
+    try:
+        yield
+    except BaseException:
+        store.discard(sequence_id)
+        raise
+
+
 def _import_archive(
     archive: os.PathLike[str],
     unpacked: os.PathLike[str],
@@ -393,8 +405,9 @@ def _import_archive(
             action=action or content.action,
             notes="imported capture",
         )
-        os.replace(content.root, store.files.capture_dir(record.id))
-        store.set_frames_captured(record.id, len(content.frame_indices))
+        with _discard_on_failure(store, record.id):
+            os.replace(content.root, store.files.capture_dir(record.id))
+            store.set_frames_captured(record.id, len(content.frame_indices))
     else:
         staging = FsPath(archive).parent / "meshes"
         n_frames = convert_meshes(content, staging, up, units)
@@ -406,6 +419,7 @@ def _import_archive(
             action=action,
             notes="imported mesh sequence",
         )
-        os.replace(staging, store.files.mesh_dir(record.id))
-        store.set_frames_captured(record.id, n_frames)
+        with _discard_on_failure(store, record.id):
+            os.replace(staging, store.files.mesh_dir(record.id))
+            store.set_frames_captured(record.id, n_frames)
     return store.get(record.id)

@@ -147,6 +147,7 @@ $("#viewer-stage").addEventListener("change", (e) => {
 function setCapturing(on) {
   state.capturing = on;
   $("#capture-start").disabled = on;
+  $("#capture-stop").disabled = !on;
   if (on && !state.thumbTimer) state.thumbTimer = setInterval(refreshThumbnails, 2000);
   if (!on && state.thumbTimer) { clearInterval(state.thumbTimer); state.thumbTimer = null; }
 }
@@ -169,6 +170,15 @@ $("#capture-form").addEventListener("submit", async (e) => {
   } else {
     $("#capture-message").textContent = `${res.status}: ${detail(res.body)}`;
   }
+});
+
+$("#capture-stop").addEventListener("click", async () => {
+  $("#capture-stop").disabled = true;
+  const res = await api("/capture/stop", { method: "POST" });
+  $("#capture-message").textContent = res.ok
+    ? `stopped ${res.body.sequence_id}: ${res.body.frames} of ${res.body.frames_planned} frame sets kept`
+    : `${res.status}: ${detail(res.body)}`;
+  if (!res.ok) $("#capture-stop").disabled = !state.capturing;
 });
 
 function showCapture(d) {
