@@ -59,6 +59,12 @@ class Settings(BaseSettings):
     max_upload_mb: float = Field(
         default=512.0, gt=0, description="Largest accepted archive upload."
     )
+    import_timeout_s: float = Field(
+        default=300.0, gt=0, description="Longest an archive may take to unpack and check."
+    )
+    import_memory_mb: float = Field(
+        default=4096.0, ge=256, description="Address space of the process that checks it."
+    )
     max_capture_frames: int = Field(default=36_000, gt=0, description="Longest capture accepted.")
     allow_open_bind: bool = Field(
         default=False,

@@ -232,7 +232,7 @@ HOSTILE: dict[str, tuple[Callable[[], bytes], int, str]] = {
     "zip bomb": (_zip_bomb, 422, "unpacks to more"),
     "not an archive": (lambda: b"GIF89a" + bytes(100), 415, "not a tar"),
     "neither format": (lambda: _tar({"notes/readme.txt": b"hello"}), 422, "neither"),
-    "fake image": (_bad_png_capture, 422, "not a png"),
+    "fake image": (_bad_png_capture, 422, "cannot be decoded"),
     "unknown camera": (_unknown_camera_capture, 422, "not in rig.yaml"),
     "bad rig": (
         lambda: _tar({"take/rig.yaml": b"cameras: 3\n", "take/capture.json": b"{}"}),

@@ -9,7 +9,10 @@ it moved into the sequence's folder; on any failure the temporary folder is remo
 
 from __future__ import annotations
 
+import errno
 import json
+import math
+import re
 import shutil
 import stat
 import tarfile
@@ -23,15 +26,15 @@ from typing import IO, Literal
 import numpy as np
 
 from drivers.config import RigConfigError, load_rig
+from stc_service.api.content_checks import ContentError, check_image, check_ply_header
+from stc_service.skeleton.sequence import SkeletonFormatError, SkeletonSequence
 from stc_service.store.files import CAMERA_ID_PATTERN, FRAME_DIR_PATTERN, IMAGE_SUFFIXES
 
 MAX_MEMBERS = 200_000
+MAX_NAME_CHARS = 1024
 UNPACK_RATIO_LIMIT = 20
 """Unpacked bytes may be at most this many times the archive size (zip-bomb guard)."""
 MESH_SUFFIXES = (".ply", ".obj")
-PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
-JPEG_MAGIC = b"\xff\xd8\xff"
-NPY_MAGIC = b"\x93NUMPY"
 
 Up = Literal["z", "y"]
 Units = Literal["m", "dm", "cm", "mm"]
@@ -79,6 +82,10 @@ def safe_member_path(name: str) -> PurePosixPath:
         raise UploadRejectedError(f"archive member {name!r}: empty name")
     if ".." in parts:
         raise UploadRejectedError(f"archive member {name!r}: '..' in a path is not allowed")
+    if len(name) > MAX_NAME_CHARS or any(len(p.encode("utf-8")) > 255 for p in parts):
+        raise UploadRejectedError(
+            f"archive member {name[:60]!r}...: the name is longer than a file system allows"
+        )
     return PurePosixPath(*parts)
 
 
@@ -89,8 +96,21 @@ class _Member:
     size: int
 
 
-def _tar_members(archive: tarfile.TarFile) -> Iterator[tuple[_Member, tarfile.TarInfo]]:
-    for info in archive:
+def _tar_members(
+    archive: tarfile.TarFile, budget: int
+) -> Iterator[tuple[_Member, tarfile.TarInfo]]:
+    declared = 0
+    for count, info in enumerate(archive, start=1):
+        # checked member by member: reading on to the next header of a compressed tar means
+        # decompressing this member, so an oversized one is refused before that
+        declared += max(info.size, 0)
+        if declared > budget:
+            raise UploadRejectedError(
+                f"archive member {info.name[:100]!r}: the archive unpacks to more than its "
+                f"limit ({budget / 2**20:.0f} MiB)"
+            )
+        if count > MAX_MEMBERS:
+            raise UploadRejectedError(f"the archive has more than {MAX_MEMBERS} entries")
         if info.issym() or info.islnk():
             raise UploadRejectedError(f"archive member {info.name!r}: links are not allowed")
         if not (info.isreg() or info.isdir()):
@@ -141,15 +161,27 @@ def unpack_archive(archive_path: Path, dest: Path) -> None:
     def place(member: _Member, reader: IO[bytes] | None) -> None:
         nonlocal used
         out = target(member)
-        if member.is_dir:
-            out.mkdir(parents=True, exist_ok=True)
-            return
-        out.parent.mkdir(parents=True, exist_ok=True)
-        if out.exists():
-            raise UploadRejectedError(f"archive member {str(member.path)!r} appears twice")
-        if reader is None:
-            raise UploadRejectedError(f"archive member {str(member.path)!r} cannot be read")
-        used += _copy_limited(reader, out, budget - used)
+        try:
+            if member.is_dir:
+                out.mkdir(parents=True, exist_ok=True)
+                return
+            out.parent.mkdir(parents=True, exist_ok=True)
+            if out.exists():
+                raise UploadRejectedError(f"archive member {str(member.path)!r} appears twice")
+            if reader is None:
+                raise UploadRejectedError(f"archive member {str(member.path)!r} cannot be read")
+            used += _copy_limited(reader, out, budget - used)
+        except (FileExistsError, NotADirectoryError, IsADirectoryError):
+            raise UploadRejectedError(
+                f"archive member {str(member.path)[:100]!r} collides with another member "
+                "(a file and a folder of the same name)"
+            ) from None
+        except OSError as exc:
+            if exc.errno == errno.ENAMETOOLONG:
+                raise UploadRejectedError(
+                    f"archive member {str(member.path)[:60]!r}...: the name is too long"
+                ) from None
+            raise
 
     if zipfile.is_zipfile(archive_path):
         try:
@@ -173,7 +205,7 @@ def unpack_archive(archive_path: Path, dest: Path) -> None:
         ) from None
     try:
         with tf:
-            members_t = list(_tar_members(tf))
+            members_t = list(_tar_members(tf, budget))
             _check_totals([m for m, _ in members_t], budget)
             for member, tinfo in members_t:
                 place(member, None if member.is_dir else tf.extractfile(tinfo))
@@ -218,23 +250,70 @@ def content_root(folder: Path) -> Path:
     return folder
 
 
-def _image_magic_ok(path: Path) -> bool:
-    with path.open("rb") as fh:
-        head = fh.read(8)
-    return {
-        ".png": head.startswith(PNG_MAGIC),
-        ".jpg": head.startswith(JPEG_MAGIC),
-        ".jpeg": head.startswith(JPEG_MAGIC),
-        ".npy": head.startswith(NPY_MAGIC),
-    }[path.suffix.lower()]
+CAPTURE_ENTRIES = frozenset(
+    {"rig.yaml", "capture.json", "frames", "background", "meshes", "ground_truth.json"}
+)
+"""What a recorded capture directory holds (stc_service/capture/writer.py); nothing else."""
+ACTION_PATTERN = re.compile(r"^[A-Za-z0-9_.-]{0,64}$")
+"""The rule of ``POST /capture``'s action, for an imported ``capture.json`` too."""
+MIN_FPS = 0.1
+
+
+def _rejected(where: str, exc: ContentError) -> UploadRejectedError:
+    return UploadRejectedError(f"{where}: {exc}")
+
+
+def _check_images(folder: Path, where: str, sizes: dict[str, tuple[int, int]]) -> None:
+    for image in sorted(folder.iterdir()):
+        suffix = image.suffix.lower()
+        if suffix not in IMAGE_SUFFIXES or not image.is_file():
+            raise UploadRejectedError(f"{where}/{image.name}: not an image file")
+        if image.stem not in sizes or not CAMERA_ID_PATTERN.match(image.stem):
+            raise UploadRejectedError(
+                f"{where}/{image.name}: camera {image.stem!r} is not in rig.yaml"
+            )
+        try:
+            check_image(image, *sizes[image.stem])
+        except ContentError as exc:
+            raise _rejected(f"{where}/{image.name}", exc) from None
+
+
+def _check_ground_truth(root: Path) -> None:
+    path = root / "ground_truth.json"
+    if not path.exists():
+        return
+    try:
+        sequence = SkeletonSequence.from_dict(json.loads(path.read_text(encoding="utf-8")))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, SkeletonFormatError) as exc:
+        raise UploadRejectedError(f"ground_truth.json is not a skeleton document: {exc}") from None
+    if not (math.isfinite(sequence.fps) and MIN_FPS <= sequence.fps <= 1000):
+        raise UploadRejectedError("ground_truth.json: 'fps' must be a number in [0.1, 1000]")
+
+
+def _check_meshes(folder: Path) -> None:
+    for mesh in sorted(folder.iterdir()):
+        if not (mesh.is_file() and FRAME_DIR_PATTERN.match(mesh.stem) and mesh.suffix == ".ply"):
+            raise UploadRejectedError(f"meshes/{mesh.name}: expected <frame:06d>.ply files")
+        try:
+            check_ply_header(mesh)
+        except ContentError as exc:
+            raise _rejected(f"meshes/{mesh.name}", exc) from None
 
 
 def check_capture_dir(root: Path) -> ImportedCapture:
-    """Validate a recorded capture directory (DESIGN.md); raise :class:`UploadRejectedError`."""
+    """Validate a recorded capture directory (DESIGN.md) as strictly as a captured one:
+    every image decoded at the rig's resolution, the ground truth and the action checked,
+    no unknown files; raise :class:`UploadRejectedError`."""
     try:
         rig = load_rig(root / "rig.yaml")
     except RigConfigError as exc:
         raise UploadRejectedError(f"rig.yaml: {exc}") from None
+    unknown = sorted(e.name for e in root.iterdir() if e.name not in CAPTURE_ENTRIES)
+    if unknown:
+        raise UploadRejectedError(
+            f"{unknown[0][:80]!r} is not part of a capture directory (it holds only "
+            f"{', '.join(sorted(CAPTURE_ENTRIES))})"
+        )
     try:
         meta = json.loads((root / "capture.json").read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
@@ -242,12 +321,21 @@ def check_capture_dir(root: Path) -> ImportedCapture:
     if not isinstance(meta, dict):
         raise UploadRejectedError("capture.json must be a JSON object")
     fps = meta.get("fps")
-    if not isinstance(fps, int | float) or not 0 < fps <= 1000:
-        raise UploadRejectedError("capture.json: 'fps' must be a number in (0, 1000]")
+    if (
+        not isinstance(fps, int | float)
+        or isinstance(fps, bool)
+        or not (math.isfinite(fps) and MIN_FPS <= fps <= 1000)
+    ):
+        raise UploadRejectedError("capture.json: 'fps' must be a number in [0.1, 1000]")
+    action = meta.get("action", "")
+    if not isinstance(action, str) or not ACTION_PATTERN.match(action):
+        raise UploadRejectedError(
+            "capture.json: 'action' must be at most 64 letters, digits, '_', '.' or '-'"
+        )
     frames_dir = root / "frames"
     if not frames_dir.is_dir():
         raise UploadRejectedError("a capture directory needs a frames/ folder")
-    cameras = set(rig.camera_ids)
+    sizes = {cam.id: (cam.width, cam.height) for cam in rig.cameras}
     indices: list[int] = []
     for entry in sorted(frames_dir.iterdir()):
         if entry.name.startswith("."):  # e.g. a frame set a writer had not finished
@@ -256,23 +344,19 @@ def check_capture_dir(root: Path) -> ImportedCapture:
             raise UploadRejectedError(
                 f"frames/{entry.name}: expected folders named by frame number (000000)"
             )
-        for image in entry.iterdir():
-            suffix = image.suffix.lower()
-            if suffix not in IMAGE_SUFFIXES or not image.is_file():
-                raise UploadRejectedError(f"frames/{entry.name}/{image.name}: not an image file")
-            if image.stem not in cameras or not CAMERA_ID_PATTERN.match(image.stem):
-                raise UploadRejectedError(
-                    f"frames/{entry.name}/{image.name}: camera {image.stem!r} is not in rig.yaml"
-                )
-            if not _image_magic_ok(image):
-                raise UploadRejectedError(
-                    f"frames/{entry.name}/{image.name}: the content is not a {suffix[1:]} image"
-                )
+        _check_images(entry, f"frames/{entry.name}", sizes)
         indices.append(int(entry.name))
     if not indices:
         raise UploadRejectedError("frames/ holds no frame set")
-    action = meta.get("action", "")
-    return ImportedCapture(root, float(fps), tuple(indices), str(action)[:64])
+    for name in ("background", "meshes"):
+        if (root / name).exists() and not (root / name).is_dir():
+            raise UploadRejectedError(f"{name} must be a folder")
+    if (root / "background").is_dir():
+        _check_images(root / "background", "background", sizes)
+    if (root / "meshes").is_dir():
+        _check_meshes(root / "meshes")
+    _check_ground_truth(root)
+    return ImportedCapture(root, float(fps), tuple(indices), action)
 
 
 def check_mesh_sequence(root: Path) -> ImportedMeshes:
@@ -310,6 +394,11 @@ def convert_meshes(meshes: ImportedMeshes, out_dir: Path, up: Up, units: Units) 
     out_dir.mkdir(parents=True, exist_ok=True)
     scale = UNIT_SCALE[units]
     for k, path in enumerate(meshes.files):
+        if path.suffix.lower() == ".ply":
+            try:
+                check_ply_header(path)
+            except ContentError as exc:
+                raise _rejected(str(path.relative_to(meshes.root)), exc) from None
         mesh = o3d.io.read_triangle_mesh(path)
         vertices = np.asarray(mesh.vertices, dtype=np.float64)
         faces = np.asarray(mesh.triangles, dtype=np.int64)

@@ -16,6 +16,7 @@ from fastapi.responses import JSONResponse
 from starlette.requests import ClientDisconnect
 
 from stc_service.api.errors import error_responses
+from stc_service.api.import_sandbox import ImportLimits, prepare_in_sandbox
 from stc_service.api.pipeline import NotProcessableError
 from stc_service.api.schemas import (
     MIN_FPS,
@@ -36,21 +37,17 @@ from stc_service.api.state import (
 )
 from stc_service.api.thumbnails import encode_png
 from stc_service.api.uploads import (
-    ImportedCapture,
     NotAnArchiveError,
     Units,
     Up,
     UploadRejectedError,
     UploadTooLargeError,
-    convert_meshes,
     receive_upload,
-    recognise,
     remove_tree,
-    unpack_archive,
 )
 from stc_service.export.checks import ExportError
 from stc_service.export.formats import FORMATS, get_format
-from stc_service.skeleton.sequence import SkeletonSequence
+from stc_service.skeleton.sequence import SkeletonFormatError, SkeletonSequence
 from stc_service.store import (
     SequenceKind,
     SequenceNotFoundError,
@@ -65,6 +62,8 @@ router = APIRouter(prefix="/sequences", tags=["sequences"])
 SequenceId = Annotated[str, Path(max_length=64, description="e.g. 20260101T120000-a1b2c3")]
 FrameIndex = Annotated[int, Path(ge=0, le=10_000_000)]
 CameraId = Annotated[str, Path(pattern=r"^[A-Za-z0-9_-]{1,64}$")]
+MAX_IMAGE_VALUES = 20000 * 20000 * 3
+"""The largest image a rig camera makes (drivers.config: at most 20000 x 20000)."""
 PENDING = (
     SequenceStatus.CAPTURING,
     SequenceStatus.CAPTURED,
@@ -214,7 +213,7 @@ def get_skeleton(
     exporter = get_format(format)
     try:
         content = exporter.export(SkeletonSequence.from_dict(json.loads(data)))
-    except ExportError as exc:
+    except (ExportError, SkeletonFormatError, json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise HTTPException(
             status.HTTP_409_CONFLICT, f"the {stage} skeleton cannot be written as {format}: {exc}"
         ) from None
@@ -263,7 +262,16 @@ def _png_of(path: os.PathLike[str]) -> bytes:
         with open(path_str, "rb") as fh:
             return fh.read()
     if path_str.endswith(".npy"):
-        image = np.load(path_str, allow_pickle=False)
+        try:  # memory-mapped: a header that lies about the shape costs nothing
+            image = np.load(path_str, mmap_mode="r", allow_pickle=False)
+        except (ValueError, OSError, EOFError):
+            raise HTTPException(
+                status.HTTP_409_CONFLICT, "the stored image cannot be read"
+            ) from None
+        if image.dtype != np.uint8 or image.ndim not in (2, 3) or image.size > MAX_IMAGE_VALUES:
+            raise HTTPException(
+                status.HTTP_409_CONFLICT, "the stored image is not a uint8 (H, W[, 3]) image"
+            )
     else:
         bgr = cv2.imread(path_str, cv2.IMREAD_UNCHANGED)
         if bgr is None:
@@ -351,8 +359,12 @@ async def import_sequence(
                 status.HTTP_422_UNPROCESSABLE_CONTENT, "the upload was cut off; send it again"
             ) from None
         try:
+            limits = ImportLimits(
+                seconds=settings.import_timeout_s,
+                memory_bytes=int(settings.import_memory_mb * 2**20),
+            )
             record = await run_in_threadpool(
-                _import_archive, archive, work / "unpacked", store, fps, up, units, action
+                _import_archive, archive, work, store, limits, fps, up, units, action
             )
         except NotAnArchiveError as exc:
             raise HTTPException(status.HTTP_415_UNSUPPORTED_MEDIA_TYPE, str(exc)) from None
@@ -383,8 +395,9 @@ def _discard_on_failure(store: SequenceStore, sequence_id: str) -> Iterator[None
 
 def _import_archive(
     archive: os.PathLike[str],
-    unpacked: os.PathLike[str],
+    work: os.PathLike[str],
     store: SequenceStore,
+    limits: ImportLimits,
     fps: float,
     up: Up,
     units: Units,
@@ -392,34 +405,28 @@ def _import_archive(
 ) -> SequenceRecord:
     from pathlib import Path as FsPath
 
-    unpacked_dir = FsPath(unpacked)
-    unpacked_dir.mkdir()
-    unpack_archive(FsPath(archive), unpacked_dir)
-    content = recognise(unpacked_dir)
-    if isinstance(content, ImportedCapture):
+    prepared = prepare_in_sandbox(FsPath(archive), FsPath(work), up, units, limits)
+    if prepared.kind == "capture":
         record = store.create(
             kind=SequenceKind.IMPORTED_CAPTURE,
             status=SequenceStatus.CAPTURED,
-            fps=content.fps,
-            n_frames_planned=len(content.frame_indices),
-            action=action or content.action,
+            fps=prepared.fps or fps,
+            n_frames_planned=prepared.n_frames,
+            action=action or prepared.action,
             notes="imported capture",
         )
-        with _discard_on_failure(store, record.id):
-            os.replace(content.root, store.files.capture_dir(record.id))
-            store.set_frames_captured(record.id, len(content.frame_indices))
+        target = store.files.capture_dir(record.id)
     else:
-        staging = FsPath(archive).parent / "meshes"
-        n_frames = convert_meshes(content, staging, up, units)
         record = store.create(
             kind=SequenceKind.IMPORTED_MESHES,
             status=SequenceStatus.CAPTURED,
             fps=fps,
-            n_frames_planned=n_frames,
+            n_frames_planned=prepared.n_frames,
             action=action,
             notes="imported mesh sequence",
         )
-        with _discard_on_failure(store, record.id):
-            os.replace(staging, store.files.mesh_dir(record.id))
-            store.set_frames_captured(record.id, n_frames)
+        target = store.files.mesh_dir(record.id)
+    with _discard_on_failure(store, record.id):
+        os.replace(prepared.root, target)
+        store.set_frames_captured(record.id, prepared.n_frames)
     return store.get(record.id)
