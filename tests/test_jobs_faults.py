@@ -3,11 +3,14 @@
 One capture of six frame sets on a small simulated rig, given one fault per frame:
 0 clean, 1 a camera's transfer arrives as garbage (``FaultConfig.corrupt``), 2 a damaged
 image file, 3 an empty frame set, 4 the actor half outside the capture volume, 5 clean.
+Bad views are checked strictly here (``on_bad_view="fail"``), so frames 1 and 2 fail; by
+default they are dropped and recorded (tests/test_security_views.py).
 """
 
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +31,8 @@ from tests.test_jobs_helpers import (
     truncate_image,
 )
 
+STRICT = replace(FAST, reconstruction=replace(FAST.reconstruction, on_bad_view="fail"))
+
 
 @pytest.fixture(scope="module")
 def faulty_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, JobSummary, list[JobEvent]]:
@@ -41,7 +46,7 @@ def faulty_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, JobSumma
     shift_person(capture, 4, rig, (1.0, 0.0, 0.0))  # volume x in [-1, 1]: half out on +x
     events: list[JobEvent] = []
     with WorkerQueue(ClusterConfig(workers=2)) as queue:
-        summary = queue.process_capture(capture, root / "out", events.append, params=FAST)
+        summary = queue.process_capture(capture, root / "out", events.append, params=STRICT)
     return capture, summary, events
 
 

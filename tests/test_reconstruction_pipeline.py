@@ -86,16 +86,21 @@ def test_five_missing_views_stay_within_six_millimetres(frame: dict) -> None:
     assert result.stats.watertight
 
 
-def test_a_corrupted_image_fails_the_frame_or_is_dropped(frame: dict) -> None:
+def test_a_corrupted_image_is_dropped_by_default_or_fails_the_frame_when_strict(
+    frame: dict,
+) -> None:
     images = dict(frame["images"])
     noise = np.random.default_rng(1).integers(0, 256, images["cam07"].shape, dtype=np.uint8)
     images["cam07"] = noise
+    strict = replace(NO_REFINE, on_bad_view="fail")
     with pytest.raises(ReconstructionError, match="cam07") as info:
-        reconstruct_frame(images, frame["plates"], frame["cameras"], NO_REFINE)
+        reconstruct_frame(images, frame["plates"], frame["cameras"], strict)
     assert info.value.reason is FailureReason.CORRUPTED_IMAGE
+    one_bad = reconstruct_frame(images, frame["plates"], frame["cameras"], NO_REFINE)
+    assert set(one_bad.stats.views_dropped) == {"cam07"}  # 1 of 50 dropped and recorded
+    assert "noise" in one_bad.stats.views_dropped["cam07"]
     images["cam11"] = images["cam11"][:100]  # truncated
-    dropping = replace(NO_REFINE, on_bad_view="drop")
-    result = reconstruct_frame(images, frame["plates"], frame["cameras"], dropping)
+    result = reconstruct_frame(images, frame["plates"], frame["cameras"], NO_REFINE)
     assert set(result.stats.views_dropped) == {"cam07", "cam11"}
     assert _distance(result, frame) <= 0.006
 

@@ -9,6 +9,7 @@ import importlib
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
@@ -76,14 +77,18 @@ def _mtime_ns(path: Path) -> int:
         return -1
 
 
-def read_frame(capture_dir: Path, index: int) -> CaptureFrame:
+def read_frame(
+    capture_dir: Path, index: int, on_unreadable: Literal["fail", "skip"] = "skip"
+) -> CaptureFrame:
     """Frame ``index`` of a recorded capture directory (raises ``ReconstructionError`` for
-    an empty frame set or an unreadable image, ``CaptureReadError`` for a bad directory)."""
+    an empty frame set, ``CaptureReadError`` for a bad directory). An image file that
+    cannot be decoded is left out like a missing view and recorded (``unreadable``), or
+    fails the frame with ``on_unreadable="fail"`` (strict)."""
     root = Path(capture_dir).resolve()
     capture = _open_capture(
         str(root), _mtime_ns(root / "rig.yaml"), _mtime_ns(root / "capture.json")
     )
-    return capture.frame(index)
+    return capture.frame(index, on_unreadable)
 
 
 def _view_problems(stats: FrameStats) -> tuple[str, ...]:
@@ -103,11 +108,12 @@ def _view_problems(stats: FrameStats) -> tuple[str, ...]:
 def reconstruct(frame: CaptureFrame, params: ReconstructionParams | None) -> ReconstructedMesh:
     """A frame set -> the body mesh in world metres (raises ``ReconstructionError``)."""
     mesh = reconstruct_frame_set(frame, params)
+    unreadable = tuple(f"view {cam} dropped: {why}" for cam, why in frame.unreadable.items())
     return ReconstructedMesh(
         vertices=np.asarray(mesh.vertices, dtype=np.float64),
         faces=np.asarray(mesh.faces, dtype=np.int64),
         timings={str(k): float(v) for k, v in mesh.timings.items() if k != "total"},
-        problems=_view_problems(mesh.stats),
+        problems=unreadable + _view_problems(mesh.stats),
     )
 
 

@@ -118,7 +118,12 @@ def frame_task(capture_dir: str, index: int, out_dir: str, params: PipelineParam
     worker = worker_name()
     outputs = JobOutputs(Path(out_dir), params.mesh_folder)
     try:
-        frame = _timed("read", timings, lambda: stages.read_frame(Path(capture_dir), index))
+        strict = params.reconstruction is not None and params.reconstruction.on_bad_view == "fail"
+        frame = _timed(
+            "read",
+            timings,
+            lambda: stages.read_frame(Path(capture_dir), index, "fail" if strict else "skip"),
+        )
         mesh = _timed(
             "reconstruct", timings, lambda: stages.reconstruct(frame, params.reconstruction)
         )

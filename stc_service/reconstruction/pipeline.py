@@ -10,8 +10,9 @@ Views: a camera with no image in the frame set is *missing* (tolerated: the hull
 ``hull.min_views`` views and lets every voxel fall outside ``hull.max_missed_views``
 silhouettes). An image that is there but unusable (wrong size or type, no clean plate, a
 "silhouette" covering most of the picture: noise, a blown exposure, another scene) is
-*bad*: by default the frame fails with ``CORRUPTED_IMAGE``; ``on_bad_view="drop"`` drops
-up to ``max_dropped_views`` such views instead and records them.
+*bad*: by default up to ``max_dropped_views`` such views are dropped like missing ones and
+recorded (one broken transfer out of 50 views must not lose the frame); strict
+``on_bad_view="fail"`` fails the frame with ``CORRUPTED_IMAGE`` instead.
 """
 
 from __future__ import annotations
@@ -59,7 +60,9 @@ class ReconstructionParams:
     unit_box : the normalisation of the method; None = the volume's (one for the rig, so
         every frame of a sequence shares it)
     refine : photo-consistency refinement settings; None skips the refinement
-    on_bad_view : "fail" (the frame fails) or "drop" (up to ``max_dropped_views``)
+    on_bad_view : "drop" (default: a bad image is left out like a missing view, up to
+        ``max_dropped_views``, and recorded in ``FrameStats.views_dropped``) or "fail"
+        (strict: the frame fails)
     max_silhouette_fraction : a silhouette covering more of its image than this marks
         the image as bad
     """
@@ -70,7 +73,7 @@ class ReconstructionParams:
     mesh: MeshParams = field(default_factory=MeshParams)
     volume: VolumeBox = field(default_factory=VolumeBox)
     unit_box: UnitBox | None = None
-    on_bad_view: Literal["fail", "drop"] = "fail"
+    on_bad_view: Literal["fail", "drop"] = "drop"
     max_dropped_views: int = 3
     max_silhouette_fraction: float = 0.6
 
@@ -215,7 +218,7 @@ def reconstruct_frame(
             )
         if problem is not None:
             if params.on_bad_view == "fail":
-                raise _bad(problem + "; fix the file, or pass on_bad_view='drop'")
+                raise _bad(problem + "; fix the file, or leave on_bad_view at 'drop'")
             dropped[cam.id] = problem
             if len(dropped) > params.max_dropped_views:
                 raise _bad(
