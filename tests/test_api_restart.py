@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -95,6 +96,12 @@ def test_sigkill_mid_capture_keeps_complete_frame_sets(tmp_path: Path) -> None:
         assert seq["status"] == "interrupted", seq
         assert seq["frames_captured"] == len(on_disk)
         assert "complete frame sets were kept" in seq["message"]
+        # capture.json on disk agrees with the store
+        meta = json.loads((capture_dir / "capture.json").read_text())
+        assert meta["status"] == "interrupted" and meta["frame_count"] == len(on_disk)
+        assert meta["stopped_at"] == len(on_disk)
+        assert {f["index"] for f in meta["frames"]} <= set(on_disk)
+        assert len(meta["frames"]) >= len(on_disk) - 1
         # every kept frame set is whole: one decodable image per camera
         for k in on_disk:
             names = sorted(p.name for p in (capture_dir / "frames" / f"{k:06d}").iterdir())

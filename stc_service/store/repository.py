@@ -6,6 +6,8 @@ records, never live ORM objects, so callers on any thread can use the results.
 
 from __future__ import annotations
 
+import contextlib
+import json
 import secrets
 import shutil
 import threading
@@ -18,7 +20,7 @@ from pathlib import Path
 from sqlalchemy import Engine, func, select
 from sqlalchemy.orm import Session, sessionmaker
 
-from stc_service.fileio import atomic_write_text
+from stc_service.fileio import atomic_write_json, atomic_write_text
 from stc_service.store.database import make_engine, make_session_factory
 from stc_service.store.files import SEQUENCE_ID_PATTERN, SequenceFiles, complete_frame_indices
 from stc_service.store.models import FrameErrorRow, SequenceKind, SequenceRow, SequenceStatus
@@ -355,6 +357,7 @@ class SequenceStore:
             for row in rows:
                 if row.status == SequenceStatus.CAPTURING.value:
                     kept = complete_frame_indices(self.files.capture_dir(row.id))
+                    settle_capture_json(self.files.capture_dir(row.id), kept)
                     row.status = SequenceStatus.INTERRUPTED.value
                     row.n_frames_captured = len(kept)
                     row.message = (
@@ -366,3 +369,29 @@ class SequenceStore:
                 else:
                     to_process.append(row.id)
         return RecoveryReport(tuple(interrupted), tuple(to_process))
+
+
+def settle_capture_json(capture_dir: Path, kept: list[int]) -> None:
+    """After a crash mid-capture, make ``capture.json`` agree with the disk: status
+    ``interrupted``, only the complete frame sets ``kept`` (the writer records a frame set
+    just after renaming it into place, so the file may lag the disk by one)."""
+    path = capture_dir / "capture.json"
+    try:
+        meta = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return  # no readable capture.json: the frame sets on disk are what counts
+    if not isinstance(meta, dict) or meta.get("status") != "capturing":
+        return
+    on_disk = set(kept)
+    frames = [
+        f for f in meta.get("frames", []) if isinstance(f, dict) and f.get("index") in on_disk
+    ]
+    meta.update(
+        status="interrupted",
+        frames=frames,
+        frame_count=len(kept),
+        stopped_at=(max(kept) + 1) if kept else 0,
+        error="the service stopped during the capture",
+    )
+    with contextlib.suppress(OSError):  # the store's row still says what happened
+        atomic_write_json(path, meta)
