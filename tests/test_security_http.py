@@ -224,3 +224,18 @@ def test_status_page_headers_and_no_cdn(token_url: str) -> None:
     assert docs.status_code == 200 and docs.json()["openapi"].startswith("3.")
     assert "cdn" not in docs.text.lower()
     assert httpx.get(token_url + "/redoc").status_code == 404
+
+
+def test_the_page_token_is_an_httponly_cookie_for_reads_only(tmp_path: Path) -> None:
+    app = make_app(tmp_path, protect_reads=True)
+    with TestClient(app) as client:
+        assert client.post("/session").status_code == 401
+        reply = client.post("/session", headers=AUTH)
+        assert reply.status_code == 204
+        cookie = reply.headers["set-cookie"].lower()
+        assert "httponly" in cookie and "samesite=strict" in cookie
+        assert client.get("/sequences").status_code == 200  # the cookie lets reads through
+        assert client.post("/capture", json={"frames": 1}).status_code == 401  # not writes
+        script = client.get("/static/app.js").text
+        assert "localStorage" not in script.replace("never in localStorage", "")
+        assert "document.cookie" not in script

@@ -28,7 +28,7 @@ from stc_service.api.metrics import RequestCounter
 from stc_service.api.pipeline import ProcessingPipeline
 from stc_service.api.processing import Processor, create_processor
 from stc_service.api.rig_holder import RigFactory, RigHolder
-from stc_service.api.routers import capture, events, health, page, rig, sequences
+from stc_service.api.routers import capture, events, health, page, rig, sequences, session
 from stc_service.api.startup import StartupError, check_startup
 from stc_service.api.state import ServiceState
 from stc_service.api.thumbnails import ThumbnailCache
@@ -211,6 +211,7 @@ def create_app(
         rig.router,
         events.router,
         health.router,
+        session.router,
         page.router,
     ):
         app.include_router(router)

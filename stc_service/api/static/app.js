@@ -9,17 +9,18 @@ const state = { capturing: false, ourSequence: null, viewerSequence: null, thumb
 
 function token() {
   const input = $("#capture-token");
-  return input ? input.value || localStorage.getItem("stc_token") || "" : "";
+  return input ? input.value : "";
 }
 
+// The token lives only in the input field: never in localStorage. Reads that cannot send
+// a header (EventSource, <img>) get it as an HttpOnly cookie set by POST /session.
 function rememberToken() {
   const input = $("#capture-token");
   if (!input) return;
-  if (!input.value) input.value = localStorage.getItem("stc_token") || "";
-  input.addEventListener("change", () => {
-    localStorage.setItem("stc_token", input.value);
-    // lets <img> and EventSource GETs through when reads are protected
-    document.cookie = `stc_token=${encodeURIComponent(input.value)}; path=/; SameSite=Strict`;
+  input.addEventListener("change", async () => {
+    if (!input.value) return;
+    const res = await api("/session", { method: "POST" });
+    if (!res.ok) $("#capture-message").textContent = `${res.status}: ${detail(res.body)}`;
   });
 }
 
