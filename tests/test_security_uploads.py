@@ -126,6 +126,12 @@ HOSTILE: dict[str, tuple[Callable[[], bytes], str]] = {
 
 def test_hostile_archives_are_refused_cheaply(client: TestClient, app: FastAPI) -> None:
     files = service(app).store.files
+    root = files.data_dir.parent
+
+    def outside() -> set[Path]:
+        return {p for p in root.rglob("*") if files.data_dir not in (p, *p.parents)}
+
+    before = outside()
     process = psutil.Process()
     client.post("/sequences", content=HOSTILE["lying PLY header"][0](), headers=UPLOAD)
     rss_before = process.memory_info().rss
@@ -138,6 +144,7 @@ def test_hostile_archives_are_refused_cheaply(client: TestClient, app: FastAPI) 
     assert growth < 50 * 2**20, f"the server grew {growth / 2**20:.0f} MiB"
     assert client.get("/sequences").json()["total"] == 0
     assert not any(files.tmp_root.iterdir()) and not any(files.sequences_root.iterdir())
+    assert outside() == before  # nothing was written outside the data directory
     # the same content, honest, is accepted
     honest = client.post(
         "/sequences", content=_tar(_capture_files(np.random.default_rng(3))), headers=UPLOAD
