@@ -156,7 +156,7 @@ def test_the_unpacking_child_is_limited_in_time_and_memory(tmp_path: Path) -> No
     mesh = ply_bytes(np.eye(3), np.array([[0, 1, 2]]))
     for limits, reason in (
         (ImportLimits(seconds=0.001), "longer than"),
-        (ImportLimits(memory_bytes=1 << 30), "more memory"),
+        (ImportLimits(memory_bytes=64 << 20), "more memory"),
     ):
         work = tmp_path / f"work-{limits.seconds}"
         work.mkdir()
