@@ -49,13 +49,27 @@ class Settings(BaseSettings):
     dask_scheduler: str = Field(
         default="", description="tcp://host:8786; empty = embedded cluster."
     )
+    dask_dashboard: bool = Field(
+        default=False,
+        description="Start the embedded cluster's dashboard (on 127.0.0.1; it has no login).",
+    )
     workers: int = Field(
         default=2, ge=1, le=256, description="Workers of the embedded cluster (one per core)."
     )
     max_upload_mb: float = Field(
         default=512.0, gt=0, description="Largest accepted archive upload."
     )
+    import_timeout_s: float = Field(
+        default=300.0, gt=0, description="Longest an archive may take to unpack and check."
+    )
+    import_memory_mb: float = Field(
+        default=4096.0, ge=256, description="Address space of the process that checks it."
+    )
     max_capture_frames: int = Field(default=36_000, gt=0, description="Longest capture accepted.")
+    allow_open_bind: bool = Field(
+        default=False,
+        description="Serve on a non-loopback address without STC_API_TOKEN (refused otherwise).",
+    )
     host: str = "127.0.0.1"
     port: int = Field(default=8000, ge=0, le=65535)
 

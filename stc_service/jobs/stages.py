@@ -9,6 +9,7 @@ import importlib
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
@@ -78,13 +79,17 @@ def _mtime_ns(path: Path) -> int:
         return -1
 
 
-def read_frame(capture_dir: Path, index: int) -> CaptureFrame:
+def read_frame(
+    capture_dir: Path, index: int, on_unreadable: Literal["fail", "skip"] = "skip"
+) -> CaptureFrame:
     """Frame ``index`` of a recorded capture directory (raises ``ReconstructionError`` for
-    an empty frame set or an unreadable image, ``CaptureFormatError`` for a bad directory)."""
+    an empty frame set, ``CaptureFormatError`` for a bad directory). An image file that
+    cannot be decoded is left out like a missing view and recorded (``unreadable``), or
+    fails the frame with ``on_unreadable="fail"`` (strict)."""
     root = Path(capture_dir).resolve()
     layout = CaptureLayout(root)
     capture = _open_capture(str(root), _mtime_ns(layout.rig_path), layout.summary_path.is_file())
-    return capture.frame(index)
+    return capture.frame(index, on_unreadable)
 
 
 def _view_problems(stats: FrameStats) -> tuple[str, ...]:
@@ -104,11 +109,12 @@ def _view_problems(stats: FrameStats) -> tuple[str, ...]:
 def reconstruct(frame: CaptureFrame, params: ReconstructionParams | None) -> ReconstructedMesh:
     """A frame set -> the body mesh in world metres (raises ``ReconstructionError``)."""
     mesh = reconstruct_frame_set(frame, params)
+    unreadable = tuple(f"view {cam} dropped: {why}" for cam, why in frame.unreadable.items())
     return ReconstructedMesh(
         vertices=np.asarray(mesh.vertices, dtype=np.float64),
         faces=np.asarray(mesh.faces, dtype=np.int64),
         timings={str(k): float(v) for k, v in mesh.timings.items() if k != "total"},
-        problems=_view_problems(mesh.stats),
+        problems=unreadable + _view_problems(mesh.stats),
     )
 
 

@@ -6,7 +6,9 @@ records, never live ORM objects, so callers on any thread can use the results.
 
 from __future__ import annotations
 
+import contextlib
 import secrets
+import shutil
 import threading
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
@@ -17,13 +19,15 @@ from pathlib import Path
 from sqlalchemy import Engine, func, select
 from sqlalchemy.orm import Session, sessionmaker
 
-from drivers.recording import complete_frames
+from drivers.recording import CaptureFormatError, CaptureLayout, complete_frames, read_index
 from stc_service.export.skeleton_json import write_skeleton
+from stc_service.fileio import atomic_write_json
 from stc_service.skeleton.document import SkeletonDocument
 from stc_service.skeleton.sequence import SkeletonSequence
 from stc_service.store.database import make_engine, make_session_factory
 from stc_service.store.files import SEQUENCE_ID_PATTERN, SequenceFiles
 from stc_service.store.models import FrameErrorRow, SequenceKind, SequenceRow, SequenceStatus
+from stc_service.store.redact import PathRedactor
 
 
 class StoreError(Exception):
@@ -120,6 +124,7 @@ class SequenceStore:
     def __init__(self, engine: Engine, files: SequenceFiles) -> None:
         self.engine = engine
         self.files = files
+        self.redact = PathRedactor(files.data_dir)
         self._sessions: sessionmaker[Session] = make_session_factory(engine)
         # Updates read, merge and write JSON columns; one writer at a time keeps concurrent
         # updates from the capture thread, workers and requests from losing each other.
@@ -180,10 +185,25 @@ class SequenceStore:
             skeleton_stages=[],
             process_attempts=0,
         )
-        with self._writing() as session:
-            session.add(row)
-        self.files.sequence_dir(row.id).mkdir(parents=True, exist_ok=True)
+        # the folder first: a sequence whose folder cannot be made leaves no row behind
+        folder = self.files.sequence_dir(row.id)
+        folder.mkdir(parents=True, exist_ok=True)
+        try:
+            with self._writing() as session:
+                session.add(row)
+        except BaseException:
+            shutil.rmtree(folder, ignore_errors=True)
+            raise
         return _record(row)
+
+    def discard(self, sequence_id: str) -> None:
+        """Remove a sequence that never got its content (a failed import): row and files."""
+        self.files.remove_sequence(sequence_id)
+        with self._writing() as session:
+            session.query(FrameErrorRow).filter(FrameErrorRow.sequence_id == sequence_id).delete()
+            row = session.get(SequenceRow, sequence_id)
+            if row is not None:
+                session.delete(row)
 
     def get(self, sequence_id: str) -> SequenceRecord:
         with self._sessions() as session:
@@ -231,7 +251,7 @@ class SequenceStore:
         with self._writing() as session:
             row = self._load(session, sequence_id)
             row.status = status.value
-            row.message = message
+            row.message = self.redact(message)
             if status is SequenceStatus.PROCESSING:
                 row.process_attempts += 1
             row.updated_at = _now()
@@ -278,7 +298,10 @@ class SequenceStore:
             self._load(session, sequence_id)
             session.add(
                 FrameErrorRow(
-                    sequence_id=sequence_id, frame_index=frame_index, stage=stage, message=message
+                    sequence_id=sequence_id,
+                    frame_index=frame_index,
+                    stage=stage,
+                    message=self.redact(message),
                 )
             )
 
@@ -341,6 +364,7 @@ class SequenceStore:
             for row in rows:
                 if row.status == SequenceStatus.CAPTURING.value:
                     kept = complete_frames(self.files.capture_dir(row.id))
+                    settle_capture_json(self.files.capture_dir(row.id), kept)
                     row.status = SequenceStatus.INTERRUPTED.value
                     row.n_frames_captured = len(kept)
                     row.message = (
@@ -352,3 +376,28 @@ class SequenceStore:
                 else:
                     to_process.append(row.id)
         return RecoveryReport(tuple(interrupted), tuple(to_process))
+
+
+def settle_capture_json(capture_dir: Path, kept: list[int]) -> None:
+    """After a crash mid-capture, write the ``capture.json`` the recorder never wrote, so
+    that it agrees with the disk: status ``interrupted``, only the complete frame sets
+    ``kept`` (the index is appended just after a set is renamed into place, so it may lag
+    the disk by one)."""
+    try:
+        index = read_index(capture_dir)
+    except CaptureFormatError:
+        return  # no readable index: the frame sets on disk are what counts
+    if not index.recording:
+        return
+    on_disk = set(kept)
+    frames = [f.to_json() for f in index.frames if f.index in on_disk]
+    meta = {
+        **index.meta,
+        "status": "interrupted",
+        "frame_count": len(frames),
+        "stopped_at": (max(kept) + 1) if kept else 0,
+        "error": "the service stopped during the capture",
+        "frames": frames,
+    }
+    with contextlib.suppress(OSError):  # the store's row still says what happened
+        atomic_write_json(CaptureLayout(capture_dir).summary_path, meta)

@@ -9,17 +9,18 @@ const state = { capturing: false, ourSequence: null, viewerSequence: null, thumb
 
 function token() {
   const input = $("#capture-token");
-  return input ? input.value || localStorage.getItem("stc_token") || "" : "";
+  return input ? input.value : "";
 }
 
+// The token lives only in the input field: never in localStorage. Reads that cannot send
+// a header (EventSource, <img>) get it as an HttpOnly cookie set by POST /session.
 function rememberToken() {
   const input = $("#capture-token");
   if (!input) return;
-  if (!input.value) input.value = localStorage.getItem("stc_token") || "";
-  input.addEventListener("change", () => {
-    localStorage.setItem("stc_token", input.value);
-    // lets <img> and EventSource GETs through when reads are protected
-    document.cookie = `stc_token=${encodeURIComponent(input.value)}; path=/; SameSite=Strict`;
+  input.addEventListener("change", async () => {
+    if (!input.value) return;
+    const res = await api("/session", { method: "POST" });
+    if (!res.ok) $("#capture-message").textContent = `${res.status}: ${detail(res.body)}`;
   });
 }
 
@@ -147,6 +148,7 @@ $("#viewer-stage").addEventListener("change", (e) => {
 function setCapturing(on) {
   state.capturing = on;
   $("#capture-start").disabled = on;
+  $("#capture-stop").disabled = !on;
   if (on && !state.thumbTimer) state.thumbTimer = setInterval(refreshThumbnails, 2000);
   if (!on && state.thumbTimer) { clearInterval(state.thumbTimer); state.thumbTimer = null; }
 }
@@ -169,6 +171,15 @@ $("#capture-form").addEventListener("submit", async (e) => {
   } else {
     $("#capture-message").textContent = `${res.status}: ${detail(res.body)}`;
   }
+});
+
+$("#capture-stop").addEventListener("click", async () => {
+  $("#capture-stop").disabled = true;
+  const res = await api("/capture/stop", { method: "POST" });
+  $("#capture-message").textContent = res.ok
+    ? `stopped ${res.body.sequence_id}: ${res.body.frames} of ${res.body.frames_planned} frame sets kept`
+    : `${res.status}: ${detail(res.body)}`;
+  if (!res.ok) $("#capture-stop").disabled = !state.capturing;
 });
 
 function showCapture(d) {
