@@ -315,26 +315,72 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 # --- stc export --------------------------------------------------------------------
 def _add_export(sub: argparse._SubParsersAction) -> None:
     from stc_service.export.formats import FORMAT_NAMES
+    from stc_service.export.options import GAP_POLICIES, NAMING_PRESETS, REST_POSES
 
     p = sub.add_parser("export", help="convert a skeleton JSON to BVH, TRC, C3D, glTF or CSV")
     p.add_argument("skeleton", type=Path, help="skeleton JSON")
-    p.add_argument("--format", required=True, choices=FORMAT_NAMES, help="output format")
+    p.add_argument(
+        "--format",
+        type=str.lower,
+        default=None,
+        choices=FORMAT_NAMES,
+        help="output format, any case (default: from the suffix of -o)",
+    )
     p.add_argument("-o", "--out", type=Path, required=True, help="file to write")
+    p.add_argument(
+        "--gaps",
+        choices=GAP_POLICIES,
+        default="fill",
+        help="missing joints or frames: fill (temporal model, marked; default), refuse, "
+        "split (one file per complete stretch), keep (csv/trc/c3d/json only)",
+    )
+    p.add_argument(
+        "--naming",
+        choices=NAMING_PRESETS,
+        default="stc",
+        help="bone names of BVH/glTF: stc (joint table), mixamo, humanik, cmu",
+    )
+    p.add_argument(
+        "--rest-pose", choices=REST_POSES, default="t", help="BVH/glTF rest pose: t or a"
+    )
+    p.add_argument(
+        "--rest-frame", action="store_true", help="BVH: one rest-pose frame before the take"
+    )
     p.set_defaults(func=_cmd_export)
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
+    from stc_service.cli_errors import OutputPathError, check_output_file
     from stc_service.export.checks import ExportError
-    from stc_service.export.formats import export_sequence
+    from stc_service.export.formats import export_files, format_for_path
+    from stc_service.export.options import ExportOptions
+    from stc_service.export.skeleton_json import read_skeleton_with_provenance
     from stc_service.fileio import atomic_write_bytes
+    from stc_service.skeleton.sequence import SkeletonFormatError
 
-    sequence = _read_skeleton_arg(args.skeleton)
     try:
-        data = export_sequence(sequence, args.format)
-    except ExportError as exc:
+        fmt = format_for_path(args.out, args.format)
+        check_output_file(args.out)
+        sequence, provenance = read_skeleton_with_provenance(args.skeleton)
+        options = ExportOptions(
+            gaps=args.gaps,
+            naming=args.naming,
+            rest_pose=args.rest_pose,
+            rest_frame=args.rest_frame,
+            filename=args.out.name,
+        )
+        result = export_files(sequence, fmt.name, options, provenance)
+    except (ExportError, OutputPathError, SkeletonFormatError) as exc:
         raise UserError(str(exc)) from None
-    atomic_write_bytes(args.out, data)
-    _out(f"wrote {args.out} ({args.format}, {sequence.n_frames} frames, {len(data)} bytes)")
+    for part in result.parts:
+        path = args.out.with_name(part.filename)
+        atomic_write_bytes(path, part.data)
+        _out(
+            f"wrote {path} ({fmt.name}, frames {part.first_frame}..{part.last_frame}, "
+            f"{len(part.data)} bytes)"
+        )
+    for line in result.report.lines():
+        _out(line)
     return 0
 
 
@@ -638,6 +684,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
     except BrokenPipeError:  # the reader (e.g. `| head`) went away
         return 0
+    except OSError as exc:  # an unwritable output, a full disk: the file and the reason
+        from stc_service.cli_errors import describe_os_error
+
+        sys.stderr.write(f"stc {args.command}: error: {describe_os_error(exc)}\n")
+        return 2
 
 
 if __name__ == "__main__":

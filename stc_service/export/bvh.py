@@ -5,15 +5,18 @@ Conventions of the file written here:
 * **Axes.** Y up, the subject facing +Z at the start, its left along +X (the usual BVH and
   CMU-mocap convention): world (x, y, z) -> BVH (-x, z, y). Right-handed, like the world.
 * **Units.** Centimetres by default (``units="m"`` for metres).
-* **Hierarchy.** The 20 joints with their names from the joint table, one fixed OFFSET per bone
-  (the median length over the take, see ``joint_rotations``), rest pose a T-pose. The children
-  of hip_center and shoulder_center hang from zero-offset helper joints named
-  ``<child>_branch`` (like CMU's ``LHipJoint``): one rotation cannot aim three bones. Leaf joints
-  end in an ``End Site`` half as long as their own bone (cosmetic).
+* **Hierarchy.** The 20 joints, named by a preset (``naming.py``: the joint table's names by
+  default, or HumanIK / Mixamo / CMU names), one fixed OFFSET per bone (the median length over
+  the take, see ``joint_rotations``), rest pose a T-pose or an A-pose. The children of
+  hip_center and shoulder_center hang from zero-offset helper joints (``<child>_branch``, like
+  CMU's ``LHipJoint``): one rotation cannot aim three bones. Leaf joints end in an ``End Site``
+  half as long as their own bone (cosmetic).
 * **Channels.** ROOT hip_center: ``Xposition Yposition Zposition Zrotation Xrotation
   Yrotation`` with OFFSET 0 and the absolute position; every other joint: ``Zrotation Xrotation
   Yrotation``, degrees, meaning the local rotation Rz @ Rx @ Ry (parent frame <- joint frame).
 * **Frames.** One per sequence frame; Frame Time = 1 / fps, so the frames must be consecutive.
+  With ``rest_frame`` one more frame comes first: the rest pose (every rotation 0) at the
+  first frame's root position.
 """
 
 from __future__ import annotations
@@ -24,7 +27,9 @@ import numpy as np
 
 from stc_service.export.checks import check_complete, check_consecutive, check_exportable
 from stc_service.export.joint_rotations import BRANCHING, CHILDREN, solve_joint_rotations
-from stc_service.skeleton.joints import JOINT_NAMES, PARENTS
+from stc_service.export.naming import BoneNames, bone_names
+from stc_service.export.options import NamingPreset, RestPose
+from stc_service.skeleton.joints import PARENTS
 from stc_service.skeleton.sequence import SkeletonSequence
 
 BvhUnits = Literal["cm", "m"]
@@ -74,13 +79,14 @@ def _bvh_order() -> list[tuple[str, int, int]]:
     return order
 
 
-def bvh_joint_names() -> list[str]:
+def bvh_joint_names(naming: NamingPreset = "stc") -> list[str]:
     """The BVH joints in file (and channel) order: the 20 joints and the 6 branch helpers."""
-    return [
-        JOINT_NAMES[j] if kind == "joint" else f"{JOINT_NAMES[j]}_branch"
-        for kind, j, _ in _bvh_order()
-        if kind != "end"
-    ]
+    names = bone_names(naming)
+    return [_name(names, kind, j) for kind, j, _ in _bvh_order() if kind != "end"]
+
+
+def _name(names: BoneNames, kind: str, joint: int) -> str:
+    return names.joints[joint] if kind == "joint" else names.branch(joint)
 
 
 def _numbers(values: np.ndarray) -> str:
@@ -89,16 +95,24 @@ def _numbers(values: np.ndarray) -> str:
     return " ".join(f"{v:.6f}" for v in values)
 
 
-def bvh_bytes(sequence: SkeletonSequence, units: BvhUnits = "cm") -> bytes:
+def bvh_bytes(
+    sequence: SkeletonSequence,
+    units: BvhUnits = "cm",
+    naming: NamingPreset = "stc",
+    rest_pose: RestPose = "t",
+    rest_frame: bool = False,
+) -> bytes:
     """The sequence as a BVH file (UTF-8 text); see the module docstring for the conventions.
 
-    Raises ExportError for an empty sequence, missing joints or gaps in the frame indices.
+    Raises ExportError for an empty sequence, missing joints or gaps in the frame indices
+    (``formats.export_files`` applies the gap policy first).
     """
     check_exportable(sequence, "BVH")
     check_complete(sequence, "BVH")
     check_consecutive(sequence, "BVH")
     scale = UNIT_SCALE[units]
-    posed = solve_joint_rotations(sequence.joints, sequence.frame_indices)
+    names = bone_names(naming)
+    posed = solve_joint_rotations(sequence.joints, sequence.frame_indices, rest_pose)
     offsets = posed.rest.offsets @ WORLD_TO_BVH.T * scale
 
     def to_bvh(r: np.ndarray) -> np.ndarray:
@@ -116,16 +130,17 @@ def bvh_bytes(sequence: SkeletonSequence, units: BvhUnits = "cm") -> bytes:
             tip = offsets[joint] * END_SITE_FRACTION
             lines += [f"{pad}End Site", pad + "{", f"{pad}\tOFFSET {_numbers(tip)}", pad + "}"]
             continue
+        name = _name(names, kind, joint)
         if kind == "branch":
-            name, offset = f"{JOINT_NAMES[joint]}_branch", np.zeros(3)
+            offset = np.zeros(3)
             local = np.swapaxes(parent_rotation, 1, 2) @ posed.branch_rotations[:, joint]
         else:
-            name, offset = JOINT_NAMES[joint], offsets[joint]
+            offset = offsets[joint]
             incoming = posed.branch_rotations[:, joint]
             local = np.swapaxes(incoming, 1, 2) @ posed.rotations[:, joint]
         channels = " ".join(ROTATION_CHANNELS)
         if joint == 0 and kind == "joint":
-            lines += ["ROOT hip_center", "{", "\tOFFSET 0.000000 0.000000 0.000000"]
+            lines += [f"ROOT {name}", "{", "\tOFFSET 0.000000 0.000000 0.000000"]
             lines.append(f"\tCHANNELS 6 Xposition Yposition Zposition {channels}")
         else:
             lines += [f"{pad}JOINT {name}", pad + "{", f"{pad}\tOFFSET {_numbers(offset)}"]
@@ -136,6 +151,10 @@ def bvh_bytes(sequence: SkeletonSequence, units: BvhUnits = "cm") -> bytes:
         lines.append("\t" * closing.pop() + "}")
 
     motion = np.concatenate(columns, axis=1)
-    lines += ["MOTION", f"Frames: {sequence.n_frames}", f"Frame Time: {1.0 / sequence.fps:.9f}"]
+    if rest_frame:
+        rest = np.zeros_like(motion[:1])
+        rest[0, :3] = motion[0, :3]
+        motion = np.concatenate([rest, motion])
+    lines += ["MOTION", f"Frames: {len(motion)}", f"Frame Time: {1.0 / sequence.fps:.9f}"]
     lines += [_numbers(row) for row in motion]
     return ("\n".join(lines) + "\n").encode("utf-8")

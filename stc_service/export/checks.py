@@ -36,8 +36,8 @@ def check_complete(sequence: SkeletonSequence, format_name: str) -> None:
         )
         raise ExportError(
             f"{format_name} export needs every joint in every frame, but the {sequence.stage!r} "
-            f"stage lacks {int(missing.sum())} joint positions ({examples}, ...); export the "
-            "'final' stage, or use csv, trc or c3d, which mark missing joints"
+            f"stage lacks {int(missing.sum())} joint positions ({examples}, ...); export with "
+            "--gaps fill or --gaps split"
         )
 
 
@@ -49,5 +49,5 @@ def check_consecutive(sequence: SkeletonSequence, format_name: str) -> None:
         raise ExportError(
             f"{format_name} export needs consecutive frames, but frames "
             f"{int(sequence.frame_indices[at]) + 1}..{int(sequence.frame_indices[at + 1]) - 1} "
-            "are missing; use gltf, trc, c3d or csv, which keep each frame's time"
+            "are missing; export with --gaps fill or --gaps split"
         )

@@ -4,11 +4,12 @@ Conventions:
 
 * **Axes and units.** glTF's own: metres, +Y up, the subject facing +Z at the start (its left
   along +X): world (x, y, z) -> glTF (-x, z, y).
-* **Nodes.** Node j is joint j of the joint table (same order and names), children as in the
-  table; node 0 (hip_center) is the scene root and the skin's skeleton root. The nodes' own
-  translations are the rest T-pose (one fixed length per bone, the median over the take, see
-  ``joint_rotations``) standing on the floor; inverse bind matrices undo that rest pose. The skin
-  drives no mesh: importers build an armature from it.
+* **Nodes.** Node j is joint j of the joint table (same order; names from a preset of
+  ``naming.py``, the table's own by default), children as in the table; node 0 (hip_center)
+  is the scene root and the skin's skeleton root. The nodes' own translations are the rest
+  T-pose or A-pose (one fixed length per bone, the median over the take, see
+  ``joint_rotations``) standing on the floor; inverse bind matrices undo that rest pose. The
+  skin drives no mesh: importers build an armature from it.
 * **Animation** ``"take"``: LINEAR samplers, times = frame index / fps (the skeleton JSON's
   ``t``). Channels: rotation of every node; translation of hip_center (its world position) and
   of the six children of hip_center and shoulder_center (spine, hips, head, shoulders), whose
@@ -16,6 +17,10 @@ Conventions:
   vectors, so the pelvis and shoulder girdle keep their true shape (clavicles move); every other
   bone keeps its rest length. The keyframes therefore reproduce the input joints wherever the
   limb bones keep their length, unlike BVH, whose branches have fixed lengths too.
+
+* **Confidence.** ``extras.stc`` names two accessors (SCALAR, T x 20, frame-major, joint-table
+  order): ``confidence`` (0..1) and ``filled`` (1 where the export's gap policy filled the
+  sample, 0 where it was measured).
 
 The buffer is written by hand (JSON chunk + BIN chunk, little-endian float32), no glTF library.
 """
@@ -31,7 +36,9 @@ from scipy.spatial.transform import Rotation
 
 from stc_service.export.checks import check_complete, check_exportable
 from stc_service.export.joint_rotations import BRANCHING, CHILDREN, solve_joint_rotations
-from stc_service.skeleton.joints import JOINT_NAMES, N_JOINTS, PARENTS
+from stc_service.export.naming import bone_names
+from stc_service.export.options import NamingPreset, RestPose
+from stc_service.skeleton.joints import N_JOINTS, PARENTS
 from stc_service.skeleton.sequence import SkeletonSequence
 
 WORLD_TO_GLTF = np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]])
@@ -96,14 +103,21 @@ def _glb(document: dict[str, Any], binary: bytes) -> bytes:
     )
 
 
-def glb_bytes(sequence: SkeletonSequence) -> bytes:
+def glb_bytes(
+    sequence: SkeletonSequence,
+    naming: NamingPreset = "stc",
+    rest_pose: RestPose = "t",
+    filled: np.ndarray | None = None,
+) -> bytes:
     """The sequence as a binary glTF 2.0 file; see the module docstring for the conventions.
 
-    Raises ExportError for an empty sequence or missing joints.
+    filled : (T, 20) bool, samples the gap policy filled (None: none). Raises ExportError for
+    an empty sequence or missing joints.
     """
     check_exportable(sequence, "glTF")
     check_complete(sequence, "glTF")
-    posed = solve_joint_rotations(sequence.joints, sequence.frame_indices)
+    names = bone_names(naming).joints
+    posed = solve_joint_rotations(sequence.joints, sequence.frame_indices, rest_pose)
     to_gltf = WORLD_TO_GLTF
     rest_positions = posed.rest.positions() @ to_gltf.T
     rest_offsets = posed.rest.offsets @ to_gltf.T
@@ -112,7 +126,7 @@ def glb_bytes(sequence: SkeletonSequence) -> bytes:
     nodes: list[dict[str, Any]] = []
     for j in range(N_JOINTS):
         node: dict[str, Any] = {
-            "name": JOINT_NAMES[j],
+            "name": names[j],
             "translation": [float(v) for v in (rest_positions[0] if j == 0 else rest_offsets[j])],
         }
         if CHILDREN[j]:
@@ -147,6 +161,10 @@ def glb_bytes(sequence: SkeletonSequence) -> bytes:
             local_offset = np.einsum("tji,tj->ti", parent_frame, bone)
             animate(j, "translation", local_offset @ to_gltf.T, "VEC3")
 
+    if filled is None:
+        filled = np.zeros((sequence.n_frames, N_JOINTS), dtype=bool)
+    confidence_accessor = buffer.add(sequence.confidence.reshape(-1), "SCALAR")
+    filled_accessor = buffer.add(filled.astype(np.float32).reshape(-1), "SCALAR")
     document: dict[str, Any] = {
         "asset": {"version": "2.0", "generator": "stc-capture skeleton export"},
         "scene": 0,
@@ -164,6 +182,11 @@ def glb_bytes(sequence: SkeletonSequence) -> bytes:
         "accessors": buffer.accessors,
         "bufferViews": buffer.views,
         "buffers": [{"byteLength": len(buffer.data)}],
-        "extras": {"fps": sequence.fps, "stage": sequence.stage, "source_up": "+z"},
+        "extras": {
+            "fps": sequence.fps,
+            "stage": sequence.stage,
+            "source_up": "+z",
+            "stc": {"confidence": confidence_accessor, "filled": filled_accessor},
+        },
     }
     return _glb(document, bytes(buffer.data))

@@ -5,9 +5,10 @@ builds both from world positions, in world axes (metres, +z up):
 
 * **Rest skeleton.** One length per bone: the median over frames. Rest directions: a T-pose
   facing +y (subject's left = -x), arms out sideways, legs straight down, feet forward, spine
-  and neck up. The shape of the pelvis (spine and hips seen from hip_center) and of the shoulder
-  girdle (head and shoulders seen from shoulder_center) is the median of the take, measured in
-  the body frames below.
+  and neck up; or an A-pose (``rest_pose="a"``): the same with the arms 45 degrees down. The
+  shape of the pelvis (spine and hips seen from hip_center) and of the shoulder girdle (head
+  and shoulders seen from shoulder_center) is the median of the take, measured in the body
+  frames below.
 * **Body frames.** hip_center turns with the pelvis: x from the left to the right hip, z towards
   the spine (made orthogonal to x), y = z x x (forward). shoulder_center turns with the thorax
   the same way, from the shoulders and the spine -> shoulder_center direction.
@@ -32,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from stc_service.export.checks import ExportError
+from stc_service.export.options import RestPose
 from stc_service.skeleton.joints import JOINT_NAMES, N_JOINTS, PARENTS, Joint
 
 CHILDREN: tuple[tuple[int, ...], ...] = tuple(
@@ -57,6 +59,28 @@ _CHAIN_REST_DIRECTIONS: dict[Joint, tuple[float, float, float]] = {
     Joint.FOOT_RIGHT: (0.0, 1.0, 0.0),
 }
 """T-pose direction of the bone parent -> joint, for joints whose parent has one child."""
+
+A_POSE_ARM_DROP_DEGREES = 45.0
+_ARM_JOINTS = (
+    Joint.ELBOW_LEFT,
+    Joint.WRIST_LEFT,
+    Joint.HAND_LEFT,
+    Joint.ELBOW_RIGHT,
+    Joint.WRIST_RIGHT,
+    Joint.HAND_RIGHT,
+)
+
+
+def chain_rest_directions(rest_pose: RestPose) -> dict[Joint, tuple[float, float, float]]:
+    """Rest direction of each bone whose parent has one child, for a T- or A-pose."""
+    directions = dict(_CHAIN_REST_DIRECTIONS)
+    if rest_pose == "a":
+        drop = np.radians(A_POSE_ARM_DROP_DEGREES)
+        for joint in _ARM_JOINTS:
+            side = directions[joint][0]
+            directions[joint] = (side * float(np.cos(drop)), 0.0, -float(np.sin(drop)))
+    return directions
+
 
 _BODY_FRAME_JOINTS: dict[int, tuple[Joint, Joint, Joint, Joint]] = {
     Joint.HIP_CENTER: (Joint.HIP_LEFT, Joint.HIP_RIGHT, Joint.HIP_CENTER, Joint.SPINE),
@@ -180,11 +204,14 @@ def _body_frames(joints: np.ndarray, frame_indices: np.ndarray) -> dict[int, np.
     return frames
 
 
-def solve_joint_rotations(joints: np.ndarray, frame_indices: np.ndarray) -> JointRotations:
+def solve_joint_rotations(
+    joints: np.ndarray, frame_indices: np.ndarray, rest_pose: RestPose = "t"
+) -> JointRotations:
     """Fit the rest skeleton and per-frame rotations to complete joint positions.
 
     joints : (T, 20, 3) float, world metres, finite, T >= 1
     frame_indices : (T,) int, only used to name frames in errors
+    rest_pose : "t" or "a", the rest directions of the arm bones
     """
     if joints.shape[0] == 0 or not np.isfinite(joints).all():
         raise ExportError("joint rotations need at least one frame and every joint present")
@@ -205,7 +232,7 @@ def solve_joint_rotations(joints: np.ndarray, frame_indices: np.ndarray) -> Join
         for child in CHILDREN[joint]:
             in_body = np.einsum("tij,ti->tj", body[joint], bones[:, child])
             directions[child] = _unit(np.median(in_body, axis=0))[0]
-    for child, direction in _CHAIN_REST_DIRECTIONS.items():
+    for child, direction in chain_rest_directions(rest_pose).items():
         directions[child] = direction
     if (np.linalg.norm(directions[1:], axis=1) < 0.5).any():  # pragma: no cover - table guard
         raise AssertionError("every bone needs a rest direction")
