@@ -54,8 +54,11 @@ def test_plot_and_export_write_files(
     png = tmp_path / "plot.png"
     assert main(["plot", str(gt_path), "-o", str(png), "--count", "3"]) == 0
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
-    for fmt in ("bvh", "csv", "trc", "c3d", "gltf", "json"):
-        out = tmp_path / f"out.{fmt}"
+    for fmt, suffix in (("bvh", "bvh"), ("csv", "csv"), ("trc", "trc"), ("c3d", "c3d")) + (
+        ("gltf", "glb"),
+        ("json", "json"),
+    ):
+        out = tmp_path / f"out.{suffix}"
         assert main(["export", str(gt_path), "--format", fmt, "-o", str(out)]) == 0
         assert out.stat().st_size > 1000
     again = read_skeleton(tmp_path / "out.json")
@@ -74,8 +77,9 @@ def test_skeleton_file_errors_exit_2(
     assert "joint_names" in capsys.readouterr().err
     assert main(["plot", str(tmp_path / "missing.json"), "-o", str(tmp_path / "x.png")]) == 2
     assert "no such file" in capsys.readouterr().err
-    # the prediction has a missing joint: BVH needs complete frames
-    assert main(["export", str(pred_path), "--format", "bvh", "-o", str(tmp_path / "p.bvh")]) == 2
+    # the prediction has a missing joint: BVH refuses it when told to refuse gaps
+    refuse = ["--format", "bvh", "--gaps", "refuse", "-o", str(tmp_path / "p.bvh")]
+    assert main(["export", str(pred_path), *refuse]) == 2
     assert not (tmp_path / "p.bvh").exists()
     assert main(["plot", str(gt_path), "-o", str(tmp_path / "y.png"), "--frames", "99"]) == 2
 

@@ -161,7 +161,7 @@ def test_bvh_refuses_what_it_cannot_hold() -> None:
     take = synthetic_take("walk_arm_raise", 6, np.random.default_rng(5))
     holes = take.joints.copy()
     holes[2, Joint.WRIST_LEFT] = np.nan
-    with pytest.raises(ExportError, match="final"):
+    with pytest.raises(ExportError, match="--gaps fill"):
         bvh_bytes(SkeletonSequence.from_arrays(holes, FPS, "initial"))
     with pytest.raises(ExportError, match="no frames"):
         bvh_bytes(SkeletonSequence.from_arrays(np.zeros((0, N_JOINTS, 3)), FPS, "final"))

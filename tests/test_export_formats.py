@@ -15,6 +15,7 @@ from stc_service.export.formats import (
     export_sequence,
     get_format,
 )
+from stc_service.export.options import ExportOptions
 from stc_service.skeleton.joints import N_JOINTS, Joint
 from stc_service.skeleton.sequence import SkeletonSequence
 from tests.test_export_helpers import FPS, synthetic_take
@@ -62,13 +63,15 @@ def test_json_export_reads_back_as_the_same_sequence() -> None:
 
 
 @pytest.mark.parametrize("name", sorted(FORMATS))
-def test_missing_joints_are_refused_exactly_where_the_format_needs_them(name: str) -> None:
+def test_missing_joints_are_kept_exactly_where_the_format_can_hold_them(name: str) -> None:
     take = synthetic_take("walk_arm_raise", 5, np.random.default_rng(33))
     joints = take.joints.copy()
     joints[3, Joint.KNEE_RIGHT] = np.nan
     initial = SkeletonSequence.from_arrays(joints, FPS, "initial")
+    keep = ExportOptions(gaps="keep")
     if FORMATS[name].needs_complete:
         with pytest.raises(ExportError, match="frame 3 knee_right"):
-            export_sequence(initial, name)
+            export_sequence(initial, name, keep)
     else:
-        assert len(export_sequence(initial, name)) > 0
+        assert len(export_sequence(initial, name, keep)) > 0
+    assert len(export_sequence(initial, name)) > 0  # the default policy fills the gap

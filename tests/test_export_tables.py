@@ -44,8 +44,9 @@ def test_csv_has_a_row_per_frame_with_positions_and_confidence() -> None:
         "hip_center_z",
         "hip_center_conf",
     ]
-    assert len(rows[0]) == 2 + 4 * N_JOINTS and len(rows) == 1 + take.n_frames
-    body = rows[1:]
+    assert len(rows[0]) == 2 + 4 * N_JOINTS + 1 and len(rows) == 1 + take.n_frames
+    assert rows[0][-1] == "filled" and all(r[-1] == "" for r in rows[1:])
+    body = [r[:-1] for r in rows[1:]]
     assert [int(r[0]) for r in body] == take.frame_indices.tolist()
     assert np.allclose([float(r[1]) for r in body], take.frame_indices / FPS, atol=1e-6)
     cells = np.array([[float(c) if c else np.nan for c in r[2:]] for r in body])
