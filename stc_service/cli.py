@@ -182,13 +182,13 @@ def _add_workers(p: argparse.ArgumentParser) -> None:
 
 def _add_pipeline(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("reconstruct", help="capture directory -> one body mesh (PLY) per frame")
-    p.add_argument("capture_dir", type=Path)
+    p.add_argument("capture_dir", type=Path, help="recorded capture directory")
     p.add_argument("-o", "--out", type=Path, required=True, help="mesh directory to write")
     _add_workers(p)
     p.set_defaults(func=_cmd_pipeline, target="reconstruct")
 
     p = sub.add_parser("process", help="capture directory -> skeleton JSON (the whole method)")
-    p.add_argument("capture_dir", type=Path)
+    p.add_argument("capture_dir", type=Path, help="recorded capture directory")
     p.add_argument("-o", "--out", type=Path, required=True, help="skeleton JSON (final stage)")
     p.add_argument("--plot", type=Path, default=None, help="also draw the skeleton to this PNG")
     _add_workers(p)
@@ -196,9 +196,11 @@ def _add_pipeline(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("skeleton", help="mesh sequence -> skeleton JSON")
     p.add_argument("mesh_dir", type=Path, help="directory of .ply/.obj meshes, one per frame")
-    p.add_argument("--fps", type=float, required=True)
+    p.add_argument("--fps", type=float, required=True, help="frame rate of the mesh sequence")
     p.add_argument("--up", choices=("z", "y"), default="z", help="up axis of the meshes")
-    p.add_argument("--units", choices=("m", "dm", "cm", "mm"), default="m")
+    p.add_argument(
+        "--units", choices=("m", "dm", "cm", "mm"), default="m", help="units of the meshes"
+    )
     p.add_argument("-o", "--out", type=Path, required=True, help="skeleton JSON (final stage)")
     _add_workers(p)
     p.set_defaults(func=_cmd_pipeline, target="skeleton")
@@ -252,6 +254,7 @@ def _add_plot(sub: argparse._SubParsersAction) -> None:
 def _cmd_plot(args: argparse.Namespace) -> int:
     from stc_service.export.plot import pick_frames, plot_sequence
 
+    _check_output(args.out)
     sequence = _read_skeleton_arg(args.skeleton)
     reference = _read_skeleton_arg(args.reference) if args.reference else None
     frames = args.frames or pick_frames(sequence.n_frames, args.count)
@@ -264,6 +267,15 @@ def _cmd_plot(args: argparse.Namespace) -> int:
         raise UserError(str(exc)) from None
     _out(f"wrote {args.out} ({len(frames)} frames)")
     return 0
+
+
+def _check_output(path: Path, option: str = "-o") -> None:
+    from stc_service.cli_errors import OutputPathError, check_output_file
+
+    try:
+        check_output_file(path, option)
+    except OutputPathError as exc:
+        raise UserError(str(exc)) from None
 
 
 def _read_skeleton_arg(path: Path) -> SkeletonSequence:
@@ -287,6 +299,9 @@ def _add_eval(sub: argparse._SubParsersAction) -> None:
     p.add_argument("pred", type=Path, help="predicted skeleton JSON")
     p.add_argument("gt", type=Path, help="ground-truth skeleton JSON (e.g. ground_truth.json)")
     p.add_argument("--json-out", type=Path, default=None, help="also write the figures here")
+    p.add_argument(
+        "--json", action="store_true", help="print the figures as one JSON line, not a table"
+    )
     p.set_defaults(func=_cmd_eval)
 
 
@@ -295,6 +310,8 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
     from stc_service.skeleton.metrics import evaluate, format_table
 
+    if args.json_out:
+        _check_output(args.json_out, "--json-out")
     pred, gt = _read_skeleton_arg(args.pred), _read_skeleton_arg(args.gt)
     common = np.intersect1d(pred.frame_indices, gt.frame_indices)
     if common.size == 0:
@@ -303,8 +320,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     pick_gt = np.searchsorted(gt.frame_indices, common)
     report = evaluate(pred.joints[pick_pred], gt.joints[pick_gt], fps=pred.fps)
     doc = {"pred": str(args.pred), "gt": str(args.gt), "stage": pred.stage, **report.to_dict()}
-    _out(format_table(report))
-    _out(json.dumps(doc))
+    _out(json.dumps(doc) if args.json else format_table(report))
     if args.json_out:
         from stc_service.fileio import atomic_write_json
 
@@ -394,19 +410,23 @@ def _add_calibrate(sub: argparse._SubParsersAction) -> None:
         "stc calibrate CAPTURE_DIR -o rig.yaml [--method charuco|sfm]: calibrate a take.",
     )
     p.add_argument("target", help="'board', 'take', or a recorded calibration take directory")
-    p.add_argument("-o", "--out", type=Path, required=True)
+    p.add_argument(
+        "-o", "--out", type=Path, required=True, help="board PDF/PNG, take folder or rig YAML"
+    )
     p.add_argument("--squares", default=None, help="board squares COLSxROWS (default 7x5)")
     p.add_argument("--square-mm", type=float, default=None, help="square side (default 80)")
     p.add_argument("--marker-mm", type=float, default=None, help="marker side (default 60)")
     p.add_argument("--dict", dest="dictionary", default=None, help="e.g. DICT_5X5_100")
-    p.add_argument("--method", choices=("charuco", "sfm"), default="charuco")
+    p.add_argument(
+        "--method", choices=("charuco", "sfm"), default="charuco", help="calibration method"
+    )
     p.add_argument("--allow-missing", action="store_true", help="leave out unseen cameras")
     p.add_argument("--report", type=Path, default=None, help="write the per-camera report")
     p.add_argument("--rig", type=Path, default=None, help="take: the simulated rig")
     p.add_argument("--scale", type=float, default=0.25, help="take: render scale")
     p.add_argument("--scene", choices=("board", "sfm"), default="board", help="take: scene")
     p.add_argument("--seed", type=int, default=0, help="take: seed")
-    p.add_argument("--overwrite", action="store_true")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing output")
     p.set_defaults(func=_cmd_calibrate)
 
 
@@ -471,9 +491,9 @@ def _add_service(sub: argparse._SubParsersAction) -> None:
         p.add_argument("--data-dir", type=Path, default=None, help="store root (STC_DATA_DIR)")
         p.add_argument("--workers", type=int, default=None, help="embedded Dask workers")
         p.set_defaults(func=_cmd_serve if name == "serve" else _cmd_demo)
-    p.add_argument("--action", default="arm-stretch")
-    p.add_argument("--seconds", type=float, default=2.0)
-    p.add_argument("--fps", type=float, default=15.0)
+    p.add_argument("--action", default="arm-stretch", help="sim action: arm-stretch|walk|squat")
+    p.add_argument("--seconds", type=float, default=2.0, help="length of the take (s)")
+    p.add_argument("--fps", type=float, default=15.0, help="trigger rate of the take")
     p.add_argument("-o", "--out", type=Path, default=Path("out/demo"), help="results folder")
     p.add_argument("--exit", action="store_true", help="stop the service when done")
 
@@ -596,10 +616,10 @@ def _add_rig(sub: argparse._SubParsersAction) -> None:
     show.add_argument("-o", "--out", type=Path, default=None, help="layout PNG")
     show.set_defaults(func=_cmd_rig_show)
     conv = rig_sub.add_parser("convert", help="convert a calibration between formats")
-    conv.add_argument("source", type=Path)
+    conv.add_argument("source", type=Path, help="calibration to read (same kinds as rig show)")
     conv.add_argument("target", type=Path, help="folder = COLMAP, .toml, .yaml/.json, .rig.yaml")
     conv.add_argument("--template", type=Path, default=None, help="rig YAML for device fields")
-    conv.add_argument("--overwrite", action="store_true")
+    conv.add_argument("--overwrite", action="store_true", help="replace an existing target")
     conv.set_defaults(func=_cmd_rig_convert)
 
 
@@ -619,12 +639,16 @@ def _print_calibration_summary(run: Callable[[], Any]) -> int:
 def _cmd_rig_show(args: argparse.Namespace) -> int:
     from stc_service.calibration.commands import rig_show_command
 
+    if not args.rig.exists():
+        raise UserError(f"{args.rig}: the file does not exist")
     return _print_calibration_summary(lambda: rig_show_command(args.rig, args.out))
 
 
 def _cmd_rig_convert(args: argparse.Namespace) -> int:
     from stc_service.calibration.commands import convert_command
 
+    if not args.source.exists():
+        raise UserError(f"{args.source}: the file does not exist")
     return _print_calibration_summary(
         lambda: convert_command(args.source, args.target, args.template, args.overwrite)
     )

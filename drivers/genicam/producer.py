@@ -65,8 +65,8 @@ def resolve_producers(cti: Path | tuple[Path, ...] | None) -> tuple[Path, ...]:
     if not paths:
         raise ProducerNotConfiguredError(
             "no GenTL producer configured: set STC_GENTL_CTI to your camera vendor's .cti "
-            "file (e.g. /opt/pylon/lib/gentlproducer/gtl/ProducerGEV.cti), or pass "
-            "GenTLOptions(cti=...)"
+            "file (e.g. /opt/pylon/lib/gentlproducer/gtl/ProducerGEV.cti), or give it on "
+            "the command line: stc rig list --cti FILE"
         )
     for path in paths:
         if not path.is_file():
