@@ -14,12 +14,16 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
     PIP_NO_CACHE_DIR=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1
 
+# Extras to install: "cameras" (pylon, GenICam SDKs) for a capture host; build with
+# --build-arg STC_EXTRAS= for a processing-only worker image without them.
+ARG STC_EXTRAS=cameras
+
 WORKDIR /app
-COPY pyproject.toml README.md ./
+COPY pyproject.toml README.md constraints.txt ./
 COPY drivers ./drivers
 COPY stc_service ./stc_service
 COPY rig_config ./rig_config
-RUN pip install . && useradd --create-home --uid 1000 stc && mkdir /data && chown stc /data
+RUN pip install -c constraints.txt ".[${STC_EXTRAS}]" && useradd --create-home --uid 1000 stc && mkdir /data && chown stc /data
 
 # Rig YAMLs are not part of the installed package: point the service at the copied ones.
 ENV STC_DATA_DIR=/data \

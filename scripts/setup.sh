@@ -32,15 +32,20 @@ if [ "$dev" = 1 ] && ! command -v chromium >/dev/null 2>&1; then
 fi
 
 PY=${PYTHON:-python3}
+if ! "$PY" -c 'import sys; sys.exit(sys.version_info < (3, 11))'; then
+  echo "setup: needs Python >= 3.11 (tomllib, asyncio's TimeoutError); $PY is $("$PY" --version 2>&1); set PYTHON=python3.11 or newer" >&2
+  exit 1
+fi
 "$PY" -c 'import venv, ensurepip' 2>/dev/null || apt_install python3-venv
 if [ ! -x .venv/bin/python ]; then
   echo "setup: creating .venv with $($PY --version)"
   "$PY" -m venv .venv
 fi
 .venv/bin/python -m pip install -q --upgrade pip
+# the tested versions (constraints.txt) with the camera SDKs, which the demo and the tests use
 if [ "$dev" = 1 ]; then
-  .venv/bin/python -m pip install -q -e ".[dev]"
+  .venv/bin/python -m pip install -q -c constraints.txt -e ".[cameras,dev]"
 else
-  .venv/bin/python -m pip install -q -e .
+  .venv/bin/python -m pip install -q -c constraints.txt -e ".[cameras]"
 fi
 echo "setup: ready ($(.venv/bin/python --version), $(.venv/bin/stc --help >/dev/null && echo 'stc installed'))"
