@@ -247,16 +247,41 @@ def _add_plot(sub: argparse._SubParsersAction) -> None:
     p.add_argument("-o", "--out", type=Path, required=True, help="PNG to write")
     p.add_argument("--frames", type=int, nargs="*", default=None, help="frame positions")
     p.add_argument("--count", type=int, default=4, help="evenly spaced frames (default 4)")
-    p.add_argument("--reference", type=Path, default=None, help="e.g. ground_truth.json, in grey")
+    p.add_argument(
+        "--reference", type=Path, default=None, help="e.g. ground_truth.json: dashed grey"
+    )
+    p.add_argument(
+        "--timeseries",
+        action="store_true",
+        help="x, y, z, speed and confidence over the take instead of 3-D frames",
+    )
+    p.add_argument(
+        "--joints",
+        default=None,
+        help="timeseries: joints to draw, e.g. hand_left,foot_right (default head, hands, feet)",
+    )
     p.set_defaults(func=_cmd_plot)
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:
-    from stc_service.export.plot import pick_frames, plot_sequence
+    from stc_service.export.plot import pick_frames, plot_sequence, save_figure
+    from stc_service.export.timeseries import (
+        DEFAULT_JOINTS,
+        parse_joint_names,
+        timeseries_figure,
+    )
 
     _check_output(args.out)
     sequence = _read_skeleton_arg(args.skeleton)
     reference = _read_skeleton_arg(args.reference) if args.reference else None
+    if args.timeseries:
+        try:
+            joints = parse_joint_names(args.joints) if args.joints else DEFAULT_JOINTS
+            save_figure(timeseries_figure(sequence, joints, reference), args.out)
+        except ValueError as exc:
+            raise UserError(str(exc)) from None
+        _out(f"wrote {args.out} (time series of {len(joints)} joints)")
+        return 0
     frames = args.frames or pick_frames(sequence.n_frames, args.count)
     bad = [f for f in frames if not 0 <= f < sequence.n_frames]
     if bad:
