@@ -313,6 +313,40 @@ def _read_skeleton_arg(path: Path) -> SkeletonSequence:
         raise UserError(str(exc)) from None
 
 
+# --- stc overlay -------------------------------------------------------------------
+def _add_overlay(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "overlay", help="draw a skeleton over chosen camera views of a capture (PNG or MP4)"
+    )
+    p.add_argument("capture_dir", type=Path, help="recorded capture directory (has rig.yaml)")
+    p.add_argument("--cameras", required=True, help="camera ids, comma-separated: cam00,cam25")
+    p.add_argument(
+        "--skeleton",
+        type=Path,
+        default=None,
+        help="skeleton JSON to draw (default: the capture's ground_truth.json)",
+    )
+    p.add_argument(
+        "--frames", type=int, nargs="*", default=None, help="frame indices (default: 4; MP4 all)"
+    )
+    p.add_argument("-o", "--out", type=Path, required=True, help="overlay .png or .mp4")
+    p.set_defaults(func=_cmd_overlay)
+
+
+def _cmd_overlay(args: argparse.Namespace) -> int:
+    from stc_service.export.overlay import OverlayError, overlay_command
+
+    _check_output(args.out)
+    skeleton = args.skeleton or args.capture_dir / "ground_truth.json"
+    sequence = _read_skeleton_arg(skeleton)
+    cameras = [c.strip() for c in args.cameras.split(",") if c.strip()]
+    try:
+        _out(overlay_command(args.capture_dir, sequence, cameras, args.frames, args.out))
+    except OverlayError as exc:
+        raise UserError(str(exc)) from None
+    return 0
+
+
 # --- stc eval ----------------------------------------------------------------------
 def _add_eval(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -704,6 +738,7 @@ COMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
     _add_calibrate,
     _add_pipeline,
     _add_plot,
+    _add_overlay,
     _add_eval,
     _add_export,
     _add_rig,
