@@ -421,6 +421,12 @@ def _add_export(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--rest-frame", action="store_true", help="BVH: one rest-pose frame before the take"
     )
+    p.add_argument(
+        "--opensim",
+        action="store_true",
+        help="TRC: also write <name>_model.osim (markers at the joint centres) and "
+        "<name>_ik_setup.xml for OpenSim inverse kinematics",
+    )
     p.set_defaults(func=_cmd_export)
 
 
@@ -428,6 +434,7 @@ def _cmd_export(args: argparse.Namespace) -> int:
     from stc_service.cli_errors import OutputPathError, check_output_file
     from stc_service.export.checks import ExportError
     from stc_service.export.formats import export_files, format_for_path
+    from stc_service.export.opensim import opensim_files
     from stc_service.export.options import ExportOptions
     from stc_service.export.skeleton_json import read_skeleton_with_provenance
     from stc_service.fileio import atomic_write_bytes
@@ -445,8 +452,16 @@ def _cmd_export(args: argparse.Namespace) -> int:
             filename=args.out.name,
         )
         result = export_files(sequence, fmt.name, options, provenance)
+        if args.opensim and fmt.name != "trc":
+            raise ExportError("--opensim goes with a TRC export (-o take.trc)")
+        extra = {}
+        for part in result.parts if args.opensim else ():
+            extra.update(opensim_files(part.take.sequence, part.filename))
     except (ExportError, OutputPathError, SkeletonFormatError) as exc:
         raise UserError(str(exc)) from None
+    for name, data in extra.items():
+        atomic_write_bytes(args.out.with_name(name), data)
+        _out(f"wrote {args.out.with_name(name)}")
     for part in result.parts:
         path = args.out.with_name(part.filename)
         atomic_write_bytes(path, part.data)

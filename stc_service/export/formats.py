@@ -37,12 +37,14 @@ Writer = Callable[[ExportTake, ExportOptions, Provenance | None], bytes]
 
 @dataclass(frozen=True)
 class ExportPart:
-    """One written file: its content, its file name and the frames it holds (inclusive)."""
+    """One written file: its content, its file name, the frames it holds (inclusive) and the
+    take as written (gaps filled, or the part's frames)."""
 
     data: bytes
     filename: str
     first_frame: int
     last_frame: int
+    take: ExportTake
 
 
 @dataclass(frozen=True)
@@ -227,7 +229,7 @@ def export_files(
         first, last = int(take.sequence.frame_indices[0]), int(take.sequence.frame_indices[-1])
         name = part_filename(filename, first, last) if len(takes) > 1 else filename
         data = fmt.write(take, options.model_copy(update={"filename": name}), provenance)
-        parts.append(ExportPart(data, name, first, last))
+        parts.append(ExportPart(data, name, first, last, take))
     return ExportResult(fmt, tuple(parts), report)
 
 
