@@ -7,6 +7,7 @@ import logging
 from pydantic import ValidationError
 
 from stc_service.api.events import EventBus
+from stc_service.api.metrics import observe_stage_seconds
 from stc_service.api.processing import (
     PendingProcessor,
     ProcessingEvent,
@@ -119,6 +120,8 @@ class ProcessingPipeline:
             self.store.add_frame_error(sid, event.frame_index, event.stage, event.message)
         elif event.kind == "timing":
             self.store.set_timing(sid, event.stage, event.seconds)
+            if event.stage.endswith("_per_frame"):
+                observe_stage_seconds(event.stage, event.seconds)
         elif event.kind == "skeleton":
             if event.skeleton is None:
                 raise ValueError("a skeleton event without a skeleton")
