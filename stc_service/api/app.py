@@ -221,10 +221,14 @@ def serve(settings: Settings) -> None:
     """Run the service until Ctrl-C (used by ``stc serve``)."""
     import uvicorn
 
+    from stc_service.logging_setup import LogSettings, logging_config
+
+    logs = LogSettings()
     uvicorn.run(
         create_app(settings),
         host=settings.host,
         port=settings.port,
         timeout_graceful_shutdown=3,
-        log_level="info",
+        log_level=logs.log_level,
+        log_config=logging_config(logs),
     )
