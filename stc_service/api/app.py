@@ -242,15 +242,19 @@ def serve(settings: Settings) -> None:
 
     import uvicorn
 
+    from stc_service.logging_setup import LogSettings, logging_config
+
     try:
         check_startup(settings)
     except StartupError as exc:
         sys.stderr.write(f"stc serve: error: {exc}\n")
         raise SystemExit(2) from None
+    logs = LogSettings()
     uvicorn.run(
         create_app(settings),
         host=settings.host,
         port=settings.port,
         timeout_graceful_shutdown=3,
-        log_level="info",
+        log_level=logs.log_level,
+        log_config=logging_config(logs),
     )

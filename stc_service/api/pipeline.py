@@ -10,6 +10,7 @@ from pydantic import ValidationError
 
 from drivers.recording import complete_frames
 from stc_service.api.events import EventBus
+from stc_service.api.metrics import observe_stage_seconds
 from stc_service.jobs.protocol import (
     FrameStream,
     PendingProcessor,
@@ -147,6 +148,8 @@ class ProcessingPipeline:
             self.store.add_frame_error(sid, event.frame_index, event.stage, event.message)
         elif event.kind == "timing":
             self.store.set_timing(sid, event.stage, event.seconds)
+            if event.stage.endswith("_per_frame"):
+                observe_stage_seconds(event.stage, event.seconds)
         elif event.kind == "skeleton":
             if event.skeleton is None:
                 raise ValueError("a skeleton event without a skeleton")

@@ -2,7 +2,7 @@
 package; a failure the user can fix prints one line on stderr and exits with status 2.
 
 capture: ``stc capture`` · pipeline: ``reconstruct``, ``process``, ``skeleton`` ·
-skeleton_files: ``plot``, ``eval``, ``export`` · calibrate: ``calibrate`` ·
+skeleton_files: ``plot``, ``overlay``, ``eval``, ``export`` · calibrate: ``calibrate`` ·
 rig: ``rig list|show|convert`` · service: ``serve``, ``demo``
 """
 
@@ -23,6 +23,7 @@ COMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
     calibrate.register,
     pipeline.register,
     skeleton_files.register_plot,
+    skeleton_files.register_overlay,
     skeleton_files.register_eval,
     skeleton_files.register_export,
     rig.register,
@@ -61,3 +62,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
     except BrokenPipeError:  # the reader (e.g. `| head`) went away
         return 0
+    except OSError as exc:  # an unwritable output, a full disk: the file and the reason
+        from stc_service.cli_errors import describe_os_error
+
+        sys.stderr.write(f"stc {args.command}: error: {describe_os_error(exc)}\n")
+        return 2

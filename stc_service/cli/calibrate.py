@@ -17,19 +17,23 @@ def register(sub: argparse._SubParsersAction) -> None:
         "stc calibrate CAPTURE_DIR -o rig.yaml [--method charuco|sfm]: calibrate a take.",
     )
     p.add_argument("target", help="'board', 'take', or a recorded calibration take directory")
-    p.add_argument("-o", "--out", type=Path, required=True)
+    p.add_argument(
+        "-o", "--out", type=Path, required=True, help="board PDF/PNG, take folder or rig YAML"
+    )
     p.add_argument("--squares", default=None, help="board squares COLSxROWS (default 7x5)")
     p.add_argument("--square-mm", type=float, default=None, help="square side (default 80)")
     p.add_argument("--marker-mm", type=float, default=None, help="marker side (default 60)")
     p.add_argument("--dict", dest="dictionary", default=None, help="e.g. DICT_5X5_100")
-    p.add_argument("--method", choices=("charuco", "sfm"), default="charuco")
+    p.add_argument(
+        "--method", choices=("charuco", "sfm"), default="charuco", help="calibration method"
+    )
     p.add_argument("--allow-missing", action="store_true", help="leave out unseen cameras")
     p.add_argument("--report", type=Path, default=None, help="write the per-camera report")
     p.add_argument("--rig", type=Path, default=None, help="take: the simulated rig")
     p.add_argument("--scale", type=float, default=0.25, help="take: render scale")
     p.add_argument("--scene", choices=("board", "sfm"), default="board", help="take: scene")
     p.add_argument("--seed", type=int, default=0, help="take: seed")
-    p.add_argument("--overwrite", action="store_true")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing output")
     p.set_defaults(func=_cmd_calibrate)
 
 

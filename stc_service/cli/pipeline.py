@@ -18,13 +18,13 @@ def _add_workers(p: argparse.ArgumentParser) -> None:
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("reconstruct", help="capture directory -> one body mesh (PLY) per frame")
-    p.add_argument("capture_dir", type=Path)
+    p.add_argument("capture_dir", type=Path, help="recorded capture directory")
     p.add_argument("-o", "--out", type=Path, required=True, help="mesh directory to write")
     _add_workers(p)
     p.set_defaults(func=_cmd_pipeline, target="reconstruct")
 
     p = sub.add_parser("process", help="capture directory -> skeleton JSON (the whole method)")
-    p.add_argument("capture_dir", type=Path)
+    p.add_argument("capture_dir", type=Path, help="recorded capture directory")
     p.add_argument("-o", "--out", type=Path, required=True, help="skeleton JSON (final stage)")
     p.add_argument("--plot", type=Path, default=None, help="also draw the skeleton to this PNG")
     _add_workers(p)
@@ -32,9 +32,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("skeleton", help="mesh sequence -> skeleton JSON")
     p.add_argument("mesh_dir", type=Path, help="directory of .ply/.obj meshes, one per frame")
-    p.add_argument("--fps", type=float, required=True)
+    p.add_argument("--fps", type=float, required=True, help="frame rate of the mesh sequence")
     p.add_argument("--up", choices=("z", "y"), default="z", help="up axis of the meshes")
-    p.add_argument("--units", choices=("m", "dm", "cm", "mm"), default="m")
+    p.add_argument(
+        "--units", choices=("m", "dm", "cm", "mm"), default="m", help="units of the meshes"
+    )
     p.add_argument("-o", "--out", type=Path, required=True, help="skeleton JSON (final stage)")
     _add_workers(p)
     p.set_defaults(func=_cmd_pipeline, target="skeleton")

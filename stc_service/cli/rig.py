@@ -23,22 +23,26 @@ def register(sub: argparse._SubParsersAction) -> None:
     show.add_argument("-o", "--out", type=Path, default=None, help="layout PNG")
     show.set_defaults(func=_cmd_rig_show)
     conv = rig_sub.add_parser("convert", help="convert a calibration between formats")
-    conv.add_argument("source", type=Path)
+    conv.add_argument("source", type=Path, help="calibration to read (same kinds as rig show)")
     conv.add_argument("target", type=Path, help="folder = COLMAP, .toml, .yaml/.json, .rig.yaml")
     conv.add_argument("--template", type=Path, default=None, help="rig YAML for device fields")
-    conv.add_argument("--overwrite", action="store_true")
+    conv.add_argument("--overwrite", action="store_true", help="replace an existing target")
     conv.set_defaults(func=_cmd_rig_convert)
 
 
 def _cmd_rig_show(args: argparse.Namespace) -> int:
     from stc_service.calibration.commands import rig_show_command
 
+    if not args.rig.exists():
+        raise UserError(f"{args.rig}: the file does not exist")
     return print_calibration_summary(lambda: rig_show_command(args.rig, args.out))
 
 
 def _cmd_rig_convert(args: argparse.Namespace) -> int:
     from stc_service.calibration.commands import convert_command
 
+    if not args.source.exists():
+        raise UserError(f"{args.source}: the file does not exist")
     return print_calibration_summary(
         lambda: convert_command(args.source, args.target, args.template, args.overwrite)
     )

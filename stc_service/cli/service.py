@@ -24,9 +24,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         p.add_argument("--data-dir", type=Path, default=None, help="store root (STC_DATA_DIR)")
         p.add_argument("--workers", type=int, default=None, help="embedded Dask workers")
         p.set_defaults(func=_cmd_serve if name == "serve" else _cmd_demo)
-    p.add_argument("--action", default="arm-stretch")
-    p.add_argument("--seconds", type=float, default=2.0)
-    p.add_argument("--fps", type=float, default=15.0)
+    p.add_argument("--action", default="arm-stretch", help="sim action: arm-stretch|walk|squat")
+    p.add_argument("--seconds", type=float, default=2.0, help="length of the take (s)")
+    p.add_argument("--fps", type=float, default=15.0, help="trigger rate of the take")
     p.add_argument("-o", "--out", type=Path, default=Path("out/demo"), help="results folder")
     p.add_argument("--exit", action="store_true", help="stop the service when done")
 

@@ -29,6 +29,8 @@ class SkeletonFrame(BaseModel):
     joints: list[Point3 | None] = Field(min_length=N_JOINTS, max_length=N_JOINTS)
     """(20,) world metres per joint; null where the joint was not found."""
     confidence: list[float] = Field(default_factory=lambda: [1.0] * N_JOINTS)
+    filled: list[str] | None = Field(default=None, max_length=N_JOINTS)
+    """Names of the joints an export's gap policy filled in this frame (optional key)."""
 
     @model_validator(mode="after")
     def _finite(self) -> SkeletonFrame:
