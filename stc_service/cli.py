@@ -58,6 +58,8 @@ def _add_capture(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--start", type=float, default=0.0, help="sim: start time in the BVH (s)")
     p.add_argument("--body-shape", default="default", help="sim: body shape preset")
     p.add_argument("--seed", type=int, default=0, help="sim: seed of noise and faults")
+    p.add_argument("--studio", default="default", help="sim: studio preset or seed")
+    p.add_argument("--appearance", default="default", help="sim: clothing preset or seed")
     p.add_argument("--drop-rate", type=float, default=0.0, help="sim: fraction of lost frames")
     p.add_argument(
         "--disconnect",
@@ -121,6 +123,8 @@ def _cmd_capture(args: argparse.Namespace) -> int:
             body_shape=args.body_shape,
             seed=args.seed,
             faults=faults,
+            studio=args.studio,
+            appearance=args.appearance,
         )
     except ValueError as exc:
         raise UserError(f"bad simulation option: {exc}") from None

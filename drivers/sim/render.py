@@ -28,6 +28,7 @@ import numpy as np
 import open3d as o3d
 
 from drivers.config import CameraConfig
+from drivers.sim.appearance import CameraResponse
 from drivers.sim.studio import Studio, Surface
 from drivers.sim.texture import PersonTexture
 
@@ -252,6 +253,8 @@ class Renderer:
     noise_sigma : Gaussian sensor noise, 8-bit grey levels, >= 0
     vignetting : relative darkening at the image corners, in [0, 1)
     texture : the person's clothes and skin (default: ``PersonTexture()``)
+    responses : per camera (same order), gain, white balance and noise; None = every camera
+        neutral with ``noise_sigma``
     """
 
     def __init__(
@@ -263,6 +266,7 @@ class Renderer:
         noise_sigma: float = 2.0,
         vignetting: float = 0.0,
         texture: PersonTexture | None = None,
+        responses: Sequence[CameraResponse] | None = None,
     ) -> None:
         if not cameras:
             raise RenderError("Renderer needs at least one camera")
@@ -276,6 +280,9 @@ class Renderer:
         self.seed = seed
         self.noise_sigma = float(noise_sigma)
         self.vignetting = float(vignetting)
+        if responses is not None and len(responses) != len(self.cameras):
+            raise RenderError(f"{len(responses)} camera responses for {len(self.cameras)} cameras")
+        self.responses = tuple(responses) if responses is not None else None
         self._index = {cam.id: k for k, cam in enumerate(self.cameras)}
         if len(self._index) != len(self.cameras):
             raise RenderError("camera ids must be unique")
@@ -291,17 +298,28 @@ class Renderer:
 
     # --- public verbs ------------------------------------------------------------------
     def render(
-        self, mesh: SurfaceMesh, frame_index: int, camera_ids: Sequence[str] | None = None
+        self,
+        mesh: SurfaceMesh,
+        frame_index: int,
+        camera_ids: Sequence[str] | None = None,
+        shutter_open: SurfaceMesh | None = None,
     ) -> dict[str, np.ndarray]:
         """RGB images of the person: camera id -> (H, W, 3) uint8."""
-        images, _ = self.render_with_masks(mesh, frame_index, camera_ids)
+        images, _ = self.render_with_masks(mesh, frame_index, camera_ids, shutter_open)
         return images
 
     def render_with_masks(
-        self, mesh: SurfaceMesh, frame_index: int, camera_ids: Sequence[str] | None = None
+        self,
+        mesh: SurfaceMesh,
+        frame_index: int,
+        camera_ids: Sequence[str] | None = None,
+        shutter_open: SurfaceMesh | None = None,
     ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
         """Images and the person's true silhouettes.
 
+        shutter_open : the person when the shutter opened (same topology as ``mesh``, the
+            pose at shutter close); the image is the mean of both: mild motion blur. The
+            true silhouette is the union of both poses' (every pixel the person touched).
         returns : images, camera id -> (H, W, 3) uint8; masks, camera id -> (H, W) bool
         """
         if frame_index < 0:
@@ -314,21 +332,27 @@ class Renderer:
             )
         views = self._views_of(self._indices(camera_ids))
         timings = RenderTimings(setup=self.timings.setup)
-        seen, shadow = self._film_person(mesh, views, timings)
+        exposures = [self._film_person(mesh, views, timings)]
+        if shutter_open is not None:
+            exposures.append(self._film_person(shutter_open, views, timings))
 
         images: dict[str, np.ndarray] = {}
         masks: dict[str, np.ndarray] = {}
         for k, view in enumerate(views):  # one camera at a time: one float image in memory
             start = time.perf_counter()
             camera_id = self.cameras[view.index].id
-            image = view.background.astype(np.float32)
-            if shadow is not None:
-                _apply_shadow(view, shadow, image)
             mask = np.zeros(view.width * view.height, dtype=bool)
-            if seen:
-                pixels, colours = seen[k]
-                mask[pixels] = True
-                image[pixels] = colours
+            image = np.zeros((view.width * view.height, 3), dtype=np.float32)
+            for seen, shadow in exposures:
+                part = view.background.astype(np.float32)
+                if shadow is not None:
+                    _apply_shadow(view, shadow, part)
+                if seen:
+                    pixels, colours = seen[k]
+                    mask[pixels] = True
+                    part[pixels] = colours
+                image += part
+            image *= np.float32(1.0 / len(exposures))
             masks[camera_id] = mask.reshape(view.height, view.width)
             middle = time.perf_counter()
             images[camera_id] = self._expose(view, image, _FRAME_STREAM, frame_index)
@@ -397,15 +421,17 @@ class Renderer:
         person = _prepare_person(mesh)
         pixel_sets = [view.pixels_seeing(mesh.vertices) for view in views]
         rays = _camera_rays(views, pixel_sets)
-        timings.rays = time.perf_counter() - start
+        timings.rays += time.perf_counter() - start
 
         start = time.perf_counter()
         hits = _cast(person.scene, rays)
         shadow = self._floor_shadow(person)
-        timings.cast = time.perf_counter() - start
+        timings.cast += time.perf_counter() - start
 
         start = time.perf_counter()
         colours = self._shade_person(person, rays, hits)
+        timings.shading += time.perf_counter() - start
+        start = time.perf_counter()
         seen = []
         offset = 0
         for view, pixels in zip(views, pixel_sets, strict=True):
@@ -413,7 +439,7 @@ class Renderer:
             offset += len(pixels)
             in_front = hits["t_hit"][block] < view.depth[pixels]  # misses are inf
             seen.append((pixels[in_front], colours[block][in_front]))
-        timings.shading = time.perf_counter() - start
+        timings.shading += time.perf_counter() - start
         return seen, shadow
 
     def _shade_person(
@@ -443,8 +469,11 @@ class Renderer:
         normals *= facing[:, None].astype(np.float32)
 
         irradiance = np.full((len(normals), 3), self.studio.ambient, dtype=np.float32)
+        points = rays[hit, :3] + hits["t_hit"][hit][:, None] * rays[hit, 3:]
         for light in self.studio.lights:
             cos = np.maximum(normals @ light.vector, 0.0)
+            if self.studio.body_shadows:
+                cos *= _unoccluded(person, points, normals, light.vector)
             irradiance += cos[:, None] * light.radiance
         colours[hit] = 255.0 * albedo * irradiance
         return colours
@@ -493,10 +522,15 @@ class Renderer:
         """Vignetting, sensor noise and 8-bit quantisation: (P, 3) float32 -> (H, W, 3) uint8."""
         if view.gain is not None:
             linear *= view.gain[:, None]
-        if self.noise_sigma > 0:
+        sigma = self.noise_sigma
+        if self.responses is not None:
+            response = self.responses[view.index]
+            linear *= response.factors()
+            sigma = response.noise_sigma
+        if sigma > 0:
             rng = np.random.default_rng([self.seed, stream, view.index, index])
             noise = rng.standard_normal(linear.shape, dtype=np.float32)
-            noise *= np.float32(self.noise_sigma)
+            noise *= np.float32(sigma)
             linear += noise
         np.clip(linear, 0.0, 255.0, out=linear)
         linear += 0.5
@@ -614,6 +648,22 @@ def _vertex_normals(mesh: SurfaceMesh) -> np.ndarray:
     )
     length = np.linalg.norm(summed, axis=1, keepdims=True)
     return (summed / np.maximum(length, 1e-20)).astype(np.float32)
+
+
+def _unoccluded(
+    person: _Person, points: np.ndarray, normals: np.ndarray, direction: np.ndarray
+) -> np.ndarray:
+    """1 where a surface point (N, 3) sees a distant light along ``direction``, else 0."""
+    lit = np.flatnonzero(normals @ direction > 0)
+    out = np.zeros(len(points), dtype=np.float32)
+    if len(lit) == 0:
+        return out
+    rays = np.empty((len(lit), 6), dtype=np.float32)
+    rays[:, :3] = points[lit] + 2e-3 * normals[lit]  # off the surface: no self-hit
+    rays[:, 3:] = direction
+    occluded = person.scene.test_occlusions(_tensor(rays)).numpy()
+    out[lit] = 1.0 - occluded.astype(np.float32)
+    return out
 
 
 def _camera_rays(views: Sequence[_CameraView], pixel_sets: Sequence[np.ndarray]) -> np.ndarray:

@@ -14,13 +14,14 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from drivers.base import GroundTruth
 from drivers.config import RigConfig
 from drivers.sim.faults import FaultConfig
 
 if TYPE_CHECKING:
+    from drivers.sim.appearance import StudioLook
     from drivers.sim.body import BodyModel, PosedBody
     from drivers.sim.motion import Motion
     from drivers.sim.render import Renderer
@@ -32,7 +33,11 @@ class SimOptions(BaseModel):
     action : a built-in motion (``drivers.sim.actions.ACTIONS``), used when ``bvh`` is None
     bvh : a BVH motion-capture file retargeted onto the body; ``bvh_start_s`` skips into it
     body_shape : a preset of ``drivers.sim.body.BODY_SHAPES``
-    noise_sigma : sensor noise, 8-bit grey levels
+    noise_sigma : sensor noise, 8-bit grey levels (the default studio's; other studios
+        draw a noise level per camera)
+    studio : backdrop, lights and camera responses: a preset of
+        ``drivers.sim.appearance.STUDIO_PRESETS`` or an integer seed (a random studio)
+    appearance : the actor's clothing: a preset of ``CLOTHING_PRESETS`` or an integer seed
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -44,6 +49,22 @@ class SimOptions(BaseModel):
     seed: int = 0
     noise_sigma: float = Field(2.0, ge=0.0)
     faults: FaultConfig = FaultConfig()
+    studio: str = "default"
+    appearance: str = "default"
+
+    @field_validator("studio")
+    @classmethod
+    def _known_studio(cls, value: str) -> str:
+        from drivers.sim.appearance import check_studio
+
+        return check_studio(value)
+
+    @field_validator("appearance")
+    @classmethod
+    def _known_clothing(cls, value: str) -> str:
+        from drivers.sim.appearance import check_clothing
+
+        return check_clothing(value)
 
 
 class SimScene:
@@ -82,10 +103,25 @@ class SimScene:
         return make_action(self.options.action, self.body)
 
     @cached_property
+    def look(self) -> StudioLook:
+        from drivers.sim.appearance import studio_look
+
+        return studio_look(self.options.studio, len(self.cameras), seed=self.options.seed)
+
+    @cached_property
     def renderer(self) -> Renderer:
+        from drivers.sim.appearance import clothing_texture
         from drivers.sim.render import Renderer
 
-        return Renderer(self.cameras, seed=self.options.seed, noise_sigma=self.options.noise_sigma)
+        look = self.look
+        return Renderer(
+            self.cameras,
+            look.studio,
+            seed=self.options.seed,
+            noise_sigma=self.options.noise_sigma,
+            texture=clothing_texture(self.options.appearance, look),
+            responses=look.responses,
+        )
 
     @property
     def fps(self) -> float:
@@ -116,7 +152,14 @@ class SimScene:
 
             body = self.posed(trigger_index)
             mesh = SurfaceMesh(body.vertices, body.faces, body.texcoords, body.material)
-            images = self.renderer.render(mesh, frame_index=trigger_index)
+            shutter_open = None
+            if self.look.motion_blur > 0:
+                t_open = max(self.time_of(trigger_index) - self.look.motion_blur / self.fps, 0.0)
+                earlier = self.body.pose(self.motion.pose_at(t_open))
+                shutter_open = SurfaceMesh(
+                    earlier.vertices, earlier.faces, earlier.texcoords, earlier.material
+                )
+            images = self.renderer.render(mesh, trigger_index, shutter_open=shutter_open)
             self._images[trigger_index] = images
             while len(self._images) > self._cache_size:
                 self._images.popitem(last=False)

@@ -90,6 +90,8 @@ class Studio:
 
     shadow_samples : samples per light for the person's soft shadow on the floor
     shadow_cell : resolution (m) of the floor shadow map
+    body_shadows : the person shadows itself (an arm on the trunk); hard-edged, one ray
+        per light and lit pixel
     """
 
     wall_radius: float = 6.0
@@ -99,6 +101,7 @@ class Studio:
     ambient: float = 0.55
     shadow_samples: int = 4
     shadow_cell: float = 0.01
+    body_shadows: bool = False
 
     def __post_init__(self) -> None:
         if not (self.wall_radius > 0 and self.ceiling_height > 0):

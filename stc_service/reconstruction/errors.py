@@ -22,6 +22,9 @@ class FailureReason(str, enum.Enum):
     """The silhouettes or the hull are empty: nobody in the volume."""
     OUTSIDE_VOLUME = "outside_volume"
     """The person reaches past the capture volume (or the cameras' common field of view)."""
+    HULL_COLLAPSED = "hull_collapsed"
+    """The silhouettes disagree: the hull lost most of what the views see (a part missing
+    from several views' silhouettes, e.g. clothing the colour of the backdrop)."""
     MESHING_FAILED = "meshing_failed"
     """Surface reconstruction produced no usable closed body mesh."""
 

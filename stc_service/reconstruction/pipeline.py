@@ -24,6 +24,7 @@ from typing import Literal
 import numpy as np
 
 from stc_service.reconstruction.calib import CameraCalib
+from stc_service.reconstruction.consistency import ConsistencyParams, check_hull
 from stc_service.reconstruction.errors import FailureReason, ReconstructionError
 from stc_service.reconstruction.hull import (
     HullParams,
@@ -41,9 +42,11 @@ from stc_service.reconstruction.mesh import (
     surface_points,
 )
 from stc_service.reconstruction.refine import RefineParams, carved_field, colour_views, space_carve
+from stc_service.reconstruction.shadow import FloorShadowParams, floor_shadow, shadow_allowed
 from stc_service.reconstruction.silhouette import (
     SilhouetteError,
     SilhouetteParams,
+    noise_scale,
     signed_distance,
     silhouette,
 )
@@ -62,6 +65,10 @@ class ReconstructionParams:
     on_bad_view : "fail" (the frame fails) or "drop" (up to ``max_dropped_views``)
     max_silhouette_fraction : a silhouette covering more of its image than this marks
         the image as bad
+    floor_shadow : the multi-view floor-shadow vote (``shadow.py``); None = the colour
+        model alone decides what is a shadow (any darker pixel of the plate's hue)
+    adapt_noise : scale each camera's thresholds by its noise, measured on frame - plate
+    consistency : the hull-collapse check; None skips it
     """
 
     silhouette: SilhouetteParams = field(default_factory=SilhouetteParams)
@@ -73,6 +80,9 @@ class ReconstructionParams:
     on_bad_view: Literal["fail", "drop"] = "fail"
     max_dropped_views: int = 3
     max_silhouette_fraction: float = 0.6
+    floor_shadow: FloorShadowParams | None = field(default_factory=FloorShadowParams)
+    adapt_noise: bool = True
+    consistency: ConsistencyParams | None = field(default_factory=ConsistencyParams)
 
     def __post_init__(self) -> None:
         if self.on_bad_view not in ("fail", "drop"):
@@ -160,6 +170,98 @@ def _touches_border(mask: np.ndarray) -> bool:
     return bool(mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any())
 
 
+def _drop_or_fail(
+    cam: CameraCalib, problem: str, params: ReconstructionParams, dropped: dict[str, str]
+) -> None:
+    """Record an unusable view, or fail the frame (``on_bad_view``)."""
+    if params.on_bad_view == "fail":
+        raise _bad(problem + "; fix the file, or pass on_bad_view='drop'")
+    dropped[cam.id] = problem
+    if len(dropped) > params.max_dropped_views:
+        raise _bad(
+            f"{len(dropped)} unusable images (more than max_dropped_views="
+            f"{params.max_dropped_views}): " + "; ".join(dropped.values())
+        )
+
+
+def silhouettes_of(
+    images: Mapping[str, np.ndarray],
+    backgrounds: Mapping[str, np.ndarray],
+    cameras: Sequence[CameraCalib],
+    params: ReconstructionParams,
+    dropped: dict[str, str],
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """Silhouettes and their signed distances of the usable views.
+
+    First every image is checked; then each camera's noise is measured on frame - plate,
+    the floor shadow is voted on by all usable views together, and each view is segmented
+    with its noise-scaled thresholds and the pixels where a shadow may be.
+    returns : masks, camera id -> (H, W) bool; signed distances, camera id -> (H, W) float32
+    dropped : filled with camera id -> why its view is not used (``on_bad_view="drop"``)
+    """
+    usable: list[CameraCalib] = []
+    for cam in cameras:
+        problem = _check_image(cam, images[cam.id], "image")
+        if problem is None and cam.id not in backgrounds:
+            problem = f"no clean plate for camera {cam.id}"
+        if problem is None:
+            problem = _check_image(cam, backgrounds[cam.id], "clean plate")
+        if problem is None and (garbled := garbled_fraction(images[cam.id])) > MAX_GARBLED_FRACTION:
+            problem = (
+                f"camera {cam.id}: {100 * garbled:.0f}% of the image is pixel noise "
+                "(a broken transfer: check the link and the packet size)"
+            )
+        if problem is not None:
+            _drop_or_fail(cam, problem, params, dropped)
+            continue
+        usable.append(cam)
+    scales = {
+        cam.id: noise_scale(images[cam.id], backgrounds[cam.id]) if params.adapt_noise else 1.0
+        for cam in usable
+    }
+    shadow = None
+    if params.floor_shadow is not None and usable:
+        shadow = floor_shadow(
+            {c.id: images[c.id] for c in usable},
+            backgrounds,
+            usable,
+            params.volume,
+            scales,
+            params.floor_shadow,
+        )
+    masks: dict[str, np.ndarray] = {}
+    sdfs: dict[str, np.ndarray] = {}
+    for cam in usable:
+        problem = None
+        allowed = None
+        if shadow is not None:
+            allowed = shadow_allowed(
+                cam, images[cam.id], backgrounds[cam.id], shadow, params.floor_shadow
+            )
+        mask = None
+        try:
+            mask = silhouette(
+                images[cam.id],
+                backgrounds[cam.id],
+                params.silhouette.scaled(scales[cam.id]),
+                allowed,
+            )
+        except SilhouetteError as exc:
+            problem = f"camera {cam.id}: {exc}"
+        if mask is not None and mask.mean() > params.max_silhouette_fraction:
+            problem = (
+                f"camera {cam.id}: {100 * mask.mean():.0f}% of the image differs from the clean "
+                "plate (noise, exposure or a different scene)"
+            )
+        if problem is not None:
+            _drop_or_fail(cam, problem, params, dropped)
+            continue
+        assert mask is not None
+        masks[cam.id] = mask
+        sdfs[cam.id] = signed_distance(mask)
+    return masks, sdfs
+
+
 def reconstruct_frame(
     images: Mapping[str, np.ndarray],
     backgrounds: Mapping[str, np.ndarray],
@@ -189,43 +291,7 @@ def reconstruct_frame(
 
     t0 = time.perf_counter()
     dropped: dict[str, str] = {}
-    masks: dict[str, np.ndarray] = {}
-    sdfs: dict[str, np.ndarray] = {}
-    for cam in known:
-        problem = _check_image(cam, images[cam.id], "image")
-        if problem is None and cam.id not in backgrounds:
-            problem = f"no clean plate for camera {cam.id}"
-        if problem is None:
-            problem = _check_image(cam, backgrounds[cam.id], "clean plate")
-        if problem is None and (garbled := garbled_fraction(images[cam.id])) > MAX_GARBLED_FRACTION:
-            problem = (
-                f"camera {cam.id}: {100 * garbled:.0f}% of the image is pixel noise "
-                "(a broken transfer: check the link and the packet size)"
-            )
-        mask = None
-        if problem is None:
-            try:
-                mask = silhouette(images[cam.id], backgrounds[cam.id], params.silhouette)
-            except SilhouetteError as exc:
-                problem = f"camera {cam.id}: {exc}"
-        if mask is not None and mask.mean() > params.max_silhouette_fraction:
-            problem = (
-                f"camera {cam.id}: {100 * mask.mean():.0f}% of the image differs from the clean "
-                "plate (noise, exposure or a different scene)"
-            )
-        if problem is not None:
-            if params.on_bad_view == "fail":
-                raise _bad(problem + "; fix the file, or pass on_bad_view='drop'")
-            dropped[cam.id] = problem
-            if len(dropped) > params.max_dropped_views:
-                raise _bad(
-                    f"{len(dropped)} unusable images (more than max_dropped_views="
-                    f"{params.max_dropped_views}): " + "; ".join(dropped.values())
-                )
-            continue
-        assert mask is not None
-        masks[cam.id] = mask
-        sdfs[cam.id] = signed_distance(mask)
+    masks, sdfs = silhouettes_of(images, backgrounds, known, params, dropped)
     used = [cam for cam in known if cam.id in masks]
     if not masks:
         raise ReconstructionError(
@@ -240,6 +306,10 @@ def reconstruct_frame(
     t0 = time.perf_counter()
     views = [SilhouetteView(cam, sdfs[cam.id]) for cam in used]
     hull = visual_hull(views, params.volume, params.hull)
+    if params.consistency is not None:
+        agreement = check_hull(hull, views, params.volume, params.consistency)
+        hull.stats["loose_hull_height_m"] = agreement.loose_height
+        hull.stats["views_missing_trunk"] = float(len(agreement.views_missing_trunk))
     timings["hull"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()

@@ -75,6 +75,40 @@ class SilhouetteParams:
         if not 0 <= self.min_area_fraction < 1:
             raise SilhouetteError("min_area_fraction must be in [0, 1)")
 
+    def scaled(self, factor: float) -> SilhouetteParams:
+        """The thresholds times ``factor`` (a camera noisier than the reference)."""
+        return replace(
+            self,
+            low_threshold=self.low_threshold * factor,
+            high_threshold=self.high_threshold * factor,
+            sharp_threshold=self.sharp_threshold * factor,
+            sharp_strong_threshold=self.sharp_strong_threshold * factor,
+        )
+
+
+REFERENCE_NOISE = 2.0 * np.sqrt(2.0)
+"""Std of (frame - plate) per channel the default thresholds are set for: two independent
+draws of 2 grey levels of sensor noise."""
+MIN_NOISE_SCALE, MAX_NOISE_SCALE = 0.7, 3.0
+
+
+def noise_scale(image: np.ndarray, background: np.ndarray, step: int = 3) -> float:
+    """How much noisier (frame - clean plate) is than the thresholds assume.
+
+    The person covers a few per cent of a view, so the median absolute difference over the
+    whole image is the sensor noise of this camera (both draws), robustly (1.4826 MAD).
+    image, background : (H, W[, 3]) uint8; step : sub-sampling of rows and columns
+    returns : factor in [MIN_NOISE_SCALE, MAX_NOISE_SCALE] for ``SilhouetteParams.scaled``
+    """
+    a = np.asarray(image)[::step, ::step].astype(np.float32)
+    b = np.asarray(background)[::step, ::step].astype(np.float32)
+    if a.shape != b.shape:
+        raise SilhouetteError(f"image {a.shape} and clean plate {b.shape} differ in size")
+    diff = a - b
+    # quantisation alone gives a MAD of 0 for a noiseless camera: add its own spread
+    sigma = 1.4826 * float(np.median(np.abs(diff - np.median(diff)))) + 0.3
+    return float(np.clip(sigma / REFERENCE_NOISE, MIN_NOISE_SCALE, MAX_NOISE_SCALE))
+
 
 def as_rgb_float(image: np.ndarray, name: str = "image") -> np.ndarray:
     """uint8 (H, W) mono or (H, W, 3) RGB -> (H, W, 3) float32 grey levels."""
@@ -95,11 +129,17 @@ def _blur(image: np.ndarray, sigma: float) -> np.ndarray:
 
 
 def foreground_score(
-    image: np.ndarray, background: np.ndarray, params: SilhouetteParams | None = None
+    image: np.ndarray,
+    background: np.ndarray,
+    params: SilhouetteParams | None = None,
+    shadow_allowed: np.ndarray | None = None,
 ) -> np.ndarray:
     """How unlike the clean plate each pixel is, shadows discounted.
 
     image, background : (H, W, 3) or (H, W) uint8, same size
+    shadow_allowed : (H, W) bool, where a darker pixel may be a shadow (``shadow.py``:
+        the floor shadow every view agrees on); None = anywhere (a darker pixel with
+        ``shadow_min_ratio <= ratio < 1`` is a shadow wherever it is)
     returns : (H, W) float32, grey levels
     """
     params = params or SilhouetteParams()
@@ -116,7 +156,10 @@ def foreground_score(
     full = np.sqrt(np.einsum("ijc,ijc->ij", diff, diff))
     chroma_vec = img - ratio[:, :, None] * bg
     chroma = np.sqrt(np.einsum("ijc,ijc->ij", chroma_vec, chroma_vec))
-    shadow_like = (ratio >= params.shadow_min_ratio) & (ratio < 1.0)
+    if shadow_allowed is None:
+        shadow_like = (ratio >= params.shadow_min_ratio) & (ratio < 1.0)
+    else:
+        shadow_like = shadow_allowed & (ratio < 1.0)
     return np.where(shadow_like, chroma, full).astype(np.float32)
 
 
@@ -172,7 +215,10 @@ def clean_mask(mask: np.ndarray, params: SilhouetteParams | None = None) -> np.n
 
 
 def person_region(
-    image: np.ndarray, background: np.ndarray, params: SilhouetteParams | None = None
+    image: np.ndarray,
+    background: np.ndarray,
+    params: SilhouetteParams | None = None,
+    shadow_allowed: np.ndarray | None = None,
 ) -> tuple[slice, slice] | None:
     """Where the person can be: a box found on images shrunk to ``roi_size_px``.
 
@@ -188,8 +234,13 @@ def person_region(
     size = (max(1, w // factor), max(1, h // factor))
     small = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
     small_bg = cv2.resize(background, size, interpolation=cv2.INTER_AREA)
+    small_allowed = None
+    if shadow_allowed is not None:
+        small_allowed = cv2.resize(
+            shadow_allowed.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST
+        ).astype(bool)
     # area averaging already divided the noise by the factor: no blur needed
-    score = foreground_score(small, small_bg, replace(params, blur_sigma_px=0.0))
+    score = foreground_score(small, small_bg, replace(params, blur_sigma_px=0.0), small_allowed)
     found = _hysteresis(score > 0.5 * params.low_threshold, score > params.high_threshold)
     found = _drop_specks(found, params.min_area_fraction)
     if not found.any():
@@ -203,12 +254,17 @@ def person_region(
 
 
 def silhouette(
-    image: np.ndarray, background: np.ndarray, params: SilhouetteParams | None = None
+    image: np.ndarray,
+    background: np.ndarray,
+    params: SilhouetteParams | None = None,
+    shadow_allowed: np.ndarray | None = None,
 ) -> np.ndarray:
     """The person's silhouette in one view.
 
     image : (H, W, 3) or (H, W) uint8, the frame
     background : same shape, the clean plate of the empty studio
+    shadow_allowed : (H, W) bool, where a darker pixel may be a shadow (see
+        ``foreground_score``); None = the colour model alone decides
     returns : (H, W) bool, True on the person
     """
     params = params or SilhouetteParams()
@@ -217,13 +273,18 @@ def silhouette(
         raise SilhouetteError(
             f"image {image.shape} and clean plate {background.shape} differ in size"
         )
+    if shadow_allowed is not None and shadow_allowed.shape != image.shape[:2]:
+        raise SilhouetteError(
+            f"shadow mask {shadow_allowed.shape} and image {image.shape[:2]} differ in size"
+        )
     full = np.zeros(image.shape[:2], dtype=bool)
-    region = person_region(image, background, params)
+    region = person_region(image, background, params, shadow_allowed)
     if region is None:
         return full
     image, background = image[region], background[region]
-    smooth = foreground_score(image, background, params)
-    sharp = foreground_score(image, background, replace(params, blur_sigma_px=0.0))
+    allowed = None if shadow_allowed is None else shadow_allowed[region]
+    smooth = foreground_score(image, background, params, allowed)
+    sharp = foreground_score(image, background, replace(params, blur_sigma_px=0.0), allowed)
     # a finger one pixel wide is diluted by the blur: it counts where it stands out sharply
     weak = (smooth > params.low_threshold) | (sharp > params.sharp_strong_threshold)
     mask = _hysteresis(weak, smooth > params.high_threshold)

@@ -1,0 +1,128 @@
+"""Do the silhouettes agree? The hull against what the views see of the person.
+
+A part of the person missing from the silhouettes of more views than the hull tolerates
+(``HullParams.max_missed_views``) is carved away in 3D. When that part is the trunk, the
+hull falls apart into limbs, and a later stage would reject a leg-sized mesh for reasons
+that send the operator to the wrong place. So the hull is compared with a *loose* hull,
+which lets every point fall outside a quarter of the silhouettes: its height and volume
+are what the views together see of the person. A hull far shorter or smaller fails with
+``HULL_COLLAPSED``, naming how many views miss the trunk (the loose hull's middle).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from stc_service.reconstruction.errors import FailureReason, ReconstructionError
+from stc_service.reconstruction.hull import SilhouetteView, VolumeBox, VoxelField, hull_values
+from stc_service.reconstruction.sampling import bilinear
+
+
+@dataclass(frozen=True)
+class ConsistencyParams:
+    """The hull-collapse check.
+
+    loose_missed_fraction : the loose hull lets a point fall outside this fraction of views
+    voxel_size : grid of the loose hull, metres
+    min_height_fraction : the hull must be at least this fraction of the loose hull's height
+    min_volume_fraction : ... and of its volume
+    trunk_band : (low, high) fraction of the loose hull's height where the trunk is
+    trunk_radius : metres around the loose hull's vertical axis that count as trunk
+    miss_fraction : a view misses the trunk when fewer of its trunk points fall inside
+        its silhouette than this
+    """
+
+    loose_missed_fraction: float = 0.25
+    voxel_size: float = 0.04
+    min_height_fraction: float = 0.6
+    min_volume_fraction: float = 0.35
+    trunk_band: tuple[float, float] = (0.45, 0.7)
+    trunk_radius: float = 0.15
+    miss_fraction: float = 0.5
+
+
+@dataclass(frozen=True)
+class HullAgreement:
+    """The hull against the loose hull: heights (m), volumes (m^3), views missing the trunk."""
+
+    height: float
+    loose_height: float
+    volume: float
+    loose_volume: float
+    views_missing_trunk: tuple[str, ...]
+
+
+def _inside_extent(corner: np.ndarray, size: float, inside: np.ndarray) -> tuple[float, float]:
+    """Height (m) of the inside voxels and their volume (m^3)."""
+    index = np.argwhere(inside)
+    if len(index) == 0:
+        return 0.0, 0.0
+    z = corner[2] + (index[:, 2] + 0.5) * size
+    return float(z.max() - z.min() + size), float(len(index) * size**3)
+
+
+def hull_agreement(
+    hull: VoxelField,
+    views: Sequence[SilhouetteView],
+    volume: VolumeBox,
+    params: ConsistencyParams | None = None,
+) -> HullAgreement:
+    """Measure the hull against the loose hull of the same views."""
+    params = params or ConsistencyParams()
+    lo = np.asarray(volume.lo, float)
+    hi = np.asarray(volume.hi, float)
+    size = params.voxel_size
+    shape = np.maximum(np.ceil((hi - lo) / size).astype(int), 1)
+    index = np.indices(tuple(shape)).reshape(3, -1).T
+    centres = lo + (index + 0.5) * size
+    k = max(1, int(params.loose_missed_fraction * len(views)))
+    loose = hull_values(centres, views, k, min_views=k + 1) > 0
+    loose_height, loose_volume = _inside_extent(lo, size, loose.reshape(tuple(shape)))
+    height, hull_volume = _inside_extent(hull.corner, hull.voxel_size, hull.inside())
+
+    missing: list[str] = []
+    points = centres[loose]
+    if len(points):
+        z0, z1 = points[:, 2].min(), points[:, 2].max()
+        band = (points[:, 2] >= z0 + params.trunk_band[0] * (z1 - z0)) & (
+            points[:, 2] <= z0 + params.trunk_band[1] * (z1 - z0)
+        )
+        axis = np.median(points[band, :2], axis=0) if band.any() else np.zeros(2)
+        trunk = points[band & (np.linalg.norm(points[:, :2] - axis, axis=1) <= params.trunk_radius)]
+        for view in views:
+            uv, _, valid = view.camera.project(trunk.astype(np.float32))
+            if not valid.any():
+                continue
+            inside = bilinear(view.signed_distance, uv[valid]) > 0
+            if inside.mean() < params.miss_fraction:
+                missing.append(view.camera.id)
+    return HullAgreement(height, loose_height, hull_volume, loose_volume, tuple(missing))
+
+
+def check_hull(
+    hull: VoxelField,
+    views: Sequence[SilhouetteView],
+    volume: VolumeBox,
+    params: ConsistencyParams | None = None,
+) -> HullAgreement:
+    """The agreement, or ReconstructionError(HULL_COLLAPSED) when the hull fell apart."""
+    params = params or ConsistencyParams()
+    agreement = hull_agreement(hull, views, volume, params)
+    short = agreement.height < params.min_height_fraction * agreement.loose_height
+    small = agreement.volume < params.min_volume_fraction * agreement.loose_volume
+    if short or small:
+        n = len(agreement.views_missing_trunk)
+        named = ", ".join(agreement.views_missing_trunk[:6]) + (", ..." if n > 6 else "")
+        raise ReconstructionError(
+            FailureReason.HULL_COLLAPSED,
+            f"silhouettes disagree: the hull fell apart ({agreement.height:.2f} m tall and "
+            f"{1000 * agreement.volume:.0f} L of the {agreement.loose_height:.2f} m and "
+            f"{1000 * agreement.loose_volume:.0f} L the views see), {n} views miss the trunk"
+            + (f" ({named})" if n else "")
+            + "; the clothing may match the backdrop or the light changed since the clean "
+            "plates: look at the views with `stc reconstruct --debug DIR`",
+        )
+    return agreement

@@ -1,0 +1,240 @@
+"""Where a darker pixel may be the person's shadow: on the floor, seen so by every view.
+
+A shadow lies on the floor (z = 0, which the rig's world frame puts there) and the body
+stands above it. A floor point in shadow therefore looks darker than the clean plate, by
+*the same brightness ratio*, in every view that sees it unoccluded; a garment of the floor's
+hue in front of a floor point darkens it only in the views where the garment is in front
+of it, while the others see the lit floor. So, on a grid of floor cells around the volume,
+every view votes on every cell it sees: *lit* (the image matches the plate), *shadow*
+(darker by a ratio with little chroma change) or *other* (something in front of it). A
+cell is a shadow when enough views vote shadow, few vote lit, and the shadow votes agree on
+the ratio. Only pixels whose floor point is such a cell, with the cell's ratio, may be
+explained as a shadow by the silhouette's colour model; a darker pixel anywhere else (a
+dark patch of clothing against the backdrop, a self-shadow on the body) is foreground.
+
+Walls are not handled: the rig knows no wall geometry (a shadow on a wall behind the
+person stays foreground in the views that see it, and the hull's tolerance of missed
+views does not remove it; keep lights high enough that shadows fall on the floor).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy import ndimage
+
+from stc_service.reconstruction.calib import CameraCalib
+from stc_service.reconstruction.hull import VolumeBox
+from stc_service.reconstruction.silhouette import as_rgb_float
+
+
+@dataclass(frozen=True)
+class FloorShadowParams:
+    """The floor-shadow vote.
+
+    cell : floor grid spacing, metres, > 0
+    margin : how far around the volume's footprint shadows are looked for, metres
+    blur_sigma_px : blur of image and plate before sampling (divides the noise)
+    lit_threshold : colour distance (grey levels, at the default noise) under which a view
+        sees the cell as the plate shows it
+    chroma_threshold : chroma distortion a shadow vote may have, grey levels
+    min_ratio : darkest brightness ratio a shadow vote may have
+    max_ratio : a shadow must be at least this much darker than the plate
+    min_votes : shadow votes a cell needs
+    min_vote_fraction : ... and as a fraction of the views that see it
+    max_lit_fraction : at most this fraction of the lit + shadow votes may be lit
+    ratio_tolerance : a pixel may be a shadow only within this of its cell's ratio
+    close_cells : the shadow map is closed by this many cells: next to the feet most views
+        see a leg in front of the floor, so too few views vote there
+    """
+
+    cell: float = 0.02
+    margin: float = 1.6
+    blur_sigma_px: float = 1.0
+    lit_threshold: float = 9.0
+    chroma_threshold: float = 10.0
+    min_ratio: float = 0.2
+    max_ratio: float = 0.97
+    min_votes: int = 3
+    min_vote_fraction: float = 0.12
+    max_lit_fraction: float = 0.25
+    ratio_tolerance: float = 0.12
+    close_cells: int = 2
+
+    def __post_init__(self) -> None:
+        if not (self.cell > 0 and self.margin >= 0 and 0 < self.min_ratio < self.max_ratio <= 1):
+            raise ValueError("FloorShadowParams: cell > 0, margin >= 0, 0 < min < max ratio <= 1")
+
+
+@dataclass(frozen=True)
+class FloorShadow:
+    """The person's shadow on the floor grid.
+
+    corner : (2,) float, world x, y of cell (0, 0)'s centre; cell : spacing, metres
+    shadow : (nx, ny) bool, the cell is in shadow
+    ratio : (nx, ny) float32, the cell's brightness relative to the plate (1 where lit)
+    darkest : the umbra's ratio (where every light is blocked), the lowest any shadow pixel
+        can have: with distant lights on a flat floor it is the same everywhere, so a
+        pixel darker than it (a black shoe standing in its own shadow) is not a shadow
+    """
+
+    corner: np.ndarray
+    cell: float
+    shadow: np.ndarray
+    ratio: np.ndarray
+    darkest: float = 0.0
+
+    @property
+    def cell_count(self) -> int:
+        return int(self.shadow.sum())
+
+
+def _blurred(image: np.ndarray, sigma: float) -> np.ndarray:
+    img = as_rgb_float(image)
+    return cv2.GaussianBlur(img, (0, 0), sigma) if sigma > 0 else img
+
+
+def _sample(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """Nearest-pixel samples of (H, W, 3) at (N, 2) -> (N, 3)."""
+    h, w = image.shape[:2]
+    col = np.clip(np.rint(uv[:, 0]).astype(np.intp), 0, w - 1)
+    row = np.clip(np.rint(uv[:, 1]).astype(np.intp), 0, h - 1)
+    return image[row, col]
+
+
+def _colour_model(img: np.ndarray, bg: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Brightness ratio, chroma distortion and full distance of (..., 3) colours."""
+    ratio = np.sum(img * bg, axis=-1) / np.maximum(np.sum(bg * bg, axis=-1), 1.0)
+    chroma = np.linalg.norm(img - ratio[..., None] * bg, axis=-1)
+    full = np.linalg.norm(img - bg, axis=-1)
+    return ratio, chroma, full
+
+
+def floor_shadow(
+    images: Mapping[str, np.ndarray],
+    plates: Mapping[str, np.ndarray],
+    cameras: Sequence[CameraCalib],
+    volume: VolumeBox,
+    noise_scales: Mapping[str, float] | None = None,
+    params: FloorShadowParams | None = None,
+) -> FloorShadow:
+    """Vote on the floor cells around the volume (see the module docstring).
+
+    images, plates : camera id -> (H, W[, 3]) uint8, the cameras to use
+    noise_scales : camera id -> factor on the thresholds (``silhouette.noise_scale``)
+    """
+    params = params or FloorShadowParams()
+    lo = np.asarray(volume.lo[:2], float) - params.margin
+    hi = np.asarray(volume.hi[:2], float) + params.margin
+    n = np.maximum(np.ceil((hi - lo) / params.cell).astype(int), 1)
+    gx = lo[0] + params.cell * (np.arange(n[0]) + 0.5)
+    gy = lo[1] + params.cell * (np.arange(n[1]) + 0.5)
+    xx, yy = np.meshgrid(gx, gy, indexing="ij")
+    points = np.column_stack([xx.ravel(), yy.ravel(), np.zeros(xx.size)]).astype(np.float32)
+    seen = np.zeros(len(points), np.int32)
+    lit = np.zeros(len(points), np.int32)
+    dark = np.zeros(len(points), np.int32)
+    ratios: list[np.ndarray] = []
+    owners: list[np.ndarray] = []
+    for cam in cameras:
+        if cam.id not in images or cam.id not in plates:
+            continue
+        s = (noise_scales or {}).get(cam.id, 1.0)
+        uv, _, valid = cam.project(points)
+        index = np.flatnonzero(valid)
+        img = _sample(_blurred(images[cam.id], params.blur_sigma_px), uv[index])
+        bg = _sample(_blurred(plates[cam.id], params.blur_sigma_px), uv[index])
+        ratio, chroma, full = _colour_model(img, bg)
+        is_lit = full < params.lit_threshold * s
+        is_dark = (
+            ~is_lit
+            & (ratio >= params.min_ratio)
+            & (ratio <= params.max_ratio)
+            & (chroma < params.chroma_threshold * s)
+        )
+        seen[index] += 1
+        lit[index] += is_lit
+        dark[index] += is_dark
+        ratios.append(ratio[is_dark].astype(np.float32))
+        owners.append(index[is_dark])
+    shadow = (
+        (dark >= params.min_votes)
+        & (dark >= params.min_vote_fraction * np.maximum(seen, 1))
+        & (lit <= params.max_lit_fraction * (lit + dark))
+    )
+    ratio_map = np.ones(len(points), np.float32)
+    if owners and shadow.any():
+        owner = np.concatenate(owners)
+        value = np.concatenate(ratios)
+        keep = shadow[owner]
+        owner, value = owner[keep], value[keep]
+        order = np.lexsort((value, owner))
+        owner, value = owner[order], value[order]
+        starts = np.flatnonzero(np.r_[True, owner[1:] != owner[:-1]])
+        counts = np.diff(np.r_[starts, len(owner)])
+        ratio_map[owner[starts]] = value[starts + counts // 2]  # the median shadow vote
+    voted = ratio_map[shadow]
+    darkest = float(np.percentile(voted, 5)) if len(voted) else 0.0
+    shadow_grid = shadow.reshape(tuple(n))
+    ratio_grid = ratio_map.reshape(tuple(n))
+    if params.close_cells > 0 and shadow_grid.any():
+        closed = ndimage.binary_closing(shadow_grid, iterations=params.close_cells, border_value=0)
+        closed |= shadow_grid
+        # a cell the closing added takes the ratio of the nearest voted cell
+        _, (ix, iy) = ndimage.distance_transform_edt(~shadow_grid, return_indices=True)
+        ratio_grid = np.where(closed, ratio_grid[ix, iy], 1.0).astype(np.float32)
+        shadow_grid = closed
+    return FloorShadow(
+        corner=np.array([gx[0], gy[0]]),
+        cell=params.cell,
+        shadow=shadow_grid,
+        ratio=ratio_grid,
+        darkest=darkest,
+    )
+
+
+def shadow_allowed(
+    cam: CameraCalib,
+    image: np.ndarray,
+    plate: np.ndarray,
+    shadow: FloorShadow,
+    params: FloorShadowParams | None = None,
+) -> np.ndarray | None:
+    """Pixels of one view that may be explained as the floor shadow: (H, W) bool or None.
+
+    A pixel qualifies where its ray meets the floor in a shadow cell and its brightness
+    ratio to the plate is within ``ratio_tolerance`` of that cell's. None: no shadow.
+    """
+    params = params or FloorShadowParams()
+    if not shadow.shadow.any():
+        return None
+    cells = np.argwhere(shadow.shadow)
+    xy = shadow.corner + cells * shadow.cell
+    points = np.column_stack([xy, np.zeros(len(xy))]).astype(np.float32)
+    uv, depth, valid = cam.project(points)
+    if not valid.any():
+        return None
+    h, w = cam.shape
+    lightest = np.zeros((h, w), np.float32)
+    darkest = np.full((h, w), 2.0, np.float32)
+    col = np.clip(np.rint(uv[valid, 0]).astype(np.intp), 0, w - 1)
+    row = np.clip(np.rint(uv[valid, 1]).astype(np.intp), 0, h - 1)
+    cell_ratio = shadow.ratio[cells[valid, 0], cells[valid, 1]]
+    np.maximum.at(lightest, (row, col), cell_ratio)
+    np.minimum.at(darkest, (row, col), cell_ratio)
+    # splatted cell centres leave gaps where a cell spans more than a pixel; a pixel may
+    # be any shade between the lightest and the darkest cell around it (a soft edge)
+    spacing = float(np.max(shadow.cell * cam.focal / depth[valid]))
+    radius = int(np.ceil(spacing / 2.0))
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1,) * 2)
+    lightest_near = np.asarray(cv2.dilate(lightest, kernel))
+    darkest_near = np.asarray(cv2.erode(darkest, kernel))
+    img = _blurred(image, params.blur_sigma_px)
+    bg = _blurred(plate, params.blur_sigma_px)
+    ratio, _, _ = _colour_model(img, bg)
+    tol = params.ratio_tolerance
+    floor = np.maximum(darkest_near - tol, shadow.darkest - tol)
+    return (lightest_near > 0) & (ratio >= floor) & (ratio <= lightest_near + tol)
