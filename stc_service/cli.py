@@ -188,6 +188,8 @@ def _add_pipeline(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("reconstruct", help="capture directory -> one body mesh (PLY) per frame")
     p.add_argument("capture_dir", type=Path)
     p.add_argument("-o", "--out", type=Path, required=True, help="mesh directory to write")
+    p.add_argument("--debug", type=Path, default=None, help="also write a contact sheet here")
+    p.add_argument("--debug-frame", type=int, default=None, help="its frame (default: middle)")
     _add_workers(p)
     p.set_defaults(func=_cmd_pipeline, target="reconstruct")
 
@@ -217,6 +219,14 @@ def _cmd_pipeline(args: argparse.Namespace) -> int:
         raise UserError("--workers must be >= 1")
     common = {"workers": args.workers, "scheduler": args.scheduler}
     progress = not args.no_progress
+    if getattr(args, "debug", None) is not None:
+        from stc_service.diagnostics import DiagnosticsError, write_debug_sheet
+
+        try:
+            sheet = write_debug_sheet(args.capture_dir, args.debug, args.debug_frame)
+        except DiagnosticsError as exc:
+            raise UserError(str(exc)) from None
+        _out(f"contact sheet of frame {sheet.frame} -> {sheet.path}: {sheet.verdict}")
     try:
         if args.target == "reconstruct":
             summary = commands.reconstruct_command(

@@ -26,6 +26,7 @@ import numpy as np
 from stc_service.reconstruction.calib import CameraCalib
 from stc_service.reconstruction.consistency import ConsistencyParams, check_hull
 from stc_service.reconstruction.errors import FailureReason, ReconstructionError
+from stc_service.reconstruction.fill import FillParams, fill_from_views
 from stc_service.reconstruction.hull import (
     HullParams,
     SilhouetteView,
@@ -69,6 +70,7 @@ class ReconstructionParams:
         model alone decides what is a shadow (any darker pixel of the plate's hue)
     adapt_noise : scale each camera's thresholds by its noise, measured on frame - plate
     consistency : the hull-collapse check; None skips it
+    fill : cross-view filling of the silhouettes (``fill.py``); None skips it
     """
 
     silhouette: SilhouetteParams = field(default_factory=SilhouetteParams)
@@ -83,6 +85,7 @@ class ReconstructionParams:
     floor_shadow: FloorShadowParams | None = field(default_factory=FloorShadowParams)
     adapt_noise: bool = True
     consistency: ConsistencyParams | None = field(default_factory=ConsistencyParams)
+    fill: FillParams | None = field(default_factory=FillParams)
 
     def __post_init__(self) -> None:
         if self.on_bad_view not in ("fail", "drop"):
@@ -259,6 +262,11 @@ def silhouettes_of(
         assert mask is not None
         masks[cam.id] = mask
         sdfs[cam.id] = signed_distance(mask)
+    if params.fill is not None and len(masks) >= params.hull.min_views:
+        filled = [cam for cam in usable if cam.id in masks]
+        masks, sdfs, _ = fill_from_views(
+            masks, sdfs, filled, params.volume, params.hull, params.fill
+        )
     return masks, sdfs
 
 

@@ -1,0 +1,110 @@
+"""Filling a view's silhouette from the other views (cross-view-consistent hole filling).
+
+A garment close to the background colour leaves holes and notches in a view's silhouette,
+in patches that differ from view to view (they depend on what is behind the person and on
+the shading). A *tolerant* hull, which lets a point fall outside ``missed_fraction`` of the
+silhouettes, keeps the body where most views see it; projected back into a view, its
+inside (shrunk by ``erode_px`` so that its slightly fatter outline adds nothing) is the
+part of the view that the other views vouch for. The filled silhouette is the view's own
+plus that part. A real gap (an arm beside the trunk) seen by more than the tolerated
+views is carved from the tolerant hull and stays open; one seen by fewer may close
+(the same limit as ``HullParams.max_missed_views``, with a larger tolerance).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
+
+import cv2
+import numpy as np
+
+from stc_service.reconstruction.calib import CameraCalib
+from stc_service.reconstruction.errors import ReconstructionError
+from stc_service.reconstruction.hull import (
+    HullParams,
+    SilhouetteView,
+    VolumeBox,
+    VoxelField,
+    visual_hull,
+)
+from stc_service.reconstruction.silhouette import signed_distance
+
+
+@dataclass(frozen=True)
+class FillParams:
+    """Cross-view filling.
+
+    missed_fraction : the tolerant hull's points may fall outside this fraction of views
+    erode_px : the tolerant hull's projection is shrunk by this many pixels first
+    """
+
+    missed_fraction: float = 0.1
+    erode_px: int = 2
+
+
+def hull_projection(hull: VoxelField, cam: CameraCalib) -> np.ndarray:
+    """Pixels the hull's inside voxels project to: (H, W) bool (splatted, then closed)."""
+    index = np.argwhere(hull.inside())
+    h, w = cam.shape
+    out = np.zeros((h, w), np.uint8)
+    if len(index) == 0:
+        return out.astype(bool)
+    points = hull.centres(index).astype(np.float32)
+    uv, depth, valid = cam.project(points)
+    if not valid.any():
+        return out.astype(bool)
+    col = np.clip(np.rint(uv[valid, 0]).astype(np.intp), 0, w - 1)
+    row = np.clip(np.rint(uv[valid, 1]).astype(np.intp), 0, h - 1)
+    out[row, col] = 1
+    # a voxel spans about this many pixels: close the gaps between splatted centres
+    radius = int(np.ceil(hull.voxel_size * cam.focal / float(np.min(depth[valid])) / 2.0))
+    if radius > 0:
+        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1,) * 2)
+        out = cv2.morphologyEx(out, cv2.MORPH_CLOSE, kernel)
+    return out.astype(bool)
+
+
+def fill_from_views(
+    masks: Mapping[str, np.ndarray],
+    sdfs: Mapping[str, np.ndarray],
+    cameras: Sequence[CameraCalib],
+    volume: VolumeBox,
+    hull_params: HullParams,
+    params: FillParams | None = None,
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], int]:
+    """Every view's silhouette plus what the other views vouch for.
+
+    masks, sdfs : camera id -> (H, W) bool silhouette and its signed distance
+    cameras : the cameras of ``masks``
+    returns : filled masks, their signed distances, pixels added over all views (the
+        inputs unchanged when the tolerant hull cannot be built)
+    """
+    params = params or FillParams()
+    views = [SilhouetteView(cam, sdfs[cam.id]) for cam in cameras if cam.id in sdfs]
+    k = max(hull_params.max_missed_views, int(params.missed_fraction * len(views)))
+    tolerant = replace(hull_params, max_missed_views=k, min_views=max(hull_params.min_views, k + 1))
+    try:
+        hull = visual_hull(views, volume, tolerant)
+    except ReconstructionError:
+        return dict(masks), dict(sdfs), 0
+    kernel = None
+    if params.erode_px > 0:
+        r = params.erode_px
+        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+    out_masks: dict[str, np.ndarray] = {}
+    out_sdfs: dict[str, np.ndarray] = {}
+    added = 0
+    for view in views:
+        cam_id = view.camera.id
+        vouched = hull_projection(hull, view.camera).astype(np.uint8)
+        if kernel is not None:
+            vouched = cv2.erode(vouched, kernel)
+        extra = vouched.astype(bool) & ~masks[cam_id]
+        if extra.any():
+            out_masks[cam_id] = masks[cam_id] | extra
+            out_sdfs[cam_id] = signed_distance(out_masks[cam_id])
+            added += int(extra.sum())
+        else:
+            out_masks[cam_id], out_sdfs[cam_id] = masks[cam_id], sdfs[cam_id]
+    return out_masks, out_sdfs, added
