@@ -4,9 +4,10 @@ For every case of ``drivers.sim.appearance_sweep.SWEEP`` (or those named with ``
 renders the 50-camera rig (``rig_config/sim-50.yaml``) at ``--scale`` for ``--frames``
 poses, then prints, for the silhouettes of the current method and of the baseline (the
 colour model alone: any darker pixel of the plate's hue is a shadow, fixed thresholds, no
-hull check), the silhouette error per view (|wrong pixels| / |true person pixels|, median
-and worst view, and the missing part), and with ``--mesh`` the reconstruction's surface
-distance to the true mesh (or the failure reason). The last lines give how many cases
+cross-view filling, no hull check), the silhouette error per view (|wrong pixels| /
+|true person pixels|, median and worst view, and the missing part), and with ``--mesh``
+the reconstruction's surface distance to the true mesh (or the failure reason). The last
+lines give how many cases
 meet the issue's targets (<= 1 % per view, <= 0.6 cm).
 
     python benchmarks/bench_appearance.py [--cases 0 1 2] [--frames 1] [--mesh]
@@ -59,7 +60,7 @@ def main() -> None:
     rig = load_rig(REPO / "rig_config" / "sim-50.yaml", render_scale=args.scale)
     cameras = camera_calibs(rig)
     current = ReconstructionParams(volume=volume_box(rig), refine=None)
-    baseline = replace(current, floor_shadow=None, adapt_noise=False, consistency=None)
+    baseline = replace(current, floor_shadow=None, adapt_noise=False, consistency=None, fill=None)
     cases = [SWEEP[i] for i in (args.cases if args.cases is not None else range(len(SWEEP)))]
     print(
         f"sim-50 at scale {args.scale}, {args.frames} frame(s) per case; silhouette error "

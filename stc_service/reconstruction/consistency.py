@@ -5,8 +5,11 @@ A part of the person missing from the silhouettes of more views than the hull to
 hull falls apart into limbs, and a later stage would reject a leg-sized mesh for reasons
 that send the operator to the wrong place. So the hull is compared with a *loose* hull,
 which lets every point fall outside a quarter of the silhouettes: its height and volume
-are what the views together see of the person. A hull far shorter or smaller fails with
-``HULL_COLLAPSED``, naming how many views miss the trunk (the loose hull's middle).
+are what the views together see of the person. And the trunk is found where at least a
+fifth of the views see something (a *vote* hull: a trunk erased from most views is still
+there), and every view whose silhouette misses most of it is counted. A hull far shorter
+or smaller than the loose one, or a trunk missed by more views than ``max_trunk_missed``,
+fails with ``HULL_COLLAPSED``, naming how many views miss the trunk.
 """
 
 from __future__ import annotations
@@ -26,6 +29,8 @@ class ConsistencyParams:
     """The hull-collapse check.
 
     loose_missed_fraction : the loose hull lets a point fall outside this fraction of views
+    vote_fraction : the trunk is looked for where at least this fraction of views see it
+    max_trunk_missed : fail when more than this fraction of the views miss the trunk
     voxel_size : grid of the loose hull, metres
     min_height_fraction : the hull must be at least this fraction of the loose hull's height
     min_volume_fraction : ... and of its volume
@@ -36,6 +41,8 @@ class ConsistencyParams:
     """
 
     loose_missed_fraction: float = 0.25
+    vote_fraction: float = 0.2
+    max_trunk_missed: float = 0.3
     voxel_size: float = 0.04
     min_height_fraction: float = 0.6
     min_volume_fraction: float = 0.35
@@ -84,7 +91,8 @@ def hull_agreement(
     height, hull_volume = _inside_extent(hull.corner, hull.voxel_size, hull.inside())
 
     missing: list[str] = []
-    points = centres[loose]
+    k_vote = max(k, int((1.0 - params.vote_fraction) * len(views)))
+    points = centres[hull_values(centres, views, k_vote, min_views=k_vote + 1) > 0]
     if len(points):
         z0, z1 = points[:, 2].min(), points[:, 2].max()
         band = (points[:, 2] >= z0 + params.trunk_band[0] * (z1 - z0)) & (
@@ -113,7 +121,8 @@ def check_hull(
     agreement = hull_agreement(hull, views, volume, params)
     short = agreement.height < params.min_height_fraction * agreement.loose_height
     small = agreement.volume < params.min_volume_fraction * agreement.loose_volume
-    if short or small:
+    no_trunk = len(agreement.views_missing_trunk) > params.max_trunk_missed * len(views)
+    if short or small or no_trunk:
         n = len(agreement.views_missing_trunk)
         named = ", ".join(agreement.views_missing_trunk[:6]) + (", ..." if n > 6 else "")
         raise ReconstructionError(

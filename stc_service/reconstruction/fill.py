@@ -13,7 +13,7 @@ views is carved from the tolerant hull and stays open; one seen by fewer may clo
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 
 import cv2
@@ -37,10 +37,15 @@ class FillParams:
 
     missed_fraction : the tolerant hull's points may fall outside this fraction of views
     erode_px : the tolerant hull's projection is shrunk by this many pixels first
+    min_evidence : a filled pixel must differ from the plate by at least this (blurred
+        score, grey levels at the reference noise); 0 = off. Measured on the sweep at 3:
+        no fewer wrong pixels in the default studio (1.54 % median view either way), more
+        missing on the mottled suit (4.5 % against 3.2 %), so off by default
     """
 
     missed_fraction: float = 0.1
     erode_px: int = 2
+    min_evidence: float = 0.0
 
 
 def hull_projection(hull: VoxelField, cam: CameraCalib) -> np.ndarray:
@@ -72,11 +77,14 @@ def fill_from_views(
     volume: VolumeBox,
     hull_params: HullParams,
     params: FillParams | None = None,
+    evidence: Callable[[str], np.ndarray] | None = None,
 ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], int]:
     """Every view's silhouette plus what the other views vouch for.
 
     masks, sdfs : camera id -> (H, W) bool silhouette and its signed distance
     cameras : the cameras of ``masks``
+    evidence : camera id -> (H, W) float32, how unlike the plate each pixel is, in units
+        of ``min_evidence`` (None: every vouched pixel is added)
     returns : filled masks, their signed distances, pixels added over all views (the
         inputs unchanged when the tolerant hull cannot be built)
     """
@@ -101,6 +109,8 @@ def fill_from_views(
         if kernel is not None:
             vouched = cv2.erode(vouched, kernel)
         extra = vouched.astype(bool) & ~masks[cam_id]
+        if extra.any() and evidence is not None and params.min_evidence > 0:
+            extra &= evidence(cam_id) >= params.min_evidence
         if extra.any():
             out_masks[cam_id] = masks[cam_id] | extra
             out_sdfs[cam_id] = signed_distance(out_masks[cam_id])

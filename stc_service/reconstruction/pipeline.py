@@ -47,6 +47,7 @@ from stc_service.reconstruction.shadow import FloorShadowParams, floor_shadow, s
 from stc_service.reconstruction.silhouette import (
     SilhouetteError,
     SilhouetteParams,
+    foreground_score,
     noise_scale,
     signed_distance,
     silhouette,
@@ -234,6 +235,7 @@ def silhouettes_of(
         )
     masks: dict[str, np.ndarray] = {}
     sdfs: dict[str, np.ndarray] = {}
+    allowed_of: dict[str, np.ndarray | None] = {}
     for cam in usable:
         problem = None
         allowed = None
@@ -241,6 +243,7 @@ def silhouettes_of(
             allowed = shadow_allowed(
                 cam, images[cam.id], backgrounds[cam.id], shadow, params.floor_shadow
             )
+        allowed_of[cam.id] = allowed
         mask = None
         try:
             mask = silhouette(
@@ -264,8 +267,15 @@ def silhouettes_of(
         sdfs[cam.id] = signed_distance(mask)
     if params.fill is not None and len(masks) >= params.hull.min_views:
         filled = [cam for cam in usable if cam.id in masks]
+
+        def evidence(cam_id: str) -> np.ndarray:
+            score = foreground_score(
+                images[cam_id], backgrounds[cam_id], params.silhouette, allowed_of[cam_id]
+            )
+            return score / np.float32(scales[cam_id])
+
         masks, sdfs, _ = fill_from_views(
-            masks, sdfs, filled, params.volume, params.hull, params.fill
+            masks, sdfs, filled, params.volume, params.hull, params.fill, evidence
         )
     return masks, sdfs
 

@@ -1,0 +1,123 @@
+"""Silhouettes in studios they were not tuned on, and a hull that says when it fell apart.
+
+Every case is rendered on all 50 cameras of the sim rig at 0.125 scale (256x136), one
+frame; the baseline is the colour model alone (any darker pixel of the plate's hue is a
+shadow, fixed thresholds, no floor vote, no cross-view filling). The full sweep, at 0.25
+and with meshes, is ``benchmarks/bench_appearance.py``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from drivers.config import load_rig
+from drivers.sim.appearance_sweep import SweepCase, render_case
+from drivers.sim.body import GT_JOINT_NAMES
+from stc_service.jobs.capture_io import camera_calibs, volume_box
+from stc_service.reconstruction.calib import CameraCalib
+from stc_service.reconstruction.contact_sheet import contact_sheet
+from stc_service.reconstruction.errors import FailureReason, ReconstructionError
+from stc_service.reconstruction.pipeline import (
+    ReconstructionParams,
+    reconstruct_frame,
+    silhouettes_of,
+)
+
+SIM_50 = Path(__file__).resolve().parent.parent / "rig_config" / "sim-50.yaml"
+SCALE = 0.125
+
+
+@pytest.fixture(scope="module")
+def rig_and_params() -> tuple[object, tuple[CameraCalib, ...], ReconstructionParams]:
+    rig = load_rig(SIM_50, render_scale=SCALE)
+    params = ReconstructionParams(volume=volume_box(rig), refine=None)
+    return rig, camera_calibs(rig), params
+
+
+def _baseline(params: ReconstructionParams) -> ReconstructionParams:
+    return replace(params, floor_shadow=None, adapt_noise=False, fill=None, consistency=None)
+
+
+def _errors(masks: dict[str, np.ndarray], truth: dict[str, np.ndarray]) -> tuple[float, float]:
+    """Median over views of missing and of extra pixels, fractions of the person's pixels."""
+    missing = [float((t & ~masks[c]).sum() / t.sum()) for c, t in truth.items()]
+    extra = [float((masks[c] & ~t).sum() / t.sum()) for c, t in truth.items()]
+    return float(np.median(missing)), float(np.median(extra))
+
+
+def test_dark_patches_of_the_backdrop_hue_stay_on_the_person(rig_and_params) -> None:  # type: ignore[no-untyped-def]
+    """The issue's take: blue-grey and tan patches in a grey studio."""
+    rig, cameras, params = rig_and_params
+    (frame,) = render_case(SweepCase("grey", "mottled"), rig, [1.0])
+    before, _ = silhouettes_of(frame.images, frame.plates, cameras, _baseline(params), {})
+    after, _ = silhouettes_of(frame.images, frame.plates, cameras, params, {})
+    missing_before, _ = _errors(before, frame.masks)
+    missing_after, extra_after = _errors(after, frame.masks)
+    assert missing_before > 0.15  # the issue: 15-26 % of the person missing
+    # at this scale a pixel is 2.5 cm: the edges alone are a few per cent (3 % at 0.25)
+    assert missing_after < 0.35 * missing_before and missing_after < 0.12
+    assert extra_after < 0.03
+
+
+def test_a_hard_floor_shadow_is_background_but_a_black_suit_is_not(rig_and_params) -> None:  # type: ignore[no-untyped-def]
+    """One hard key light, low ambient: the shadow is darker than the colour model allows."""
+    rig, cameras, params = rig_and_params
+    (frame,) = render_case(SweepCase("hard-light", "dark", "tall-male"), rig, [1.0])
+    before, _ = silhouettes_of(frame.images, frame.plates, cameras, _baseline(params), {})
+    after, _ = silhouettes_of(frame.images, frame.plates, cameras, params, {})
+    _, extra_before = _errors(before, frame.masks)
+    missing_after, extra_after = _errors(after, frame.masks)
+    assert extra_before > 0.1  # the shadow counted as the person
+    assert extra_after < 0.04 and missing_after < 0.03
+
+
+def _trunk_masks(
+    joints: np.ndarray, cameras: tuple[CameraCalib, ...], radius: float = 0.16
+) -> dict[str, np.ndarray]:
+    """Pixels of each view within ``radius`` of the hip-to-shoulder segment."""
+    hip = joints[GT_JOINT_NAMES.index("hip_center")]
+    top = joints[GT_JOINT_NAMES.index("shoulder_center")]
+    rng = np.random.default_rng(0)
+    s = rng.random(20000)[:, None]
+    offsets = rng.normal(size=(20000, 3))
+    offsets *= radius * rng.random(20000)[:, None] / np.linalg.norm(offsets, axis=1)[:, None]
+    points = (hip + s * (top - hip) + offsets).astype(np.float32)
+    out = {}
+    for cam in cameras:
+        uv, _, valid = cam.project(points)
+        mask = np.zeros(cam.shape, np.uint8)
+        col = np.rint(uv[valid, 0]).astype(int).clip(0, cam.width - 1)
+        row = np.rint(uv[valid, 1]).astype(int).clip(0, cam.height - 1)
+        mask[row, col] = 1
+        out[cam.id] = cv2.dilate(mask, np.ones((3, 3), np.uint8)).astype(bool)
+    return out
+
+
+def test_a_trunk_missing_from_most_views_fails_as_a_collapsed_hull(rig_and_params) -> None:  # type: ignore[no-untyped-def]
+    rig, cameras, params = rig_and_params
+    (frame,) = render_case(SweepCase("default", "default"), rig, [0.3])
+    intact = reconstruct_frame(frame.images, frame.plates, cameras, params)
+    assert intact.stats.counts["views_missing_trunk"] <= 2
+
+    trunk = _trunk_masks(frame.joints, cameras)
+    images = dict(frame.images)
+    erased = [cam.id for k, cam in enumerate(cameras) if k % 10 < 7]  # 35 of 50 views
+    for cam_id in erased:
+        image = images[cam_id].copy()
+        image[trunk[cam_id]] = frame.plates[cam_id][trunk[cam_id]]
+        images[cam_id] = image
+    with pytest.raises(ReconstructionError) as caught:
+        reconstruct_frame(images, frame.plates, cameras, params)
+    assert caught.value.reason is FailureReason.HULL_COLLAPSED
+    assert "silhouettes disagree: the hull fell apart" in str(caught.value)
+    n_missing = int(str(caught.value).split(" views miss the trunk")[0].rsplit(" ", 1)[1])
+    assert 25 <= n_missing <= 40  # about the 35 views erased
+
+    masks, _ = silhouettes_of(images, frame.plates, cameras, params, {})
+    sheet = contact_sheet(images, masks, cameras, None, tile_width=64)
+    assert sheet.shape[1] == 8 * 64 and sheet.dtype == np.uint8
