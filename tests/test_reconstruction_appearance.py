@@ -20,8 +20,10 @@ from drivers.sim.appearance_sweep import SweepCase, render_case
 from drivers.sim.body import GT_JOINT_NAMES
 from stc_service.jobs.capture_io import camera_calibs, volume_box
 from stc_service.reconstruction.calib import CameraCalib
+from stc_service.reconstruction.consistency import check_hull
 from stc_service.reconstruction.contact_sheet import contact_sheet
 from stc_service.reconstruction.errors import FailureReason, ReconstructionError
+from stc_service.reconstruction.hull import SilhouetteView, visual_hull
 from stc_service.reconstruction.pipeline import (
     ReconstructionParams,
     reconstruct_frame,
@@ -101,8 +103,11 @@ def _trunk_masks(
 def test_a_trunk_missing_from_most_views_fails_as_a_collapsed_hull(rig_and_params) -> None:  # type: ignore[no-untyped-def]
     rig, cameras, params = rig_and_params
     (frame,) = render_case(SweepCase("default", "default"), rig, [0.3])
-    intact = reconstruct_frame(frame.images, frame.plates, cameras, params)
-    assert intact.stats.counts["views_missing_trunk"] <= 2
+    masks, sdfs = silhouettes_of(frame.images, frame.plates, cameras, params, {})
+    views = [SilhouetteView(cam, sdfs[cam.id]) for cam in cameras]
+    intact = check_hull(visual_hull(views, params.volume, params.hull), views, params.volume)
+    assert len(intact.views_missing_trunk) <= 2
+    assert intact.volume > 0.35 * intact.loose_volume
 
     trunk = _trunk_masks(frame.joints, cameras)
     images = dict(frame.images)

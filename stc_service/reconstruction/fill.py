@@ -66,7 +66,7 @@ def hull_projection(hull: VoxelField, cam: CameraCalib) -> np.ndarray:
     radius = int(np.ceil(hull.voxel_size * cam.focal / float(np.min(depth[valid])) / 2.0))
     if radius > 0:
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1,) * 2)
-        out = cv2.morphologyEx(out, cv2.MORPH_CLOSE, kernel)
+        return np.asarray(cv2.morphologyEx(out, cv2.MORPH_CLOSE, kernel)).astype(bool)
     return out.astype(bool)
 
 
@@ -105,10 +105,10 @@ def fill_from_views(
     added = 0
     for view in views:
         cam_id = view.camera.id
-        vouched = hull_projection(hull, view.camera).astype(np.uint8)
+        vouched = hull_projection(hull, view.camera)
         if kernel is not None:
-            vouched = cv2.erode(vouched, kernel)
-        extra = vouched.astype(bool) & ~masks[cam_id]
+            vouched = np.asarray(cv2.erode(vouched.astype(np.uint8), kernel)).astype(bool)
+        extra = vouched & ~masks[cam_id]
         if extra.any() and evidence is not None and params.min_evidence > 0:
             extra &= evidence(cam_id) >= params.min_evidence
         if extra.any():
