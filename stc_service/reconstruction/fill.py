@@ -46,6 +46,8 @@ class FillParams:
     missed_fraction: float = 0.1
     erode_px: int = 2
     min_evidence: float = 0.0
+    min_views: int = 16
+    """With fewer views the tolerant hull is no tighter than the hull: nothing to gain."""
 
 
 def hull_projection(hull: VoxelField, cam: CameraCalib) -> np.ndarray:

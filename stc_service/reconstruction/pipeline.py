@@ -224,7 +224,7 @@ def silhouettes_of(
         for cam in usable
     }
     shadow = None
-    if params.floor_shadow is not None and usable:
+    if params.floor_shadow is not None and len(usable) >= params.floor_shadow.min_views:
         shadow = floor_shadow(
             {c.id: images[c.id] for c in usable},
             backgrounds,
@@ -265,7 +265,7 @@ def silhouettes_of(
         assert mask is not None
         masks[cam.id] = mask
         sdfs[cam.id] = signed_distance(mask)
-    if params.fill is not None and len(masks) >= params.hull.min_views:
+    if params.fill is not None and len(masks) >= max(params.fill.min_views, params.hull.min_views):
         filled = [cam for cam in usable if cam.id in masks]
 
         def evidence(cam_id: str) -> np.ndarray:

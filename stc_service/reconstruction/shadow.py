@@ -49,6 +49,8 @@ class FloorShadowParams:
     ratio_tolerance : a pixel may be a shadow only within this of its cell's ratio
     close_cells : the shadow map is closed by this many cells: next to the feet most views
         see a leg in front of the floor, so too few views vote there
+    min_views : with fewer usable views the vote is too thin (an 8-camera rig at 1/8
+        scale lost its shadows to it) and the colour model alone decides
     """
 
     cell: float = 0.02
@@ -63,6 +65,7 @@ class FloorShadowParams:
     max_lit_fraction: float = 0.25
     ratio_tolerance: float = 0.12
     close_cells: int = 2
+    min_views: int = 16
 
     def __post_init__(self) -> None:
         if not (self.cell > 0 and self.margin >= 0 and 0 < self.min_ratio < self.max_ratio <= 1):
