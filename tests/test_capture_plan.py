@@ -29,6 +29,9 @@ def test_frames_win_and_the_default_and_the_errors() -> None:
         frames_for(0.0, seconds=1.0)
     with pytest.raises(ValueError, match="at least one frame"):
         frames_for(30.0, frames=0)
+    with pytest.raises(ValueError, match="at least one frame"):
+        frames_for(30.0, seconds=0.0)
+    assert frames_for(2.4e-86, seconds=1680.9) == 1  # a positive length is one set at least
 
 
 def test_the_cli_and_the_api_plan_the_same_take(

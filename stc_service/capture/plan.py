@@ -12,7 +12,8 @@ DEFAULT_SECONDS = 2.0
 
 def frames_for(fps: float, *, seconds: float | None = None, frames: int | None = None) -> int:
     """Frame sets of a take: ``frames`` as given, else enough to cover ``seconds`` at ``fps``
-    (rounded up, so 1.01 s at 30 fps is 31 sets), else :data:`DEFAULT_SECONDS`.
+    (rounded up, so 1.01 s at 30 fps is 31 sets, and never fewer than one), else
+    :data:`DEFAULT_SECONDS`.
 
     raises : ValueError for fps <= 0 or a take of no frame set
     """
@@ -22,8 +23,9 @@ def frames_for(fps: float, *, seconds: float | None = None, frames: int | None =
         n = int(frames)
     else:
         length = DEFAULT_SECONDS if seconds is None else float(seconds)
-        # a product that lands a hair above a whole number (0.1 * 30) is that number
-        n = math.ceil(length * fps - 1e-9) if length > 0 else 0
+        # a product that lands a hair above a whole number (0.1 * 30) is that number; any
+        # positive length records at least one frame set
+        n = max(1, math.ceil(length * fps - 1e-9)) if length > 0 else 0
     if n < 1:
         raise ValueError("the take must have at least one frame (seconds or frames)")
     return n

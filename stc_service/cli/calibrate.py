@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from stc_service.cli.common import UserError, default_rig_path, out
+from stc_service.cli.common import UserError, default_rig_path, given, out
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -40,18 +40,14 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
 
     try:
         board = None
-        given = {
-            k: v
-            for k, v in {
-                "squares": args.squares,
-                "square_mm": args.square_mm,
-                "marker_mm": args.marker_mm,
-                "dictionary": args.dictionary,
-            }.items()
-            if v is not None
-        }
-        if given or args.target == "board":
-            board = BoardSpec.from_cli(**given)
+        chosen = given(
+            squares=args.squares,
+            square_mm=args.square_mm,
+            marker_mm=args.marker_mm,
+            dictionary=args.dictionary,
+        )
+        if chosen or args.target == "board":
+            board = BoardSpec.from_cli(**chosen)
         summary: commands.BoardSummary | commands.TakeSummary | commands.CalibrateSummary
         if args.target == "board":
             summary = commands.board_command(args.out, board)

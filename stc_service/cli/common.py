@@ -24,6 +24,11 @@ def default_rig_path() -> Path:
     return Path(env) if env else REPO_ROOT / "rig_config" / "sim-50.yaml"
 
 
+def given(**options: Any) -> dict[str, Any]:
+    """The options the user gave (those not None), to pass on as keyword arguments."""
+    return {name: value for name, value in options.items() if value is not None}
+
+
 def out(text: str) -> None:
     sys.stdout.write(text + "\n")
     sys.stdout.flush()

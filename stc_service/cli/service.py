@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from stc_service.cli.common import UserError, out, read_skeleton_arg
+from stc_service.cli.common import UserError, given, out, read_skeleton_arg
 
 if TYPE_CHECKING:
     from stc_service.settings import Settings
@@ -36,18 +36,14 @@ def _service_settings(args: argparse.Namespace, **extra: object) -> Settings:
 
     from stc_service.settings import Settings
 
-    overrides = {
-        key: value
-        for key, value in {
-            "rig": args.rig,
-            "host": args.host,
-            "port": args.port,
-            "data_dir": args.data_dir,
-            "workers": args.workers,
-            **extra,
-        }.items()
-        if value is not None
-    }
+    overrides = given(
+        rig=args.rig,
+        host=args.host,
+        port=args.port,
+        data_dir=args.data_dir,
+        workers=args.workers,
+        **extra,
+    )
     try:
         settings = Settings(**overrides)
     except ValidationError as exc:
