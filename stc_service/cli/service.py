@@ -36,14 +36,14 @@ def _service_settings(args: argparse.Namespace, **extra: object) -> Settings:
 
     from stc_service.settings import Settings
 
-    overrides = given(
-        rig=args.rig,
-        host=args.host,
-        port=args.port,
-        data_dir=args.data_dir,
-        workers=args.workers,
-        **extra,
-    )
+    from_args = {
+        "rig": args.rig,
+        "host": args.host,
+        "port": args.port,
+        "data_dir": args.data_dir,
+        "workers": args.workers,
+    }
+    overrides = given(**{**from_args, **extra})  # what the command sets wins
     try:
         settings = Settings(**overrides)
     except ValidationError as exc:
