@@ -33,6 +33,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 N_CAMERAS = 50
+POLL_TIMEOUT_S = 30.0
 
 
 def write_pylon_rig(path: Path, width: int, fps: float) -> None:
@@ -109,7 +110,7 @@ def main() -> None:
     from tests.test_api_helpers import free_port
 
     n_frames = max(1, round(args.minutes * 60 * args.fps))
-    with tempfile.TemporaryDirectory(prefix="stc-soak-") as tmp:
+    with tempfile.TemporaryDirectory(prefix="stc-soak-", ignore_cleanup_errors=True) as tmp:
         rig_path, data_dir, port = Path(tmp) / "rig.yaml", Path(tmp) / "data", free_port()
         write_pylon_rig(rig_path, args.width, args.fps)
         server = subprocess.Popen(
@@ -121,11 +122,15 @@ def main() -> None:
             run(args, url, server, n_frames, data_dir, complete_frame_indices)
         finally:
             server.terminate()
-            server.wait(30)
+            try:
+                server.wait(60)
+            except subprocess.TimeoutExpired:
+                server.kill()
+                server.wait(30)
 
 
 def run(args, url, server, n_frames, data_dir, complete_frame_indices) -> None:  # type: ignore[no-untyped-def]
-    client = httpx.Client(base_url=url, timeout=30)
+    client = httpx.Client(base_url=url, timeout=POLL_TIMEOUT_S)
     deadline = time.monotonic() + 120
     while True:
         try:
@@ -155,12 +160,20 @@ def run(args, url, server, n_frames, data_dir, complete_frame_indices) -> None: 
     samples: list[tuple[float, int, int]] = []  # (s since start, frames captured, server RSS)
     latencies: list[float] = []
     status = "capturing"
+    poll_failures = 0
+    detail = {"frames_captured": 0}
     while status == "capturing":
         for path in (f"/sequences/{sid}", "/rig", "/healthz", "/sequences?limit=5"):
             q0 = time.perf_counter()
-            reply = client.get(path)
+            try:
+                reply = client.get(path)
+            except httpx.TimeoutException:
+                poll_failures += 1  # counted: an answer slower than the client's timeout
+                continue
             latencies.append(time.perf_counter() - q0)
-            if path.startswith("/sequences/"):
+            if reply.status_code != 200:
+                poll_failures += 1
+            elif path.startswith("/sequences/"):
                 detail = reply.json()
                 status = detail["status"]
         rss = process.memory_info().rss + sum(
@@ -226,7 +239,8 @@ def run(args, url, server, n_frames, data_dir, complete_frame_indices) -> None: 
     )
     print(
         f"  polling latency p50 {1e3 * lat[len(lat) // 2]:.1f} ms, "
-        f"p95 {1e3 * lat[int(len(lat) * 0.95)]:.1f} ms over {len(lat)} requests"
+        f"p95 {1e3 * lat[int(len(lat) * 0.95)]:.1f} ms, max {1e3 * lat[-1]:.0f} ms over "
+        f"{len(lat)} requests; {poll_failures} failed or slower than {POLL_TIMEOUT_S:.0f} s"
     )
     print(
         f"  on disk: {len(on_disk)} complete frame sets, {full_sets} with all {N_CAMERAS} "
