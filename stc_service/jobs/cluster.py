@@ -125,7 +125,10 @@ def open_client(config: ClusterConfig) -> tuple[Client, LocalCluster | None]:
                 host="127.0.0.1",
                 protocol="tls://",
                 security=security,
-                dashboard_address="127.0.0.1:0" if config.dashboard else None,
+                # the HTTP server always starts: on loopback, on a free port (a fixed one
+                # may be taken), serving the dashboard only when asked for
+                dashboard_address="127.0.0.1:0",
+                scheduler_kwargs={"dashboard": config.dashboard},
                 silence_logs=config.log_level,
             )
         except (OSError, RuntimeError, TimeoutError, ImportError) as exc:
