@@ -18,6 +18,9 @@ What it derives (see ``drivers/sim/assets/ATTRIBUTION.md``):
 * the ``caucasian-male-young`` shape target as per-vertex deltas, and as deltas of every bone
   head and tail (the mean of the target deltas of the joint's vertices, so that shaped joints
   are exact);
+* every target in ``targets/`` (sorted by name) the same way, the vertex deltas packed as
+  int16 in steps of ``SHAPE_DELTA_STEP_M`` (0.1 mm; the largest delta is 0.18 m) to
+  keep the asset compact, the bone deltas exact (float32);
 * a per-vertex material label (0 skin, 1 shirt, 2 trousers, 3 shoes, 4 hair) from the
   dominant skin-weight bone.
 
@@ -46,6 +49,8 @@ TARGET_NAME = "caucasian-male-young"
 SOURCE_COMMIT = "a8bc2d54"
 BODY_GROUP = "body"
 WEIGHTS_PER_VERTEX = 8
+SHAPE_DELTA_STEP_M = 1e-4
+"""Quantisation step of the packed shape-target vertex deltas (int16: up to +-3.3 m)."""
 
 DECIMETRE = 0.1
 MAKEHUMAN_TO_WORLD = np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]])
@@ -102,6 +107,8 @@ class RawMakeHuman:
     weights: Mapping[str, list[list[float]]]
     target_indices: np.ndarray
     target_deltas: np.ndarray
+    shape_targets: Mapping[str, tuple[np.ndarray, np.ndarray]]
+    """Every target of ``targets/`` by name: vertex indices (K,) and deltas (K, 3)."""
 
 
 def read_obj(path: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -142,7 +149,12 @@ def read_makehuman(shared: Path) -> RawMakeHuman:
     skeleton = json.loads((shared / "default.mhskel").read_text(encoding="utf-8"))
     weights = json.loads((shared / "default_weights.mhw").read_text(encoding="utf-8"))["weights"]
     target_indices, target_deltas = read_target(shared / "targets" / f"{TARGET_NAME}.target")
-    return RawMakeHuman(vertices, quads, skeleton, weights, target_indices, target_deltas)
+    shape_targets = {
+        path.stem: read_target(path) for path in sorted((shared / "targets").glob("*.target"))
+    }
+    return RawMakeHuman(
+        vertices, quads, skeleton, weights, target_indices, target_deltas, shape_targets
+    )
 
 
 def topological_bone_order(bones: Mapping[str, Mapping[str, object]]) -> list[str]:
@@ -248,6 +260,17 @@ def build_arrays(raw: RawMakeHuman) -> dict[str, np.ndarray]:
         raise ValueError("some body vertices have no skin weight")
     top_weights /= top_weights.sum(axis=1, keepdims=True)
 
+    shape_vertex_deltas, shape_head_deltas, shape_tail_deltas = [], [], []
+    for indices, deltas in raw.shape_targets.values():
+        full = np.zeros_like(raw.vertices)
+        full[indices] = deltas
+        shape_vertex_deltas.append(full[body_vertex_ids] @ rotate.T)
+        shape_head_deltas.append([joint_mean(full, bones[n]["head"]) for n in order])
+        shape_tail_deltas.append([joint_mean(full, bones[n]["tail"]) for n in order])
+    packed_shape_deltas = np.round(np.array(shape_vertex_deltas) / SHAPE_DELTA_STEP_M)
+    if np.abs(packed_shape_deltas).max() > np.iinfo(np.int16).max:
+        raise ValueError("a shape target moves a vertex beyond the int16 packing range")
+
     heads = heads_mh @ rotate.T + offset
     eye_height = float(heads[[index["eye.L"], index["eye.R"]], 2].mean())
     head_vertices = vertices[np.isin(top[:, 0], [index["head"]])]
@@ -272,7 +295,15 @@ def build_arrays(raw: RawMakeHuman) -> dict[str, np.ndarray]:
         "target_head_deltas": head_deltas_mh @ rotate.T,
         "target_tail_deltas": tail_deltas_mh @ rotate.T,
         "material": material,
-        "source": np.array(f"makehuman {SOURCE_COMMIT}; target {TARGET_NAME}"),
+        "shape_target_names": np.array(list(raw.shape_targets)),
+        "shape_target_deltas": packed_shape_deltas.astype(np.int16),
+        "shape_target_step_m": np.array(SHAPE_DELTA_STEP_M),
+        "shape_target_head_deltas": (np.array(shape_head_deltas) @ rotate.T).astype(np.float32),
+        "shape_target_tail_deltas": (np.array(shape_tail_deltas) @ rotate.T).astype(np.float32),
+        "source": np.array(
+            f"makehuman {SOURCE_COMMIT}; target {TARGET_NAME}; "
+            f"shape targets {', '.join(raw.shape_targets)}"
+        ),
     }
 
 

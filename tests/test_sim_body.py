@@ -196,6 +196,28 @@ def test_shape_parameters_change_the_body() -> None:
         BodyShape(girth=0.1)
 
 
+def test_every_packaged_shape_target_reshapes_the_body() -> None:
+    asset = load_body_asset()
+    assert len(asset.shape_target_names) == 12
+    assert asset.shape_target_deltas.shape == (12, 13380, 3)
+    default = BodyModel(asset)
+    for name in asset.shape_target_names:
+        shaped = BodyModel(asset, BodyShape(targets=((name, 1.0),)))
+        moved = np.linalg.norm(shaped.rest_vertices - default.rest_vertices, axis=1)
+        assert moved.max() > 0.01, name
+        low, high = shaped.rest_vertices.min(axis=0), shaped.rest_vertices.max(axis=0)
+        assert (shaped.rest_joints > low).all() and (shaped.rest_joints < high).all(), name
+    # the packed caucasian-male-young target is the legacy one, to its 0.1 mm packing step
+    legacy = BodyModel(asset, BodyShape(target_weight=1.0))
+    packed = BodyModel(asset, BodyShape(targets=(("caucasian-male-young", 1.0),)))
+    np.testing.assert_allclose(packed.rest_vertices, legacy.rest_vertices, atol=1e-4)
+    np.testing.assert_allclose(packed.rest_joints, legacy.rest_joints, atol=1e-6)
+    with pytest.raises(ValueError, match="no shape target 'elf'.*african-female-young"):
+        BodyModel(asset, BodyShape(targets=(("elf", 1.0),)))
+    with pytest.raises(ValueError, match="weight of target"):
+        BodyShape(targets=(("african-male-old", 1.5),))
+
+
 def test_pose_rejects_wrong_shapes(body: BodyModel) -> None:
     with pytest.raises(ValueError, match="rotations"):
         Pose(np.zeros(3), np.eye(3))

@@ -25,7 +25,16 @@ needs_bvh = pytest.mark.skipif(
     not (BVH_DIR / "01_01.bvh").is_file(),
     reason=f"CMU BVH files not found at {BVH_DIR} (CI keeps ../shared beside the clone)",
 )
-CMU_FRAMES = {"131_01": 994, "131_03": 1102, "01_01": 2752}
+CMU_FRAMES = {
+    "131_01": 994,
+    "131_03": 1102,
+    "01_01": 2752,
+    "10_01": 802,
+    "10_03": 363,
+    "11_01": 598,
+}
+CMU_JOINTS = {"131_01": 31, "131_03": 31, "01_01": 31, "10_01": 43, "10_03": 43, "11_01": 43}
+CMU_STYLES = {"131": "3ds Max", "01_": "MotionBuilder", "10_": "Poser", "11_": "Poser"}
 VOLUME_HALF_WIDTH_M = 1.0
 VOLUME_HEIGHT_M = 2.3
 
@@ -237,10 +246,10 @@ def test_parser_reads_the_cmu_files(name: str) -> None:
     clip = parse_bvh(BVH_DIR / f"{name}.bvh")
     assert clip.n_frames == CMU_FRAMES[name]
     assert clip.fps == 120.0
-    assert len(clip.joint_names) == 31
+    assert len(clip.joint_names) == CMU_JOINTS[name]
     assert np.isfinite(clip.local_rotations).all()
     style = naming_style_of(clip)
-    assert ("3ds Max" in style.name) == name.startswith("131")
+    assert CMU_STYLES[name[:3]] in style.name
 
 
 # --- retargeting ---------------------------------------------------------------------------
@@ -273,8 +282,8 @@ def test_retargeted_clip_keeps_bone_lengths_feet_and_knees(
     # the knee flexion follows the source
     _, positions = clip.global_transforms(frames)
     style = naming_style_of(clip)
-    for side in ("Left", "Right"):
-        hip, knee, ankle = (clip.joint_index(n.replace("Left", side)) for n in style.leg)
+    for side, leg in (("Left", style.leg), ("Right", style.leg_right)):
+        hip, knee, ankle = (clip.joint_index(n) for n in leg)
         source = _angle_deg(positions[:, hip], positions[:, knee], positions[:, ankle])
         lower = side.lower()
         ours = _angle_deg(

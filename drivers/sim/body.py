@@ -2,7 +2,7 @@
 
 The packaged asset (``assets/makehuman_body.npz``, built by ``scripts/build_body_asset.py``)
 holds the MakeHuman skin mesh in world metres (+z up, facing +y, feet on z = 0), its 163-bone
-rig, 8 skin weights per vertex, one shape target and a material label per vertex.
+rig, 8 skin weights per vertex, the MakeHuman shape targets and a material label per vertex.
 
 Pose convention (:class:`Pose`): every bone has a rest frame parallel to the world axes, with
 its origin at the bone's rest head. ``rotations[b]`` is bone b's rotation relative to its
@@ -88,6 +88,9 @@ class BodyAsset:
     target_deltas : (V, 3) float, the caucasian-male-young target at weight 1
     target_head_deltas, target_tail_deltas : (B, 3) float, the same target on the joints
     material : (V,) uint8, 0 skin, 1 shirt, 2 trousers, 3 shoes, 4 hair
+    shape_target_names : (S,) the MakeHuman shape targets (``caucasian-male-young`` among them)
+    shape_target_deltas : (S, V, 3) float, each target at weight 1 on the vertices
+    shape_target_head_deltas, shape_target_tail_deltas : (S, B, 3) float, on the joints
     """
 
     vertices: np.ndarray
@@ -102,6 +105,10 @@ class BodyAsset:
     target_head_deltas: np.ndarray
     target_tail_deltas: np.ndarray
     material: np.ndarray
+    shape_target_names: tuple[str, ...]
+    shape_target_deltas: np.ndarray
+    shape_target_head_deltas: np.ndarray
+    shape_target_tail_deltas: np.ndarray
     _index: Mapping[str, int] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -119,6 +126,14 @@ class BodyAsset:
             return self._index[name]
         except KeyError:
             raise KeyError(f"no bone {name!r} in the MakeHuman rig") from None
+
+    def shape_target_index(self, name: str) -> int:
+        """Index of a shape target by name; ValueError listing the known ones if unknown."""
+        try:
+            return self.shape_target_names.index(name)
+        except ValueError:
+            known = ", ".join(self.shape_target_names)
+            raise ValueError(f"no shape target {name!r}; the asset has {known}") from None
 
 
 def read_body_asset(source: str | os.PathLike[str] | IO[bytes]) -> BodyAsset:
@@ -144,6 +159,11 @@ def read_body_asset(source: str | os.PathLike[str] | IO[bytes]) -> BodyAsset:
         target_head_deltas=arrays["target_head_deltas"],
         target_tail_deltas=arrays["target_tail_deltas"],
         material=arrays["material"],
+        shape_target_names=tuple(str(n) for n in arrays["shape_target_names"]),
+        shape_target_deltas=arrays["shape_target_deltas"].astype(np.float64)
+        * float(arrays["shape_target_step_m"]),
+        shape_target_head_deltas=arrays["shape_target_head_deltas"].astype(np.float64),
+        shape_target_tail_deltas=arrays["shape_target_tail_deltas"].astype(np.float64),
     )
 
 
@@ -167,11 +187,14 @@ class BodyShape:
     target_weight : weight of the caucasian-male-young target, in [0, 1]
     height_m : uniform rescale to this standing height (top of the head), None keeps it
     girth : scales the distance of the skin from the bones (1 keeps it), in [0.7, 1.4]
+    targets : further MakeHuman shape targets as (name, weight in [0, 1]) pairs, added to the
+        base body (``BodyAsset.shape_target_names`` lists them)
     """
 
     target_weight: float = 0.0
     height_m: float | None = None
     girth: float = 1.0
+    targets: tuple[tuple[str, float], ...] = ()
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.target_weight <= 1.0:
@@ -180,6 +203,9 @@ class BodyShape:
             raise ValueError(f"height_m must be in [1.0, 2.1] m, got {self.height_m}")
         if not 0.7 <= self.girth <= 1.4:
             raise ValueError(f"girth must be in [0.7, 1.4], got {self.girth}")
+        for name, weight in self.targets:
+            if not 0.0 <= weight <= 1.0:
+                raise ValueError(f"weight of target {name!r} must be in [0, 1], got {weight}")
 
 
 BODY_SHAPES: Mapping[str, BodyShape] = types.MappingProxyType(
@@ -229,6 +255,9 @@ class PosedBody:
     bone_heads, bone_tails : (B, 3) float
     texcoords : (V, 3) float32, the rest-pose vertex positions (for solid textures)
     material : (V,) uint8, 0 skin, 1 shirt, 2 trousers, 3 shoes, 4 hair
+    shape_target_names : (S,) the MakeHuman shape targets (``caucasian-male-young`` among them)
+    shape_target_deltas : (S, V, 3) float, each target at weight 1 on the vertices
+    shape_target_head_deltas, shape_target_tail_deltas : (S, B, 3) float, on the joints
     """
 
     vertices: np.ndarray
@@ -303,12 +332,17 @@ class BodyModel:
             vertices += shape.target_weight * asset.target_deltas
             heads += shape.target_weight * asset.target_head_deltas
             tails += shape.target_weight * asset.target_tail_deltas
+        for name, weight in shape.targets:
+            target = asset.shape_target_index(name)
+            vertices += weight * asset.shape_target_deltas[target]
+            heads += weight * asset.shape_target_head_deltas[target]
+            tails += weight * asset.shape_target_tail_deltas[target]
         if shape.girth != 1.0:
             offsets = _perpendicular_offsets(
                 vertices, heads[asset.weight_bones], tails[asset.weight_bones]
             )
             vertices += (shape.girth - 1.0) * np.einsum("vk,vki->vi", asset.weights, offsets)
-        if shape.target_weight != 0.0 or shape.girth != 1.0:
+        if shape.target_weight != 0.0 or shape.girth != 1.0 or shape.targets:
             low, high = vertices.min(axis=0), vertices.max(axis=0)
             shift = np.array([-(low[0] + high[0]) / 2, -(low[1] + high[1]) / 2, -low[2]])
             vertices += shift

@@ -14,11 +14,13 @@ while bone lengths stay the body's own. Unmapped bones (fingers, face) stay at r
 to their parents. The pelvis follows the hip midpoint, scaled by the ratio of leg lengths, and
 one vertical offset for the whole clip puts the soles on the floor.
 
-Two CMU naming styles are known: 3ds Max (``LeftHip, LeftKnee, LeftAnkle, LeftToe,
+Three CMU naming styles are known: 3ds Max (``LeftHip, LeftKnee, LeftAnkle, LeftToe,
 LeftCollar, LeftShoulder = upper arm, LeftElbow, LeftWrist``, spine ``lowerback, Chest,
 Chest2, lowerneck, Neck, Head``) and MotionBuilder (``LeftUpLeg, LeftLeg, LeftFoot,
 LeftToeBase, LeftShoulder = clavicle, LeftArm, LeftForeArm, LeftHand``, spine ``LowerBack,
-Spine, Spine1, Neck, Neck1, Head``).
+Spine, Spine1, Neck, Neck1, Head``) and Poser/Daz (``lButtock, lThigh, lShin, lFoot`` (the foot
+ends in an End Site, no toe joint), ``lCollar, lShldr, lForeArm, lHand`` with finger joints,
+spine ``hip, abdomen, chest, neck, head`` (the head ends in two eye joints)).
 """
 
 from __future__ import annotations
@@ -294,13 +296,20 @@ class Segment:
     end : the MakeHuman bone whose rest head ends the segment (its direction runs from the
         first bone's head to there); None: the last bone's tail
     driver : the BVH joint whose global rotation the segment follows
-    target : the BVH joint the driver's bone points to; None: the driver's End Site
+    target : the BVH joint the driver's bone points to; None: the driver's End Site;
+        ``KEEP_REST``: no rest alignment (the BVH bone has no direction of its own, like a
+        head that ends in two eyes)
     """
 
     bones: tuple[str, ...]
     end: str | None
     driver: str
     target: str | None
+    keep_rest: bool = False
+
+
+KEEP_REST = "="
+"""Segment target meaning: the MakeHuman bone keeps its rest direction in the BVH rest pose."""
 
 
 @dataclass(frozen=True)
@@ -313,6 +322,8 @@ class NamingStyle:
     """(left, right) upper-leg joints: the hip joint centres."""
     leg: tuple[str, str, str]
     """Left hip, knee and ankle joints (leg length)."""
+    leg_right: tuple[str, str, str]
+    """The same on the right."""
     segments: tuple[Segment, ...]
 
 
@@ -321,46 +332,53 @@ def _segments(
 ) -> tuple[Segment, ...]:
     """Segments from rows ``("bone1 bone2", end, driver, target)``; a row with ``.X`` in the
     bones is repeated for both sides (``.X`` -> ``.L``/``.R``, ``{S}`` -> Left/Right, ``{s}`` ->
-    L/R)."""
+    L/R, ``{p}`` -> l/r)."""
     out: list[Segment] = []
     for bones, end, driver, target in rows:
         sides = (("Left", "L"), ("Right", "R")) if ".X" in bones else (("", ""),)
         for side, letter in sides:
 
             def named(text: str, side: str = side, letter: str = letter) -> str:
-                return text.replace(".X", f".{letter}").format(S=side, s=letter)
+                return text.replace(".X", f".{letter}").format(S=side, s=letter, p=letter.lower())
 
             out.append(
                 Segment(
                     bones=tuple(named(b) for b in bones.split()),
                     end=None if end is None else named(end),
                     driver=named(driver),
-                    target=None if target is None else named(target),
+                    target=None if target in (None, KEEP_REST) else named(target),
+                    keep_rest=target == KEEP_REST,
                 )
             )
     return tuple(out)
 
 
 _MAKEHUMAN_CHAINS = (
-    # spine: MakeHuman bones, the bone that ends them, then (3ds Max, MotionBuilder) drivers
-    ("spine05 spine04", "spine03", ("lowerback", "Chest"), ("LowerBack", "Spine")),
-    ("spine03 spine02", "spine01", ("Chest", "Chest2"), ("Spine", "Spine1")),
+    # spine: MakeHuman bones, the bone that ends them, then (3ds Max, MotionBuilder, Poser)
+    # drivers
+    ("spine05 spine04", "spine03",
+     ("lowerback", "Chest"), ("LowerBack", "Spine"), ("abdomen", "chest")),
+    ("spine03 spine02", "spine01", ("Chest", "Chest2"), ("Spine", "Spine1"), ("chest", "neck")),
     # (the BVH neck base sits at zero offset from the chest top: aim at the next neck joint)
-    ("spine01", "neck01", ("Chest2", "Neck"), ("Spine1", "Neck1")),
-    ("neck01", "neck02", ("lowerneck", "Neck"), ("Neck", "Neck1")),
-    ("neck02 neck03", "head", ("Neck", "Head"), ("Neck1", "Head")),
-    ("head", None, ("Head", None), ("Head", None)),
+    ("spine01", "neck01", ("Chest2", "Neck"), ("Spine1", "Neck1"), ("chest", "neck")),
+    ("neck01", "neck02", ("lowerneck", "Neck"), ("Neck", "Neck1"), ("neck", "head")),
+    ("neck02 neck03", "head", ("Neck", "Head"), ("Neck1", "Head"), ("neck", "head")),
+    ("head", None, ("Head", None), ("Head", None), ("head", KEEP_REST)),
     ("clavicle.X shoulder01.X", "upperarm01.X",
-     ("{S}Collar", "{S}Shoulder"), ("{S}Shoulder", "{S}Arm")),
+     ("{S}Collar", "{S}Shoulder"), ("{S}Shoulder", "{S}Arm"), ("{p}Collar", "{p}Shldr")),
     ("upperarm01.X upperarm02.X", "lowerarm01.X",
-     ("{S}Shoulder", "{S}Elbow"), ("{S}Arm", "{S}ForeArm")),
-    ("lowerarm01.X lowerarm02.X", "wrist.X", ("{S}Elbow", "{S}Wrist"), ("{S}ForeArm", "{S}Hand")),
-    ("wrist.X", "finger3-1.X", ("{S}Wrist", "{s}Fingers"), ("{S}Hand", "{s}Fingers")),
-    ("upperleg01.X upperleg02.X", "lowerleg01.X", ("{S}Hip", "{S}Knee"), ("{S}UpLeg", "{S}Leg")),
-    ("lowerleg01.X lowerleg02.X", "foot.X", ("{S}Knee", "{S}Ankle"), ("{S}Leg", "{S}Foot")),
-    ("foot.X", "toe3-1.X", ("{S}Ankle", "{S}Toe"), ("{S}Foot", "{S}ToeBase")),
+     ("{S}Shoulder", "{S}Elbow"), ("{S}Arm", "{S}ForeArm"), ("{p}Shldr", "{p}ForeArm")),
+    ("lowerarm01.X lowerarm02.X", "wrist.X",
+     ("{S}Elbow", "{S}Wrist"), ("{S}ForeArm", "{S}Hand"), ("{p}ForeArm", "{p}Hand")),
+    ("wrist.X", "finger3-1.X",
+     ("{S}Wrist", "{s}Fingers"), ("{S}Hand", "{s}Fingers"), ("{p}Hand", "{p}Mid1")),
+    ("upperleg01.X upperleg02.X", "lowerleg01.X",
+     ("{S}Hip", "{S}Knee"), ("{S}UpLeg", "{S}Leg"), ("{p}Thigh", "{p}Shin")),
+    ("lowerleg01.X lowerleg02.X", "foot.X",
+     ("{S}Knee", "{S}Ankle"), ("{S}Leg", "{S}Foot"), ("{p}Shin", "{p}Foot")),
+    ("foot.X", "toe3-1.X", ("{S}Ankle", "{S}Toe"), ("{S}Foot", "{S}ToeBase"), ("{p}Foot", None)),
     *(
-        (f"toe{i}-1.X", None, ("{S}Toe", None), ("{S}ToeBase", None))
+        (f"toe{i}-1.X", None, ("{S}Toe", None), ("{S}ToeBase", None), ("{p}Foot", None))
         for i in range(1, 6)
     ),
 )  # fmt: skip
@@ -371,20 +389,30 @@ NAMING_STYLES: tuple[NamingStyle, ...] = (
         hips="Hips",
         hip_joints=("LeftHip", "RightHip"),
         leg=("LeftHip", "LeftKnee", "LeftAnkle"),
-        segments=_segments([(b, e, *max_) for b, e, max_, _ in _MAKEHUMAN_CHAINS]),
+        leg_right=("RightHip", "RightKnee", "RightAnkle"),
+        segments=_segments([(b, e, *max_) for b, e, max_, _, _ in _MAKEHUMAN_CHAINS]),
     ),
     NamingStyle(
         name="MotionBuilder (CMU 01_01)",
         hips="Hips",
         hip_joints=("LeftUpLeg", "RightUpLeg"),
         leg=("LeftUpLeg", "LeftLeg", "LeftFoot"),
-        segments=_segments([(b, e, *mb) for b, e, _, mb in _MAKEHUMAN_CHAINS]),
+        leg_right=("RightUpLeg", "RightLeg", "RightFoot"),
+        segments=_segments([(b, e, *mb) for b, e, _, mb, _ in _MAKEHUMAN_CHAINS]),
+    ),
+    NamingStyle(
+        name="Poser (CMU 10_*, 11_01)",
+        hips="hip",
+        hip_joints=("lThigh", "rThigh"),
+        leg=("lThigh", "lShin", "lFoot"),
+        leg_right=("rThigh", "rShin", "rFoot"),
+        segments=_segments([(b, e, *poser) for b, e, _, _, poser in _MAKEHUMAN_CHAINS]),
     ),
 )
 
 
 def _required_joints(style: NamingStyle) -> set[str]:
-    needed = {style.hips, *style.hip_joints, *style.leg}
+    needed = {style.hips, *style.hip_joints, *style.leg, *style.leg_right}
     for segment in style.segments:
         needed.add(segment.driver)
         if segment.target is not None:
@@ -415,7 +443,7 @@ def _facing_yaw(left: np.ndarray) -> np.ndarray:
 def _leg_length(clip: BvhClip, style: NamingStyle) -> float:
     """Hip-to-knee plus knee-to-ankle, metres, the mean of both legs."""
     total = 0.0
-    for side_leg in (style.leg, tuple(n.replace("Left", "Right") for n in style.leg)):
+    for side_leg in (style.leg, style.leg_right):
         for joint in side_leg[1:]:
             total += float(np.linalg.norm(clip.offsets[clip.joint_index(joint)]))
     return total / 2 * CMU_UNIT_M
@@ -451,7 +479,14 @@ def retarget(clip: BvhClip, body: BodyModel, *, start_s: float = 0.0, name: str 
     mapped[root] = True
     for segment in style.segments:
         driver = index(segment.driver)
-        if segment.target is None:
+        first = body.bone_index(segment.bones[0])
+        if segment.end is None:
+            end = body.rest_tails[body.bone_index(segment.bones[-1])]
+        else:
+            end = body.rest_heads[body.bone_index(segment.end)]
+        if segment.keep_rest:
+            bvh_direction = BVH_REST_TO_WORLD.T @ (end - body.rest_heads[first])
+        elif segment.target is None:
             bvh_direction = clip.end_sites[driver]
         else:
             bvh_direction = rest[index(segment.target)] - rest[driver]
@@ -459,11 +494,6 @@ def retarget(clip: BvhClip, body: BodyModel, *, start_s: float = 0.0, name: str 
             raise BvhRetargetError(
                 f"BVH joint {segment.driver} has no usable rest direction for {segment.bones}"
             )
-        first = body.bone_index(segment.bones[0])
-        if segment.end is None:
-            end = body.rest_tails[body.bone_index(segment.bones[-1])]
-        else:
-            end = body.rest_heads[body.bone_index(segment.end)]
         alignment = swing_rotation(end - body.rest_heads[first], BVH_REST_TO_WORLD @ bvh_direction)
         rotation = to_world @ bvh_rotations[:, driver] @ BVH_REST_TO_WORLD.T @ alignment
         for bone_name in segment.bones:
@@ -509,17 +539,27 @@ def _foot_clearance(clip: BvhClip, style: NamingStyle, positions: np.ndarray) ->
     positions : (N, J, 3) BVH units -> (N,) BVH units. A foot stands when its ankle or toe
     joint is as low as it gets in the clip (a low quantile, robust to glitches).
     """
-    ankles = [
-        clip.joint_index(style.leg[2]),
-        clip.joint_index(style.leg[2].replace("Left", "Right")),
-    ]
-    toes = [clip.children_of(a)[0] for a in ankles]
+    ankles = [clip.joint_index(style.leg[2]), clip.joint_index(style.leg_right[2])]
     ankle_height = positions[:, ankles, 1]
-    toe_height = positions[:, toes, 1]
+    toe_height = np.stack([_toe_positions(clip, a, positions)[:, 1] for a in ankles], axis=1)
     ankle_standing = np.quantile(ankle_height.min(axis=1), FLOOR_QUANTILE)
     toe_standing = np.quantile(toe_height.min(axis=1), FLOOR_QUANTILE)
     clearance = np.minimum(ankle_height - ankle_standing, toe_height - toe_standing).min(axis=1)
     return np.maximum(clearance, 0.0)
+
+
+def _toe_positions(clip: BvhClip, ankle: int, positions: np.ndarray) -> np.ndarray:
+    """The toe (N, 3), BVH units: the ankle's first child joint, or its End Site (Poser feet
+    have no toe joint). positions : (N, J, 3) of the same frames as the clip's rotations."""
+    children = clip.children_of(ankle)
+    if children:
+        return positions[:, children[0]]
+    if not np.all(np.isfinite(clip.end_sites[ankle])):
+        raise BvhRetargetError(f"BVH foot {clip.joint_names[ankle]} has no toe or End Site")
+    # the End Site turns with the ankle; the clip's rotations are recomputed for these frames
+    n = len(positions)
+    rotations, _ = clip.global_transforms(slice(clip.n_frames - n, None))
+    return positions[:, ankle] + rotations[:, ankle] @ clip.end_sites[ankle]
 
 
 def _sole_heights(
