@@ -5,6 +5,15 @@ with skeletor's TEASAR beside it as a baseline.
     python benchmarks/bench_skeleton.py --no-hull    # skip the (slower) visual-hull meshes
     python benchmarks/bench_skeleton.py --no-teasar  # skip the TEASAR baseline
     python benchmarks/bench_skeleton.py --calibrate  # refit RingPlacement on the sim body
+    python benchmarks/bench_skeleton.py --protocol   # leave-one-shape/motion-out table
+
+``--protocol`` runs the protocol of ``benchmarks/skeleton_protocol.py`` (15 bodies x 9
+motions, clean meshes) and prints, per held-out (shape, motion) cell, the final stage's MPJPE,
+PCK@2cm/5cm, completeness, swapped frames, bone-length CV and the joint with the largest bias;
+then the per-shape and per-motion means, the worst cell, and the per-joint bias vector in the
+body frame, for the ring placement alone ("today") and with the body-fit correction fitted
+without the cell's shape and motion.  ``--protocol-cache FILE`` keeps the per-frame skeletons
+between runs; ``--fit-all`` prints the correction fitted on every cell (the shipped one).
 
 Meshes: the simulated MakeHuman body (drivers.sim) posed by the built-in actions, four body
 shapes; resampled to 10k / 30k / 100k vertices (midpoint subdivision + grid clustering);
@@ -37,6 +46,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
+from benchmarks import skeleton_protocol as protocol  # noqa: E402
 from drivers.sim.actions import ACTIONS, make_action  # noqa: E402
 from drivers.sim.body import BODY_SHAPES, BodyModel, load_body_asset  # noqa: E402
 from stc_service.skeleton import initial as init  # noqa: E402
@@ -151,6 +161,12 @@ def bench_stages(
     teasar: bool = True,
 ) -> None:
     params = init.InitialParams()
+    # the placement before the body-fit work (no features, no correction, no inside step)
+    before = init.InitialParams(
+        correction=None,
+        measure_body=False,
+        rings=dataclasses.replace(params.rings, min_joint_depth=0.0),
+    )
     print("\nper-stage time per frame (s), median of", repeats, "runs, one core")
     heads = ("clean", "coarsen", "graph", "extrem.", "segment", "rings", "paper", "total")
     print(f"{'vertices':>9} " + " ".join(f"{h:>7s}" for h in heads) + "  MPJPE")
@@ -160,7 +176,13 @@ def bench_stages(
         runs = [stage_times(v, f, params) for _ in range(repeats)]
         med = np.median(np.array([r[0] for r in runs]), axis=0)
         err = np.nanmean(np.linalg.norm(runs[-1][1].joints - frame[3], axis=1)) * 100
-        print(f"{len(v):>9d} " + " ".join(f"{x:>7.3f}" for x in med) + f"  {err:.2f} cm")
+        old = float(
+            np.median([timed(init.initial_skeleton, v, f, before)[1] for _ in range(repeats)])
+        )
+        print(
+            f"{len(v):>9d} " + " ".join(f"{x:>7.3f}" for x in med) + f"  {err:.2f} cm   "
+            f"(without the body fit {old:.3f} s: ratio {med[-1] / old:.2f})"
+        )
         if teasar:
             seconds, nodes, oracle = teasar_oracle(v, f, frame[3])
             baseline.append((len(v), med[-1], err, seconds, nodes, oracle))
@@ -442,13 +464,117 @@ def calibrate(
     )
 
 
+# --- the leave-one-out protocol --------------------------------------------------------------
+
+
+def _bias_line(bias: np.ndarray) -> str:
+    return f"({bias[0] * 100:+5.1f} {bias[1] * 100:+5.1f} {bias[2] * 100:+5.1f})"
+
+
+def print_protocol(label: str, scores: list[protocol.CellScore], seconds: float) -> None:
+    """The per-cell table, the per-shape / per-motion means, the worst cell, the bias table."""
+    print(f"\n=== {label} ===")
+    print(
+        f"  {'shape':22s} {'motion':13s} {'MPJPE':>6s} {'PCK2':>6s} {'PCK5':>6s} {'compl':>6s} "
+        f"{'swaps':>5s} {'boneCV':>12s}  largest bias (x y z) cm"
+    )
+    for c in scores:
+        worst = int(np.argmax(np.linalg.norm(c.bias, axis=1)))
+        print(
+            f"  {c.shape:22s} {c.motion:13s} {c.mpjpe * 100:6.2f} {c.pck_2cm * 100:6.1f} "
+            f"{c.pck_5cm * 100:6.1f} {c.completeness * 100:6.1f} {c.swapped_frames:5d} "
+            f"{np.mean(c.bone_cv) * 100:5.2f}/{np.max(c.bone_cv) * 100:5.2f}%  "
+            f"{JOINT_NAMES[worst]} {_bias_line(c.bias[worst])}"
+        )
+    for key in ("shape", "motion"):
+        print(f"\n  mean per held-out {key}:")
+        for name in dict.fromkeys(getattr(c, key) for c in scores):
+            group = [c for c in scores if getattr(c, key) == name]
+            print(
+                f"    {name:22s} MPJPE {np.mean([c.mpjpe for c in group]) * 100:5.2f} cm, "
+                f"PCK@5cm {np.mean([c.pck_5cm for c in group]) * 100:5.1f} %, worst cell "
+                f"{max(c.mpjpe for c in group) * 100:5.2f} cm"
+            )
+    worst_cell = max(scores, key=lambda c: c.mpjpe)
+    bias = np.mean([c.bias for c in scores], axis=0)
+    shapes = list(dict.fromkeys(c.shape for c in scores))
+    shape_bias = np.array(
+        [np.mean([c.bias for c in scores if c.shape == s], axis=0) for s in shapes]
+    )
+    cv = np.array([c.bone_cv for c in scores])
+    print(
+        f"\n  ALL {len(scores)} cells: MPJPE {np.mean([c.mpjpe for c in scores]) * 100:.2f} cm, "
+        f"PCK@2cm {np.mean([c.pck_2cm for c in scores]) * 100:.1f} %, "
+        f"PCK@5cm {np.mean([c.pck_5cm for c in scores]) * 100:.1f} %, "
+        f"completeness {np.mean([c.completeness for c in scores]) * 100:.1f} %, "
+        f"swapped frames {sum(c.swapped_frames for c in scores)}, "
+        f"bone-length CV mean {cv.mean() * 100:.2f} % (worst bone of a cell "
+        f"{cv.max() * 100:.2f} %), {seconds:.3f} s/frame"
+    )
+    print(
+        f"  worst cell: {worst_cell.shape} / {worst_cell.motion}: "
+        f"{worst_cell.mpjpe * 100:.2f} cm, PCK@5cm {worst_cell.pck_5cm * 100:.1f} %"
+    )
+    print(
+        "\n  per-joint bias in the body frame (cm; x right hip -> left hip, y forward, z up): "
+        "mean over all cells, |mean|, worst shape's |mean|, mean error"
+    )
+    for j in range(N_JOINTS):
+        norms = np.linalg.norm(shape_bias[:, j], axis=1)
+        k = int(np.argmax(norms))
+        print(
+            f"    {JOINT_NAMES[j]:16s} {_bias_line(bias[j])} "
+            f"|{np.linalg.norm(bias[j]) * 100:4.1f}|  {shapes[k]:22s} |{norms[k] * 100:4.1f}|  "
+            f"{np.mean([c.per_joint[j] for c in scores]) * 100:5.2f}"
+        )
+    print(f"  largest |mean bias| of any joint: {np.linalg.norm(bias, axis=1).max() * 100:.2f} cm")
+
+
+def protocol_main(cache: Path | None, fit_all: bool, n_frames: int) -> None:
+    motions = protocol.available_motions()
+    if len(motions) < len(protocol.PROTOCOL_MOTIONS):
+        print(f"no BVH data in {protocol.BVH_DIR}: the protocol runs the procedural actions only")
+    if cache is not None and cache.is_file():
+        run = protocol.ProtocolRun.load(cache)
+        print(f"per-frame skeletons read from {cache}")
+    else:
+        run = protocol.run_protocol(motions=motions, n_frames=n_frames)
+        if cache is not None:
+            run.save(cache)
+    seconds = float(np.mean(run.seconds))
+    print(
+        f"{len(set(run.shape))} shapes x {len(set(run.motion))} motions, {len(run.cell)} frames "
+        f"({n_frames} per cell at {run.fps:g} fps), clean meshes, final stage"
+    )
+    print_protocol(
+        "today's placement (no fitted correction)", protocol.score_run(run, False), seconds
+    )
+    print_protocol(
+        "body-fit correction, fitted leave-one-shape-out and leave-one-motion-out",
+        protocol.score_run(run, True),
+        seconds,
+    )
+    if fit_all:
+        from stc_service.skeleton.body_fit import fit_correction
+
+        print("\nfitted on every cell (the shipped correction):")
+        print(fit_correction(run.joints, run.features, run.truth))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--no-hull", action="store_true", help="skip visual-hull meshes")
     parser.add_argument("--no-timing", action="store_true", help="skip the 10k/30k/100k timing")
     parser.add_argument("--no-teasar", action="store_true", help="skip the TEASAR baseline")
     parser.add_argument("--calibrate", action="store_true", help="refit RingPlacement and print it")
+    parser.add_argument("--protocol", action="store_true", help="leave-one-out protocol table")
+    parser.add_argument("--protocol-cache", type=Path, help="npz of the per-frame skeletons")
+    parser.add_argument("--protocol-frames", type=int, default=5, help="frames per cell")
+    parser.add_argument("--fit-all", action="store_true", help="print the shipped correction")
     args = parser.parse_args()
+    if args.protocol:
+        protocol_main(args.protocol_cache, args.fit_all, args.protocol_frames)
+        return
     shapes = list(BODY_SHAPES)
     data = frames(shapes)
     if args.calibrate:

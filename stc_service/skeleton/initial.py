@@ -27,6 +27,13 @@ from typing import Literal
 
 import numpy as np
 
+from stc_service.skeleton.body_fit import (
+    DEFAULT_BODY_CORRECTION,
+    N_FEATURES,
+    BodyCorrection,
+    apply_correction,
+    body_features,
+)
 from stc_service.skeleton.geodesic import Ring
 from stc_service.skeleton.joints import (
     LEFT_ARM,
@@ -120,6 +127,9 @@ class RingPlacement:
     """a ring wider than this times the typical radius is webbed and gets trimmed"""
     ring_trim: float = 1.6
     """trimmed rings keep points within this times the typical radius of the limb axis"""
+    min_joint_depth: float = 0.01
+    """metres: a trunk, head or limb joint (not hands and feet) placed shallower than this
+    under the surface, or outside it, moves inwards to this depth"""
     shoulder_source: Literal["auto", "axis", "trunk"] = "auto"
     """shoulders from the upper-arm axis, from the neck and trunk frame, or (auto) from the
     axis unless its rings are webbed to the trunk"""
@@ -132,6 +142,11 @@ class InitialParams:
     placement: Literal["rings", "paper"] = "rings"
     segment: SegmentParams = field(default_factory=SegmentParams)
     rings: RingPlacement = field(default_factory=RingPlacement)
+    correction: BodyCorrection | None = DEFAULT_BODY_CORRECTION
+    """trunk joints moved by a least-squares function of the measured body
+    (:mod:`stc_service.skeleton.body_fit`); None: the ring placement alone"""
+    measure_body: bool = True
+    """measure the body features (``FrameSkeleton.features``) even without a correction"""
 
 
 @dataclass(frozen=True)
@@ -143,6 +158,8 @@ class FrameSkeleton:
     labels : (V,) int, the :class:`Part` of each input vertex, -1 for dropped vertices
     graph_ok : the patch graph is the expected one (see ``EXPECTED_PATCH_EDGES``)
     problems : why the frame is flagged (empty when all checks passed)
+    features : (N_FEATURES,) float, the measured body (``body_fit.FEATURE_NAMES``), NaN
+        where not measured (the paper placement measures nothing)
     """
 
     joints: np.ndarray
@@ -150,6 +167,7 @@ class FrameSkeleton:
     labels: np.ndarray
     graph_ok: bool
     problems: tuple[str, ...]
+    features: np.ndarray = field(default_factory=lambda: np.full(N_FEATURES, np.nan))
 
 
 EXPECTED_PATCH_EDGES: frozenset[tuple[Part, Part]] = frozenset(
@@ -655,9 +673,18 @@ def initial_skeleton(
     seg = segment_body(working, params.segment, np.asarray(facing, dtype=np.float64))
     graph_problems = check_patch_graph(seg.labels, working.faces)
     graph_ok = not graph_problems
-    placer = (
-        _place_paper(seg, graph_ok) if params.placement == "paper" else _place_rings(seg, params)
-    )
+    features = np.full(N_FEATURES, np.nan)
+    if params.placement == "paper":
+        placer = _place_paper(seg, graph_ok)
+    else:
+        placer = _place_rings(seg, params)
+        if params.measure_body or params.correction is not None:
+            features = body_features(seg, placer.joints, _thigh_radius(seg, params.rings))
+        if params.correction is not None and not seg.sides_from_given_facing:
+            # a frame whose sides were guessed from the rig's facing may be turned half round:
+            # its body frame would push the trunk the wrong way, so it keeps the rings alone
+            placer.joints = apply_correction(placer.joints, features, params.correction)
+        placer.joints = keep_inside(placer.joints, seg, params.rings.min_joint_depth)
     labels = np.full(working.source_index.shape[0], UNLABELLED, dtype=np.int64)
     mapped = working.source_index >= 0
     labels[mapped] = seg.labels[working.source_index[mapped]]
@@ -681,4 +708,53 @@ def initial_skeleton(
         labels=labels,
         graph_ok=graph_ok,
         problems=tuple(problems),
+        features=features,
     )
+
+
+INSIDE_JOINTS = tuple(
+    j
+    for j in Joint
+    if j not in (Joint.HAND_LEFT, Joint.HAND_RIGHT, Joint.FOOT_LEFT, Joint.FOOT_RIGHT)
+)
+"""joints kept under the surface (hands and feet sit close to it by nature)"""
+DEPTH_NEIGHBOURS = 8
+
+
+def keep_inside(joints: np.ndarray, seg: Segmentation, min_depth: float) -> np.ndarray:
+    """joints : (20, 3) -> (20, 3) with every ``INSIDE_JOINTS`` joint at least ``min_depth``
+    under the surface.
+
+    Depth is the mean, over the nearest ``DEPTH_NEIGHBOURS`` vertices, of the joint's
+    distance behind each vertex's tangent plane; a shallower joint moves along the mean
+    inward normal.  Offsets calibrated on clean bodies can land a shoulder or the head just
+    outside a real person's surface (loose clothing, a small head); inside is where a joint
+    is."""
+    from scipy.spatial import cKDTree
+
+    out = joints.copy()
+    rows = [int(j) for j in INSIDE_JOINTS if np.isfinite(joints[j]).all()]
+    if not rows or min_depth <= 0:
+        return out
+    vertices, normals = seg.mesh.vertices, seg.normals
+    _, nearest = cKDTree(vertices).query(joints[rows], k=DEPTH_NEIGHBOURS)
+    for joint, near in zip(rows, nearest, strict=True):
+        n = normals[near]
+        depth = float(np.mean(np.einsum("ki,ki->k", vertices[near] - joints[joint], n)))
+        if depth < min_depth:
+            inward = -_unit(n.mean(axis=0))
+            out[joint] = joints[joint] + (min_depth - depth) * inward
+    return out
+
+
+THIGH_RADIUS_LEVEL = 0.8
+"""leg-scale fraction of the thigh ring whose radius measures the thigh (in the thigh axis)"""
+
+
+def _thigh_radius(seg: Segmentation, rp: RingPlacement) -> float:
+    """Mean radius (m) of the two thighs' (trimmed) rings, NaN when either is missing."""
+    radii = []
+    for limb in (Limb.LEG_L, Limb.LEG_R):
+        ring, _ = limb_tube_ring(seg, limb, THIGH_RADIUS_LEVEL, rp)
+        radii.append(np.nan if ring is None else ring.radius)
+    return float(np.mean(radii))

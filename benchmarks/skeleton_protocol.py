@@ -1,0 +1,365 @@
+"""The skeleton's training and validation protocol: many bodies x many motions, with truth.
+
+A *cell* is one (shape, motion) pair: a short clean mesh sequence of the simulated MakeHuman
+body (``drivers.sim``), shaped by one entry of :data:`PROTOCOL_SHAPES` and posed by one entry
+of :data:`PROTOCOL_MOTIONS`, with the ground-truth joints of the rig.  Every figure that the
+docs quote is scored leave-one-shape-out *and* leave-one-motion-out: whatever is fitted for a
+cell is fitted on the cells that share neither its shape nor its motion
+(:func:`held_out_mask`).
+
+Shapes: each of the twelve MakeHuman targets of the packaged asset alone, at its own height
+(1.50-1.95 m) and girth (0.85-1.2), and three mixtures.  None of them is one of the four
+``BODY_SHAPES`` that the acceptance tests of ``tests/test_skeleton_sequence.py`` score, so
+those tests stay held out by shape.
+
+Motions: every BVH of ``../shared/data/bvh`` (three naming styles) at a start time past its
+T-pose, and the three procedural actions.  The BVHs are real data: when the folder is absent
+only the procedural actions are used (and the protocol says so).
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from drivers.sim.actions import make_action
+from drivers.sim.body import BodyModel, BodyShape, load_body_asset
+from drivers.sim.bvh import bvh_motion
+from drivers.sim.motion import Motion
+
+BVH_DIR = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "bvh"
+
+PROTOCOL_SHAPES: dict[str, BodyShape] = {
+    "african-female-young": BodyShape(
+        targets=(("african-female-young", 1.0),), height_m=1.62, girth=0.95
+    ),
+    "african-male-old": BodyShape(targets=(("african-male-old", 1.0),), height_m=1.80),
+    "asian-female-old": BodyShape(targets=(("asian-female-old", 1.0),), height_m=1.50, girth=1.05),
+    "asian-male-young": BodyShape(targets=(("asian-male-young", 1.0),), height_m=1.70, girth=0.9),
+    "caucasian-male-old": BodyShape(targets=(("caucasian-male-old", 1.0),), height_m=1.76),
+    "caucasian-male-young": BodyShape(
+        targets=(("caucasian-male-young", 1.0),), height_m=1.95, girth=0.95
+    ),
+    "heavy-woman": BodyShape(
+        targets=(("universal-female-old-averagemuscle-maxweight", 1.0),), height_m=1.63, girth=1.2
+    ),
+    "muscular-woman": BodyShape(
+        targets=(("universal-female-young-maxmuscle-minweight", 1.0),), height_m=1.72
+    ),
+    "slim-woman": BodyShape(
+        targets=(("universal-female-young-minmuscle-minweight", 1.0),), height_m=1.58, girth=0.85
+    ),
+    "muscular-heavy-man": BodyShape(
+        targets=(("universal-male-old-maxmuscle-maxweight", 1.0),), height_m=1.84, girth=1.15
+    ),
+    "heavy-man": BodyShape(
+        targets=(("universal-male-young-averagemuscle-maxweight", 1.0),), height_m=1.78, girth=1.2
+    ),
+    "slim-man": BodyShape(
+        targets=(("universal-male-young-minmuscle-minweight", 1.0),), height_m=1.90, girth=0.85
+    ),
+    "young-woman-mix": BodyShape(
+        targets=(
+            ("african-female-young", 0.5),
+            ("universal-female-young-minmuscle-minweight", 0.5),
+        ),
+        height_m=1.55,
+    ),
+    "heavy-woman-mix": BodyShape(
+        targets=(
+            ("asian-female-old", 0.6),
+            ("universal-female-old-averagemuscle-maxweight", 1.0),
+        ),
+        height_m=1.68,
+        girth=1.1,
+    ),
+    "muscular-man-mix": BodyShape(
+        targets=(("caucasian-male-young", 0.7), ("universal-male-old-maxmuscle-maxweight", 0.8)),
+        height_m=1.86,
+        girth=1.05,
+    ),
+}
+"""The protocol's bodies: every target alone, and mixed; heights 1.50-1.95 m, girth 0.85-1.2."""
+
+
+@dataclass(frozen=True)
+class MotionSource:
+    """One motion of the protocol: a procedural action or a BVH take, from ``start_s``."""
+
+    name: str
+    source: str
+    """an action name of ``drivers.sim.actions`` or a BVH file stem"""
+    start_s: float
+    is_bvh: bool
+
+
+PROTOCOL_MOTIONS: tuple[MotionSource, ...] = (
+    MotionSource("arm-stretch", "arm-stretch", 0.7, False),
+    MotionSource("walk", "walk", 1.0, False),
+    MotionSource("squat", "squat", 1.2, False),
+    MotionSource("131_01 walk", "131_01", 2.5, True),
+    MotionSource("131_03 hop", "131_03", 3.0, True),
+    MotionSource("01_01 jumps", "01_01", 6.0, True),
+    MotionSource("10_01 kick", "10_01", 2.0, True),
+    MotionSource("10_03 kick", "10_03", 1.2, True),
+    MotionSource("11_01 kick", "11_01", 2.6, True),
+)
+"""The protocol's motions: three procedural actions, six CMU takes (all three BVH naming
+styles, the soccer kicks included), each from a start time past its T-pose."""
+
+
+def available_motions() -> tuple[MotionSource, ...]:
+    """The motions whose data is here (the BVH takes need ``../shared/data/bvh``)."""
+    return tuple(
+        m for m in PROTOCOL_MOTIONS if not m.is_bvh or (BVH_DIR / f"{m.source}.bvh").is_file()
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class Cell:
+    """One clean mesh sequence of the protocol.
+
+    vertices : (T, V, 3) float, faces : (F, 3) int, truth : (T, 20, 3) float, world metres
+    """
+
+    shape: str
+    motion: str
+    vertices: np.ndarray
+    faces: np.ndarray
+    truth: np.ndarray
+    fps: float
+
+
+@functools.cache
+def body_of(shape: str) -> BodyModel:
+    return BodyModel(load_body_asset(), PROTOCOL_SHAPES[shape])
+
+
+def motion_of(source: MotionSource, body: BodyModel) -> Motion:
+    if source.is_bvh:
+        return bvh_motion(BVH_DIR / f"{source.source}.bvh", body, start_s=source.start_s)
+    return make_action(source.source, body)
+
+
+def make_cell(shape: str, source: MotionSource, n_frames: int, fps: float) -> Cell:
+    """``n_frames`` posed meshes at ``fps`` from the motion's start (BVH clips are already cut
+    there; actions start at ``start_s``)."""
+    body = body_of(shape)
+    motion = motion_of(source, body)
+    offset = 0.0 if source.is_bvh else source.start_s
+    vertices, truth = [], []
+    for k in range(n_frames):
+        posed = body.pose(motion.pose_at(offset + k / fps))
+        vertices.append(posed.vertices.astype(np.float64))
+        truth.append(posed.joints)
+    return Cell(shape, source.name, np.array(vertices), body.faces, np.array(truth), fps)
+
+
+def cells(
+    shapes: list[str] | None = None,
+    motions: tuple[MotionSource, ...] | None = None,
+    n_frames: int = 4,
+    fps: float = 10.0,
+) -> Iterator[Cell]:
+    """Every (shape, motion) cell, shapes outermost."""
+    for shape in shapes if shapes is not None else list(PROTOCOL_SHAPES):
+        for source in motions if motions is not None else available_motions():
+            yield make_cell(shape, source, n_frames, fps)
+
+
+def held_out_mask(shapes: np.ndarray, motions: np.ndarray, shape: str, motion: str) -> np.ndarray:
+    """Training rows for the cell (shape, motion): neither its shape nor its motion.
+
+    shapes, motions : (N,) str labels of the rows -> (N,) bool
+    """
+    return (shapes != shape) & (motions != motion)
+
+
+# --- running and scoring -------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class ProtocolRun:
+    """Per-frame skeletons of every cell, before any fitted correction.
+
+    shape, motion : (N,) str, cell of each frame; cell : (N,) int; joints : (N, 20, 3) placed
+    by the ring placement alone; confidence : (N, 20); features : (N, N_FEATURES);
+    truth : (N, 20, 3); seconds : (N,) time of ``initial_skeleton`` per frame
+    """
+
+    shape: np.ndarray
+    motion: np.ndarray
+    cell: np.ndarray
+    joints: np.ndarray
+    confidence: np.ndarray
+    features: np.ndarray
+    truth: np.ndarray
+    seconds: np.ndarray
+    fps: float
+
+    def save(self, path: Path) -> None:
+        np.savez_compressed(path, fps=self.fps, **{k: getattr(self, k) for k in _RUN_ARRAYS})
+
+    @classmethod
+    def load(cls, path: Path) -> ProtocolRun:
+        with np.load(path) as data:
+            return cls(**{k: data[k] for k in _RUN_ARRAYS}, fps=float(data["fps"]))
+
+
+_RUN_ARRAYS = ("shape", "motion", "cell", "joints", "confidence", "features", "truth", "seconds")
+
+
+def run_protocol(
+    shapes: list[str] | None = None,
+    motions: tuple[MotionSource, ...] | None = None,
+    n_frames: int = 5,
+    fps: float = 30.0,
+    params: object = None,
+) -> ProtocolRun:
+    """The ring placement (no correction) on every frame of every cell."""
+    import time
+
+    from stc_service.skeleton.body_fit import N_FEATURES
+    from stc_service.skeleton.initial import InitialParams, MeshRejected, initial_skeleton
+
+    base = params if isinstance(params, InitialParams) else InitialParams()
+    base = InitialParams(
+        placement=base.placement, segment=base.segment, rings=base.rings, correction=None
+    )
+    rows: dict[str, list] = {k: [] for k in _RUN_ARRAYS}
+    for index, cell in enumerate(cells(shapes, motions, n_frames, fps)):
+        for vertices, truth in zip(cell.vertices, cell.truth, strict=True):
+            started = time.perf_counter()
+            try:
+                sk = initial_skeleton(vertices, cell.faces, base)
+                joints, conf, feats = sk.joints, sk.confidence, sk.features
+            except MeshRejected:
+                joints = np.full((20, 3), np.nan)
+                conf, feats = np.zeros(20), np.full(N_FEATURES, np.nan)
+            rows["seconds"].append(time.perf_counter() - started)
+            for key, value in (
+                ("shape", cell.shape),
+                ("motion", cell.motion),
+                ("cell", index),
+                ("joints", joints),
+                ("confidence", conf),
+                ("features", feats),
+                ("truth", truth),
+            ):
+                rows[key].append(value)
+    return ProtocolRun(**{k: np.array(v) for k, v in rows.items()}, fps=fps)
+
+
+@dataclass(frozen=True)
+class CellScore:
+    """Figures of one held-out cell (final stage).
+
+    bias : (20, 3) float, m, the mean error vector of each joint in the subject's true body
+    frame (x: right hip -> left hip, y forward, z up); bone_cv : (19,) float, each bone's
+    length coefficient of variation over the sequence
+    """
+
+    shape: str
+    motion: str
+    mpjpe: float
+    pck_2cm: float
+    pck_5cm: float
+    completeness: float
+    swapped_frames: int
+    bias: np.ndarray
+    bone_cv: np.ndarray
+    per_joint: np.ndarray
+    """(20,) float, m, mean error of each joint"""
+
+
+def bone_length_cv(joints: np.ndarray) -> np.ndarray:
+    """(19,) coefficient of variation of every bone's length over joints (T, 20, 3)."""
+    from stc_service.skeleton.joints import BONES
+
+    lengths = np.array([np.linalg.norm(joints[:, c] - joints[:, p], axis=1) for p, c in BONES])
+    return np.nanstd(lengths, axis=1) / np.nanmean(lengths, axis=1)
+
+
+def score_cell(
+    shape: str, motion: str, pred: np.ndarray, truth: np.ndarray, fps: float
+) -> CellScore:
+    from stc_service.skeleton.body_fit import body_frame
+    from stc_service.skeleton.joints import LEFT_ARM, LEFT_LEG, RIGHT_ARM, RIGHT_LEG
+    from stc_service.skeleton.metrics import limb_swap_frames
+
+    error = pred - truth
+    distance = np.linalg.norm(error, axis=2)
+    found = np.isfinite(distance)
+    frames = [body_frame(t) for t in truth]
+    local = np.array([error[k] @ f for k, f in enumerate(frames) if f is not None])
+    arms, _ = limb_swap_frames(pred, truth, LEFT_ARM, RIGHT_ARM)
+    legs, _ = limb_swap_frames(pred, truth, LEFT_LEG, RIGHT_LEG)
+    return CellScore(
+        shape=shape,
+        motion=motion,
+        mpjpe=float(np.nanmean(distance)),
+        pck_2cm=float(np.mean(found & (np.nan_to_num(distance, nan=1.0) < 0.02))),
+        pck_5cm=float(np.mean(found & (np.nan_to_num(distance, nan=1.0) < 0.05))),
+        completeness=float(found.mean()),
+        swapped_frames=int(np.sum(arms | legs)),
+        bias=np.nanmean(local, axis=0),
+        bone_cv=bone_length_cv(pred),
+        per_joint=np.nanmean(distance, axis=0),
+    )
+
+
+def final_stage(
+    joints: np.ndarray, confidence: np.ndarray, adjust: object = None, stage: str = "final"
+) -> np.ndarray:
+    """The product's sequence step: left/right alignment, then the temporal adjustment.
+
+    joints : (T, 20, 3), confidence : (T, 20) -> final joints (T, 20, 3) (``stage="aligned"``:
+    after the alignment only)."""
+    from stc_service.skeleton.align import align_left_right
+    from stc_service.skeleton.temporal import AdjustParams, adjust_sequence
+
+    aligned = align_left_right(joints, confidence)
+    if stage == "aligned":
+        return np.asarray(aligned.joints)
+    params = adjust if isinstance(adjust, AdjustParams) else None
+    return np.asarray(adjust_sequence(aligned.joints, aligned.confidence, params).joints)
+
+
+def score_run(
+    run: ProtocolRun,
+    corrected: bool,
+    adjust: object = None,
+    ridge: float = 1e-4,
+    stage: str = "final",
+    per_sequence: bool = True,
+) -> list[CellScore]:
+    """Every cell's figures at ``stage`` ("aligned" or "final"); ``corrected``: each cell's
+    trunk joints moved by a ``body_fit`` correction fitted leave-one-shape-out and
+    leave-one-motion-out, with the sequence's median body (``per_sequence``) or each frame's
+    own measurements."""
+    from stc_service.skeleton.body_fit import apply_correction, correct_sequence, fit_correction
+
+    scores = []
+    for index in np.unique(run.cell):
+        rows = run.cell == index
+        shape, motion = str(run.shape[rows][0]), str(run.motion[rows][0])
+        joints = run.joints[rows]
+        if corrected:
+            train = held_out_mask(run.shape, run.motion, shape, motion)
+            fit = fit_correction(run.joints[train], run.features[train], run.truth[train], ridge)
+            if per_sequence:
+                joints = correct_sequence(joints, run.features[rows], fit)
+            else:
+                joints = np.array(
+                    [
+                        apply_correction(j, f, fit)
+                        for j, f in zip(joints, run.features[rows], strict=True)
+                    ]
+                )
+        final = final_stage(joints, run.confidence[rows], adjust, stage)
+        scores.append(score_cell(shape, motion, final, run.truth[rows], run.fps))
+    return scores

@@ -1,0 +1,87 @@
+"""The body-fit correction of the trunk joints (stc_service/skeleton/body_fit.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from drivers.sim.body import BODY_SHAPES, BodyModel, load_body_asset
+from stc_service.skeleton.body_fit import (
+    CORRECTED_JOINTS,
+    FITTED_JOINTS,
+    N_FEATURES,
+    BodyCorrection,
+    apply_correction,
+    body_frame,
+    correction_offsets,
+    fit_correction,
+)
+from stc_service.skeleton.initial import InitialParams, initial_skeleton
+from stc_service.skeleton.joints import Joint
+from tests.skeleton_synth import REST_POSE
+
+
+def _turned(joints: np.ndarray, yaw: float) -> np.ndarray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    return joints @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]).T
+
+
+def test_body_frame_points_left_forward_and_up() -> None:
+    # the stick figure faces +y with its left at -x
+    frame = body_frame(REST_POSE)
+    assert frame is not None
+    np.testing.assert_allclose(frame[:, 0], [-1.0, 0.0, 0.0], atol=1e-9)
+    np.testing.assert_allclose(frame[:, 1], [0.0, 1.0, 0.0], atol=1e-9)
+    np.testing.assert_allclose(frame[:, 2], [0.0, 0.0, 1.0], atol=1e-9)
+    missing = REST_POSE.copy()
+    missing[Joint.HIP_LEFT] = np.nan
+    assert body_frame(missing) is None
+
+
+def test_fit_recovers_a_known_linear_offset_in_the_body_frame() -> None:
+    """Truth = placed + frame @ (W f): the fit finds W, for bodies turned any way, and the
+    right side follows the left one mirrored in x."""
+    rng = np.random.default_rng(7)
+    truth_w = rng.normal(0.0, 0.05, (len(FITTED_JOINTS), 3, N_FEATURES))
+    correction = BodyCorrection(tuple(tuple(tuple(r) for r in c) for c in truth_w))
+    placed, features, truth = [], [], []
+    for _ in range(200):
+        joints = _turned(REST_POSE + rng.normal(0.0, 0.01, REST_POSE.shape), rng.uniform(0, 6.3))
+        f = np.concatenate([[1.0], rng.uniform(0.1, 1.0, N_FEATURES - 1)])
+        placed.append(joints)
+        features.append(f)
+        truth.append(apply_correction(joints, f, correction))
+    fitted = fit_correction(np.array(placed), np.array(features), np.array(truth), ridge=0.0)
+    np.testing.assert_allclose(fitted.matrix(), truth_w, atol=1e-4)
+    offsets = correction_offsets(features[0], correction)
+    left = CORRECTED_JOINTS.index(Joint.HIP_LEFT)
+    right = CORRECTED_JOINTS.index(Joint.HIP_RIGHT)
+    np.testing.assert_allclose(offsets[right], offsets[left] * [-1.0, 1.0, 1.0])
+
+
+def test_correction_leaves_the_frame_alone_without_features() -> None:
+    correction = BodyCorrection(
+        tuple(tuple(tuple([0.1] * N_FEATURES) for _ in range(3)) for _ in FITTED_JOINTS)
+    )
+    features = np.full(N_FEATURES, np.nan)
+    np.testing.assert_array_equal(apply_correction(REST_POSE, features, correction), REST_POSE)
+
+
+@pytest.mark.parametrize("shape", ["broad", "short-slim"])
+def test_measured_features_follow_the_body(shape: str) -> None:
+    """Pelvis depth, chest width and depth and the thigh radius grow with the body's girth
+    (the pelvis' width need not: the broad body is the male target, narrower in the hips)."""
+    asset = load_body_asset()
+    feats = {}
+    for name in ("default", shape):
+        body = BodyModel(asset, BODY_SHAPES[name])
+        posed = body.pose(body.identity_pose())
+        sk = initial_skeleton(posed.vertices.astype(np.float64), posed.faces, InitialParams())
+        assert np.isfinite(sk.features).all()
+        feats[name] = sk.features
+    ratio = feats[shape][4:8] / feats["default"][4:8]
+    girth = BODY_SHAPES[shape].girth
+    if girth > 1:
+        assert (ratio > 1.02).all(), ratio
+    else:
+        assert (ratio < 0.98).all(), ratio
