@@ -5,6 +5,9 @@ pictures.
     python benchmarks/bench_scans.py --step 4        # every 4th frame (faster, fewer checks)
     python benchmarks/bench_scans.py --pictures docs # also draw skeleton over surface
 
+With ``--step`` above 1 the temporal step sees jumps between the kept frames, not motion, and
+moves limb joints (the figures say so); the pictures then show the per-frame skeletons.
+
 Per take: seconds per frame, completeness, left/right flips from frame to frame, frames with a
 hip or shoulder nearer the other limb's root than its own, joints outside the surface, and
 the bone-length coefficient of variation (``tests/scan_checks.py`` says how each is
@@ -59,7 +62,8 @@ def run_take(name: str, step: int) -> dict[str, object]:
         f"joints outside {outside or 'none'}, bone-length CV mean {cv.mean() * 100:.2f} % "
         f"max {cv.max() * 100:.2f} %"
     )
-    return {"vertices": vertices, "faces": faces, "joints": final}
+    # with frames skipped the temporal step sees jumps, not motion: draw the per-frame skeleton
+    return {"vertices": vertices, "faces": faces, "joints": final if step == 1 else initial}
 
 
 def draw(name: str, take: dict[str, object], folder: Path, n_views: int = 4) -> Path:
@@ -88,7 +92,7 @@ def draw(name: str, take: dict[str, object], folder: Path, n_views: int = 4) -> 
             ax.set_xticks([])
             ax.set_yticks([])
             ax.set_title(f"frame {k}, {label}", fontsize=8)
-    fig.suptitle(f"{name}: final skeleton over the surface (blue: subject's left)")
+    fig.suptitle(f"{name}: skeleton over the surface (blue: subject's left, red: right)")
     fig.tight_layout()
     path = folder / f"skeleton-scan-{name}.png"
     fig.savefig(path, dpi=90)

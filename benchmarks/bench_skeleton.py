@@ -4,6 +4,7 @@ with skeletor's TEASAR beside it as a baseline.
     python benchmarks/bench_skeleton.py              # timing at 10k/30k/100k vertices + MPJPE
     python benchmarks/bench_skeleton.py --no-hull    # skip the (slower) visual-hull meshes
     python benchmarks/bench_skeleton.py --no-teasar  # skip the TEASAR baseline
+    python benchmarks/bench_skeleton.py --timing-only --no-teasar  # time per frame, before/after
     python benchmarks/bench_skeleton.py --calibrate  # refit RingPlacement on the sim body
     python benchmarks/bench_skeleton.py --protocol   # leave-one-shape/motion-out table
 
@@ -566,6 +567,7 @@ def main() -> None:
     parser.add_argument("--no-hull", action="store_true", help="skip visual-hull meshes")
     parser.add_argument("--no-timing", action="store_true", help="skip the 10k/30k/100k timing")
     parser.add_argument("--no-teasar", action="store_true", help="skip the TEASAR baseline")
+    parser.add_argument("--timing-only", action="store_true", help="only the 10k/30k/100k timing")
     parser.add_argument("--calibrate", action="store_true", help="refit RingPlacement and print it")
     parser.add_argument("--protocol", action="store_true", help="leave-one-out protocol table")
     parser.add_argument("--protocol-cache", type=Path, help="npz of the per-frame skeletons")
@@ -598,6 +600,8 @@ def main() -> None:
     teasar = not args.no_teasar and teasar_available()
     if not args.no_timing:
         bench_stages(data[0], teasar=teasar)
+        if args.timing_only:
+            return
     results = {
         "rings (clean)": evaluate(data, init.InitialParams(), "rings placement, clean bodies"),
         "paper (clean)": evaluate(

@@ -8,16 +8,19 @@ measurements, in the body frame:
 
 * body frame (from the placed joints): x from the right hip to the left hip, z up (mid-hips to
   shoulder_center), y forward (x cross z), made orthonormal;
-* features (metres, plus a constant 1): the leg and head scales, the pelvis' width and depth
-  (the lower-torso patch within a slab at the hips' height, 5-95 % extents in the body frame),
-  the chest's width and depth (the upper-torso patch halfway between spine and shoulders), the
-  thigh's ring radius, and the placed hips' separation;
+* features (metres, plus a constant 1, ``FEATURE_NAMES``): the leg and head scales; the
+  pelvis' width, depth and the middle of its depth (every vertex but the arms' within a slab at
+  the hips' height, 5-95 % extents in the body frame: the thighs' tops count, as they do in a
+  hip width); the chest's (the upper-torso patch halfway between spine and shoulders); the
+  thigh's ring radius; the placed hips' separation; where the crotch (the middle of the
+  shortest foot-to-foot geodesic) lies forward of and below the placed hips;
 * correction: ``joint += frame @ (coefficients[j] @ features)`` for hip_center, spine,
   shoulder_center, the head and both hips (left and right share one fit, mirrored in x).
 
 The coefficients are fitted by ``benchmarks/bench_skeleton.py --protocol`` on the protocol
 bodies and motions (``benchmarks/skeleton_protocol.py``); every figure the docs quote comes
-from fits that left out the scored cell's shape and motion.  Pure functions on arrays.
+from fits that left out the scored cell's shape and motion.  The shoulders are not corrected
+(held out they got worse: they move with the arms).  Pure functions on arrays.
 """
 
 from __future__ import annotations

@@ -15,7 +15,10 @@ and places the joints:
   upper-arm axis line, or, when those rings are webbed, from the neck in the trunk frame;
   hip_center and spine from calibrated offsets in the trunk frame.  Constants in
   :class:`RingPlacement`, calibrated on the MakeHuman body
-  (``benchmarks/bench_skeleton.py --calibrate``).
+  (``benchmarks/bench_skeleton.py --calibrate``).  Then the trunk joints, the head and the
+  hips move by a least-squares function of the measured body
+  (:mod:`stc_service.skeleton.body_fit`, fitted on 15 bodies x 9 motions), and no joint but
+  the hands and feet stays within ``min_joint_depth`` of the surface (``keep_inside``).
 * ``placement="paper"``: the paper's pseudo-skeletons (patch centroids), the three-way
   split of the CShoulder patch for the shoulders, and standard completion to 20 joints.
 """
