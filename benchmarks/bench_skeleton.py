@@ -548,7 +548,9 @@ def protocol_main(cache: Path | None, fit_all: bool, n_frames: int) -> None:
         f"({n_frames} per cell at {run.fps:g} fps), clean meshes, final stage"
     )
     print_protocol(
-        "today's placement (no fitted correction)", protocol.score_run(run, False), seconds
+        "ring placement and inside step, without the fitted correction",
+        protocol.score_run(run, False),
+        seconds,
     )
     print_protocol(
         "body-fit correction, fitted leave-one-shape-out and leave-one-motion-out",
