@@ -16,6 +16,7 @@ COMMANDS = [
     "process",
     "skeleton",
     "plot",
+    "overlay",
     "eval",
     "export",
     "rig",
