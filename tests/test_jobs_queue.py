@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from drivers.recording import CaptureLayout, read_index
+from stc_service.export.provenance import calibration_identity
 from stc_service.jobs.cluster import ClusterConfig
 from stc_service.jobs.events import JobEvent
 from stc_service.jobs.params import MeshReading, PipelineParams
@@ -140,3 +141,24 @@ def test_frames_are_processed_while_the_capture_records(queue: WorkerQueue, tmp_
     assert len(status_at_submit) == 5
     assert "capturing" in status_at_submit, "no frame was queued before the capture ended"
     assert summary.ok and summary.sequences["final"].n_frames == 5
+
+
+def test_the_job_skeleton_files_name_the_sequence_and_its_calibration(
+    queue: WorkerQueue, tmp_path: Path
+) -> None:
+    rig = small_rig(n_cameras=3, scale=0.0625)
+    record_capture(tmp_path / "capture", 3, rig)
+    summary = queue.process_capture(
+        tmp_path / "capture", tmp_path / "out", name="seq-42", task=truth_mesh_task, timeout_s=240
+    )
+    assert summary.ok, summary.error
+    recalibrated = rig.model_copy(
+        update={"cameras": [rig.cameras[0].model_copy(update={"t": [0.0, 0.0, 9.0]})]}
+    )
+    for stage in ("initial", "aligned", "final"):
+        doc = json.loads((tmp_path / "out" / f"skeleton_{stage}.json").read_text())
+        assert doc["schema_version"] == 2 and doc["sequence_id"] == "seq-42"
+        # the identity of the rig the take was recorded on, read back through its rig.yaml
+        assert doc["calibration"] == calibration_identity(rig).model_dump()
+        assert doc["calibration"]["n_cameras"] == 3
+        assert doc["calibration"]["sha256"] != calibration_identity(recalibrated).sha256

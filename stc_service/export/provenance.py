@@ -18,12 +18,14 @@ from __future__ import annotations
 
 import hashlib
 import json
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from drivers.config import RigConfig
+from drivers.config import RigConfig, RigConfigError, load_rig
+from drivers.recording import RIG_FILE
 from stc_service.skeleton.joints import JOINT_NAMES
 from stc_service.skeleton.sequence import SkeletonFormatError, SkeletonSequence
 
@@ -78,6 +80,18 @@ def rig_provenance(rig: RigConfig, sequence_id: str | None = None) -> Provenance
         sequence_id=sequence_id,
         calibration=calibration_identity(rig),
     )
+
+
+def capture_provenance(capture_dir: Path | None, sequence_id: str | None = None) -> Provenance:
+    """Provenance of a take from its capture folder's ``rig.yaml`` (the calibration it was
+    recorded with); only the sequence id where the folder has no readable rig (imported
+    meshes)."""
+    if capture_dir is not None:
+        try:
+            return rig_provenance(load_rig(Path(capture_dir) / RIG_FILE), sequence_id)
+        except (RigConfigError, OSError):
+            pass
+    return Provenance(sequence_id=sequence_id)
 
 
 def skeleton_document(

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from stc_service.export.ply import write_ply
+from stc_service.export.provenance import Provenance
 from stc_service.export.skeleton_json import write_skeleton
 from stc_service.fileio import atomic_write_json
 from stc_service.jobs.outcome import FrameOutcome, OutcomeFormatError
@@ -67,12 +68,15 @@ class JobOutputs:
             return []
         return sorted(int(p.stem) for p in self.frames_dir.glob("[0-9]*.json") if p.stem.isdigit())
 
-    def write_sequences(self, sequences: dict[str, SkeletonSequence]) -> dict[str, Path]:
-        """Write one skeleton JSON per stage; returns stage -> path."""
+    def write_sequences(
+        self, sequences: dict[str, SkeletonSequence], provenance: Provenance | None = None
+    ) -> dict[str, Path]:
+        """Write one skeleton JSON per stage, each with the take's provenance (sequence id,
+        calibration identity; ``export/provenance.py``); returns stage -> path."""
         paths = {}
         for stage, sequence in sequences.items():
             paths[stage] = self.skeleton_path(stage)
-            write_skeleton(paths[stage], sequence)
+            write_skeleton(paths[stage], sequence, provenance)
         return paths
 
     def remove_stale_temporaries(self) -> int:

@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from drivers.recording import complete_frames, read_index
+from stc_service.export.provenance import Provenance, capture_provenance
 from stc_service.jobs import stages
 from stc_service.jobs.cluster import ClusterConfig, close_client, open_client
 from stc_service.jobs.events import EventCallback, JobEvent, ignore_event
@@ -135,6 +136,7 @@ class SequenceJob:
         task: FrameFunction,
         source_of: Callable[[int], str],
         reuse_finished: bool = False,
+        provenance: Provenance | None = None,
     ) -> None:
         if not fps > 0:
             raise ValueError(f"fps must be > 0, got {fps}")
@@ -147,6 +149,8 @@ class SequenceJob:
         self._task = task
         self._source_of = source_of
         self._reuse = reuse_finished
+        self.provenance = provenance
+        """Written into every skeleton JSON of the job (sequence id, calibration identity)."""
         self._run_id = uuid.uuid4().hex[:12]
         self._lock = threading.Lock()
         # indices of frames whose future ended (from Dask's callback thread); -1 only wakes
@@ -321,7 +325,7 @@ class SequenceJob:
                 pure=False,
             )
             sequences = future.result()
-            return sequences, self.outputs.write_sequences(sequences), ""
+            return sequences, self.outputs.write_sequences(sequences, self.provenance), ""
         except ValueError as exc:
             return {}, {}, str(exc)
         except Exception as exc:  # noqa: BLE001 -- reported as the job's failure
@@ -367,12 +371,22 @@ class WorkerQueue:
         params: PipelineParams | None = None,
         on_event: EventCallback = ignore_event,
         reuse_finished: bool = False,
+        provenance: Provenance | None = None,
     ) -> SequenceJob:
         """A job whose frame ``k`` runs ``task(source_of(k), k, out_dir, params)``."""
         params = params or PipelineParams()
         outputs = JobOutputs(Path(out_dir), params.mesh_folder)
         return SequenceJob(
-            self, name, outputs, fps, params, on_event, task, source_of, reuse_finished
+            self,
+            name,
+            outputs,
+            fps,
+            params,
+            on_event,
+            task,
+            source_of,
+            reuse_finished,
+            provenance,
         )
 
     def start_capture_job(
@@ -387,7 +401,9 @@ class WorkerQueue:
         task: FrameFunction = frame_task,
         reuse_finished: bool = False,
     ) -> SequenceJob:
-        """A job over the frame sets of a capture; submit them with ``job.submit(k)``."""
+        """A job over the frame sets of a capture; submit them with ``job.submit(k)``. Its
+        skeleton files carry the capture rig's calibration identity and, where ``name`` is
+        given (the service's sequence id), that as ``sequence_id``."""
         source = str(Path(capture_dir).resolve())
         return self.start_job(
             name or Path(capture_dir).name,
@@ -398,6 +414,7 @@ class WorkerQueue:
             params,
             on_event,
             reuse_finished,
+            capture_provenance(Path(capture_dir), name),
         )
 
     def submit_frame(

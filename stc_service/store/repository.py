@@ -20,6 +20,7 @@ from sqlalchemy import Engine, func, select
 from sqlalchemy.orm import Session, sessionmaker
 
 from drivers.recording import CaptureFormatError, CaptureLayout, complete_frames, read_index
+from stc_service.export.provenance import capture_provenance
 from stc_service.export.skeleton_json import write_skeleton
 from stc_service.fileio import atomic_write_json
 from stc_service.skeleton.document import SkeletonDocument
@@ -310,12 +311,14 @@ class SequenceStore:
         self, sequence_id: str, skeleton: SkeletonSequence | SkeletonDocument
     ) -> Path:
         """Store one stage's skeleton JSON atomically (the one writer,
-        ``export.skeleton_json.write_skeleton``, problems included) and note the stage."""
+        ``export.skeleton_json.write_skeleton``, problems included) and note the stage. The
+        file names the sequence and the calibration identity of its capture's rig."""
         self.get(sequence_id)
         if isinstance(skeleton, SkeletonDocument):
             skeleton = SkeletonSequence.from_document(skeleton)
         path = self.files.skeleton_path(sequence_id, skeleton.stage)
-        write_skeleton(path, skeleton)
+        provenance = capture_provenance(self.files.capture_dir(sequence_id), sequence_id)
+        write_skeleton(path, skeleton, provenance)
         with self._writing() as session:
             row = self._load(session, sequence_id)
             if skeleton.stage not in row.skeleton_stages:

@@ -47,6 +47,8 @@ from stc_service.api.uploads import (
 )
 from stc_service.export.checks import ExportError
 from stc_service.export.formats import FORMATS, get_format
+from stc_service.export.options import ExportOptions
+from stc_service.export.provenance import read_provenance
 from stc_service.skeleton.sequence import SkeletonFormatError, SkeletonSequence
 from stc_service.store import (
     SequenceKind,
@@ -211,13 +213,18 @@ def get_skeleton(
         # the file was validated when stored, so it is served as it is (fast for long takes)
         return Response(data, media_type="application/json")
     exporter = get_format(format)
+    filename = f"{sequence_id}-{stage}{exporter.suffix}"
     try:
-        content = exporter.export(SkeletonSequence.from_dict(json.loads(data)))
+        doc = json.loads(data)
+        content = exporter.export(
+            SkeletonSequence.from_dict(doc),
+            ExportOptions(filename=filename),
+            read_provenance(doc),
+        )
     except (ExportError, SkeletonFormatError, json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise HTTPException(
             status.HTTP_409_CONFLICT, f"the {stage} skeleton cannot be written as {format}: {exc}"
         ) from None
-    filename = f"{sequence_id}-{stage}{exporter.suffix}"
     return Response(
         content,
         media_type=exporter.media_type,
