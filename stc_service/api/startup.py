@@ -69,14 +69,14 @@ def check_data_dir(data_dir: Path) -> None:
 
 
 def check_database(database_url: str) -> None:
-    from stc_service.store.database import make_engine
+    from stc_service.store.database import DatabaseSchemaError, make_engine
 
     try:
         engine = make_engine(database_url)
         with engine.connect() as connection:
             connection.exec_driver_sql("SELECT count(*) FROM sequences")
         engine.dispose()
-    except SQLAlchemyError as exc:
+    except (SQLAlchemyError, DatabaseSchemaError) as exc:
         reason = str(getattr(exc, "orig", None) or exc).splitlines()[0]
         raise StartupError(
             f"the database {database_url} cannot be opened ({reason}); move the file aside "
