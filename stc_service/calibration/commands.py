@@ -363,7 +363,9 @@ def rig_show_command(rig_path: Path, out_png: Path | None = None) -> RigShowSumm
     from stc_service.calibration.interchange import import_calibration
 
     rig = import_calibration(Path(rig_path))
-    png = draw_layout(rig, Path(out_png)) if out_png is not None else None
+    png = Path(out_png) if out_png is not None else None
+    if png is not None:
+        draw_layout(rig, png)
     return RigShowSummary(rig, rig_summary(rig), png)
 
 
