@@ -66,6 +66,11 @@ class Settings(BaseSettings):
         default=4096.0, ge=256, description="Address space of the process that checks it."
     )
     max_capture_frames: int = Field(default=36_000, gt=0, description="Longest capture accepted.")
+    strict_views: bool = Field(
+        default=False,
+        description="An unusable camera image fails its frame (default: the view is dropped "
+        "like a missing one and recorded in the frame's problems).",
+    )
     allow_open_bind: bool = Field(
         default=False,
         description="Serve on a non-loopback address without STC_API_TOKEN (refused otherwise).",

@@ -16,12 +16,22 @@ def _add_workers(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
+def _add_strict_views(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--strict-views",
+        action="store_true",
+        help="an unusable camera image fails its frame (default: the view is dropped and "
+        "recorded, like a missing one)",
+    )
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("reconstruct", help="capture directory -> one body mesh (PLY) per frame")
     p.add_argument("capture_dir", type=Path, help="recorded capture directory")
     p.add_argument("-o", "--out", type=Path, required=True, help="mesh directory to write")
     p.add_argument("--debug", type=Path, default=None, help="also write a contact sheet here")
     p.add_argument("--debug-frame", type=int, default=None, help="its frame (default: middle)")
+    _add_strict_views(p)
     _add_workers(p)
     p.set_defaults(func=_cmd_pipeline, target="reconstruct")
 
@@ -29,6 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("capture_dir", type=Path, help="recorded capture directory")
     p.add_argument("-o", "--out", type=Path, required=True, help="skeleton JSON (final stage)")
     p.add_argument("--plot", type=Path, default=None, help="also draw the skeleton to this PNG")
+    _add_strict_views(p)
     _add_workers(p)
     p.set_defaults(func=_cmd_pipeline, target="process")
 
@@ -48,11 +59,13 @@ def _cmd_pipeline(args: argparse.Namespace) -> int:
     from stc_service.jobs import commands
     from stc_service.jobs.cluster import ClusterUnavailableError
     from stc_service.jobs.errors import JobInputError
+    from stc_service.jobs.params import PipelineParams
 
     if args.workers < 1:
         raise UserError("--workers must be >= 1")
     common = {"workers": args.workers, "scheduler": args.scheduler}
     progress = not args.no_progress
+    views = PipelineParams().with_strict_views(getattr(args, "strict_views", False))
     if getattr(args, "debug", None) is not None:
         from stc_service.diagnostics import DiagnosticsError, write_debug_sheet
 
@@ -64,11 +77,11 @@ def _cmd_pipeline(args: argparse.Namespace) -> int:
     try:
         if args.target == "reconstruct":
             summary = commands.reconstruct_command(
-                args.capture_dir, args.out, progress=progress, **common
+                args.capture_dir, args.out, progress=progress, params=views, **common
             )
         elif args.target == "process":
             summary = commands.process_command(
-                args.capture_dir, args.out, progress=progress, **common
+                args.capture_dir, args.out, progress=progress, params=views, **common
             )
         else:
             summary = commands.skeleton_command(

@@ -182,7 +182,7 @@ def format_summary(summary: JobSummary, target: Path | None = None) -> list[str]
             "  s/frame: " + ", ".join(f"{k} {v:.2f}" for k, v in stages.items() if "." not in k)
         )
     if not summary.ok:
-        lines.append(f"  no skeleton: {summary.error}")
+        lines.append(f"  failed: {summary.error}")
     else:
         lines.append(f"  -> {target or summary.out_dir}")
     return lines

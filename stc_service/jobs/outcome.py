@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+from collections import Counter
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -116,3 +118,16 @@ def points_from_array(joints: np.ndarray) -> tuple[Point | None, ...]:
         else:
             out.append(None)
     return tuple(out)
+
+
+def failure_summary(outcomes: Sequence[FrameOutcome]) -> str:
+    """Where the failed frames failed, by stage, with the first reason of the commonest
+    stage: ``"30 at reconstruct, first: frame 0: hull_collapsed: ..."``."""
+    failed = [o for o in outcomes if not o.ok]
+    if not failed:
+        return "no frame failed"
+    stages = Counter(o.stage or "unknown" for o in failed)
+    commonest = stages.most_common(1)[0][0]
+    first = next(o for o in failed if (o.stage or "unknown") == commonest)
+    counts = ", ".join(f"{n} at {stage}" for stage, n in stages.most_common())
+    return f"{counts}; first: frame {first.index}: {first.error}"

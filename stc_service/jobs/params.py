@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 from stc_service.reconstruction.pipeline import ReconstructionParams
@@ -72,3 +72,10 @@ class PipelineParams:
                 f"mesh_folder must be a relative folder inside the output directory, "
                 f"got {self.mesh_folder!r}"
             )
+
+    def with_strict_views(self, strict: bool) -> PipelineParams:
+        """These parameters with an unusable view failing its frame (``strict``) or dropped
+        like a missing view and recorded (the default)."""
+        reconstruction = self.reconstruction or ReconstructionParams()
+        policy: Literal["fail", "drop"] = "fail" if strict else "drop"
+        return replace(self, reconstruction=replace(reconstruction, on_bad_view=policy))

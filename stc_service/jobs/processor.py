@@ -220,5 +220,6 @@ def create_processor(settings: Settings) -> QueueProcessor:
             scheduler=settings.dask_scheduler,
             workers=settings.workers,
             dashboard=settings.dask_dashboard,
-        )
+        ),
+        PipelineParams(mesh_folder=".").with_strict_views(settings.strict_views),
     )

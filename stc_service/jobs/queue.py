@@ -36,7 +36,7 @@ from stc_service.jobs import stages
 from stc_service.jobs.cluster import ClusterConfig, close_client, open_client
 from stc_service.jobs.events import EventCallback, JobEvent, ignore_event
 from stc_service.jobs.meshes import list_mesh_files
-from stc_service.jobs.outcome import FrameOutcome
+from stc_service.jobs.outcome import FrameOutcome, failure_summary
 from stc_service.jobs.outputs import JobOutputs
 from stc_service.jobs.params import PipelineParams
 from stc_service.jobs.tasks import frame_task, mesh_task, sequence_task
@@ -287,6 +287,8 @@ class SequenceJob:
         sequence_s = time.monotonic() - sequence_start
         elapsed = time.monotonic() - self._started
         failed = sum(1 for o in outcomes if not o.ok)
+        if not error and n and failed == n and not self.params.extract_skeleton:
+            error = f"no frame was reconstructed ({failure_summary(outcomes)})"
         if error:
             self.on_event(JobEvent("failed", self.name, done=n, total=n, message=error))
         else:
