@@ -26,7 +26,7 @@ from urllib.parse import urlsplit
 from fastapi import HTTPException, status
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from stc_service.api.security import check_token
+from stc_service.api.security import bearer_token, check_token
 
 WRITE_METHODS = frozenset({"POST", "PUT", "PATCH", "DELETE"})
 JSON_TYPES = frozenset({"application/json"})
@@ -64,16 +64,6 @@ def _header(scope: Scope, name: bytes) -> str | None:
         if key == name:
             return str(value.decode("latin-1"))
     return None
-
-
-def _bearer(scope: Scope) -> str | None:
-    header = _header(scope, b"authorization")
-    if not header:
-        return None
-    scheme, _, value = header.partition(" ")
-    if scheme.lower() != "bearer" or not value.strip():
-        return None
-    return value.strip()
 
 
 def cross_origin_reason(scope: Scope) -> str | None:
@@ -167,7 +157,7 @@ class RequestGuard:
                 f"cross-origin writes are refused ({reason}); use the status page of this "
                 "service, or a client that is not a browser",
             )
-        presented = _bearer(scope)
+        presented = bearer_token(_header(scope, b"authorization"))
         check_token(self.expected_token(), presented)
         is_upload = scope["method"] == "POST" and scope["path"].rstrip("/") == "/sequences"
         limit = self.upload_limit() if is_upload else JSON_BODY_LIMIT

@@ -15,8 +15,8 @@ from fastapi import HTTPException, Request, status
 TOKEN_COOKIE = "stc_token"
 
 
-def _bearer(request: Request) -> str | None:
-    header = request.headers.get("authorization")
+def bearer_token(header: str | None) -> str | None:
+    """The token of an ``Authorization: Bearer <token>`` header value, or None."""
     if not header:
         return None
     scheme, _, value = header.partition(" ")
@@ -40,4 +40,8 @@ def check_token(expected: str | None, presented: str | None) -> None:
 
 
 def read_token(request: Request) -> str | None:
-    return _bearer(request) or request.cookies.get(TOKEN_COOKIE) or None
+    return (
+        bearer_token(request.headers.get("authorization"))
+        or request.cookies.get(TOKEN_COOKIE)
+        or None
+    )
