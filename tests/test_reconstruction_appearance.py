@@ -126,3 +126,21 @@ def test_a_trunk_missing_from_most_views_fails_as_a_collapsed_hull(rig_and_param
     masks, _ = silhouettes_of(images, frame.plates, cameras, params, {})
     sheet = contact_sheet(images, masks, cameras, None, tile_width=64)
     assert sheet.shape[1] == 8 * 64 and sheet.dtype == np.uint8
+
+
+def test_the_floor_vote_adds_no_rim_along_the_legs_in_the_default_studio(rig_and_params) -> None:  # type: ignore[no-untyped-def]
+    """The legs stand in their own shadow: the floor pixel beside a leg is still shadow.
+
+    The vote's blurred ratio next to a dark trouser leg is darker than the shadow's, so
+    before the unblurred ratio was also tried, a one-pixel rim along both legs counted as
+    the person (extra pixels 0.07 % -> 0.9 % of the person's pixels at 0.25 scale).
+    """
+    rig, cameras, params = rig_and_params
+    (frame,) = render_case(SweepCase("default", "default"), rig, [1.0])
+    before, _ = silhouettes_of(frame.images, frame.plates, cameras, _baseline(params), {})
+    vote_only = replace(params, fill=None, consistency=None)
+    after, _ = silhouettes_of(frame.images, frame.plates, cameras, vote_only, {})
+    _, extra_before = _errors(before, frame.masks)
+    missing_after, extra_after = _errors(after, frame.masks)
+    assert extra_after < 1.5 * extra_before + 0.001
+    assert missing_after < 0.01

@@ -235,9 +235,14 @@ def shadow_allowed(
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1,) * 2)
     lightest_near = np.asarray(cv2.dilate(lightest, kernel))
     darkest_near = np.asarray(cv2.erode(darkest, kernel))
-    img = _blurred(image, params.blur_sigma_px)
-    bg = _blurred(plate, params.blur_sigma_px)
-    ratio, _, _ = _colour_model(img, bg)
     tol = params.ratio_tolerance
     floor = np.maximum(darkest_near - tol, shadow.darkest - tol)
-    return (lightest_near > 0) & (ratio >= floor) & (ratio <= lightest_near + tol)
+    within = np.zeros((h, w), bool)
+    # the blurred ratio divides the noise, but next to a dark leg it is pulled below the
+    # shadow's: the floor pixel beside the leg then counted as the person (a one-pixel rim
+    # along every leg standing in its shadow, 0.9 % of the default studio's person pixels),
+    # so a pixel whose own (unblurred) ratio fits qualifies too
+    for sigma in (params.blur_sigma_px, 0.0):
+        ratio, _, _ = _colour_model(_blurred(image, sigma), _blurred(plate, sigma))
+        within |= (ratio >= floor) & (ratio <= lightest_near + tol)
+    return (lightest_near > 0) & within
