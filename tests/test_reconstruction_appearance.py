@@ -75,7 +75,9 @@ def test_a_hard_floor_shadow_is_background_but_a_black_suit_is_not(rig_and_param
     _, extra_before = _errors(before, frame.masks)
     missing_after, extra_after = _errors(after, frame.masks)
     assert extra_before > 0.1  # the shadow counted as the person
-    assert extra_after < 0.04 and missing_after < 0.03
+    # missing 2.9 % -> 3.05 % (extra 2.4 % -> 1.9 %) when the shadow beside a leg counted
+    # as shadow again (the rim test below): at this scale a pixel is 2.5 cm
+    assert extra_after < 0.04 and missing_after < 0.035
 
 
 def _trunk_masks(
@@ -133,7 +135,9 @@ def test_the_floor_vote_adds_no_rim_along_the_legs_in_the_default_studio(rig_and
 
     The vote's blurred ratio next to a dark trouser leg is darker than the shadow's, so
     before the unblurred ratio was also tried, a one-pixel rim along both legs counted as
-    the person (extra pixels 0.07 % -> 0.9 % of the person's pixels at 0.25 scale).
+    the person (extra pixels 0.07 % -> 0.9 % of the person's pixels at 0.25 scale). The
+    fill's gate (``FillParams.min_median_gap``) is shown at 0.25 by bench_appearance only:
+    at this scale the slack is a larger fraction of a view and the gate does not engage.
     """
     rig, cameras, params = rig_and_params
     (frame,) = render_case(SweepCase("default", "default"), rig, [1.0])

@@ -48,6 +48,18 @@ class FillParams:
     min_evidence: float = 0.0
     min_views: int = 16
     """With fewer views the tolerant hull is no tighter than the hull: nothing to gain."""
+    min_median_gap: float = 0.0
+    """Fill only when the views disagree (0 = always): when the median view misses less
+    than this fraction of its own pixels from the tolerant hull's projection, the
+    silhouettes are taken as whole and what the hull vouches for as its own slack
+    (concavities at the neck, armpits and crotch that few views see open: 0.5 % of the
+    person's pixels, all wrong, in the default studio; the mottled suit's views miss a
+    median 2 %). Measured at 0.01 (bench_appearance, 0.25 scale): default studio 0.74 % ->
+    0.24 % median view, mesh 0.32 -> 0.30 cm, mottled unchanged, but hard-light / dark
+    mesh 0.78 -> 1.64 cm (its fill is needed though its median gap is small), so off."""
+    min_view_gap: float = 0.05
+    """... but a view missing at least this fraction is filled all the same (one view that
+    lost a limb while the others are whole)."""
 
 
 def hull_projection(hull: VoxelField, cam: CameraCalib) -> np.ndarray:
@@ -102,15 +114,24 @@ def fill_from_views(
     if params.erode_px > 0:
         r = params.erode_px
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+    extras: dict[str, np.ndarray] = {}
+    for view in views:
+        vouched = hull_projection(hull, view.camera)
+        if kernel is not None:
+            vouched = np.asarray(cv2.erode(vouched.astype(np.uint8), kernel)).astype(bool)
+        extras[view.camera.id] = vouched & ~masks[view.camera.id]
+    gaps = {c: float(extras[c].sum()) / max(int(masks[c].sum()), 1) for c in extras}
+    if not gaps:
+        return dict(masks), dict(sdfs), 0
+    whole = float(np.median(list(gaps.values()))) < params.min_median_gap
     out_masks: dict[str, np.ndarray] = {}
     out_sdfs: dict[str, np.ndarray] = {}
     added = 0
     for view in views:
         cam_id = view.camera.id
-        vouched = hull_projection(hull, view.camera)
-        if kernel is not None:
-            vouched = np.asarray(cv2.erode(vouched.astype(np.uint8), kernel)).astype(bool)
-        extra = vouched & ~masks[cam_id]
+        extra = extras[cam_id]
+        if whole and gaps[cam_id] < params.min_view_gap:
+            extra = np.zeros_like(extra)
         if extra.any() and evidence is not None and params.min_evidence > 0:
             extra &= evidence(cam_id) >= params.min_evidence
         if extra.any():
