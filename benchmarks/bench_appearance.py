@@ -56,10 +56,15 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=1)
     parser.add_argument("--scale", type=float, default=0.25)
     parser.add_argument("--mesh", action="store_true", help="also reconstruct the meshes")
+    parser.add_argument(
+        "--no-fill", action="store_true", help="current code without the cross-view filling"
+    )
     args = parser.parse_args()
     rig = load_rig(REPO / "rig_config" / "sim-50.yaml", render_scale=args.scale)
     cameras = camera_calibs(rig)
     current = ReconstructionParams(volume=volume_box(rig), refine=None)
+    if args.no_fill:
+        current = replace(current, fill=None)
     baseline = replace(current, floor_shadow=None, adapt_noise=False, consistency=None, fill=None)
     cases = [SWEEP[i] for i in (args.cases if args.cases is not None else range(len(SWEEP)))]
     print(

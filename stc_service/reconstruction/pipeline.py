@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
@@ -75,6 +75,10 @@ class ReconstructionParams:
     adapt_noise : scale each camera's thresholds by its noise, measured on frame - plate
     consistency : the hull-collapse check; None skips it
     fill : cross-view filling of the silhouettes (``fill.py``); None skips it
+    fill_only_on_collapse : reconstruct without the filling first and fill only when that
+        hull collapses (``HULL_COLLAPSED``): always filling fuses arms held at the sides into
+        the trunk at 1/8 scale and adds 0.6 % wrong pixels in the default studio, while the
+        filling is what rescues a suit of the backdrop's hue (docs/appearance.md)
     """
 
     silhouette: SilhouetteParams = field(default_factory=SilhouetteParams)
@@ -90,6 +94,7 @@ class ReconstructionParams:
     adapt_noise: bool = True
     consistency: ConsistencyParams | None = field(default_factory=ConsistencyParams)
     fill: FillParams | None = field(default_factory=FillParams)
+    fill_only_on_collapse: bool = True
 
     def __post_init__(self) -> None:
         if self.on_bad_view not in ("fail", "drop"):
@@ -299,6 +304,23 @@ def reconstruct_frame(
         NO_PERSON, OUTSIDE_VOLUME, MESHING_FAILED)
     """
     params = params or ReconstructionParams()
+    if params.fill is None or not params.fill_only_on_collapse:
+        return _reconstruct_once(images, backgrounds, cameras, params)
+    try:
+        return _reconstruct_once(images, backgrounds, cameras, replace(params, fill=None))
+    except ReconstructionError as exc:
+        if exc.reason is not FailureReason.HULL_COLLAPSED:
+            raise
+    return _reconstruct_once(images, backgrounds, cameras, params)
+
+
+def _reconstruct_once(
+    images: Mapping[str, np.ndarray],
+    backgrounds: Mapping[str, np.ndarray],
+    cameras: Sequence[CameraCalib],
+    params: ReconstructionParams,
+) -> FrameMesh:
+    """:func:`reconstruct_frame` with ``params`` as they are (no fill fallback)."""
     start = time.perf_counter()
     timings: dict[str, float] = {}
     known = [cam for cam in cameras if cam.id in images]
