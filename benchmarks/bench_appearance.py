@@ -25,7 +25,7 @@ import numpy as np
 from drivers.config import load_rig
 from drivers.sim.appearance_sweep import SWEEP, render_case
 from stc_service.jobs.capture_io import camera_calibs, volume_box
-from stc_service.reconstruction.errors import ReconstructionError
+from stc_service.reconstruction.errors import FailureReason, ReconstructionError
 from stc_service.reconstruction.metrics import surface_distance
 from stc_service.reconstruction.pipeline import (
     ReconstructionParams,
@@ -48,6 +48,21 @@ def silhouette_errors(
         wrong.append(float((mask ^ true).sum()) / area)
         missing.append(float((true & ~mask).sum()) / area)
     return np.array(wrong), np.array(missing)
+
+
+def product_silhouettes(frame, cameras, params):  # type: ignore[no-untyped-def]
+    """The silhouettes ``reconstruct_frame`` meshes with ``params``: with
+    ``fill_only_on_collapse``, the unfilled ones unless their hull collapses."""
+    if params.fill is not None and params.fill_only_on_collapse:
+        unfilled = replace(params, fill=None)
+        try:
+            reconstruct_frame(frame.images, frame.plates, cameras, unfilled)
+            params = unfilled
+        except ReconstructionError as exc:
+            if exc.reason is not FailureReason.HULL_COLLAPSED:
+                params = unfilled
+    masks, _ = silhouettes_of(frame.images, frame.plates, cameras, params, {})
+    return masks
 
 
 def main() -> None:
@@ -84,7 +99,7 @@ def main() -> None:
         for k, frame in enumerate(frames):
             row = f"{case.label + f'@{k}':<34}"
             for params in (baseline, current):
-                masks, _ = silhouettes_of(frame.images, frame.plates, cameras, params, {})
+                masks = product_silhouettes(frame, cameras, params)
                 wrong, missing = silhouette_errors(masks, frame.masks)
                 row += (
                     f" {100 * np.median(wrong):7.2f} / {100 * wrong.max():7.2f}"
