@@ -106,3 +106,7 @@ def test_a_disk_failure_mid_capture_counts_what_is_on_disk_and_can_be_deleted(
     assert client.delete(f"/sequences/{sid}", headers=AUTH).status_code == 204
     assert not store.files.sequence_dir(sid).exists()
     assert _status(client, sid) == "deleted"
+    # the failed take left no camera armed: the next one records
+    again = client.post("/capture", json={"frames": 2}, headers=AUTH).json()["sequence_id"]
+    wait_for(lambda: _status(client, again) != "capturing", 60)
+    assert _status(client, again) == "captured", client.get(f"/sequences/{again}").json()

@@ -70,8 +70,8 @@ def run_capture(
     writer.on_stored = on_stored
     writer.write_backgrounds(rig.clean_plates())
     done = 0
+    frames = rig.capture(n_frames, fps)
     try:
-        frames = rig.capture(n_frames, fps)
         t0 = time.monotonic()
         for frame_set in frames:
             grab_s += time.monotonic() - t0
@@ -81,7 +81,6 @@ def run_capture(
                 on_progress(CaptureProgress(done, n_frames, frame_set, time.monotonic() - start))
             if stop is not None and stop.is_set() and done < n_frames:
                 status = "interrupted"
-                frames.close()
                 break
             t0 = time.monotonic()
         triggered_s = time.monotonic() - start
@@ -92,6 +91,7 @@ def run_capture(
         status, error = "failed", f"{type(exc).__name__}: {exc}"
         raise
     finally:
+        frames.close()  # disarms the cameras now, not when the generator is collected
         meta = writer.finish(status, error)  # type: ignore[arg-type]
     if meta["status"] == "failed" and status != "failed":  # the writer failed
         raise RuntimeError(f"capture failed: {meta['error']}")
