@@ -51,7 +51,7 @@ def write_debug_sheet(
     index = capture.frame_indices[len(capture.frame_indices) // 2] if frame is None else frame
     if index not in capture.frame_indices:
         raise DiagnosticsError(
-            f"--debug-frame {index}: the capture has frames {capture.frame_indices[0]}.."
+            f"frame {index}: the capture has frames {capture.frame_indices[0]}.."
             f"{capture.frame_indices[-1]}"
         )
     params = replace(params or ReconstructionParams(), volume=capture.volume, on_bad_view="drop")

@@ -16,6 +16,7 @@ def error_responses(*codes: int) -> dict[int | str, dict[str, Any]]:
         413: "The upload is larger than the limit.",
         415: "The upload is not a tar or zip archive.",
         422: "The request is not valid; the detail says why.",
+        429: "Busy with the same kind of request; retry after the Retry-After seconds.",
     }
     return {
         c: {

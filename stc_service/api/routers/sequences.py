@@ -82,7 +82,7 @@ def _existing(store: SequenceStore, sequence_id: str) -> SequenceRecord:
     return record
 
 
-def _with_files(store: SequenceStore, sequence_id: str) -> SequenceRecord:
+def with_files(store: SequenceStore, sequence_id: str) -> SequenceRecord:
     record = _existing(store, sequence_id)
     if record.status is SequenceStatus.DELETED:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"sequence {sequence_id} was deleted")
@@ -128,7 +128,7 @@ def get_sequence(sequence_id: SequenceId, store: StoreDep) -> SequenceDetail:
     summary="Delete a sequence's files (its row stays, as 'deleted')",
 )
 def delete_sequence(sequence_id: SequenceId, store: StoreDep) -> Response:
-    record = _with_files(store, sequence_id)
+    record = with_files(store, sequence_id)
     if record.status in (SequenceStatus.CAPTURING, SequenceStatus.PROCESSING):
         raise HTTPException(
             status.HTTP_409_CONFLICT,
@@ -149,7 +149,7 @@ def delete_sequence(sequence_id: SequenceId, store: StoreDep) -> Response:
 def process_sequence(
     sequence_id: SequenceId, store: StoreDep, pipeline: PipelineDep
 ) -> ProcessAccepted:
-    record = _with_files(store, sequence_id)
+    record = with_files(store, sequence_id)
     if record.status is SequenceStatus.PROCESSING:
         raise HTTPException(status.HTTP_409_CONFLICT, f"sequence {sequence_id} is processing")
     if not pipeline.available:
@@ -189,7 +189,7 @@ def get_skeleton(
     stage: Literal["initial", "aligned", "final", "truth"] = "final",
     format: Literal["json", "csv", "bvh", "trc", "c3d", "gltf"] = "json",
 ) -> Response:
-    record = _with_files(store, sequence_id)
+    record = with_files(store, sequence_id)
     path = store.skeleton_file(sequence_id, stage)
     if path is None:
         if record.status in PENDING:
@@ -248,7 +248,7 @@ def get_skeleton(
     summary="The mesh of one frame (PLY)",
 )
 def get_frame_mesh(sequence_id: SequenceId, frame_index: FrameIndex, store: StoreDep) -> Response:
-    _with_files(store, sequence_id)
+    with_files(store, sequence_id)
     path = store.files.frame_mesh(sequence_id, frame_index)
     if path is None:
         raise HTTPException(
@@ -300,7 +300,7 @@ def _png_of(path: os.PathLike[str]) -> bytes:
 def get_frame_image(
     sequence_id: SequenceId, frame_index: FrameIndex, camera_id: CameraId, store: StoreDep
 ) -> Response:
-    record = _with_files(store, sequence_id)
+    record = with_files(store, sequence_id)
     path = store.files.frame_image(sequence_id, frame_index, camera_id)
     if path is None:
         reason = (
