@@ -7,9 +7,11 @@ The service runs in its own process (``stc serve``'s app on the pylon emulator r
 resolution, software trigger; no worker queue, so processing does not compete with the
 capture). Printed: the frame-set rate held against the trigger rate (whole take, first and
 last minute), dropped and missing views, the server's memory in the first and the last
-minute (and their ratio), the events each listener got, the polling latency, and whether
-every frame set is complete on disk. The emulator renders its test pattern on the host,
-so on a small machine its CPU competes with the service's.
+minute (and their ratio), the events each listener got, the polling latency, whether
+every frame set is complete on disk, the server's CPU per frame set, the trigger skew
+(timestamp spread) and the machine's load average during the take. The emulator renders
+its test pattern on the host, and the 50 listeners run in this process, so on a small
+machine their CPU competes with the service's.
 """
 
 from __future__ import annotations
@@ -74,10 +76,14 @@ def serve(data_dir: Path, rig: Path, port: int) -> None:
 @dataclass
 class Listener:
     events: int = 0
+    capture_events: int = 0
     errors: list[str] = field(default_factory=list)
+    triggered: list[tuple[float, int]] = field(default_factory=list)
+    """(monotonic s, frame sets triggered): the ``done`` of each capture progress event."""
 
 
 def listen(url: str, listener: Listener, stop: threading.Event) -> None:
+    kind = ""
     try:
         with (
             httpx.Client(timeout=httpx.Timeout(10.0, read=30.0)) as client,
@@ -86,6 +92,12 @@ def listen(url: str, listener: Listener, stop: threading.Event) -> None:
             for line in response.iter_lines():
                 if line.startswith("event:"):
                     listener.events += 1
+                    kind = line.partition(":")[2].strip()
+                    listener.capture_events += kind == "capture"
+                elif kind == "capture" and line.startswith("data:"):
+                    data = json.loads(line.partition(":")[2])
+                    if data.get("phase") == "capturing":
+                        listener.triggered.append((time.monotonic(), int(data["done"])))
                 if stop.is_set():
                     return
     except httpx.HTTPError as exc:
@@ -152,12 +164,19 @@ def run(args, url, server, n_frames, data_dir, complete_frames) -> None:  # type
         t.start()
     time.sleep(2)
     process = psutil.Process(server.pid)
+
+    def server_cpu_s() -> float:
+        procs = [process, *process.children(recursive=True)]
+        return sum(sum(p.cpu_times()[:2]) for p in procs)
+
+    cpu0, client_cpu0 = server_cpu_s(), time.process_time()
     started = client.post("/capture", json={"frames": n_frames, "fps": args.fps})
     if started.status_code != 202:
         raise SystemExit(f"POST /capture: {started.status_code} {started.text}")
     sid = started.json()["sequence_id"]
     t0 = time.monotonic()
     samples: list[tuple[float, int, int]] = []  # (s since start, frames captured, server RSS)
+    loads: list[float] = []  # the machine's 1-minute load average at each sample
     latencies: list[float] = []
     status = "capturing"
     poll_failures = 0
@@ -180,8 +199,10 @@ def run(args, url, server, n_frames, data_dir, complete_frames) -> None:  # type
             c.memory_info().rss for c in process.children(recursive=True)
         )
         samples.append((time.monotonic() - t0, detail["frames_captured"], rss))
+        loads.append(os.getloadavg()[0])
         time.sleep(args.poll_s)
     stop.set()
+    cpu_s, client_cpu_s = server_cpu_s() - cpu0, time.process_time() - client_cpu0
     detail = client.get(f"/sequences/{sid}").json()
     cameras = client.get("/rig").json()["cameras"]
     elapsed = detail["timings"].get("capture", samples[-1][0])
@@ -193,6 +214,7 @@ def run(args, url, server, n_frames, data_dir, complete_frames) -> None:  # type
         if len(list((capture_dir / "frames" / f"{k:06d}").iterdir())) == N_CAMERAS
     )
     meta = json.loads((capture_dir / "capture.json").read_text())
+    spreads = sorted(f["spread_ns"] / 1e6 for f in meta["frames"])
 
     window = min(60.0, elapsed / 3)
 
@@ -209,7 +231,21 @@ def run(args, url, server, n_frames, data_dir, complete_frames) -> None:  # type
     first_rss, last_rss = rss_mean(0, window), rss_mean(end - window, end)
     dropped = sum(c["frames_dropped"] for c in cameras)
     missing = sum(len(m["cameras"]) for m in detail["missing_views"])
-    events = [lst.events for lst in listeners]
+    events = [lst.capture_events for lst in listeners]
+    triggered = [(t - t0, n) for t, n in listeners[0].triggered]
+
+    def trigger_rate(lo: float, hi: float) -> float:
+        inside = [(t, n) for t, n in triggered if lo <= t <= hi]
+        if len(inside) < 2 or inside[-1][0] == inside[0][0]:
+            return float("nan")
+        return (inside[-1][1] - inside[0][1]) / (inside[-1][0] - inside[0][0])
+
+    def backlog(t: float) -> int:
+        """Frame sets triggered but not yet in the store (written or queued) at ``t``."""
+        done = max((n for s, n in triggered if s <= t), default=0)
+        return done - max((n for s, n, _ in samples if s <= t), default=0)
+
+    trigger_end = triggered[-1][0] if triggered else 0.0
     lat = sorted(latencies)
     print(
         f"soak: {args.minutes:g} min, {N_CAMERAS} emulated pylon cameras at {width}x{height}, "
@@ -222,8 +258,16 @@ def run(args, url, server, n_frames, data_dir, complete_frames) -> None:  # type
         f"(ratio to the trigger rate {detail['frames_captured'] / elapsed / args.fps:.3f})"
     )
     print(
-        f"  rate in the first {window:.0f} s {rate(0, window):.2f}/s, in the last "
+        f"  stored: rate in the first {window:.0f} s {rate(0, window):.2f}/s, in the last "
         f"{window:.0f} s {rate(end - window, end):.2f}/s"
+    )
+    print(
+        f"  trigger loop: {triggered[-1][1] if triggered else 0} frame sets triggered in "
+        f"{trigger_end:.1f} s, rate in the first {window:.0f} s "
+        f"{trigger_rate(0, window):.2f}/s, in the last {window:.0f} s "
+        f"{trigger_rate(trigger_end - window, trigger_end):.2f}/s; frame sets waiting for "
+        f"the writer (or the store's 0.5 s batch) at most "
+        f"{max((backlog(t) for t, _, _ in samples), default=0)}"
     )
     print(
         f"  dropped frames (cameras) {dropped}, missing views {missing}, flagged frame sets "
@@ -234,13 +278,29 @@ def run(args, url, server, n_frames, data_dir, complete_frames) -> None:  # type
         f"last {window:.0f} s {last_rss:.0f} MiB, ratio {last_rss / first_rss:.3f}"
     )
     print(
-        f"  /events: {min(events)}..{max(events)} events per listener, "
+        f"  /events: {min(events)}..{max(events)} capture events per listener (of "
+        f"{detail['frames_captured'] + 2}: started, one per frame set, the end), "
         f"{sum(len(lst.errors) for lst in listeners)} listener errors"
     )
     print(
         f"  polling latency p50 {1e3 * lat[len(lat) // 2]:.1f} ms, "
         f"p95 {1e3 * lat[int(len(lat) * 0.95)]:.1f} ms, max {1e3 * lat[-1]:.0f} ms over "
         f"{len(lat)} requests; {poll_failures} failed or slower than {POLL_TIMEOUT_S:.0f} s"
+    )
+    print(
+        f"  server CPU {1e3 * cpu_s / max(1, detail['frames_captured']):.1f} ms per frame set "
+        f"({100 * cpu_s / elapsed:.0f} % of one core over the take); this client's "
+        f"{args.listeners} listeners and poller {100 * client_cpu_s / elapsed:.0f} %"
+    )
+    if spreads:
+        print(
+            f"  trigger skew (timestamp spread in a frame set) median "
+            f"{spreads[len(spreads) // 2]:.2f} ms, p95 {spreads[int(len(spreads) * 0.95)]:.2f} "
+            f"ms, max {spreads[-1]:.2f} ms"
+        )
+    print(
+        f"  machine load average (1 min) during the take: mean {statistics.mean(loads):.1f}, "
+        f"max {max(loads):.1f} on {os.cpu_count()} cores"
     )
     print(
         f"  on disk: {len(on_disk)} complete frame sets, {full_sets} with all {N_CAMERAS} "

@@ -161,6 +161,10 @@ class Camera(abc.ABC):
     """
 
     backend: str = "abstract"
+    buffered_grab: bool = False
+    """``grab`` only takes a frame the driver's own threads have already received (or waits
+    for one): no work worth a thread of its own, so the rig collects these cameras one after
+    another against one deadline instead of on its grab threads."""
 
     def __init__(self, camera_id: str) -> None:
         self.camera_id = camera_id

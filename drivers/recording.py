@@ -184,7 +184,10 @@ def encode_image(image: np.ndarray, image_format: ImageFormat) -> bytes:
     import cv2
 
     bgr = cv2.cvtColor(image, cv2.COLOR_RGB2BGR) if image.ndim == 3 else image
-    ok, data = cv2.imencode(".png", bgr, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    # one row filter (Up) instead of libpng's try-all-five: as small on camera images, 1.5x
+    # (noisy renders) to 3.8x (flat test patterns) faster
+    params = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_UP]
+    ok, data = cv2.imencode(".png", bgr, params)
     if not ok:
         raise ValueError("PNG encoding failed")
     return data.tobytes()

@@ -221,15 +221,34 @@ class Rig:
                     self._last_error[cam.camera_id] = str(exc)
 
     def _collect(self, cameras: list[Camera]) -> tuple[dict[str, Frame], list[str]]:
-        def grab(cam: Camera) -> Frame | CameraError:
+        """Grab one frame from each camera: each gets ``grab_timeout_s`` from the start.
+
+        Cameras with a ``buffered_grab`` are taken in turn on this thread, each waiting at
+        most until the common deadline (with 50 of them a thread hand-off per frame cost
+        about as much CPU as the grabs themselves); the others on the grab threads.
+        """
+
+        def grab(cam: Camera, timeout_s: float) -> Frame | CameraError:
             try:
-                return cam.grab(self.grab_timeout_s)
+                return cam.grab(timeout_s)
             except CameraError as exc:
                 return exc
 
+        pooled = [c for c in cameras if not c.buffered_grab]
+        futures = {
+            c.camera_id: self._grab_pool().submit(grab, c, self.grab_timeout_s) for c in pooled
+        }
+        deadline = time.monotonic() + self.grab_timeout_s
+        results: dict[str, Frame | CameraError] = {}
+        for cam in cameras:
+            if cam.buffered_grab:
+                # a frame already received is returned at once, even past the deadline
+                results[cam.camera_id] = grab(cam, max(0.001, deadline - time.monotonic()))
         frames: dict[str, Frame] = {}
         missing: list[str] = []
-        for cam, result in zip(cameras, self._grab_pool().map(grab, cameras), strict=True):
+        for cam in cameras:
+            done = results.get(cam.camera_id)
+            result = done if done is not None else futures[cam.camera_id].result()
             if isinstance(result, Frame):
                 frames[cam.camera_id] = result
             else:

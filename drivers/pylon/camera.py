@@ -91,6 +91,7 @@ class PylonCamera(SerialNumberCamera[PylonOptions]):
     sensor ROI (at offset 0, 0) on open."""
 
     backend = "pylon"
+    buffered_grab = True  # pylon's grab engine fills the buffer pool; RetrieveResult dequeues
 
     def _default_options(self) -> PylonOptions:
         return PylonOptions()

@@ -2,17 +2,24 @@
 
 ``publish`` is safe from any thread (capture and processing threads): it hands the
 event to the event loop with ``loop.call_soon_threadsafe``. A client that does not keep
-up loses its oldest events rather than slowing anyone else down.
+up loses its oldest events rather than slowing anyone else down. Each event is encoded
+for the wire once (:attr:`Event.wire`), however many clients it goes to.
 """
 
 from __future__ import annotations
 
 import asyncio
 import itertools
+import json
+import math
 import threading
 import time
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any, Literal
+
+from fastapi.encoders import jsonable_encoder
+from fastapi.sse import format_sse_event
 
 EventType = Literal["hello", "capture", "processing", "camera", "rig", "sequence", "queue"]
 
@@ -23,6 +30,29 @@ class Event:
     type: EventType
     data: dict[str, Any]
     time: float
+
+    @cached_property
+    def wire(self) -> bytes:
+        """The server-sent event as the stream carries it (``event:``, ``data:``, ``id:``)."""
+        return format_sse_event(event=self.type, data_str=json_data(self.data), id=str(self.id))
+
+
+def json_data(data: Any) -> str:
+    """JSON for a ``data:`` field; NaN and infinities (no JSON for them) become null."""
+    try:
+        return json.dumps(jsonable_encoder(data), allow_nan=False)
+    except ValueError:
+        return json.dumps(_finite(jsonable_encoder(data)))
+
+
+def _finite(value: Any) -> Any:
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_finite(v) for v in value]
+    return value
 
 
 class EventBus:

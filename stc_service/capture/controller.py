@@ -23,10 +23,20 @@ from drivers.rig import FrameSet
 from stc_service.capture.rig_holder import RigHolder
 from stc_service.capture.session import CaptureProgress, run_capture
 from stc_service.capture.writer import CaptureWriter
-from stc_service.store import SequenceKind, SequenceRecord, SequenceStatus, SequenceStore
+from stc_service.store import (
+    SequenceKind,
+    SequenceRecord,
+    SequenceStatus,
+    SequenceStore,
+    StoredFrameSet,
+)
 
 log = logging.getLogger(__name__)
 SNAPSHOT_WAIT_S = 5.0
+STORE_EVERY_S = 0.5
+"""How often the frame sets on disk reach the store during a take (a set with missing
+views at once): each update rewrites the sequence's per-frame JSON, which grows with the
+take, so at 15 fps per set it was the committer's largest cost after a few minutes."""
 
 Publish = Callable[[Literal["capture"], dict[str, Any]], None]
 """(event type, payload) -> None: the service's event stream; callable from any thread."""
@@ -105,6 +115,8 @@ class CaptureController:
         self.frame_sets_written = 0
         self.last_frame_at: dict[str, float] = {}
         """camera id -> host time (epoch s) of its last delivered frame."""
+        self._unrecorded: list[StoredFrameSet] = []
+        self._recorded_at = 0.0
 
     @property
     def busy(self) -> bool:
@@ -151,6 +163,7 @@ class CaptureController:
     def _run(self, record: SequenceRecord, n_frames: int, fps: float) -> None:
         sid = record.id
         sink: FrameSink | None = None
+        self._unrecorded, self._recorded_at = [], time.monotonic()
         try:
             rig = self.rig.prepare(record.action)
             writer = CaptureWriter(
@@ -176,6 +189,7 @@ class CaptureController:
             log.exception("capture %s failed", sid)
             message = self.store.redact(str(exc))
             try:  # the count agrees with the complete frame sets that reached the disk
+                self._record_stored(sid)
                 kept = complete_frames(self.store.files.capture_dir(sid))
                 self.store.set_frames_captured(sid, len(kept))
                 self.store.set_status(sid, SequenceStatus.FAILED, f"capture failed: {message}")
@@ -185,6 +199,7 @@ class CaptureController:
             if sink is not None:  # the frame sets already on disk are processed
                 self.processing.close_stream(sid, sink)
             return
+        self._record_stored(sid)
         self.store.set_frames_captured(sid, summary.frames_written)
         self.store.set_timing(sid, "capture", summary.elapsed_s)
         stopped = summary.status == "interrupted" and self._operator_stop
@@ -238,13 +253,23 @@ class CaptureController:
     def _on_stored(self, sid: str, frame_set: FrameSet, sink: FrameSink | None) -> None:
         """On the writer's thread, once the frame set is on disk and in the index."""
         self.frame_sets_written += 1
-        self.store.record_frame_set(
-            sid, frame_set.trigger_index, missing=frame_set.missing, flags=frame_set.flags
+        self._unrecorded.append(
+            StoredFrameSet(frame_set.trigger_index, frame_set.missing, frame_set.flags)
         )
+        if frame_set.missing or time.monotonic() - self._recorded_at >= STORE_EVERY_S:
+            self._record_stored(sid)
         if sink is not None:
             sink.add(frame_set.trigger_index)
         if self.previews.due():
             self.previews.update({c: f.image for c, f in frame_set.frames.items()})
+
+    def _record_stored(self, sid: str) -> None:
+        """The frame sets stored since the last call, into the store (the committer's
+        thread during the take, the capture thread once the writer has finished)."""
+        batch, self._unrecorded = self._unrecorded, []
+        self._recorded_at = time.monotonic()
+        if batch:
+            self.store.record_frame_sets(sid, batch)
 
     def _progress_payload(self, phase: str) -> dict[str, object]:
         active = self.active

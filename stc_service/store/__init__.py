@@ -13,6 +13,7 @@ from stc_service.store.repository import (
     SequenceNotFoundError,
     SequenceRecord,
     SequenceStore,
+    StoredFrameSet,
     StoreError,
 )
 
@@ -28,6 +29,7 @@ __all__ = [
     "SkeletonDocument",
     "SkeletonFrame",
     "StoreError",
+    "StoredFrameSet",
     "atomic_write_bytes",
     "atomic_write_text",
 ]

@@ -73,6 +73,15 @@ class SequenceRecord:
 
 
 @dataclass(frozen=True)
+class StoredFrameSet:
+    """A frame set on disk, as the store records it: its missing views and sync flags."""
+
+    index: int
+    missing: Iterable[str] = ()
+    flags: Iterable[str] = ()
+
+
+@dataclass(frozen=True)
 class RecoveryReport:
     """What start-up recovery did."""
 
@@ -266,14 +275,24 @@ class SequenceStore:
         flags: Iterable[str] = (),
     ) -> None:
         """One more complete frame set was written."""
-        missing, flags = list(missing), list(flags)
+        self.record_frame_sets(sequence_id, [StoredFrameSet(frame_index, missing, flags)])
+
+    def record_frame_sets(self, sequence_id: str, frame_sets: Iterable[StoredFrameSet]) -> None:
+        """More complete frame sets were written (one update: each rewrites the sequence's
+        per-frame JSON, which grows with the take, so a long take records them in batches)."""
         with self._writing() as session:
             row = self._load(session, sequence_id)
-            row.n_frames_captured += 1
-            if missing:
-                row.missing_views = {**row.missing_views, str(frame_index): missing}
-            if flags:
-                row.sync_flags = {**row.sync_flags, str(frame_index): flags}
+            missing_views, sync_flags = dict(row.missing_views), dict(row.sync_flags)
+            for frame_set in frame_sets:
+                row.n_frames_captured += 1
+                if missing := list(frame_set.missing):
+                    missing_views[str(frame_set.index)] = missing
+                if flags := list(frame_set.flags):
+                    sync_flags[str(frame_set.index)] = flags
+            if missing_views != row.missing_views:
+                row.missing_views = missing_views
+            if sync_flags != row.sync_flags:
+                row.sync_flags = sync_flags
             row.updated_at = _now()
 
     def set_frames_captured(self, sequence_id: str, n_frames: int) -> None:
