@@ -377,7 +377,10 @@ class IndexWriter:
             "stopped_at": None,
             "error": None,
         }
-        self.frames: list[FrameRecord] = []
+        self.frame_count = 0
+        """Frame sets appended so far (their records are in the file, not kept in memory:
+        ~5 kB each with 50 cameras, 40+ MiB over a 10-minute take)."""
+        self._last_index = -1
         self.bytes_written = 0
         self._file = self.layout.index_path.open("w", encoding="utf-8")
         self._append({"record": "start", **self.meta})
@@ -390,8 +393,15 @@ class IndexWriter:
 
     def append(self, record: FrameRecord) -> None:
         """One frame set, written after its folder is in place."""
-        self.frames.append(record)
+        self.frame_count += 1
+        self._last_index = max(self._last_index, record.index)
         self._append({"record": "frame", **record.to_json()})
+
+    @property
+    def frames(self) -> list[FrameRecord]:
+        """The frame sets appended so far, read back from ``capture.jsonl``."""
+        entries = _read_lines_index(self.layout.index_path)[1]
+        return [FrameRecord.from_json(e) for e in entries]
 
     def summary(self) -> dict[str, Any]:
         """The whole index as ``capture.json`` holds it."""
@@ -415,7 +425,7 @@ class IndexWriter:
         self.meta["finished_at"] = _now()
         self.meta["error"] = error
         if status != "complete":
-            self.meta["stopped_at"] = max((f.index for f in self.frames), default=-1) + 1
+            self.meta["stopped_at"] = self._last_index + 1
         end = {k: self.meta[k] for k in ("status", "finished_at", "stopped_at", "error")}
         self._append({"record": "end", **end})
         self._file.close()

@@ -34,6 +34,7 @@ from drivers.pylon.camera import PylonCamera, PylonOptions, pylon
 from drivers.pylon.emulator import ENV_VAR, emulator_serial, simulate_removal
 from drivers.registry import RigOptions
 from drivers.rig import FrameSet, Rig
+from drivers.sim.faults import FaultConfig
 from drivers.sim.scene import SimOptions, SimScene
 from drivers.trigger.software import SoftwareFanOutTrigger
 from stc_service.capture.session import CaptureProgress, run_capture
@@ -262,6 +263,26 @@ def test_fifty_emulated_cameras_two_seconds_at_15_fps_give_complete_synchronized
         f"max {max(spreads_ms):.2f} ms"
     )
     assert all(st.frames_grabbed == 30 and st.frames_dropped == 0 for st in status)
+
+
+def test_a_rig_mixing_pylon_and_sim_cameras_collects_both_kinds_every_trigger() -> None:
+    # pylon frames are taken on the trigger thread against one deadline (buffered_grab),
+    # the simulator's (rendered in grab) on the grab threads: one frame set holds both
+    pylon_part = _pylon_rig(3)
+    sim_part = small_sim_rig(n_cameras=N_EMULATED, scale=0.03125).cameras[10:13]
+    config = pylon_part.model_copy(update={"cameras": pylon_part.cameras + sim_part})
+    victim = sim_part[1].id
+    faults = FaultConfig(disconnect_at={victim: 2})
+    options = RigOptions(backend_options={"sim": SimOptions(seed=2, faults=faults)})
+    with Rig.from_config(config, options, sync_tolerance_ns=10**12) as rig:
+        kinds = {c.camera_id: c.buffered_grab for c in rig.cameras.values()}
+        sets = list(rig.capture(4, fps=15.0))
+    assert sum(kinds.values()) == 3 and len(kinds) == 6
+    assert [sorted(s.frames) for s in sets] == [sorted(config.camera_ids)] * 2 + [
+        sorted(set(config.camera_ids) - {victim})
+    ] * 2
+    assert [s.missing for s in sets] == [()] * 2 + [(victim,)] * 2
+    assert all(f.trigger_index == k for k, s in enumerate(sets) for f in s.frames.values())
 
 
 class _LossyFanOut(SoftwareFanOutTrigger):

@@ -128,7 +128,7 @@ class CaptureWriter:
 
     @property
     def frames_stored(self) -> int:
-        return len(self.index.frames)
+        return self.index.frame_count
 
     def write_backgrounds(self, plates: dict[str, np.ndarray]) -> None:
         for cam_id, image in plates.items():
