@@ -2,7 +2,10 @@
 
 The skew between the first and the last camera is the time the loop takes (about 30 us
 per pylon camera; ~1.6 ms for 50 emulated cameras, measured in tests/test_pylon.py), so a
-rig that needs sub-millisecond sync uses a trigger box or action commands instead.
+rig that needs sub-millisecond sync uses a trigger box or action commands instead. Each
+pypylon call hands the GIL back, so beside busy Python threads the loop also waits for
+it once per camera: 50 emulated cameras took 3.8 ms alone, 14.5 ms beside one spinning
+thread, ~10 ms (median) inside the service writing the take (``benchmarks/bench_soak.py``).
 """
 
 from __future__ import annotations
