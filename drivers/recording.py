@@ -184,7 +184,10 @@ def encode_image(image: np.ndarray, image_format: ImageFormat) -> bytes:
     import cv2
 
     bgr = cv2.cvtColor(image, cv2.COLOR_RGB2BGR) if image.ndim == 3 else image
-    ok, data = cv2.imencode(".png", bgr, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    # one row filter (Up) instead of libpng's try-all-five: as small on camera images, 1.5x
+    # (noisy renders) to 3.8x (flat test patterns) faster
+    params = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_UP]
+    ok, data = cv2.imencode(".png", bgr, params)
     if not ok:
         raise ValueError("PNG encoding failed")
     return data.tobytes()
@@ -374,7 +377,10 @@ class IndexWriter:
             "stopped_at": None,
             "error": None,
         }
-        self.frames: list[FrameRecord] = []
+        self.frame_count = 0
+        """Frame sets appended so far (their records are in the file, not kept in memory:
+        ~5 kB each with 50 cameras, 40+ MiB over a 10-minute take)."""
+        self._last_index = -1
         self.bytes_written = 0
         self._file = self.layout.index_path.open("w", encoding="utf-8")
         self._append({"record": "start", **self.meta})
@@ -387,8 +393,15 @@ class IndexWriter:
 
     def append(self, record: FrameRecord) -> None:
         """One frame set, written after its folder is in place."""
-        self.frames.append(record)
+        self.frame_count += 1
+        self._last_index = max(self._last_index, record.index)
         self._append({"record": "frame", **record.to_json()})
+
+    @property
+    def frames(self) -> list[FrameRecord]:
+        """The frame sets appended so far, read back from ``capture.jsonl``."""
+        entries = _read_lines_index(self.layout.index_path)[1]
+        return [FrameRecord.from_json(e) for e in entries]
 
     def summary(self) -> dict[str, Any]:
         """The whole index as ``capture.json`` holds it."""
@@ -412,7 +425,7 @@ class IndexWriter:
         self.meta["finished_at"] = _now()
         self.meta["error"] = error
         if status != "complete":
-            self.meta["stopped_at"] = max((f.index for f in self.frames), default=-1) + 1
+            self.meta["stopped_at"] = self._last_index + 1
         end = {k: self.meta[k] for k in ("status", "finished_at", "stopped_at", "error")}
         self._append({"record": "end", **end})
         self._file.close()
