@@ -71,6 +71,14 @@ class Settings(BaseSettings):
         description="An unusable camera image fails its frame (default: the view is dropped "
         "like a missing one and recorded in the frame's problems).",
     )
+    live_preview: bool = Field(
+        default=True,
+        description="While a take records, turn its newest frame set into a quick skeleton "
+        "(a separate low-priority process; GET /rig/preview, the 'preview' event).",
+    )
+    preview_width: int = Field(
+        default=256, ge=32, le=4096, description="Image width the live preview works at."
+    )
     allow_open_bind: bool = Field(
         default=False,
         description="Serve on a non-loopback address without STC_API_TOKEN (refused otherwise).",

@@ -41,6 +41,7 @@ def make_settings(tmp_path: Path, **overrides: object) -> Settings:
         "data_dir": tmp_path / "data",
         "render_scale": 1.0,
         "api_token": TOKEN,
+        "live_preview": False,  # a worker process per app; the preview's tests turn it on
     }
     values.update(overrides)
     if "rig" not in values:

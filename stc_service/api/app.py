@@ -30,8 +30,10 @@ from stc_service.api.startup import StartupError, check_startup
 from stc_service.api.state import ServiceState
 from stc_service.api.thumbnails import ThumbnailCache
 from stc_service.capture.controller import CaptureController
+from stc_service.capture.preview import LivePreview
 from stc_service.capture.rig_holder import RigFactory, RigHolder
 from stc_service.jobs.protocol import Processor
+from stc_service.reconstruction.preview import PreviewParams
 from stc_service.settings import Settings, get_settings
 from stc_service.store import SequenceNotFoundError, SequenceStore
 from stc_service.store.files import InvalidIdentifierError
@@ -159,17 +161,26 @@ def create_app(
         queue = processor or _default_processor(settings)
         pipeline = ProcessingPipeline(store, queue, bus)
         thumbnails = ThumbnailCache()
+        live_preview = (
+            LivePreview(params=PreviewParams(width=settings.preview_width))
+            if settings.live_preview
+            else None
+        )
         state = ServiceState(
             settings=settings,
             store=store,
             rig=holder,
             bus=bus,
             pipeline=pipeline,
-            captures=CaptureController(holder, store, bus.publish, pipeline, thumbnails),
+            captures=CaptureController(
+                holder, store, bus.publish, pipeline, thumbnails, live_preview
+            ),
             thumbnails=thumbnails,
             requests=counter,
         )
         await asyncio.to_thread(holder.open)
+        if live_preview is not None:
+            live_preview.warm_up()
         pipeline.resume(report.to_process)
         app.state.service = state
         watcher = asyncio.create_task(_watch_cameras(state))
@@ -180,6 +191,8 @@ def create_app(
             with contextlib.suppress(asyncio.CancelledError):
                 await watcher
             await asyncio.to_thread(state.captures.stop)
+            if live_preview is not None:
+                await asyncio.to_thread(live_preview.close)
             bus.close()
             queue.close()
             await asyncio.to_thread(holder.close)

@@ -14,7 +14,11 @@ import time
 from dataclasses import dataclass
 from typing import Any, Literal
 
-EventType = Literal["hello", "capture", "processing", "camera", "rig", "sequence", "queue"]
+EventType = Literal[
+    "hello", "capture", "processing", "camera", "rig", "sequence", "queue", "preview"
+]
+"""``preview``: a live preview skeleton of the running take (``capture.preview``): id,
+index, joints (20 points or null), captured_at, published_at, age_s, compute_s, skipped."""
 
 
 @dataclass(frozen=True)

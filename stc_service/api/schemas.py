@@ -231,6 +231,23 @@ class RigOut(BaseModel):
     cameras: list[CameraOut]
 
 
+class PreviewOut(BaseModel):
+    """The newest live preview skeleton (``capture.preview``: a quick path, not the take's
+    processed skeleton)."""
+
+    id: str = Field(description="The sequence being (or last) captured.")
+    index: int = Field(description="Trigger index of the frame set it was made from.")
+    joints: list[list[float] | None] = Field(
+        description="20 joints, world metres; null: not found."
+    )
+    captured_at: float = Field(description="Host time (epoch s) the frame set was captured.")
+    published_at: float = Field(description="Host time (epoch s) the skeleton was ready.")
+    age_s: float = Field(description="From the frame set's capture to this response, seconds.")
+    compute_s: float = Field(description="Seconds the preview worker spent on it.")
+    skipped: int = Field(description="Frame sets of the take not previewed (worker busy).")
+    capturing: bool = Field(description="The take is still recording.")
+
+
 class QueueOut(BaseModel):
     available: bool
     queued: int

@@ -19,7 +19,8 @@ from typing import Any, Literal, Protocol
 import numpy as np
 
 from drivers.recording import complete_frames
-from drivers.rig import FrameSet
+from drivers.rig import FrameSet, Rig
+from stc_service.capture.preview import LivePreview, PreviewSkeleton
 from stc_service.capture.rig_holder import RigHolder
 from stc_service.capture.session import CaptureProgress, run_capture
 from stc_service.capture.writer import CaptureWriter
@@ -28,7 +29,7 @@ from stc_service.store import SequenceKind, SequenceRecord, SequenceStatus, Sequ
 log = logging.getLogger(__name__)
 SNAPSHOT_WAIT_S = 5.0
 
-Publish = Callable[[Literal["capture"], dict[str, Any]], None]
+Publish = Callable[[Literal["capture", "preview"], dict[str, Any]], None]
 """(event type, payload) -> None: the service's event stream; callable from any thread."""
 
 
@@ -90,7 +91,10 @@ class CaptureController:
         publish: Publish,
         processing: Processing,
         previews: Previews,
+        live_preview: LivePreview | None = None,
     ) -> None:
+        """live_preview : the quick skeleton of the newest frame set while a take runs
+        (``capture.preview``); None: no preview."""
         self.rig = rig
         self.store = store
         self.publish = publish
@@ -105,6 +109,11 @@ class CaptureController:
         self.frame_sets_written = 0
         self.last_frame_at: dict[str, float] = {}
         """camera id -> host time (epoch s) of its last delivered frame."""
+        self.live_preview = live_preview
+        if live_preview is not None:
+            live_preview.on_skeleton = self._on_preview
+        self.latest_preview: PreviewSkeleton | None = None
+        """The newest preview skeleton (of the running or the last take)."""
 
     @property
     def busy(self) -> bool:
@@ -163,6 +172,7 @@ class CaptureController:
                 source=f"rig {self.rig.config.name}",
             )
             sink = self._open_sink(sid)
+            self._begin_preview(sid, rig)
             summary = run_capture(
                 rig,
                 writer,
@@ -173,6 +183,7 @@ class CaptureController:
                 stop=self._stop,
             )
         except Exception as exc:  # the rig or the disk failed: record why, keep serving
+            self._end_preview()
             log.exception("capture %s failed", sid)
             message = self.store.redact(str(exc))
             try:  # the count agrees with the complete frame sets that reached the disk
@@ -185,6 +196,7 @@ class CaptureController:
             if sink is not None:  # the frame sets already on disk are processed
                 self.processing.close_stream(sid, sink)
             return
+        self._end_preview()
         self.store.set_frames_captured(sid, summary.frames_written)
         self.store.set_timing(sid, "capture", summary.elapsed_s)
         stopped = summary.status == "interrupted" and self._operator_stop
@@ -219,6 +231,24 @@ class CaptureController:
             log.exception("sequence %s: frame sets cannot be streamed to the queue", sid)
             return None
 
+    def _begin_preview(self, sid: str, rig: Rig) -> None:
+        if self.live_preview is None:
+            return
+        self.latest_preview = None
+        try:
+            self.live_preview.begin(sid, self.rig.config, rig.clean_plates())
+        except Exception:  # noqa: BLE001 - the take is recorded even without a preview
+            log.exception("sequence %s: no live preview", sid)
+
+    def _end_preview(self) -> None:
+        if self.live_preview is not None:
+            self.live_preview.end()
+
+    def _on_preview(self, skeleton: PreviewSkeleton) -> None:
+        """On the preview's feeder thread."""
+        self.latest_preview = skeleton
+        self.publish("preview", skeleton.payload())
+
     def _on_progress(self, progress: CaptureProgress) -> None:
         """On the trigger loop, between triggers: keep it cheap."""
         active = self.active
@@ -227,6 +257,8 @@ class CaptureController:
             return
         active.frames_done = progress.frames_done
         active.missing_total += len(frame_set.missing)
+        if self.live_preview is not None:
+            self.live_preview.offer(frame_set)
         now = time.time()
         for cam in frame_set.frames:
             self.last_frame_at[cam] = now

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import time
 from datetime import datetime, timezone
 
 from fastapi import APIRouter, HTTPException, Response, status
@@ -10,7 +11,7 @@ from fastapi.concurrency import run_in_threadpool
 
 from drivers.base import CameraError
 from stc_service.api.errors import error_responses
-from stc_service.api.schemas import CameraOut, RigOut
+from stc_service.api.schemas import CameraOut, PreviewOut, RigOut
 from stc_service.api.state import CapturesDep, ReadAuth, RigHolderDep, StateDep
 from stc_service.capture.controller import CaptureBusyError
 from stc_service.capture.rig_holder import simulated_actions
@@ -61,6 +62,35 @@ def get_rig(state: StateDep) -> RigOut:
         actions=list(simulated_actions() or []) if holder.simulated else None,
         cameras=cameras,
     )
+
+
+@router.get(
+    "/preview",
+    response_model=PreviewOut,
+    responses=error_responses(401, 403, 404),
+    summary="The newest live preview skeleton of the running (or last) take",
+)
+def get_preview(state: StateDep) -> PreviewOut:
+    captures = state.captures
+    if captures.live_preview is None:
+        raise HTTPException(
+            status.HTTP_404_NOT_FOUND, "the live preview is off (STC_LIVE_PREVIEW=false)"
+        )
+    latest = captures.latest_preview
+    if latest is None:
+        why = (
+            "no preview skeleton yet for the running take"
+            if captures.capturing
+            else "no take has been previewed since the service started; start a capture"
+        )
+        if captures.live_preview.last_error:
+            why += f" ({captures.live_preview.last_error})"
+        raise HTTPException(status.HTTP_404_NOT_FOUND, why)
+    payload = latest.payload()
+    payload["age_s"] = round(time.time() - latest.captured_at, 3)
+    active = captures.active
+    payload["capturing"] = active is not None and active.sequence_id == latest.sequence_id
+    return PreviewOut(**payload)
 
 
 @router.get(

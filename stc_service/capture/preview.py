@@ -1,0 +1,300 @@
+"""The live skeleton preview: the newest frame set of a running take -> a quick skeleton.
+
+The work runs in a separate, lower-priority process (``reconstruction.preview``'s quick
+path is Python-heavy; in the capture process it would hold the GIL against the trigger
+loop and the encoders). The capture side only keeps a reference to the newest frame set
+(:meth:`LivePreview.offer`, called on the trigger loop: no copy, no wait). One feeder
+thread waits for the worker to be free, shrinks the newest set's views to the preview
+size, sends them through a pipe and waits for the skeleton: latest wins, the sets that
+arrive meanwhile are skipped. The recorded take is never touched: the images are only
+read, and the worker gets shrunk copies.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import multiprocessing as mp
+import threading
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from multiprocessing.connection import Connection
+from typing import Any
+
+import numpy as np
+
+from drivers.config import RigConfig
+from drivers.rig import FrameSet
+from stc_service.capture.preview_worker import worker_main
+from stc_service.jobs.capture_io import camera_calibs, volume_box
+from stc_service.reconstruction.preview import PreviewParams, preview_size, shrink
+
+log = logging.getLogger(__name__)
+START_TIMEOUT_S = 120.0
+
+
+@dataclass(frozen=True)
+class PreviewSkeleton:
+    """One preview skeleton.
+
+    joints : (20, 3) float world metres, NaN where not found
+    index : the trigger index of the frame set it was made from
+    captured_at : host time (epoch s) the frame set was handed over by the trigger loop
+    published_at : host time (epoch s) the skeleton was ready
+    compute_s : seconds the worker spent on it
+    skipped : frame sets of this take not previewed so far (the worker was busy)
+    """
+
+    sequence_id: str
+    index: int
+    joints: np.ndarray
+    captured_at: float
+    published_at: float
+    compute_s: float
+    skipped: int
+
+    @property
+    def age_s(self) -> float:
+        """From the frame set's capture to the skeleton being ready."""
+        return self.published_at - self.captured_at
+
+    def payload(self) -> dict[str, Any]:
+        """The ``preview`` event's data (JSON)."""
+        return {
+            "id": self.sequence_id,
+            "index": self.index,
+            "joints": [
+                None if not np.isfinite(p).all() else [round(float(c), 4) for c in p]
+                for p in self.joints
+            ],
+            "captured_at": self.captured_at,
+            "published_at": self.published_at,
+            "age_s": round(self.age_s, 3),
+            "compute_s": round(self.compute_s, 3),
+            "skipped": self.skipped,
+        }
+
+
+@dataclass
+class _Take:
+    sequence_id: str
+    newest: tuple[FrameSet, float] | None = None
+    offered: int = 0
+    previewed: int = 0
+    failed: int = 0
+    failures: list[str] = field(default_factory=list)
+
+
+class LivePreview:
+    """The preview worker and its feeder, kept across takes (the worker starts once).
+
+    on_skeleton : called on the feeder thread with each preview skeleton
+    """
+
+    def __init__(
+        self,
+        on_skeleton: Callable[[PreviewSkeleton], None] = lambda _: None,
+        params: PreviewParams | None = None,
+    ) -> None:
+        self.on_skeleton = on_skeleton
+        self.params = params or PreviewParams()
+        self._cond = threading.Condition()
+        self._take: _Take | None = None
+        self._closed = False
+        self._conn: Connection | None = None
+        self._process: mp.process.BaseProcess | None = None
+        self._thread: threading.Thread | None = None
+        self._rig_key: tuple[str, int] | None = None
+        self._warm = False
+        self._busy = False
+        self._setup: dict[str, Any] = {}
+        self._sent_setup: dict[str, Any] | None = None
+        self.last_error = ""
+
+    # --- the capture's side (cheap) --------------------------------------------------
+    def begin(
+        self, sequence_id: str, rig: RigConfig, backgrounds: Mapping[str, np.ndarray]
+    ) -> None:
+        """A take starts: previews of its frame sets from now on (``backgrounds``: the clean
+        plates, camera id -> (H, W[, 3]) uint8; without them nothing can be previewed)."""
+        if not backgrounds:
+            self.last_error = "the rig gives no clean plates: no preview for this take"
+            log.warning("sequence %s: %s", sequence_id, self.last_error)
+            return
+        calibs = camera_calibs(rig)
+        sizes = {c.id: preview_size(c, self.params.width) for c in calibs}
+        plates = {c: shrink(np.asarray(p), sizes[c]) for c, p in backgrounds.items() if c in sizes}
+        facing = rig.actor.facing
+        setup = {
+            "rig_key": (rig.name, hash(tuple((c.id, c.width, tuple(c.t)) for c in rig.cameras))),
+            "cameras": calibs,
+            "volume": volume_box(rig),
+            "backgrounds": plates,
+            "facing": tuple(float(x) for x in facing),
+        }
+        with self._cond:
+            if self._closed:
+                return
+            self._take = _Take(sequence_id)
+            self._setup = setup
+            self._cond.notify_all()
+        self._ensure_thread()
+
+    def warm_up(self) -> None:
+        """Start the worker process now (in the background), so the first take's preview
+        does not wait for its start-up (seconds: the imports)."""
+        with self._cond:
+            self._warm = True
+            self._cond.notify_all()
+        self._ensure_thread()
+
+    @property
+    def busy(self) -> bool:
+        """A frame set is being previewed, or waits to be."""
+        with self._cond:
+            return self._busy or self._pending()
+
+    @property
+    def ready(self) -> bool:
+        """The worker process is running and waiting for frame sets."""
+        return self._conn is not None and self._process is not None and self._process.is_alive()
+
+    def offer(self, frame_set: FrameSet) -> None:
+        """The newest frame set of the take (on the trigger loop: keeps a reference only)."""
+        now = time.time()
+        with self._cond:
+            take = self._take
+            if take is None:
+                return
+            take.newest = (frame_set, now)
+            take.offered += 1
+            self._cond.notify_all()
+
+    def end(self) -> _Take | None:
+        """The take is over: frame sets not previewed yet are dropped; returns its counts."""
+        with self._cond:
+            take, self._take = self._take, None
+            self._cond.notify_all()
+        return take
+
+    def close(self, timeout_s: float = 5.0) -> None:
+        """Stop the feeder and the worker process."""
+        with self._cond:
+            self._closed = True
+            self._take = None
+            self._cond.notify_all()
+        if self._thread is not None:
+            self._thread.join(timeout_s)
+        if self._process is not None:
+            self._process.join(timeout_s)
+            if self._process.is_alive():
+                self._process.terminate()
+                self._process.join(timeout_s)
+
+    # --- the feeder thread -----------------------------------------------------------
+    def _ensure_thread(self) -> None:
+        with self._cond:
+            if self._thread is not None and self._thread.is_alive():
+                return
+            self._thread = threading.Thread(target=self._feed, name="preview-feeder", daemon=True)
+            self._thread.start()
+
+    def _start_worker(self) -> Connection:
+        if self._conn is not None and self._process is not None and self._process.is_alive():
+            return self._conn
+        context = mp.get_context("spawn")  # the service has threads: never fork it
+        ours, theirs = context.Pipe()
+        process = context.Process(
+            target=worker_main, args=(theirs, self.params), name="stc-preview", daemon=True
+        )
+        process.start()
+        theirs.close()
+        if not ours.poll(START_TIMEOUT_S):
+            process.terminate()
+            raise RuntimeError("the preview worker did not start")
+        ours.recv()  # "ready"
+        self._conn, self._process, self._rig_key = ours, process, None
+        return ours
+
+    def _feed(self) -> None:
+        while True:
+            with self._cond:
+                while not self._closed and not self._warm and not self._pending():
+                    self._cond.wait()
+                if self._closed:
+                    break
+                self._warm = False
+                take = self._take
+                job = take.newest if take is not None else None
+                if take is not None:
+                    take.newest = None
+                self._busy = job is not None
+                setup = self._setup
+            if take is None or job is None:  # warming up only
+                try:
+                    self._start_worker()
+                except Exception as exc:  # noqa: BLE001 - retried at the next take
+                    log.exception("the preview worker did not start")
+                    self.last_error = f"{type(exc).__name__}: {exc}"
+                continue
+            frame_set, captured_at = job
+            try:
+                joints, compute_s, failure = self._preview(frame_set, setup)
+            except Exception as exc:  # noqa: BLE001 - the preview must never stop a take
+                log.exception("preview worker failed")
+                self.last_error = f"{type(exc).__name__}: {exc}"
+                self._conn = None
+                self._busy = False
+                if self._process is not None:
+                    self._process.kill()
+                    self._process = None
+                time.sleep(0.5)
+                continue
+            with self._cond:  # a take that ended meanwhile still gets its last skeleton
+                if failure:
+                    self._busy = False
+                    take.failed += 1
+                    take.failures.append(f"frame {frame_set.trigger_index}: {failure}")
+                    continue
+                take.previewed += 1
+                pending = take.newest is not None
+                skipped = take.offered - take.previewed - take.failed - pending
+            skeleton = PreviewSkeleton(
+                sequence_id=take.sequence_id,
+                index=frame_set.trigger_index,
+                joints=joints,
+                captured_at=captured_at,
+                published_at=time.time(),
+                compute_s=compute_s,
+                skipped=max(0, skipped),
+            )
+            try:
+                self.on_skeleton(skeleton)
+            except Exception:  # noqa: BLE001
+                log.exception("preview skeleton not published")
+            finally:
+                self._busy = False
+        conn = self._conn
+        if conn is not None:
+            with contextlib.suppress(OSError):
+                conn.send(None)
+
+    def _pending(self) -> bool:
+        return self._take is not None and self._take.newest is not None
+
+    def _preview(self, frame_set: FrameSet, setup: dict[str, Any]) -> tuple[np.ndarray, float, str]:
+        conn = self._start_worker()
+        if self._rig_key != setup["rig_key"] or self._sent_setup is not setup:
+            conn.send(("setup", setup))
+            self._rig_key = setup["rig_key"]
+            self._sent_setup = setup
+        sizes = {c.id: preview_size(c, self.params.width) for c in setup["cameras"]}
+        images = {
+            cam: shrink(frame.image, sizes[cam])
+            for cam, frame in frame_set.frames.items()
+            if cam in sizes
+        }
+        conn.send(("frame", images))
+        reply: tuple[np.ndarray, float, str] = conn.recv()
+        return reply

@@ -1,0 +1,72 @@
+"""The preview worker process (``capture.preview`` starts it): imports only the quick path.
+
+Messages on its pipe: ``("setup", {...})`` once per take (the rig's calibrations, volume,
+shrunk clean plates, facing), then ``("frame", images)`` answered by
+``(joints (20, 3), compute seconds, failure reason or "")``; ``None`` ends it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import time
+from collections.abc import Mapping
+from multiprocessing.connection import Connection
+from typing import Any
+
+import numpy as np
+
+from stc_service.reconstruction.errors import ReconstructionError
+from stc_service.reconstruction.preview import PreviewParams, PreviewRig, preview_skeleton
+from stc_service.skeleton.initial import InitialParams
+from stc_service.skeleton.mesh import MeshRejected
+
+WORKER_NICE = 10
+"""The worker yields the CPU to the capture (trigger, grabbing, encoding)."""
+SKELETON_PARAMS = InitialParams(correction=None)
+"""The body correction is fitted on the full pipeline's meshes; the preview's hull is fatter
+(its silhouettes grown by a pixel), and the ring placement alone fits it better (measured
+on sim-50 at 1/8 scale: 3.6-5.0 cm against 4.1-5.0 cm MPJPE)."""
+
+
+def worker_main(conn: Connection, params: PreviewParams) -> None:
+    """The preview process: ("setup", rig) then ("frame", images) -> (joints, s, failure)."""
+    with contextlib.suppress(OSError):
+        os.nice(WORKER_NICE)
+    conn.send("ready")
+    rig: PreviewRig | None = None
+    rigs: dict[Any, PreviewRig] = {}
+    backgrounds: Mapping[str, np.ndarray] = {}
+    facing = np.array([0.0, 1.0, 0.0])
+    nan = np.full((20, 3), math.nan)
+    while True:
+        try:
+            message = conn.recv()
+        except EOFError:
+            return
+        if message is None:
+            return
+        kind, body = message
+        if kind == "setup":
+            key = body["rig_key"]
+            if key not in rigs:
+                rigs.clear()
+                rigs[key] = PreviewRig(body["cameras"], body["volume"], params)
+            rig = rigs[key]
+            backgrounds = body["backgrounds"]
+            facing = np.asarray(body["facing"], dtype=np.float64)
+            continue
+        start = time.perf_counter()
+        failure = ""
+        joints = nan
+        if rig is None:
+            failure = "no rig set up"
+        else:
+            try:
+                joints = preview_skeleton(rig, body, backgrounds, facing, SKELETON_PARAMS).joints
+            except (ReconstructionError, MeshRejected) as exc:
+                failure = str(exc)
+            except Exception as exc:  # noqa: BLE001 - one odd frame must not end the preview
+                failure = f"{type(exc).__name__}: {exc}"
+        conn.send((joints, time.perf_counter() - start, failure))

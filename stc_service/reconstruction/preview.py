@@ -1,0 +1,268 @@
+"""A quick skeleton of one frame set, for the live preview while a take is recorded.
+
+The reduced path of the preview (``capture/preview.py``): small images (1/8 of a studio
+camera's width), one colour-difference threshold per pixel (``foreground_score``, shadows
+discounted anywhere), a visual hull on a 2 cm grid read from per-camera pixel look-up
+tables that are computed once per rig (coarse-to-fine: 8, 4, 2 cm, each level testing only
+the children of the cells the level above kept), marching cubes on the lightly smoothed
+occupancy, then the same skeleton core as the recorded take (``initial_skeleton``). No
+Poisson, no refinement, no cross-view filling: the recorded take is processed by the full
+pipeline later; this only has to be quick and roughly right.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy import ndimage
+from skimage.measure import marching_cubes
+
+from stc_service.reconstruction.calib import CameraCalib
+from stc_service.reconstruction.errors import FailureReason, ReconstructionError
+from stc_service.reconstruction.hull import VolumeBox
+from stc_service.reconstruction.silhouette import SilhouetteParams, foreground_score
+from stc_service.skeleton.initial import FrameSkeleton, InitialParams, initial_skeleton
+
+
+@dataclass(frozen=True)
+class PreviewParams:
+    """Settings of the quick path.
+
+    width : preview image width in pixels (the height follows the camera's aspect)
+    voxel_size : finest hull voxel, metres
+    levels : hull resolutions; the coarsest voxel is voxel_size * 2**(levels - 1)
+    threshold : foreground score (grey levels, ``foreground_score``) that marks a pixel
+    max_missed_views : silhouettes a voxel may fall outside of and still be kept
+    min_views : cameras that must see a voxel for it to count
+    smooth_sigma : Gaussian smoothing of the occupancy before marching cubes, voxels
+    grow_px : every silhouette grown by this many pixels on the finest level (an arm is
+        about 3 px wide at 1/8 scale: a cell centre a pixel off falls outside it)
+    iso_level : the marching cubes level on the smoothed occupancy (0.5: the cells'
+        boundary; higher: a thinner body, undoing part of ``grow_px``)
+    """
+
+    width: int = 256
+    voxel_size: float = 0.02
+    levels: int = 3
+    threshold: float = 14.0
+    max_missed_views: int = 1
+    min_views: int = 4
+    smooth_sigma: float = 0.8
+    grow_px: int = 1
+    iso_level: float = 0.5
+
+    def __post_init__(self) -> None:
+        if self.width < 16 or not self.voxel_size > 0 or self.levels < 1:
+            raise ValueError("PreviewParams: width >= 16, voxel_size > 0, levels >= 1")
+        if self.max_missed_views < 0 or self.min_views <= self.max_missed_views:
+            raise ValueError("PreviewParams: need 0 <= max_missed_views < min_views")
+
+
+def preview_size(camera: CameraCalib, width: int) -> tuple[int, int]:
+    """(width, height) of ``camera``'s preview images at ``width`` pixels across."""
+    width = min(width, camera.width)
+    return width, max(1, round(camera.height * width / camera.width))
+
+
+def shrink(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """image (H, W[, 3]) uint8 -> (size[1], size[0][, 3]) uint8, area-averaged."""
+    if image.shape[1] == size[0] and image.shape[0] == size[1]:
+        return image
+    return cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+
+
+class PreviewRig:
+    """The look-up tables of one rig: built once (under a second), used for every frame set.
+
+    Only the coarsest grid is projected through the full camera model; a child cell's
+    pixel is its parent's plus a per-camera, per-octant offset (the projection's change
+    over half a cell at the volume's centre). At 1/8 scale a 1 cm step is about 0.4 px, so
+    the offset's error across the volume (its depth varies by a third) stays well under a
+    pixel.
+    """
+
+    def __init__(
+        self,
+        cameras: Sequence[CameraCalib],
+        volume: VolumeBox,
+        params: PreviewParams | None = None,
+    ) -> None:
+        self.params = params or PreviewParams()
+        self.cameras = tuple(_shrunk(c, preview_size(c, self.params.width)) for c in cameras)
+        self.volume = volume
+        lo = np.asarray(volume.lo, dtype=np.float64)
+        hi = np.asarray(volume.hi, dtype=np.float64)
+        self.lo = lo
+        self.coarse_size = self.params.voxel_size * 2 ** (self.params.levels - 1)
+        self.coarse_shape = tuple(
+            int(n) for n in np.maximum(1, np.ceil((hi - lo) / self.coarse_size))
+        )
+        axes = [
+            lo[a] + (np.arange(self.coarse_shape[a]) + 0.5) * self.coarse_size for a in range(3)
+        ]
+        centres = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+        self.coarse_uv = np.empty((len(self.cameras), len(centres), 2), dtype=np.float32)
+        """(n_cameras, n_coarse_cells, 2) pixel coordinates of each coarse cell's centre
+        (NaN behind the camera)"""
+        for k, cam in enumerate(self.cameras):
+            projection = cam.project(centres)
+            self.coarse_uv[k] = np.where(projection.valid[:, None], projection.uv, np.nan)
+        middle = 0.5 * (lo + hi)
+        octants = np.array([(a, b, c) for a in (0, 1) for b in (0, 1) for c in (0, 1)]) - 0.5
+        self.offsets: list[np.ndarray] = []
+        """per finer level: (n_cameras, 8, 2) float32 pixel offset of each child octant"""
+        for level in range(1, self.params.levels):
+            step = self.coarse_size / 2**level  # child centre = parent centre +- step / 2
+            at = middle + octants * step
+            per_cam = np.stack(
+                [cam.project(at).uv - cam.project(middle[None]).uv for cam in self.cameras]
+            )
+            self.offsets.append(per_cam.astype(np.float32))
+        nearest = np.array(
+            [float(np.min(np.linalg.norm(centres - cam.center, axis=1))) for cam in self.cameras]
+        )
+        focal = np.array([cam.focal for cam in self.cameras])
+        self.radius_px = [
+            np.ceil(focal * self.coarse_size / 2**level * 0.87 / np.maximum(nearest, 0.1)).astype(
+                int
+            )
+            for level in range(self.params.levels)
+        ]
+        """per level: (n_cameras,) how far each view's mask is grown to test a whole cell
+        (half the cell's diagonal seen from the camera's nearest cell)"""
+
+    def silhouettes(
+        self, images: Mapping[str, np.ndarray], backgrounds: Mapping[str, np.ndarray]
+    ) -> dict[str, np.ndarray]:
+        """camera id -> (h, w) bool foreground of the views in ``images`` (preview size)."""
+        silhouette = SilhouetteParams(blur_sigma_px=0.0)
+        masks = {}
+        for cam in self.cameras:
+            if cam.id not in images or cam.id not in backgrounds:
+                continue
+            size = (cam.width, cam.height)
+            score = foreground_score(
+                shrink(images[cam.id], size), shrink(backgrounds[cam.id], size), silhouette
+            )
+            # no opening: an arm is 3 px wide at 1/8 scale; the specks of sensor noise are
+            # carved away by the other views
+            masks[cam.id] = score > self.params.threshold
+        return masks
+
+    def occupancy(self, masks: Mapping[str, np.ndarray]) -> np.ndarray:
+        """The hull of the silhouettes on the finest grid.
+
+        masks : camera id -> (h, w) bool at preview size (an absent camera is a missing view)
+        returns : inside (nx, ny, nz) bool on the finest grid, from ``self.lo``
+        """
+        used = [k for k, cam in enumerate(self.cameras) if cam.id in masks]
+        if len(used) < self.params.min_views:
+            raise ReconstructionError(
+                FailureReason.TOO_FEW_VIEWS,
+                f"{len(used)} views for the preview, it needs {self.params.min_views}",
+            )
+        height, width = self.cameras[used[0]].shape
+        needed = len(used) - self.params.max_missed_views
+        shape = self.coarse_shape
+        cells = np.arange(int(np.prod(shape)))
+        uv = self.coarse_uv[used]
+        for level in range(self.params.levels):
+            if level:
+                cells, shape = _children(cells, shape)
+                offsets = self.offsets[level - 1][used]
+                uv = (uv[:, :, None, :] + offsets[:, None, :, :]).reshape(len(used), -1, 2)
+            grow = level < self.params.levels - 1
+            stack = np.empty((len(used), height * width + 1), dtype=bool)
+            for row, k in enumerate(used):
+                mask = masks[self.cameras[k].id].astype(np.uint8)
+                r = int(self.radius_px[level][k]) + 1 if grow else self.params.grow_px
+                grown = cv2.dilate(mask, np.ones((2 * r + 1, 2 * r + 1), np.uint8)) if r else mask
+                stack[row, :-1] = grown.ravel() > 0
+            stack[:, -1] = True  # a view that does not see the cell carves nothing
+            with np.errstate(invalid="ignore"):  # pixel centres at integers; NaN: behind
+                u = np.floor(uv[..., 0] + 0.5)
+                v = np.floor(uv[..., 1] + 0.5)
+                seen = (u >= 0) & (v >= 0) & (u < width) & (v < height)
+            pixel = np.where(seen, v * width + u, height * width).astype(np.int64)
+            pixel += (np.arange(len(used)) * (height * width + 1))[:, None]
+            inside = stack.ravel()[pixel].sum(axis=0)
+            keep = (inside >= needed) & (seen.sum(axis=0) >= self.params.min_views)
+            cells, uv = cells[keep], uv[:, keep]
+            if len(cells) == 0:
+                raise ReconstructionError(
+                    FailureReason.NO_PERSON, "the preview hull is empty: nobody in the views"
+                )
+        occupied = np.zeros(int(np.prod(shape)), dtype=bool)
+        occupied[cells] = True
+        return occupied.reshape(shape)
+
+    def mesh(self, inside: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """inside (nx, ny, nz) bool on the finest grid -> (vertices (V, 3) world metres,
+        faces (F, 3) int64 outward)."""
+        size = self.params.voxel_size
+        nonzero = np.argwhere(inside)
+        start = np.maximum(nonzero.min(axis=0) - 2, 0)
+        stop = nonzero.max(axis=0) + 3
+        crop = inside[start[0] : stop[0], start[1] : stop[1], start[2] : stop[2]]
+        padded = np.pad(crop.astype(np.float32), 2)
+        field = ndimage.gaussian_filter(padded, self.params.smooth_sigma)
+        vertices, faces, _, _ = marching_cubes(
+            field, self.params.iso_level, spacing=(size, size, size)
+        )
+        origin = self.lo + (start - 2 + 0.5) * size
+        vertices = vertices.astype(np.float64) + origin
+        faces = faces.astype(np.int64)
+        # marching cubes orients the faces towards the lower values (outward here); check
+        a, b, c = (vertices[faces[:, i]] for i in range(3))
+        if np.einsum("ij,ij->i", a, np.cross(b, c)).sum() < 0:
+            faces = faces[:, ::-1].copy()
+        return vertices, faces
+
+
+def _shrunk(camera: CameraCalib, size: tuple[int, int]) -> CameraCalib:
+    """``camera`` at the preview ``size`` (width, height), matching ``cv2.resize``: pixel
+    centres at integers, so the principal point moves by half a pixel of each scale."""
+    if (camera.width, camera.height) == size:
+        return camera
+    sx, sy = size[0] / camera.width, size[1] / camera.height
+    K = camera.K.copy()
+    K[0, 0] *= sx
+    K[1, 1] *= sy
+    K[0, 1] *= sx
+    K[0, 2] = (K[0, 2] + 0.5) * sx - 0.5
+    K[1, 2] = (K[1, 2] + 0.5) * sy - 0.5
+    return CameraCalib(camera.id, K, camera.dist, camera.R, camera.t, size[0], size[1])
+
+
+def _children(cells: np.ndarray, shape: tuple[int, ...]) -> tuple[np.ndarray, tuple[int, int, int]]:
+    """The 8 children of each flat cell index, in octant order (``(cells, 8)`` raveled),
+    as flat indices on the grid of twice ``shape``; and that grid's shape."""
+    i, j, k = np.unravel_index(cells, shape)
+    octants = np.array([(a, b, c) for a in (0, 1) for b in (0, 1) for c in (0, 1)])
+    fine = (2 * shape[0], 2 * shape[1], 2 * shape[2])
+    ci = (2 * i[:, None] + octants[None, :, 0]).ravel()
+    cj = (2 * j[:, None] + octants[None, :, 1]).ravel()
+    ck = (2 * k[:, None] + octants[None, :, 2]).ravel()
+    return np.ravel_multi_index((ci, cj, ck), fine), fine
+
+
+def preview_skeleton(
+    rig: PreviewRig,
+    images: Mapping[str, np.ndarray],
+    backgrounds: Mapping[str, np.ndarray],
+    facing: np.ndarray,
+    skeleton: InitialParams | None = None,
+) -> FrameSkeleton:
+    """The quick skeleton of one frame set.
+
+    images, backgrounds : camera id -> (H, W[, 3]) uint8 at any size (shrunk to the preview's)
+    facing : (3,) the actor's expected forward direction
+    raises : ReconstructionError (too few views, nobody), MeshRejected (not a person)
+    """
+    masks = rig.silhouettes(images, backgrounds)
+    inside = rig.occupancy(masks)
+    vertices, faces = rig.mesh(inside)
+    return initial_skeleton(vertices, faces, skeleton, facing=facing)
