@@ -55,6 +55,9 @@ def test_status_page_live_capture_and_viewer(browser_page: object, tmp_path: Pat
     )
     app = create_app(settings)
     with live_server(app) as url:
+        live_preview = service(app).captures.live_preview
+        assert live_preview is not None  # on by default
+        wait_for(lambda: live_preview.ready, 60)  # its worker starts with the service
         page.goto(url)  # type: ignore[attr-defined]
         tiles = page.locator(".camera-tile")  # type: ignore[attr-defined]
         assert tiles.count() == 50
@@ -78,6 +81,20 @@ def test_status_page_live_capture_and_viewer(browser_page: object, tmp_path: Pat
               .observe(document.querySelector('#capture-progress'),
                        {childList: true, characterData: true, subtree: true});
         }""")
+        # the live preview: record each preview skeleton the viewer draws while recording
+        page.evaluate("""() => {  // type: ignore
+            window.__previews = [];
+            const c = document.querySelector('#viewer-canvas');
+            new MutationObserver(() => {
+                const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+                let lit = 0, moment = 0;
+                for (let i = 0; i < d.length; i += 4) {
+                    if (d[i] + d[i + 1] + d[i + 2] > 300) { lit++; moment += i / 4; }
+                }
+                window.__previews.push({index: c.dataset.previewIndex, lit, centre: moment / lit,
+                    label: document.querySelector('#viewer-live').textContent});
+            }).observe(c, {attributes: true, attributeFilter: ['data-preview-index']});
+        }""")
         page.fill("#capture-token", TOKEN)  # type: ignore[attr-defined]
         page.select_option("#capture-action", "arm-stretch")  # type: ignore[attr-defined]
         page.fill("#capture-seconds", "1")  # type: ignore[attr-defined]
@@ -87,6 +104,12 @@ def test_status_page_live_capture_and_viewer(browser_page: object, tmp_path: Pat
             "() => document.querySelector('#capture-progress').textContent.startsWith('complete')",
             timeout=60_000,
         )
+        previews = page.evaluate("window.__previews")  # type: ignore[attr-defined]
+        assert len({p["index"] for p in previews}) >= 2, previews  # live, one by one
+        assert all(p["lit"] > 50 for p in previews), previews  # a skeleton is drawn
+        assert len({round(p["centre"]) for p in previews}) >= 2, previews  # and it moves
+        assert all(p["label"].startswith(f"frame {p['index']} · ") for p in previews)
+        assert all(p["label"].split(" · ")[1].endswith("s old") for p in previews)
         progress = page.evaluate("window.__progress")  # type: ignore[attr-defined]
         counts = [p for p in progress if p.endswith("/ 8 frames")]
         assert len(set(counts)) >= 4, progress  # updates arrived one by one, live
@@ -148,6 +171,24 @@ def test_status_page_live_capture_and_viewer(browser_page: object, tmp_path: Pat
         bvh_href = page.get_attribute("#viewer-downloads a[data-format=bvh]", "href")  # type: ignore[attr-defined]
         bvh = httpx.get(f"{url}{bvh_href}")
         assert bvh.status_code == 200 and bvh.text.startswith("HIERARCHY")
+        # the skeleton over a chosen camera's image of a chosen frame
+        assert page.is_visible("#overlay-form")  # type: ignore[attr-defined]
+        page.select_option("#overlay-camera", "cam25")  # type: ignore[attr-defined]
+        page.fill("#overlay-frame", "99")  # type: ignore[attr-defined]
+        page.click("#overlay-show")  # type: ignore[attr-defined]
+        page.wait_for_function(  # type: ignore[attr-defined]
+            "() => document.querySelector('#overlay-message').textContent.startsWith('404')",
+            timeout=10_000,
+        )
+        assert "no frame 99" in page.text_content("#overlay-message")  # type: ignore[attr-defined]
+        page.fill("#overlay-frame", "3")  # type: ignore[attr-defined]
+        page.click("#overlay-show")  # type: ignore[attr-defined]
+        page.wait_for_function(  # type: ignore[attr-defined]
+            "() => { const i = document.querySelector('#overlay-image');"
+            " return i.dataset.shown === 'cam25/3' && i.complete && i.naturalWidth === 128; }",
+            timeout=10_000,
+        )
+        assert page.is_visible("#overlay-image")  # type: ignore[attr-defined]
         ARTIFACTS.mkdir(exist_ok=True)
         page.screenshot(path=str(ARTIFACTS / "status-page.png"), full_page=True)  # type: ignore[attr-defined]
 

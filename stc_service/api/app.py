@@ -25,7 +25,16 @@ from stc_service.api.events import EventBus
 from stc_service.api.guard import RequestGuard
 from stc_service.api.metrics import RequestCounter
 from stc_service.api.pipeline import ProcessingPipeline
-from stc_service.api.routers import capture, events, health, page, rig, sequences, session
+from stc_service.api.routers import (
+    capture,
+    events,
+    health,
+    overlay,
+    page,
+    rig,
+    sequences,
+    session,
+)
 from stc_service.api.startup import StartupError, check_startup
 from stc_service.api.state import ServiceState
 from stc_service.api.thumbnails import ThumbnailCache
@@ -219,6 +228,7 @@ def create_app(
     for router in (
         capture.router,
         sequences.router,
+        overlay.router,
         rig.router,
         events.router,
         health.router,

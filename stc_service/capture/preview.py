@@ -42,7 +42,8 @@ class PreviewSkeleton:
     index : the trigger index of the frame set it was made from
     captured_at : host time (epoch s) the frame set was handed over by the trigger loop
     published_at : host time (epoch s) the skeleton was ready
-    compute_s : seconds the worker spent on it
+    compute_s : seconds the worker spent on it (wall clock)
+    cpu_s : CPU seconds the worker spent on it (its cost on an idle machine)
     skipped : frame sets of this take not previewed so far (the worker was busy)
     """
 
@@ -53,6 +54,7 @@ class PreviewSkeleton:
     published_at: float
     compute_s: float
     skipped: int
+    cpu_s: float = 0.0
 
     @property
     def age_s(self) -> float:
@@ -240,7 +242,7 @@ class LivePreview:
                 continue
             frame_set, captured_at = job
             try:
-                joints, compute_s, failure = self._preview(frame_set, setup)
+                joints, compute_s, cpu_s, failure = self._preview(frame_set, setup)
             except Exception as exc:  # noqa: BLE001 - the preview must never stop a take
                 log.exception("preview worker failed")
                 self.last_error = f"{type(exc).__name__}: {exc}"
@@ -268,6 +270,7 @@ class LivePreview:
                 published_at=time.time(),
                 compute_s=compute_s,
                 skipped=max(0, skipped),
+                cpu_s=cpu_s,
             )
             try:
                 self.on_skeleton(skeleton)
@@ -283,7 +286,9 @@ class LivePreview:
     def _pending(self) -> bool:
         return self._take is not None and self._take.newest is not None
 
-    def _preview(self, frame_set: FrameSet, setup: dict[str, Any]) -> tuple[np.ndarray, float, str]:
+    def _preview(
+        self, frame_set: FrameSet, setup: dict[str, Any]
+    ) -> tuple[np.ndarray, float, float, str]:
         conn = self._start_worker()
         if self._rig_key != setup["rig_key"] or self._sent_setup is not setup:
             conn.send(("setup", setup))
@@ -296,5 +301,5 @@ class LivePreview:
             if cam in sizes
         }
         conn.send(("frame", images))
-        reply: tuple[np.ndarray, float, str] = conn.recv()
+        reply: tuple[np.ndarray, float, float, str] = conn.recv()
         return reply

@@ -2,7 +2,7 @@
 
 Messages on its pipe: ``("setup", {...})`` once per take (the rig's calibrations, volume,
 shrunk clean plates, facing), then ``("frame", images)`` answered by
-``(joints (20, 3), compute seconds, failure reason or "")``; ``None`` ends it.
+``(joints (20, 3), wall seconds, CPU seconds, failure reason or "")``; ``None`` ends it.
 """
 
 from __future__ import annotations
@@ -22,8 +22,10 @@ from stc_service.reconstruction.preview import PreviewParams, PreviewRig, previe
 from stc_service.skeleton.initial import InitialParams
 from stc_service.skeleton.mesh import MeshRejected
 
-WORKER_NICE = 10
-"""The worker yields the CPU to the capture (trigger, grabbing, encoding)."""
+WORKER_NICE = 19
+"""The worker yields the CPU to the capture (trigger, grabbing, encoding): the lowest
+priority. On a simulated rig the "cameras" render on the same CPU, so whatever the preview
+takes, the simulated take loses; real cameras cost the host only the transfer."""
 SKELETON_PARAMS = InitialParams(correction=None)
 """The body correction is fitted on the full pipeline's meshes; the preview's hull is fatter
 (its silhouettes grown by a pixel), and the ring placement alone fits it better (measured
@@ -57,7 +59,7 @@ def worker_main(conn: Connection, params: PreviewParams) -> None:
             backgrounds = body["backgrounds"]
             facing = np.asarray(body["facing"], dtype=np.float64)
             continue
-        start = time.perf_counter()
+        start, cpu_start = time.perf_counter(), time.process_time()
         failure = ""
         joints = nan
         if rig is None:
@@ -69,4 +71,4 @@ def worker_main(conn: Connection, params: PreviewParams) -> None:
                 failure = str(exc)
             except Exception as exc:  # noqa: BLE001 - one odd frame must not end the preview
                 failure = f"{type(exc).__name__}: {exc}"
-        conn.send((joints, time.perf_counter() - start, failure))
+        conn.send((joints, time.perf_counter() - start, time.process_time() - cpu_start, failure))

@@ -5,7 +5,9 @@
 const $ = (sel) => document.querySelector(sel);
 const table = JSON.parse($("#skeleton-table").textContent);
 const viewer = new SkeletonViewer($("#viewer-canvas"), table);
-const state = { capturing: false, ourSequence: null, viewerSequence: null, thumbTimer: null };
+const state = {
+  capturing: false, ourSequence: null, viewerSequence: null, thumbTimer: null, liveSequence: null,
+};
 
 function token() {
   const input = $("#capture-token");
@@ -117,6 +119,7 @@ async function loadSkeleton(id, stage) {
     return;
   }
   state.viewerSequence = id;
+  $("#viewer-live").hidden = true;
   $("#viewer-stage").value = stage;
   viewer.load(body);
   $("#viewer-title").textContent = `${id} · ${stage} · ${body.frames.length} frames`;
@@ -124,6 +127,7 @@ async function loadSkeleton(id, stage) {
     link.href = `/sequences/${id}/skeleton?stage=${stage}&format=${link.dataset.format}`;
   }
   $("#viewer-downloads").hidden = false;
+  $("#overlay-form").hidden = false;
   const scrub = $("#viewer-scrub");
   scrub.max = Math.max(0, body.frames.length - 1);
   scrub.value = 0;
@@ -134,7 +138,33 @@ async function loadSkeleton(id, stage) {
 viewer.onFrame = (i, n) => {
   $("#viewer-frame").textContent = n ? `${i + 1} / ${n}` : "–";
   $("#viewer-scrub").value = i;
+  const frame = viewer.frames[i];
+  if (frame && frame.index !== undefined) $("#overlay-frame").value = frame.index;
 };
+
+// --- overlay: the shown sequence's skeleton over one camera's image --------------------
+$("#overlay-form").addEventListener("submit", async (e) => {
+  e.preventDefault();
+  const id = state.viewerSequence;
+  if (!id) return;
+  const camera = $("#overlay-camera").value;
+  const frame = $("#overlay-frame").value;
+  const query = new URLSearchParams({ camera, frame, stage: $("#viewer-stage").value });
+  const headers = token() ? { Authorization: `Bearer ${token()}` } : {};
+  const response = await fetch(`/sequences/${id}/overlay.png?${query}`, { headers });
+  const img = $("#overlay-image");
+  if (!response.ok) {
+    const body = (response.headers.get("content-type") || "").includes("json") ? await response.json() : null;
+    $("#overlay-message").textContent = `${response.status}: ${detail(body)}`;
+    img.hidden = true;
+    return;
+  }
+  if (img.src.startsWith("blob:")) URL.revokeObjectURL(img.src);
+  img.onload = () => { img.dataset.shown = `${camera}/${frame}`; };
+  img.src = URL.createObjectURL(await response.blob());
+  img.hidden = false;
+  $("#overlay-message").textContent = `${id} · ${camera} · frame ${frame}`;
+});
 $("#viewer-scrub").addEventListener("input", (e) => { viewer.pause(); $("#viewer-play").textContent = "Play"; viewer.setFrame(Number(e.target.value)); });
 $("#viewer-play").addEventListener("click", () => {
   if (viewer.playing) { viewer.pause(); $("#viewer-play").textContent = "Play"; }
@@ -201,6 +231,26 @@ function showCapture(d) {
   }
 }
 
+// --- live preview: the quick skeleton of the newest frame set, while recording ---------
+function showPreview(d) {
+  if (!state.capturing) return; // a late one after the take: the take's own skeleton follows
+  const first = state.liveSequence !== d.id;
+  state.liveSequence = d.id;
+  state.viewerSequence = null;
+  viewer.showLive(d.joints, first);
+  const canvas = $("#viewer-canvas");
+  canvas.dataset.previewIndex = String(d.index);
+  $("#viewer-title").textContent = `${d.id} · live preview`;
+  $("#viewer-play").disabled = true;
+  $("#viewer-scrub").disabled = true;
+  $("#viewer-downloads").hidden = true;
+  $("#overlay-form").hidden = true;
+  const live = $("#viewer-live");
+  live.hidden = false;
+  live.textContent = `frame ${d.index} · ${Number(d.age_s).toFixed(2)} s old` +
+    (d.skipped ? ` · ${d.skipped} skipped` : "");
+}
+
 function showQueue(q) {
   $("#queue-queued").textContent = q.queued;
   $("#queue-running").textContent = q.running;
@@ -233,6 +283,7 @@ function connect() {
   on("camera", updateTile);
   on("rig", (d) => { d.cameras.forEach(updateTile); setCapturing(d.capturing); });
   on("queue", showQueue);
+  on("preview", showPreview);
 }
 
 rememberToken();

@@ -34,6 +34,19 @@ class SkeletonViewer {
     this.draw();
   }
 
+  // one live skeleton (joints: 20 points or null); recentre on the first of a take only,
+  // so that the operator sees it move
+  showLive(joints, recentre) {
+    this.pause();
+    this.frames = [{ joints }];
+    this.index = 0;
+    const pts = joints.filter((p) => p);
+    if (recentre && pts.length) {
+      this.target = [0, 1, 2].map((a) => pts.reduce((s, p) => s + p[a], 0) / pts.length);
+    }
+    this.draw();
+  }
+
   setFrame(i) {
     if (!this.frames.length) return;
     this.index = Math.max(0, Math.min(this.frames.length - 1, i | 0));

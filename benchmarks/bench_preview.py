@@ -1,0 +1,146 @@
+"""The live preview during a capture on the simulated 50-camera rig, against the same
+capture without it, in one run.
+
+    .venv/bin/python benchmarks/bench_preview.py [--frames 20] [--fps 15] [--scale 0.125]
+
+Prints, for the capture without and with the preview: frame sets written, the trigger
+loop's frame sets per second and the views dropped; for the preview: skeletons per second
+of the take, the worker's seconds per skeleton (its capacity alone), the age of each
+skeleton when published (capture -> skeleton), the frame sets skipped, and the MPJPE of
+each skeleton against the simulator's truth (over the joints it found). The ratio of the
+capture rates (with / without) is the preview's cost to the take. The load average of the
+machine is printed before and after: it is shared, and every figure depends on it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from drivers.config import load_rig
+from drivers.rig import Rig
+from stc_service.capture.preview import LivePreview, PreviewSkeleton
+from stc_service.capture.session import CaptureProgress, CaptureSummary, run_capture
+from stc_service.capture.writer import CaptureWriter
+from stc_service.reconstruction.preview import PreviewParams
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def _capture(
+    rig: Rig, config: object, out: Path, frames: int, fps: float, preview: LivePreview | None
+) -> CaptureSummary:
+    writer = CaptureWriter(out, config, fps=fps, frames_planned=frames, action="arm-stretch")  # type: ignore[arg-type]
+
+    def on_progress(progress: CaptureProgress) -> None:
+        if preview is not None and progress.last_frame_set is not None:
+            preview.offer(progress.last_frame_set)
+
+    return run_capture(rig, writer, frames, fps, on_progress=on_progress)
+
+
+def _line(name: str, summary: CaptureSummary) -> str:
+    drops = sum(summary.missing_views.values())
+    rate = summary.frames_written / summary.timings["trigger_s"]
+    return (
+        f"{name:<16} {summary.frames_written:>4} frame sets  {rate:6.2f} sets/s  "
+        f"{drops:>3} views dropped  {summary.elapsed_s:6.2f} s"
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--frames", type=int, default=20)
+    parser.add_argument("--fps", type=float, default=15.0)
+    parser.add_argument("--scale", type=float, default=0.125, help="render scale of sim-50")
+    parser.add_argument("--width", type=int, default=256, help="preview image width")
+    args = parser.parse_args()
+
+    config = load_rig(REPO / "rig_config" / "sim-50.yaml", render_scale=args.scale)
+    cam = config.cameras[0]
+    print(
+        f"rig {config.name}: {len(config.cameras)} cameras at {cam.width}x{cam.height}; "
+        f"{args.frames} frame sets asked at {args.fps:g} fps; preview at {args.width} px"
+    )
+    load_before = os.getloadavg()
+    skeletons: list[PreviewSkeleton] = []
+    lock = threading.Lock()
+
+    def collect(skeleton: PreviewSkeleton) -> None:
+        with lock:
+            skeletons.append(skeleton)
+
+    preview = LivePreview(collect, PreviewParams(width=args.width))
+    preview.warm_up()
+    with tempfile.TemporaryDirectory() as tmp, Rig.from_config(config) as rig:
+        rig.prepare_take("arm-stretch")
+        while not preview.ready:  # the worker's start-up is not the take's
+            time.sleep(0.1)
+        without = _capture(rig, config, Path(tmp) / "off", args.frames, args.fps, None)
+        preview.begin("bench", config, rig.clean_plates())
+        with_preview = _capture(rig, config, Path(tmp) / "on", args.frames, args.fps, preview)
+        while preview.busy:
+            time.sleep(0.05)
+        take = preview.end()
+        truth = {k: rig.ground_truth(k) for k in {s.index for s in skeletons}}
+    preview.close()
+    load_after = os.getloadavg()
+
+    print(_line("without preview", without))
+    print(_line("with preview", with_preview))
+    rate_off = without.frames_written / without.timings["trigger_s"]
+    rate_on = with_preview.frames_written / with_preview.timings["trigger_s"]
+    print(f"capture rate with / without preview: {rate_on / rate_off:.3f}")
+    n = len(skeletons)
+    seconds = with_preview.timings["trigger_s"]
+    errors = []
+    found = []
+    for s in skeletons:
+        true = truth[s.index]
+        assert true is not None
+        ok = np.isfinite(s.joints).all(axis=1)
+        found.append(int(ok.sum()))
+        errors.append(float(np.linalg.norm(s.joints[ok] - true.joints[ok], axis=1).mean()))
+    compute = np.array([s.compute_s for s in skeletons])
+    cpu = np.array([s.cpu_s for s in skeletons])
+    age = np.array([s.age_s for s in skeletons])
+    failed = take.failed if take is not None else 0
+    print(
+        f"preview: {n} skeletons of {with_preview.frames_written} frame sets in {seconds:.2f} s "
+        f"= {n / seconds:.2f} skeletons/s; {failed} failed, "
+        f"{with_preview.frames_written - n - failed} skipped"
+    )
+    if n:
+        print(
+            f"  worker: {compute.mean():.3f} s per skeleton (median {np.median(compute):.3f}) "
+            f"= {1 / compute.mean():.2f} skeletons/s alone"
+        )
+        print(
+            f"  worker CPU: {cpu.mean():.3f} s per skeleton = {1 / cpu.mean():.2f} skeletons/s "
+            "on one idle core"
+        )
+        print(f"  age when published: mean {age.mean():.3f} s, max {age.max():.3f} s")
+        e = np.array(errors) * 100
+        print(
+            f"  MPJPE vs truth: mean {e.mean():.2f} cm, max {e.max():.2f} cm; joints found "
+            f"min {min(found)} / 20, mean {np.mean(found):.1f}"
+        )
+    if take is not None and take.failures:
+        print("  failures:", "; ".join(take.failures[:3]))
+    print(
+        "load average (1, 5, 15 min): before "
+        + " ".join(f"{x:.1f}" for x in load_before)
+        + ", after "
+        + " ".join(f"{x:.1f}" for x in load_after)
+        + f" on {os.cpu_count()} cores"
+    )
+
+
+if __name__ == "__main__":
+    main()
