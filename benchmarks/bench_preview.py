@@ -60,13 +60,15 @@ def main() -> None:
     parser.add_argument("--fps", type=float, default=15.0)
     parser.add_argument("--scale", type=float, default=0.125, help="render scale of sim-50")
     parser.add_argument("--width", type=int, default=256, help="preview image width")
+    parser.add_argument("--nice", type=int, default=19, help="the preview worker's niceness")
     args = parser.parse_args()
 
     config = load_rig(REPO / "rig_config" / "sim-50.yaml", render_scale=args.scale)
     cam = config.cameras[0]
     print(
         f"rig {config.name}: {len(config.cameras)} cameras at {cam.width}x{cam.height}; "
-        f"{args.frames} frame sets asked at {args.fps:g} fps; preview at {args.width} px"
+        f"{args.frames} frame sets asked at {args.fps:g} fps; preview at {args.width} px, "
+        f"nice {args.nice}"
     )
     load_before = os.getloadavg()
     skeletons: list[PreviewSkeleton] = []
@@ -76,7 +78,7 @@ def main() -> None:
         with lock:
             skeletons.append(skeleton)
 
-    preview = LivePreview(collect, PreviewParams(width=args.width))
+    preview = LivePreview(collect, PreviewParams(width=args.width), nice=args.nice)
     preview.warm_up()
     with tempfile.TemporaryDirectory() as tmp, Rig.from_config(config) as rig:
         rig.prepare_take("arm-stretch")

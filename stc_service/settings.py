@@ -79,6 +79,13 @@ class Settings(BaseSettings):
     preview_width: int = Field(
         default=256, ge=32, le=4096, description="Image width the live preview works at."
     )
+    preview_nice: int = Field(
+        default=19,
+        ge=0,
+        le=19,
+        description="Niceness of the live preview's process (19: it gets only the CPU the "
+        "capture leaves; lower it where other jobs share the host).",
+    )
     allow_open_bind: bool = Field(
         default=False,
         description="Serve on a non-loopback address without STC_API_TOKEN (refused otherwise).",

@@ -31,6 +31,7 @@ N_FRAMES = 6
 FPS = 3.0
 MAX_MPJPE_M = 0.05
 MIN_JOINTS_FOUND = 14  # arms held at the sides fuse with the trunk at 1/8 scale
+PREVIEW_NICE = 10  # the shared test host runs other jobs at nice 10: 19 would starve it
 
 
 def _capture(url: str, app: Any) -> tuple[str, list[dict[str, Any]]]:
@@ -70,7 +71,8 @@ def _recorded(app: Any, sid: str) -> tuple[int, dict[str, int], dict[int, np.nda
 def test_preview_skeletons_follow_the_truth_and_leave_the_take_alone(tmp_path: Path) -> None:
     rig = write_small_rig(tmp_path, n_cameras=N_CAMERAS, scale=SCALE, fps=FPS)
     app = create_app(
-        make_settings(tmp_path / "on", rig=rig, live_preview=True), processor=PendingProcessor()
+        make_settings(tmp_path / "on", rig=rig, live_preview=True, preview_nice=PREVIEW_NICE),
+        processor=PendingProcessor(),
     )
     with live_server(app) as url:
         preview = service(app).captures.live_preview

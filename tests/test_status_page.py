@@ -52,6 +52,7 @@ def test_status_page_live_capture_and_viewer(browser_page: object, tmp_path: Pat
         data_dir=tmp_path / "data",
         render_scale=0.0625,  # the sim-50 rig
         api_token=TOKEN,
+        preview_nice=10,  # the shared test host runs other jobs at nice 10
     )
     app = create_app(settings)
     with live_server(app) as url:

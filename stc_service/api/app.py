@@ -171,7 +171,9 @@ def create_app(
         pipeline = ProcessingPipeline(store, queue, bus)
         thumbnails = ThumbnailCache()
         live_preview = (
-            LivePreview(params=PreviewParams(width=settings.preview_width))
+            LivePreview(
+                params=PreviewParams(width=settings.preview_width), nice=settings.preview_nice
+            )
             if settings.live_preview
             else None
         )

@@ -26,7 +26,7 @@ import numpy as np
 
 from drivers.config import RigConfig
 from drivers.rig import FrameSet
-from stc_service.capture.preview_worker import worker_main
+from stc_service.capture.preview_worker import WORKER_NICE, worker_main
 from stc_service.jobs.capture_io import camera_calibs, volume_box
 from stc_service.reconstruction.preview import PreviewParams, preview_size, shrink
 
@@ -92,14 +92,17 @@ class LivePreview:
     """The preview worker and its feeder, kept across takes (the worker starts once).
 
     on_skeleton : called on the feeder thread with each preview skeleton
+    nice : the worker process's niceness (19: only what the capture leaves)
     """
 
     def __init__(
         self,
         on_skeleton: Callable[[PreviewSkeleton], None] = lambda _: None,
         params: PreviewParams | None = None,
+        nice: int = WORKER_NICE,
     ) -> None:
         self.on_skeleton = on_skeleton
+        self.nice = nice
         self.params = params or PreviewParams()
         self._cond = threading.Condition()
         self._take: _Take | None = None
@@ -208,7 +211,10 @@ class LivePreview:
         context = mp.get_context("spawn")  # the service has threads: never fork it
         ours, theirs = context.Pipe()
         process = context.Process(
-            target=worker_main, args=(theirs, self.params), name="stc-preview", daemon=True
+            target=worker_main,
+            args=(theirs, self.params, self.nice),
+            name="stc-preview",
+            daemon=True,
         )
         process.start()
         theirs.close()
@@ -244,8 +250,9 @@ class LivePreview:
             try:
                 joints, compute_s, cpu_s, failure = self._preview(frame_set, setup)
             except Exception as exc:  # noqa: BLE001 - the preview must never stop a take
-                log.exception("preview worker failed")
-                self.last_error = f"{type(exc).__name__}: {exc}"
+                code = self._process.exitcode if self._process is not None else None
+                log.exception("preview worker failed (exit code %s)", code)
+                self.last_error = f"{type(exc).__name__}: {exc} (worker exit code {code})"
                 self._conn = None
                 self._busy = False
                 if self._process is not None:

@@ -23,8 +23,8 @@ from stc_service.skeleton.initial import InitialParams
 from stc_service.skeleton.mesh import MeshRejected
 
 WORKER_NICE = 19
-"""The worker yields the CPU to the capture (trigger, grabbing, encoding): the lowest
-priority. On a simulated rig the "cameras" render on the same CPU, so whatever the preview
+"""The default niceness: the worker yields the CPU to the capture (trigger, grabbing,
+encoding). On a simulated rig the "cameras" render on the same CPU, so whatever the preview
 takes, the simulated take loses; real cameras cost the host only the transfer."""
 SKELETON_PARAMS = InitialParams(correction=None)
 """The body correction is fitted on the full pipeline's meshes; the preview's hull is fatter
@@ -32,10 +32,10 @@ SKELETON_PARAMS = InitialParams(correction=None)
 on sim-50 at 1/8 scale: 3.6-5.0 cm against 4.1-5.0 cm MPJPE)."""
 
 
-def worker_main(conn: Connection, params: PreviewParams) -> None:
+def worker_main(conn: Connection, params: PreviewParams, nice: int = WORKER_NICE) -> None:
     """The preview process: ("setup", rig) then ("frame", images) -> (joints, s, failure)."""
     with contextlib.suppress(OSError):
-        os.nice(WORKER_NICE)
+        os.nice(max(0, nice - os.nice(0)))
     conn.send("ready")
     rig: PreviewRig | None = None
     rigs: dict[Any, PreviewRig] = {}
