@@ -84,6 +84,8 @@ def main() -> None:
         rig.prepare_take("arm-stretch")
         while not preview.ready:  # the worker's start-up is not the take's
             time.sleep(0.1)
+        # the simulator builds its views on the first frame sets: not either take's cost
+        _capture(rig, config, Path(tmp) / "warm-up", 2, args.fps, None)
         without = _capture(rig, config, Path(tmp) / "off", args.frames, args.fps, None)
         preview.begin("bench", config, rig.clean_plates())
         with_preview = _capture(rig, config, Path(tmp) / "on", args.frames, args.fps, preview)
