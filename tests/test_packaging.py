@@ -23,6 +23,7 @@ IMPORT_NAMES = {
     "pyyaml": "yaml",
     "pydantic-settings": "pydantic_settings",
     "pillow": "PIL",
+    "scikit-image": "skimage",
 }
 """Distribution -> import name where they differ."""
 USED_THROUGH = {
