@@ -21,7 +21,11 @@ from typing import Any, Literal
 from fastapi.encoders import jsonable_encoder
 from fastapi.sse import format_sse_event
 
-EventType = Literal["hello", "capture", "processing", "camera", "rig", "sequence", "queue"]
+EventType = Literal[
+    "hello", "capture", "processing", "camera", "rig", "sequence", "queue", "preview"
+]
+"""``preview``: a live preview skeleton of the running take (``capture.preview``): id,
+index, joints (20 points or null), captured_at, published_at, age_s, compute_s, skipped."""
 
 
 @dataclass(frozen=True)
