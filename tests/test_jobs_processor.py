@@ -10,12 +10,15 @@ import numpy as np
 
 from stc_service.export.ply import write_ply
 from stc_service.jobs.cluster import ClusterConfig
+from stc_service.jobs.events import JobEvent
 from stc_service.jobs.processor import QueueProcessor, create_processor
-from stc_service.jobs.protocol import ProcessingEvent, ProcessingJob, Processor
+from stc_service.jobs.protocol import ProcessingJob, Processor
 from stc_service.settings import Settings
 from stc_service.skeleton.sequence import SkeletonSequence
 from stc_service.store import SkeletonDocument
 from tests.test_jobs_helpers import FAST, FPS, body_sequence, record_capture, small_rig
+
+ENDED = ("sequence_done", "failed")
 
 
 def _job(
@@ -40,12 +43,12 @@ def test_processor_runs_a_mesh_sequence_and_reports_it(tmp_path: Path) -> None:
     for k, (vertices, faces) in enumerate(meshes):
         write_ply(mesh_dir / f"{k:06d}.ply", vertices, faces)
     job = _job(tmp_path, mesh_dir=mesh_dir, frame_indices=(0, 1, 2))
-    events: list[ProcessingEvent] = []
+    events: list[JobEvent] = []
     finished = threading.Event()
 
-    def on_event(event: ProcessingEvent) -> None:
+    def on_event(event: JobEvent) -> None:
         events.append(event)
-        if event.kind == "finished":
+        if event.kind in ENDED:
             finished.set()
 
     processor = QueueProcessor(ClusterConfig(workers=1))
@@ -56,14 +59,15 @@ def test_processor_runs_a_mesh_sequence_and_reports_it(tmp_path: Path) -> None:
         assert processor.counts().workers == 1
     finally:
         processor.close()
-    assert events[-1].ok, events[-1].message
-    progress = [(e.done, e.total) for e in events if e.kind == "progress" and e.stage == "frames"]
+    assert events[-1].kind == "sequence_done", events[-1].message
+    progress = [(e.done, e.total) for e in events if e.kind == "frame_done"]
     assert progress == [(1, 3), (2, 3), (3, 3)]
-    events_by_stage = {e.stage: e for e in events if e.kind == "skeleton"}
-    assert set(events_by_stage) == {"initial", "aligned", "final"}
-    for event in events_by_stage.values():  # the store's own model accepts them
-        SkeletonDocument.model_validate(event.skeleton)
-    final = SkeletonSequence.from_dict(events_by_stage["final"].skeleton).joints
+    by_stage = {e.stage: e.skeleton for e in events if e.kind == "skeleton"}
+    assert set(by_stage) == {"initial", "aligned", "final"}
+    for sequence in by_stage.values():  # the store's own model accepts them
+        assert isinstance(sequence, SkeletonSequence)
+        SkeletonDocument.model_validate(sequence.to_dict())
+    final = by_stage["final"].joints
     assert np.linalg.norm(final - truth, axis=-1).mean() < 0.03
     assert {e.stage for e in events if e.kind == "timing"} >= {"skeleton_per_frame", "elapsed"}
 
@@ -79,16 +83,16 @@ def test_a_streamed_take_is_processed_frame_set_by_frame_set(tmp_path: Path) -> 
     capture = tmp_path / "capture"
     record_capture(capture, 2, small_rig(n_cameras=6, scale=0.0625))
     job = _job(tmp_path, capture_dir=capture)
-    events: list[ProcessingEvent] = []
+    events: list[JobEvent] = []
     progressed = threading.Condition()
 
-    def on_event(event: ProcessingEvent) -> None:
+    def on_event(event: JobEvent) -> None:
         with progressed:
             events.append(event)
             progressed.notify_all()
 
     def frames_done() -> int:
-        done = [e.done for e in events if e.kind == "progress" and e.stage == "frames"]
+        done = [e.done for e in events if e.kind == "frame_done"]
         return max(done, default=0)
 
     processor = QueueProcessor(
@@ -105,13 +109,13 @@ def test_a_streamed_take_is_processed_frame_set_by_frame_set(tmp_path: Path) -> 
                     assert len(queued_seen) < 2400, events
         # while its frame was on the cluster the snapshot counted it
         assert max(queued_seen) == 1 and processor.counts().queued == 0
-        assert not any(e.kind == "finished" for e in events), "finished before the take ended"
+        assert not any(e.kind in ENDED for e in events), "finished before the take ended"
         stream.close()
         with progressed:
-            assert progressed.wait_for(lambda: events[-1].kind == "finished", 60)
+            assert progressed.wait_for(lambda: events[-1].kind in ENDED, 60)
     finally:
         processor.close()
-    assert events[-1].ok, events[-1].message
+    assert events[-1].kind == "sequence_done", events[-1].message
     assert not [e for e in events if e.kind == "frame_error"], events
     assert sorted(p.name for p in job.output_dir.glob("*.ply")) == [
         f"{k:06d}.ply" for k in range(2)

@@ -55,8 +55,12 @@ def test_mesh_sequence_every_frame_exactly_once(
     assert all(o.ok for o in summary.outcomes), [o.error for o in summary.outcomes]
     done = Counter(e.frame for e in events if e.kind == "frame_done")
     assert done == dict.fromkeys(range(4), 1)
-    assert [e.kind for e in events][-2:] == ["sequence_started", "sequence_done"]
+    kinds = [e.kind for e in events]
+    assert kinds[-1] == "sequence_done" and kinds.index("sequence_started") > max(
+        k for k, kind in enumerate(kinds) if kind in ("frame_done", "frame_error")
+    )
     assert events[-1].done == events[-1].total == 4
+    assert {e.stage for e in events if e.kind == "skeleton"} == {"initial", "aligned", "final"}
     assert sorted(p.name for p in (tmp_path / "out" / "frames").iterdir()) == [
         f"{k:06d}.json" for k in range(4)
     ]

@@ -12,7 +12,7 @@ from fastapi.testclient import TestClient
 
 from stc_service.export.formats import export_sequence
 from stc_service.export.skeleton_json import read_skeleton, write_skeleton
-from stc_service.jobs.protocol import ProcessingEvent
+from stc_service.jobs.events import JobEvent
 from stc_service.skeleton.document import SkeletonDocument
 from stc_service.skeleton.sequence import SkeletonFormatError, SkeletonSequence
 from stc_service.store import SequenceKind, SequenceStatus
@@ -44,10 +44,8 @@ def test_get_skeleton_keeps_the_problems_the_queue_reported(app: FastAPI) -> Non
             kind=SequenceKind.CAPTURE, status=SequenceStatus.PROCESSING, fps=30.0
         ).id
         # what the worker queue reports, through the service's one hand-off to the store
-        state.pipeline.on_event(
-            ProcessingEvent("skeleton", sid, stage="final", skeleton=sequence.to_dict())
-        )
-        state.pipeline.on_event(ProcessingEvent("finished", sid, ok=True))
+        state.pipeline.on_event(JobEvent("skeleton", sid, stage="final", skeleton=sequence))
+        state.pipeline.on_event(JobEvent("sequence_done", sid))
         response = client.get(f"/sequences/{sid}/skeleton")
         assert response.status_code == 200, response.text
         doc = response.json()

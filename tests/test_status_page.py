@@ -14,8 +14,9 @@ import pytest
 
 from drivers.recording import complete_frames
 from stc_service.api.app import create_app
-from stc_service.jobs.protocol import ProcessingEvent
+from stc_service.jobs.events import JobEvent
 from stc_service.settings import Settings
+from stc_service.skeleton.sequence import SkeletonSequence
 from tests.test_api_helpers import TOKEN, live_server, make_app, service, wait_for
 
 pytestmark = pytest.mark.browser
@@ -102,14 +103,14 @@ def test_status_page_live_capture_and_viewer(browser_page: object, tmp_path: Pat
         truth = json.loads((store.files.capture_dir(sid) / "ground_truth.json").read_text())
         pipeline = service(app).pipeline
         pipeline.on_event(
-            ProcessingEvent(
-                kind="skeleton",
-                sequence_id=sid,
+            JobEvent(
+                "skeleton",
+                sid,
                 stage="final",
-                skeleton={**truth, "stage": "final"},
+                skeleton=SkeletonSequence.from_dict({**truth, "stage": "final"}),
             )
         )
-        pipeline.on_event(ProcessingEvent(kind="finished", sequence_id=sid, ok=True))
+        pipeline.on_event(JobEvent("sequence_done", sid))
         canvas = "document.querySelector('#viewer-canvas')"
         page.wait_for_function(
             f"() => {canvas}.dataset.jointsDrawn === '20'",  # type: ignore[attr-defined]

@@ -11,14 +11,8 @@ from pydantic import ValidationError
 from drivers.recording import complete_frames
 from stc_service.api.events import EventBus
 from stc_service.api.metrics import observe_stage_seconds
-from stc_service.jobs.protocol import (
-    FrameStream,
-    PendingProcessor,
-    ProcessingEvent,
-    ProcessingJob,
-    Processor,
-)
-from stc_service.skeleton.sequence import SkeletonSequence
+from stc_service.jobs.events import JobEvent
+from stc_service.jobs.protocol import FrameStream, PendingProcessor, ProcessingJob, Processor
 from stc_service.store import SequenceKind, SequenceStatus, SequenceStore
 
 log = logging.getLogger(__name__)
@@ -119,9 +113,10 @@ class ProcessingPipeline:
                 continue
             self.processor.submit(self.job_for(sequence_id), self.on_event)
 
-    def on_event(self, event: ProcessingEvent) -> None:
-        """Called by the worker queue, from any thread."""
-        sid = event.sequence_id
+    def on_event(self, event: JobEvent) -> None:
+        """Called by the worker queue, from any thread: the event is recorded in the store
+        and published, as it is, as the ``processing`` event."""
+        sid = event.sequence
         try:
             self._record(event)
         except (ValidationError, ValueError, LookupError) as exc:
@@ -129,23 +124,16 @@ class ProcessingPipeline:
             self.store.set_status(sid, SequenceStatus.FAILED, f"invalid processing result: {exc}")
             self.bus.publish("sequence", {"id": sid, "status": "failed"})
             return
-        payload = {
-            "id": sid,
-            "kind": event.kind,
-            "stage": event.stage,
-            "done": event.done,
-            "total": event.total,
-            "frame_index": event.frame_index,
-            "message": event.message,
-        }
-        self.bus.publish("processing", payload)
+        self.bus.publish("processing", event.to_json())
 
-    def _record(self, event: ProcessingEvent) -> None:
-        sid = event.sequence_id
-        if event.kind == "progress":
-            self.store.set_progress(sid, event.stage, event.done, event.total)
-        elif event.kind == "frame_error":
-            self.store.add_frame_error(sid, event.frame_index, event.stage, event.message)
+    def _record(self, event: JobEvent) -> None:
+        sid = event.sequence
+        if event.kind in ("frame_done", "frame_error"):
+            if event.kind == "frame_error":
+                self.store.add_frame_error(sid, event.frame, event.stage, event.message)
+            self.store.set_progress(sid, "frames", event.done, event.total)
+        elif event.kind == "sequence_started":
+            self.store.set_progress(sid, "sequence", 0, 1)
         elif event.kind == "timing":
             self.store.set_timing(sid, event.stage, event.seconds)
             if event.stage.endswith("_per_frame"):
@@ -153,8 +141,10 @@ class ProcessingPipeline:
         elif event.kind == "skeleton":
             if event.skeleton is None:
                 raise ValueError("a skeleton event without a skeleton")
-            self.store.save_skeleton(sid, SkeletonSequence.from_dict(event.skeleton))
-        elif event.kind == "finished":
-            status = SequenceStatus.DONE if event.ok else SequenceStatus.FAILED
+            self.store.save_skeleton(sid, event.skeleton)
+        elif event.kind in ("sequence_done", "failed"):
+            if event.kind == "sequence_done":
+                self.store.set_progress(sid, "sequence", 1, 1)
+            status = SequenceStatus.DONE if event.kind == "sequence_done" else SequenceStatus.FAILED
             self.store.set_status(sid, status, event.message)
             self.bus.publish("sequence", {"id": sid, "status": status.value})

@@ -3,9 +3,9 @@
 ``create_processor(settings)`` is what the API's lifespan calls. The Dask cluster starts on
 the first submitted sequence (an API that only serves results never starts one); each
 sequence is waited for on its own thread (a streamed one takes its frame sets as the capture
-stores them, ``open_stream``), and what the queue reports is translated into
-the service's ``ProcessingEvent``s. Results already on disk are reused, so a sequence
-resumed after a restart only runs the frames that were not finished.
+stores them, ``open_stream``), and the queue's ``JobEvent``s go to the service's callback
+as they are. Results already on disk are reused, so a sequence resumed after a restart
+only runs the frames that were not finished.
 """
 
 from __future__ import annotations
@@ -13,55 +13,16 @@ from __future__ import annotations
 import logging
 import queue as thread_queue
 import threading
-from collections.abc import Callable
 from typing import TypedDict
 
 from stc_service.jobs.cluster import ClusterConfig
 from stc_service.jobs.events import EventCallback, JobEvent
 from stc_service.jobs.params import PipelineParams
-from stc_service.jobs.protocol import FrameStream, ProcessingEvent, ProcessingJob, QueueCounts
+from stc_service.jobs.protocol import FrameStream, ProcessingJob, QueueCounts
 from stc_service.jobs.queue import JobSummary, WorkerQueue
 from stc_service.settings import Settings
 
 log = logging.getLogger(__name__)
-
-OnEvent = Callable[[ProcessingEvent], None]
-
-
-def _translate(event: JobEvent, sequence_id: str, on_event: OnEvent) -> None:
-    if event.kind in ("frame_done", "frame_error"):
-        if event.kind == "frame_error":
-            on_event(
-                ProcessingEvent(
-                    "frame_error",
-                    sequence_id,
-                    stage=event.stage,
-                    frame_index=event.frame,
-                    message=event.message,
-                )
-            )
-        on_event(
-            ProcessingEvent("progress", sequence_id, "frames", done=event.done, total=event.total)
-        )
-    elif event.kind == "sequence_started":
-        on_event(ProcessingEvent("progress", sequence_id, "sequence", done=0, total=1))
-
-
-def _report(summary: JobSummary, sequence_id: str, on_event: OnEvent) -> None:
-    for stage, seconds in summary.seconds_by_stage().items():
-        on_event(
-            ProcessingEvent("timing", sequence_id, stage=f"{stage}_per_frame", seconds=seconds)
-        )
-    on_event(ProcessingEvent("timing", sequence_id, stage="elapsed", seconds=summary.elapsed_s))
-    for stage, sequence in summary.sequences.items():
-        on_event(ProcessingEvent("skeleton", sequence_id, stage=stage, skeleton=sequence.to_dict()))
-    failed = len(summary.failed)
-    if summary.ok:
-        note = f"{summary.n_frames - failed}/{summary.n_frames} frames reconstructed"
-        on_event(ProcessingEvent("progress", sequence_id, "sequence", done=1, total=1))
-        on_event(ProcessingEvent("finished", sequence_id, ok=True, message=note))
-    else:
-        on_event(ProcessingEvent("finished", sequence_id, ok=False, message=summary.error))
 
 
 class _JobOptions(TypedDict):
@@ -114,15 +75,15 @@ class QueueProcessor:
                 self._queue = WorkerQueue(self.config)
             return self._queue
 
-    def submit(self, job: ProcessingJob, on_event: OnEvent) -> None:
+    def submit(self, job: ProcessingJob, on_event: EventCallback) -> None:
         self._start(job, on_event, None)
 
-    def open_stream(self, job: ProcessingJob, on_event: OnEvent) -> FrameStream:
+    def open_stream(self, job: ProcessingJob, on_event: EventCallback) -> FrameStream:
         stream = _Stream()
         self._start(job, on_event, stream)
         return stream
 
-    def _start(self, job: ProcessingJob, on_event: OnEvent, stream: _Stream | None) -> None:
+    def _start(self, job: ProcessingJob, on_event: EventCallback, stream: _Stream | None) -> None:
         with self._lock:
             if job.sequence_id in self._running:
                 log.info("sequence %s is already being processed", job.sequence_id)
@@ -136,39 +97,34 @@ class QueueProcessor:
             self._running[job.sequence_id] = thread
         thread.start()
 
-    def _run(self, job: ProcessingJob, on_event: OnEvent, stream: _Stream | None) -> None:
+    def _run(self, job: ProcessingJob, on_event: EventCallback, stream: _Stream | None) -> None:
         sid = job.sequence_id
         try:
             queue = self._ensure_queue()
-
-            def forward(event: JobEvent) -> None:
-                _translate(event, sid, on_event)
-
             common = _JobOptions(params=self.params, reuse_finished=True, name=sid)
             if stream is not None and job.capture_dir is not None:
-                summary = self._follow(queue, job, forward, stream)
+                self._follow(queue, job, on_event, stream)
             elif job.capture_dir is not None:
-                summary = queue.process_capture(
-                    job.capture_dir, job.output_dir, forward, frames=job.frame_indices, **common
+                queue.process_capture(
+                    job.capture_dir, job.output_dir, on_event, frames=job.frame_indices, **common
                 )
             elif job.mesh_dir is not None:
-                summary = queue.process_meshes(
+                queue.process_meshes(
                     job.mesh_dir,
                     job.output_dir,
                     job.fps,
-                    forward,
+                    on_event,
                     indices=job.frame_indices,
                     **common,
                 )
             else:
                 raise ValueError("a processing job needs a capture or a mesh directory")
-            _report(summary, sid, on_event)
         except Exception as exc:  # noqa: BLE001 -- one sequence's failure must not stop others
             if self._closing:
                 log.info("sequence %s: processing stopped by shutdown; it resumes on restart", sid)
             else:
                 log.exception("sequence %s: processing failed", sid)
-                on_event(ProcessingEvent("finished", sid, ok=False, message=f"{exc}"))
+                on_event(JobEvent("failed", sid, message=f"{exc}"))
         finally:
             with self._lock:
                 self._running.pop(sid, None)

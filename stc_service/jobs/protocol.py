@@ -1,42 +1,18 @@
 """The narrow interface between the service and the worker queue.
 
 The service (``stc_service.api``) submits :class:`ProcessingJob` s to a :class:`Processor`
-and hears back through :class:`ProcessingEvent` s; ``stc_service.jobs.processor`` is the
-Dask implementation, :class:`PendingProcessor` the switched-off one.
+and hears back through the queue's own ``jobs.events.JobEvent`` s;
+``stc_service.jobs.processor`` is the Dask implementation, :class:`PendingProcessor` the
+switched-off one.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal, Protocol, runtime_checkable
+from typing import Protocol, runtime_checkable
 
-ProcessingEventKind = Literal["progress", "frame_error", "skeleton", "timing", "finished"]
-
-
-@dataclass(frozen=True)
-class ProcessingEvent:
-    """What the worker queue reports about one sequence.
-
-    kind progress    : ``stage`` advanced to ``done`` of ``total`` frames
-    kind frame_error : frame ``frame_index`` failed in ``stage`` with ``message``
-    kind skeleton    : the skeleton JSON of ``stage`` is ready in ``skeleton`` (a dict in
-                       the ``skeleton.document.SkeletonDocument`` form)
-    kind timing      : ``stage`` took ``seconds``
-    kind finished    : processing ended; ``ok`` says whether it succeeded, ``message`` why not
-    """
-
-    kind: ProcessingEventKind
-    sequence_id: str
-    stage: str = ""
-    done: int = 0
-    total: int = 0
-    frame_index: int = -1
-    message: str = ""
-    seconds: float = 0.0
-    ok: bool = True
-    skeleton: dict[str, Any] | None = field(default=None, repr=False)
+from stc_service.jobs.events import EventCallback
 
 
 @dataclass(frozen=True)
@@ -88,11 +64,9 @@ class Processor(Protocol):
         """False when nothing will process submitted sequences."""
         ...
 
-    def submit(self, job: ProcessingJob, on_event: Callable[[ProcessingEvent], None]) -> None: ...
+    def submit(self, job: ProcessingJob, on_event: EventCallback) -> None: ...
 
-    def open_stream(
-        self, job: ProcessingJob, on_event: Callable[[ProcessingEvent], None]
-    ) -> FrameStream:
+    def open_stream(self, job: ProcessingJob, on_event: EventCallback) -> FrameStream:
         """Start ``job`` with no frames yet (``job.frame_indices`` is ignored)."""
         ...
 
@@ -113,12 +87,10 @@ class PendingProcessor:
     def available(self) -> bool:
         return False
 
-    def submit(self, job: ProcessingJob, on_event: Callable[[ProcessingEvent], None]) -> None:
+    def submit(self, job: ProcessingJob, on_event: EventCallback) -> None:
         return None
 
-    def open_stream(
-        self, job: ProcessingJob, on_event: Callable[[ProcessingEvent], None]
-    ) -> FrameStream:
+    def open_stream(self, job: ProcessingJob, on_event: EventCallback) -> FrameStream:
         raise RuntimeError(self.reason)
 
     def counts(self) -> QueueCounts:

@@ -202,8 +202,8 @@ class SequenceJob:
                 )
                 self._running[index] = future
                 self._watch(index, future)
-            total = len(self._submitted)
-        self.on_event(JobEvent("submitted", self.name, frame=index, total=total))
+            done, total = len(self._results), len(self._submitted)
+        self.on_event(JobEvent("submitted", self.name, index, done, total))
         self._ended.put(-1)
         return True
 
@@ -293,13 +293,7 @@ class SequenceJob:
         failed = sum(1 for o in outcomes if not o.ok)
         if not error and n and failed == n and not self.params.extract_skeleton:
             error = f"no frame was reconstructed ({failure_summary(outcomes)})"
-        if error:
-            self.on_event(JobEvent("failed", self.name, done=n, total=n, message=error))
-        else:
-            what = "skeleton" if self.params.extract_skeleton else "meshes"
-            message = f"{n - failed}/{n} frames, {what} written to {self.outputs.root}"
-            self.on_event(JobEvent("sequence_done", self.name, done=n, total=n, message=message))
-        return JobSummary(
+        summary = JobSummary(
             name=self.name,
             out_dir=self.outputs.root,
             ok=not error,
@@ -311,6 +305,19 @@ class SequenceJob:
             sequence_s=sequence_s,
             workers=self.queue.worker_count(),
         )
+        for stage, sequence in sequences.items():
+            self.on_event(JobEvent("skeleton", self.name, stage=stage, skeleton=sequence))
+        for stage, seconds in summary.seconds_by_stage().items():
+            per_frame = f"{stage}_per_frame"
+            self.on_event(JobEvent("timing", self.name, stage=per_frame, seconds=seconds))
+        self.on_event(JobEvent("timing", self.name, stage="elapsed", seconds=elapsed))
+        if error:
+            self.on_event(JobEvent("failed", self.name, done=n, total=n, message=error))
+        else:
+            what = "skeleton" if self.params.extract_skeleton else "meshes"
+            message = f"{n - failed}/{n} frames, {what} written to {self.outputs.root}"
+            self.on_event(JobEvent("sequence_done", self.name, done=n, total=n, message=message))
+        return summary
 
     def _run_sequence_task(
         self, outcomes: tuple[FrameOutcome, ...]

@@ -217,10 +217,12 @@ function connect() {
   on("hello", (d) => { setCapturing(d.capturing); showQueue(d.queue); });
   on("capture", showCapture);
   on("processing", (d) => {
-    if (d.kind === "progress" && d.total) {
+    // the worker queue's JobEvent (jobs/events.py): frames as they finish, then the sequence
+    const part = { frame_done: "frames", frame_error: "frames", sequence_started: "sequence" }[d.kind];
+    if (part && d.total) {
       $("#processing-bar").max = d.total;
       $("#processing-bar").value = d.done;
-      $("#processing-progress").textContent = `${d.id} · ${d.stage} ${d.done}/${d.total}`;
+      $("#processing-progress").textContent = `${d.id} · ${part} ${d.done}/${d.total}`;
     }
   });
   on("sequence", (d) => {
