@@ -143,7 +143,7 @@ def main() -> None:
                 kind=SequenceKind.CAPTURE,
                 status=SequenceStatus.DONE,
                 fps=30.0,
-                n_frames_planned=1000,
+                frames_planned=1000,
             )
             store.save_skeleton(record.id, skeleton_document(1000, np.random.default_rng(0)))
             bench_skeleton(url, record.id, args.requests)

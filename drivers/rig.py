@@ -8,6 +8,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
 
 from drivers.base import (
     Camera,
@@ -43,9 +44,13 @@ class FrameSet:
         return not self.missing
 
 
-@dataclass(frozen=True)
-class CameraStatus:
-    camera_id: str
+class CameraStatus(BaseModel):
+    """One camera of the rig now. The API's ``CameraOut`` is this model (same names) plus
+    what the service adds (when the host last stored a frame, the thumbnail's URL)."""
+
+    model_config = ConfigDict(frozen=True)
+
+    id: str
     backend: str
     state: str
     model: str
@@ -55,10 +60,13 @@ class CameraStatus:
     fps: float
     frames_grabbed: int
     frames_dropped: int
-    last_frame_ns: int | None
+    last_frame_ns: int | None = Field(description="Device timestamp of the last frame.")
     last_error: str | None
-    sync_flags: int = 0
-    """Frame sets in which this camera was off the others' timestamps or out of step."""
+    sync_flags: int = Field(
+        default=0,
+        description="Frame sets in which this camera was off the others' timestamps or out "
+        "of step.",
+    )
 
 
 class Rig:
@@ -262,7 +270,7 @@ class Rig:
             info = cam.info()
             out.append(
                 CameraStatus(
-                    camera_id=cam.camera_id,
+                    id=cam.camera_id,
                     backend=info.backend,
                     state=cam.state.value,
                     model=info.model,

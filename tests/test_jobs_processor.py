@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import asyncio
 import threading
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
+from stc_service.api.events import Event, EventBus
+from stc_service.api.pipeline import ProcessingPipeline
+from stc_service.api.schemas import QueueOut
 from stc_service.export.ply import write_ply
 from stc_service.jobs.cluster import ClusterConfig
 from stc_service.jobs.events import JobEvent
@@ -15,7 +19,7 @@ from stc_service.jobs.processor import QueueProcessor, create_processor
 from stc_service.jobs.protocol import ProcessingJob, Processor
 from stc_service.settings import Settings
 from stc_service.skeleton.sequence import SkeletonSequence
-from stc_service.store import SkeletonDocument
+from stc_service.store import SequenceKind, SequenceStatus, SequenceStore, SkeletonDocument
 from tests.test_jobs_helpers import FAST, FPS, body_sequence, record_capture, small_rig
 
 ENDED = ("sequence_done", "failed")
@@ -120,3 +124,59 @@ def test_a_streamed_take_is_processed_frame_set_by_frame_set(tmp_path: Path) -> 
     assert sorted(p.name for p in job.output_dir.glob("*.ply")) == [
         f"{k:06d}.ply" for k in range(2)
     ]
+
+
+def test_job_events_reach_the_event_bus_and_waiting_frames_are_counted(tmp_path: Path) -> None:
+    """A take's frame sets through the service's hand-off (``ProcessingPipeline``) to real
+    Dask: what the queue reports arrives on the bus as it is, with the fields the status
+    page reads, and the queue snapshot counts the frame sets still waiting."""
+    store = SequenceStore.open(f"sqlite:///{tmp_path / 'stc.db'}", tmp_path / "data")
+    sid = store.create(kind=SequenceKind.CAPTURE, status=SequenceStatus.CAPTURING, fps=FPS).id
+    record_capture(store.files.capture_dir(sid), 2, small_rig(n_cameras=6, scale=0.0625))
+    processor = QueueProcessor(
+        ClusterConfig(workers=1), replace(FAST, mesh_folder=".", extract_skeleton=False)
+    )
+    bus = EventBus()
+    pipeline = ProcessingPipeline(store, processor, bus)
+
+    async def follow() -> tuple[QueueOut, list[Event]]:
+        bus.bind(asyncio.get_running_loop())
+        seen: list[Event] = []
+        async with bus.subscribe() as events:
+            stream = pipeline.open_stream(sid)
+            assert stream is not None
+            stream.add(0)
+            stream.add(1)
+            waiting = pipeline.queue_snapshot()  # the cluster is still starting
+            pipeline.close_stream(sid, stream)
+            while True:
+                event = await asyncio.wait_for(events.get(), 180)
+                assert event is not None
+                seen.append(event)
+                if event.type == "sequence" and event.data["status"] in ("done", "failed"):
+                    return waiting, seen
+
+    try:
+        waiting, seen = asyncio.run(follow())
+        after = pipeline.queue_snapshot()
+        record = store.get(sid)
+    finally:
+        processor.close()
+        store.close()
+    assert waiting.available and waiting.queued == 2 and waiting.running == 1
+    assert after.queued == 0
+    assert seen[-1].data == {"id": sid, "status": "done"}, record.message
+    processing = [e.data for e in seen if e.type == "processing"]
+    page_reads = {"id", "kind", "done", "total", "stage"}  # stc_service/api/static/app.js
+    assert all(d["id"] == sid and page_reads <= d.keys() for d in processing)
+    frames = [d for d in processing if d["kind"] == "frame_done"]
+    assert sorted(d["done"] for d in frames) == [1, 2] and frames[-1]["total"] == 2
+    kinds = [d["kind"] for d in processing]
+    assert kinds.index("sequence_started") < kinds.index("sequence_done") == len(kinds) - 1
+    assert "elapsed" in {d["stage"] for d in processing if d["kind"] == "timing"}
+    assert record.status is SequenceStatus.DONE
+    assert record.progress == {
+        "frames": {"done": 2, "total": 2},
+        "sequence": {"done": 1, "total": 1},
+    }
+    assert "elapsed" in record.timings

@@ -38,8 +38,8 @@ from drivers.sim.scene import SimOptions, SimScene
 from drivers.trigger.software import SoftwareFanOutTrigger
 from stc_service.capture.session import CaptureProgress, run_capture
 from stc_service.capture.writer import CaptureWriter
-from stc_service.jobs.capture_io import Capture, reconstruct_frame_set
-from stc_service.reconstruction.pipeline import ReconstructionParams
+from stc_service.jobs.capture_io import Capture
+from stc_service.reconstruction.pipeline import ReconstructionParams, reconstruct_frame
 from tests.rigs import small_sim_rig
 
 REPO = Path(__file__).resolve().parent.parent
@@ -304,7 +304,7 @@ def test_removal_missed_trigger_and_lost_frame_are_recorded_and_capture_finishes
     writer = CaptureWriter(tmp_path / "cap", config, fps=15.0, frames_planned=10, action="faults")
     with rig:
         summary = run_capture(rig, writer, 10, fps=15.0, on_progress=inject)
-        status = {s.camera_id: s for s in rig.status()}
+        status = {s.id: s for s in rig.status()}
     meta = json.loads((tmp_path / "cap" / "capture.json").read_text())
     frames = meta["frames"]
     assert summary.status == "complete" and summary.frames_written == 10
@@ -380,7 +380,8 @@ def test_emulator_serving_sim_renders_gives_a_capture_the_replay_backend_reads(
         cv2.imwrite(str(out / "background" / f"{cam}.png"), plate)
     frame = Capture(out).frame(1)
     assert sorted(frame.images) == sorted(sim_config.camera_ids)
-    mesh = reconstruct_frame_set(frame, ReconstructionParams(refine=None))
+    params = frame.params_for(ReconstructionParams(refine=None))
+    mesh = reconstruct_frame(frame.images, frame.backgrounds, frame.cameras, params)
     height = float(mesh.vertices[:, 2].max())
     truth = float(scene.ground_truth(1).vertices[:, 2].max())
     assert abs(height - truth) < 0.1  # metres: the actor's height comes back

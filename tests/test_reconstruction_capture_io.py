@@ -13,13 +13,9 @@ import pytest
 
 from drivers.config import CameraConfig, RigConfig, dump_rig
 from drivers.recording import CaptureFormatError
-from stc_service.jobs.capture_io import (
-    Capture,
-    read_frame_set,
-    reconstruct_frame_set,
-)
+from stc_service.jobs.capture_io import Capture, CaptureFrame, open_capture
 from stc_service.reconstruction.errors import FailureReason, ReconstructionError
-from stc_service.reconstruction.pipeline import ReconstructionParams
+from stc_service.reconstruction.pipeline import FrameMesh, ReconstructionParams, reconstruct_frame
 
 WIDTH, HEIGHT, FOCAL = 240, 180, 230.0
 CENTER, RADIUS = np.array([0.05, 0.0, 0.9]), 0.3
@@ -88,6 +84,11 @@ def capture(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return root
 
 
+def _reconstruct(frame: CaptureFrame) -> FrameMesh:
+    params = frame.params_for(ReconstructionParams(refine=None))
+    return reconstruct_frame(frame.images, frame.backgrounds, frame.cameras, params)
+
+
 def test_frames_cameras_and_missing_views_are_read(capture: Path) -> None:
     cap = Capture(capture)
     assert cap.frame_indices == (0, 1) and cap.fps == 10.0
@@ -102,8 +103,9 @@ def test_frames_cameras_and_missing_views_are_read(capture: Path) -> None:
 
 
 def test_reconstruct_a_frame_set_from_disk(capture: Path) -> None:
-    frame = read_frame_set(capture, 1)
-    result = reconstruct_frame_set(frame, ReconstructionParams(refine=None))
+    frame = open_capture(capture).frame(1)
+    assert open_capture(capture) is open_capture(capture)  # opened once per take
+    result = _reconstruct(frame)
     radial = np.linalg.norm(result.vertices - CENTER, axis=1)
     assert np.abs(radial - RADIUS).mean() < 0.006
     assert result.stats.watertight and set(result.stats.views_missing) == {"c03", "c04"}
@@ -145,9 +147,9 @@ def test_a_damaged_file_is_a_typed_frame_error_or_skipped(capture: Path, tmp_pat
     damaged = root / "frames" / "000000" / "c05.png"
     damaged.write_bytes(damaged.read_bytes()[:200])  # truncated mid-stream
     with pytest.raises(ReconstructionError, match="c05.png") as info:
-        read_frame_set(root, 0)
+        Capture(root).frame(0)
     assert info.value.reason is FailureReason.CORRUPTED_IMAGE
-    frame = read_frame_set(root, 0, on_unreadable="skip")
+    frame = Capture(root).frame(0, on_unreadable="skip")
     assert "c05" in frame.unreadable and "c05" not in frame.images
 
 
@@ -155,13 +157,13 @@ def test_not_a_capture_and_absent_frames(capture: Path, tmp_path: Path) -> None:
     with pytest.raises(CaptureFormatError, match="rig.yaml"):
         Capture(tmp_path)
     with pytest.raises(ReconstructionError) as info:
-        read_frame_set(capture, 7)
+        Capture(capture).frame(7)
     assert info.value.reason is FailureReason.EMPTY_FRAME_SET
 
 
 def test_the_capture_volume_reaches_reconstruction(capture: Path) -> None:
-    frame = read_frame_set(capture, 0)
+    frame = Capture(capture).frame(0)
     narrow = replace(frame, volume=replace(frame.volume, hi=(0.1, 1.0, 2.3)))
     with pytest.raises(ReconstructionError) as info:
-        reconstruct_frame_set(narrow, ReconstructionParams(refine=None))
+        _reconstruct(narrow)
     assert info.value.reason is FailureReason.OUTSIDE_VOLUME

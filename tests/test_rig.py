@@ -44,7 +44,7 @@ def test_disconnect_marks_camera_missing_and_capture_goes_on() -> None:
     with Rig.from_config(config, options) as rig:
         sets = list(rig.capture(4, fps=30))
         assert rig.cameras[victim].state is CameraState.DISCONNECTED
-        status = {s.camera_id: s for s in rig.status()}
+        status = {s.id: s for s in rig.status()}
     assert [victim in s.missing for s in sets] == [False, False, True, True]
     assert all(len(s.frames) == 3 for s in sets[2:])
     assert status[victim].last_error is not None and "disconnect" in status[victim].last_error
@@ -57,7 +57,7 @@ def test_drops_and_skew_are_flagged() -> None:
     options = RigOptions(backend_options={"sim": SimOptions(seed=3, faults=faults)})
     with Rig.from_config(config, options) as rig:
         sets = list(rig.capture(8, fps=30))
-        status = {c.camera_id: c for c in rig.status()}
+        status = {c.id: c for c in rig.status()}
     n_missing = sum(len(s.missing) for s in sets)
     assert 0 < n_missing < 8 * 4
     spread_flagged = [s for s in sets if skewed in s.frames and len(s.frames) > 2]

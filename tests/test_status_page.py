@@ -94,7 +94,7 @@ def test_status_page_live_capture_and_viewer(browser_page: object, tmp_path: Pat
         assert page.evaluate("window.__noReload") is True  # type: ignore[attr-defined]
         store = service(app).store
         records, total = store.list()
-        assert total == 1 and records[0].n_frames_captured == 8
+        assert total == 1 and records[0].frames_captured == 8
         sid = records[0].id
         page.wait_for_selector(f'#sequences tr[data-sequence="{sid}"]')  # type: ignore[attr-defined]
         assert sid in page.text_content("#capture-progress")  # type: ignore[attr-defined]
@@ -172,7 +172,7 @@ def test_the_stop_button_ends_a_take_under_the_csp(browser_page: object, tmp_pat
         page.fill("#capture-fps", "15")  # type: ignore[attr-defined]
         page.click("#capture-start")  # type: ignore[attr-defined]
         store = service(app).store
-        wait_for(lambda: store.list()[1] == 1 and store.list()[0][0].n_frames_captured >= 3, 60)
+        wait_for(lambda: store.list()[1] == 1 and store.list()[0][0].frames_captured >= 3, 60)
         page.wait_for_function(  # type: ignore[attr-defined]
             "() => !document.querySelector('#capture-stop').disabled", timeout=20_000
         )
@@ -182,8 +182,8 @@ def test_the_stop_button_ends_a_take_under_the_csp(browser_page: object, tmp_pat
             timeout=30_000,
         )
         record = store.list()[0][0]
-        assert record.status.value == "captured" and 3 <= record.n_frames_captured < 900
+        assert record.status.value == "captured" and 3 <= record.frames_captured < 900
         kept = complete_frames(store.files.capture_dir(record.id))
-        assert len(kept) == record.n_frames_captured
-        assert f"{record.n_frames_captured} of 900" in page.text_content("#capture-message")  # type: ignore[attr-defined]
+        assert len(kept) == record.frames_captured
+        assert f"{record.frames_captured} of 900" in page.text_content("#capture-message")  # type: ignore[attr-defined]
     assert csp_errors == []  # the page's scripts and styles all pass the policy

@@ -44,7 +44,7 @@ def test_create_update_and_read_back(tmp_path: Path) -> None:
         kind=SequenceKind.CAPTURE,
         status=SequenceStatus.CAPTURING,
         fps=30,
-        n_frames_planned=5,
+        frames_planned=5,
         action="arm-stretch",
         notes="take 1",
     )
@@ -60,12 +60,12 @@ def test_create_update_and_read_back(tmp_path: Path) -> None:
     store.add_frame_error(rec.id, 3, "initial", "no silhouette in 2 views")
     store.set_status(rec.id, SequenceStatus.CAPTURED)
     got = store.get(rec.id)
-    assert got.status is SequenceStatus.CAPTURED and got.n_frames_captured == 5
+    assert got.status is SequenceStatus.CAPTURED and got.frames_captured == 5
     assert got.missing_views == {2: ["cam03"]}
     assert got.sync_flags == {4: ["timestamp spread 3.1 ms > 1.0 ms"]}
     assert got.progress == {"initial": {"done": 3, "total": 5}}
     assert got.timings == {"capture": 1.25}
-    assert [(e.frame_index, e.stage) for e in got.frame_errors] == [(3, "initial")]
+    assert [(e.frame, e.stage) for e in got.frame_errors] == [(3, "initial")]
     assert got.created_at.tzinfo is not None and got.updated_at >= got.created_at
     store.close()
     # a second store on the same files sees the same rows (a service restart)
@@ -147,7 +147,7 @@ def test_delete_removes_files_keeps_a_tombstone(tmp_path: Path) -> None:
 def test_recovery_marks_capturing_interrupted_and_requeues_processing(tmp_path: Path) -> None:
     store = _store(tmp_path)
     capturing = store.create(
-        kind=SequenceKind.CAPTURE, status=SequenceStatus.CAPTURING, fps=30, n_frames_planned=10
+        kind=SequenceKind.CAPTURE, status=SequenceStatus.CAPTURING, fps=30, frames_planned=10
     )
     frames = store.files.capture_dir(capturing.id) / "frames"
     for k in range(3):  # three complete frame sets and one the writer had not renamed yet
@@ -164,7 +164,7 @@ def test_recovery_marks_capturing_interrupted_and_requeues_processing(tmp_path: 
     assert report.interrupted == (capturing.id,)
     assert report.to_process == (processing.id,)
     rec = store.get(capturing.id)
-    assert rec.status is SequenceStatus.INTERRUPTED and rec.n_frames_captured == 3
+    assert rec.status is SequenceStatus.INTERRUPTED and rec.frames_captured == 3
     assert "3 complete frame sets" in rec.message
     assert complete_frames(store.files.capture_dir(capturing.id)) == [0, 1, 2]
     assert store.get(done.id).status is SequenceStatus.DONE
@@ -205,5 +205,5 @@ def test_concurrent_frame_set_records_are_all_counted(tmp_path: Path) -> None:
     for t in threads:
         t.join()
     got = store.get(rec.id)
-    assert got.n_frames_captured == 100
+    assert got.frames_captured == 100
     assert sorted(got.missing_views) == list(range(0, 100, 5))

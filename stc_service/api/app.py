@@ -75,7 +75,7 @@ async def _watch_cameras(state: ServiceState) -> None:
     """Publish camera state changes at once, and a rig snapshot every few seconds."""
     # start from the states at start-up, so a change before the first poll is not missed
     previous: dict[str, str] = (
-        {cam.camera_id: cam.state for cam in state.rig.rig.status()} if state.rig.is_open else {}
+        {cam.id: cam.state for cam in state.rig.rig.status()} if state.rig.is_open else {}
     )
     loop = asyncio.get_running_loop()
     last_snapshot = 0.0
@@ -85,18 +85,18 @@ async def _watch_cameras(state: ServiceState) -> None:
             continue
         cameras = state.rig.rig.status()
         for cam in cameras:
-            before = previous.get(cam.camera_id)
+            before = previous.get(cam.id)
             if before is not None and before != cam.state:
                 state.bus.publish(
                     "camera",
                     {
-                        "id": cam.camera_id,
+                        "id": cam.id,
                         "state": cam.state,
                         "previous": before,
                         "last_error": cam.last_error,
                     },
                 )
-            previous[cam.camera_id] = cam.state
+            previous[cam.id] = cam.state
         now = loop.time()
         if state.bus.n_clients and now - last_snapshot >= RIG_SNAPSHOT_S:
             last_snapshot = now
@@ -106,7 +106,7 @@ async def _watch_cameras(state: ServiceState) -> None:
                     "capturing": state.captures.capturing,
                     "cameras": [
                         {
-                            "id": c.camera_id,
+                            "id": c.id,
                             "state": c.state,
                             "fps": c.fps,
                             "grabbed": c.frames_grabbed,
@@ -116,7 +116,7 @@ async def _watch_cameras(state: ServiceState) -> None:
                     ],
                 },
             )
-            state.bus.publish("queue", state.pipeline.queue_snapshot())
+            state.bus.publish("queue", state.pipeline.queue_snapshot().model_dump())
 
 
 def create_app(

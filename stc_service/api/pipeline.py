@@ -11,6 +11,7 @@ from pydantic import ValidationError
 from drivers.recording import complete_frames
 from stc_service.api.events import EventBus
 from stc_service.api.metrics import observe_stage_seconds
+from stc_service.api.schemas import QueueOut
 from stc_service.jobs.events import JobEvent
 from stc_service.jobs.protocol import FrameStream, PendingProcessor, ProcessingJob, Processor
 from stc_service.store import SequenceKind, SequenceStatus, SequenceStore
@@ -44,15 +45,10 @@ class ProcessingPipeline:
     def available(self) -> bool:
         return self.processor.available
 
-    def queue_snapshot(self) -> dict[str, object]:
-        """The worker queue now, as the ``queue`` event and the ``hello`` snapshot give it."""
-        counts = self.processor.counts()
-        return {
-            "available": self.available,
-            "queued": counts.queued,
-            "running": counts.running,
-            "workers": counts.workers,
-        }
+    def queue_snapshot(self) -> QueueOut:
+        """The worker queue now: the one snapshot, for ``GET /events`` (the ``hello`` and
+        ``queue`` events) and the metrics."""
+        return QueueOut.model_validate(self.processor.counts(), from_attributes=True)
 
     def job_for(self, sequence_id: str) -> ProcessingJob:
         record = self.store.get(sequence_id)

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from datetime import datetime
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, computed_field, model_validator
 
+from drivers.rig import CameraStatus
 from stc_service.capture.plan import frames_for
-from stc_service.store import SequenceKind, SequenceRecord, SequenceStatus
+from stc_service.store import SequenceKind, SequenceStatus
 
 
 class ErrorResponse(BaseModel):
@@ -110,6 +112,9 @@ class FrameErrorOut(BaseModel):
 
 
 class SequenceSummary(BaseModel):
+    """A sequence in a list. Built from the store's record, whose fields have the same
+    names: ``SequenceSummary.model_validate(record, from_attributes=True)``."""
+
     id: str
     kind: SequenceKind
     status: SequenceStatus
@@ -121,53 +126,29 @@ class SequenceSummary(BaseModel):
     updated_at: datetime
     skeleton_stages: list[str]
 
-    @classmethod
-    def of(cls, r: SequenceRecord) -> SequenceSummary:
-        return cls(
-            id=r.id,
-            kind=r.kind,
-            status=r.status,
-            action=r.action,
-            fps=r.fps,
-            frames_planned=r.n_frames_planned,
-            frames_captured=r.n_frames_captured,
-            created_at=r.created_at,
-            updated_at=r.updated_at,
-            skeleton_stages=list(r.skeleton_stages),
-        )
+
+def _by_frame(field: str) -> Any:
+    """A validator taking the record's ``{frame: values}`` as ``[{frame, <field>: values}]``."""
+
+    def validate(value: Any) -> Any:
+        if isinstance(value, Mapping):
+            return [{"frame": k, field: v} for k, v in sorted(value.items())]
+        return value
+
+    return validate
 
 
 class SequenceDetail(SequenceSummary):
+    """One sequence: ``SequenceDetail.model_validate(record, from_attributes=True)``."""
+
     notes: str
     message: str
     progress: dict[str, StageProgress]
     timings: dict[str, float]
-    missing_views: list[MissingViews]
-    sync_flags: list[SyncFlags]
+    missing_views: Annotated[list[MissingViews], BeforeValidator(_by_frame("cameras"))]
+    sync_flags: Annotated[list[SyncFlags], BeforeValidator(_by_frame("flags"))]
     frame_errors: list[FrameErrorOut]
     process_attempts: int
-
-    @classmethod
-    def of(cls, r: SequenceRecord) -> SequenceDetail:
-        base = SequenceSummary.of(r).model_dump()
-        return cls(
-            **base,
-            notes=r.notes,
-            message=r.message,
-            progress={
-                k: StageProgress(done=v["done"], total=v["total"]) for k, v in r.progress.items()
-            },
-            timings=r.timings,
-            missing_views=[
-                MissingViews(frame=k, cameras=v) for k, v in sorted(r.missing_views.items())
-            ],
-            sync_flags=[SyncFlags(frame=k, flags=v) for k, v in sorted(r.sync_flags.items())],
-            frame_errors=[
-                FrameErrorOut(frame=e.frame_index, stage=e.stage, message=e.message)
-                for e in r.frame_errors
-            ],
-            process_attempts=r.process_attempts,
-        )
 
 
 class SequencePage(BaseModel):
@@ -200,24 +181,18 @@ class ImportAccepted(BaseModel):
     fps: float
 
 
-class CameraOut(BaseModel):
-    id: str
-    backend: str
-    state: str
-    model: str
-    serial: str
-    width: int
-    height: int
-    fps: float
-    frames_grabbed: int
-    frames_dropped: int
-    last_frame_ns: int | None = Field(description="Device timestamp of the last frame.")
-    last_frame_at: datetime | None = Field(description="Host time the last frame arrived.")
-    last_error: str | None
-    sync_flags: int = Field(
-        default=0, description="Frame sets in which this camera was off the others' timestamps."
+class CameraOut(CameraStatus):
+    """A camera as ``GET /rig`` gives it: ``drivers.rig.CameraStatus`` (its fields, by the
+    same names) plus what the service knows."""
+
+    last_frame_at: datetime | None = Field(
+        default=None, description="Host time the last frame arrived."
     )
-    thumbnail_url: str
+
+    @computed_field  # type: ignore[prop-decorator]
+    @property
+    def thumbnail_url(self) -> str:
+        return f"/rig/cameras/{self.id}/thumbnail"
 
 
 class RigOut(BaseModel):

@@ -126,7 +126,7 @@ class CaptureController:
                 kind=SequenceKind.CAPTURE,
                 status=SequenceStatus.CAPTURING,
                 fps=fps,
-                n_frames_planned=n_frames,
+                frames_planned=n_frames,
                 action=action,
                 notes=notes,
             )

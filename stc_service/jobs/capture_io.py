@@ -3,14 +3,23 @@
 This is the I/O side of ``stc_service.reconstruction`` (which is pure and never touches
 files or ``drivers``): it turns the rig config into :class:`CameraCalib` values, reads the
 images, and raises the reconstruction's own typed error for a frame it cannot read, so a
-caller catches one exception type per frame.
+caller catches one exception type per frame. A frame task reads its frame set with
+``open_capture(dir).frame(k)`` and hands it to ``reconstruct_frame`` itself::
+
+    frame = open_capture(capture_dir).frame(k)
+    mesh = reconstruct_frame(frame.images, frame.backgrounds, frame.cameras,
+                             frame.params_for(params))
+
+A worker opens a take once (``rig.yaml`` and the clean plates); reading a frame set reads
+only its images, never the index, so frame sets that land while the take records need
+nothing re-read.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
-from functools import cached_property
+from functools import cached_property, lru_cache
 from pathlib import Path
 from typing import Literal
 
@@ -29,7 +38,7 @@ from drivers.recording import read_image as read_capture_image
 from stc_service.reconstruction.calib import CameraCalib
 from stc_service.reconstruction.errors import FailureReason, ReconstructionError
 from stc_service.reconstruction.hull import VolumeBox
-from stc_service.reconstruction.pipeline import FrameMesh, ReconstructionParams, reconstruct_frame
+from stc_service.reconstruction.pipeline import ReconstructionParams
 
 
 def camera_calibs(rig: RigConfig) -> tuple[CameraCalib, ...]:
@@ -76,7 +85,8 @@ class CaptureFrame:
     backgrounds : camera id -> clean plate
     cameras : calibrations, resized to the images
     volume : the rig's capture volume; facing : (3,) float, the actor's start direction
-    missing : cameras recorded as missing in capture.json or without a file
+    missing : cameras without a file in the frame set (the recorder writes none for a view
+        it did not get)
     unreadable : camera id -> why its file was skipped (``on_unreadable="skip"``)
     """
 
@@ -89,9 +99,14 @@ class CaptureFrame:
     missing: tuple[str, ...] = ()
     unreadable: Mapping[str, str] = field(default_factory=dict)
 
+    def params_for(self, params: ReconstructionParams | None) -> ReconstructionParams:
+        """``params`` (default: the defaults) in this capture's own volume."""
+        return replace(params or ReconstructionParams(), volume=self.volume)
+
 
 class Capture:
-    """A recorded capture directory, opened for reading (clean plates read once).
+    """A recorded capture directory, opened for reading (rig and clean plates read once;
+    the index only when ``fps`` or ``frame_indices`` is asked for).
 
     raises : CaptureFormatError (``drivers.recording``) for a directory that is not a
         readable capture: no or a bad rig.yaml, no or a bad index
@@ -106,10 +121,14 @@ class Capture:
             self.rig = load_rig(self.layout.rig_path)
         except RigConfigError as exc:
             raise CaptureFormatError(f"{self.root}: {exc}") from None
-        self.index: CaptureIndex = read_index(self.root)
         self.cameras = camera_calibs(self.rig)
         self.volume = volume_box(self.rig)
         self.facing = np.asarray(self.rig.actor.facing, dtype=np.float64)
+
+    @cached_property
+    def index(self) -> CaptureIndex:
+        """The capture's index (raises CaptureFormatError)."""
+        return read_index(self.root)
 
     @property
     def fps(self) -> float:
@@ -119,13 +138,6 @@ class Capture:
     def frame_indices(self) -> tuple[int, ...]:
         """The frame sets on disk, in order (the index's list, else the folders)."""
         return self.index.frame_indices or tuple(complete_frames(self.root))
-
-    def recorded_missing(self, index: int) -> tuple[str, ...]:
-        record = self.index.record(index)
-        if record is None and self.index.recording:  # landed since the index was read
-            self.index = read_index(self.root)
-            record = self.index.record(index)
-        return record.missing if record is not None else ()
 
     @cached_property
     def backgrounds(self) -> dict[str, np.ndarray]:
@@ -149,16 +161,15 @@ class Capture:
             raise ReconstructionError(
                 FailureReason.EMPTY_FRAME_SET,
                 f"{folder}: no such frame set (the capture has frames "
-                f"{list(self.frame_indices[:3])}...)",
+                f"{complete_frames(self.root)[:3]}...)",
             )
         images: dict[str, np.ndarray] = {}
         unreadable: dict[str, str] = {}
-        missing = list(self.recorded_missing(index))
+        missing: list[str] = []
         for cam in self.cameras:
             path = find_image(folder, cam.id)
             if path is None:
-                if cam.id not in missing:
-                    missing.append(cam.id)
+                missing.append(cam.id)
                 continue
             try:
                 images[cam.id] = read_image(path)
@@ -182,17 +193,17 @@ class Capture:
         )
 
 
-def read_frame_set(
-    capture_dir: Path, index: int, on_unreadable: Literal["fail", "skip"] = "fail"
-) -> CaptureFrame:
-    """Frame set ``index`` of the capture at ``capture_dir`` (see :meth:`Capture.frame`)."""
-    return Capture(Path(capture_dir)).frame(index, on_unreadable)
+@lru_cache(maxsize=2)
+def _opened(capture_dir: str, rig_mtime_ns: int) -> Capture:
+    return Capture(Path(capture_dir))
 
 
-def reconstruct_frame_set(
-    frame: CaptureFrame, params: ReconstructionParams | None = None
-) -> FrameMesh:
-    """``reconstruct_frame`` on a capture's frame set, in the capture's own volume."""
-    params = params or ReconstructionParams()
-    params = replace(params, volume=frame.volume)
-    return reconstruct_frame(frame.images, frame.backgrounds, frame.cameras, params)
+def open_capture(capture_dir: Path) -> Capture:
+    """The capture at ``capture_dir``, opened once per process and take (a worker keeps the
+    last two; a rewritten ``rig.yaml`` opens it afresh). Raises CaptureFormatError."""
+    root = Path(capture_dir).resolve()
+    try:
+        rig_mtime_ns = CaptureLayout(root).rig_path.stat().st_mtime_ns
+    except OSError:
+        rig_mtime_ns = -1  # Capture says what is missing
+    return _opened(str(root), rig_mtime_ns)

@@ -19,7 +19,7 @@ from stc_service.jobs.cluster import ClusterConfig
 from stc_service.jobs.events import EventCallback, JobEvent
 from stc_service.jobs.params import PipelineParams
 from stc_service.jobs.protocol import FrameStream, ProcessingJob, QueueCounts
-from stc_service.jobs.queue import JobSummary, WorkerQueue
+from stc_service.jobs.queue import JobSummary, SequenceJob, WorkerQueue
 from stc_service.settings import Settings
 
 log = logging.getLogger(__name__)
@@ -34,23 +34,29 @@ class _JobOptions(TypedDict):
 
 
 class _Stream:
-    """Frame indices handed over by the capture thread, drained by the job's thread."""
+    """Frame indices handed over by the capture thread, submitted by the job's thread (once
+    the cluster is up); ``waiting`` counts those not submitted yet."""
 
     def __init__(self) -> None:
         self._new: thread_queue.SimpleQueue[int] = thread_queue.SimpleQueue()
+        self._lock = threading.Lock()
+        self.waiting = 0
         self.closed = threading.Event()
 
     def add(self, index: int) -> None:
+        with self._lock:
+            self.waiting += 1
         self._new.put(index)
 
     def close(self) -> None:
         self.closed.set()
 
-    def drain(self) -> list[int]:
-        out = []
+    def submit_to(self, job: SequenceJob) -> None:
+        """Submit every frame set added so far to ``job``."""
         while not self._new.empty():
-            out.append(self._new.get())
-        return out
+            job.submit(self._new.get())
+            with self._lock:
+                self.waiting -= 1
 
 
 class QueueProcessor:
@@ -63,6 +69,7 @@ class QueueProcessor:
         self._queue: WorkerQueue | None = None
         self._lock = threading.Lock()
         self._running: dict[str, threading.Thread] = {}
+        self._streams: dict[str, _Stream] = {}
         self._closing = False
 
     @property
@@ -95,6 +102,8 @@ class QueueProcessor:
                 daemon=True,
             )
             self._running[job.sequence_id] = thread
+            if stream is not None:
+                self._streams[job.sequence_id] = stream
         thread.start()
 
     def _run(self, job: ProcessingJob, on_event: EventCallback, stream: _Stream | None) -> None:
@@ -128,6 +137,7 @@ class QueueProcessor:
         finally:
             with self._lock:
                 self._running.pop(sid, None)
+                self._streams.pop(sid, None)
 
     def _follow(
         self, queue: WorkerQueue, job: ProcessingJob, forward: EventCallback, stream: _Stream
@@ -146,8 +156,7 @@ class QueueProcessor:
 
         def refresh() -> bool:
             closed = stream.closed.is_set()  # before draining: no frame set is missed
-            for index in stream.drain():
-                sequence_job.submit(index)
+            stream.submit_to(sequence_job)
             return closed
 
         return sequence_job.wait(refresh=refresh)
@@ -155,11 +164,10 @@ class QueueProcessor:
     def counts(self) -> QueueCounts:
         with self._lock:
             queue, running = self._queue, len(self._running)
-        if queue is None:
-            return QueueCounts(queued=0, running=running, workers=0)
-        return QueueCounts(
-            queued=queue.frames_pending(), running=running, workers=queue.worker_count()
-        )
+            waiting = sum(stream.waiting for stream in self._streams.values())
+        on_cluster = queue.frames_pending() if queue is not None else 0
+        workers = queue.worker_count() if queue is not None else 0
+        return QueueCounts(self.available, waiting + on_cluster, running, workers)
 
     def close(self) -> None:
         with self._lock:

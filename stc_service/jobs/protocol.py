@@ -17,9 +17,15 @@ from stc_service.jobs.events import EventCallback
 
 @dataclass(frozen=True)
 class QueueCounts:
-    """queued : frames on the cluster whose outcome is not in yet; running : sequences being
-    processed; workers : workers of the cluster."""
+    """The worker queue now (the API's ``QueueOut`` has the same fields).
 
+    available : whether submitted sequences are processed
+    queued : frames handed to the queue whose outcome is not in yet (waiting for the
+        cluster, on it, or running)
+    running : sequences being processed; workers : workers of the cluster
+    """
+
+    available: bool = False
     queued: int = 0
     running: int = 0
     workers: int = 0
@@ -94,7 +100,7 @@ class PendingProcessor:
         raise RuntimeError(self.reason)
 
     def counts(self) -> QueueCounts:
-        return QueueCounts()
+        return QueueCounts(available=False)
 
     def close(self) -> None:
         return None

@@ -19,10 +19,12 @@ from typing import TypeVar
 import numpy as np
 
 from stc_service.jobs import stages
+from stc_service.jobs.capture_io import CaptureFrame, open_capture
 from stc_service.jobs.meshes import read_mesh
 from stc_service.jobs.outcome import FrameOutcome, points_from_array
 from stc_service.jobs.outputs import JobOutputs
 from stc_service.jobs.params import PipelineParams
+from stc_service.reconstruction.pipeline import FrameMesh, reconstruct_frame
 from stc_service.skeleton.sequence import SkeletonSequence
 
 log = logging.getLogger(__name__)
@@ -107,6 +109,23 @@ def _finish(outputs: JobOutputs, outcome: FrameOutcome, started: float) -> Frame
     return outcome
 
 
+def mesh_problems(frame: CaptureFrame, mesh: FrameMesh) -> tuple[str, ...]:
+    """What the reading and the reconstruction noted about the views of one frame set:
+    files skipped, views missing or dropped, silhouettes cut off by the image border."""
+    stats = mesh.stats
+    problems = [f"view {cam} dropped: {why}" for cam, why in frame.unreadable.items()]
+    if stats.views_missing:
+        problems.append("views missing: " + ", ".join(stats.views_missing))
+    problems += [f"view {cam} dropped: {why}" for cam, why in stats.views_dropped.items()]
+    if stats.views_touching_border:
+        problems.append(
+            "silhouette touches the image border in: " + ", ".join(stats.views_touching_border)
+        )
+    if not stats.watertight:
+        problems.append("mesh is not watertight")
+    return tuple(problems)
+
+
 def frame_task(capture_dir: str, index: int, out_dir: str, params: PipelineParams) -> FrameOutcome:
     """Images of frame ``index`` of a recorded capture -> mesh PLY + initial skeleton.
 
@@ -122,12 +141,22 @@ def frame_task(capture_dir: str, index: int, out_dir: str, params: PipelineParam
         frame = _timed(
             "read",
             timings,
-            lambda: stages.read_frame(Path(capture_dir), index, "fail" if strict else "skip"),
+            lambda: open_capture(Path(capture_dir)).frame(index, "fail" if strict else "skip"),
         )
         mesh = _timed(
-            "reconstruct", timings, lambda: stages.reconstruct(frame, params.reconstruction)
+            "reconstruct",
+            timings,
+            lambda: reconstruct_frame(
+                frame.images,
+                frame.backgrounds,
+                frame.cameras,
+                frame.params_for(params.reconstruction),
+            ),
         )
-        timings.update({f"reconstruct.{name}": s for name, s in mesh.timings.items()})
+        timings.update(
+            {f"reconstruct.{name}": float(s) for name, s in mesh.timings.items() if name != "total"}
+        )
+        problems = mesh_problems(frame, mesh)
         mesh_path = ""
         if params.keep_meshes:
             written = _timed(
@@ -144,14 +173,14 @@ def frame_task(capture_dir: str, index: int, out_dir: str, params: PipelineParam
                 params,
                 timings,
                 worker,
-                mesh.problems,
+                problems,
             )
         else:
             outcome = FrameOutcome(
                 index=index,
                 ok=True,
                 mesh_path=mesh_path,
-                problems=mesh.problems,
+                problems=problems,
                 timings=timings,
                 worker=worker,
             )

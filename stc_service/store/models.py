@@ -40,6 +40,11 @@ class Base(DeclarativeBase):
 
 
 class SequenceRow(Base):
+    """One sequence. The attributes have the names of the record
+    (``repository.SequenceRecord``) and of the API's models; a column named otherwise
+    keeps its name in the database (``frames_planned`` is ``n_frames_planned``), so the
+    migrations stay as they are."""
+
     __tablename__ = "sequences"
 
     id: Mapped[str] = mapped_column(String(40), primary_key=True)
@@ -48,8 +53,8 @@ class SequenceRow(Base):
     action: Mapped[str] = mapped_column(String(64), default="")
     notes: Mapped[str] = mapped_column(Text, default="")
     fps: Mapped[float] = mapped_column(Float)
-    n_frames_planned: Mapped[int] = mapped_column(Integer, default=0)
-    n_frames_captured: Mapped[int] = mapped_column(Integer, default=0)
+    frames_planned: Mapped[int] = mapped_column("n_frames_planned", Integer, default=0)
+    frames_captured: Mapped[int] = mapped_column("n_frames_captured", Integer, default=0)
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), index=True)
     updated_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
     message: Mapped[str] = mapped_column(Text, default="")
@@ -78,7 +83,7 @@ class FrameErrorRow(Base):
     sequence_id: Mapped[str] = mapped_column(
         ForeignKey("sequences.id", ondelete="CASCADE"), index=True
     )
-    frame_index: Mapped[int] = mapped_column(Integer)
+    frame: Mapped[int] = mapped_column("frame_index", Integer)
     stage: Mapped[str] = mapped_column(String(32))
     message: Mapped[str] = mapped_column(Text)
 

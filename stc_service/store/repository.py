@@ -43,7 +43,7 @@ class SequenceNotFoundError(StoreError, LookupError):
 
 @dataclass(frozen=True)
 class FrameError:
-    frame_index: int
+    frame: int
     stage: str
     message: str
 
@@ -58,8 +58,8 @@ class SequenceRecord:
     action: str
     notes: str
     fps: float
-    n_frames_planned: int
-    n_frames_captured: int
+    frames_planned: int
+    frames_captured: int
     created_at: datetime
     updated_at: datetime
     message: str
@@ -104,8 +104,8 @@ def _record(row: SequenceRow, errors: Iterable[FrameErrorRow] = ()) -> SequenceR
         action=row.action,
         notes=row.notes,
         fps=row.fps,
-        n_frames_planned=row.n_frames_planned,
-        n_frames_captured=row.n_frames_captured,
+        frames_planned=row.frames_planned,
+        frames_captured=row.frames_captured,
         created_at=_utc(row.created_at),
         updated_at=_utc(row.updated_at),
         message=row.message,
@@ -114,7 +114,7 @@ def _record(row: SequenceRow, errors: Iterable[FrameErrorRow] = ()) -> SequenceR
         missing_views={int(k): list(v) for k, v in (row.missing_views or {}).items()},
         sync_flags={int(k): list(v) for k, v in (row.sync_flags or {}).items()},
         skeleton_stages=tuple(row.skeleton_stages or ()),
-        frame_errors=tuple(FrameError(e.frame_index, e.stage, e.message) for e in errors),
+        frame_errors=tuple(FrameError(e.frame, e.stage, e.message) for e in errors),
         process_attempts=row.process_attempts,
     )
 
@@ -162,7 +162,7 @@ class SequenceStore:
         kind: SequenceKind,
         status: SequenceStatus,
         fps: float,
-        n_frames_planned: int = 0,
+        frames_planned: int = 0,
         action: str = "",
         notes: str = "",
     ) -> SequenceRecord:
@@ -174,8 +174,8 @@ class SequenceStore:
             action=action,
             notes=notes,
             fps=fps,
-            n_frames_planned=n_frames_planned,
-            n_frames_captured=0,
+            frames_planned=frames_planned,
+            frames_captured=0,
             created_at=now,
             updated_at=now,
             message="",
@@ -269,7 +269,7 @@ class SequenceStore:
         missing, flags = list(missing), list(flags)
         with self._writing() as session:
             row = self._load(session, sequence_id)
-            row.n_frames_captured += 1
+            row.frames_captured += 1
             if missing:
                 row.missing_views = {**row.missing_views, str(frame_index): missing}
             if flags:
@@ -279,7 +279,7 @@ class SequenceStore:
     def set_frames_captured(self, sequence_id: str, n_frames: int) -> None:
         with self._writing() as session:
             row = self._load(session, sequence_id)
-            row.n_frames_captured = n_frames
+            row.frames_captured = n_frames
             row.updated_at = _now()
 
     def set_progress(self, sequence_id: str, stage: str, done: int, total: int) -> None:
@@ -300,7 +300,7 @@ class SequenceStore:
             session.add(
                 FrameErrorRow(
                     sequence_id=sequence_id,
-                    frame_index=frame_index,
+                    frame=frame_index,
                     stage=stage,
                     message=self.redact(message),
                 )
@@ -369,7 +369,7 @@ class SequenceStore:
                     kept = complete_frames(self.files.capture_dir(row.id))
                     settle_capture_json(self.files.capture_dir(row.id), kept)
                     row.status = SequenceStatus.INTERRUPTED.value
-                    row.n_frames_captured = len(kept)
+                    row.frames_captured = len(kept)
                     row.message = (
                         f"the service stopped during the capture; {len(kept)} complete frame "
                         "sets were kept and can be processed"

@@ -83,7 +83,7 @@ def stop_capture(captures: CapturesDep, store: StoreDep) -> CaptureStopped:
     return CaptureStopped(
         sequence_id=sequence_id,
         status=record.status,
-        frames=record.n_frames_captured,
-        frames_planned=record.n_frames_planned,
+        frames=record.frames_captured,
+        frames_planned=record.frames_planned,
         message=record.message,
     )

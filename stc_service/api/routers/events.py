@@ -33,7 +33,7 @@ async def events(state: StateDep) -> AsyncIterator[ServerSentEvent]:
             data={
                 "capturing": state.captures.capturing,
                 "active_sequence": active.sequence_id if active else None,
-                "queue": state.pipeline.queue_snapshot(),
+                "queue": state.pipeline.queue_snapshot().model_dump(),
             },
             retry=2000,
         )

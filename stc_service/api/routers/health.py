@@ -65,7 +65,7 @@ def metrics(state: StateDep) -> Response:
             state.bus.dropped,
         ),
     ]
-    queue = state.pipeline.processor.counts()
+    queue = state.pipeline.queue_snapshot()
     samples += [
         Sample(
             "stc_queue_jobs", "gauge", "Worker queue jobs.", queue.queued, (("state", "queued"),)
@@ -77,7 +77,7 @@ def metrics(state: StateDep) -> Response:
     ]
     if state.rig.is_open:
         for cam in state.rig.rig.status():
-            labels = (("camera", cam.camera_id),)
+            labels = (("camera", cam.id),)
             samples += [
                 Sample(
                     "stc_camera_frames_grabbed_total",

@@ -30,26 +30,10 @@ def get_rig(state: StateDep) -> RigOut:
     cameras: list[CameraOut] = []
     if holder.is_open:
         for cam in holder.rig.status():
-            seen = captures.last_frame_at.get(cam.camera_id)
-            cameras.append(
-                CameraOut(
-                    id=cam.camera_id,
-                    backend=cam.backend,
-                    state=cam.state,
-                    model=cam.model,
-                    serial=cam.serial,
-                    width=cam.width,
-                    height=cam.height,
-                    fps=cam.fps,
-                    frames_grabbed=cam.frames_grabbed,
-                    frames_dropped=cam.frames_dropped,
-                    last_frame_ns=cam.last_frame_ns,
-                    last_frame_at=datetime.fromtimestamp(seen, timezone.utc) if seen else None,
-                    last_error=cam.last_error,
-                    sync_flags=cam.sync_flags,
-                    thumbnail_url=f"/rig/cameras/{cam.camera_id}/thumbnail",
-                )
-            )
+            seen = captures.last_frame_at.get(cam.id)
+            at = datetime.fromtimestamp(seen, timezone.utc) if seen else None
+            out = CameraOut.model_validate(cam, from_attributes=True)
+            cameras.append(out.model_copy(update={"last_frame_at": at}))
     active = captures.active
     return RigOut(
         name=holder.config.name,

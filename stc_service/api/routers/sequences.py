@@ -103,9 +103,8 @@ def list_sequences(
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
 ) -> SequencePage:
     records, total = store.list(status=status_filter, offset=offset, limit=limit)
-    return SequencePage(
-        items=[SequenceSummary.of(r) for r in records], total=total, offset=offset, limit=limit
-    )
+    items = [SequenceSummary.model_validate(r, from_attributes=True) for r in records]
+    return SequencePage(items=items, total=total, offset=offset, limit=limit)
 
 
 @router.get(
@@ -116,7 +115,7 @@ def list_sequences(
     summary="Status, per-stage progress, frames, missing views, errors, timings",
 )
 def get_sequence(sequence_id: SequenceId, store: StoreDep) -> SequenceDetail:
-    return SequenceDetail.of(_existing(store, sequence_id))
+    return SequenceDetail.model_validate(_existing(store, sequence_id), from_attributes=True)
 
 
 @router.delete(
@@ -385,7 +384,7 @@ async def import_sequence(
         sequence_id=record.id,
         kind=record.kind,
         status=record.status,
-        frames=record.n_frames_captured,
+        frames=record.frames_captured,
         fps=record.fps,
     )
 
@@ -418,7 +417,7 @@ def _import_archive(
             kind=SequenceKind.IMPORTED_CAPTURE,
             status=SequenceStatus.CAPTURED,
             fps=prepared.fps or fps,
-            n_frames_planned=prepared.n_frames,
+            frames_planned=prepared.n_frames,
             action=action or prepared.action,
             notes="imported capture",
         )
@@ -428,7 +427,7 @@ def _import_archive(
             kind=SequenceKind.IMPORTED_MESHES,
             status=SequenceStatus.CAPTURED,
             fps=fps,
-            n_frames_planned=prepared.n_frames,
+            frames_planned=prepared.n_frames,
             action=action,
             notes="imported mesh sequence",
         )
