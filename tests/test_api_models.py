@@ -18,13 +18,9 @@ from stc_service.store.models import SequenceRow
 def test_a_store_row_reaches_the_api_model_with_every_field(tmp_path: Path) -> None:
     store = SequenceStore.open(f"sqlite:///{tmp_path / 'stc.db'}", tmp_path / "data")
     try:
+        kind, status = SequenceKind.CAPTURE, SequenceStatus.CAPTURING
         sid = store.create(
-            kind=SequenceKind.CAPTURE,
-            status=SequenceStatus.CAPTURING,
-            fps=12.5,
-            frames_planned=9,
-            action="jump",
-            notes="take 3",
+            kind=kind, status=status, fps=12.5, frames_planned=9, action="jump", notes="take 3"
         ).id
         store.record_frame_set(sid, 2, missing=["c01", "c07"], flags=["spread 3.1 ms"])
         store.record_frame_set(sid, 0)

@@ -143,20 +143,13 @@ def frame_task(capture_dir: str, index: int, out_dir: str, params: PipelineParam
             timings,
             lambda: open_capture(Path(capture_dir)).frame(index, "fail" if strict else "skip"),
         )
-        mesh = _timed(
-            "reconstruct",
-            timings,
-            lambda: reconstruct_frame(
-                frame.images,
-                frame.backgrounds,
-                frame.cameras,
-                frame.params_for(params.reconstruction),
-            ),
-        )
+        views = (frame.images, frame.backgrounds, frame.cameras)
+        settings = frame.params_for(params.reconstruction)  # in the capture's own volume
+        mesh = _timed("reconstruct", timings, lambda: reconstruct_frame(*views, settings))
         timings.update(
             {f"reconstruct.{name}": float(s) for name, s in mesh.timings.items() if name != "total"}
         )
-        problems = mesh_problems(frame, mesh)
+        noted = mesh_problems(frame, mesh)
         mesh_path = ""
         if params.keep_meshes:
             written = _timed(
@@ -173,16 +166,11 @@ def frame_task(capture_dir: str, index: int, out_dir: str, params: PipelineParam
                 params,
                 timings,
                 worker,
-                problems,
+                noted,
             )
         else:
             outcome = FrameOutcome(
-                index=index,
-                ok=True,
-                mesh_path=mesh_path,
-                problems=problems,
-                timings=timings,
-                worker=worker,
+                index, ok=True, mesh_path=mesh_path, problems=noted, timings=timings, worker=worker
             )
     except _StageFailedError as failed:
         outcome = FrameOutcome.failure(index, failed.stage, failed.reason, timings, worker)
