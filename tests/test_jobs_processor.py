@@ -153,7 +153,7 @@ def test_job_events_reach_the_event_bus_and_waiting_frames_are_counted(tmp_path:
                 event = await asyncio.wait_for(events.get(), 180)
                 assert event is not None
                 seen.append(event)
-                if event.type == "sequence" and event.data["status"] in ("done", "failed"):
+                if event.type == "processing" and event.data["kind"] in ENDED:
                     return waiting, seen
 
     try:
@@ -165,7 +165,7 @@ def test_job_events_reach_the_event_bus_and_waiting_frames_are_counted(tmp_path:
         store.close()
     assert waiting.available and waiting.queued == 2 and waiting.running == 1
     assert after.queued == 0
-    assert seen[-1].data == {"id": sid, "status": "done"}, record.message
+    assert {"id": sid, "status": "done"} in [e.data for e in seen if e.type == "sequence"]
     processing = [e.data for e in seen if e.type == "processing"]
     page_reads = {"id", "kind", "done", "total", "stage"}  # stc_service/api/static/app.js
     assert all(d["id"] == sid and page_reads <= d.keys() for d in processing)

@@ -88,9 +88,9 @@ def test_a_previous_release_database_is_upgraded_with_its_rows(tmp_path: Path) -
     try:
         record = store.get("20261102T093000-abc123")
         assert record.status is SequenceStatus.DONE and record.action == "walk"
-        assert (record.n_frames_planned, record.n_frames_captured) == (12, 11)
+        assert (record.frames_planned, record.frames_captured) == (12, 11)
         assert record.missing_views == {4: ["cam07"]} and record.skeleton_stages == ("final",)
-        assert [(e.frame_index, e.stage) for e in record.frame_errors] == [(4, "hull")]
+        assert [(e.frame, e.stage) for e in record.frame_errors] == [(4, "hull")]
         store.set_status(record.id, SequenceStatus.FAILED, "reprocessed")  # still writable
         assert store.get(record.id).message == "reprocessed"
     finally:
