@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 from sqlalchemy import text
 
-from stc_service.api.schemas import SequenceDetail, SequenceSummary
+from drivers.rig import CameraStatus
+from stc_service.api.schemas import CameraOut, SequenceDetail, SequenceSummary
 from stc_service.skeleton.sequence import SkeletonSequence
 from stc_service.store import SequenceKind, SequenceRecord, SequenceStatus, SequenceStore
 from stc_service.store.models import SequenceRow
@@ -71,3 +72,24 @@ def test_a_store_row_reaches_the_api_model_with_every_field(tmp_path: Path) -> N
     assert record.updated_at >= record.created_at
     summary = SequenceSummary.model_validate(record, from_attributes=True).model_dump(mode="json")
     assert summary == {k: detail[k] for k in SequenceSummary.model_fields}
+
+
+def test_a_camera_status_reaches_the_api_model_with_every_field() -> None:
+    status = CameraStatus(
+        id="cam07",
+        backend="sim",
+        state="armed",
+        model="sim-camera",
+        serial="SIM-0007",
+        width=128,
+        height=68,
+        fps=15.0,
+        frames_grabbed=40,
+        frames_dropped=2,
+        last_frame_ns=123_456_789,
+        last_error="a missed trigger",
+        sync_flags=3,
+    )
+    out = CameraOut.model_validate(status, from_attributes=True).model_dump()
+    thumbnail = "/rig/cameras/cam07/thumbnail"
+    assert out == {**status.model_dump(), "last_frame_at": None, "thumbnail_url": thumbnail}

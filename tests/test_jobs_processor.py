@@ -23,6 +23,7 @@ from stc_service.store import SequenceKind, SequenceStatus, SequenceStore, Skele
 from tests.test_jobs_helpers import FAST, FPS, body_sequence, record_capture, small_rig
 
 ENDED = ("sequence_done", "failed")
+FRAME_ENDED = ("frame_done", "frame_error")
 
 
 def _job(
@@ -83,53 +84,11 @@ def test_create_processor_follows_the_scheduler_setting(tmp_path: Path) -> None:
     processor.close()  # never connected: nothing to close
 
 
-def test_a_streamed_take_is_processed_frame_set_by_frame_set(tmp_path: Path) -> None:
-    capture = tmp_path / "capture"
-    record_capture(capture, 2, small_rig(n_cameras=6, scale=0.0625))
-    job = _job(tmp_path, capture_dir=capture)
-    events: list[JobEvent] = []
-    progressed = threading.Condition()
-
-    def on_event(event: JobEvent) -> None:
-        with progressed:
-            events.append(event)
-            progressed.notify_all()
-
-    def frames_done() -> int:
-        done = [e.done for e in events if e.kind == "frame_done"]
-        return max(done, default=0)
-
-    processor = QueueProcessor(
-        ClusterConfig(workers=1), replace(FAST, mesh_folder=".", extract_skeleton=False)
-    )
-    try:
-        stream = processor.open_stream(job, on_event)
-        queued_seen = []
-        for k in range(2):  # each frame set is processed before the next one is handed over
-            stream.add(k)
-            with progressed:
-                while not progressed.wait_for(lambda k=k: frames_done() == k + 1, 0.05):
-                    queued_seen.append(processor.counts().queued)
-                    assert len(queued_seen) < 2400, events
-        # while its frame was on the cluster the snapshot counted it
-        assert max(queued_seen) == 1 and processor.counts().queued == 0
-        assert not any(e.kind in ENDED for e in events), "finished before the take ended"
-        stream.close()
-        with progressed:
-            assert progressed.wait_for(lambda: events[-1].kind in ENDED, 60)
-    finally:
-        processor.close()
-    assert events[-1].kind == "sequence_done", events[-1].message
-    assert not [e for e in events if e.kind == "frame_error"], events
-    assert sorted(p.name for p in job.output_dir.glob("*.ply")) == [
-        f"{k:06d}.ply" for k in range(2)
-    ]
-
-
-def test_job_events_reach_the_event_bus_and_waiting_frames_are_counted(tmp_path: Path) -> None:
+def test_a_streamed_take_reaches_the_event_bus_frame_set_by_frame_set(tmp_path: Path) -> None:
     """A take's frame sets through the service's hand-off (``ProcessingPipeline``) to real
-    Dask: what the queue reports arrives on the bus as it is, with the fields the status
-    page reads, and the queue snapshot counts the frame sets still waiting."""
+    Dask, one at a time: each is processed before the next is handed over, what the queue
+    reports arrives on the bus as it is (with the fields the status page reads), and the
+    queue snapshot counts a frame set from when it is handed over until its outcome is in."""
     store = SequenceStore.open(f"sqlite:///{tmp_path / 'stc.db'}", tmp_path / "data")
     sid = store.create(kind=SequenceKind.CAPTURE, status=SequenceStatus.CAPTURING, fps=FPS).id
     record_capture(store.files.capture_dir(sid), 2, small_rig(n_cameras=6, scale=0.0625))
@@ -138,45 +97,65 @@ def test_job_events_reach_the_event_bus_and_waiting_frames_are_counted(tmp_path:
     )
     bus = EventBus()
     pipeline = ProcessingPipeline(store, processor, bus)
+    seen: list[Event] = []
+    queued_seen: list[int] = []
 
-    async def follow() -> tuple[QueueOut, list[Event]]:
+    async def next_processing(
+        events: asyncio.Queue[Event | None], kinds: tuple[str, ...], done: int = 0
+    ) -> None:
+        """Wait for the queue's event of one of ``kinds`` (with ``done`` frames, if given),
+        polling the snapshot meanwhile."""
+        while len(queued_seen) < 2400:
+            try:
+                event = await asyncio.wait_for(events.get(), 0.05)
+            except TimeoutError:
+                queued_seen.append(pipeline.queue_snapshot().queued)
+                continue
+            assert event is not None
+            seen.append(event)
+            data = event.data
+            if event.type == "processing" and data["kind"] in kinds and data["done"] >= done:
+                return
+        raise AssertionError(f"no {kinds} event in 120 s: {seen}")
+
+    async def follow() -> QueueOut:
         bus.bind(asyncio.get_running_loop())
-        seen: list[Event] = []
         async with bus.subscribe() as events:
             stream = pipeline.open_stream(sid)
             assert stream is not None
             stream.add(0)
-            stream.add(1)
             waiting = pipeline.queue_snapshot()  # the cluster is still starting
+            await next_processing(events, FRAME_ENDED, done=1)
+            stream.add(1)
+            await next_processing(events, FRAME_ENDED, done=2)
+            assert not any(e.data.get("kind") in ENDED for e in seen), "ended before the take"
             pipeline.close_stream(sid, stream)
-            while True:
-                event = await asyncio.wait_for(events.get(), 180)
-                assert event is not None
-                seen.append(event)
-                if event.type == "processing" and event.data["kind"] in ENDED:
-                    return waiting, seen
+            await next_processing(events, ENDED)
+        return waiting
 
     try:
-        waiting, seen = asyncio.run(follow())
+        waiting = asyncio.run(follow())
         after = pipeline.queue_snapshot()
         record = store.get(sid)
     finally:
         processor.close()
         store.close()
-    assert waiting.available and waiting.queued == 2 and waiting.running == 1
-    assert after.queued == 0
-    assert {"id": sid, "status": "done"} in [e.data for e in seen if e.type == "sequence"]
+    assert waiting.available and waiting.queued == 1 and waiting.running == 1
+    assert max(queued_seen) == 1 and after.queued == 0  # one frame set at a time, then none
     processing = [e.data for e in seen if e.type == "processing"]
     page_reads = {"id", "kind", "done", "total", "stage"}  # stc_service/api/static/app.js
     assert all(d["id"] == sid and page_reads <= d.keys() for d in processing)
-    frames = [d for d in processing if d["kind"] == "frame_done"]
-    assert sorted(d["done"] for d in frames) == [1, 2] and frames[-1]["total"] == 2
+    frames = [(d["done"], d["total"]) for d in processing if d["kind"] == "frame_done"]
+    assert frames == [(1, 1), (2, 2)]
     kinds = [d["kind"] for d in processing]
+    assert "frame_error" not in kinds, processing
     assert kinds.index("sequence_started") < kinds.index("sequence_done") == len(kinds) - 1
     assert "elapsed" in {d["stage"] for d in processing if d["kind"] == "timing"}
-    assert record.status is SequenceStatus.DONE
+    assert {"id": sid, "status": "done"} in [e.data for e in seen if e.type == "sequence"]
+    assert record.status is SequenceStatus.DONE and "elapsed" in record.timings
     assert record.progress == {
         "frames": {"done": 2, "total": 2},
         "sequence": {"done": 1, "total": 1},
     }
-    assert "elapsed" in record.timings
+    meshes = store.files.reconstruction_dir(sid).glob("*.ply")
+    assert sorted(p.name for p in meshes) == [f"{k:06d}.ply" for k in range(2)]
