@@ -75,21 +75,11 @@ def test_a_store_row_reaches_the_api_model_with_every_field(tmp_path: Path) -> N
 
 
 def test_a_camera_status_reaches_the_api_model_with_every_field() -> None:
-    status = CameraStatus(
-        id="cam07",
-        backend="sim",
-        state="armed",
-        model="sim-camera",
-        serial="SIM-0007",
-        width=128,
-        height=68,
-        fps=15.0,
-        frames_grabbed=40,
-        frames_dropped=2,
-        last_frame_ns=123_456_789,
-        last_error="a missed trigger",
-        sync_flags=3,
-    )
+    named = {"id": "cam07", "backend": "sim", "model": "sim-camera", "serial": "SIM-0007"}
+    counts = {"width": 128, "height": 68, "frames_grabbed": 40, "frames_dropped": 2}
+    now = {"state": "armed", "fps": 15.0, "last_frame_ns": 123_456_789, "sync_flags": 3}
+    status = CameraStatus.model_validate({**named, **counts, **now, "last_error": "missed"})
+    assert set(CameraStatus.model_fields) == {*named, *counts, *now, "last_error"}
     out = CameraOut.model_validate(status, from_attributes=True).model_dump()
     thumbnail = "/rig/cameras/cam07/thumbnail"
     assert out == {**status.model_dump(), "last_frame_at": None, "thumbnail_url": thumbnail}
