@@ -14,8 +14,9 @@ import pytest
 
 from drivers.recording import complete_frames
 from stc_service.api.app import create_app
-from stc_service.jobs.protocol import ProcessingEvent
+from stc_service.jobs.events import JobEvent
 from stc_service.settings import Settings
+from stc_service.skeleton.sequence import SkeletonSequence
 from tests.test_api_helpers import TOKEN, live_server, make_app, service, wait_for
 
 pytestmark = pytest.mark.browser
@@ -117,7 +118,7 @@ def test_status_page_live_capture_and_viewer(browser_page: object, tmp_path: Pat
         assert page.evaluate("window.__noReload") is True  # type: ignore[attr-defined]
         store = service(app).store
         records, total = store.list()
-        assert total == 1 and records[0].n_frames_captured == 8
+        assert total == 1 and records[0].frames_captured == 8
         sid = records[0].id
         page.wait_for_selector(f'#sequences tr[data-sequence="{sid}"]')  # type: ignore[attr-defined]
         assert sid in page.text_content("#capture-progress")  # type: ignore[attr-defined]
@@ -126,14 +127,14 @@ def test_status_page_live_capture_and_viewer(browser_page: object, tmp_path: Pat
         truth = json.loads((store.files.capture_dir(sid) / "ground_truth.json").read_text())
         pipeline = service(app).pipeline
         pipeline.on_event(
-            ProcessingEvent(
-                kind="skeleton",
-                sequence_id=sid,
+            JobEvent(
+                "skeleton",
+                sid,
                 stage="final",
-                skeleton={**truth, "stage": "final"},
+                skeleton=SkeletonSequence.from_dict({**truth, "stage": "final"}),
             )
         )
-        pipeline.on_event(ProcessingEvent(kind="finished", sequence_id=sid, ok=True))
+        pipeline.on_event(JobEvent("sequence_done", sid))
         canvas = "document.querySelector('#viewer-canvas')"
         page.wait_for_function(
             f"() => {canvas}.dataset.jointsDrawn === '20'",  # type: ignore[attr-defined]
@@ -213,7 +214,7 @@ def test_the_stop_button_ends_a_take_under_the_csp(browser_page: object, tmp_pat
         page.fill("#capture-fps", "15")  # type: ignore[attr-defined]
         page.click("#capture-start")  # type: ignore[attr-defined]
         store = service(app).store
-        wait_for(lambda: store.list()[1] == 1 and store.list()[0][0].n_frames_captured >= 3, 60)
+        wait_for(lambda: store.list()[1] == 1 and store.list()[0][0].frames_captured >= 3, 60)
         page.wait_for_function(  # type: ignore[attr-defined]
             "() => !document.querySelector('#capture-stop').disabled", timeout=20_000
         )
@@ -223,8 +224,8 @@ def test_the_stop_button_ends_a_take_under_the_csp(browser_page: object, tmp_pat
             timeout=30_000,
         )
         record = store.list()[0][0]
-        assert record.status.value == "captured" and 3 <= record.n_frames_captured < 900
+        assert record.status.value == "captured" and 3 <= record.frames_captured < 900
         kept = complete_frames(store.files.capture_dir(record.id))
-        assert len(kept) == record.n_frames_captured
-        assert f"{record.n_frames_captured} of 900" in page.text_content("#capture-message")  # type: ignore[attr-defined]
+        assert len(kept) == record.frames_captured
+        assert f"{record.frames_captured} of 900" in page.text_content("#capture-message")  # type: ignore[attr-defined]
     assert csp_errors == []  # the page's scripts and styles all pass the policy

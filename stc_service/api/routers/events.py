@@ -49,7 +49,7 @@ async def _stream(state: ServiceState) -> AsyncIterator[bytes]:
         hello = {
             "capturing": state.captures.capturing,
             "active_sequence": active.sequence_id if active else None,
-            "queue": state.pipeline.queue_snapshot(),
+            "queue": state.pipeline.queue_snapshot().model_dump(),
         }
         yield format_sse_event(event="hello", data_str=json_data(hello), retry=2000)
         while True:
