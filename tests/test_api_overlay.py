@@ -12,7 +12,8 @@ import numpy as np
 from fastapi.testclient import TestClient
 
 from drivers.config import load_rig
-from stc_service.jobs.protocol import ProcessingEvent
+from stc_service.jobs.events import JobEvent
+from stc_service.skeleton.sequence import SkeletonSequence
 from tests.test_api_helpers import AUTH, make_app, service, wait_for
 
 N_FRAMES = 3
@@ -30,11 +31,11 @@ def test_overlay_png_puts_the_joints_where_the_calibration_projects_them(tmp_pat
         truth = json.loads((capture_dir / "ground_truth.json").read_text())
         # the worker queue reports the take's skeleton (here: the simulator's truth)
         service(app).pipeline.on_event(
-            ProcessingEvent(
+            JobEvent(
                 kind="skeleton",
-                sequence_id=sid,
+                sequence=sid,
                 stage="final",
-                skeleton={**truth, "stage": "final"},
+                skeleton=SkeletonSequence.from_dict({**truth, "stage": "final"}),
             )
         )
         rig = load_rig(capture_dir / "rig.yaml")

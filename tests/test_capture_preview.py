@@ -27,16 +27,20 @@ from tests.test_api_live import _events
 
 N_CAMERAS = 25  # every other camera of sim-50: the preview's hull needs many views
 SCALE = 0.125  # 256x136, the preview's own width: no shrinking
-N_FRAMES = 6
+MAX_FRAMES = 600  # the take runs until two frame sets were previewed, then is stopped
 FPS = 3.0
+PREVIEW_WAIT_S = 180.0  # a loaded test host previews slowly: wait for it, never time it
 MAX_MPJPE_M = 0.05
 MIN_JOINTS_FOUND = 14  # arms held at the sides fuse with the trunk at 1/8 scale
 PREVIEW_NICE = 10  # the shared test host runs other jobs at nice 10: 19 would starve it
 
 
-def _capture(url: str, app: Any) -> tuple[str, list[dict[str, Any]]]:
-    """Record N_FRAMES at FPS; returns the sequence id and the preview events seen (the
-    stream is read until the server stops, after the last preview is in)."""
+def _capture(
+    url: str, app: Any, frames: int, until_previews: int = 0
+) -> tuple[str, list[dict[str, Any]]]:
+    """Record ``frames`` at FPS, or, with ``until_previews``, until that many frame sets were
+    previewed (then the operator stops the take); returns the sequence id and the preview
+    events seen (the stream is read until the server stops, after the last preview is in)."""
     previews: list[dict[str, Any]] = []
     opened = threading.Event()
 
@@ -49,10 +53,13 @@ def _capture(url: str, app: Any) -> tuple[str, list[dict[str, Any]]]:
     reader = threading.Thread(target=collect, daemon=True)
     reader.start()
     opened.wait(10)
-    started = httpx.post(f"{url}/capture", json={"frames": N_FRAMES, "fps": FPS}, headers=AUTH)
+    started = httpx.post(f"{url}/capture", json={"frames": frames, "fps": FPS}, headers=AUTH)
     assert started.status_code == 202, started.text
     sid = str(started.json()["sequence_id"])
     captures = service(app).captures
+    if until_previews:
+        wait_for(lambda: len({p["index"] for p in previews}) >= until_previews, PREVIEW_WAIT_S)
+        assert httpx.post(f"{url}/capture/stop", headers=AUTH).status_code == 200
     wait_for(lambda: not captures.capturing, 60)
     if captures.live_preview is not None:
         wait_for(lambda: not captures.live_preview.busy, 60)
@@ -80,7 +87,7 @@ def test_preview_skeletons_follow_the_truth_and_leave_the_take_alone(tmp_path: P
         wait_for(lambda: preview.ready, 60)  # the worker process is up before the take
         missing = httpx.get(f"{url}/rig/preview")
         assert missing.status_code == 404 and "no take" in missing.json()["detail"]
-        sid, previews = _capture(url, app)
+        sid, previews = _capture(url, app, MAX_FRAMES, until_previews=2)
         frames_on, missing_on, truth = _recorded(app, sid)
         latest = httpx.get(f"{url}/rig/preview")
     assert latest.status_code == 200, latest.text
@@ -104,8 +111,8 @@ def test_preview_skeletons_follow_the_truth_and_leave_the_take_alone(tmp_path: P
     with live_server(app_off) as url:
         off = httpx.get(f"{url}/rig/preview")
         assert off.status_code == 404 and "off" in off.json()["detail"]
-        sid_off, previews_off = _capture(url, app_off)
+        sid_off, previews_off = _capture(url, app_off, frames_on)
         frames_off, missing_off, _ = _recorded(app_off, sid_off)
     assert previews_off == []
-    assert frames_on == frames_off == N_FRAMES
+    assert 2 <= frames_on == frames_off < MAX_FRAMES
     assert missing_on == missing_off

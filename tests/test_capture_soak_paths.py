@@ -38,7 +38,7 @@ def test_a_batch_records_what_one_call_per_frame_set_records(tmp_path: Path) -> 
     store.record_frame_sets(batched.id, [])
     store.record_frame_sets(batched.id, sets[4:])
     a, b = store.get(one.id), store.get(batched.id)
-    assert a.n_frames_captured == b.n_frames_captured == 10
+    assert a.frames_captured == b.frames_captured == 10
     assert a.missing_views == b.missing_views == {1: ["cam01"], 5: ["cam01"], 9: ["cam01"]}
     assert a.sync_flags == b.sync_flags == {k: ["spread"] for k in (0, 3, 6, 9)}
     store.close()
