@@ -21,7 +21,9 @@ from stc_service.reconstruction.pipeline import (
     STAGES,
     FrameMesh,
     ReconstructionParams,
+    fast_params,
     reconstruct_frame,
+    windowed_silhouettes,
 )
 from stc_service.reconstruction.silhouette import silhouette
 
@@ -148,3 +150,18 @@ def test_garbled_transfer_detector_separates_noise_from_real_views() -> None:
     for seed in range(5):
         broken = FaultConfig().corrupt_image(noisy, np.random.default_rng(seed))
         assert garbled_fraction(broken) > 2 * MAX_GARBLED_FRACTION
+
+
+def test_the_fast_path_meets_the_reference_paths_bounds(frame: dict) -> None:
+    """Coarse-to-fine silhouettes, marching cubes, no refinement: held to the bounds the
+    reference path meets on this frame (silhouettes within 0.5 % of the true person
+    pixels, the mesh within 6 mm of the true surface)."""
+    fast = fast_params()
+    windows = windowed_silhouettes(frame["images"], frame["plates"], frame["cameras"], fast, {})
+    assert set(windows) == set(frame["masks"])
+    wrong = sum(int((windows[c].full_mask() != m).sum()) for c, m in frame["masks"].items())
+    assert wrong < 0.005 * sum(int(m.sum()) for m in frame["masks"].values())
+    result = reconstruct_frame(frame["images"], frame["plates"], frame["cameras"], fast)
+    assert result.stats.watertight and len(result.stats.views_used) == 50
+    assert _distance(result, frame) <= 0.006
+    assert 1.6 < result.vertices[:, 2].max() < 1.8

@@ -20,8 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from stc_service.reconstruction.errors import FailureReason, ReconstructionError
-from stc_service.reconstruction.hull import SilhouetteView, VolumeBox, VoxelField, hull_values
-from stc_service.reconstruction.sampling import bilinear
+from stc_service.reconstruction.hull import SilhouetteView, VolumeBox, VoxelField, inside_grid
 
 
 @dataclass(frozen=True)
@@ -38,6 +37,8 @@ class ConsistencyParams:
     trunk_radius : metres around the loose hull's vertical axis that count as trunk
     miss_fraction : a view misses the trunk when fewer of its trunk points fall inside
         its silhouette than this
+    levels : the loose hulls are evaluated coarse to fine over this many resolutions
+        (``hull.inside_grid``; 1 = every cell of the grid)
     """
 
     loose_missed_fraction: float = 0.25
@@ -49,6 +50,7 @@ class ConsistencyParams:
     trunk_band: tuple[float, float] = (0.45, 0.7)
     trunk_radius: float = 0.15
     miss_fraction: float = 0.5
+    levels: int = 1
 
 
 @dataclass(frozen=True)
@@ -83,16 +85,16 @@ def hull_agreement(
     hi = np.asarray(volume.hi, float)
     size = params.voxel_size
     shape = np.maximum(np.ceil((hi - lo) / size).astype(int), 1)
-    index = np.indices(tuple(shape)).reshape(3, -1).T
-    centres = lo + (index + 0.5) * size
+    grid = (int(shape[0]), int(shape[1]), int(shape[2]))
     k = max(1, int(params.loose_missed_fraction * len(views)))
-    loose = hull_values(centres, views, k, min_views=k + 1) > 0
-    loose_height, loose_volume = _inside_extent(lo, size, loose.reshape(tuple(shape)))
+    loose = inside_grid(views, lo, grid, size, k, k + 1, params.levels)
+    loose_height, loose_volume = _inside_extent(lo, size, loose)
     height, hull_volume = _inside_extent(hull.corner, hull.voxel_size, hull.inside())
 
     missing: list[str] = []
     k_vote = max(k, int((1.0 - params.vote_fraction) * len(views)))
-    points = centres[hull_values(centres, views, k_vote, min_views=k_vote + 1) > 0]
+    voted = inside_grid(views, lo, grid, size, k_vote, k_vote + 1, params.levels)
+    points = lo + (np.argwhere(voted) + 0.5) * size
     if len(points):
         z0, z1 = points[:, 2].min(), points[:, 2].max()
         band = (points[:, 2] >= z0 + params.trunk_band[0] * (z1 - z0)) & (
@@ -104,7 +106,7 @@ def hull_agreement(
             uv, _, valid = view.camera.project(trunk.astype(np.float32))
             if not valid.any():
                 continue
-            inside = bilinear(view.signed_distance, uv[valid]) > 0
+            inside = view.sample(uv[valid]) > 0
             if inside.mean() < params.miss_fraction:
                 missing.append(view.camera.id)
     return HullAgreement(height, loose_height, hull_volume, loose_volume, tuple(missing))

@@ -72,11 +72,34 @@ class SilhouetteView:
     """One camera and its silhouette's signed distance image.
 
     camera : the calibration
-    signed_distance : (H, W) float32, pixels, > 0 inside the silhouette
+    signed_distance : (H, W) float32, pixels, > 0 inside the silhouette; or (h, w), a
+        window of the image whose top-left pixel is ``offset`` (the window holds the whole
+        silhouette: farther out the distance is the distance to the window, never more
+        than the true one)
+    offset : (column, row) of the window's first pixel in the image
     """
 
     camera: CameraCalib
     signed_distance: np.ndarray
+    offset: tuple[int, int] = (0, 0)
+
+    def sample(self, uv: np.ndarray) -> np.ndarray:
+        """Signed distance (pixels) at image positions uv (N, 2) -> (N,) float32."""
+        if self.offset == (0, 0) and self.signed_distance.shape == self.camera.shape:
+            return bilinear(self.signed_distance, uv)
+        h, w = self.signed_distance.shape
+        local = uv - np.asarray(self.offset, dtype=uv.dtype)
+        u, v = local[:, 0], local[:, 1]
+        out = np.flatnonzero((u < 0) | (u > w - 1) | (v < 0) | (v > h - 1))
+        inside = np.ones(len(local), dtype=bool)
+        inside[out] = False
+        values = np.empty(len(local), dtype=np.float32)
+        values[inside] = bilinear(self.signed_distance, local[inside])
+        uo, vo = u[out], v[out]
+        gap_u = np.maximum(np.maximum(-uo, uo - (w - 1)), 0.0)
+        gap_v = np.maximum(np.maximum(-vo, vo - (h - 1)), 0.0)
+        values[out] = -0.5 - np.sqrt(gap_u * gap_u + gap_v * gap_v)
+        return values
 
 
 @dataclass
@@ -119,6 +142,14 @@ def hull_values(
     returns : (N,) float32, metres (> 0 inside); ``-1000`` where too few cameras see the point
     """
     out = np.empty(len(points), dtype=np.float32)
+    k = min(max_missed, len(views) - 1)
+    if k <= 1:  # the hull's own tolerance: two running minima, no (views, points) table
+        running = _second_smallest if k == 1 else _smallest
+        for start in range(0, len(points), _CHUNK):
+            chunk = np.asarray(points[start : start + _CHUNK], dtype=np.float32)
+            value, seen = running(chunk, views)
+            out[start : start + _CHUNK] = np.where(seen >= min_views, value, _OUTSIDE)
+        return out
     for start in range(0, len(points), _CHUNK):
         chunk = np.asarray(points[start : start + _CHUNK], dtype=np.float32)
         per_view = np.full((len(views), len(chunk)), np.inf, dtype=np.float32)
@@ -127,13 +158,97 @@ def hull_values(
             uv, depth, valid = cam.project(chunk)
             if not valid.any():
                 continue
-            d_px = bilinear(view.signed_distance, uv[valid])
+            d_px = view.sample(uv[valid])
             per_view[row, valid] = d_px * depth[valid] * np.float32(1.0 / cam.focal)
         seen = np.isfinite(per_view).sum(axis=0)
-        k = min(max_missed, len(views) - 1)
         value = np.partition(per_view, k, axis=0)[k]
         out[start : start + _CHUNK] = np.where(seen >= min_views, value, _OUTSIDE)
     return out
+
+
+def _metric_distances(
+    chunk: np.ndarray, view: SilhouetteView
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """(indices of the points ``view`` sees, their signed distances in metres) or None."""
+    cam = view.camera
+    uv, depth, valid = cam.project(chunk)
+    index = np.flatnonzero(valid)
+    if len(index) == 0:
+        return None
+    d_px = view.sample(uv[index])
+    return index, d_px * depth[index] * np.float32(1.0 / cam.focal)
+
+
+def _smallest(chunk: np.ndarray, views: Sequence[SilhouetteView]) -> tuple[np.ndarray, np.ndarray]:
+    """The smallest distance over the views that see each point, and how many do."""
+    low = np.full(len(chunk), np.inf, dtype=np.float32)
+    seen = np.zeros(len(chunk), dtype=np.int32)
+    for view in views:
+        got = _metric_distances(chunk, view)
+        if got is None:
+            continue
+        index, d = got
+        low[index] = np.minimum(low[index], d)
+        seen[index] += 1
+    return low, seen
+
+
+def _second_smallest(
+    chunk: np.ndarray, views: Sequence[SilhouetteView]
+) -> tuple[np.ndarray, np.ndarray]:
+    """k = 1 of :func:`hull_values` without the (views, points) table: the two smallest
+    distances are kept as the views go by (the same value ``np.partition`` picks)."""
+    low = np.full(len(chunk), np.inf, dtype=np.float32)
+    second = np.full(len(chunk), np.inf, dtype=np.float32)
+    seen = np.zeros(len(chunk), dtype=np.int32)
+    for view in views:
+        got = _metric_distances(chunk, view)
+        if got is None:
+            continue
+        index, d = got
+        old_low = low[index]
+        second[index] = np.minimum(second[index], np.maximum(old_low, d))
+        low[index] = np.minimum(old_low, d)
+        seen[index] += 1
+    return second, seen
+
+
+def inside_grid(
+    views: Sequence[SilhouetteView],
+    lo: np.ndarray,
+    shape: tuple[int, int, int],
+    size: float,
+    max_missed: int,
+    min_views: int,
+    levels: int = 1,
+    margin: float = 1.6,
+) -> np.ndarray:
+    """Which centres ``lo + (index + 0.5) * size`` of a grid are inside the hull of
+    tolerance ``max_missed``: (nx, ny, nz) bool.
+
+    ``levels`` > 1 evaluates coarse to fine, as :func:`visual_hull` does: a cell of a
+    coarser grid whose value exceeds ``margin`` times its half-diagonal is all inside or
+    all outside and is not evaluated further (the same answer wherever the field is
+    1-Lipschitz), so only the cells near the surface reach the given grid.
+    """
+    shape = (int(shape[0]), int(shape[1]), int(shape[2]))
+    factor = 2 ** max(levels - 1, 0)
+    coarse_size = size * factor
+    coarse_shape = tuple(-(-n // factor) for n in shape)
+    index = np.indices(coarse_shape).reshape(3, -1).T
+    values = hull_values(
+        _grid_centres(lo, coarse_size, index), views, max_missed, min_views
+    ).reshape(coarse_shape)
+    cell = coarse_size
+    for _ in range(max(levels - 1, 0)):
+        boundary = np.abs(values) <= margin * cell * np.sqrt(3.0) / 2.0
+        cell /= 2.0
+        values = _upsample(values)
+        refine = np.argwhere(_upsample(boundary))
+        values[tuple(refine.T)] = hull_values(
+            _grid_centres(lo, cell, refine), views, max_missed, min_views
+        )
+    return values[: shape[0], : shape[1], : shape[2]] > 0
 
 
 def _grid_centres(corner: np.ndarray, size: float, index: np.ndarray) -> np.ndarray:

@@ -25,6 +25,12 @@ from typing import Literal
 import numpy as np
 
 from stc_service.reconstruction.calib import CameraCalib
+from stc_service.reconstruction.coarse_to_fine import (
+    CoarseToFineParams,
+    WindowSilhouette,
+    coarse_to_fine_silhouettes,
+    sampled_garbled_fraction,
+)
 from stc_service.reconstruction.consistency import ConsistencyParams, check_hull
 from stc_service.reconstruction.errors import FailureReason, ReconstructionError
 from stc_service.reconstruction.fill import FillParams, fill_from_views
@@ -35,6 +41,7 @@ from stc_service.reconstruction.hull import (
     VoxelField,
     visual_hull,
 )
+from stc_service.reconstruction.marching import MarchingParams, marching_mesh
 from stc_service.reconstruction.mesh import (
     MeshParams,
     UnitBox,
@@ -55,6 +62,7 @@ from stc_service.reconstruction.silhouette import (
 )
 
 STAGES: tuple[str, ...] = ("silhouettes", "hull", "refinement", "poisson")
+"""The timed stages; ``poisson`` is the meshing stage, whichever ``mesher`` runs it."""
 
 
 @dataclass(frozen=True)
@@ -79,6 +87,13 @@ class ReconstructionParams:
         hull collapses (``HULL_COLLAPSED``): always filling fuses arms held at the sides into
         the trunk at 1/8 scale and adds 0.6 % wrong pixels in the default studio, while the
         filling is what rescues a suit of the backdrop's hue (docs/appearance.md)
+    coarse_to_fine : silhouettes from a two-level image pyramid, full resolution only on a
+        window around the person (``coarse_to_fine.py``); None = every stage on the whole
+        image. A frame that needs the cross-view fill is segmented on the whole image.
+    mesher : "poisson" (the method's screened Poisson on the hull's surface points) or
+        "marching" (marching cubes on the hull's field and Taubin smoothing,
+        ``marching.py``; docs/performance.md has both measured)
+    marching : the marching-cubes mesher's settings
     """
 
     silhouette: SilhouetteParams = field(default_factory=SilhouetteParams)
@@ -95,12 +110,38 @@ class ReconstructionParams:
     consistency: ConsistencyParams | None = field(default_factory=ConsistencyParams)
     fill: FillParams | None = field(default_factory=FillParams)
     fill_only_on_collapse: bool = True
+    coarse_to_fine: CoarseToFineParams | None = None
+    mesher: Literal["poisson", "marching"] = "poisson"
+    marching: MarchingParams = field(default_factory=MarchingParams)
 
     def __post_init__(self) -> None:
         if self.on_bad_view not in ("fail", "drop"):
             raise ValueError(f"on_bad_view must be 'fail' or 'drop', got {self.on_bad_view!r}")
+        if self.mesher not in ("poisson", "marching"):
+            raise ValueError(f"mesher must be 'poisson' or 'marching', got {self.mesher!r}")
         if self.max_dropped_views < 0 or not 0 < self.max_silhouette_fraction <= 1:
             raise ValueError("max_dropped_views >= 0 and max_silhouette_fraction in (0, 1]")
+
+
+FAST_CONSISTENCY_LEVELS = 3
+"""The fast path's loose hulls: 16 cm cells first, 4 cm only near their surface."""
+
+
+def fast_params(base: ReconstructionParams | None = None) -> ReconstructionParams:
+    """``base`` on the fast full-resolution path: coarse-to-fine silhouettes, marching
+    cubes instead of Poisson, no photo-consistency refinement (it measured no change on
+    bodies; docs/performance.md), the collapse check's loose hulls coarse to fine."""
+    base = base or ReconstructionParams()
+    consistency = base.consistency
+    if consistency is not None:
+        consistency = replace(consistency, levels=FAST_CONSISTENCY_LEVELS)
+    return replace(
+        base,
+        refine=None,
+        coarse_to_fine=CoarseToFineParams(),
+        mesher="marching",
+        consistency=consistency,
+    )
 
 
 @dataclass(frozen=True)
@@ -288,6 +329,82 @@ def silhouettes_of(
     return masks, sdfs
 
 
+def windowed_silhouettes(
+    images: Mapping[str, np.ndarray],
+    backgrounds: Mapping[str, np.ndarray],
+    cameras: Sequence[CameraCalib],
+    params: ReconstructionParams,
+    dropped: dict[str, str],
+) -> dict[str, WindowSilhouette]:
+    """:func:`silhouettes_of` coarse to fine (``params.coarse_to_fine``, no fill): the same
+    checks of every image, the same decision, full resolution only around the person.
+
+    returns : camera id -> :class:`WindowSilhouette` of the usable views
+    dropped : filled with camera id -> why its view is not used (``on_bad_view="drop"``)
+    """
+    assert params.coarse_to_fine is not None
+    pyramid = params.coarse_to_fine
+    usable: list[CameraCalib] = []
+    for cam in cameras:
+        problem = _check_image(cam, images[cam.id], "image")
+        if problem is None and cam.id not in backgrounds:
+            problem = f"no clean plate for camera {cam.id}"
+        if problem is None:
+            problem = _check_image(cam, backgrounds[cam.id], "clean plate")
+        if problem is None:
+            garbled = sampled_garbled_fraction(images[cam.id], pyramid.screen_row_step)
+            if garbled > MAX_GARBLED_FRACTION:
+                problem = (
+                    f"camera {cam.id}: {100 * garbled:.0f}% of the image is pixel noise "
+                    "(a broken transfer: check the link and the packet size)"
+                )
+        if problem is not None:
+            _drop_or_fail(cam, problem, params, dropped)
+            continue
+        usable.append(cam)
+    windows = coarse_to_fine_silhouettes(
+        images,
+        backgrounds,
+        usable,
+        params.volume,
+        params.silhouette,
+        params.floor_shadow,
+        pyramid,
+        params.adapt_noise,
+        lambda cam, problem: _drop_or_fail(cam, problem, params, dropped),
+    )
+    out: dict[str, WindowSilhouette] = {}
+    for cam in usable:
+        if cam.id not in windows:
+            continue
+        fraction = windows[cam.id].area_fraction
+        if fraction > params.max_silhouette_fraction:
+            _drop_or_fail(
+                cam,
+                f"camera {cam.id}: {100 * fraction:.0f}% of the image differs from the clean "
+                "plate (noise, exposure or a different scene)",
+                params,
+                dropped,
+            )
+            continue
+        out[cam.id] = windows[cam.id]
+    return out
+
+
+def _full_distances(views: Sequence[SilhouetteView]) -> dict[str, np.ndarray]:
+    """Camera id -> (H, W) signed distance of each view (windows put back on the image)."""
+    out = {}
+    for view in views:
+        sdf = view.signed_distance
+        if view.offset != (0, 0) or sdf.shape != view.camera.shape:
+            full = np.zeros(view.camera.shape, dtype=bool)
+            col, row = view.offset
+            full[row : row + sdf.shape[0], col : col + sdf.shape[1]] = sdf > 0
+            sdf = signed_distance(full)
+        out[view.camera.id] = sdf
+    return out
+
+
 def reconstruct_frame(
     images: Mapping[str, np.ndarray],
     backgrounds: Mapping[str, np.ndarray],
@@ -334,20 +451,28 @@ def _reconstruct_once(
 
     t0 = time.perf_counter()
     dropped: dict[str, str] = {}
-    masks, sdfs = silhouettes_of(images, backgrounds, known, params, dropped)
-    used = [cam for cam in known if cam.id in masks]
-    if not masks:
+    if params.coarse_to_fine is not None and params.fill is None:
+        windows = windowed_silhouettes(images, backgrounds, known, params, dropped)
+        views = [windows[cam.id].view(cam) for cam in known if cam.id in windows]
+        touching = tuple(c for c, w in windows.items() if w.touches_border())
+        any_person = any(w.mask.any() for w in windows.values())
+    else:
+        masks, sdfs = silhouettes_of(images, backgrounds, known, params, dropped)
+        views = [SilhouetteView(cam, sdfs[cam.id]) for cam in known if cam.id in masks]
+        touching = tuple(c for c, m in masks.items() if _touches_border(m))
+        any_person = any(m.any() for m in masks.values())
+    used = [view.camera for view in views]
+    if not views:
         raise ReconstructionError(
             FailureReason.TOO_FEW_VIEWS, "no usable view: " + "; ".join(dropped.values())
         )
-    if not any(m.any() for m in masks.values()):
+    if not any_person:
         raise ReconstructionError(
             FailureReason.NO_PERSON, "no silhouette in any view: nobody in front of the cameras"
         )
     timings["silhouettes"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    views = [SilhouetteView(cam, sdfs[cam.id]) for cam in used]
     hull = visual_hull(views, params.volume, params.hull)
     if params.consistency is not None:
         agreement = check_hull(hull, views, params.volume, params.consistency)
@@ -359,25 +484,23 @@ def _reconstruct_once(
     refined: VoxelField = hull
     counts = dict(hull.stats)
     if params.refine is not None:
-        colour = colour_views(used, images, sdfs, params.refine.blur_sigma_px)
+        colour = colour_views(used, images, _full_distances(views), params.refine.blur_sigma_px)
         carve = space_carve(hull, colour, params.refine)
         refined = carved_field(hull, carve)
         counts.update(carve.stats)
     timings["refinement"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    points, normals = surface_points(refined)
-    box = params.unit_box or UnitBox.from_volume(params.volume)
-    vertices, faces = poisson_mesh(points, normals, box, params.mesh)
-    vertices, faces, mesh_stats = crop_to_support(vertices, faces, points, params.mesh)
+    if params.mesher == "marching":
+        vertices, faces, mesh_stats = marching_mesh(refined, params.marching)
+    else:
+        points, normals = surface_points(refined)
+        box = params.unit_box or UnitBox.from_volume(params.volume)
+        vertices, faces = poisson_mesh(points, normals, box, params.mesh)
+        vertices, faces, mesh_stats = crop_to_support(vertices, faces, points, params.mesh)
+        mesh_stats["surface_points"] = float(len(points))
     counts.update(mesh_stats)
-    counts.update(
-        {
-            "surface_points": float(len(points)),
-            "mesh_vertices": float(len(vertices)),
-            "mesh_faces": float(len(faces)),
-        }
-    )
+    counts.update({"mesh_vertices": float(len(vertices)), "mesh_faces": float(len(faces))})
     timings["poisson"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - start
 
@@ -385,7 +508,7 @@ def _reconstruct_once(
         views_used=tuple(cam.id for cam in used),
         views_missing=missing,
         views_dropped=dropped,
-        views_touching_border=tuple(c for c, m in masks.items() if _touches_border(m)),
+        views_touching_border=touching,
         counts=counts,
         watertight=is_watertight(faces),
     )

@@ -1,0 +1,262 @@
+"""Silhouettes coarse to fine: the whole image at a coarse level, full resolution only
+around the person.
+
+At 2048x1088 the person covers a few per cent of a view, yet every full-image operation
+(the floor-shadow vote's blurs, the shadow mask's colour model, the broken-transfer check,
+the signed distance) costs as much as the whole silhouette. So each view is handled on an
+image pyramid of two levels:
+
+* the *coarse* level (the image and plate shrunk by ``coarse_factor``, area-averaged) runs
+  the floor-shadow vote (a floor grid in world metres: it needs no full resolution) and
+  the silhouette decision of ``silhouette.py`` unchanged, which says where the person is;
+* the *fine* level runs the same decision (``silhouette.silhouette`` and
+  ``shadow.shadow_allowed``, with the full-resolution noise scale) only on a window of the
+  full image: the coarse silhouette's box grown by ``window_margin_px``. Its signed distance
+  is computed on that window (``hull.SilhouetteView.offset``); the hull reads a point
+  outside the window as outside, at least its distance to the window.
+
+The noise scale is measured at full resolution on a sparse sample of pixels and the
+broken-transfer check (``pipeline.garbled_fraction``) on every ``screen_row_step``-th
+pair of rows: both are fractions over the image, which a regular sample estimates well.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from stc_service.reconstruction.calib import CameraCalib
+from stc_service.reconstruction.hull import SilhouetteView, VolumeBox
+from stc_service.reconstruction.shadow import (
+    FloorShadow,
+    FloorShadowParams,
+    floor_shadow,
+    shadow_allowed,
+)
+from stc_service.reconstruction.silhouette import (
+    SilhouetteError,
+    SilhouetteParams,
+    noise_scale,
+    signed_distance,
+    silhouette,
+)
+
+Window = tuple[slice, slice]
+
+
+@dataclass(frozen=True)
+class CoarseToFineParams:
+    """The two-level silhouette path.
+
+    coarse_factor : the coarse level is the image shrunk by this factor (area average), >= 2
+    window_margin_px : full-resolution pixels added around the coarse silhouette's box
+        (a coarse pixel misses at most a few fine ones; a thin finger the coarse level
+        does not see still lies within a hand's reach of the box)
+    noise_step : sub-sampling of rows and columns when measuring the noise at full resolution
+    screen_row_step : the broken-transfer check looks at every n-th pair of rows
+    """
+
+    coarse_factor: int = 4
+    window_margin_px: int = 32
+    noise_step: int = 12
+    screen_row_step: int = 8
+
+    def __post_init__(self) -> None:
+        if self.coarse_factor < 2 or self.window_margin_px < 0:
+            raise ValueError("CoarseToFineParams: coarse_factor >= 2, window_margin_px >= 0")
+        if self.noise_step < 1 or self.screen_row_step < 1:
+            raise ValueError("CoarseToFineParams: noise_step and screen_row_step >= 1")
+
+
+@dataclass(frozen=True)
+class WindowSilhouette:
+    """One view's silhouette on its window of the full image.
+
+    mask : (h, w) bool, the silhouette inside the window (outside it nothing is foreground)
+    signed_distance : (h, w) float32, pixels, > 0 inside (``silhouette.signed_distance``)
+    window : (rows, cols) slices of the full image
+    image_shape : (H, W) of the full image
+    """
+
+    mask: np.ndarray
+    signed_distance: np.ndarray
+    window: Window
+    image_shape: tuple[int, int]
+
+    @property
+    def offset(self) -> tuple[int, int]:
+        """(column, row) of the window's first pixel."""
+        return (int(self.window[1].start), int(self.window[0].start))
+
+    @property
+    def area_fraction(self) -> float:
+        """Fraction of the full image the silhouette covers."""
+        return float(self.mask.sum()) / float(self.image_shape[0] * self.image_shape[1])
+
+    def touches_border(self) -> bool:
+        """The silhouette reaches the full image's border."""
+        rows, cols = self.window
+        h, w = self.image_shape
+        m = self.mask
+        return bool(
+            (rows.start == 0 and m[0].any())
+            or (rows.stop == h and m[-1].any())
+            or (cols.start == 0 and m[:, 0].any())
+            or (cols.stop == w and m[:, -1].any())
+        )
+
+    def full_mask(self) -> np.ndarray:
+        """(H, W) bool, the silhouette on the whole image."""
+        out = np.zeros(self.image_shape, dtype=bool)
+        out[self.window] = self.mask
+        return out
+
+    def view(self, camera: CameraCalib) -> SilhouetteView:
+        return SilhouetteView(camera, self.signed_distance, self.offset)
+
+
+def shrink(image: np.ndarray, factor: int) -> np.ndarray:
+    """(H, W[, 3]) uint8 -> (H // factor, W // factor[, 3]) uint8, area-averaged."""
+    h, w = image.shape[:2]
+    size = (max(1, w // factor), max(1, h // factor))
+    return np.asarray(cv2.resize(image, size, interpolation=cv2.INTER_AREA))
+
+
+def coarse_camera(cam: CameraCalib, image_shape: tuple[int, int]) -> CameraCalib:
+    """``cam`` at the resolution of its shrunk image (``image_shape`` = (h, w))."""
+    h, w = image_shape
+    coarse = cam.scaled(w / cam.width)
+    if coarse.shape != (h, w):
+        coarse = CameraCalib(cam.id, coarse.K, cam.dist, cam.R, cam.t, w, h)
+    return coarse
+
+
+def window_camera(cam: CameraCalib, window: Window) -> CameraCalib:
+    """The camera that films only ``window`` of ``cam``'s image (principal point moved)."""
+    rows, cols = window
+    K = cam.K.copy()
+    K[0, 2] -= cols.start
+    K[1, 2] -= rows.start
+    return CameraCalib(
+        cam.id, K, cam.dist, cam.R, cam.t, cols.stop - cols.start, rows.stop - rows.start
+    )
+
+
+def sampled_garbled_fraction(image: np.ndarray, row_step: int, step: int = 96) -> float:
+    """``pipeline.garbled_fraction`` on every ``row_step``-th pair of rows.
+
+    A pixel is garbled where it jumps by more than ``step`` grey levels to both its right
+    and its lower neighbour; returns the fraction of the sampled pixels that do.
+    """
+    px = np.asarray(image)
+    if px.ndim == 2:
+        px = px[..., None]
+    top = px[0 : px.shape[0] - 1 : row_step].astype(np.int16)
+    below = px[1 : px.shape[0] : row_step].astype(np.int16)[: len(top)]
+    top = top[: len(below)]
+    right = np.abs(np.diff(top, axis=1)).max(axis=2)
+    down = np.abs(below - top)[:, :-1].max(axis=2)
+    return float(np.mean((right > step) & (down > step)))
+
+
+def coarse_window(
+    coarse_mask: np.ndarray, factor: int, margin_px: int, image_shape: tuple[int, int]
+) -> Window | None:
+    """The full-resolution window around a coarse silhouette (None if it is empty)."""
+    rows = np.flatnonzero(coarse_mask.any(axis=1))
+    cols = np.flatnonzero(coarse_mask.any(axis=0))
+    if len(rows) == 0:
+        return None
+    h, w = image_shape
+    top = max(int(rows[0]) * factor - margin_px, 0)
+    bottom = min((int(rows[-1]) + 1) * factor + margin_px, h)
+    left = max(int(cols[0]) * factor - margin_px, 0)
+    right = min((int(cols[-1]) + 1) * factor + margin_px, w)
+    return (slice(top, bottom), slice(left, right))
+
+
+def coarse_to_fine_silhouettes(
+    images: Mapping[str, np.ndarray],
+    backgrounds: Mapping[str, np.ndarray],
+    cameras: Sequence[CameraCalib],
+    volume: VolumeBox,
+    silhouette_params: SilhouetteParams,
+    shadow_params: FloorShadowParams | None,
+    params: CoarseToFineParams,
+    adapt_noise: bool,
+    reject: Callable[[CameraCalib, str], None],
+) -> dict[str, WindowSilhouette]:
+    """The silhouettes of ``cameras`` (already screened: right size, plate present).
+
+    images, backgrounds : camera id -> (H, W[, 3]) uint8
+    reject : called with a camera and why its view cannot be used (it may raise)
+    returns : camera id -> :class:`WindowSilhouette` (an empty silhouette has a 1x1 window)
+    """
+    f = params.coarse_factor
+    small = {c.id: shrink(images[c.id], f) for c in cameras}
+    small_bg = {c.id: shrink(backgrounds[c.id], f) for c in cameras}
+    small_cam = {c.id: coarse_camera(c, small[c.id].shape[:2]) for c in cameras}
+    fine_scale = {
+        c.id: noise_scale(images[c.id], backgrounds[c.id], params.noise_step)
+        if adapt_noise
+        else 1.0
+        for c in cameras
+    }
+    coarse_scale = {
+        c.id: noise_scale(small[c.id], small_bg[c.id]) if adapt_noise else 1.0 for c in cameras
+    }
+    shadow: FloorShadow | None = None
+    if shadow_params is not None and len(cameras) >= shadow_params.min_views:
+        shadow = floor_shadow(
+            small, small_bg, [small_cam[c.id] for c in cameras], volume, coarse_scale, shadow_params
+        )
+    out: dict[str, WindowSilhouette] = {}
+    for cam in cameras:
+        shape = images[cam.id].shape[:2]
+        try:
+            coarse = _decided(
+                small[cam.id],
+                small_bg[cam.id],
+                small_cam[cam.id],
+                silhouette_params.scaled(coarse_scale[cam.id]),
+                shadow,
+                shadow_params,
+            )
+            window = coarse_window(coarse, f, params.window_margin_px, shape)
+            if window is None:
+                empty = np.zeros((1, 1), dtype=bool)
+                out[cam.id] = WindowSilhouette(
+                    empty, signed_distance(empty), (slice(0, 1), slice(0, 1)), shape
+                )
+                continue
+            fine = _decided(
+                images[cam.id][window],
+                backgrounds[cam.id][window],
+                window_camera(cam, window),
+                silhouette_params.scaled(fine_scale[cam.id]),
+                shadow,
+                shadow_params,
+            )
+        except SilhouetteError as exc:
+            reject(cam, f"camera {cam.id}: {exc}")
+            continue
+        out[cam.id] = WindowSilhouette(fine, signed_distance(fine), window, shape)
+    return out
+
+
+def _decided(
+    image: np.ndarray,
+    plate: np.ndarray,
+    cam: CameraCalib,
+    params: SilhouetteParams,
+    shadow: FloorShadow | None,
+    shadow_params: FloorShadowParams | None,
+) -> np.ndarray:
+    """``silhouette.silhouette`` with the floor shadow's allowed pixels of this image."""
+    allowed = None
+    if shadow is not None:
+        allowed = shadow_allowed(cam, image, plate, shadow, shadow_params)
+    return silhouette(image, plate, params, allowed)
