@@ -3,6 +3,7 @@ and seconds per frame by stage.
 
     .venv/bin/python benchmarks/bench_pipeline.py [--frames 8] [--cameras 50] [--scale 0.25]
         [--workers 1 2] [--capture DIR] [--source images|meshes]
+        [--fast] [--cached-take --format npy|png]
 
 ``--source images`` (default) runs the real per-frame task on a recorded capture (read,
 reconstruct with its sub-stages, write mesh, initial skeleton); ``--source meshes`` runs the
@@ -10,7 +11,10 @@ mesh task on the capture's true meshes (skeleton only). Without ``--capture`` th
 action is recorded first on ``--cameras`` cameras of the simulated rig. Each worker count gets
 a fresh embedded LocalCluster, warmed up (modules imported on every worker); its start-up
 time is printed apart from the job's wall time. The host's other load counts: run it on an
-otherwise idle machine for figures to quote.
+otherwise idle machine for figures to quote; the ratio of worker counts in one run is what
+compares. ``--fast`` runs the tasks with ``pipeline.fast_params()``; ``--cached-take`` uses
+the take ``bench_fullres.py`` rendered (``fullres_cache.py``, at ``--scale``, its frames
+repeated to ``--frames``) instead of recording one, in ``--format``.
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ from drivers.sim.scene import SimOptions
 from stc_service.capture.session import run_capture
 from stc_service.capture.writer import CaptureWriter
 from stc_service.jobs.cluster import ClusterConfig
+from stc_service.jobs.params import PipelineParams
 from stc_service.jobs.queue import JobSummary, WorkerQueue
 
 REPO = Path(__file__).resolve().parent.parent
@@ -47,7 +52,9 @@ def record(out: Path, frames: int, cameras: int, scale: float) -> None:
     )
 
 
-def run(capture: Path, workers: int, source: str, work: Path) -> tuple[float, JobSummary]:
+def run(
+    capture: Path, workers: int, source: str, work: Path, params: PipelineParams | None = None
+) -> tuple[float, JobSummary]:
     start = time.perf_counter()
     with WorkerQueue(ClusterConfig(workers=workers)) as queue:
         missing = {m for names in queue.warm_up().values() for m in names}
@@ -58,7 +65,7 @@ def run(capture: Path, workers: int, source: str, work: Path) -> tuple[float, Jo
         if source == "meshes":
             summary = queue.process_meshes(capture / "meshes", out, 15.0)
         else:
-            summary = queue.process_capture(capture, out)
+            summary = queue.process_capture(capture, out, params=params)
     return up, summary
 
 
@@ -86,17 +93,37 @@ def main() -> None:
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     parser.add_argument("--capture", type=Path, default=None, help="an existing capture")
     parser.add_argument("--source", choices=("images", "meshes"), default="images")
+    parser.add_argument("--fast", action="store_true", help="the fast full-resolution path")
+    parser.add_argument("--cached-take", action="store_true", help="bench_fullres's take")
+    parser.add_argument("--format", choices=("npy", "png"), default="npy")
     args = parser.parse_args()
+    params = None
+    if args.fast:
+        from stc_service.reconstruction.pipeline import fast_params
+
+        params = PipelineParams(reconstruction=fast_params())
     print(f"host: {os.cpu_count()} CPUs")
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         capture = args.capture
+        if capture is None and args.cached_take:
+            import sys
+
+            sys.path.insert(0, str(REPO / "benchmarks"))
+            from fullres_cache import DEFAULT_ROOT, as_capture, render_take
+
+            take = render_take(DEFAULT_ROOT, args.scale, min(args.frames, 2))
+            repeat = -(-args.frames // len(take))
+            capture = as_capture(
+                DEFAULT_ROOT, args.scale, take, work / "capture", "." + args.format, repeat
+            )
+            print(f"cached take: {args.frames} frame sets at scale {args.scale:g}, {args.format}")
         if capture is None:
             capture = work / "capture"
             record(capture, args.frames, args.cameras, args.scale)
         results = []
         for workers in args.workers:
-            up, summary = run(capture, workers, args.source, work)
+            up, summary = run(capture, workers, args.source, work, params)
             report(workers, up, summary)
             results.append((workers, summary.n_frames / summary.elapsed_s))
     if len(results) > 1:

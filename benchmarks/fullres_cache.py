@@ -105,3 +105,49 @@ def plates_of(root: Path, scale: float, suffix: str) -> dict[str, np.ndarray]:
 
 def iter_names(frames: list[CachedFrame]) -> Iterator[str]:
     yield from (f.name for f in frames)
+
+
+def as_capture(
+    root: Path, scale: float, frames: list[CachedFrame], out: Path, suffix: str, repeat: int = 1
+) -> Path:
+    """A recorded capture directory (``drivers/recording.py`` layout) of the cached take in
+    one format (``.png`` or ``.npy``), the frames ``repeat`` times over; files are hard
+    links into the cache (no copies of 300 MB frame sets)."""
+    import os
+
+    from drivers.config import dump_rig, load_rig
+    from drivers.recording import CaptureLayout, FrameRecord, IndexWriter
+
+    rig = load_rig(REPO / "rig_config" / "sim-50.yaml", render_scale=scale)
+    layout = CaptureLayout(out)
+    out.mkdir(parents=True, exist_ok=True)
+    dump_rig(rig, layout.rig_path)
+    layout.background_dir.mkdir(parents=True, exist_ok=True)
+    for plate in sorted((cache_dir(root, scale) / "background").glob(f"*{suffix}")):
+        os.link(plate, layout.background_dir / plate.name)
+    cameras = [c.id for c in rig.cameras]
+    n = len(frames) * repeat
+    index = IndexWriter(
+        out,
+        {
+            "action": "cached take",
+            "notes": "",
+            "source": "sim",
+            "fps": 30.0,
+            "frames_planned": n,
+            "cameras": cameras,
+        },
+    )
+    for k in range(n):
+        folder = layout.frame_dir(k)
+        folder.mkdir(parents=True)
+        for image in sorted(frames[k % len(frames)].folder.glob(f"*{suffix}")):
+            os.link(image, folder / image.name)
+        stamps = {c: int(k * 1e9 / 30.0) for c in cameras}
+        index.append(
+            FrameRecord(index=k, timestamps_ns=stamps, frame_ids=dict.fromkeys(cameras, k))
+        )
+    import json
+
+    layout.summary_path.write_text(json.dumps(index.finish("complete")), encoding="utf-8")
+    return out

@@ -169,3 +169,27 @@ def test_the_capture_formats_round_trip_losslessly(
     back = read_image(path)
     assert back.dtype == np.uint8 and back.shape == image.shape
     assert np.array_equal(back, image)
+
+
+def test_the_shadow_mask_on_its_box_is_the_whole_images(cameras: list[CameraCalib]) -> None:
+    from stc_service.reconstruction.coarse_to_fine import shadow_allowed_near_cells
+    from stc_service.reconstruction.shadow import FloorShadow, FloorShadowParams, shadow_allowed
+
+    rng = np.random.default_rng(6)
+    grid = np.zeros((40, 40), bool)
+    grid[10:25, 12:30] = True
+    shadow = FloorShadow(
+        corner=np.array([-0.4, -0.4]),
+        cell=0.02,
+        shadow=grid,
+        ratio=np.where(grid, rng.uniform(0.5, 0.8, grid.shape), 1.0).astype(np.float32),
+        darkest=0.5,
+    )
+    params = FloorShadowParams()
+    for cam in cameras[:4]:
+        plate = rng.integers(60, 200, size=(HEIGHT, WIDTH, 3), dtype=np.uint8)
+        image = (plate * rng.uniform(0.4, 1.05, size=(HEIGHT, WIDTH, 1))).astype(np.uint8)
+        full = shadow_allowed(cam, image, plate, shadow, params)
+        boxed = shadow_allowed_near_cells(cam, image, plate, shadow, params)
+        assert full is not None and boxed is not None and full.any()
+        assert np.array_equal(full, boxed)

@@ -258,5 +258,46 @@ def _decided(
     """``silhouette.silhouette`` with the floor shadow's allowed pixels of this image."""
     allowed = None
     if shadow is not None:
-        allowed = shadow_allowed(cam, image, plate, shadow, shadow_params)
+        allowed = shadow_allowed_near_cells(cam, image, plate, shadow, shadow_params)
     return silhouette(image, plate, params, allowed)
+
+
+def shadow_allowed_near_cells(
+    cam: CameraCalib,
+    image: np.ndarray,
+    plate: np.ndarray,
+    shadow: FloorShadow,
+    params: FloorShadowParams | None,
+) -> np.ndarray | None:
+    """``shadow.shadow_allowed``, evaluated only on the box its shadow cells project to.
+
+    Nothing outside that box (grown by the splat radius) can be allowed, so the colour
+    model runs on the part of the image where the shadow can be: the same mask.
+    """
+    if not shadow.shadow.any():
+        return None
+    cells = np.argwhere(shadow.shadow)
+    xy = shadow.corner + cells * shadow.cell
+    points = np.column_stack([xy, np.zeros(len(xy))]).astype(np.float32)
+    uv, depth, valid = cam.project(points)
+    if not valid.any():
+        return None
+    # the splat radius, and the blur's reach so the colour model sees the same neighbours
+    radius = int(np.ceil(float(np.max(shadow.cell * cam.focal / depth[valid])) / 2.0)) + 8
+    h, w = cam.shape
+    u, v = uv[valid, 0], uv[valid, 1]
+    top, bottom = (
+        max(int(np.floor(v.min())) - radius, 0),
+        min(int(np.ceil(v.max())) + radius + 1, h),
+    )
+    left, right = (
+        max(int(np.floor(u.min())) - radius, 0),
+        min(int(np.ceil(u.max())) + radius + 1, w),
+    )
+    box = (slice(top, bottom), slice(left, right))
+    inner = shadow_allowed(window_camera(cam, box), image[box], plate[box], shadow, params)
+    if inner is None:
+        return None
+    out = np.zeros((h, w), dtype=bool)
+    out[box] = inner
+    return out
