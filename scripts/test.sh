@@ -7,4 +7,5 @@ cd "$(dirname "$0")/.."
 .venv/bin/ruff format --check .
 .venv/bin/mypy
 .venv/bin/lint-imports  # the import rules of docs/architecture.md (.importlinter)
-exec .venv/bin/python -m pytest "$@"
+# one pytest worker per core (at most 4), a test file stays on one worker (its fixtures once)
+exec .venv/bin/python -m pytest -n auto --maxprocesses 4 --dist loadfile "$@"
