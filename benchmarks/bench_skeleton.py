@@ -14,7 +14,8 @@ PCK@2cm/5cm, completeness, swapped frames, bone-length CV and the joint with the
 then the per-shape and per-motion means, the worst cell, and the per-joint bias vector in the
 body frame, for the ring placement alone ("today") and with the body-fit correction fitted
 without the cell's shape and motion.  ``--protocol-cache FILE`` keeps the per-frame skeletons
-between runs; ``--fit-all`` prints the correction fitted on every cell (the shipped one).
+between runs; ``--fit-all`` prints the correction fitted on every cell (the shipped one);
+``--protocol-shapes a,b,c`` / ``--protocol-motions x,y`` run a subset while iterating.
 
 Meshes: the simulated MakeHuman body (drivers.sim) posed by the built-in actions, four body
 shapes; resampled to 10k / 30k / 100k vertices (midpoint subdivision + grid clustering);
@@ -531,15 +532,64 @@ def print_protocol(label: str, scores: list[protocol.CellScore], seconds: float)
     print(f"  largest |mean bias| of any joint: {np.linalg.norm(bias, axis=1).max() * 100:.2f} cm")
 
 
-def protocol_main(cache: Path | None, fit_all: bool, n_frames: int) -> None:
+SUMMARY_JOINTS = (
+    Joint.SHOULDER_LEFT,
+    Joint.SHOULDER_RIGHT,
+    Joint.HIP_LEFT,
+    Joint.HIP_RIGHT,
+    Joint.HEAD,
+)
+
+
+def summary_line(label: str, scores: list[protocol.CellScore]) -> None:
+    """One line per variant: MPJPE, worst cell, PCK, largest mean bias, and the shoulders',
+    hips' and head's mean error / |mean bias| (cm)."""
+    bias = np.mean([c.bias for c in scores], axis=0)
+    norms = np.linalg.norm(bias, axis=1)
+    worst = max(scores, key=lambda c: c.mpjpe)
+    per_joint = np.mean([c.per_joint for c in scores], axis=0)
+    cv = np.array([c.bone_cv for c in scores])
+    joints = " ".join(
+        f"{JOINT_NAMES[j]} {per_joint[j] * 100:.2f}/{norms[j] * 100:.1f}" for j in SUMMARY_JOINTS
+    )
+    print(
+        f"  {label:34s} MPJPE {np.mean([c.mpjpe for c in scores]) * 100:.2f}  worst "
+        f"{worst.mpjpe * 100:.2f} ({worst.shape}/{worst.motion})  PCK@2 "
+        f"{np.mean([c.pck_2cm for c in scores]) * 100:.1f}  PCK@5 "
+        f"{np.mean([c.pck_5cm for c in scores]) * 100:.1f}  max|bias| {norms.max() * 100:.2f} "
+        f"({JOINT_NAMES[int(np.argmax(norms))]})  boneCV {cv.mean() * 100:.2f}/"
+        f"{cv.max() * 100:.1f}%  swaps {sum(c.swapped_frames for c in scores)}\n"
+        f"  {'':34s} {joints}"
+    )
+
+
+def protocol_main(
+    cache: Path | None,
+    fit_all: bool,
+    n_frames: int,
+    shapes: list[str] | None = None,
+    motion_names: list[str] | None = None,
+) -> None:
+    """The protocol's tables; ``shapes`` / ``motion_names``: a subset of the bodies and
+    motions (still scored leave-one-shape-and-motion-out within the subset)."""
+    from stc_service.skeleton.temporal import AdjustParams
+
     motions = protocol.available_motions()
     if len(motions) < len(protocol.PROTOCOL_MOTIONS):
         print(f"no BVH data in {protocol.BVH_DIR}: the protocol runs the procedural actions only")
+    if motion_names is not None:
+        unknown = set(motion_names) - {m.name for m in motions}
+        if unknown:
+            raise SystemExit(f"unknown protocol motions: {', '.join(sorted(unknown))}")
+        motions = tuple(m for m in motions if m.name in motion_names)
+    if shapes is not None and set(shapes) - set(protocol.PROTOCOL_SHAPES):
+        unknown = set(shapes) - set(protocol.PROTOCOL_SHAPES)
+        raise SystemExit(f"unknown protocol shapes: {', '.join(sorted(unknown))}")
     if cache is not None and cache.is_file():
         run = protocol.ProtocolRun.load(cache)
         print(f"per-frame skeletons read from {cache}")
     else:
-        run = protocol.run_protocol(motions=motions, n_frames=n_frames)
+        run = protocol.run_protocol(shapes=shapes, motions=motions, n_frames=n_frames)
         if cache is not None:
             run.save(cache)
     seconds = float(np.mean(run.seconds))
@@ -552,11 +602,24 @@ def protocol_main(cache: Path | None, fit_all: bool, n_frames: int) -> None:
         protocol.score_run(run, False),
         seconds,
     )
+    shipped = protocol.score_run(run, True)
     print_protocol(
-        "body-fit correction, fitted leave-one-shape-out and leave-one-motion-out",
-        protocol.score_run(run, True),
+        "body-fit correction, fitted leave-one-shape-out and leave-one-motion-out (shipped)",
+        shipped,
         seconds,
     )
+    print("\n=== what each step does (final stage, every cell held out by shape and motion) ===")
+    no_pass = AdjustParams(one_body=None)
+    for label, scores in (
+        ("rings alone", protocol.score_run(run, False, adjust=no_pass)),
+        (
+            "+ body fit (before this round)",
+            protocol.score_run(run, True, adjust=no_pass, follow_neck=False),
+        ),
+        ("+ neck-anchored shoulders follow", protocol.score_run(run, True, adjust=no_pass)),
+        ("+ one-body pass (shipped)", shipped),
+    ):
+        summary_line(label, scores)
     if fit_all:
         from stc_service.skeleton.body_fit import fit_correction
 
@@ -575,9 +638,17 @@ def main() -> None:
     parser.add_argument("--protocol-cache", type=Path, help="npz of the per-frame skeletons")
     parser.add_argument("--protocol-frames", type=int, default=5, help="frames per cell")
     parser.add_argument("--fit-all", action="store_true", help="print the shipped correction")
+    parser.add_argument("--protocol-shapes", help="comma-separated subset of the bodies")
+    parser.add_argument("--protocol-motions", help="comma-separated subset of the motions")
     args = parser.parse_args()
     if args.protocol:
-        protocol_main(args.protocol_cache, args.fit_all, args.protocol_frames)
+        protocol_main(
+            args.protocol_cache,
+            args.fit_all,
+            args.protocol_frames,
+            args.protocol_shapes.split(",") if args.protocol_shapes else None,
+            args.protocol_motions.split(",") if args.protocol_motions else None,
+        )
         return
     shapes = list(BODY_SHAPES)
     data = frames(shapes)

@@ -188,7 +188,8 @@ class ProtocolRun:
 
     shape, motion : (N,) str, cell of each frame; cell : (N,) int; joints : (N, 20, 3) placed
     by the ring placement alone; confidence : (N, 20); features : (N, N_FEATURES);
-    truth : (N, 20, 3); seconds : (N,) time of ``initial_skeleton`` per frame
+    truth : (N, 20, 3); seconds : (N,) time of ``initial_skeleton`` per frame;
+    neck_anchored : (N, 2) bool, shoulders placed from the neck (``FrameSkeleton``)
     """
 
     shape: np.ndarray
@@ -199,6 +200,7 @@ class ProtocolRun:
     features: np.ndarray
     truth: np.ndarray
     seconds: np.ndarray
+    neck_anchored: np.ndarray
     fps: float
 
     def save(self, path: Path) -> None:
@@ -207,10 +209,28 @@ class ProtocolRun:
     @classmethod
     def load(cls, path: Path) -> ProtocolRun:
         with np.load(path) as data:
-            return cls(**{k: data[k] for k in _RUN_ARRAYS}, fps=float(data["fps"]))
+            arrays = {k: data[k] for k in _RUN_ARRAYS if k in data}
+            fps = float(data["fps"])
+        if "neck_anchored" not in arrays:
+            # caches written before the flag: a neck-anchored shoulder is the one whose
+            # confidence is 0.6 of shoulder_center's (initial._place_shoulders)
+            conf = arrays["confidence"]
+            sc = conf[:, 2:3]
+            arrays["neck_anchored"] = np.isclose(conf[:, [4, 8]], 0.6 * sc) & (sc > 0)
+        return cls(**arrays, fps=fps)
 
 
-_RUN_ARRAYS = ("shape", "motion", "cell", "joints", "confidence", "features", "truth", "seconds")
+_RUN_ARRAYS = (
+    "shape",
+    "motion",
+    "cell",
+    "joints",
+    "confidence",
+    "features",
+    "truth",
+    "seconds",
+    "neck_anchored",
+)
 
 
 def run_protocol(
@@ -237,9 +257,11 @@ def run_protocol(
             try:
                 sk = initial_skeleton(vertices, cell.faces, base)
                 joints, conf, feats = sk.joints, sk.confidence, sk.features
+                anchored = sk.neck_anchored
             except MeshRejected:
                 joints = np.full((20, 3), np.nan)
                 conf, feats = np.zeros(20), np.full(N_FEATURES, np.nan)
+                anchored = np.zeros(2, dtype=bool)
             rows["seconds"].append(time.perf_counter() - started)
             for key, value in (
                 ("shape", cell.shape),
@@ -249,6 +271,7 @@ def run_protocol(
                 ("confidence", conf),
                 ("features", feats),
                 ("truth", truth),
+                ("neck_anchored", anchored),
             ):
                 rows[key].append(value)
     return ProtocolRun(**{k: np.array(v) for k, v in rows.items()}, fps=fps)
@@ -336,11 +359,12 @@ def score_run(
     ridge: float = 1e-4,
     stage: str = "final",
     per_sequence: bool = True,
+    follow_neck: bool = True,
 ) -> list[CellScore]:
     """Every cell's figures at ``stage`` ("aligned" or "final"); ``corrected``: each cell's
     trunk joints moved by a ``body_fit`` correction fitted leave-one-shape-out and
     leave-one-motion-out, with the sequence's median body (``per_sequence``) or each frame's
-    own measurements."""
+    own measurements; ``follow_neck``: neck-anchored shoulders move with shoulder_center."""
     from stc_service.skeleton.body_fit import apply_correction, correct_sequence, fit_correction
 
     scores = []
@@ -351,13 +375,14 @@ def score_run(
         if corrected:
             train = held_out_mask(run.shape, run.motion, shape, motion)
             fit = fit_correction(run.joints[train], run.features[train], run.truth[train], ridge)
+            anchored = run.neck_anchored[rows] if follow_neck else None
             if per_sequence:
-                joints = correct_sequence(joints, run.features[rows], fit)
+                joints = correct_sequence(joints, run.features[rows], fit, anchored)
             else:
                 joints = np.array(
                     [
-                        apply_correction(j, f, fit)
-                        for j, f in zip(joints, run.features[rows], strict=True)
+                        apply_correction(j, f, fit, None if anchored is None else anchored[k])
+                        for k, (j, f) in enumerate(zip(joints, run.features[rows], strict=True))
                     ]
                 )
         final = final_stage(joints, run.confidence[rows], adjust, stage)

@@ -85,3 +85,20 @@ def test_measured_features_follow_the_body(shape: str) -> None:
         assert (ratio > 1.02).all(), ratio
     else:
         assert (ratio < 0.98).all(), ratio
+
+
+def test_neck_anchored_shoulders_move_with_the_corrected_neck() -> None:
+    """A shoulder placed at an offset from shoulder_center keeps that offset when the
+    correction moves the neck; an arm-placed shoulder stays where its arm put it."""
+    rng = np.random.default_rng(11)
+    weights = rng.normal(0.0, 0.02, (len(FITTED_JOINTS), 3, N_FEATURES))
+    correction = BodyCorrection(tuple(tuple(tuple(r) for r in c) for c in weights))
+    features = np.concatenate([[1.0], rng.uniform(0.1, 1.0, N_FEATURES - 1)])
+    placed = _turned(REST_POSE, 0.7)
+    moved = apply_correction(placed, features, correction, np.array([True, False]))
+    neck = moved[Joint.SHOULDER_CENTER] - placed[Joint.SHOULDER_CENTER]
+    assert np.linalg.norm(neck) > 0.005
+    np.testing.assert_allclose(
+        moved[Joint.SHOULDER_LEFT] - placed[Joint.SHOULDER_LEFT], neck, atol=1e-12
+    )
+    np.testing.assert_array_equal(moved[Joint.SHOULDER_RIGHT], placed[Joint.SHOULDER_RIGHT])

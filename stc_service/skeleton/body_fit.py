@@ -182,11 +182,21 @@ def correction_offsets(features: np.ndarray, correction: BodyCorrection) -> np.n
     )
 
 
+NECK_ANCHORED_SHOULDERS: tuple[Joint, Joint] = (Joint.SHOULDER_LEFT, Joint.SHOULDER_RIGHT)
+
+
 def apply_correction(
-    joints: np.ndarray, features: np.ndarray, correction: BodyCorrection
+    joints: np.ndarray,
+    features: np.ndarray,
+    correction: BodyCorrection,
+    neck_anchored: np.ndarray | None = None,
 ) -> np.ndarray:
     """joints : (20, 3) float, placed -> (20, 3) with the trunk joints moved; unchanged when a
-    feature or the body frame is missing."""
+    feature or the body frame is missing.
+
+    neck_anchored : (2,) bool, (left, right) shoulder placed at an offset from
+    shoulder_center (``FrameSkeleton.neck_anchored``): it moves with shoulder_center, since
+    the offset it was placed at is from the neck, not from the arm."""
     frame = body_frame(joints)
     if frame is None or not np.isfinite(features).all():
         return joints
@@ -195,6 +205,11 @@ def apply_correction(
     for k, joint in enumerate(CORRECTED_JOINTS):
         if np.isfinite(out[joint]).all():
             out[joint] = out[joint] + frame @ offsets[k]
+    if neck_anchored is not None:
+        moved = out[Joint.SHOULDER_CENTER] - joints[Joint.SHOULDER_CENTER]
+        for anchored, shoulder in zip(neck_anchored, NECK_ANCHORED_SHOULDERS, strict=True):
+            if anchored and np.isfinite(moved).all():
+                out[shoulder] = out[shoulder] + moved
     return out
 
 
@@ -248,16 +263,22 @@ def sequence_features(features: np.ndarray) -> np.ndarray:
 
 
 def correct_sequence(
-    joints: np.ndarray, features: np.ndarray, correction: BodyCorrection
+    joints: np.ndarray,
+    features: np.ndarray,
+    correction: BodyCorrection,
+    neck_anchored: np.ndarray | None = None,
 ) -> np.ndarray:
     """The second pass: every frame's trunk joints moved with the sequence's own body.
 
-    joints : (T, 20, 3) placed (uncorrected), features : (T, N_FEATURES) per frame ->
-    (T, 20, 3); each frame keeps its own body frame, the features are the sequence's median
-    (``sequence_features``), so a frame whose cross-section caught a hand or a fold is
-    corrected like its neighbours."""
+    joints : (T, 20, 3) placed (uncorrected), features : (T, N_FEATURES) per frame,
+    neck_anchored : (T, 2) bool or None -> (T, 20, 3); each frame keeps its own body frame,
+    the features are the sequence's median (``sequence_features``), so a frame whose
+    cross-section caught a hand or a fold is corrected like its neighbours."""
     body = sequence_features(features)
-    return np.array([apply_correction(frame, body, correction) for frame in joints])
+    anchored = np.zeros((len(joints), 2), dtype=bool) if neck_anchored is None else neck_anchored
+    return np.array(
+        [apply_correction(f, body, correction, a) for f, a in zip(joints, anchored, strict=True)]
+    )
 
 
 DEFAULT_BODY_CORRECTION = BodyCorrection(

@@ -163,6 +163,8 @@ class FrameSkeleton:
     problems : why the frame is flagged (empty when all checks passed)
     features : (N_FEATURES,) float, the measured body (``body_fit.FEATURE_NAMES``), NaN
         where not measured (the paper placement measures nothing)
+    neck_anchored : (2,) bool, (left, right) shoulder placed from shoulder_center in the
+        trunk frame (its upper-arm rings were webbed): it moves with the neck's correction
     """
 
     joints: np.ndarray
@@ -171,6 +173,7 @@ class FrameSkeleton:
     graph_ok: bool
     problems: tuple[str, ...]
     features: np.ndarray = field(default_factory=lambda: np.full(N_FEATURES, np.nan))
+    neck_anchored: np.ndarray = field(default_factory=lambda: np.zeros(2, dtype=bool))
 
 
 EXPECTED_PATCH_EDGES: frozenset[tuple[Part, Part]] = frozenset(
@@ -309,6 +312,8 @@ class _Placer:
     def __init__(self) -> None:
         self.joints = np.full((N_JOINTS, 3), np.nan)
         self.confidence = np.zeros(N_JOINTS)
+        self.neck_anchored = np.zeros(2, dtype=bool)
+        """(left, right): the shoulder was placed from shoulder_center in the trunk frame"""
 
     def put(self, joint: Joint, position: np.ndarray | None, confidence: float) -> None:
         if position is not None and np.isfinite(position).all():
@@ -517,7 +522,7 @@ def _place_shoulders(
     """
     axes = _trunk_axes(placer, seg)
     head = seg.limbs[Limb.HEAD]
-    for limb, (sh, el, _, _) in _ARM_JOINTS.items():
+    for k, (limb, (sh, el, _, _)) in enumerate(_ARM_JOINTS.items()):
         side = 1.0 if limb == Limb.ARM_L else -1.0
         trunk_pos = None
         neck = placer.get(Joint.SHOULDER_CENTER)
@@ -544,6 +549,7 @@ def _place_shoulders(
         elif trunk_pos is not None:
             base = placer.confidence[Joint.SHOULDER_CENTER]
             placer.put(sh, trunk_pos, 0.6 * base)
+            placer.neck_anchored[k] = True
 
 
 def trunk_frame(
@@ -686,7 +692,9 @@ def initial_skeleton(
         if params.correction is not None and not seg.sides_from_given_facing:
             # a frame whose sides were guessed from the rig's facing may be turned half round:
             # its body frame would push the trunk the wrong way, so it keeps the rings alone
-            placer.joints = apply_correction(placer.joints, features, params.correction)
+            placer.joints = apply_correction(
+                placer.joints, features, params.correction, placer.neck_anchored
+            )
         placer.joints = keep_inside(placer.joints, seg, params.rings.min_joint_depth)
     labels = np.full(working.source_index.shape[0], UNLABELLED, dtype=np.int64)
     mapped = working.source_index >= 0
@@ -712,6 +720,7 @@ def initial_skeleton(
         graph_ok=graph_ok,
         problems=tuple(problems),
         features=features,
+        neck_anchored=placer.neck_anchored.copy(),
     )
 
 

@@ -2,6 +2,9 @@
 
 ``adjust_sequence`` turns the aligned initial skeletons into the ``final`` stage (no NaN):
 
+0. **One body** (``one_body.py``): the head's distance from the neck and the pelvis' width
+   measured over the whole take (medians over the confident frames) and set in every frame,
+   along each frame's own bone directions; ``AdjustParams.one_body=None`` skips it.
 1. **Missing data**: a joint is missing where it is NaN or its confidence is ≤
    ``min_confidence``; its data weight is 0 (the confidence otherwise).
 2. **Outlier rejection**: each joint is compared with a robust prediction from its neighbouring
@@ -76,6 +79,7 @@ from stc_service.skeleton.l0 import (
     project_bone_lengths,
     solve_penalised,
 )
+from stc_service.skeleton.one_body import OneBodyParams, one_body_per_sequence
 
 BoneMode = Literal["off", "symmetric", "parent_to_child"]
 
@@ -428,6 +432,8 @@ class AdjustParams:
     break_relax : factor on the smoothness penalty at L0 breaks (1 = ignore the breaks).
     min_noise : m; below this σ̂ the sequence is taken as clean (only gaps are filled).
     bone_lengths : "symmetric" (default), "parent_to_child" or "off".
+    one_body : step 0, the sequence's own head length and pelvis width set in every frame
+        (``one_body.py``); None skips it.
     """
 
     min_confidence: float = 0.0
@@ -444,6 +450,7 @@ class AdjustParams:
     break_relax: float = 1.0
     min_noise: float = 0.001
     bone_lengths: BoneMode = "symmetric"
+    one_body: OneBodyParams | None = field(default_factory=OneBodyParams)
 
     @classmethod
     def paper(cls, alpha: float = 2500.0, epsilon: float = 0.02) -> AdjustParams:
@@ -458,6 +465,7 @@ class AdjustParams:
             l0_noise_factor=None,
             smoothing=False,
             bone_lengths="off",
+            one_body=None,
         )
 
 
@@ -506,6 +514,8 @@ def adjust_sequence(
             "(check the per-frame skeletons, or lower AdjustParams.min_confidence)"
         )
     weights = np.where(observed, np.clip(conf, 0.0, 1.0) if params.use_confidence else 1.0, 0.0)
+    if params.one_body is not None:
+        x = one_body_per_sequence(x, np.where(observed, conf, 0.0), params.one_body)
 
     rejected = np.zeros_like(observed)
     if params.reject_outliers and n_frames >= 3:

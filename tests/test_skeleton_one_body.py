@@ -1,0 +1,93 @@
+"""One body per sequence: the take's head length and pelvis width set in every frame
+(stc_service/skeleton/one_body.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from stc_service.skeleton.joints import Joint
+from stc_service.skeleton.one_body import OneBodyParams, one_body_per_sequence, sequence_lengths
+from stc_service.skeleton.temporal import AdjustParams, adjust_sequence
+from tests.skeleton_synth import synth_motion
+
+
+def _along(joints: np.ndarray, child: Joint, parent: Joint, shift: np.ndarray) -> None:
+    """Move ``child`` by ``shift`` (T,) metres along parent -> child, in place."""
+    bone = joints[:, child] - joints[:, parent]
+    joints[:, child] += shift[:, None] * bone / np.linalg.norm(bone, axis=1, keepdims=True)
+
+
+def _noisy_take(seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """(truth, placed) : (T, 20, 3): the head jumps along its bone (+-3 cm) and the hips
+    in and out (+-2 cm each), as the per-frame placement does on a mesh."""
+    rng = np.random.default_rng(seed)
+    truth = synth_motion(60, 30.0, "jumping_jacks", rng)
+    placed = truth.copy()
+    n = len(truth)
+    _along(placed, Joint.HEAD, Joint.SHOULDER_CENTER, rng.uniform(-0.03, 0.03, n))
+    width = rng.uniform(-0.02, 0.02, n)
+    mid = 0.5 * (truth[:, Joint.HIP_LEFT] + truth[:, Joint.HIP_RIGHT])
+    for hip in (Joint.HIP_LEFT, Joint.HIP_RIGHT):
+        out = truth[:, hip] - mid
+        placed[:, hip] += width[:, None] * out / np.linalg.norm(out, axis=1, keepdims=True)
+    return truth, placed
+
+
+def test_the_takes_lengths_are_set_in_every_frame() -> None:
+    truth, placed = _noisy_take(3)
+    confidence = np.ones(truth.shape[:2])
+    fixed = one_body_per_sequence(placed, confidence)
+    for joint in (Joint.HEAD, Joint.HIP_LEFT, Joint.HIP_RIGHT):
+        before = np.linalg.norm(placed[:, joint] - truth[:, joint], axis=1).mean()
+        after = np.linalg.norm(fixed[:, joint] - truth[:, joint], axis=1).mean()
+        assert before > 0.008 and after < 0.2 * before, (Joint(joint).name, before, after)
+    others = [j for j in Joint if j not in (Joint.HEAD, Joint.HIP_LEFT, Joint.HIP_RIGHT)]
+    np.testing.assert_array_equal(fixed[:, others], placed[:, others])
+    # hip_center's midpoint of the hips stays, the bone directions stay
+    np.testing.assert_allclose(
+        fixed[:, Joint.HIP_LEFT] + fixed[:, Joint.HIP_RIGHT],
+        placed[:, Joint.HIP_LEFT] + placed[:, Joint.HIP_RIGHT],
+        atol=1e-12,
+    )
+    head = fixed[:, Joint.HEAD] - fixed[:, Joint.SHOULDER_CENTER]
+    raw = placed[:, Joint.HEAD] - placed[:, Joint.SHOULDER_CENTER]
+    cosine = np.einsum("ti,ti->t", head, raw) / np.linalg.norm(head, axis=1)
+    np.testing.assert_allclose(cosine, np.linalg.norm(raw, axis=1), rtol=1e-9)
+    lengths = np.linalg.norm(head, axis=1)
+    assert lengths.std() / lengths.mean() < 1e-9
+    # a body whose lengths are constant already is left as it is
+    np.testing.assert_allclose(one_body_per_sequence(truth, confidence), truth, atol=1e-12)
+
+
+def test_weak_and_missing_frames_do_not_measure_the_body() -> None:
+    truth, placed = _noisy_take(4)
+    confidence = np.ones(truth.shape[:2])
+    true_head = float(np.linalg.norm(truth[0, Joint.HEAD] - truth[0, Joint.SHOULDER_CENTER]))
+    # a third of the frames with the head tip in the open mouth: 12 cm short, weak
+    weak = np.arange(0, 60, 3)
+    _along(
+        placed, Joint.HEAD, Joint.SHOULDER_CENTER, np.where(np.isin(np.arange(60), weak), -0.12, 0)
+    )
+    confidence[weak, Joint.HEAD] = 0.2
+    placed[5, Joint.HIP_LEFT] = np.nan
+    lengths = sequence_lengths(placed, confidence)
+    assert abs(lengths["head"] - true_head) < 0.005, lengths
+    fixed = one_body_per_sequence(placed, confidence)
+    error = np.linalg.norm(fixed[weak, Joint.HEAD] - truth[weak, Joint.HEAD], axis=1)
+    assert error.max() < 0.01, error  # the weak frames are placed with the take's length
+    assert np.isnan(fixed[5, Joint.HIP_LEFT]).all()
+    assert np.isfinite(fixed[5, Joint.HIP_RIGHT]).all()
+    # too few confident frames: the length is left alone
+    few = one_body_per_sequence(placed[:2], confidence[:2], OneBodyParams(min_frames=3))
+    np.testing.assert_array_equal(few, placed[:2])
+
+
+def test_the_final_stage_runs_the_pass_and_the_paper_variant_does_not() -> None:
+    truth, placed = _noisy_take(5)
+    final = adjust_sequence(placed, np.ones(truth.shape[:2])).joints
+    paper = adjust_sequence(placed, None, AdjustParams.paper()).joints
+    head = [
+        np.linalg.norm(x[:, Joint.HEAD] - truth[:, Joint.HEAD], axis=1).mean()
+        for x in (final, paper)
+    ]
+    assert head[0] < 0.004 < head[1], head
