@@ -612,11 +612,11 @@ def protocol_main(
     no_pass = AdjustParams(one_body=None)
     for label, scores in (
         ("rings alone", protocol.score_run(run, False, adjust=no_pass)),
+        ("+ body fit (before this round)", protocol.score_run(run, True, adjust=no_pass)),
         (
-            "+ body fit (before this round)",
-            protocol.score_run(run, True, adjust=no_pass, follow_neck=False),
+            "  + neck-anchored shoulders follow",
+            protocol.score_run(run, True, adjust=no_pass, follow_neck=True),
         ),
-        ("+ neck-anchored shoulders follow", protocol.score_run(run, True, adjust=no_pass)),
         ("+ one-body pass (shipped)", shipped),
     ):
         summary_line(label, scores)

@@ -359,12 +359,13 @@ def score_run(
     ridge: float = 1e-4,
     stage: str = "final",
     per_sequence: bool = True,
-    follow_neck: bool = True,
+    follow_neck: bool = False,
 ) -> list[CellScore]:
     """Every cell's figures at ``stage`` ("aligned" or "final"); ``corrected``: each cell's
     trunk joints moved by a ``body_fit`` correction fitted leave-one-shape-out and
     leave-one-motion-out, with the sequence's median body (``per_sequence``) or each frame's
-    own measurements; ``follow_neck``: neck-anchored shoulders move with shoulder_center."""
+    own measurements; ``follow_neck``: neck-anchored shoulders move with shoulder_center
+    (measured worse, not the product's)."""
     from stc_service.skeleton.body_fit import apply_correction, correct_sequence, fit_correction
 
     scores = []

@@ -195,8 +195,10 @@ def apply_correction(
     feature or the body frame is missing.
 
     neck_anchored : (2,) bool, (left, right) shoulder placed at an offset from
-    shoulder_center (``FrameSkeleton.neck_anchored``): it moves with shoulder_center, since
-    the offset it was placed at is from the neck, not from the arm."""
+    shoulder_center (``FrameSkeleton.neck_anchored``) moves with shoulder_center (the offset
+    it was placed at is from the neck).  Measured worse held out (shoulders 3.65 -> 3.92 cm:
+    the neck's correction is least reliable on the very bodies whose shoulders are
+    neck-anchored), so the product passes None."""
     frame = body_frame(joints)
     if frame is None or not np.isfinite(features).all():
         return joints

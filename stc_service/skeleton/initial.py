@@ -164,7 +164,7 @@ class FrameSkeleton:
     features : (N_FEATURES,) float, the measured body (``body_fit.FEATURE_NAMES``), NaN
         where not measured (the paper placement measures nothing)
     neck_anchored : (2,) bool, (left, right) shoulder placed from shoulder_center in the
-        trunk frame (its upper-arm rings were webbed): it moves with the neck's correction
+        trunk frame (its upper-arm rings were webbed, or thick)
     """
 
     joints: np.ndarray
@@ -692,9 +692,9 @@ def initial_skeleton(
         if params.correction is not None and not seg.sides_from_given_facing:
             # a frame whose sides were guessed from the rig's facing may be turned half round:
             # its body frame would push the trunk the wrong way, so it keeps the rings alone
-            placer.joints = apply_correction(
-                placer.joints, features, params.correction, placer.neck_anchored
-            )
+            # neck-anchored shoulders stay put: moving them with the corrected neck was worse
+            # held out (docs/skeleton-method.md)
+            placer.joints = apply_correction(placer.joints, features, params.correction)
         placer.joints = keep_inside(placer.joints, seg, params.rings.min_joint_depth)
     labels = np.full(working.source_index.shape[0], UNLABELLED, dtype=np.int64)
     mapped = working.source_index >= 0

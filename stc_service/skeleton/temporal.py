@@ -2,9 +2,10 @@
 
 ``adjust_sequence`` turns the aligned initial skeletons into the ``final`` stage (no NaN):
 
-0. **One body** (``one_body.py``): the head's distance from the neck and the pelvis' width
-   measured over the whole take (medians over the confident frames) and set in every frame,
-   along each frame's own bone directions; ``AdjustParams.one_body=None`` skips it.
+2b. **One body** (``one_body.py``), on the entries the rejection kept: the head's distance
+   from the neck and the pelvis' width measured over the whole take (medians over the
+   confident frames) and set in every frame, along each frame's own bone directions;
+   ``AdjustParams.one_body=None`` skips it.
 1. **Missing data**: a joint is missing where it is NaN or its confidence is ≤
    ``min_confidence``; its data weight is 0 (the confidence otherwise).
 2. **Outlier rejection**: each joint is compared with a robust prediction from its neighbouring
@@ -514,8 +515,6 @@ def adjust_sequence(
             "(check the per-frame skeletons, or lower AdjustParams.min_confidence)"
         )
     weights = np.where(observed, np.clip(conf, 0.0, 1.0) if params.use_confidence else 1.0, 0.0)
-    if params.one_body is not None:
-        x = one_body_per_sequence(x, np.where(observed, conf, 0.0), params.one_body)
 
     rejected = np.zeros_like(observed)
     if params.reject_outliers and n_frames >= 3:
@@ -529,6 +528,9 @@ def adjust_sequence(
         weights = np.where(rejected, 0.0, weights)
     kept = weights > 0
     data = np.where(kept[..., None], x, np.nan)
+    if params.one_body is not None:
+        # after the rejection: an outlier frame's hips measure nothing and are not moved
+        data = one_body_per_sequence(data, np.where(kept, conf, 0.0), params.one_body)
     sigma = estimate_noise(data, kept)
     quiet = ~jittery_joints(data, kept, params.min_noise)
 
