@@ -572,8 +572,6 @@ def protocol_main(
 ) -> None:
     """The protocol's tables; ``shapes`` / ``motion_names``: a subset of the bodies and
     motions (still scored leave-one-shape-and-motion-out within the subset)."""
-    from stc_service.skeleton.temporal import AdjustParams
-
     motions = protocol.available_motions()
     if len(motions) < len(protocol.PROTOCOL_MOTIONS):
         print(f"no BVH data in {protocol.BVH_DIR}: the protocol runs the procedural actions only")
@@ -609,15 +607,10 @@ def protocol_main(
         seconds,
     )
     print("\n=== what each step does (final stage, every cell held out by shape and motion) ===")
-    no_pass = AdjustParams(one_body=None)
     for label, scores in (
-        ("rings alone", protocol.score_run(run, False, adjust=no_pass)),
-        ("+ body fit (before this round)", protocol.score_run(run, True, adjust=no_pass)),
-        (
-            "  + neck-anchored shoulders follow",
-            protocol.score_run(run, True, adjust=no_pass, follow_neck=True),
-        ),
-        ("+ one-body pass (shipped)", shipped),
+        ("rings alone", protocol.score_run(run, False)),
+        ("+ body fit (shipped)", shipped),
+        ("  + neck-anchored shoulders follow", protocol.score_run(run, True, follow_neck=True)),
     ):
         summary_line(label, scores)
     if fit_all:

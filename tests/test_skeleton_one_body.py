@@ -82,9 +82,14 @@ def test_weak_and_missing_frames_do_not_measure_the_body() -> None:
     np.testing.assert_array_equal(few, placed[:2])
 
 
-def test_the_final_stage_runs_the_pass_and_the_paper_variant_does_not() -> None:
+def test_the_final_stage_runs_the_pass_when_asked_and_the_paper_variant_does_not() -> None:
+    """On a noisy take (3 mm per axis on every joint: not a clean sequence, which the final
+    stage leaves alone) the final stage with the pass sets the head length; the paper's
+    model does not."""
     truth, placed = _noisy_take(5)
-    final = adjust_sequence(placed, np.ones(truth.shape[:2])).joints
+    placed = placed + np.random.default_rng(6).normal(0.0, 0.003, placed.shape)
+    with_pass = AdjustParams(one_body=OneBodyParams())
+    final = adjust_sequence(placed, np.ones(truth.shape[:2]), with_pass).joints
     paper = adjust_sequence(placed, None, AdjustParams.paper()).joints
     head = [
         np.linalg.norm(x[:, Joint.HEAD] - truth[:, Joint.HEAD], axis=1).mean()

@@ -5,7 +5,10 @@
 2b. **One body** (``one_body.py``), on the entries the rejection kept: the head's distance
    from the neck and the pelvis' width measured over the whole take (medians over the
    confident frames) and set in every frame, along each frame's own bone directions;
-   ``AdjustParams.one_body=None`` skips it.
+   skipped on clean data (σ̂ < ``min_noise``) like steps 3 and 5. Off by default
+   (``AdjustParams.one_body=None``): on noisy input step 5 already sets every bone to its
+   median length and did better (head 2.7 against 3.3 mm on a synthetic take), on clean
+   meshes it cost 0.005 cm and 0.01 m/s² (tests/test_skeleton_sequence.py).
 1. **Missing data**: a joint is missing where it is NaN or its confidence is ≤
    ``min_confidence``; its data weight is 0 (the confidence otherwise).
 2. **Outlier rejection**: each joint is compared with a robust prediction from its neighbouring
@@ -433,8 +436,9 @@ class AdjustParams:
     break_relax : factor on the smoothness penalty at L0 breaks (1 = ignore the breaks).
     min_noise : m; below this σ̂ the sequence is taken as clean (only gaps are filled).
     bone_lengths : "symmetric" (default), "parent_to_child" or "off".
-    one_body : step 0, the sequence's own head length and pelvis width set in every frame
-        (``one_body.py``); None skips it.
+    one_body : step 2b, the sequence's own head length and pelvis width set in every frame
+        (``one_body.py``); None (default) skips it: measured no better than step 5 on noisy
+        input and slightly worse on clean input (docs/skeleton-method.md).
     """
 
     min_confidence: float = 0.0
@@ -451,7 +455,7 @@ class AdjustParams:
     break_relax: float = 1.0
     min_noise: float = 0.001
     bone_lengths: BoneMode = "symmetric"
-    one_body: OneBodyParams | None = field(default_factory=OneBodyParams)
+    one_body: OneBodyParams | None = None
 
     @classmethod
     def paper(cls, alpha: float = 2500.0, epsilon: float = 0.02) -> AdjustParams:
@@ -466,7 +470,6 @@ class AdjustParams:
             l0_noise_factor=None,
             smoothing=False,
             bone_lengths="off",
-            one_body=None,
         )
 
 
@@ -528,11 +531,12 @@ def adjust_sequence(
         weights = np.where(rejected, 0.0, weights)
     kept = weights > 0
     data = np.where(kept[..., None], x, np.nan)
-    if params.one_body is not None:
-        # after the rejection: an outlier frame's hips measure nothing and are not moved
-        data = one_body_per_sequence(data, np.where(kept, conf, 0.0), params.one_body)
     sigma = estimate_noise(data, kept)
     quiet = ~jittery_joints(data, kept, params.min_noise)
+    if params.one_body is not None and sigma >= params.min_noise:
+        # after the rejection: an outlier frame's hips measure nothing and are not moved;
+        # clean sequences are left alone (on clean meshes it cost 0.005 cm and 0.01 m/s²)
+        data = one_body_per_sequence(data, np.where(kept, conf, 0.0), params.one_body)
 
     current = data
     breaks = np.zeros_like(observed)
