@@ -44,7 +44,12 @@ from stc_service.reconstruction.mesh import (
     surface_points,
 )
 from stc_service.reconstruction.refine import RefineParams, carved_field, colour_views, space_carve
-from stc_service.reconstruction.shadow import FloorShadowParams, floor_shadow, shadow_allowed
+from stc_service.reconstruction.shadow import (
+    FloorShadowParams,
+    body_projections,
+    floor_shadow,
+    shadow_allowed,
+)
 from stc_service.reconstruction.silhouette import (
     SilhouetteError,
     SilhouetteParams,
@@ -94,7 +99,7 @@ class ReconstructionParams:
     adapt_noise: bool = True
     consistency: ConsistencyParams | None = field(default_factory=ConsistencyParams)
     fill: FillParams | None = field(default_factory=FillParams)
-    fill_only_on_collapse: bool = True
+    fill_only_on_collapse: bool = False
 
     def __post_init__(self) -> None:
         if self.on_bad_view not in ("fail", "drop"):
@@ -273,6 +278,8 @@ def silhouettes_of(
         assert mask is not None
         masks[cam.id] = mask
         sdfs[cam.id] = signed_distance(mask)
+    if shadow is not None and params.floor_shadow is not None:
+        _second_pass(images, backgrounds, usable, params, scales, masks, sdfs, allowed_of)
     if params.fill is not None and len(masks) >= max(params.fill.min_views, params.hull.min_views):
         filled = [cam for cam in usable if cam.id in masks]
 
@@ -286,6 +293,38 @@ def silhouettes_of(
             masks, sdfs, filled, params.volume, params.hull, params.fill, evidence
         )
     return masks, sdfs
+
+
+def _second_pass(
+    images: Mapping[str, np.ndarray],
+    backgrounds: Mapping[str, np.ndarray],
+    cameras: Sequence[CameraCalib],
+    params: ReconstructionParams,
+    scales: Mapping[str, float],
+    masks: dict[str, np.ndarray],
+    sdfs: dict[str, np.ndarray],
+    allowed_of: dict[str, np.ndarray | None],
+) -> None:
+    """Segment again, in place, every view where the first pass let a pixel of the body
+    (``shadow.body_projections``) be explained as the floor shadow."""
+    assert params.floor_shadow is not None
+    body = body_projections(
+        sdfs, [c for c in cameras if c.id in masks], params.volume, params.floor_shadow
+    )
+    for cam in cameras:
+        allowed = allowed_of.get(cam.id)
+        if cam.id not in body or allowed is None:
+            continue
+        if not (allowed & body[cam.id] & ~masks[cam.id]).any():
+            continue
+        allowed = allowed & ~body[cam.id]
+        allowed_of[cam.id] = allowed
+        mask = silhouette(
+            images[cam.id], backgrounds[cam.id], params.silhouette.scaled(scales[cam.id]), allowed
+        )
+        if mask.mean() <= params.max_silhouette_fraction:
+            masks[cam.id] = mask
+            sdfs[cam.id] = signed_distance(mask)
 
 
 def reconstruct_frame(

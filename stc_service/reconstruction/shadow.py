@@ -27,7 +27,9 @@ import numpy as np
 from scipy import ndimage
 
 from stc_service.reconstruction.calib import CameraCalib
-from stc_service.reconstruction.hull import VolumeBox
+from stc_service.reconstruction.errors import ReconstructionError
+from stc_service.reconstruction.fill import hull_projection
+from stc_service.reconstruction.hull import HullParams, SilhouetteView, VolumeBox, visual_hull
 from stc_service.reconstruction.silhouette import as_rgb_float
 
 
@@ -47,14 +49,23 @@ class FloorShadowParams:
     min_vote_fraction : ... and as a fraction of the views that see it
     max_lit_fraction : at most this fraction of the lit + shadow votes may be lit
     ratio_tolerance : a pixel may be a shadow only within this of its cell's ratio
+    own_ratio_slack : a pixel's own (unblurred) ratio may be this much darker than its
+        cell's allows (its sensor noise) and still be a shadow; 1 = no such limit
     close_cells : the shadow map is closed by this many cells: next to the feet most views
         see a leg in front of the floor, so too few views vote there
     min_views : with fewer usable views the vote is too thin (an 8-camera rig at 1/8
         scale lost its shadows to it) and the colour model alone decides
+    body_missed_fraction : the body found by a first pass (a hull whose points may fall
+        outside this fraction of the views) is no shadow: a pixel whose ray meets it before
+        the floor sees the body, however dark (a black suit in front of the shadow its
+        legs cast); None = no first pass
+    body_erode_px : the body's projection is shrunk by this many pixels first (its hull
+        is a little fatter than the body: the shadow beside a foot must stay a shadow)
+    body_voxel_size : voxel of the first-pass hull, metres
     """
 
     cell: float = 0.02
-    margin: float = 1.6
+    margin: float = 3.0
     blur_sigma_px: float = 1.0
     lit_threshold: float = 9.0
     chroma_threshold: float = 10.0
@@ -64,8 +75,12 @@ class FloorShadowParams:
     min_vote_fraction: float = 0.12
     max_lit_fraction: float = 0.25
     ratio_tolerance: float = 0.12
+    own_ratio_slack: float = 0.1
     close_cells: int = 2
     min_views: int = 16
+    body_missed_fraction: float | None = 0.1
+    body_erode_px: int = 2
+    body_voxel_size: float = 0.02
 
     def __post_init__(self) -> None:
         if not (self.cell > 0 and self.margin >= 0 and 0 < self.min_ratio < self.max_ratio <= 1):
@@ -242,7 +257,48 @@ def shadow_allowed(
     # shadow's: the floor pixel beside the leg then counted as the person (a one-pixel rim
     # along every leg standing in its shadow, 0.9 % of the default studio's person pixels),
     # so a pixel whose own (unblurred) ratio fits qualifies too
+    own = None
     for sigma in (params.blur_sigma_px, 0.0):
         ratio, _, _ = _colour_model(_blurred(image, sigma), _blurred(plate, sigma))
         within |= (ratio >= floor) & (ratio <= lightest_near + tol)
+        own = ratio
+    assert own is not None
+    # ... but the blur also lifts the edge pixel of a black garment towards the floor beside
+    # it: a pixel whose own ratio is darker than any shadow there is the garment
+    within &= own >= floor - params.own_ratio_slack
     return (lightest_near > 0) & within
+
+
+def body_projections(
+    sdfs: Mapping[str, np.ndarray],
+    cameras: Sequence[CameraCalib],
+    volume: VolumeBox,
+    params: FloorShadowParams | None = None,
+) -> dict[str, np.ndarray]:
+    """Where each view sees the body a first pass found: camera id -> (H, W) bool.
+
+    sdfs : camera id -> (H, W) float32, signed distances of the first-pass silhouettes
+    returns : the projection of a tolerant hull (``body_missed_fraction``) shrunk by
+        ``body_erode_px``; empty when no such hull can be built (too few views, nobody)
+    """
+    params = params or FloorShadowParams()
+    views = [SilhouetteView(cam, sdfs[cam.id]) for cam in cameras if cam.id in sdfs]
+    if params.body_missed_fraction is None or not views:
+        return {}
+    k = int(params.body_missed_fraction * len(views))
+    hull_params = HullParams(
+        voxel_size=params.body_voxel_size, levels=3, max_missed_views=k, min_views=k + 1
+    )
+    try:
+        hull = visual_hull(views, volume, hull_params)
+    except ReconstructionError:
+        return {}
+    out: dict[str, np.ndarray] = {}
+    r = params.body_erode_px
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)) if r else None
+    for view in views:
+        seen = hull_projection(hull, view.camera)
+        if kernel is not None:
+            seen = np.asarray(cv2.erode(seen.astype(np.uint8), kernel)).astype(bool)
+        out[view.camera.id] = seen
+    return out

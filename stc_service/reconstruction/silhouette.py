@@ -51,6 +51,8 @@ class SilhouetteParams:
     roi_size_px : the person is first located on the images shrunk to about this size
         (longer side, pixels; 0 = work on the whole image), then segmented at full
         resolution inside that box grown by ``roi_margin_px``
+    noise_exponent : ``scaled(f)`` multiplies the thresholds by ``f ** noise_exponent``
+        (1 = in proportion to the camera's noise); see ``scaled``
     """
 
     blur_sigma_px: float = 0.8
@@ -64,6 +66,7 @@ class SilhouetteParams:
     roi_size_px: int = 256
     roi_margin_px: int = 16
     min_area_fraction: float = 0.02
+    noise_exponent: float = 0.5
 
     def __post_init__(self) -> None:
         if self.blur_sigma_px < 0 or self.close_radius_px < 0 or self.max_hole_area_px < 0:
@@ -74,9 +77,20 @@ class SilhouetteParams:
             raise SilhouetteError("shadow_min_ratio must be in (0, 1]")
         if not 0 <= self.min_area_fraction < 1:
             raise SilhouetteError("min_area_fraction must be in [0, 1)")
+        if not 0 <= self.noise_exponent <= 1:
+            raise SilhouetteError("noise_exponent must be in [0, 1]")
 
     def scaled(self, factor: float) -> SilhouetteParams:
-        """The thresholds times ``factor`` (a camera noisier than the reference)."""
+        """The thresholds for a camera ``factor`` times noisier than the reference.
+
+        They grow as ``factor ** noise_exponent``, not in proportion: the defaults sit
+        4-6 noise sigmas above the reference noise, and the hysteresis and speck removal
+        keep isolated noise out, so a camera twice as noisy needs less than twice the
+        threshold; in proportion, skin against a shadowed wall (a score of 12-26 grey
+        levels) was lost on the noisiest cameras of the hard-light studio (3.4 % of the
+        dark suit's person pixels missing against 0.6 % unscaled, docs/appearance.md).
+        """
+        factor = float(factor) ** self.noise_exponent
         return replace(
             self,
             low_threshold=self.low_threshold * factor,
