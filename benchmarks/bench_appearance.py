@@ -1,40 +1,74 @@
-"""Silhouettes and meshes over the appearance sweep (studios x clothing x bodies).
+"""Silhouettes, meshes and skeletons over the appearance sweep (studios x clothing x bodies).
 
 For every case of ``drivers.sim.appearance_sweep.SWEEP`` (or those named with ``--cases``):
 renders the 50-camera rig (``rig_config/sim-50.yaml``) at ``--scale`` for ``--frames``
-poses, then prints, for the silhouettes of the current method and of the baseline (the
-colour model alone: any darker pixel of the plate's hue is a shadow, fixed thresholds, no
-cross-view filling, no hull check), the silhouette error per view (|wrong pixels| /
-|true person pixels|, median and worst view, and the missing part), and with ``--mesh``
-the reconstruction's surface distance to the true mesh (or the failure reason). The last
-lines give how many cases
-meet the issue's targets (<= 1 % per view, <= 0.6 cm).
+poses, then, for each compared method, prints the silhouette error per view (|wrong
+pixels| / |true person pixels|, median and worst view: the silhouettes
+``reconstruct_frame`` meshes), and with ``--mesh`` the reconstruction's surface distance to
+the true mesh (or the failure reason) and the skeleton error: the initial skeleton
+(``skeleton.initial.initial_skeleton``, one frame, no temporal step) of the reconstructed
+mesh against that of the true mesh, mean over the joints found in both (cm).
+
+Methods (``--compare``): ``baseline`` (the colour model alone: any darker pixel of the
+plate's hue is a shadow, fixed thresholds, no cross-view filling, no hull check),
+``previous`` (the code before the second pass: thresholds in proportion to the noise, floor
+vote 1.6 m around the volume with no limit on a pixel's own ratio and no first-pass body,
+filling only when the unfilled hull collapses, no trimming), and ``now`` (the defaults), all in the
+same run. The last lines give, per method, how many frames meet the issue's targets
+(<= 1 % per view, <= 0.6 cm, skeleton <= 1.5 cm).
 
     python benchmarks/bench_appearance.py [--cases 0 1 2] [--frames 1] [--mesh]
+        [--compare previous now]
 """
 
 from __future__ import annotations
 
 import argparse
 import time
-from dataclasses import replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from drivers.config import load_rig
-from drivers.sim.appearance_sweep import SWEEP, render_case
+from drivers.sim.appearance_sweep import SWEEP, RenderedFrame, render_case
 from stc_service.jobs.capture_io import camera_calibs, volume_box
+from stc_service.reconstruction.calib import CameraCalib
 from stc_service.reconstruction.errors import FailureReason, ReconstructionError
 from stc_service.reconstruction.metrics import surface_distance
 from stc_service.reconstruction.pipeline import (
+    FrameMesh,
     ReconstructionParams,
     reconstruct_frame,
     silhouettes_of,
 )
+from stc_service.skeleton.initial import initial_skeleton
+from stc_service.skeleton.mesh import MeshRejected
 
 REPO = Path(__file__).resolve().parent.parent
 TIMES_S = (1.0, 2.2, 0.4)
+METHODS = ("baseline", "previous", "now")
+
+
+def method_params(name: str, now: ReconstructionParams) -> ReconstructionParams:
+    """The parameters of a compared method (see the module docstring)."""
+    if name == "now":
+        return now
+    if name == "baseline":
+        return replace(now, floor_shadow=None, adapt_noise=False, consistency=None, fill=None)
+    if name == "previous":
+        assert now.floor_shadow is not None and now.fill is not None
+        return replace(
+            now,
+            silhouette=replace(now.silhouette, noise_exponent=1.0),
+            floor_shadow=replace(
+                now.floor_shadow, margin=1.6, own_ratio_slack=None, body_missed_fraction=None
+            ),
+            fill=replace(now.fill, min_median_gap=0.0),
+            fill_only_on_collapse=True,
+            trim=None,
+        )
+    raise SystemExit(f"unknown method {name!r}; choose from {', '.join(METHODS)}")
 
 
 def silhouette_errors(
@@ -50,19 +84,54 @@ def silhouette_errors(
     return np.array(wrong), np.array(missing)
 
 
-def product_silhouettes(frame, cameras, params):  # type: ignore[no-untyped-def]
-    """The silhouettes ``reconstruct_frame`` meshes with ``params``: with
+def reconstruct_with_silhouettes(
+    frame: RenderedFrame, cameras: tuple[CameraCalib, ...], params: ReconstructionParams
+) -> tuple[FrameMesh | ReconstructionError, dict[str, np.ndarray]]:
+    """The mesh (or the failure) and the silhouettes ``reconstruct_frame`` meshed: with
     ``fill_only_on_collapse``, the unfilled ones unless their hull collapses."""
-    if params.fill is not None and params.fill_only_on_collapse:
-        unfilled = replace(params, fill=None)
-        try:
-            reconstruct_frame(frame.images, frame.plates, cameras, unfilled)
-            params = unfilled
-        except ReconstructionError as exc:
-            if exc.reason is not FailureReason.HULL_COLLAPSED:
-                params = unfilled
-    masks, _ = silhouettes_of(frame.images, frame.plates, cameras, params, {})
-    return masks
+    used = params
+    try:
+        if params.fill is not None and params.fill_only_on_collapse:
+            used = replace(params, fill=None)
+            try:
+                result: FrameMesh | ReconstructionError = reconstruct_frame(
+                    frame.images, frame.plates, cameras, used
+                )
+            except ReconstructionError as exc:
+                if exc.reason is not FailureReason.HULL_COLLAPSED:
+                    raise
+                used = params
+                result = reconstruct_frame(frame.images, frame.plates, cameras, used)
+        else:
+            result = reconstruct_frame(frame.images, frame.plates, cameras, used)
+    except ReconstructionError as exc:
+        result = exc
+    masks, _ = silhouettes_of(frame.images, frame.plates, cameras, used, {})
+    return result, masks
+
+
+def skeleton_gap(mesh: FrameMesh, frame: RenderedFrame, facing: np.ndarray) -> float:
+    """Mean distance (m) of the reconstructed mesh's initial skeleton to the true mesh's,
+    over the joints found in both (NaN when either mesh is rejected)."""
+    try:
+        ours = initial_skeleton(mesh.vertices, mesh.faces, facing=facing).joints
+        true = initial_skeleton(frame.vertices, frame.faces, facing=facing).joints
+    except MeshRejected:
+        return float("nan")
+    found = np.isfinite(ours).all(axis=1) & np.isfinite(true).all(axis=1)
+    if not found.any():
+        return float("nan")
+    return float(np.linalg.norm(ours[found] - true[found], axis=1).mean())
+
+
+@dataclass
+class Tally:
+    """What one method scored over the frames."""
+
+    worst_views: list[float] = field(default_factory=list)
+    distances: list[float] = field(default_factory=list)
+    skeletons: list[float] = field(default_factory=list)
+    failures: int = 0
 
 
 def main() -> None:
@@ -70,72 +139,66 @@ def main() -> None:
     parser.add_argument("--cases", type=int, nargs="*", default=None, help="SWEEP indices")
     parser.add_argument("--frames", type=int, default=1)
     parser.add_argument("--scale", type=float, default=0.25)
-    parser.add_argument("--mesh", action="store_true", help="also reconstruct the meshes")
-    parser.add_argument(
-        "--no-fill", action="store_true", help="current code without the cross-view filling"
-    )
+    parser.add_argument("--mesh", action="store_true", help="also the meshes and skeletons")
+    parser.add_argument("--compare", nargs="+", default=list(METHODS), choices=METHODS)
     args = parser.parse_args()
     rig = load_rig(REPO / "rig_config" / "sim-50.yaml", render_scale=args.scale)
     cameras = camera_calibs(rig)
-    current = ReconstructionParams(volume=volume_box(rig), refine=None)
-    if args.no_fill:
-        current = replace(current, fill=None)
-    baseline = replace(current, floor_shadow=None, adapt_noise=False, consistency=None, fill=None)
+    facing = np.asarray(rig.actor.facing, float)
+    now = ReconstructionParams(volume=volume_box(rig), refine=None)
+    methods = {name: method_params(name, now) for name in args.compare}
     cases = [SWEEP[i] for i in (args.cases if args.cases is not None else range(len(SWEEP)))]
     print(
-        f"sim-50 at scale {args.scale}, {args.frames} frame(s) per case; silhouette error "
-        "% of person pixels (median / worst view, missing median); surface distance cm"
+        f"sim-50 at scale {args.scale}, {args.frames} frame(s) per case; per method: "
+        "silhouette error % of person pixels (median / worst view)"
+        + (", surface distance cm, skeleton vs true-mesh skeleton cm" if args.mesh else "")
     )
-    print(
-        f"{'case':<34} {'baseline err':>17} {'miss':>6}   {'current err':>17} {'miss':>6}"
-        + ("   base cm   curr cm" if args.mesh else "")
-    )
-    worst_views: list[float] = []
-    distances: list[float] = []
-    failures = 0
+    width = 28 if args.mesh else 17
+    print(f"{'case':<34}" + "".join(f" | {name:^{width}}" for name in methods))
+    tallies = {name: Tally() for name in methods}
     for case in cases:
         start = time.perf_counter()
         frames = render_case(case, rig, TIMES_S[: args.frames])
         for k, frame in enumerate(frames):
             row = f"{case.label + f'@{k}':<34}"
-            for params in (baseline, current):
-                masks = product_silhouettes(frame, cameras, params)
-                wrong, missing = silhouette_errors(masks, frame.masks)
-                row += (
-                    f" {100 * np.median(wrong):7.2f} / {100 * wrong.max():7.2f}"
-                    f" {100 * np.median(missing):6.2f}  "
-                )
-                if params is current:
-                    worst_views.append(float(wrong.max()))
-            if args.mesh:
-                for params in (baseline, current):
-                    try:
-                        result = reconstruct_frame(frame.images, frame.plates, cameras, params)
-                        d = surface_distance(
-                            result.vertices,
-                            result.faces,
-                            frame.vertices,
-                            frame.faces,
-                            rng=np.random.default_rng(0),
-                        ).symmetric
-                        row += f" {100 * d:9.2f}"
-                        if params is current:
-                            distances.append(d)
-                    except ReconstructionError as exc:
-                        row += f" {exc.reason.value:>9}"
-                        if params is current:
-                            failures += 1
+            for name, params in methods.items():
+                tally = tallies[name]
+                result, masks = reconstruct_with_silhouettes(frame, cameras, params)
+                wrong, _ = silhouette_errors(masks, frame.masks)
+                tally.worst_views.append(float(wrong.max()))
+                row += f" | {100 * np.median(wrong):6.2f} / {100 * wrong.max():6.2f}"
+                if not args.mesh:
+                    continue
+                if isinstance(result, ReconstructionError):
+                    tally.failures += 1
+                    row += f" {result.reason.value:>11}"
+                    continue
+                d = surface_distance(
+                    result.vertices,
+                    result.faces,
+                    frame.vertices,
+                    frame.faces,
+                    rng=np.random.default_rng(0),
+                ).symmetric
+                s = skeleton_gap(result, frame, facing)
+                tally.distances.append(d)
+                tally.skeletons.append(s)
+                row += f" {100 * d:5.2f} {100 * s:5.2f}"
             print(row + f"   ({time.perf_counter() - start:.0f} s)", flush=True)
-    n = len(worst_views)
-    ok = sum(w <= 0.01 for w in worst_views)
-    print(f"frames with every view's silhouette error <= 1 %: {ok} of {n}")
-    if args.mesh:
-        good = sum(d <= 0.006 for d in distances)
-        print(
-            f"frames reconstructed: {len(distances)} of {n} ({failures} failed); "
-            f"surface distance <= 0.6 cm: {good}; mean "
-            f"{100 * np.mean(distances) if distances else float('nan'):.2f} cm"
-        )
+    for name, tally in tallies.items():
+        n = len(tally.worst_views)
+        ok = sum(w <= 0.01 for w in tally.worst_views)
+        line = f"{name}: every view <= 1 %: {ok} of {n} frames"
+        if args.mesh:
+            d, s = np.array(tally.distances), np.array(tally.skeletons)
+            line += (
+                f"; reconstructed {len(d)} of {n} ({tally.failures} failed); "
+                f"<= 0.6 cm: {int((d <= 0.006).sum())}, mean "
+                f"{100 * d.mean() if len(d) else float('nan'):.2f} cm; skeleton <= 1.5 cm: "
+                f"{int((s <= 0.015).sum())}, mean "
+                f"{100 * np.nanmean(s) if np.isfinite(s).any() else float('nan'):.2f} cm"
+            )
+        print(line)
 
 
 if __name__ == "__main__":

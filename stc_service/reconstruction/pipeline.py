@@ -58,6 +58,7 @@ from stc_service.reconstruction.silhouette import (
     signed_distance,
     silhouette,
 )
+from stc_service.reconstruction.trim import TrimParams, trim_to_views
 
 STAGES: tuple[str, ...] = ("silhouettes", "hull", "refinement", "poisson")
 
@@ -100,6 +101,7 @@ class ReconstructionParams:
     consistency: ConsistencyParams | None = field(default_factory=ConsistencyParams)
     fill: FillParams | None = field(default_factory=FillParams)
     fill_only_on_collapse: bool = False
+    trim: TrimParams | None = field(default_factory=TrimParams)
 
     def __post_init__(self) -> None:
         if self.on_bad_view not in ("fail", "drop"):
@@ -292,6 +294,9 @@ def silhouettes_of(
         masks, sdfs, _ = fill_from_views(
             masks, sdfs, filled, params.volume, params.hull, params.fill, evidence
         )
+    if params.trim is not None:
+        kept = [cam for cam in usable if cam.id in masks]
+        masks, sdfs, _ = trim_to_views(masks, sdfs, kept, params.volume, params.trim)
     return masks, sdfs
 
 

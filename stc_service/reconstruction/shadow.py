@@ -50,7 +50,7 @@ class FloorShadowParams:
     max_lit_fraction : at most this fraction of the lit + shadow votes may be lit
     ratio_tolerance : a pixel may be a shadow only within this of its cell's ratio
     own_ratio_slack : a pixel's own (unblurred) ratio may be this much darker than its
-        cell's allows (its sensor noise) and still be a shadow; 1 = no such limit
+        cell's allows (its sensor noise) and still be a shadow; None = no such limit
     close_cells : the shadow map is closed by this many cells: next to the feet most views
         see a leg in front of the floor, so too few views vote there
     min_views : with fewer usable views the vote is too thin (an 8-camera rig at 1/8
@@ -75,7 +75,7 @@ class FloorShadowParams:
     min_vote_fraction: float = 0.12
     max_lit_fraction: float = 0.25
     ratio_tolerance: float = 0.12
-    own_ratio_slack: float = 0.1
+    own_ratio_slack: float | None = 0.1
     close_cells: int = 2
     min_views: int = 16
     body_missed_fraction: float | None = 0.1
@@ -265,7 +265,8 @@ def shadow_allowed(
     assert own is not None
     # ... but the blur also lifts the edge pixel of a black garment towards the floor beside
     # it: a pixel whose own ratio is darker than any shadow there is the garment
-    within &= own >= floor - params.own_ratio_slack
+    if params.own_ratio_slack is not None:
+        within &= own >= floor - params.own_ratio_slack
     return (lightest_near > 0) & within
 
 

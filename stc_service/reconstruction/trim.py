@@ -1,0 +1,85 @@
+"""Trimming a view's silhouette to what the other views confirm (the dual of ``fill.py``).
+
+A shadow, a reflection or a faint shade on the floor that one view counts as the person is
+seen there by that view alone: the rays of the other views through those floor points
+find no person, so a *tolerant* hull (a point may fall outside ``missed_fraction`` of the
+views) does not contain them. Projected back into the view and grown by ``dilate_px``
+(the hull is sampled on voxels, the outline on pixels), that hull is everything the views
+together vouch for; a silhouette pixel outside it is dropped. A part of the person that
+more than the tolerated views miss is not in the hull either, and no view's silhouette
+loses anything the visual hull would have kept.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from stc_service.reconstruction.calib import CameraCalib
+from stc_service.reconstruction.errors import ReconstructionError
+from stc_service.reconstruction.fill import hull_projection
+from stc_service.reconstruction.hull import HullParams, SilhouetteView, VolumeBox, visual_hull
+from stc_service.reconstruction.silhouette import signed_distance
+
+
+@dataclass(frozen=True)
+class TrimParams:
+    """Trimming to the tolerant hull.
+
+    missed_fraction : the tolerant hull's points may fall outside this fraction of views
+    dilate_px : the hull's projection is grown by this many pixels first
+    voxel_size : finest voxel of the tolerant hull, metres (fine enough for fingers)
+    levels : resolutions of the coarse-to-fine hull
+    min_views : with fewer views the tolerant hull tolerates nothing: no trimming
+    """
+
+    missed_fraction: float = 0.1
+    dilate_px: int = 2
+    voxel_size: float = 0.01
+    levels: int = 4
+    min_views: int = 16
+
+
+def trim_to_views(
+    masks: Mapping[str, np.ndarray],
+    sdfs: Mapping[str, np.ndarray],
+    cameras: Sequence[CameraCalib],
+    volume: VolumeBox,
+    params: TrimParams | None = None,
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], int]:
+    """Every view's silhouette less what the tolerant hull does not vouch for.
+
+    masks, sdfs : camera id -> (H, W) bool silhouette and its signed distance
+    returns : trimmed masks, their signed distances, pixels removed over all views (the
+        inputs unchanged when there are too few views or no tolerant hull)
+    """
+    params = params or TrimParams()
+    views = [SilhouetteView(cam, sdfs[cam.id]) for cam in cameras if cam.id in sdfs]
+    if len(views) < params.min_views:
+        return dict(masks), dict(sdfs), 0
+    k = int(params.missed_fraction * len(views))
+    tolerant = HullParams(
+        voxel_size=params.voxel_size, levels=params.levels, max_missed_views=k, min_views=k + 1
+    )
+    try:
+        hull = visual_hull(views, volume, tolerant)
+    except ReconstructionError:
+        return dict(masks), dict(sdfs), 0
+    r = params.dilate_px
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)) if r else None
+    out_masks, out_sdfs = dict(masks), dict(sdfs)
+    removed = 0
+    for view in views:
+        cam_id = view.camera.id
+        vouched = hull_projection(hull, view.camera)
+        if kernel is not None:
+            vouched = np.asarray(cv2.dilate(vouched.astype(np.uint8), kernel)).astype(bool)
+        outside = masks[cam_id] & ~vouched
+        if outside.any():
+            out_masks[cam_id] = masks[cam_id] & vouched
+            out_sdfs[cam_id] = signed_distance(out_masks[cam_id])
+            removed += int(outside.sum())
+    return out_masks, out_sdfs, removed
