@@ -64,8 +64,6 @@ def method_params(name: str, now: ReconstructionParams) -> ReconstructionParams:
             floor_shadow=replace(
                 now.floor_shadow, margin=1.6, own_ratio_slack=None, body_missed_fraction=None
             ),
-            fill=replace(now.fill, min_median_gap=0.0),
-            fill_only_on_collapse=True,
             trim=None,
         )
     raise SystemExit(f"unknown method {name!r}; choose from {', '.join(METHODS)}")

@@ -48,7 +48,7 @@ class FillParams:
     min_evidence: float = 0.0
     min_views: int = 16
     """With fewer views the tolerant hull is no tighter than the hull: nothing to gain."""
-    min_median_gap: float = 0.01
+    min_median_gap: float = 0.0
     """Fill only when the views disagree (0 = always): when the median view misses less
     than this fraction of its own pixels from the tolerant hull's projection, the
     silhouettes are taken as whole and what the hull vouches for as its own slack

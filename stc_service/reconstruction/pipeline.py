@@ -100,7 +100,7 @@ class ReconstructionParams:
     adapt_noise: bool = True
     consistency: ConsistencyParams | None = field(default_factory=ConsistencyParams)
     fill: FillParams | None = field(default_factory=FillParams)
-    fill_only_on_collapse: bool = False
+    fill_only_on_collapse: bool = True
     trim: TrimParams | None = field(default_factory=TrimParams)
 
     def __post_init__(self) -> None:
