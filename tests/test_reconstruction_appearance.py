@@ -66,10 +66,20 @@ def test_dark_patches_of_the_backdrop_hue_stay_on_the_person(rig_and_params) -> 
     assert extra_after < 0.03
 
 
-def test_a_hard_floor_shadow_is_background_but_a_black_suit_is_not(rig_and_params) -> None:  # type: ignore[no-untyped-def]
+@pytest.fixture(scope="module")
+def hard_light_frame(rig_and_params):  # type: ignore[no-untyped-def]
+    """One hard key light low in the sky, low ambient, a black suit, motion blur."""
+    rig, _, _ = rig_and_params
+    (frame,) = render_case(SweepCase("hard-light", "dark", "tall-male"), rig, [1.0])
+    return frame
+
+
+def test_a_hard_floor_shadow_is_background_but_a_black_suit_is_not(  # type: ignore[no-untyped-def]
+    rig_and_params, hard_light_frame
+) -> None:
     """One hard key light, low ambient: the shadow is darker than the colour model allows."""
     rig, cameras, params = rig_and_params
-    (frame,) = render_case(SweepCase("hard-light", "dark", "tall-male"), rig, [1.0])
+    frame = hard_light_frame
     before, _ = silhouettes_of(frame.images, frame.plates, cameras, _baseline(params), {})
     after, _ = silhouettes_of(frame.images, frame.plates, cameras, params, {})
     _, extra_before = _errors(before, frame.masks)
@@ -148,3 +158,37 @@ def test_the_floor_vote_adds_no_rim_along_the_legs_in_the_default_studio(rig_and
     missing_after, extra_after = _errors(after, frame.masks)
     assert extra_after < 1.5 * extra_before + 0.001
     assert missing_after < 0.01
+
+
+def test_the_black_suit_in_front_of_its_own_shadow_stays_the_person(  # type: ignore[no-untyped-def]
+    rig_and_params, hard_light_frame
+) -> None:
+    """The regression of the floor vote: a black-suit pixel whose ray ends on a shadowed
+    floor cell was explained as that shadow (the suit's edge, lifted by the blur, fitted the
+    cell's ratio), and the noisiest cameras lost the arms against a shadowed wall. The
+    second pass (the first pass's body is no shadow), the limit on a pixel's own ratio and
+    thresholds growing as the square root of the noise restore it; trimming to the tolerant
+    hull drops the shadow tips a single view kept. Measured at this scale: missing 3.05 % ->
+    1.41 % (median view), worst view 102 % -> 11 % of the person's pixels.
+    """
+    _, cameras, params = rig_and_params
+    frame = hard_light_frame
+    assert params.floor_shadow is not None
+    params = replace(params, fill=None)  # what reconstruct_frame meshes: its hull stands
+    previous = replace(
+        params,
+        silhouette=replace(params.silhouette, noise_exponent=1.0),
+        floor_shadow=replace(
+            params.floor_shadow, margin=1.6, own_ratio_slack=None, body_missed_fraction=None
+        ),
+        trim=None,
+    )
+    before, _ = silhouettes_of(frame.images, frame.plates, cameras, previous, {})
+    after, _ = silhouettes_of(frame.images, frame.plates, cameras, params, {})
+    missing_before, _ = _errors(before, frame.masks)
+    missing_after, extra_after = _errors(after, frame.masks)
+    worst_before = max(float((before[c] ^ t).sum() / t.sum()) for c, t in frame.masks.items())
+    worst_after = max(float((after[c] ^ t).sum() / t.sum()) for c, t in frame.masks.items())
+    assert missing_before > 0.025 and worst_before > 0.5
+    assert missing_after < 0.6 * missing_before and missing_after < 0.02
+    assert extra_after < 0.01 and worst_after < 0.15

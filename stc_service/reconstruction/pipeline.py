@@ -49,6 +49,7 @@ from stc_service.reconstruction.shadow import (
     body_projections,
     floor_shadow,
     shadow_allowed,
+    shadow_like,
 )
 from stc_service.reconstruction.silhouette import (
     SilhouetteError,
@@ -296,7 +297,12 @@ def silhouettes_of(
         )
     if params.trim is not None:
         kept = [cam for cam in usable if cam.id in masks]
-        masks, sdfs, _ = trim_to_views(masks, sdfs, kept, params.volume, params.trim)
+        shadow_params = params.floor_shadow or FloorShadowParams()
+
+        def removable(cam_id: str) -> np.ndarray:
+            return shadow_like(images[cam_id], backgrounds[cam_id], scales[cam_id], shadow_params)
+
+        masks, sdfs, _ = trim_to_views(masks, sdfs, kept, params.volume, params.trim, removable)
     return masks, sdfs
 
 

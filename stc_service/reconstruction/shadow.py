@@ -303,3 +303,25 @@ def body_projections(
             seen = np.asarray(cv2.erode(seen.astype(np.uint8), kernel)).astype(bool)
         out[view.camera.id] = seen
     return out
+
+
+def shadow_like(
+    image: np.ndarray,
+    plate: np.ndarray,
+    noise: float = 1.0,
+    params: FloorShadowParams | None = None,
+) -> np.ndarray:
+    """Pixels a shadow could explain, wherever they are: (H, W) bool.
+
+    Darker than the plate (blurred brightness ratio in [``min_ratio``, ``max_ratio``]) with
+    its chroma kept (distortion under ``chroma_threshold`` times ``noise``).
+    """
+    params = params or FloorShadowParams()
+    ratio, chroma, _ = _colour_model(
+        _blurred(image, params.blur_sigma_px), _blurred(plate, params.blur_sigma_px)
+    )
+    return (
+        (ratio >= params.min_ratio)
+        & (ratio <= params.max_ratio)
+        & (chroma < params.chroma_threshold * noise)
+    )

@@ -5,14 +5,16 @@ seen there by that view alone: the rays of the other views through those floor p
 find no person, so a *tolerant* hull (a point may fall outside ``missed_fraction`` of the
 views) does not contain them. Projected back into the view and grown by ``dilate_px``
 (the hull is sampled on voxels, the outline on pixels), that hull is everything the views
-together vouch for; a silhouette pixel outside it is dropped. A part of the person that
-more than the tolerated views miss is not in the hull either, and no view's silhouette
-loses anything the visual hull would have kept.
+together vouch for; a silhouette pixel outside it is dropped *if it could be a shadow*
+(``removable``: darker than the plate, its chroma kept). A part of the person that more
+than the tolerated views miss is not in the hull either, but the views that do see it keep
+it unless it looks like a shadow (a trunk erased from 35 of 50 views stays in the other 15,
+so the hull check still counts the views that miss it).
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -49,10 +51,12 @@ def trim_to_views(
     cameras: Sequence[CameraCalib],
     volume: VolumeBox,
     params: TrimParams | None = None,
+    removable: Callable[[str], np.ndarray] | None = None,
 ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], int]:
     """Every view's silhouette less what the tolerant hull does not vouch for.
 
     masks, sdfs : camera id -> (H, W) bool silhouette and its signed distance
+    removable : camera id -> (H, W) bool, the pixels that may be dropped (None: any)
     returns : trimmed masks, their signed distances, pixels removed over all views (the
         inputs unchanged when there are too few views or no tolerant hull)
     """
@@ -78,8 +82,10 @@ def trim_to_views(
         if kernel is not None:
             vouched = np.asarray(cv2.dilate(vouched.astype(np.uint8), kernel)).astype(bool)
         outside = masks[cam_id] & ~vouched
+        if outside.any() and removable is not None:
+            outside &= removable(cam_id)
         if outside.any():
-            out_masks[cam_id] = masks[cam_id] & vouched
+            out_masks[cam_id] = masks[cam_id] & ~outside
             out_sdfs[cam_id] = signed_distance(out_masks[cam_id])
             removed += int(outside.sum())
     return out_masks, out_sdfs, removed
