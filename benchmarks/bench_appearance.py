@@ -13,9 +13,9 @@ Methods (``--compare``): ``baseline`` (the colour model alone: any darker pixel 
 plate's hue is a shadow, fixed thresholds, no cross-view filling, no hull check),
 ``previous`` (the code before the second pass: thresholds in proportion to the noise, floor
 vote 1.6 m around the volume with no limit on a pixel's own ratio and no first-pass body,
-filling only when the unfilled hull collapses, no trimming), and ``now`` (the defaults), all in the
-same run. The last lines give, per method, how many frames meet the issue's targets
-(<= 1 % per view, <= 0.6 cm, skeleton <= 1.5 cm).
+no trimming) and ``now`` (the defaults), all in the same run; both fill across views only
+when the unfilled hull collapses. The last lines give, per method, how many frames meet
+the issue's targets (<= 1 % per view, <= 0.6 cm, skeleton <= 1.5 cm).
 
     python benchmarks/bench_appearance.py [--cases 0 1 2] [--frames 1] [--mesh]
         [--compare previous now]
