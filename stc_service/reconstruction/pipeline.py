@@ -283,6 +283,7 @@ def silhouettes_of(
         sdfs[cam.id] = signed_distance(mask)
     if shadow is not None and params.floor_shadow is not None:
         _second_pass(images, backgrounds, usable, params, scales, masks, sdfs, allowed_of)
+    added = 0
     if params.fill is not None and len(masks) >= max(params.fill.min_views, params.hull.min_views):
         filled = [cam for cam in usable if cam.id in masks]
 
@@ -292,10 +293,12 @@ def silhouettes_of(
             )
             return score / np.float32(scales[cam_id])
 
-        masks, sdfs, _ = fill_from_views(
+        masks, sdfs, added = fill_from_views(
             masks, sdfs, filled, params.volume, params.hull, params.fill, evidence
         )
-    if params.trim is not None:
+    # after a fill the tolerant hull lacks what most views miss, and a garment of the
+    # backdrop's hue is shadow-like: trimming would take back what the fill added
+    if params.trim is not None and added == 0:
         kept = [cam for cam in usable if cam.id in masks]
         shadow_params = params.floor_shadow or FloorShadowParams()
 
