@@ -51,7 +51,13 @@ from stc_service.reconstruction.mesh import (
     surface_points,
 )
 from stc_service.reconstruction.refine import RefineParams, carved_field, colour_views, space_carve
-from stc_service.reconstruction.shadow import FloorShadowParams, floor_shadow, shadow_allowed
+from stc_service.reconstruction.shadow import (
+    FloorShadowParams,
+    body_projections,
+    floor_shadow,
+    shadow_allowed,
+    shadow_like,
+)
 from stc_service.reconstruction.silhouette import (
     SilhouetteError,
     SilhouetteParams,
@@ -60,6 +66,7 @@ from stc_service.reconstruction.silhouette import (
     signed_distance,
     silhouette,
 )
+from stc_service.reconstruction.trim import TrimParams, trim_to_views
 
 STAGES: tuple[str, ...] = ("silhouettes", "hull", "refinement", "poisson")
 """The timed stages; ``poisson`` is the meshing stage, whichever ``mesher`` runs it."""
@@ -113,6 +120,7 @@ class ReconstructionParams:
     coarse_to_fine: CoarseToFineParams | None = None
     mesher: Literal["poisson", "marching"] = "poisson"
     marching: MarchingParams = field(default_factory=MarchingParams)
+    trim: TrimParams | None = field(default_factory=TrimParams)
 
     def __post_init__(self) -> None:
         if self.on_bad_view not in ("fail", "drop"):
@@ -314,6 +322,9 @@ def silhouettes_of(
         assert mask is not None
         masks[cam.id] = mask
         sdfs[cam.id] = signed_distance(mask)
+    if shadow is not None and params.floor_shadow is not None:
+        _second_pass(images, backgrounds, usable, params, scales, masks, sdfs, allowed_of)
+    added = 0
     if params.fill is not None and len(masks) >= max(params.fill.min_views, params.hull.min_views):
         filled = [cam for cam in usable if cam.id in masks]
 
@@ -323,9 +334,19 @@ def silhouettes_of(
             )
             return score / np.float32(scales[cam_id])
 
-        masks, sdfs, _ = fill_from_views(
+        masks, sdfs, added = fill_from_views(
             masks, sdfs, filled, params.volume, params.hull, params.fill, evidence
         )
+    # after a fill the tolerant hull lacks what most views miss, and a garment of the
+    # backdrop's hue is shadow-like: trimming would take back what the fill added
+    if params.trim is not None and added == 0:
+        kept = [cam for cam in usable if cam.id in masks]
+        shadow_params = params.floor_shadow or FloorShadowParams()
+
+        def removable(cam_id: str) -> np.ndarray:
+            return shadow_like(images[cam_id], backgrounds[cam_id], scales[cam_id], shadow_params)
+
+        masks, sdfs, _ = trim_to_views(masks, sdfs, kept, params.volume, params.trim, removable)
     return masks, sdfs
 
 
@@ -403,6 +424,38 @@ def _full_distances(views: Sequence[SilhouetteView]) -> dict[str, np.ndarray]:
             sdf = signed_distance(full)
         out[view.camera.id] = sdf
     return out
+
+
+def _second_pass(
+    images: Mapping[str, np.ndarray],
+    backgrounds: Mapping[str, np.ndarray],
+    cameras: Sequence[CameraCalib],
+    params: ReconstructionParams,
+    scales: Mapping[str, float],
+    masks: dict[str, np.ndarray],
+    sdfs: dict[str, np.ndarray],
+    allowed_of: dict[str, np.ndarray | None],
+) -> None:
+    """Segment again, in place, every view where the first pass let a pixel of the body
+    (``shadow.body_projections``) be explained as the floor shadow."""
+    assert params.floor_shadow is not None
+    body = body_projections(
+        sdfs, [c for c in cameras if c.id in masks], params.volume, params.floor_shadow
+    )
+    for cam in cameras:
+        allowed = allowed_of.get(cam.id)
+        if cam.id not in body or allowed is None:
+            continue
+        if not (allowed & body[cam.id] & ~masks[cam.id]).any():
+            continue
+        allowed = allowed & ~body[cam.id]
+        allowed_of[cam.id] = allowed
+        mask = silhouette(
+            images[cam.id], backgrounds[cam.id], params.silhouette.scaled(scales[cam.id]), allowed
+        )
+        if mask.mean() <= params.max_silhouette_fraction:
+            masks[cam.id] = mask
+            sdfs[cam.id] = signed_distance(mask)
 
 
 def reconstruct_frame(
