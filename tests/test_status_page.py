@@ -99,26 +99,41 @@ def test_status_page_live_capture_and_viewer(browser_page: object, tmp_path: Pat
         }""")
         page.fill("#capture-token", TOKEN)  # type: ignore[attr-defined]
         page.select_option("#capture-action", "arm-stretch")  # type: ignore[attr-defined]
-        page.fill("#capture-seconds", "1")  # type: ignore[attr-defined]
         page.fill("#capture-fps", "8")  # type: ignore[attr-defined]
+        # a long take, stopped from the page once two frame sets were previewed (how soon
+        # depends on the host's load: waited for, never timed)
+        page.fill("#capture-seconds", "60")  # type: ignore[attr-defined]
         page.click("#capture-start")  # type: ignore[attr-defined]
         page.wait_for_function(  # type: ignore[attr-defined]
-            "() => document.querySelector('#capture-progress').textContent.startsWith('complete')",
-            timeout=60_000,
+            "() => new Set(window.__previews.map(p => p.index)).size >= 2", timeout=180_000
         )
+        page.click("#capture-stop")  # type: ignore[attr-defined]
+        captures = service(app).captures
+        wait_for(lambda: not captures.capturing, 60)
         previews = page.evaluate("window.__previews")  # type: ignore[attr-defined]
         assert len({p["index"] for p in previews}) >= 2, previews  # live, one by one
         assert all(p["lit"] > 50 for p in previews), previews  # a skeleton is drawn
         assert len({round(p["centre"]) for p in previews}) >= 2, previews  # and it moves
         assert all(p["label"].startswith(f"frame {p['index']} · ") for p in previews)
         assert all(p["label"].split(" · ")[1].endswith("s old") for p in previews)
+        # then a take of eight frame sets, its progress live on the page
+        page.evaluate("() => { window.__progress = []; }")  # type: ignore[attr-defined]
+        page.fill("#capture-seconds", "1")  # type: ignore[attr-defined]
+        page.wait_for_function(  # type: ignore[attr-defined]
+            "() => !document.querySelector('#capture-start').disabled", timeout=20_000
+        )
+        page.click("#capture-start")  # type: ignore[attr-defined]
+        page.wait_for_function(  # type: ignore[attr-defined]
+            "() => document.querySelector('#capture-progress').textContent.startsWith('complete')",
+            timeout=60_000,
+        )
         progress = page.evaluate("window.__progress")  # type: ignore[attr-defined]
         counts = [p for p in progress if p.endswith("/ 8 frames")]
         assert len(set(counts)) >= 4, progress  # updates arrived one by one, live
         assert page.evaluate("window.__noReload") is True  # type: ignore[attr-defined]
         store = service(app).store
-        records, total = store.list()
-        assert total == 1 and records[0].frames_captured == 8
+        records, total = store.list()  # newest first: the stopped take, then this one
+        assert total == 2 and records[0].frames_captured == 8
         sid = records[0].id
         page.wait_for_selector(f'#sequences tr[data-sequence="{sid}"]')  # type: ignore[attr-defined]
         assert sid in page.text_content("#capture-progress")  # type: ignore[attr-defined]
