@@ -18,7 +18,7 @@ recorded (one broken transfer out of 50 views must not lose the frame); strict
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Literal
 
@@ -245,6 +245,36 @@ def _drop_or_fail(
         )
 
 
+def _usable_views(
+    images: Mapping[str, np.ndarray],
+    backgrounds: Mapping[str, np.ndarray],
+    cameras: Sequence[CameraCalib],
+    params: ReconstructionParams,
+    dropped: dict[str, str],
+    garbled: Callable[[np.ndarray], float],
+) -> list[CameraCalib]:
+    """The cameras whose image and clean plate pass the checks; the others are dropped (or
+    fail the frame, ``on_bad_view="fail"``). ``garbled`` measures an image's fraction of
+    pixel noise (the whole image, or sampled rows on the fast path)."""
+    usable: list[CameraCalib] = []
+    for cam in cameras:
+        problem = _check_image(cam, images[cam.id], "image")
+        if problem is None and cam.id not in backgrounds:
+            problem = f"no clean plate for camera {cam.id}"
+        if problem is None:
+            problem = _check_image(cam, backgrounds[cam.id], "clean plate")
+        if problem is None and (noise := garbled(images[cam.id])) > MAX_GARBLED_FRACTION:
+            problem = (
+                f"camera {cam.id}: {100 * noise:.0f}% of the image is pixel noise "
+                "(a broken transfer: check the link and the packet size)"
+            )
+        if problem is not None:
+            _drop_or_fail(cam, problem, params, dropped)
+            continue
+        usable.append(cam)
+    return usable
+
+
 def silhouettes_of(
     images: Mapping[str, np.ndarray],
     backgrounds: Mapping[str, np.ndarray],
@@ -260,22 +290,7 @@ def silhouettes_of(
     returns : masks, camera id -> (H, W) bool; signed distances, camera id -> (H, W) float32
     dropped : filled with camera id -> why its view is not used (``on_bad_view="drop"``)
     """
-    usable: list[CameraCalib] = []
-    for cam in cameras:
-        problem = _check_image(cam, images[cam.id], "image")
-        if problem is None and cam.id not in backgrounds:
-            problem = f"no clean plate for camera {cam.id}"
-        if problem is None:
-            problem = _check_image(cam, backgrounds[cam.id], "clean plate")
-        if problem is None and (garbled := garbled_fraction(images[cam.id])) > MAX_GARBLED_FRACTION:
-            problem = (
-                f"camera {cam.id}: {100 * garbled:.0f}% of the image is pixel noise "
-                "(a broken transfer: check the link and the packet size)"
-            )
-        if problem is not None:
-            _drop_or_fail(cam, problem, params, dropped)
-            continue
-        usable.append(cam)
+    usable = _usable_views(images, backgrounds, cameras, params, dropped, garbled_fraction)
     scales = {
         cam.id: noise_scale(images[cam.id], backgrounds[cam.id]) if params.adapt_noise else 1.0
         for cam in usable
@@ -365,24 +380,14 @@ def windowed_silhouettes(
     """
     assert params.coarse_to_fine is not None
     pyramid = params.coarse_to_fine
-    usable: list[CameraCalib] = []
-    for cam in cameras:
-        problem = _check_image(cam, images[cam.id], "image")
-        if problem is None and cam.id not in backgrounds:
-            problem = f"no clean plate for camera {cam.id}"
-        if problem is None:
-            problem = _check_image(cam, backgrounds[cam.id], "clean plate")
-        if problem is None:
-            garbled = sampled_garbled_fraction(images[cam.id], pyramid.screen_row_step)
-            if garbled > MAX_GARBLED_FRACTION:
-                problem = (
-                    f"camera {cam.id}: {100 * garbled:.0f}% of the image is pixel noise "
-                    "(a broken transfer: check the link and the packet size)"
-                )
-        if problem is not None:
-            _drop_or_fail(cam, problem, params, dropped)
-            continue
-        usable.append(cam)
+    usable = _usable_views(
+        images,
+        backgrounds,
+        cameras,
+        params,
+        dropped,
+        lambda image: sampled_garbled_fraction(image, pyramid.screen_row_step),
+    )
     windows = coarse_to_fine_silhouettes(
         images,
         backgrounds,
