@@ -35,6 +35,7 @@ from stc_service.reconstruction.shadow import (
     FloorShadowParams,
     floor_shadow,
     shadow_allowed,
+    shadow_cells_in_view,
 )
 from stc_service.reconstruction.silhouette import (
     SilhouetteError,
@@ -274,18 +275,14 @@ def shadow_allowed_near_cells(
     Nothing outside that box (grown by the splat radius) can be allowed, so the colour
     model runs on the part of the image where the shadow can be: the same mask.
     """
-    if not shadow.shadow.any():
+    seen = shadow_cells_in_view(shadow, cam)
+    if seen is None:
         return None
-    cells = np.argwhere(shadow.shadow)
-    xy = shadow.corner + cells * shadow.cell
-    points = np.column_stack([xy, np.zeros(len(xy))]).astype(np.float32)
-    uv, depth, valid = cam.project(points)
-    if not valid.any():
-        return None
+    _, uv, depth = seen
     # the splat radius, and the blur's reach so the colour model sees the same neighbours
-    radius = int(np.ceil(float(np.max(shadow.cell * cam.focal / depth[valid])) / 2.0)) + 8
+    radius = int(np.ceil(float(np.max(shadow.cell * cam.focal / depth)) / 2.0)) + 8
     h, w = cam.shape
-    u, v = uv[valid, 0], uv[valid, 1]
+    u, v = uv[:, 0], uv[:, 1]
     top, bottom = (
         max(int(np.floor(v.min())) - radius, 0),
         min(int(np.ceil(v.max())) + radius + 1, h),

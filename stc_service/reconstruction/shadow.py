@@ -214,6 +214,22 @@ def floor_shadow(
     )
 
 
+def shadow_cells_in_view(
+    shadow: FloorShadow, cam: CameraCalib
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """The shadowed floor cells in front of ``cam``: cells (N, 2) int grid indices, their
+    centres' pixels uv (N, 2) float and depths (N,) float; None when it sees none."""
+    if not shadow.shadow.any():
+        return None
+    cells = np.argwhere(shadow.shadow)
+    xy = shadow.corner + cells * shadow.cell
+    points = np.column_stack([xy, np.zeros(len(xy))]).astype(np.float32)
+    uv, depth, valid = cam.project(points)
+    if not valid.any():
+        return None
+    return cells[valid], uv[valid], depth[valid]
+
+
 def shadow_allowed(
     cam: CameraCalib,
     image: np.ndarray,
@@ -227,25 +243,21 @@ def shadow_allowed(
     ratio to the plate is within ``ratio_tolerance`` of that cell's. None: no shadow.
     """
     params = params or FloorShadowParams()
-    if not shadow.shadow.any():
+    seen = shadow_cells_in_view(shadow, cam)
+    if seen is None:
         return None
-    cells = np.argwhere(shadow.shadow)
-    xy = shadow.corner + cells * shadow.cell
-    points = np.column_stack([xy, np.zeros(len(xy))]).astype(np.float32)
-    uv, depth, valid = cam.project(points)
-    if not valid.any():
-        return None
+    cells, uv, depth = seen
     h, w = cam.shape
     lightest = np.zeros((h, w), np.float32)
     darkest = np.full((h, w), 2.0, np.float32)
-    col = np.clip(np.rint(uv[valid, 0]).astype(np.intp), 0, w - 1)
-    row = np.clip(np.rint(uv[valid, 1]).astype(np.intp), 0, h - 1)
-    cell_ratio = shadow.ratio[cells[valid, 0], cells[valid, 1]]
+    col = np.clip(np.rint(uv[:, 0]).astype(np.intp), 0, w - 1)
+    row = np.clip(np.rint(uv[:, 1]).astype(np.intp), 0, h - 1)
+    cell_ratio = shadow.ratio[cells[:, 0], cells[:, 1]]
     np.maximum.at(lightest, (row, col), cell_ratio)
     np.minimum.at(darkest, (row, col), cell_ratio)
     # splatted cell centres leave gaps where a cell spans more than a pixel; a pixel may
     # be any shade between the lightest and the darkest cell around it (a soft edge)
-    spacing = float(np.max(shadow.cell * cam.focal / depth[valid]))
+    spacing = float(np.max(shadow.cell * cam.focal / depth))
     radius = int(np.ceil(spacing / 2.0))
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1,) * 2)
     lightest_near = np.asarray(cv2.dilate(lightest, kernel))

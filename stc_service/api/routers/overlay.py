@@ -13,6 +13,7 @@ from fastapi import APIRouter, HTTPException, Query, Response, status
 from fastapi.concurrency import run_in_threadpool
 
 from stc_service.api.errors import error_responses
+from stc_service.api.routers.sequences import SequenceId, with_files
 from stc_service.api.state import ReadAuth, StoreDep
 from stc_service.api.thumbnails import encode_png
 from stc_service.export.overlay import OverlayError, overlay_rows
@@ -27,7 +28,7 @@ Stage = Literal["initial", "aligned", "final", "truth"]
 def _overlay_png(
     store: SequenceStore, sequence_id: str, camera: str, frame: int, stage: str
 ) -> bytes:
-    record = store.get(sequence_id)  # SequenceNotFoundError -> 404
+    record = with_files(store, sequence_id)
     capture_dir = store.files.capture_dir(sequence_id)
     if not (capture_dir / "rig.yaml").is_file():
         raise HTTPException(
@@ -64,7 +65,7 @@ def _overlay_png(
     summary="The skeleton drawn over one camera's image of one frame (PNG), as `stc overlay`",
 )
 async def get_overlay(
-    sequence_id: str,
+    sequence_id: SequenceId,
     store: StoreDep,
     camera: Annotated[str, Query(pattern=r"^[A-Za-z0-9_-]{1,64}$", description="e.g. cam00")],
     frame: Annotated[int, Query(ge=0, le=10_000_000, description="frame (trigger) index")],
