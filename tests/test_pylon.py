@@ -45,6 +45,9 @@ from tests.rigs import small_sim_rig
 
 REPO = Path(__file__).resolve().parent.parent
 N_EMULATED = 50
+FRAME_WAIT_S = 10.0
+"""How long a test waits for a frame it expects: a loaded host (the suite runs a test per
+core) can take over a second; the timeouts under test keep their own short waits."""
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -123,7 +126,7 @@ def test_configure_writes_exposure_gain_format_and_roi_to_the_device() -> None:
         assert (_node(cam, "OffsetX"), _node(cam, "OffsetY")) == (8, 4)
         cam.arm(TriggerMode.SOFTWARE)
         cam.trigger()
-        frame = cam.grab(1.0)
+        frame = cam.grab(FRAME_WAIT_S)
     assert frame.image.shape == (32, 40, 3) and frame.image.dtype == np.uint8
     assert frame.meta["pixel_format"] == "RGB8Packed"
 
@@ -142,7 +145,7 @@ def test_software_triggers_give_consecutive_device_frame_ids() -> None:
         frames = []
         for _ in range(5):
             cam.trigger()
-            frames.append(cam.grab(1.0))
+            frames.append(cam.grab(FRAME_WAIT_S))
     assert [f.frame_id for f in frames] == [0, 1, 2, 3, 4]
     assert [f.trigger_index for f in frames] == [0, 1, 2, 3, 4]
     stamps = [f.timestamp_ns for f in frames]
@@ -178,27 +181,27 @@ def test_trigger_that_finds_the_device_busy_is_lost() -> None:
         gap_s = time.perf_counter() - start
         if gap_s > 0.005:
             pytest.skip(f"the host paused {gap_s * 1e3:.1f} ms between the two triggers")
-        assert cam.grab(1.0).frame_id == 0
+        assert cam.grab(FRAME_WAIT_S).frame_id == 0
         with pytest.raises(CameraTimeoutError):
             cam.grab(0.1)
         cam.trigger()
-        assert cam.grab(1.0).frame_id == 1  # the lost trigger exposed nothing
+        assert cam.grab(FRAME_WAIT_S).frame_id == 1  # the lost trigger exposed nothing
 
 
 def test_frame_lost_in_transfer_is_dropped_and_keeps_its_frame_id() -> None:
     with _camera(6) as cam:
         cam.arm(TriggerMode.SOFTWARE)
         cam.trigger()
-        assert cam.grab(1.0).frame_id == 0
+        assert cam.grab(FRAME_WAIT_S).frame_id == 0
         device = cam.instant_camera
         device.ForceFailedBufferCount.Value = 1
         device.ForceFailedBuffer.Execute()
         cam.trigger()
         with pytest.raises(IncompleteFrameError, match="incomplete"):
-            cam.grab(1.0)
+            cam.grab(FRAME_WAIT_S)
         device.WaitForFrameTriggerReady(1000, pylon.TimeoutHandling_ThrowException)
         cam.trigger()
-        assert cam.grab(1.0).frame_id == 2
+        assert cam.grab(FRAME_WAIT_S).frame_id == 2
         assert (cam.frames_grabbed, cam.frames_dropped) == (2, 1)
 
 
@@ -215,7 +218,7 @@ def test_removed_device_raises_disconnected_and_reopens() -> None:
         cam.open()
         cam.arm(TriggerMode.SOFTWARE)
         cam.trigger()
-        assert cam.grab(1.0).frame_id == 0
+        assert cam.grab(FRAME_WAIT_S).frame_id == 0
     finally:
         cam.close()
 
@@ -232,7 +235,7 @@ def test_emulator_serves_image_files_exactly(tmp_path: Path) -> None:
         got = []
         for _ in range(4):
             cam.trigger()
-            got.append(cam.grab(1.0).image)
+            got.append(cam.grab(FRAME_WAIT_S).image)
     for k, image in enumerate(got):
         np.testing.assert_array_equal(image, images[k % 3])  # name order, cycling
 
@@ -311,7 +314,7 @@ def test_removal_missed_trigger_and_lost_frame_are_recorded_and_capture_finishes
     cameras = [
         PylonCamera(c.id, c.serial or "", width=c.width, height=c.height) for c in config.cameras
     ]
-    rig = Rig(cameras, _LossyFanOut(missed, at_index=4), config=config, grab_timeout_s=0.3)
+    rig = Rig(cameras, _LossyFanOut(missed, at_index=4), config=config, grab_timeout_s=1.0)
     by_id = {c.camera_id: c for c in cameras}
 
     def inject(progress: CaptureProgress) -> None:
