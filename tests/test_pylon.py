@@ -314,7 +314,9 @@ def test_removal_missed_trigger_and_lost_frame_are_recorded_and_capture_finishes
     cameras = [
         PylonCamera(c.id, c.serial or "", width=c.width, height=c.height) for c in config.cameras
     ]
-    rig = Rig(cameras, _LossyFanOut(missed, at_index=4), config=config, grab_timeout_s=1.0)
+    # 3 s: on CI (a test per core on two cores) the emulator once took over 1 s to deliver
+    # cam00's frame; only the camera that misses trigger 4 waits this out, once
+    rig = Rig(cameras, _LossyFanOut(missed, at_index=4), config=config, grab_timeout_s=3.0)
     by_id = {c.camera_id: c for c in cameras}
 
     def inject(progress: CaptureProgress) -> None:
