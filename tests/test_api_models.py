@@ -42,7 +42,8 @@ def test_a_store_row_reaches_the_api_model_with_every_field(tmp_path: Path) -> N
 
     names = {f.name for f in fields(SequenceRecord)}
     assert set(SequenceDetail.model_fields) == names  # the record's names, all of them
-    assert names - {"frame_errors"} <= set(SequenceRow.__mapper__.column_attrs.keys())
+    per_frame = {"frame_errors", "missing_views", "sync_flags"}  # rows of their own tables
+    assert names - per_frame <= set(SequenceRow.__mapper__.column_attrs.keys())
     assert tuple(stored) == (9, 2) and tuple(error_frame) == (2,)
 
     detail = SequenceDetail.model_validate(record, from_attributes=True).model_dump(mode="json")
@@ -61,6 +62,8 @@ def test_a_store_row_reaches_the_api_model_with_every_field(tmp_path: Path) -> N
         "message": "queued for processing",
         "progress": {"frames": {"done": 1, "total": 2}},
         "timings": {"elapsed": 1.5},
+        "frames_missing_views": 1,
+        "frames_flagged": 1,
         "missing_views": [{"frame": 2, "cameras": ["c01", "c07"]}],
         "sync_flags": [{"frame": 2, "flags": ["spread 3.1 ms"]}],
         "frame_errors": [

@@ -61,7 +61,16 @@ def test_a_take_flagged_on_every_frame_set_keeps_every_flag_and_missing_view(
             lambda: (r := client.get(f"/sequences/{sid}").json())["status"] != "capturing" and r,
             60,
         )
+        pages = [client.get(f"/sequences/{sid}/frame-sets?offset={k}&limit=4") for k in (0, 8)]
+        unknown = client.get("/sequences/20260101T000000-abcdef/frame-sets")
+        too_long = client.get(f"/sequences/{sid}/frame-sets?limit=100000")
     assert seq["status"] == "captured" and seq["frames_captured"] == n_frames
+    assert (seq["frames_flagged"], seq["frames_missing_views"]) == (n_frames, n_frames - 7)
+    assert [p.status_code for p in pages] == [200, 200]
+    assert [f["frame"] for p in pages for f in p.json()["items"]] == [0, 1, 2, 3, 8, 9]
+    assert pages[1].json()["total"] == n_frames
+    assert pages[1].json()["items"][0]["missing"] == [victim]
+    assert unknown.status_code == 404 and too_long.status_code == 422
     assert [f["frame"] for f in seq["sync_flags"]] == list(range(n_frames))
     assert all(any(skewed in flag for flag in f["flags"]) for f in seq["sync_flags"])
     assert seq["missing_views"] == [{"frame": k, "cameras": [victim]} for k in range(7, n_frames)]

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from pydantic import ValidationError
+from sqlalchemy import event
 
 from drivers.recording import complete_frames
 from stc_service.skeleton.joints import JOINT_NAMES, N_JOINTS
@@ -21,6 +22,7 @@ from stc_service.store import (
     atomic_write_bytes,
 )
 from stc_service.store.files import InvalidIdentifierError
+from stc_service.store.repository import LISTED_FRAME_SETS, StoredFrameSet
 
 
 def _store(tmp_path: Path) -> SequenceStore:
@@ -207,3 +209,53 @@ def test_concurrent_frame_set_records_are_all_counted(tmp_path: Path) -> None:
     got = store.get(rec.id)
     assert got.frames_captured == 100
     assert sorted(got.missing_views) == list(range(0, 100, 5))
+
+
+def test_a_long_flagged_take_costs_the_same_per_frame_set_and_lists_a_page(
+    tmp_path: Path,
+) -> None:
+    """Every set of a 1,500-set take is flagged (a software trigger's spread) and every
+    third misses a view: the bytes sent to the database per batch stay flat, the record
+    lists the first sets and counts them all, and the rest are paged."""
+    store = _store(tmp_path)
+    sid = store.create(kind=SequenceKind.CAPTURE, status=SequenceStatus.CAPTURING, fps=15).id
+    sent: list[int] = []
+
+    def count(
+        _conn: object, _cursor: object, statement: str, parameters: object, *_: object
+    ) -> None:
+        sent[-1] += len(statement) + len(repr(parameters))
+
+    event.listen(store.engine, "before_cursor_execute", count)
+    try:
+        n_sets, batch = 1500, 10
+        for start in range(0, n_sets, batch):
+            sent.append(0)
+            store.record_frame_sets(
+                sid,
+                [
+                    StoredFrameSet(k, ["cam07"] if k % 3 == 0 else [], [f"spread {k} ms"])
+                    for k in range(start, start + batch)
+                ],
+            )
+    finally:
+        event.remove(store.engine, "before_cursor_execute", count)
+    first, last = np.mean(sent[1:11]), np.mean(sent[-10:])
+    assert last < 1.1 * first, (first, last)
+
+    record = store.get(sid)
+    assert (record.frames_captured, record.frames_flagged, record.frames_missing_views) == (
+        n_sets,
+        n_sets,
+        n_sets // 3,
+    )
+    assert list(record.sync_flags) == list(range(LISTED_FRAME_SETS))
+    assert list(record.missing_views) == list(range(0, 3 * LISTED_FRAME_SETS, 3))
+    page, total = store.problem_frame_sets(sid, offset=1400, limit=200)
+    assert total == n_sets and [p.frame for p in page] == list(range(1400, n_sets))
+    assert page[1].missing == ["cam07"] and page[1].flags == ["spread 1401 ms"]
+    assert store.missing_cameras(sid, 1401) == ["cam07"] and store.missing_cameras(sid, 1402) == []
+
+    store.delete(sid)
+    assert store.problem_frame_sets(sid)[1] == 0
+    store.close()

@@ -4,16 +4,18 @@ migrations; a database from a newer release is one clear start-up line."""
 
 from __future__ import annotations
 
+import json
 import sqlite3
 from datetime import UTC, datetime
 from pathlib import Path, PurePosixPath
 
 import pytest
 import tomllib
+from alembic import command
 from alembic.autogenerate import compare_metadata
 from alembic.runtime.migration import MigrationContext
 from alembic.script import ScriptDirectory
-from sqlalchemy import create_engine
+from sqlalchemy import create_engine, text
 from sqlalchemy.orm import Session
 
 from stc_service.api.startup import StartupError, check_database
@@ -21,6 +23,7 @@ from stc_service.store import SequenceStatus, SequenceStore
 from stc_service.store.database import (
     BASELINE_REVISION,
     MIGRATIONS,
+    alembic_config,
     current_revision,
     head_revision,
 )
@@ -57,7 +60,7 @@ def _previous_release_database(path: Path) -> str:
                 progress={"mesh": {"done": 11, "total": 11}},
                 timings={"mesh": 2.5},
                 missing_views={"4": ["cam07"]},
-                sync_flags={},
+                sync_flags={"4": ["spread 2.1 ms"], "9": ["frame id out of step: cam02"]},
                 skeleton_stages=["final"],
             )
         )
@@ -90,6 +93,9 @@ def test_a_previous_release_database_is_upgraded_with_its_rows(tmp_path: Path) -
         assert record.status is SequenceStatus.DONE and record.action == "walk"
         assert (record.frames_planned, record.frames_captured) == (12, 11)
         assert record.missing_views == {4: ["cam07"]} and record.skeleton_stages == ("final",)
+        assert record.sync_flags == {4: ["spread 2.1 ms"], 9: ["frame id out of step: cam02"]}
+        assert (record.frames_missing_views, record.frames_flagged) == (1, 2)
+        assert [p.frame for p in store.problem_frame_sets(record.id)[0]] == [4, 9]
         assert [(e.frame, e.stage) for e in record.frame_errors] == [(4, "hull")]
         store.set_status(record.id, SequenceStatus.FAILED, "reprocessed")  # still writable
         assert store.get(record.id).message == "reprocessed"
@@ -99,6 +105,24 @@ def test_a_previous_release_database_is_upgraded_with_its_rows(tmp_path: Path) -
     # opening it again is a no-op
     SequenceStore.open(url, tmp_path / "data").close()
     assert _revision(url) == head_revision()
+
+
+def test_the_frame_sets_migration_goes_down_and_up_again_with_its_rows(tmp_path: Path) -> None:
+    url = _previous_release_database(tmp_path / "stc.sqlite3")
+    SequenceStore.open(url, tmp_path / "data").close()
+    engine = create_engine(url)
+    with engine.begin() as connection:
+        command.downgrade(alembic_config(connection), BASELINE_REVISION)
+        kept = connection.execute(text("SELECT missing_views, sync_flags FROM sequences")).one()
+    engine.dispose()
+    assert json.loads(kept[0]) == {"4": ["cam07"]} and set(json.loads(kept[1])) == {"4", "9"}
+    store = SequenceStore.open(url, tmp_path / "data")
+    try:
+        record = store.get("20261102T093000-abc123")
+    finally:
+        store.close()
+    assert (record.frames_missing_views, record.frames_flagged) == (1, 2)
+    assert record.missing_views == {4: ["cam07"]} and list(record.sync_flags) == [4, 9]
 
 
 def test_a_new_database_gets_the_models_schema_from_the_migrations(tmp_path: Path) -> None:

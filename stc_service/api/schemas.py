@@ -11,6 +11,7 @@ from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, computed_fie
 from drivers.rig import CameraStatus
 from stc_service.capture.plan import frames_for
 from stc_service.store import SequenceKind, SequenceStatus
+from stc_service.store.repository import LISTED_FRAME_SETS
 
 
 class ErrorResponse(BaseModel):
@@ -145,10 +146,32 @@ class SequenceDetail(SequenceSummary):
     message: str
     progress: dict[str, StageProgress]
     timings: dict[str, float]
-    missing_views: Annotated[list[MissingViews], BeforeValidator(_by_frame("cameras"))]
-    sync_flags: Annotated[list[SyncFlags], BeforeValidator(_by_frame("flags"))]
+    frames_missing_views: int = Field(description="Frame sets with at least one view missing")
+    frames_flagged: int = Field(description="Frame sets with a synchronisation flag")
+    missing_views: Annotated[list[MissingViews], BeforeValidator(_by_frame("cameras"))] = Field(
+        description=f"The first {LISTED_FRAME_SETS} frame sets with missing views; all: GET "
+        ".../frame-sets"
+    )
+    sync_flags: Annotated[list[SyncFlags], BeforeValidator(_by_frame("flags"))] = Field(
+        description=f"The first {LISTED_FRAME_SETS} flagged frame sets; all: GET .../frame-sets"
+    )
     frame_errors: list[FrameErrorOut]
     process_attempts: int
+
+
+class ProblemFrameSet(BaseModel):
+    """A recorded frame set with missing views or synchronisation flags."""
+
+    frame: int
+    missing: list[str]
+    flags: list[str]
+
+
+class ProblemFrameSetPage(BaseModel):
+    items: list[ProblemFrameSet]
+    total: int
+    offset: int
+    limit: int
 
 
 class SequencePage(BaseModel):

@@ -1,4 +1,5 @@
-"""ORM tables of the store (SQLAlchemy 2.0 style): sequences and their per-frame errors."""
+"""ORM tables of the store (SQLAlchemy 2.0 style): sequences, the frame sets with a problem,
+and the per-frame processing errors."""
 
 from __future__ import annotations
 
@@ -63,10 +64,10 @@ class SequenceRow(Base):
     """stage name -> {"done": int, "total": int}."""
     timings: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
     """stage name -> seconds."""
-    missing_views: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
-    """frame index (as a string) -> camera ids that did not deliver."""
-    sync_flags: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
-    """frame index (as a string) -> human-readable synchronisation problems."""
+    frames_missing_views: Mapped[int] = mapped_column(Integer, default=0)
+    """Recorded frame sets with at least one view missing (their rows: ``FrameSetRow``)."""
+    frames_flagged: Mapped[int] = mapped_column(Integer, default=0)
+    """Recorded frame sets with a synchronisation flag."""
     skeleton_stages: Mapped[list[str]] = mapped_column(JSON, default=list)
     """Stages whose skeleton JSON is stored (initial, aligned, final, truth)."""
     process_attempts: Mapped[int] = mapped_column(Integer, default=0)
@@ -74,6 +75,22 @@ class SequenceRow(Base):
     frame_errors: Mapped[list[FrameErrorRow]] = relationship(
         back_populates="sequence", cascade="all, delete-orphan", order_by="FrameErrorRow.id"
     )
+
+
+class FrameSetRow(Base):
+    """A recorded frame set with a problem: the views it misses and its synchronisation
+    flags. A row per set, so recording one more set costs the same however long the take."""
+
+    __tablename__ = "frame_sets"
+
+    sequence_id: Mapped[str] = mapped_column(
+        ForeignKey("sequences.id", ondelete="CASCADE"), primary_key=True
+    )
+    frame: Mapped[int] = mapped_column("frame_index", Integer, primary_key=True)
+    missing: Mapped[list[str]] = mapped_column(JSON, default=list)
+    """Camera ids that did not deliver."""
+    flags: Mapped[list[str]] = mapped_column(JSON, default=list)
+    """Human-readable synchronisation problems."""
 
 
 class FrameErrorRow(Base):

@@ -12,7 +12,7 @@ import shutil
 import threading
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field, fields
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -27,7 +27,13 @@ from stc_service.skeleton.document import SkeletonDocument
 from stc_service.skeleton.sequence import SkeletonSequence
 from stc_service.store.database import make_engine, make_session_factory
 from stc_service.store.files import SEQUENCE_ID_PATTERN, SequenceFiles
-from stc_service.store.models import FrameErrorRow, SequenceKind, SequenceRow, SequenceStatus
+from stc_service.store.models import (
+    FrameErrorRow,
+    FrameSetRow,
+    SequenceKind,
+    SequenceRow,
+    SequenceStatus,
+)
 from stc_service.store.redact import PathRedactor
 
 
@@ -48,9 +54,20 @@ class FrameError:
     message: str
 
 
+LISTED_FRAME_SETS = 100
+"""How many frame sets with missing views, and with sync flags, a sequence's record lists;
+the rest are counted, and paged with :meth:`SequenceStore.problem_frame_sets`."""
+
+
 @dataclass(frozen=True)
 class SequenceRecord:
-    """A snapshot of one sequence's metadata."""
+    """A snapshot of one sequence's metadata.
+
+    missing_views : frame index -> camera ids that did not deliver, for the first
+        ``LISTED_FRAME_SETS`` such frame sets (``frames_missing_views`` counts them all)
+    sync_flags : frame index -> synchronisation problems, likewise (``frames_flagged``)
+    frame_errors : the processing errors; ``list`` leaves the three of them empty
+    """
 
     id: str
     kind: SequenceKind
@@ -65,11 +82,22 @@ class SequenceRecord:
     message: str
     progress: dict[str, dict[str, int]]
     timings: dict[str, float]
-    missing_views: dict[int, list[str]]
-    sync_flags: dict[int, list[str]]
+    frames_missing_views: int
+    frames_flagged: int
     skeleton_stages: tuple[str, ...]
-    frame_errors: tuple[FrameError, ...]
     process_attempts: int
+    missing_views: dict[int, list[str]] = field(default_factory=dict)
+    sync_flags: dict[int, list[str]] = field(default_factory=dict)
+    frame_errors: tuple[FrameError, ...] = ()
+
+
+@dataclass(frozen=True)
+class ProblemFrameSet:
+    """A recorded frame set with missing views or sync flags."""
+
+    frame: int
+    missing: list[str]
+    flags: list[str]
 
 
 @dataclass(frozen=True)
@@ -105,27 +133,25 @@ def new_sequence_id(now: datetime | None = None) -> str:
     return f"{stamp}-{secrets.token_hex(3)}"
 
 
-def _record(row: SequenceRow, errors: Iterable[FrameErrorRow] = ()) -> SequenceRecord:
-    return SequenceRecord(
-        id=row.id,
+def _record(row: SequenceRow, **details: object) -> SequenceRecord:
+    """The record of ``row`` (their fields have the same names), with ``details``: the
+    per-frame fields that come from other tables."""
+    names = {f.name for f in fields(SequenceRecord)} - {
+        "missing_views",
+        "sync_flags",
+        "frame_errors",
+    }
+    values = {name: getattr(row, name) for name in names}
+    values.update(
         kind=SequenceKind(row.kind),
         status=SequenceStatus(row.status),
-        action=row.action,
-        notes=row.notes,
-        fps=row.fps,
-        frames_planned=row.frames_planned,
-        frames_captured=row.frames_captured,
         created_at=_utc(row.created_at),
         updated_at=_utc(row.updated_at),
-        message=row.message,
         progress={k: dict(v) for k, v in (row.progress or {}).items()},
         timings=dict(row.timings or {}),
-        missing_views={int(k): list(v) for k, v in (row.missing_views or {}).items()},
-        sync_flags={int(k): list(v) for k, v in (row.sync_flags or {}).items()},
         skeleton_stages=tuple(row.skeleton_stages or ()),
-        frame_errors=tuple(FrameError(e.frame, e.stage, e.message) for e in errors),
-        process_attempts=row.process_attempts,
     )
+    return SequenceRecord(**values, **details)  # type: ignore[arg-type]
 
 
 class SequenceStore:
@@ -153,6 +179,11 @@ class SequenceStore:
     def _writing(self) -> Iterator[Session]:
         with self._write_lock, self._sessions.begin() as session:
             yield session
+
+    @staticmethod
+    def _delete_frame_rows(session: Session, sequence_id: str) -> None:
+        for table in (FrameErrorRow, FrameSetRow):
+            session.query(table).filter(table.sequence_id == sequence_id).delete()
 
     def _load(self, session: Session, sequence_id: str) -> SequenceRow:
         row = (
@@ -190,8 +221,8 @@ class SequenceStore:
             message="",
             progress={},
             timings={},
-            missing_views={},
-            sync_flags={},
+            frames_missing_views=0,
+            frames_flagged=0,
             skeleton_stages=[],
             process_attempts=0,
         )
@@ -210,12 +241,13 @@ class SequenceStore:
         """Remove a sequence that never got its content (a failed import): row and files."""
         self.files.remove_sequence(sequence_id)
         with self._writing() as session:
-            session.query(FrameErrorRow).filter(FrameErrorRow.sequence_id == sequence_id).delete()
+            self._delete_frame_rows(session, sequence_id)
             row = session.get(SequenceRow, sequence_id)
             if row is not None:
                 session.delete(row)
 
     def get(self, sequence_id: str) -> SequenceRecord:
+        """The sequence with its per-frame details (the first ``LISTED_FRAME_SETS``)."""
         with self._sessions() as session:
             row = self._load(session, sequence_id)
             errors = session.scalars(
@@ -223,7 +255,50 @@ class SequenceStore:
                 .where(FrameErrorRow.sequence_id == sequence_id)
                 .order_by(FrameErrorRow.id)
             ).all()
-            return _record(row, errors)
+            listed = {
+                column: {
+                    r.frame: list(getattr(r, column))
+                    for r in session.scalars(
+                        select(FrameSetRow)
+                        .where(FrameSetRow.sequence_id == sequence_id)
+                        .where(func.json_array_length(getattr(FrameSetRow, column)) > 0)
+                        .order_by(FrameSetRow.frame)
+                        .limit(LISTED_FRAME_SETS)
+                    )
+                }
+                for column in ("missing", "flags")
+            }
+            return _record(
+                row,
+                missing_views=listed["missing"],
+                sync_flags=listed["flags"],
+                frame_errors=tuple(FrameError(e.frame, e.stage, e.message) for e in errors),
+            )
+
+    def problem_frame_sets(
+        self, sequence_id: str, *, offset: int = 0, limit: int = 100
+    ) -> tuple[list[ProblemFrameSet], int]:
+        """The recorded frame sets with missing views or sync flags, by frame index, and
+        how many there are."""
+        with self._sessions() as session:
+            self._load(session, sequence_id)
+            where = FrameSetRow.sequence_id == sequence_id
+            total = session.scalar(select(func.count()).select_from(FrameSetRow).where(where))
+            rows = session.scalars(
+                select(FrameSetRow)
+                .where(where)
+                .order_by(FrameSetRow.frame)
+                .offset(offset)
+                .limit(limit)
+            ).all()
+            page = [ProblemFrameSet(r.frame, list(r.missing), list(r.flags)) for r in rows]
+            return page, int(total or 0)
+
+    def missing_cameras(self, sequence_id: str, frame_index: int) -> list[str]:
+        """The cameras that did not deliver in one recorded frame set."""
+        with self._sessions() as session:
+            row = session.get(FrameSetRow, (sequence_id, frame_index))
+            return list(row.missing) if row is not None else []
 
     def list(
         self, *, status: SequenceStatus | None = None, offset: int = 0, limit: int = 50
@@ -278,21 +353,22 @@ class SequenceStore:
         self.record_frame_sets(sequence_id, [StoredFrameSet(frame_index, missing, flags)])
 
     def record_frame_sets(self, sequence_id: str, frame_sets: Iterable[StoredFrameSet]) -> None:
-        """More complete frame sets were written (one update: each rewrites the sequence's
-        per-frame JSON, which grows with the take, so a long take records them in batches)."""
+        """More complete frame sets were written (one transaction; a set with missing views
+        or sync flags adds a row, so the cost per set does not grow with the take)."""
         with self._writing() as session:
             row = self._load(session, sequence_id)
-            missing_views, sync_flags = dict(row.missing_views), dict(row.sync_flags)
             for frame_set in frame_sets:
                 row.frames_captured += 1
-                if missing := list(frame_set.missing):
-                    missing_views[str(frame_set.index)] = missing
-                if flags := list(frame_set.flags):
-                    sync_flags[str(frame_set.index)] = flags
-            if missing_views != row.missing_views:
-                row.missing_views = missing_views
-            if sync_flags != row.sync_flags:
-                row.sync_flags = sync_flags
+                missing, flags = list(frame_set.missing), list(frame_set.flags)
+                if not (missing or flags):
+                    continue
+                row.frames_missing_views += bool(missing)
+                row.frames_flagged += bool(flags)
+                session.add(
+                    FrameSetRow(
+                        sequence_id=sequence_id, frame=frame_set.index, missing=missing, flags=flags
+                    )
+                )
             row.updated_at = _now()
 
     def set_frames_captured(self, sequence_id: str, n_frames: int) -> None:
@@ -362,7 +438,8 @@ class SequenceStore:
             row.status = SequenceStatus.DELETED.value
             row.skeleton_stages = []
             row.message = "deleted"
-            session.query(FrameErrorRow).filter(FrameErrorRow.sequence_id == sequence_id).delete()
+            row.frames_missing_views = row.frames_flagged = 0
+            self._delete_frame_rows(session, sequence_id)
             row.updated_at = _now()
 
     def recover_after_restart(self) -> RecoveryReport:

@@ -21,6 +21,8 @@ from stc_service.api.pipeline import NotProcessableError
 from stc_service.api.schemas import (
     MIN_FPS,
     ImportAccepted,
+    ProblemFrameSet,
+    ProblemFrameSetPage,
     ProcessAccepted,
     SequenceDetail,
     SequencePage,
@@ -64,6 +66,8 @@ router = APIRouter(prefix="/sequences", tags=["sequences"])
 SequenceId = Annotated[str, Path(max_length=64, description="e.g. 20260101T120000-a1b2c3")]
 FrameIndex = Annotated[int, Path(ge=0, le=10_000_000)]
 CameraId = Annotated[str, Path(pattern=r"^[A-Za-z0-9_-]{1,64}$")]
+Offset = Annotated[int, Query(ge=0, le=10_000_000)]
+Limit = Annotated[int, Query(ge=1, le=500)]
 MAX_IMAGE_VALUES = 20000 * 20000 * 3
 """The largest image a rig camera makes (drivers.config: at most 20000 x 20000)."""
 PENDING = (
@@ -99,8 +103,8 @@ def with_files(store: SequenceStore, sequence_id: str) -> SequenceRecord:
 def list_sequences(
     store: StoreDep,
     status_filter: Annotated[SequenceStatus | None, Query(alias="status")] = None,
-    offset: Annotated[int, Query(ge=0, le=10_000_000)] = 0,
-    limit: Annotated[int, Query(ge=1, le=500)] = 50,
+    offset: Offset = 0,
+    limit: Limit = 50,
 ) -> SequencePage:
     records, total = store.list(status=status_filter, offset=offset, limit=limit)
     items = [SequenceSummary.model_validate(r, from_attributes=True) for r in records]
@@ -116,6 +120,22 @@ def list_sequences(
 )
 def get_sequence(sequence_id: SequenceId, store: StoreDep) -> SequenceDetail:
     return SequenceDetail.model_validate(_existing(store, sequence_id), from_attributes=True)
+
+
+@router.get(
+    "/{sequence_id}/frame-sets",
+    response_model=ProblemFrameSetPage,
+    dependencies=[ReadAuth],
+    responses=error_responses(401, 403, 404, 422),
+    summary="The recorded frame sets with missing views or sync flags, by frame index",
+)
+def list_problem_frame_sets(
+    sequence_id: SequenceId, store: StoreDep, offset: Offset = 0, limit: Limit = 100
+) -> ProblemFrameSetPage:
+    _existing(store, sequence_id)
+    page, total = store.problem_frame_sets(sequence_id, offset=offset, limit=limit)
+    items = [ProblemFrameSet.model_validate(p, from_attributes=True) for p in page]
+    return ProblemFrameSetPage(items=items, total=total, offset=offset, limit=limit)
 
 
 @router.delete(
@@ -299,12 +319,12 @@ def _png_of(path: os.PathLike[str]) -> bytes:
 def get_frame_image(
     sequence_id: SequenceId, frame_index: FrameIndex, camera_id: CameraId, store: StoreDep
 ) -> Response:
-    record = with_files(store, sequence_id)
+    with_files(store, sequence_id)
     path = store.files.frame_image(sequence_id, frame_index, camera_id)
     if path is None:
         reason = (
             "was missing in that frame set"
-            if camera_id in record.missing_views.get(frame_index, [])
+            if camera_id in store.missing_cameras(sequence_id, frame_index)
             else "has no image there (no such frame or camera)"
         )
         raise HTTPException(
