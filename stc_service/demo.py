@@ -7,6 +7,7 @@ against the ground truth, print the status page address, and keep serving until 
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -18,6 +19,8 @@ import httpx
 from stc_service.settings import Settings
 
 TERMINAL = {"done", "failed", "interrupted", "deleted"}
+POLL_S = 0.25
+"""How often the demo asks for the sequence (the end of the take is timed to this)."""
 
 
 @dataclass(frozen=True)
@@ -37,7 +40,15 @@ class DemoResult:
     skeleton_path: Path | None
     plot_path: Path | None
     elapsed_s: float
+    """From ``POST /capture`` to the final skeleton."""
+    take_s: float
+    """From ``POST /capture`` to the end of the take (the sequence no longer capturing)."""
     message: str
+
+    @property
+    def after_take_s(self) -> float:
+        """From the end of the take to the final skeleton."""
+        return self.elapsed_s - self.take_s
 
 
 class DemoError(RuntimeError):
@@ -98,15 +109,18 @@ def run_demo(
             raise DemoError(f"POST /capture answered {reply.status_code}: {reply.text}")
         sequence_id = reply.json()["sequence_id"]
         detail: dict = {}
+        take_s = math.nan
         while time.monotonic() - start < request.timeout_s:
             detail = client.get(f"/sequences/{sequence_id}").json()
+            if detail["status"] != "capturing" and math.isnan(take_s):
+                take_s = time.monotonic() - start
             if on_progress is not None:
                 on_progress("capture", detail["frames_captured"], detail["frames_planned"])
                 for stage, p in detail.get("progress", {}).items():
                     on_progress(f"process {stage}", int(p["done"]), int(p["total"]))
             if detail["status"] in TERMINAL:
                 break
-            time.sleep(1.0)
+            time.sleep(POLL_S)
         else:
             raise DemoError(f"sequence {sequence_id} not finished after {request.timeout_s:.0f} s")
         if detail["status"] != "done":
@@ -140,5 +154,6 @@ def run_demo(
         skeleton_path=skeleton_path,
         plot_path=plot_path,
         elapsed_s=time.monotonic() - start,
+        take_s=take_s,
         message=detail.get("message", ""),
     )

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from functools import lru_cache
 from pathlib import Path
+from typing import Literal
 
 from pydantic import Field, SecretStr, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -70,6 +71,12 @@ class Settings(BaseSettings):
         default=False,
         description="An unusable camera image fails its frame (default: the view is dropped "
         "like a missing one and recorded in the frame's problems).",
+    )
+    reconstruction: Literal["reference", "fast"] = Field(
+        default="reference",
+        description="The per-frame reconstruction: 'reference' (the method's Poisson mesh and "
+        "the refinement) or 'fast' (coarse-to-fine silhouettes, marching cubes, no "
+        "refinement; docs/performance.md), the path for 0.5-scale and full-resolution rigs.",
     )
     live_preview: bool = Field(
         default=True,

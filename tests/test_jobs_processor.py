@@ -8,6 +8,8 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import pytest
+from pydantic import ValidationError
 
 from stc_service.api.events import Event, EventBus
 from stc_service.api.pipeline import ProcessingPipeline
@@ -17,6 +19,7 @@ from stc_service.jobs.cluster import ClusterConfig
 from stc_service.jobs.events import JobEvent
 from stc_service.jobs.processor import QueueProcessor, create_processor
 from stc_service.jobs.protocol import ProcessingJob, Processor
+from stc_service.reconstruction.pipeline import ReconstructionParams, fast_params
 from stc_service.settings import Settings
 from stc_service.skeleton.sequence import SkeletonSequence
 from stc_service.store import SequenceKind, SequenceStatus, SequenceStore, SkeletonDocument
@@ -82,6 +85,18 @@ def test_create_processor_follows_the_scheduler_setting(tmp_path: Path) -> None:
     processor = create_processor(settings)
     assert processor.config.scheduler == "tcp://10.0.0.5:8786" and processor.available
     processor.close()  # never connected: nothing to close
+
+
+def test_create_processor_follows_the_reconstruction_setting(tmp_path: Path) -> None:
+    paths = {}
+    for name in ("reference", "fast"):
+        processor = create_processor(Settings(data_dir=tmp_path, reconstruction=name))
+        paths[name] = processor.params.reconstruction or ReconstructionParams()
+        processor.close()
+    assert paths["fast"] == fast_params() and paths["reference"] == ReconstructionParams()
+    assert (paths["fast"].mesher, paths["fast"].refine) == ("marching", None)
+    with pytest.raises(ValidationError, match="reconstruction"):
+        Settings(data_dir=tmp_path, reconstruction="quick")
 
 
 def test_a_streamed_take_reaches_the_event_bus_frame_set_by_frame_set(tmp_path: Path) -> None:

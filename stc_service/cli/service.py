@@ -23,6 +23,15 @@ def register(sub: argparse._SubParsersAction) -> None:
         p.add_argument("--port", type=int, default=None, help="port (default 8000)")
         p.add_argument("--data-dir", type=Path, default=None, help="store root (STC_DATA_DIR)")
         p.add_argument("--workers", type=int, default=None, help="embedded Dask workers")
+        p.add_argument(
+            "--scale", type=float, default=None, help="render scale of a simulated rig (0.25)"
+        )
+        p.add_argument(
+            "--reconstruction",
+            choices=("reference", "fast"),
+            default=None,
+            help="per-frame path (STC_RECONSTRUCTION; default reference)",
+        )
         p.set_defaults(func=_cmd_serve if name == "serve" else _cmd_demo)
     p.add_argument("--action", default="arm-stretch", help="sim action: arm-stretch|walk|squat")
     p.add_argument("--seconds", type=float, default=2.0, help="length of the take (s)")
@@ -42,6 +51,8 @@ def _service_settings(args: argparse.Namespace, **extra: object) -> Settings:
         "port": args.port,
         "data_dir": args.data_dir,
         "workers": args.workers,
+        "render_scale": args.scale,
+        "reconstruction": args.reconstruction,
     }
     overrides = given(**{**from_args, **extra})  # what the command sets wins
     try:
@@ -100,7 +111,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
                 bar.close()
         out(
             f"sequence {result.sequence_id}: {result.status}, {result.frames} frames, "
-            f"{result.elapsed_s:.0f} s from POST /capture to the final skeleton"
+            f"{result.elapsed_s:.0f} s from POST /capture to the final skeleton, "
+            f"{result.after_take_s:.0f} s of it after the take ended"
         )
         out(f"  skeleton -> {result.skeleton_path}   plot -> {result.plot_path}")
         truth = args.out / "ground_truth.json"

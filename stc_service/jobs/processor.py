@@ -20,6 +20,7 @@ from stc_service.jobs.events import EventCallback, JobEvent
 from stc_service.jobs.params import PipelineParams
 from stc_service.jobs.protocol import FrameStream, ProcessingJob, QueueCounts
 from stc_service.jobs.queue import JobSummary, SequenceJob, WorkerQueue
+from stc_service.reconstruction.pipeline import fast_params
 from stc_service.settings import Settings
 
 log = logging.getLogger(__name__)
@@ -185,5 +186,8 @@ def create_processor(settings: Settings) -> QueueProcessor:
             workers=settings.workers,
             dashboard=settings.dask_dashboard,
         ),
-        PipelineParams(mesh_folder=".").with_strict_views(settings.strict_views),
+        PipelineParams(
+            mesh_folder=".",
+            reconstruction=fast_params() if settings.reconstruction == "fast" else None,
+        ).with_strict_views(settings.strict_views),
     )
