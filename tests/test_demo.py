@@ -35,6 +35,8 @@ def test_demo_records_processes_and_reports(
         "15",
         "--workers",
         "1",
+        "--reconstruction",
+        "fast",  # as scripts/demo.sh runs it
         "-o",
         str(out),
         "--exit",
@@ -42,6 +44,7 @@ def test_demo_records_processes_and_reports(
     assert main(argv) == 0
     printed = capsys.readouterr().out
     assert "done, 3 frames" in printed and "status page: http://127.0.0.1:" in printed
+    assert re.search(r"s of it after the take ended", printed)
     skeleton = read_skeleton(out / "skeleton.json")
     assert skeleton.stage == "final" and skeleton.n_frames == 3
     assert np.isfinite(skeleton.joints).all()
