@@ -24,9 +24,12 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import Annotated
 
 import cv2
 import numpy as np
+import pydantic.dataclasses
+from pydantic import Field, NonNegativeInt, PositiveInt
 
 from stc_service.reconstruction.calib import CameraCalib
 from stc_service.reconstruction.hull import SilhouetteView, VolumeBox
@@ -48,7 +51,7 @@ from stc_service.reconstruction.silhouette import (
 Window = tuple[slice, slice]
 
 
-@dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True)
 class CoarseToFineParams:
     """The two-level silhouette path.
 
@@ -60,16 +63,10 @@ class CoarseToFineParams:
     screen_row_step : the broken-transfer check looks at every n-th pair of rows
     """
 
-    coarse_factor: int = 4
-    window_margin_px: int = 32
-    noise_step: int = 12
-    screen_row_step: int = 8
-
-    def __post_init__(self) -> None:
-        if self.coarse_factor < 2 or self.window_margin_px < 0:
-            raise ValueError("CoarseToFineParams: coarse_factor >= 2, window_margin_px >= 0")
-        if self.noise_step < 1 or self.screen_row_step < 1:
-            raise ValueError("CoarseToFineParams: noise_step and screen_row_step >= 1")
+    coarse_factor: Annotated[int, Field(ge=2)] = 4
+    window_margin_px: NonNegativeInt = 32
+    noise_step: PositiveInt = 12
+    screen_row_step: PositiveInt = 8
 
 
 @dataclass(frozen=True)

@@ -19,8 +19,11 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Annotated
 
 import numpy as np
+import pydantic.dataclasses
+from pydantic import Field, NonNegativeInt, PositiveFloat, PositiveInt
 from scipy import ndimage
 
 from stc_service.reconstruction.calib import CameraCalib
@@ -43,7 +46,20 @@ class VolumeBox:
             raise ValueError("VolumeBox: lo must be below hi on every axis")
 
 
-@dataclass(frozen=True)
+def check_view_counts(owner: str, max_missed_views: int, min_views: int) -> None:
+    """Raise ValueError unless ``min_views`` exceeds ``max_missed_views``.
+
+    A point seen by ``min_views`` cameras may miss ``max_missed_views`` silhouettes: with
+    as many misses allowed as views required, a point no silhouette holds would count.
+    """
+    if min_views <= max_missed_views:
+        raise ValueError(
+            f"{owner}: min_views must exceed max_missed_views, got {min_views} <= "
+            f"{max_missed_views}"
+        )
+
+
+@pydantic.dataclasses.dataclass(frozen=True)
 class HullParams:
     """Visual hull settings.
 
@@ -54,17 +70,14 @@ class HullParams:
     margin : safety factor on the half-diagonal when deciding a cell is all in or out
     """
 
-    voxel_size: float = 0.008
-    levels: int = 4
-    max_missed_views: int = 1
+    voxel_size: PositiveFloat = 0.008
+    levels: PositiveInt = 4
+    max_missed_views: NonNegativeInt = 1
     min_views: int = 6
-    margin: float = 1.6
+    margin: Annotated[float, Field(ge=1)] = 1.6
 
     def __post_init__(self) -> None:
-        if not self.voxel_size > 0 or self.levels < 1 or self.margin < 1:
-            raise ValueError("HullParams: voxel_size > 0, levels >= 1, margin >= 1")
-        if self.max_missed_views < 0 or self.min_views <= self.max_missed_views:
-            raise ValueError("HullParams: need 0 <= max_missed_views < min_views")
+        check_view_counts("HullParams", self.max_missed_views, self.min_views)
 
 
 @dataclass(frozen=True)

@@ -14,9 +14,12 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Annotated
 
 import numpy as np
 import open3d as o3d
+import pydantic.dataclasses
+from pydantic import Field, PositiveFloat
 from scipy.spatial import cKDTree
 
 from stc_service.reconstruction.errors import FailureReason, ReconstructionError
@@ -49,7 +52,7 @@ class UnitBox:
         return np.asarray(points, dtype=np.float64) * self.scale + np.asarray(self.center)
 
 
-@dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True)
 class MeshParams:
     """Meshing settings (lengths in world metres).
 
@@ -62,17 +65,11 @@ class MeshParams:
     threads : open3d threads for Poisson (1 keeps results reproducible bit for bit)
     """
 
-    downsample_voxel: float = 0.005
-    poisson_depth: int = 8
+    downsample_voxel: PositiveFloat = 0.005
+    poisson_depth: Annotated[int, Field(ge=4, le=12)] = 8
     poisson_scale: float = 1.1
-    support_distance: float = 0.02
+    support_distance: PositiveFloat = 0.02
     threads: int = 1
-
-    def __post_init__(self) -> None:
-        if not (self.downsample_voxel > 0 and self.support_distance > 0):
-            raise ValueError("MeshParams: downsample_voxel and support_distance must be > 0")
-        if not 4 <= self.poisson_depth <= 12:
-            raise ValueError("MeshParams: poisson_depth must be in [4, 12]")
 
 
 def surface_points(field: VoxelField) -> tuple[np.ndarray, np.ndarray]:

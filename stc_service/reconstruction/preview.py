@@ -13,21 +13,23 @@ pipeline later; this only has to be quick and roughly right.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from typing import Annotated
 
 import cv2
 import numpy as np
+import pydantic.dataclasses
+from pydantic import Field, NonNegativeInt, PositiveFloat, PositiveInt
 from scipy import ndimage
 from skimage.measure import marching_cubes
 
 from stc_service.reconstruction.calib import CameraCalib
 from stc_service.reconstruction.errors import FailureReason, ReconstructionError
-from stc_service.reconstruction.hull import VolumeBox
+from stc_service.reconstruction.hull import VolumeBox, check_view_counts
 from stc_service.reconstruction.silhouette import SilhouetteParams, foreground_score
 from stc_service.skeleton.initial import FrameSkeleton, InitialParams, initial_skeleton
 
 
-@dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True)
 class PreviewParams:
     """Settings of the quick path.
 
@@ -44,21 +46,18 @@ class PreviewParams:
         boundary; higher: a thinner body, undoing part of ``grow_px``)
     """
 
-    width: int = 256
-    voxel_size: float = 0.02
-    levels: int = 3
+    width: Annotated[int, Field(ge=16)] = 256
+    voxel_size: PositiveFloat = 0.02
+    levels: PositiveInt = 3
     threshold: float = 14.0
-    max_missed_views: int = 1
+    max_missed_views: NonNegativeInt = 1
     min_views: int = 4
     smooth_sigma: float = 0.8
     grow_px: int = 1
     iso_level: float = 0.5
 
     def __post_init__(self) -> None:
-        if self.width < 16 or not self.voxel_size > 0 or self.levels < 1:
-            raise ValueError("PreviewParams: width >= 16, voxel_size > 0, levels >= 1")
-        if self.max_missed_views < 0 or self.min_views <= self.max_missed_views:
-            raise ValueError("PreviewParams: need 0 <= max_missed_views < min_views")
+        check_view_counts("PreviewParams", self.max_missed_views, self.min_views)
 
 
 def preview_size(camera: CameraCalib, width: int) -> tuple[int, int]:

@@ -29,10 +29,13 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Annotated
 
 import cv2
 import numpy as np
 import open3d as o3d
+import pydantic.dataclasses
+from pydantic import Field, NonNegativeFloat, NonNegativeInt, PositiveFloat
 from scipy import ndimage
 
 from stc_service.reconstruction.calib import CameraCalib
@@ -40,7 +43,7 @@ from stc_service.reconstruction.hull import VoxelField
 from stc_service.reconstruction.sampling import bilinear
 
 
-@dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True)
 class RefineParams:
     """Space-carving settings.
 
@@ -56,20 +59,14 @@ class RefineParams:
     smoothing_window : the spread is averaged over this many voxels (a cube) of surface
     """
 
-    colour_threshold: float = 7.0
+    colour_threshold: PositiveFloat = 7.0
     smoothing_window: int = 5
-    min_views: int = 3
-    max_view_angle_deg: float = 60.0
-    max_depth: float = 0.08
-    max_rounds: int = 10
+    min_views: Annotated[int, Field(ge=2)] = 3
+    max_view_angle_deg: Annotated[float, Field(gt=0, lt=90)] = 60.0
+    max_depth: NonNegativeFloat = 0.08
+    max_rounds: NonNegativeInt = 10
     blur_sigma_px: float = 0.7
     silhouette_margin_px: float = 1.0
-
-    def __post_init__(self) -> None:
-        if self.colour_threshold <= 0 or self.min_views < 2 or self.max_rounds < 0:
-            raise ValueError("RefineParams: colour_threshold > 0, min_views >= 2, max_rounds >= 0")
-        if not 0 < self.max_view_angle_deg < 90 or self.max_depth < 0:
-            raise ValueError("RefineParams: max_view_angle_deg in (0, 90), max_depth >= 0")
 
 
 @dataclass(frozen=True)

@@ -21,9 +21,12 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Annotated
 
 import cv2
 import numpy as np
+import pydantic.dataclasses
+from pydantic import Field, NonNegativeFloat, PositiveFloat
 from scipy import ndimage
 
 from stc_service.reconstruction.calib import CameraCalib
@@ -33,7 +36,7 @@ from stc_service.reconstruction.hull import HullParams, SilhouetteView, VolumeBo
 from stc_service.reconstruction.silhouette import as_rgb_float
 
 
-@dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True)
 class FloorShadowParams:
     """The floor-shadow vote.
 
@@ -64,13 +67,13 @@ class FloorShadowParams:
     body_voxel_size : voxel of the first-pass hull, metres
     """
 
-    cell: float = 0.02
-    margin: float = 3.0
+    cell: PositiveFloat = 0.02
+    margin: NonNegativeFloat = 3.0
     blur_sigma_px: float = 1.0
     lit_threshold: float = 9.0
     chroma_threshold: float = 10.0
-    min_ratio: float = 0.2
-    max_ratio: float = 0.97
+    min_ratio: PositiveFloat = 0.2
+    max_ratio: Annotated[float, Field(le=1)] = 0.97
     min_votes: int = 3
     min_vote_fraction: float = 0.12
     max_lit_fraction: float = 0.25
@@ -83,8 +86,11 @@ class FloorShadowParams:
     body_voxel_size: float = 0.02
 
     def __post_init__(self) -> None:
-        if not (self.cell > 0 and self.margin >= 0 and 0 < self.min_ratio < self.max_ratio <= 1):
-            raise ValueError("FloorShadowParams: cell > 0, margin >= 0, 0 < min < max ratio <= 1")
+        if not self.min_ratio < self.max_ratio:
+            raise ValueError(
+                f"FloorShadowParams: min_ratio must be below max_ratio, got "
+                f"{self.min_ratio} >= {self.max_ratio}"
+            )
 
 
 @dataclass(frozen=True)

@@ -21,17 +21,20 @@ pixels wrong (0.8-1 % with the blurred decision alone).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import replace
+from typing import Annotated
 
 import cv2
 import numpy as np
+import pydantic.dataclasses
+from pydantic import Field, NonNegativeFloat, NonNegativeInt, PositiveFloat
 
 
 class SilhouetteError(ValueError):
     """An image or clean plate that cannot be compared (size, type, values)."""
 
 
-@dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True)
 class SilhouetteParams:
     """Thresholds of background subtraction; grey levels are 8-bit units.
 
@@ -55,30 +58,25 @@ class SilhouetteParams:
         (1 = in proportion to the camera's noise); see ``scaled``
     """
 
-    blur_sigma_px: float = 0.8
-    low_threshold: float = 9.0
+    blur_sigma_px: NonNegativeFloat = 0.8
+    low_threshold: PositiveFloat = 9.0
     high_threshold: float = 22.0
-    shadow_min_ratio: float = 0.55
+    shadow_min_ratio: Annotated[float, Field(gt=0, le=1)] = 0.55
     sharp_threshold: float = 12.0
     sharp_strong_threshold: float = 24.0
-    close_radius_px: int = 0
-    max_hole_area_px: int = 4
+    close_radius_px: NonNegativeInt = 0
+    max_hole_area_px: NonNegativeInt = 4
     roi_size_px: int = 256
     roi_margin_px: int = 16
-    min_area_fraction: float = 0.02
-    noise_exponent: float = 0.5
+    min_area_fraction: Annotated[float, Field(ge=0, lt=1)] = 0.02
+    noise_exponent: Annotated[float, Field(ge=0, le=1)] = 0.5
 
     def __post_init__(self) -> None:
-        if self.blur_sigma_px < 0 or self.close_radius_px < 0 or self.max_hole_area_px < 0:
-            raise SilhouetteError("blur_sigma_px, close_radius_px, max_hole_area_px must be >= 0")
-        if not 0 < self.low_threshold <= self.high_threshold:
-            raise SilhouetteError("need 0 < low_threshold <= high_threshold")
-        if not 0 < self.shadow_min_ratio <= 1:
-            raise SilhouetteError("shadow_min_ratio must be in (0, 1]")
-        if not 0 <= self.min_area_fraction < 1:
-            raise SilhouetteError("min_area_fraction must be in [0, 1)")
-        if not 0 <= self.noise_exponent <= 1:
-            raise SilhouetteError("noise_exponent must be in [0, 1]")
+        if self.high_threshold < self.low_threshold:
+            raise ValueError(
+                f"SilhouetteParams: high_threshold must be >= low_threshold, got "
+                f"{self.high_threshold} < {self.low_threshold}"
+            )
 
     def scaled(self, factor: float) -> SilhouetteParams:
         """The thresholds for a camera ``factor`` times noisier than the reference.
