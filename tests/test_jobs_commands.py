@@ -9,6 +9,7 @@ import pytest
 
 from stc_service.export.skeleton_json import read_skeleton
 from stc_service.jobs.commands import (
+    QueueRun,
     format_summary,
     process_command,
     reconstruct_command,
@@ -25,6 +26,8 @@ from tests.test_jobs_helpers import (
     write_mesh_folder,
 )
 
+QUIET = QueueRun(workers=2, scheduler="", progress=False)  # an embedded cluster, no bar
+
 
 def test_skeleton_command_on_a_y_up_centimetre_sequence(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
@@ -33,7 +36,7 @@ def test_skeleton_command_on_a_y_up_centimetre_sequence(
     write_mesh_folder(tmp_path / "meshes", meshes, units="cm", up="y")
     out = tmp_path / "result" / "skeleton.json"
     summary = skeleton_command(
-        tmp_path / "meshes", FPS, "y", "cm", out, progress=True, workers=1, scheduler=""
+        tmp_path / "meshes", FPS, "y", "cm", out, QueueRun(workers=1, scheduler="")
     )
     assert "skeleton" in capsys.readouterr().err  # the progress bar
     final = read_skeleton(out)
@@ -50,14 +53,14 @@ def test_skeleton_command_on_a_y_up_centimetre_sequence(
 
 def test_skeleton_command_input_errors(tmp_path: Path) -> None:
     with pytest.raises(JobInputError, match="no such folder"):
-        skeleton_command(tmp_path / "nope", FPS, "z", "m", tmp_path / "s.json", False)
+        skeleton_command(tmp_path / "nope", FPS, "z", "m", tmp_path / "s.json", QUIET)
     (tmp_path / "empty").mkdir()
     with pytest.raises(JobInputError, match="no .ply or .obj"):
-        skeleton_command(tmp_path / "empty", FPS, "z", "m", tmp_path / "s.json", False)
+        skeleton_command(tmp_path / "empty", FPS, "z", "m", tmp_path / "s.json", QUIET)
     with pytest.raises(JobInputError, match="units must be one of"):
-        skeleton_command(tmp_path / "empty", FPS, "z", "inch", tmp_path / "s.json", False)  # type: ignore[arg-type]
+        skeleton_command(tmp_path / "empty", FPS, "z", "inch", tmp_path / "s.json", QUIET)  # type: ignore[arg-type]
     with pytest.raises(JobInputError, match="fps must be > 0"):
-        skeleton_command(tmp_path / "empty", 0.0, "z", "m", tmp_path / "s.json", False)
+        skeleton_command(tmp_path / "empty", 0.0, "z", "m", tmp_path / "s.json", QUIET)
 
 
 @pytest.fixture(scope="module")
@@ -70,15 +73,15 @@ def capture(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_reconstruct_then_skeleton_matches_process(capture: Path, tmp_path: Path) -> None:
     truth = read_skeleton(capture / "ground_truth.json").joints
     mesh_dir = tmp_path / "meshes"
-    rec = reconstruct_command(capture, mesh_dir, 2, "", False, params=FAST)
+    rec = reconstruct_command(capture, mesh_dir, QUIET, params=FAST)
     assert rec.ok and [o.ok for o in rec.outcomes] == [True] * 3
     assert sorted(p.name for p in mesh_dir.glob("*.ply")) == [f"{k:06d}.ply" for k in range(3)]
     assert not list(mesh_dir.glob("skeleton_*.json"))  # meshes only
 
     from_meshes = tmp_path / "from_meshes.json"
-    skeleton_command(mesh_dir, FPS, "z", "m", from_meshes, False, workers=2, scheduler="")
+    skeleton_command(mesh_dir, FPS, "z", "m", from_meshes, QUIET)
     from_images = tmp_path / "from_images.json"
-    summary = process_command(capture, from_images, 2, "", False, params=FAST)
+    summary = process_command(capture, from_images, QUIET, params=FAST)
     assert summary.ok and summary.n_frames == 3
 
     a, b = read_skeleton(from_meshes).joints, read_skeleton(from_images).joints
@@ -92,6 +95,6 @@ def test_reconstruct_then_skeleton_matches_process(capture: Path, tmp_path: Path
 
 def test_commands_refuse_a_folder_that_is_not_a_capture(tmp_path: Path) -> None:
     with pytest.raises(JobInputError, match="not a recorded capture directory"):
-        process_command(tmp_path, tmp_path / "s.json", 1, "", False)
+        process_command(tmp_path, tmp_path / "s.json", QUIET)
     with pytest.raises(JobInputError, match="not a recorded capture directory"):
-        reconstruct_command(tmp_path, tmp_path / "m", 1, "", False)
+        reconstruct_command(tmp_path, tmp_path / "m", QUIET)

@@ -318,13 +318,16 @@ class NamingStyle:
 
     name: str
     hips: str
-    hip_joints: tuple[str, str]
-    """(left, right) upper-leg joints: the hip joint centres."""
     leg: tuple[str, str, str]
     """Left hip, knee and ankle joints (leg length)."""
     leg_right: tuple[str, str, str]
     """The same on the right."""
     segments: tuple[Segment, ...]
+
+    @property
+    def hip_joints(self) -> tuple[str, str]:
+        """(left, right) upper-leg joints: the hip joint centres."""
+        return self.leg[0], self.leg_right[0]
 
 
 def _segments(
@@ -383,31 +386,29 @@ _MAKEHUMAN_CHAINS = (
     ),
 )  # fmt: skip
 
+_LEG_BONES = ("upperleg01", "lowerleg01", "foot")
+"""The MakeHuman bones whose drivers are a leg's hip, knee and ankle joints."""
+
+
+def _naming_style(name: str, hips: str, column: int) -> NamingStyle:
+    """The style whose joints drive the bones in ``column`` (0: 3ds Max, 1: MotionBuilder,
+    2: Poser) of ``_MAKEHUMAN_CHAINS``."""
+    segments = _segments(
+        [(bones, end, *drivers[column]) for bones, end, *drivers in _MAKEHUMAN_CHAINS]
+    )
+    driver = {segment.bones[0]: segment.driver for segment in segments}
+
+    def leg(side: str) -> tuple[str, str, str]:
+        hip, knee, ankle = (driver[f"{bone}.{side}"] for bone in _LEG_BONES)
+        return hip, knee, ankle
+
+    return NamingStyle(name, hips, leg("L"), leg("R"), segments)
+
+
 NAMING_STYLES: tuple[NamingStyle, ...] = (
-    NamingStyle(
-        name="3ds Max (CMU 131_*)",
-        hips="Hips",
-        hip_joints=("LeftHip", "RightHip"),
-        leg=("LeftHip", "LeftKnee", "LeftAnkle"),
-        leg_right=("RightHip", "RightKnee", "RightAnkle"),
-        segments=_segments([(b, e, *max_) for b, e, max_, _, _ in _MAKEHUMAN_CHAINS]),
-    ),
-    NamingStyle(
-        name="MotionBuilder (CMU 01_01)",
-        hips="Hips",
-        hip_joints=("LeftUpLeg", "RightUpLeg"),
-        leg=("LeftUpLeg", "LeftLeg", "LeftFoot"),
-        leg_right=("RightUpLeg", "RightLeg", "RightFoot"),
-        segments=_segments([(b, e, *mb) for b, e, _, mb, _ in _MAKEHUMAN_CHAINS]),
-    ),
-    NamingStyle(
-        name="Poser (CMU 10_*, 11_01)",
-        hips="hip",
-        hip_joints=("lThigh", "rThigh"),
-        leg=("lThigh", "lShin", "lFoot"),
-        leg_right=("rThigh", "rShin", "rFoot"),
-        segments=_segments([(b, e, *poser) for b, e, _, _, poser in _MAKEHUMAN_CHAINS]),
-    ),
+    _naming_style("3ds Max (CMU 131_*)", "Hips", 0),
+    _naming_style("MotionBuilder (CMU 01_01)", "Hips", 1),
+    _naming_style("Poser (CMU 10_*, 11_01)", "hip", 2),
 )
 
 

@@ -25,23 +25,36 @@ def _add_strict_views(p: argparse.ArgumentParser) -> None:
     )
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("reconstruct", help="capture directory -> one body mesh (PLY) per frame")
+def _add_capture_command(
+    sub: argparse._SubParsersAction, name: str, help_text: str, out_help: str
+) -> argparse.ArgumentParser:
+    """A command on a recorded capture: its directory, ``-o``, the views and queue options."""
+    p = sub.add_parser(name, help=help_text)
     p.add_argument("capture_dir", type=Path, help="recorded capture directory")
-    p.add_argument("-o", "--out", type=Path, required=True, help="mesh directory to write")
+    p.add_argument("-o", "--out", type=Path, required=True, help=out_help)
+    _add_strict_views(p)
+    _add_workers(p)
+    p.set_defaults(func=_cmd_pipeline, target=name)
+    return p
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = _add_capture_command(
+        sub,
+        "reconstruct",
+        "capture directory -> one body mesh (PLY) per frame",
+        "mesh directory to write",
+    )
     p.add_argument("--debug", type=Path, default=None, help="also write a contact sheet here")
     p.add_argument("--debug-frame", type=int, default=None, help="its frame (default: middle)")
-    _add_strict_views(p)
-    _add_workers(p)
-    p.set_defaults(func=_cmd_pipeline, target="reconstruct")
 
-    p = sub.add_parser("process", help="capture directory -> skeleton JSON (the whole method)")
-    p.add_argument("capture_dir", type=Path, help="recorded capture directory")
-    p.add_argument("-o", "--out", type=Path, required=True, help="skeleton JSON (final stage)")
+    p = _add_capture_command(
+        sub,
+        "process",
+        "capture directory -> skeleton JSON (the whole method)",
+        "skeleton JSON (final stage)",
+    )
     p.add_argument("--plot", type=Path, default=None, help="also draw the skeleton to this PNG")
-    _add_strict_views(p)
-    _add_workers(p)
-    p.set_defaults(func=_cmd_pipeline, target="process")
 
     p = sub.add_parser("skeleton", help="mesh sequence -> skeleton JSON")
     p.add_argument("mesh_dir", type=Path, help="directory of .ply/.obj meshes, one per frame")
@@ -63,8 +76,7 @@ def _cmd_pipeline(args: argparse.Namespace) -> int:
 
     if args.workers < 1:
         raise UserError("--workers must be >= 1")
-    common = {"workers": args.workers, "scheduler": args.scheduler}
-    progress = not args.no_progress
+    run = commands.QueueRun(args.workers, args.scheduler, progress=not args.no_progress)
     views = PipelineParams().with_strict_views(getattr(args, "strict_views", False))
     if getattr(args, "debug", None) is not None:
         from stc_service.diagnostics import DiagnosticsError, write_debug_sheet
@@ -76,16 +88,12 @@ def _cmd_pipeline(args: argparse.Namespace) -> int:
         out(f"contact sheet of frame {sheet.frame} -> {sheet.path}: {sheet.verdict}")
     try:
         if args.target == "reconstruct":
-            summary = commands.reconstruct_command(
-                args.capture_dir, args.out, progress=progress, params=views, **common
-            )
+            summary = commands.reconstruct_command(args.capture_dir, args.out, run, params=views)
         elif args.target == "process":
-            summary = commands.process_command(
-                args.capture_dir, args.out, progress=progress, params=views, **common
-            )
+            summary = commands.process_command(args.capture_dir, args.out, run, params=views)
         else:
             summary = commands.skeleton_command(
-                args.mesh_dir, args.fps, args.up, args.units, args.out, progress, **common
+                args.mesh_dir, args.fps, args.up, args.units, args.out, run
             )
     except (JobInputError, ClusterUnavailableError) as exc:
         raise UserError(str(exc)) from None

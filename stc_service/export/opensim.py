@@ -48,25 +48,41 @@ class _Segment:
     ends: tuple[Joint, ...]  # the joint centres (markers) carried at the far end
 
 
+def _limb(
+    side: str, parent: str, bodies: tuple[str, ...], joints: tuple[str, ...]
+) -> list[_Segment]:
+    """One side's (``"l"`` or ``"r"``) arm or leg, hanging from ``parent``.
+
+    bodies : the bones from the trunk out; joints : the joint centres from the trunk out
+    (one more than ``bodies``), ``Joint`` names without the side. Each body hangs from the
+    one before by the joint named after its proximal centre: a pin at the knee, else a ball.
+    """
+    upper = {"l": "LEFT", "r": "RIGHT"}[side]
+    centres = [Joint[f"{name}_{upper}"] for name in joints]
+    segments = []
+    for k, body in enumerate(bodies):
+        kind = "pin" if joints[k] == "KNEE" else "ball"
+        name = f"{body}_{side}"
+        segments.append(
+            _Segment(
+                name, parent, f"{joints[k].lower()}_{side}", kind, centres[k], (centres[k + 1],)
+            )
+        )
+        parent = name
+    return segments
+
+
+_ARM = (("humerus", "radius", "hand"), ("SHOULDER", "ELBOW", "WRIST", "HAND"))
+_LEG = (("femur", "tibia", "foot"), ("HIP", "KNEE", "ANKLE", "FOOT"))
 _SEGMENTS = (
     _Segment("pelvis", "ground", "ground_pelvis", "free", Joint.HIP_CENTER, ()),
     _Segment("abdomen", "pelvis", "lumbar", "ball", Joint.HIP_CENTER, (Joint.SPINE,)),
     _Segment("thorax", "abdomen", "thoracic", "ball", Joint.SPINE, (Joint.SHOULDER_CENTER,)),
     _Segment("head", "thorax", "neck", "ball", Joint.SHOULDER_CENTER, (Joint.HEAD,)),
-    _Segment("humerus_l", "thorax", "shoulder_l", "ball", Joint.SHOULDER_LEFT, (Joint.ELBOW_LEFT,)),
-    _Segment("radius_l", "humerus_l", "elbow_l", "ball", Joint.ELBOW_LEFT, (Joint.WRIST_LEFT,)),
-    _Segment("hand_l", "radius_l", "wrist_l", "ball", Joint.WRIST_LEFT, (Joint.HAND_LEFT,)),
-    _Segment(
-        "humerus_r", "thorax", "shoulder_r", "ball", Joint.SHOULDER_RIGHT, (Joint.ELBOW_RIGHT,)
-    ),
-    _Segment("radius_r", "humerus_r", "elbow_r", "ball", Joint.ELBOW_RIGHT, (Joint.WRIST_RIGHT,)),
-    _Segment("hand_r", "radius_r", "wrist_r", "ball", Joint.WRIST_RIGHT, (Joint.HAND_RIGHT,)),
-    _Segment("femur_l", "pelvis", "hip_l", "ball", Joint.HIP_LEFT, (Joint.KNEE_LEFT,)),
-    _Segment("tibia_l", "femur_l", "knee_l", "pin", Joint.KNEE_LEFT, (Joint.ANKLE_LEFT,)),
-    _Segment("foot_l", "tibia_l", "ankle_l", "ball", Joint.ANKLE_LEFT, (Joint.FOOT_LEFT,)),
-    _Segment("femur_r", "pelvis", "hip_r", "ball", Joint.HIP_RIGHT, (Joint.KNEE_RIGHT,)),
-    _Segment("tibia_r", "femur_r", "knee_r", "pin", Joint.KNEE_RIGHT, (Joint.ANKLE_RIGHT,)),
-    _Segment("foot_r", "tibia_r", "ankle_r", "ball", Joint.ANKLE_RIGHT, (Joint.FOOT_RIGHT,)),
+    *_limb("l", "thorax", *_ARM),
+    *_limb("r", "thorax", *_ARM),
+    *_limb("l", "pelvis", *_LEG),
+    *_limb("r", "pelvis", *_LEG),
 )
 _PELVIS_MARKERS = (Joint.HIP_CENTER, Joint.HIP_LEFT, Joint.HIP_RIGHT)
 _THORAX_EXTRA = (Joint.SHOULDER_LEFT, Joint.SHOULDER_RIGHT)

@@ -1,9 +1,8 @@
 """The CLI's jobs: ``stc reconstruct``, ``stc process`` and ``stc skeleton``, with progress bars.
 
-Each function runs one job on a :class:`WorkerQueue` (``scheduler`` None = the
-``STC_DASK_SCHEDULER`` setting, "" = an embedded cluster of ``workers`` processes) and returns
-its :class:`JobSummary`; :func:`format_summary` turns one into the lines the CLI prints.
-Bad inputs raise :class:`JobInputError` (and an unreachable scheduler
+Each function runs one job on a :class:`WorkerQueue` (where, and with what progress bar:
+:class:`QueueRun`) and returns its :class:`JobSummary`; :func:`format_summary` turns one
+into the lines the CLI prints. Bad inputs raise :class:`JobInputError` (and an unreachable scheduler
 ``ClusterUnavailableError``) before any work starts.
 """
 
@@ -12,7 +11,7 @@ from __future__ import annotations
 import shutil
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from drivers.recording import CaptureFormatError, read_index
@@ -66,8 +65,26 @@ def _progress_bar(enabled: bool, unit: str, desc: str) -> Iterator[EventCallback
         yield on_event
 
 
-def _queue(workers: int, scheduler: str | None) -> WorkerQueue:
-    return WorkerQueue(ClusterConfig(scheduler=_scheduler_address(scheduler), workers=workers))
+@dataclass(frozen=True)
+class QueueRun:
+    """How a command runs on the queue.
+
+    workers : processes of the embedded cluster (when no scheduler is named)
+    scheduler : Dask scheduler address; None = the ``STC_DASK_SCHEDULER`` setting, "" = an
+        embedded cluster
+    progress : draw a progress bar of finished frames on stderr
+    """
+
+    workers: int = 2
+    scheduler: str | None = None
+    progress: bool = True
+
+    @contextmanager
+    def open(self, unit: str, desc: str) -> Iterator[tuple[WorkerQueue, EventCallback]]:
+        """The queue and the progress bar's event callback, both closed on exit."""
+        config = ClusterConfig(scheduler=_scheduler_address(self.scheduler), workers=self.workers)
+        with WorkerQueue(config) as queue, _progress_bar(self.progress, unit, desc) as on_event:
+            yield queue, on_event
 
 
 def _copy_final(summary: JobSummary, out_json: Path) -> None:
@@ -90,9 +107,7 @@ def _require_capture(capture_dir: Path) -> None:
 def reconstruct_command(
     capture_dir: Path,
     out_dir: Path,
-    workers: int = 2,
-    scheduler: str | None = None,
-    progress: bool = True,
+    run: QueueRun | None = None,
     *,
     follow: bool = True,
     params: PipelineParams | None = None,
@@ -103,20 +118,14 @@ def reconstruct_command(
     follow : a capture still recording is followed until it stops.
     params : reconstruction settings (meshes only: no skeleton is extracted).
     """
-    _require_capture(Path(capture_dir))
     params = replace(params or PipelineParams(), mesh_folder=".", extract_skeleton=False)
-    with _queue(workers, scheduler) as queue, _progress_bar(progress, "frame", "reconstruct") as cb:
-        return queue.process_capture(
-            Path(capture_dir), Path(out_dir), cb, params=params, follow=follow
-        )
+    return _capture_job(Path(capture_dir), Path(out_dir), run, "reconstruct", follow, params)
 
 
 def process_command(
     capture_dir: Path,
     out_json: Path,
-    workers: int = 2,
-    scheduler: str | None = None,
-    progress: bool = True,
+    run: QueueRun | None = None,
     *,
     follow: bool = True,
     params: PipelineParams | None = None,
@@ -127,14 +136,26 @@ def process_command(
     kept in :func:`work_dir_for` ``(out_json)``; the final stage is also written to
     ``out_json``.
     """
-    _require_capture(Path(capture_dir))
     out_json = Path(out_json)
-    with _queue(workers, scheduler) as queue, _progress_bar(progress, "frame", "process") as cb:
-        summary = queue.process_capture(
-            Path(capture_dir), work_dir_for(out_json), cb, params=params, follow=follow
-        )
+    summary = _capture_job(
+        Path(capture_dir), work_dir_for(out_json), run, "process", follow, params
+    )
     _copy_final(summary, out_json)
     return summary
+
+
+def _capture_job(
+    capture_dir: Path,
+    out_dir: Path,
+    run: QueueRun | None,
+    desc: str,
+    follow: bool,
+    params: PipelineParams | None,
+) -> JobSummary:
+    """Process the capture's frame sets on the queue into ``out_dir``."""
+    _require_capture(capture_dir)
+    with (run or QueueRun()).open("frame", desc) as (queue, on_event):
+        return queue.process_capture(capture_dir, out_dir, on_event, params=params, follow=follow)
 
 
 def skeleton_command(
@@ -143,10 +164,7 @@ def skeleton_command(
     up: UpAxis,
     units: LengthUnit,
     out_json: Path,
-    progress: bool = True,
-    *,
-    workers: int = 2,
-    scheduler: str | None = None,
+    run: QueueRun | None = None,
 ) -> JobSummary:
     """``stc skeleton MESH_DIR --fps F --up z|y --units m|dm|cm|mm -o skeleton.json``.
 
@@ -162,9 +180,9 @@ def skeleton_command(
     list_mesh_files(Path(mesh_dir))
     out_json = Path(out_json)
     params = PipelineParams(mesh_reading=reading)
-    with _queue(workers, scheduler) as queue, _progress_bar(progress, "mesh", "skeleton") as cb:
+    with (run or QueueRun()).open("mesh", "skeleton") as (queue, on_event):
         summary = queue.process_meshes(
-            Path(mesh_dir), work_dir_for(out_json), fps, cb, params=params
+            Path(mesh_dir), work_dir_for(out_json), fps, on_event, params=params
         )
     _copy_final(summary, out_json)
     return summary
