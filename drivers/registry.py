@@ -11,12 +11,15 @@ import importlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from drivers.base import Camera
 
 if TYPE_CHECKING:
     from drivers.config import CameraConfig, RigConfig
+
+
+OptionsT = TypeVar("OptionsT")
 
 
 @dataclass(frozen=True)
@@ -29,6 +32,18 @@ class RigOptions:
 
     replay_dir: Path | None = None
     backend_options: dict[str, Any] = field(default_factory=dict)
+
+    def for_backend(self, backend: str, default: OptionsT) -> OptionsT:
+        """The options given for ``backend``, else ``default``; TypeError (naming the class
+        to import) when they are of another type than ``default``."""
+        given = self.backend_options.get(backend, default)
+        kind = type(default)
+        if not isinstance(given, kind):
+            raise TypeError(
+                f"RigOptions.backend_options[{backend!r}] must be a "
+                f"{kind.__module__}.{kind.__qualname__}, got {type(given).__name__}"
+            )
+        return given
 
 
 CameraFactory = Callable[["CameraConfig", "RigConfig", RigOptions], Camera]

@@ -7,6 +7,8 @@ Mono8, free-running only, no exposure, gain or trigger features.
 
 from __future__ import annotations
 
+import importlib
+import re
 import time
 from pathlib import Path
 
@@ -32,8 +34,9 @@ from drivers.genicam.producer import (
     bundled_simulator_cti,
     resolve_producers,
 )
-from drivers.registry import RigOptions
+from drivers.registry import RigOptions, create_camera
 from drivers.rig import Rig
+from drivers.trigger.action import ActionKeys
 
 REPO = Path(__file__).resolve().parent.parent
 CTI = bundled_simulator_cti()
@@ -222,3 +225,27 @@ def test_decoding_matches_opencv_for_a_written_image(tmp_path: Path) -> None:
     cv2.imwrite(str(tmp_path / "x.png"), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
     bgr = cv2.imread(str(tmp_path / "x.png"))
     np.testing.assert_array_equal(decode(bgr.reshape(-1), 9, 6, "BGR8"), rgb)
+
+
+def test_the_factory_takes_the_rig_s_action_keys_and_refuses_what_it_cannot_use() -> None:
+    example = load_rig(REPO / "rig_config" / "studio-50-genicam.example.yaml")
+    trigger = example.trigger.model_copy(
+        update={"source": "action", "device": "5:7:0xff@10.0.0.255"}
+    )
+    rig = example.model_copy(update={"trigger": trigger})
+    config = rig.cameras[0].model_copy(update={"serial": "0"})
+    camera = create_camera(
+        config, rig, RigOptions(backend_options={"genicam": GenTLOptions(cti=CTI)})
+    )
+    assert isinstance(camera, GenTLCamera) and camera.serial == "0"
+    assert camera.options.cti == CTI
+    assert camera.options.action_keys == ActionKeys(5, 7, 0xFF)
+
+    with pytest.raises(CameraNotFoundError, match="GenTL camera needs its serial number"):
+        create_camera(config.model_copy(update={"serial": ""}), rig, RigOptions())
+    with pytest.raises(TypeError, match=r"backend_options\['genicam'\] must be a ") as info:
+        create_camera(config, rig, RigOptions(backend_options={"genicam": str(CTI)}))
+    named = re.search(r"must be a ([\w.]+)", str(info.value))
+    assert named is not None  # the message names a class that imports
+    module, _, name = named.group(1).rpartition(".")
+    assert getattr(importlib.import_module(module), name) is GenTLOptions

@@ -16,12 +16,11 @@ the device's where the producer reports them, else the host arrival time
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NoReturn
 
 from drivers.base import (
-    Camera,
     CameraDisconnectedError,
     CameraError,
     CameraInfo,
@@ -33,14 +32,13 @@ from drivers.base import (
     TriggerMode,
     UnsupportedFeatureError,
 )
-from drivers.config import CameraConfig, RigConfig
 from drivers.genicam import producer
 from drivers.genicam.device import SerialNumberCamera, trigger_modes
 from drivers.genicam.errors import IncompleteFrameError
 from drivers.genicam.pixels import PixelFormatError, decode
 from drivers.genicam.sdk import swig_import_guard
-from drivers.registry import BackendUnavailableError, RigOptions, register_backend
-from drivers.trigger.action import ActionKeys, parse_action_device
+from drivers.registry import BackendUnavailableError, register_backend
+from drivers.trigger.action import ActionKeys
 
 try:
     with swig_import_guard():
@@ -83,8 +81,10 @@ class GenTLCamera(SerialNumberCamera[GenTLOptions]):
     """One GenTL device, found by serial number (or GenTL device id, or user-defined name)."""
 
     backend = "genicam"
+    kind = "GenTL"
 
-    def _default_options(self) -> GenTLOptions:
+    @classmethod
+    def _default_options(cls) -> GenTLOptions:
         return GenTLOptions()
 
     def _setup(self) -> None:
@@ -365,23 +365,4 @@ def _identities(info: Any) -> tuple[str, ...]:
     return tuple(names)
 
 
-def _factory(config: CameraConfig, rig: RigConfig, options: RigOptions) -> Camera:
-    gentl_options = options.backend_options.get("genicam", GenTLOptions())
-    if not isinstance(gentl_options, GenTLOptions):
-        raise TypeError(
-            "RigOptions.backend_options['genicam'] must be a drivers.genicam.GenTLOptions"
-        )
-    if not config.serial:
-        raise CameraNotFoundError(
-            config.id, "a GenTL camera needs its serial number in the rig config (serial: ...)"
-        )
-    if rig.trigger.source == "action":
-        gentl_options = replace(
-            gentl_options, action_keys=parse_action_device(rig.trigger.device)[0]
-        )
-    return GenTLCamera(
-        config.id, config.serial, width=config.width, height=config.height, options=gentl_options
-    )
-
-
-register_backend("genicam", _factory)
+register_backend("genicam", GenTLCamera.from_config)

@@ -4,12 +4,32 @@ the SFNC trigger sources that say which trigger modes it supports."""
 from __future__ import annotations
 
 import abc
-from typing import Generic, TypeVar
+import dataclasses
+from typing import TYPE_CHECKING, ClassVar, Generic, Protocol, TypeVar
 
-from drivers.base import Camera, CameraInfo, TriggerMode, UnsupportedFeatureError
+from drivers.base import (
+    Camera,
+    CameraInfo,
+    CameraNotFoundError,
+    TriggerMode,
+    UnsupportedFeatureError,
+)
 from drivers.genicam.pixels import PixelFormatError, device_pixel_format
+from drivers.registry import RigOptions
+from drivers.trigger.action import ActionKeys, parse_action_device
 
-OptionsT = TypeVar("OptionsT")
+if TYPE_CHECKING:
+    from drivers.config import CameraConfig, RigConfig
+
+
+class KeyedOptions(Protocol):
+    """Backend options (a frozen dataclass) that carry the keys of ACTION mode."""
+
+    @property
+    def action_keys(self) -> ActionKeys: ...
+
+
+OptionsT = TypeVar("OptionsT", bound=KeyedOptions)
 
 
 class SerialNumberCamera(Camera, Generic[OptionsT]):
@@ -19,6 +39,9 @@ class SerialNumberCamera(Camera, Generic[OptionsT]):
                     sensor ROI on open, unless ``None``
     options : the backend's options (``_default_options()`` when None)
     """
+
+    kind: ClassVar[str]
+    """What the backend's cameras are called in messages ("a pylon camera")."""
 
     def __init__(
         self,
@@ -41,8 +64,25 @@ class SerialNumberCamera(Camera, Generic[OptionsT]):
 
         self._setup()
 
+    @classmethod
+    def from_config(cls, config: CameraConfig, rig: RigConfig, options: RigOptions) -> Camera:
+        """The rig config's camera (the backend's ``register_backend`` factory), with the rig's
+        action keys when the rig triggers by action command."""
+        own = options.for_backend(cls.backend, cls._default_options())
+        if not config.serial:
+            raise CameraNotFoundError(
+                config.id,
+                f"a {cls.kind} camera needs its serial number in the rig config (serial: ...)",
+            )
+        if rig.trigger.source == "action":
+            keys, _ = parse_action_device(rig.trigger.device)
+            # (mypy cannot tell that the protocol-bound options are dataclasses)
+            own = dataclasses.replace(own, action_keys=keys)  # type: ignore[type-var]
+        return cls(config.id, config.serial, width=config.width, height=config.height, options=own)
+
+    @classmethod
     @abc.abstractmethod
-    def _default_options(self) -> OptionsT: ...
+    def _default_options(cls) -> OptionsT: ...
 
     def _setup(self) -> None:
         """The backend's own per-camera state, set up at the end of ``__init__``."""

@@ -18,12 +18,11 @@ from __future__ import annotations
 
 import threading
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from drivers.base import (
-    Camera,
     CameraDisconnectedError,
     CameraError,
     CameraInfo,
@@ -34,14 +33,13 @@ from drivers.base import (
     TriggerMode,
     UnsupportedFeatureError,
 )
-from drivers.config import CameraConfig, RigConfig
 from drivers.genicam.device import SerialNumberCamera, trigger_modes
 from drivers.genicam.errors import IncompleteFrameError
 from drivers.genicam.pixels import PixelFormatError, decode
 from drivers.pylon import devices
 from drivers.pylon.emulator import DEVICE_CLASS as EMULATOR_CLASS
-from drivers.registry import RigOptions, register_backend
-from drivers.trigger.action import ActionKeys, parse_action_device
+from drivers.registry import register_backend
+from drivers.trigger.action import ActionKeys
 
 pylon, genicam = devices.import_pypylon()
 
@@ -91,9 +89,11 @@ class PylonCamera(SerialNumberCamera[PylonOptions]):
     sensor ROI (at offset 0, 0) on open."""
 
     backend = "pylon"
+    kind = "pylon"
     buffered_grab = True  # pylon's grab engine fills the buffer pool; RetrieveResult dequeues
 
-    def _default_options(self) -> PylonOptions:
+    @classmethod
+    def _default_options(cls) -> PylonOptions:
         return PylonOptions()
 
     def _setup(self) -> None:
@@ -420,20 +420,4 @@ class PylonCamera(SerialNumberCamera[PylonOptions]):
             pass  # a removed device cannot be closed cleanly; pylon has released it
 
 
-def _factory(config: CameraConfig, rig: RigConfig, options: RigOptions) -> Camera:
-    pylon_options = options.backend_options.get("pylon", PylonOptions())
-    if not isinstance(pylon_options, PylonOptions):
-        raise TypeError("RigOptions.backend_options['pylon'] must be a drivers.pylon.PylonOptions")
-    if not config.serial:
-        raise CameraNotFoundError(
-            config.id, "a pylon camera needs its serial number in the rig config (serial: ...)"
-        )
-    if rig.trigger.source == "action":
-        keys, _ = parse_action_device(rig.trigger.device)
-        pylon_options = replace(pylon_options, action_keys=keys)
-    return PylonCamera(
-        config.id, config.serial, width=config.width, height=config.height, options=pylon_options
-    )
-
-
-register_backend("pylon", _factory)
+register_backend("pylon", PylonCamera.from_config)

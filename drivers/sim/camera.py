@@ -171,10 +171,7 @@ def shared_scene(rig: RigConfig, options: SimOptions) -> SimScene:
 
 
 def _factory(config: CameraConfig, rig: RigConfig, options: RigOptions) -> Camera:
-    sim_options = options.backend_options.get("sim", SimOptions())
-    if not isinstance(sim_options, SimOptions):
-        raise TypeError("RigOptions.backend_options['sim'] must be a drivers.sim.scene.SimOptions")
-    return SimCamera(config, shared_scene(rig, sim_options))
+    return SimCamera(config, shared_scene(rig, options.for_backend("sim", SimOptions())))
 
 
 register_backend("sim", _factory)

@@ -228,9 +228,7 @@ class V4l2Camera(Camera):
 
 
 def _factory(config: CameraConfig, rig: RigConfig, options: RigOptions) -> Camera:
-    v4l2_options = options.backend_options.get("v4l2", V4l2Options())
-    if not isinstance(v4l2_options, V4l2Options):
-        raise TypeError("RigOptions.backend_options['v4l2'] must be a drivers.v4l2.V4l2Options")
+    v4l2_options = options.for_backend("v4l2", V4l2Options())
     if not config.serial:
         raise CameraNotFoundError(
             config.id, "a V4L2 camera needs serial: /dev/videoN or a /dev/v4l/by-id name"
