@@ -99,6 +99,12 @@ def test_a_camera_that_drops_out_is_reported_live_and_recorded(tmp_path: Path) -
         assert seq["missing_views"] == [{"frame": k, "cameras": [victim]} for k in (2, 3, 4)]
         rig = {c["id"]: c for c in httpx.get(f"{url}/rig").json()["cameras"]}
         assert rig[victim]["state"] == "disconnected" and rig[victim]["last_error"]
+        # the rig snapshot event names its fields as GET /rig does
+        snapshot = next(data for kind, data in events if kind == "rig")
+        cameras = {str(c["id"]): c for c in snapshot["cameras"]}  # type: ignore[attr-defined]
+        assert set(cameras) == set(rig)
+        assert all(set(c) <= set(rig[cam]) for cam, c in cameras.items())
+        assert cameras[victim]["frames_grabbed"] == rig[victim]["frames_grabbed"] >= 2
         assert httpx.get(f"{url}/sequences/{sid}/frames/3/images/{victim}").status_code == 404
         assert httpx.get(f"{url}/sequences/{sid}/frames/1/images/{victim}").status_code == 200
 

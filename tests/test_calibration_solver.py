@@ -5,6 +5,7 @@ projected through it, noised with a seeded generator, and the calibration is rec
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -49,11 +50,13 @@ def _target() -> PrintedTarget:
     return PrintedTarget(BOARD.image(200.0), *BOARD.size_m)
 
 
-def _poses(rig: RigConfig, rng: np.random.Generator, carried: int = 14) -> list[TargetPose]:
+def _poses(
+    rig: RigConfig, rng: np.random.Generator, carried: int, floor: FloorPlacement
+) -> list[TargetPose]:
     target = _target()
     near = closeup_poses(rig.cameras, target, 2, rng)
     far = carried_poses(rig, target, carried, rng)
-    return [*near, *far, floor_pose(target)]
+    return [*near, *far, floor_pose(target, floor.center_xy, floor.yaw_deg)]
 
 
 def _sightings(
@@ -91,8 +94,43 @@ def _sightings(
     return out
 
 
-def _truth(rig: RigConfig) -> list[CameraModel]:
-    return models_from_rig(rig)
+@dataclass
+class _Take:
+    """A synthetic calibration take: the true cameras, the board's poses (the floor board
+    last), what the cameras saw, and the generator that drew them (for what a test draws
+    next)."""
+
+    truth: list[CameraModel]
+    poses: list[TargetPose]
+    sightings: list[Sighting]
+    rng: np.random.Generator
+
+    @property
+    def floor(self) -> int:
+        return len(self.poses) - 1
+
+    def observations(self) -> Observations:
+        return _observations(self.sightings, self.truth, len(self.poses))
+
+    def slots(self) -> list[CameraSlot]:
+        return [CameraSlot(c.id, c.width, c.height) for c in self.truth]
+
+
+def _take(
+    seed: int,
+    *,
+    ids: tuple[str, ...] = SECTOR,
+    carried: int = 14,
+    noise_px: float = 0.2,
+    floor: FloorPlacement | None = None,
+) -> _Take:
+    """The sector ``ids`` of the 50-camera rig seeing ``carried`` carried boards, close-ups
+    and the floor board (at ``floor``, default the origin), with ``noise_px`` corner noise."""
+    rig = _rig(ids)
+    truth = models_from_rig(rig)
+    rng = np.random.default_rng(seed)
+    poses = _poses(rig, rng, carried, floor or FloorPlacement())
+    return _Take(truth, poses, _sightings(truth, poses, rng, noise_px), rng)
 
 
 def _assert_recovered(cameras: list[CameraModel], truth: list[CameraModel]) -> None:
@@ -109,23 +147,21 @@ def _assert_recovered(cameras: list[CameraModel], truth: list[CameraModel]) -> N
 
 
 def test_pose_graph_chains_cameras_exactly_from_noise_free_sightings() -> None:
-    rig = _rig()
-    truth = _truth(rig)
-    rng = np.random.default_rng(1)
-    poses = _poses(rig, rng)
-    sightings = _sightings(truth, poses, rng, noise_px=0.0)
+    take = _take(1, noise_px=0.0)
+    truth = take.truth
     by_id = {c.id: c for c in truth}
     board_poses = {
         c.id: [
             p
-            for p in (board_pose(s, BOARD, c.K, c.dist) for s in sightings if s.camera_id == c.id)
+            for p in (
+                board_pose(s, BOARD, c.K, c.dist) for s in take.sightings if s.camera_id == c.id
+            )
             if p is not None
         ]
         for c in truth
     }
-    floor = len(poses) - 1
     graph = build_pose_graph(
-        board_poses, floor, world_from_floor_board(BOARD, FloorPlacement(thickness_m=0.005))
+        board_poses, take.floor, world_from_floor_board(BOARD, FloorPlacement(thickness_m=0.005))
     )
     assert not graph.unreachable
     for camera_id, (R, t) in graph.cameras.items():
@@ -165,16 +201,12 @@ def _observations(
 
 
 def test_bundle_adjustment_recovers_the_rig_from_a_perturbed_start() -> None:
-    rig = _rig()
-    truth = _truth(rig)
-    rng = np.random.default_rng(2)
-    poses = _poses(rig, rng)
-    sightings = _sightings(truth, poses, rng, noise_px=0.2)
-    obs = _observations(sightings, truth, len(poses))
+    take = _take(2)
+    truth, poses, rng, floor = take.truth, take.poses, take.rng, take.floor
+    obs = take.observations()
     start = _perturbed(truth, rng)
     frame_R = np.stack([p.R for p in poses])
     frame_t = np.stack([p.t for p in poses]) + rng.normal(0.0, 0.02, (len(poses), 3))
-    floor = len(poses) - 1
     frame_t[floor] = poses[floor].t  # the gauge: the floor board where it lies
     before = compare_cameras(start, truth)
     result = bundle_adjust(start, frame_R, frame_t, obs, [floor], BundleOptions(loss="linear"))
@@ -185,17 +217,14 @@ def test_bundle_adjustment_recovers_the_rig_from_a_perturbed_start() -> None:
 
 
 def test_robust_loss_keeps_outlier_corners_from_pulling_the_rig() -> None:
-    rig = _rig()
-    truth = _truth(rig)
-    rng = np.random.default_rng(3)
-    poses = _poses(rig, rng, carried=8)
-    sightings = _sightings(truth, poses, rng, noise_px=0.2)
-    obs = _observations(sightings, truth, len(poses))
+    take = _take(3, carried=8)
+    truth, poses, rng = take.truth, take.poses, take.rng
+    obs = take.observations()
     bad = rng.choice(len(obs), size=len(obs) // 40, replace=False)
     obs.pixels[bad] += rng.choice([-1.0, 1.0], (len(bad), 2)) * rng.uniform(6, 12, (len(bad), 2))
     frame_R = np.stack([p.R for p in poses])
     frame_t = np.stack([p.t for p in poses])
-    floor = [len(poses) - 1]
+    floor = [take.floor]
     plain = bundle_adjust(truth, frame_R, frame_t, obs, floor, BundleOptions(loss="linear"))
     robust = bundle_adjust(truth, frame_R, frame_t, obs, floor, BundleOptions(loss="soft_l1"))
     plain_error = compare_cameras(list(plain.cameras), truth).worst("centre_m")
@@ -205,14 +234,11 @@ def test_robust_loss_keeps_outlier_corners_from_pulling_the_rig() -> None:
 
 
 def test_jacobian_sparsity_pattern_holds_every_nonzero_derivative() -> None:
-    rig = _rig(("cam12", "cam26", "cam40"))
-    truth = _truth(rig)
-    rng = np.random.default_rng(4)
-    poses = _poses(rig, rng, carried=4)
-    sightings = _sightings(truth, poses, rng)
-    obs = _observations(sightings, truth, len(poses))
+    take = _take(4, ids=("cam12", "cam26", "cam40"), carried=4)
+    truth, poses = take.truth, take.poses
+    obs = take.observations()
     options = BundleOptions()
-    layout = _Layout(len(truth), len(poses), [len(poses) - 1], options)
+    layout = _Layout(len(truth), len(poses), [take.floor], options)
     from stc_service.calibration.bundle import _camera_table, _frame_table
 
     pivots = frame_pivots(obs, len(poses))
@@ -240,21 +266,17 @@ def test_jacobian_sparsity_pattern_holds_every_nonzero_derivative() -> None:
 
 
 def test_charuco_route_calibrates_and_reports_the_cameras_it_cannot() -> None:
-    rig = _rig()
-    truth = _truth(rig)
-    rng = np.random.default_rng(5)
-    poses = _poses(rig, rng)
-    sightings = _sightings(truth, poses, rng, noise_px=0.2)
+    take = _take(5)
+    truth, sightings = take.truth, take.sightings
     # a camera only ever seen in frames no other camera saw
     own = [s for s in sightings if s.camera_id == truth[0].id][:6]
     extra = [Sighting("lonely", 1000 + k, s.corner_ids, s.corners) for k, s in enumerate(own)]
-    slots = [CameraSlot(c.id, c.width, c.height) for c in truth]
-    slots += [CameraSlot("lonely", 512, 272), CameraSlot("blind", 512, 272)]
+    slots = [*take.slots(), CameraSlot("lonely", 512, 272), CameraSlot("blind", 512, 272)]
     result = calibrate_charuco(
         slots,
         sightings + extra,
         BOARD,
-        len(poses) - 1,
+        take.floor,
         CharucoOptions(floor=FloorPlacement(thickness_m=0.005)),
     )
     report = {c.camera_id: c for c in result.report.cameras}
@@ -268,15 +290,9 @@ def test_charuco_route_calibrates_and_reports_the_cameras_it_cannot() -> None:
 
 
 def test_world_frame_follows_where_the_floor_board_lies() -> None:
-    rig = _rig()
-    truth = _truth(rig)
-    rng = np.random.default_rng(6)
-    target = _target()
     placement = FloorPlacement(center_xy=(0.4, -0.3), yaw_deg=30.0, thickness_m=0.005)
-    poses = _poses(rig, rng)[:-1] + [floor_pose(target, placement.center_xy, placement.yaw_deg)]
-    sightings = _sightings(truth, poses, rng, noise_px=0.1)
-    slots = [CameraSlot(c.id, c.width, c.height) for c in truth]
-    floor = len(poses) - 1
+    take = _take(6, noise_px=0.1, floor=placement)
+    truth, sightings, slots, floor = take.truth, take.sightings, take.slots(), take.floor
     right = calibrate_charuco(slots, sightings, BOARD, floor, CharucoOptions(floor=placement))
     _assert_recovered(list(right.cameras), truth)
     # told the board lies at the origin, the rig comes out moved by the same transform
@@ -298,11 +314,7 @@ def test_no_sightings_at_all_is_a_clear_error() -> None:
 
 
 def test_floor_frame_nobody_saw_is_a_clear_error() -> None:
-    rig = _rig()
-    truth = _truth(rig)
-    rng = np.random.default_rng(7)
-    poses = _poses(rig, rng)
-    sightings = [s for s in _sightings(truth, poses, rng) if s.frame_index != len(poses) - 1]
-    slots = [CameraSlot(c.id, c.width, c.height) for c in truth]
+    take = _take(7)
+    sightings = [s for s in take.sightings if s.frame_index != take.floor]
     with pytest.raises(CalibrationError, match="floor frame"):
-        calibrate_charuco(slots, sightings, BOARD, len(poses) - 1)
+        calibrate_charuco(take.slots(), sightings, BOARD, take.floor)

@@ -53,6 +53,12 @@ class Harness:
             camera.trigger()
         return camera.grab(timeout_s)
 
+    def start(self, camera: Camera) -> Frame:
+        """Open the camera, arm it in this mode and take its first frame."""
+        camera.open()
+        camera.arm(self.mode)
+        return self.deliver(camera)
+
 
 def _sim() -> Camera:
     rig = small_sim_rig(n_cameras=2, scale=0.0625)
@@ -154,9 +160,7 @@ def test_frame_ids_count_up_one_per_frame(harness: Harness, camera: Camera) -> N
 
 
 def test_timeout_is_counted_and_the_camera_goes_on(harness: Harness, camera: Camera) -> None:
-    camera.open()
-    camera.arm(harness.mode)
-    harness.deliver(camera)
+    harness.start(camera)
     with pytest.raises(CameraTimeoutError):
         camera.grab(harness.timeout_s)
     assert camera.state is CameraState.ARMED and camera.frames_dropped == 1
@@ -172,9 +176,7 @@ def test_unsupported_trigger_mode_is_refused_clearly(harness: Harness, camera: C
 
 
 def test_close_from_armed_then_reopen_delivers_again(harness: Harness, camera: Camera) -> None:
-    camera.open()
-    camera.arm(harness.mode)
-    harness.deliver(camera)
+    harness.start(camera)
     camera.close()
     assert camera.state is CameraState.CLOSED
     camera.close()  # closing twice is harmless
@@ -185,9 +187,7 @@ def test_close_from_armed_then_reopen_delivers_again(harness: Harness, camera: C
 
 
 def test_disarm_returns_to_open_and_rearm_works(harness: Harness, camera: Camera) -> None:
-    camera.open()
-    camera.arm(harness.mode)
-    harness.deliver(camera)
+    harness.start(camera)
     camera.disarm()
     assert camera.state is CameraState.OPEN and camera.trigger_mode is None
     camera.arm(harness.mode)

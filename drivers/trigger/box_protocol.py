@@ -10,9 +10,12 @@ All multi-byte fields are little-endian.
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import struct
+import typing
 from dataclasses import dataclass
+from typing import ClassVar, Self
 
 DEFAULT_VENDOR_ID = 0x1209
 """pid.codes, the open-hardware vendor id."""
@@ -59,8 +62,26 @@ class BoxFault(enum.IntEnum):
     """The requested rate exceeds the box's maximum (see GET_INFO)."""
 
 
+class _Payload:
+    """A fixed-size payload: the dataclass's fields in order, each an int or an int enum,
+    packed by ``_FORMAT``."""
+
+    _FORMAT: ClassVar[str]
+
+    def pack(self) -> bytes:
+        values = (int(getattr(self, f.name)) for f in dataclasses.fields(self))  # type: ignore[arg-type]
+        return struct.pack(self._FORMAT, *values)
+
+    @classmethod
+    def unpack(cls, data: bytes) -> Self:
+        types = typing.get_type_hints(cls)
+        names = [f.name for f in dataclasses.fields(cls)]  # type: ignore[arg-type]
+        values = struct.unpack(cls._FORMAT, bytes(data))
+        return cls(**{name: types[name](value) for name, value in zip(names, values, strict=True)})
+
+
 @dataclass(frozen=True)
-class BoxInfo:
+class BoxInfo(_Payload):
     protocol_major: int
     protocol_minor: int
     outputs: int
@@ -70,19 +91,9 @@ class BoxInfo:
 
     _FORMAT = "<BBBxI"
 
-    def pack(self) -> bytes:
-        return struct.pack(
-            self._FORMAT, self.protocol_major, self.protocol_minor, self.outputs, self.max_rate_mhz
-        )
-
-    @classmethod
-    def unpack(cls, data: bytes) -> BoxInfo:
-        major, minor, outputs, max_rate = struct.unpack(cls._FORMAT, bytes(data))
-        return cls(major, minor, outputs, max_rate)
-
 
 @dataclass(frozen=True)
-class PulseCounter:
+class PulseCounter(_Payload):
     emitted: int
     """Pulses driven on the outputs since ARM."""
     requested: int
@@ -90,29 +101,13 @@ class PulseCounter:
 
     _FORMAT = "<II"
 
-    def pack(self) -> bytes:
-        return struct.pack(self._FORMAT, self.emitted, self.requested)
-
-    @classmethod
-    def unpack(cls, data: bytes) -> PulseCounter:
-        emitted, requested = struct.unpack(cls._FORMAT, bytes(data))
-        return cls(emitted, requested)
-
 
 @dataclass(frozen=True)
-class BoxStatus:
+class BoxStatus(_Payload):
     state: BoxState
     fault: BoxFault
 
     _FORMAT = "<BBxx"
-
-    def pack(self) -> bytes:
-        return struct.pack(self._FORMAT, int(self.state), int(self.fault))
-
-    @classmethod
-    def unpack(cls, data: bytes) -> BoxStatus:
-        state, fault = struct.unpack(cls._FORMAT, bytes(data))
-        return cls(BoxState(state), BoxFault(fault))
 
 
 IN_LENGTHS = {Request.GET_INFO: 8, Request.GET_COUNTER: 8, Request.GET_STATUS: 4}

@@ -121,8 +121,8 @@ async def _watch_cameras(state: ServiceState) -> None:
                             "id": c.id,
                             "state": c.state,
                             "fps": c.fps,
-                            "grabbed": c.frames_grabbed,
-                            "dropped": c.frames_dropped,
+                            "frames_grabbed": c.frames_grabbed,
+                            "frames_dropped": c.frames_dropped,
                         }
                         for c in cameras
                     ],

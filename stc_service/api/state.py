@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+import operator
 from dataclasses import dataclass
-from typing import Annotated
+from typing import Annotated, Any
 
 from fastapi import Depends, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
@@ -40,41 +41,24 @@ def get_state(request: Request) -> ServiceState:
 StateDep = Annotated[ServiceState, Depends(get_state)]
 
 
-def get_settings_dep(state: StateDep) -> Settings:
-    return state.settings
+def _part_of_state(path: str) -> Any:
+    """A dependency that hands a route the part of the service state at ``path``
+    (``"rig.rig"``: the open rig, looked up per request as the holder may reopen it)."""
+    get = operator.attrgetter(path)
+
+    def part(state: StateDep) -> Any:
+        return get(state)
+
+    return Depends(part)
 
 
-def get_store(state: StateDep) -> SequenceStore:
-    return state.store
-
-
-def get_rig_holder(state: StateDep) -> RigHolder:
-    return state.rig
-
-
-def get_rig(state: StateDep) -> Rig:
-    return state.rig.rig
-
-
-def get_bus(state: StateDep) -> EventBus:
-    return state.bus
-
-
-def get_captures(state: StateDep) -> CaptureController:
-    return state.captures
-
-
-def get_pipeline(state: StateDep) -> ProcessingPipeline:
-    return state.pipeline
-
-
-SettingsDep = Annotated[Settings, Depends(get_settings_dep)]
-StoreDep = Annotated[SequenceStore, Depends(get_store)]
-RigHolderDep = Annotated[RigHolder, Depends(get_rig_holder)]
-RigDep = Annotated[Rig, Depends(get_rig)]
-BusDep = Annotated[EventBus, Depends(get_bus)]
-CapturesDep = Annotated[CaptureController, Depends(get_captures)]
-PipelineDep = Annotated[ProcessingPipeline, Depends(get_pipeline)]
+SettingsDep = Annotated[Settings, _part_of_state("settings")]
+StoreDep = Annotated[SequenceStore, _part_of_state("store")]
+RigHolderDep = Annotated[RigHolder, _part_of_state("rig")]
+RigDep = Annotated[Rig, _part_of_state("rig.rig")]
+BusDep = Annotated[EventBus, _part_of_state("bus")]
+CapturesDep = Annotated[CaptureController, _part_of_state("captures")]
+PipelineDep = Annotated[ProcessingPipeline, _part_of_state("pipeline")]
 
 
 def _expected_token(settings: Settings) -> str | None:

@@ -53,10 +53,8 @@ function updateTile(cam) {
   el.dataset.state = cam.state;
   el.querySelector(".cam-state").textContent = cam.state;
   if (cam.fps !== undefined) el.querySelector(".cam-fps").textContent = Number(cam.fps).toFixed(0);
-  const grabbed = cam.frames_grabbed ?? cam.grabbed;
-  const dropped = cam.frames_dropped ?? cam.dropped;
-  if (grabbed !== undefined) el.querySelector(".cam-grabbed").textContent = grabbed;
-  if (dropped !== undefined) el.querySelector(".cam-dropped").textContent = dropped;
+  if (cam.frames_grabbed !== undefined) el.querySelector(".cam-grabbed").textContent = cam.frames_grabbed;
+  if (cam.frames_dropped !== undefined) el.querySelector(".cam-dropped").textContent = cam.frames_dropped;
 }
 
 function refreshThumbnails() {
