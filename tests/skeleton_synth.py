@@ -27,31 +27,34 @@ from stc_service.skeleton.joints import (
 Motion = Literal["walk_arm_raise", "jumping_jacks", "reach_hold"]
 MOTIONS: tuple[Motion, ...] = ("walk_arm_raise", "jumping_jacks", "reach_hold")
 
-REST_POSE = np.array(
+_TRUNK = [
+    [0.0, 0.0, 0.98],  # hip_center
+    [0.0, 0.0, 1.18],  # spine
+    [0.0, 0.0, 1.45],  # shoulder_center
+    [0.0, 0.01, 1.62],  # head
+]
+_LEFT_ARM = np.array(
     [
-        [0.0, 0.0, 0.98],  # hip_center
-        [0.0, 0.0, 1.18],  # spine
-        [0.0, 0.0, 1.45],  # shoulder_center
-        [0.0, 0.01, 1.62],  # head
         [-0.18, 0.0, 1.42],  # shoulder_left
         [-0.20, 0.0, 1.14],  # elbow_left
         [-0.21, 0.0, 0.88],  # wrist_left
         [-0.21, 0.01, 0.80],  # hand_left
-        [0.18, 0.0, 1.42],  # shoulder_right
-        [0.20, 0.0, 1.14],  # elbow_right
-        [0.21, 0.0, 0.88],  # wrist_right
-        [0.21, 0.01, 0.80],  # hand_right
+    ]
+)
+_LEFT_LEG = np.array(
+    [
         [-0.09, 0.0, 0.92],  # hip_left
         [-0.09, 0.0, 0.50],  # knee_left
         [-0.09, -0.02, 0.08],  # ankle_left
         [-0.09, 0.13, 0.02],  # foot_left
-        [0.09, 0.0, 0.92],  # hip_right
-        [0.09, 0.0, 0.50],  # knee_right
-        [0.09, -0.02, 0.08],  # ankle_right
-        [0.09, 0.13, 0.02],  # foot_right
     ]
 )
-"""rest_pose : (20, 3) float, metres, standing with arms hanging, facing +y."""
+_MIRROR_X = np.array([-1.0, 1.0, 1.0])
+REST_POSE = np.concatenate(
+    [_TRUNK, _LEFT_ARM, _LEFT_ARM * _MIRROR_X, _LEFT_LEG, _LEFT_LEG * _MIRROR_X]
+)
+"""rest_pose : (20, 3) float, metres, standing with arms hanging, facing +y (the right side
+the mirror image of the left)."""
 
 
 def _rotation(axis: str, angle: np.ndarray) -> np.ndarray:

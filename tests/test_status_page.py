@@ -8,6 +8,7 @@ import json
 import shutil
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import httpx
 import pytest
@@ -45,6 +46,13 @@ def browser_page() -> Iterator[object]:
             yield page
         finally:
             browser.close()
+
+
+def _click_when_enabled(page: Any, selector: str) -> None:
+    """Click ``selector`` once the page enables it (a button stays disabled while the
+    request it sent runs)."""
+    page.wait_for_function(f"() => !document.querySelector('{selector}').disabled", timeout=20_000)
+    page.click(selector)
 
 
 def test_status_page_live_capture_and_viewer(browser_page: object, tmp_path: Path) -> None:
@@ -119,10 +127,7 @@ def test_status_page_live_capture_and_viewer(browser_page: object, tmp_path: Pat
         # then a take of eight frame sets, its progress live on the page
         page.evaluate("() => { window.__progress = []; }")  # type: ignore[attr-defined]
         page.fill("#capture-seconds", "1")  # type: ignore[attr-defined]
-        page.wait_for_function(  # type: ignore[attr-defined]
-            "() => !document.querySelector('#capture-start').disabled", timeout=20_000
-        )
-        page.click("#capture-start")  # type: ignore[attr-defined]
+        _click_when_enabled(page, "#capture-start")
         page.wait_for_function(  # type: ignore[attr-defined]
             "() => document.querySelector('#capture-progress').textContent.startsWith('complete')",
             timeout=60_000,
@@ -230,10 +235,7 @@ def test_the_stop_button_ends_a_take_under_the_csp(browser_page: object, tmp_pat
         page.click("#capture-start")  # type: ignore[attr-defined]
         store = service(app).store
         wait_for(lambda: store.list()[1] == 1 and store.list()[0][0].frames_captured >= 3, 60)
-        page.wait_for_function(  # type: ignore[attr-defined]
-            "() => !document.querySelector('#capture-stop').disabled", timeout=20_000
-        )
-        page.click("#capture-stop")  # type: ignore[attr-defined]
+        _click_when_enabled(page, "#capture-stop")
         page.wait_for_function(  # type: ignore[attr-defined]
             "() => document.querySelector('#capture-message').textContent.startsWith('stopped')",
             timeout=30_000,

@@ -125,11 +125,15 @@ def _light(
 def _backdrop(kind: str, rng: np.random.Generator | None = None) -> StudioTexture:
     """The walls and floor of one backdrop kind (``rng`` jitters the colours of a draw)."""
     jitter = 1.0 if rng is None else float(rng.uniform(0.85, 1.15))
+
+    def tint(r: float, g: float, b: float) -> tuple[float, float, float]:
+        return (r * jitter, g * jitter, b * jitter)
+
     if kind == "grey":
         g = 0.46 * jitter
         return StudioTexture(
-            tile_colour=(0.50 * jitter, 0.50 * jitter, 0.49 * jitter),
-            grout_colour=(0.40 * jitter, 0.40 * jitter, 0.39 * jitter),
+            tile_colour=tint(0.50, 0.50, 0.49),
+            grout_colour=tint(0.40, 0.40, 0.39),
             tile_jitter=0.03,
             backdrop_dark=(g - 0.02, g - 0.02, g - 0.02),
             backdrop_light=(g + 0.02, g + 0.02, g + 0.02),
@@ -139,24 +143,24 @@ def _backdrop(kind: str, rng: np.random.Generator | None = None) -> StudioTextur
             tile_colour=(0.58, 0.52, 0.44),
             grout_colour=(0.22, 0.20, 0.18),
             tile_jitter=0.15,
-            backdrop_dark=(0.14 * jitter, 0.16 * jitter, 0.20 * jitter),
-            backdrop_light=(0.62 * jitter, 0.60 * jitter, 0.55 * jitter),
+            backdrop_dark=tint(0.14, 0.16, 0.20),
+            backdrop_light=tint(0.62, 0.60, 0.55),
         )
     if kind == "green-screen":
         return StudioTexture(
-            tile_colour=(0.10 * jitter, 0.44 * jitter, 0.14 * jitter),
+            tile_colour=tint(0.10, 0.44, 0.14),
             grout_colour=(0.09, 0.40, 0.13),
             tile_jitter=0.03,
-            backdrop_dark=(0.08 * jitter, 0.42 * jitter, 0.12 * jitter),
-            backdrop_light=(0.10 * jitter, 0.48 * jitter, 0.15 * jitter),
+            backdrop_dark=tint(0.08, 0.42, 0.12),
+            backdrop_light=tint(0.10, 0.48, 0.15),
         )
     if kind == "dark":
         return StudioTexture(
-            tile_colour=(0.10 * jitter, 0.10 * jitter, 0.10 * jitter),
+            tile_colour=tint(0.10, 0.10, 0.10),
             grout_colour=(0.06, 0.06, 0.06),
             tile_jitter=0.05,
-            backdrop_dark=(0.04 * jitter, 0.04 * jitter, 0.05 * jitter),
-            backdrop_light=(0.07 * jitter, 0.07 * jitter, 0.08 * jitter),
+            backdrop_dark=tint(0.04, 0.04, 0.05),
+            backdrop_light=tint(0.07, 0.07, 0.08),
             ceiling_colour=(0.05, 0.05, 0.05),
         )
     raise AppearanceError(f"unknown backdrop {kind!r}; choose one of {', '.join(BACKDROPS)}")

@@ -256,9 +256,6 @@ class PosedBody:
     bone_heads, bone_tails : (B, 3) float
     texcoords : (V, 3) float32, the rest-pose vertex positions (for solid textures)
     material : (V,) uint8, 0 skin, 1 shirt, 2 trousers, 3 shoes, 4 hair
-    shape_target_names : (S,) the MakeHuman shape targets (``caucasian-male-young`` among them)
-    shape_target_deltas : (S, V, 3) float, each target at weight 1 on the vertices
-    shape_target_head_deltas, shape_target_tail_deltas : (S, B, 3) float, on the joints
     """
 
     vertices: np.ndarray

@@ -1,4 +1,5 @@
-"""Error responses: every failure is a 4xx JSON ``{"detail": ...}`` documented in OpenAPI."""
+"""Documented responses: every failure is a 4xx JSON ``{"detail": ...}`` in OpenAPI, and
+the routes that answer with a picture say so in one way."""
 
 from __future__ import annotations
 
@@ -25,6 +26,19 @@ def error_responses(*codes: int) -> dict[int | str, dict[str, Any]]:
         }
         for c in codes
     }
+
+
+def png_responses(
+    *codes: int, headers: dict[str, Any] | None = None
+) -> dict[int | str, dict[str, Any]]:
+    """A PNG body (with ``headers``: header name -> its OpenAPI description object), and the
+    error responses ``codes``."""
+    ok: dict[str, Any] = {
+        "content": {"image/png": {"schema": {"type": "string", "format": "binary"}}}
+    }
+    if headers:
+        ok["headers"] = headers
+    return {200: ok, **error_responses(*codes)}
 
 
 WRITE_ERRORS = (401, 403)

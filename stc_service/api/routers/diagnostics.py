@@ -9,7 +9,7 @@ from pathlib import Path as FilePath
 
 from fastapi import APIRouter, HTTPException, Response, status
 
-from stc_service.api.errors import error_responses
+from stc_service.api.errors import png_responses
 from stc_service.api.routers.sequences import FrameIndex, SequenceId, with_files
 from stc_service.api.state import ReadAuth, StoreDep
 from stc_service.diagnostics import DiagnosticsError, write_debug_sheet
@@ -20,18 +20,14 @@ _drawing = threading.BoundedSemaphore(1)
 """A sheet computes the silhouettes and the hull of a whole frame set: one at a time, so a
 page that asks for many cannot take the server's CPU from the capture."""
 
+VERDICT_HEADER = {"X-STC-Verdict": {"description": "the hull's one-line verdict"}}
+
 
 @router.get(
     "/{sequence_id}/frames/{frame_index}/contact-sheet",
     dependencies=[ReadAuth],
     response_class=Response,
-    responses={
-        200: {
-            "content": {"image/png": {"schema": {"type": "string", "format": "binary"}}},
-            "headers": {"X-STC-Verdict": {"description": "the hull's one-line verdict"}},
-        },
-        **error_responses(401, 403, 404, 422, 429),
-    },
+    responses=png_responses(401, 403, 404, 422, 429, headers=VERDICT_HEADER),
     summary="Contact sheet of one frame set: silhouettes and the hull's outline per view (PNG)",
 )
 def get_contact_sheet(

@@ -12,7 +12,7 @@ from typing import Annotated, Literal
 from fastapi import APIRouter, HTTPException, Query, Response, status
 from fastapi.concurrency import run_in_threadpool
 
-from stc_service.api.errors import error_responses
+from stc_service.api.errors import png_responses
 from stc_service.api.routers.sequences import SequenceId, with_files
 from stc_service.api.state import ReadAuth, StoreDep
 from stc_service.api.thumbnails import encode_png
@@ -58,10 +58,7 @@ def _overlay_png(
 @router.get(
     "/{sequence_id}/overlay.png",
     response_class=Response,
-    responses={
-        200: {"content": {"image/png": {"schema": {"type": "string", "format": "binary"}}}},
-        **error_responses(401, 403, 404, 409, 422),
-    },
+    responses=png_responses(401, 403, 404, 409, 422),
     summary="The skeleton drawn over one camera's image of one frame (PNG), as `stc overlay`",
 )
 async def get_overlay(

@@ -10,7 +10,7 @@ from fastapi import APIRouter, HTTPException, Response, status
 from fastapi.concurrency import run_in_threadpool
 
 from drivers.base import CameraError
-from stc_service.api.errors import error_responses
+from stc_service.api.errors import error_responses, png_responses
 from stc_service.api.schemas import CameraOut, PreviewOut, RigOut
 from stc_service.api.state import CapturesDep, ReadAuth, RigHolderDep, StateDep
 from stc_service.capture.controller import CaptureBusyError
@@ -80,10 +80,7 @@ def get_preview(state: StateDep) -> PreviewOut:
 @router.get(
     "/cameras/{camera_id}/thumbnail",
     response_class=Response,
-    responses={
-        200: {"content": {"image/png": {"schema": {"type": "string", "format": "binary"}}}},
-        **error_responses(401, 403, 404),
-    },
+    responses=png_responses(401, 403, 404),
     summary="A small PNG of the camera's latest image",
 )
 async def camera_thumbnail(
