@@ -27,6 +27,8 @@ BELOW_RANGE: dict[type[Any], dict[str, float]] = {
         "max_rounds": -1,
         "max_depth": -1e-3,
         "max_view_angle_deg": 0.0,
+        "smoothing_window": 0,
+        "blur_sigma_px": -0.1,
     },
     SilhouetteParams: {
         "blur_sigma_px": -0.1,

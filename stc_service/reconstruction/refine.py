@@ -35,7 +35,7 @@ import cv2
 import numpy as np
 import open3d as o3d
 import pydantic.dataclasses
-from pydantic import Field, NonNegativeFloat, NonNegativeInt, PositiveFloat
+from pydantic import Field, NonNegativeFloat, NonNegativeInt, PositiveFloat, PositiveInt
 from scipy import ndimage
 
 from stc_service.reconstruction.calib import CameraCalib
@@ -53,19 +53,19 @@ class RefineParams:
     max_view_angle_deg : a camera sees a voxel only within this angle of its normal
     max_depth : deepest carving below the hull surface, metres
     max_rounds : carving rounds (each exposes one more layer)
-    blur_sigma_px : image blur before sampling colours
+    blur_sigma_px : image blur before sampling colours, >= 0 (0: none)
     silhouette_margin_px : colour samples this close to a view's outline are not used
         (they mix the person with the background)
     smoothing_window : the spread is averaged over this many voxels (a cube) of surface
     """
 
     colour_threshold: PositiveFloat = 7.0
-    smoothing_window: int = 5
+    smoothing_window: PositiveInt = 5
     min_views: Annotated[int, Field(ge=2)] = 3
     max_view_angle_deg: Annotated[float, Field(gt=0, lt=90)] = 60.0
     max_depth: NonNegativeFloat = 0.08
     max_rounds: NonNegativeInt = 10
-    blur_sigma_px: float = 0.7
+    blur_sigma_px: NonNegativeFloat = 0.7
     silhouette_margin_px: float = 1.0
 
 
