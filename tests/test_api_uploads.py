@@ -84,26 +84,11 @@ def _zip(files: dict[str, bytes]) -> bytes:
 
 
 def _box(size: float) -> tuple[np.ndarray, np.ndarray]:
-    corners = np.array(
-        [[x, y, z] for x in (0, size) for y in (0, size) for z in (0, 2 * size)], dtype=np.float64
-    )
-    faces = np.array(
-        [
-            [0, 1, 3],
-            [0, 3, 2],
-            [4, 6, 7],
-            [4, 7, 5],
-            [0, 4, 5],
-            [0, 5, 1],
-            [2, 3, 7],
-            [2, 7, 6],
-            [0, 2, 6],
-            [0, 6, 4],
-            [1, 5, 7],
-            [1, 7, 3],
-        ]
-    )
-    return corners, faces
+    """A ``size`` x ``size`` x ``2 size`` box from the origin: vertices (8, 3), faces (12, 3)."""
+    import open3d as o3d
+
+    box = o3d.geometry.TriangleMesh.create_box(width=size, height=size, depth=2 * size)
+    return np.asarray(box.vertices), np.asarray(box.triangles)
 
 
 def _obj(vertices: np.ndarray, faces: np.ndarray) -> bytes:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -14,8 +15,18 @@ from stc_service.skeleton.sequence import SkeletonSequence
 from tests.skeleton_synth import synth_motion
 
 
+@dataclass(frozen=True)
+class Files:
+    """A true take's skeleton file, a prediction's (3 cm off, one hand missing), and the
+    true joints : (40, 20, 3) float."""
+
+    truth: Path
+    prediction: Path
+    joints: np.ndarray
+
+
 @pytest.fixture()
-def truth_and_pred(tmp_path: Path) -> tuple[Path, Path, np.ndarray]:
+def files(tmp_path: Path) -> Files:
     rng = np.random.default_rng(4)
     gt = synth_motion(40, 30.0, "jumping_jacks", rng)
     offset = np.zeros(3)
@@ -25,15 +36,13 @@ def truth_and_pred(tmp_path: Path) -> tuple[Path, Path, np.ndarray]:
     gt_path, pred_path = tmp_path / "gt.json", tmp_path / "pred.json"
     write_skeleton(gt_path, SkeletonSequence.from_arrays(gt, 30.0, "truth"))
     write_skeleton(pred_path, SkeletonSequence.from_arrays(pred, 30.0, "initial"))
-    return gt_path, pred_path, gt
+    return Files(gt_path, pred_path, gt)
 
 
 def test_eval_reports_the_planted_error(
-    truth_and_pred: tuple[Path, Path, np.ndarray],
-    tmp_path: Path,
-    capsys: pytest.CaptureFixture[str],
+    files: Files, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    gt_path, pred_path, _ = truth_and_pred
+    gt_path, pred_path = files.truth, files.prediction
     out_json = tmp_path / "figures.json"
     assert main(["eval", str(pred_path), str(gt_path), "--json-out", str(out_json)]) == 0
     printed = capsys.readouterr().out
@@ -47,10 +56,8 @@ def test_eval_reports_the_planted_error(
     assert doc["accel_error"] == pytest.approx(0.0, abs=1e-6)
 
 
-def test_plot_and_export_write_files(
-    truth_and_pred: tuple[Path, Path, np.ndarray], tmp_path: Path
-) -> None:
-    gt_path, _, gt = truth_and_pred
+def test_plot_and_export_write_files(files: Files, tmp_path: Path) -> None:
+    gt_path, gt = files.truth, files.joints
     png = tmp_path / "plot.png"
     assert main(["plot", str(gt_path), "-o", str(png), "--count", "3"]) == 0
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
@@ -66,11 +73,9 @@ def test_plot_and_export_write_files(
 
 
 def test_skeleton_file_errors_exit_2(
-    truth_and_pred: tuple[Path, Path, np.ndarray],
-    tmp_path: Path,
-    capsys: pytest.CaptureFixture[str],
+    files: Files, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    gt_path, pred_path, _ = truth_and_pred
+    gt_path, pred_path = files.truth, files.prediction
     bad = tmp_path / "bad.json"
     bad.write_text('{"joint_names": ["a"], "frames": []}')
     assert main(["eval", str(bad), str(gt_path)]) == 2
