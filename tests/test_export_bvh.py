@@ -11,7 +11,14 @@ from stc_service.export.checks import ExportError
 from stc_service.skeleton.joints import JOINT_NAMES, N_JOINTS, PARENTS, Joint
 from stc_service.skeleton.sequence import SkeletonSequence
 from tests.skeleton_synth import MOTIONS, Motion
-from tests.test_export_helpers import FPS, bone_vectors, fixed_length_joints, synthetic_take
+from tests.test_export_helpers import (
+    FPS,
+    bone_vectors,
+    empty_take,
+    fixed_length_joints,
+    synthetic_take,
+    with_holes,
+)
 
 _AXES = {"X": 0, "Y": 1, "Z": 2}
 
@@ -159,12 +166,10 @@ def test_bvh_twist_is_continuous_along_a_take() -> None:
 
 def test_bvh_refuses_what_it_cannot_hold() -> None:
     take = synthetic_take("walk_arm_raise", 6, np.random.default_rng(5))
-    holes = take.joints.copy()
-    holes[2, Joint.WRIST_LEFT] = np.nan
     with pytest.raises(ExportError, match="--gaps fill"):
-        bvh_bytes(SkeletonSequence.from_arrays(holes, FPS, "initial"))
+        bvh_bytes(with_holes(take, "initial", (2, Joint.WRIST_LEFT)))
     with pytest.raises(ExportError, match="no frames"):
-        bvh_bytes(SkeletonSequence.from_arrays(np.zeros((0, N_JOINTS, 3)), FPS, "final"))
+        bvh_bytes(empty_take())
     gap = SkeletonSequence.from_arrays(take.joints, FPS, "final", frame_indices=np.r_[0:3, 5:8])
     with pytest.raises(ExportError, match="3..4 are missing"):
         bvh_bytes(gap)

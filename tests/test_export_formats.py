@@ -16,9 +16,9 @@ from stc_service.export.formats import (
     get_format,
 )
 from stc_service.export.options import ExportOptions
-from stc_service.skeleton.joints import N_JOINTS, Joint
+from stc_service.skeleton.joints import Joint
 from stc_service.skeleton.sequence import SkeletonSequence
-from tests.test_export_helpers import FPS, synthetic_take
+from tests.test_export_helpers import FPS, empty_take, synthetic_take, with_holes
 
 SIGNATURES = {
     "json": b"{",
@@ -50,9 +50,8 @@ def test_every_format_exports_a_take_and_refuses_an_empty_one(name: str) -> None
         assert data.startswith(SIGNATURES[name])
     if name == "gltf":
         assert int.from_bytes(data[8:12], "little") == len(data)
-    empty = SkeletonSequence.from_arrays(np.zeros((0, N_JOINTS, 3)), FPS, "final")
     with pytest.raises(ExportError, match="no frames"):
-        export_sequence(empty, name)
+        export_sequence(empty_take(), name)
 
 
 def test_json_export_reads_back_as_the_same_sequence() -> None:
@@ -65,9 +64,7 @@ def test_json_export_reads_back_as_the_same_sequence() -> None:
 @pytest.mark.parametrize("name", sorted(FORMATS))
 def test_missing_joints_are_kept_exactly_where_the_format_can_hold_them(name: str) -> None:
     take = synthetic_take("walk_arm_raise", 5, np.random.default_rng(33))
-    joints = take.joints.copy()
-    joints[3, Joint.KNEE_RIGHT] = np.nan
-    initial = SkeletonSequence.from_arrays(joints, FPS, "initial")
+    initial = with_holes(take, "initial", (3, Joint.KNEE_RIGHT))
     keep = ExportOptions(gaps="keep")
     if FORMATS[name].needs_complete:
         with pytest.raises(ExportError, match="frame 3 knee_right"):

@@ -16,8 +16,10 @@ from tests.test_export_helpers import (
     BRANCH_BONES,
     FPS,
     bone_vectors,
+    empty_take,
     fixed_length_joints,
     synthetic_take,
+    with_holes,
 )
 
 _WIDTH = {"SCALAR": 1, "VEC3": 3, "VEC4": 4, "MAT4": 16}
@@ -136,9 +138,7 @@ def test_gltf_of_noisy_joints_keeps_limb_lengths_fixed_and_branches_measured() -
 
 def test_gltf_refuses_missing_joints_and_empty_takes() -> None:
     take = synthetic_take("walk_arm_raise", 4, np.random.default_rng(14))
-    holes = take.joints.copy()
-    holes[1, Joint.HEAD] = np.nan
     with pytest.raises(ExportError, match="head"):
-        glb_bytes(SkeletonSequence.from_arrays(holes, FPS, "aligned"))
+        glb_bytes(with_holes(take, "aligned", (1, Joint.HEAD)))
     with pytest.raises(ExportError, match="no frames"):
-        glb_bytes(SkeletonSequence.from_arrays(np.zeros((0, N_JOINTS, 3)), FPS, "final"))
+        glb_bytes(empty_take())

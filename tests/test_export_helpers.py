@@ -21,6 +21,20 @@ def synthetic_take(
     return SkeletonSequence.from_arrays(joints, FPS, "final", confidence, indices)
 
 
+def with_holes(take: SkeletonSequence, stage: str, *holes: tuple[int, int]) -> SkeletonSequence:
+    """``take``'s joints (frames 0, 1, ...) as ``stage``, without those at (frame, joint)
+    ``holes``."""
+    joints = take.joints.copy()
+    for frame, joint in holes:
+        joints[frame, joint] = np.nan
+    return SkeletonSequence.from_arrays(joints, FPS, stage)
+
+
+def empty_take() -> SkeletonSequence:
+    """A final-stage sequence without frames."""
+    return SkeletonSequence.from_arrays(np.zeros((0, N_JOINTS, 3)), FPS, "final")
+
+
 def bone_vectors(joints: np.ndarray) -> np.ndarray:
     """bones : (T, 20, 3) float, joint - parent (root row: zeros)."""
     bones = joints - joints[:, np.maximum(PARENTS, 0)]

@@ -14,7 +14,7 @@ import pytest
 from stc_service.cli import main
 from stc_service.export.skeleton_json import write_skeleton
 from stc_service.skeleton.joints import Joint
-from tests.test_export_helpers import synthetic_take
+from tests.test_export_helpers import synthetic_take, with_holes
 
 LEGS = (
     ("knee_angle_l", Joint.HIP_LEFT, Joint.KNEE_LEFT, Joint.ANKLE_LEFT),
@@ -69,10 +69,8 @@ def test_opensim_files_need_a_trc_export_and_complete_joints(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     take = synthetic_take("reach_hold", 6, np.random.default_rng(102))
-    joints = take.joints.copy()
-    joints[2, Joint.HEAD] = np.nan
     source = tmp_path / "take.json"
-    write_skeleton(source, type(take).from_arrays(joints, take.fps, "final"))
+    write_skeleton(source, with_holes(take, "final", (2, Joint.HEAD)))
     assert main(["export", str(source), "-o", str(tmp_path / "a.bvh"), "--opensim"]) == 2
     assert "TRC" in capsys.readouterr().err
     keep = ["--gaps", "keep", "--opensim"]

@@ -26,7 +26,7 @@ from stc_service.skeleton.joints import Joint
 from stc_service.skeleton.sequence import SkeletonSequence
 from tests.rigs import SIM_50
 from tests.test_export_gaps import read_c3d_points
-from tests.test_export_helpers import FPS, synthetic_take
+from tests.test_export_helpers import FPS, synthetic_take, with_holes
 
 
 def test_c3d_residuals_carry_the_confidence_of_every_measured_point() -> None:
@@ -80,11 +80,9 @@ def test_calibration_identity_follows_the_cameras_not_the_yaml_text(tmp_path: Pa
 
 def test_export_to_json_keeps_the_provenance_of_its_input(tmp_path: Path) -> None:
     take = synthetic_take("jumping_jacks", 8, np.random.default_rng(73))
-    joints = take.joints.copy()
-    joints[3, Joint.HEAD] = np.nan
     source = tmp_path / "in.json"
     provenance = rig_provenance(load_rig(SIM_50), sequence_id="abc")
-    write_skeleton(source, SkeletonSequence.from_arrays(joints, FPS, "final"), provenance)
+    write_skeleton(source, with_holes(take, "final", (3, Joint.HEAD)), provenance)
     out = tmp_path / "out.json"
     assert main(["export", str(source), "-o", str(out)]) == 0
     doc = json.loads(out.read_text())
