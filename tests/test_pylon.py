@@ -311,11 +311,14 @@ def test_removal_missed_trigger_and_lost_frame_are_recorded_and_capture_finishes
     config = _pylon_rig(6)
     ids = config.camera_ids
     removed, missed, dropped = ids[1], ids[3], ids[4]
+    # on a starved host (CI: a test per core on two cores) the emulated devices were at
+    # times not yet ready when the next software trigger came, lost it, and the test saw
+    # an extra fault: each trigger waits for the device here; the faults are injected
+    ready = PylonOptions(trigger_ready_timeout_ms=1000)
     cameras = [
-        PylonCamera(c.id, c.serial or "", width=c.width, height=c.height) for c in config.cameras
+        PylonCamera(c.id, c.serial or "", width=c.width, height=c.height, options=ready)
+        for c in config.cameras
     ]
-    # 3 s: on CI (a test per core on two cores) the emulator once took over 1 s to deliver
-    # cam00's frame; only the camera that misses trigger 4 waits this out, once
     rig = Rig(cameras, _LossyFanOut(missed, at_index=4), config=config, grab_timeout_s=3.0)
     by_id = {c.camera_id: c for c in cameras}
 
@@ -327,9 +330,12 @@ def test_removal_missed_trigger_and_lost_frame_are_recorded_and_capture_finishes
             device.ForceFailedBufferCount.Value = 1
             device.ForceFailedBuffer.Execute()
 
-    writer = CaptureWriter(tmp_path / "cap", config, fps=15.0, frames_planned=10, action="faults")
+    # 5 fps: a trigger that reaches an emulated camera still busy with the last frame is lost
+    # (as on a real camera); on a starved CI host the emulator's threads lagged a 15 fps
+    # period and lost one that the test then counted as an extra fault
+    writer = CaptureWriter(tmp_path / "cap", config, fps=5.0, frames_planned=10, action="faults")
     with rig:
-        summary = run_capture(rig, writer, 10, fps=15.0, on_progress=inject)
+        summary = run_capture(rig, writer, 10, fps=5.0, on_progress=inject)
         status = {s.id: s for s in rig.status()}
     meta = json.loads((tmp_path / "cap" / "capture.json").read_text())
     frames = meta["frames"]

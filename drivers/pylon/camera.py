@@ -59,6 +59,12 @@ class PylonOptions:
     trigger_line : input line wired to the trigger box for HARDWARE mode
     action_keys : keys written to the camera for ACTION mode (a rig config with
                   ``trigger.source: action`` overrides them with its ``trigger.device``)
+    trigger_ready_timeout_ms : > 0: a software trigger first waits up to this long for the
+                  device to be ready for one (``WaitForFrameTriggerReady``); 0 (default)
+                  sends it at once: the poll costs ~1 ms per camera, too much for 50 at
+                  15 fps, and a trigger that finds the device busy is lost and recorded
+                  as a missed frame. A small rig, or a host whose emulated cameras may be
+                  starved of CPU, can afford the wait.
     """
 
     emulated_cameras: int = 0
@@ -67,10 +73,13 @@ class PylonOptions:
     pixel_format: str | None = None
     trigger_line: str = "Line1"
     action_keys: ActionKeys = ActionKeys()
+    trigger_ready_timeout_ms: int = 0
 
     def __post_init__(self) -> None:
         if self.buffer_count < 2:
             raise ValueError("PylonOptions.buffer_count must be >= 2")
+        if self.trigger_ready_timeout_ms < 0:
+            raise ValueError("PylonOptions.trigger_ready_timeout_ms must be >= 0")
 
 
 class _RemovalHandler(pylon.ConfigurationEventHandler):  # type: ignore[name-defined]
@@ -330,8 +339,11 @@ class PylonCamera(SerialNumberCamera[PylonOptions]):
         self._check_removed(probe=False)
         self._last_trigger_ns = time.time_ns()
         try:
-            # no readiness poll here: it costs ~1 ms per camera; a trigger that finds the
-            # device busy is lost and shows up as a timeout plus a frame id out of step
+            # by default no readiness poll (PylonOptions.trigger_ready_timeout_ms): a trigger
+            # that finds the device busy is lost and shows up as a timeout plus a frame id
+            # out of step
+            if wait_ms := self.options.trigger_ready_timeout_ms:
+                self._camera.WaitForFrameTriggerReady(wait_ms, pylon.TimeoutHandling_Return)
             self._camera.ExecuteSoftwareTrigger()
         except genicam.GenericException as exc:
             self._check_removed()
