@@ -133,15 +133,16 @@ def new_sequence_id(now: datetime | None = None) -> str:
     return f"{stamp}-{secrets.token_hex(3)}"
 
 
+_PER_FRAME = ("missing_views", "sync_flags", "frame_errors")
+"""The record's fields from the per-frame tables, not the sequence's row."""
+
+
 def _record(row: SequenceRow, **details: object) -> SequenceRecord:
     """The record of ``row`` (their fields have the same names), with ``details``: the
     per-frame fields that come from other tables."""
-    names = {f.name for f in fields(SequenceRecord)} - {
-        "missing_views",
-        "sync_flags",
-        "frame_errors",
+    values = {
+        f.name: getattr(row, f.name) for f in fields(SequenceRecord) if f.name not in _PER_FRAME
     }
-    values = {name: getattr(row, name) for name in names}
     values.update(
         kind=SequenceKind(row.kind),
         status=SequenceStatus(row.status),
