@@ -15,7 +15,10 @@ then the per-shape and per-motion means, the worst cell, and the per-joint bias 
 body frame, for the ring placement alone ("today") and with the body-fit correction fitted
 without the cell's shape and motion.  ``--protocol-cache FILE`` keeps the per-frame skeletons
 between runs; ``--fit-all`` prints the correction fitted on every cell (the shipped one);
-``--protocol-shapes a,b,c`` / ``--protocol-motions x,y`` run a subset while iterating.
+``--protocol-shapes a,b,c`` / ``--protocol-motions x,y`` run a subset while iterating;
+``--protocol-baseline`` also runs the placement before issue 11's second round
+(:data:`PREVIOUS_PLACEMENT`: shoulders' webbing judged against the typical arm, elbows at
+their rings) on the same meshes in the same run, and prints both summaries and the time ratio.
 
 Meshes: the simulated MakeHuman body (drivers.sim) posed by the built-in actions, four body
 shapes; resampled to 10k / 30k / 100k vertices (midpoint subdivision + grid clustering);
@@ -532,6 +535,11 @@ def print_protocol(label: str, scores: list[protocol.CellScore], seconds: float)
     print(f"  largest |mean bias| of any joint: {np.linalg.norm(bias, axis=1).max() * 100:.2f} cm")
 
 
+PREVIOUS_PLACEMENT = dataclasses.replace(
+    init.RingPlacement(), arm_girth_levels=(), elbow_bend_offset=None
+)
+"""The ring placement before issue 11's second round, the ``--protocol-baseline``."""
+
 SUMMARY_JOINTS = (
     Joint.SHOULDER_LEFT,
     Joint.SHOULDER_RIGHT,
@@ -569,9 +577,11 @@ def protocol_main(
     n_frames: int,
     shapes: list[str] | None = None,
     motion_names: list[str] | None = None,
+    baseline: bool = False,
 ) -> None:
     """The protocol's tables; ``shapes`` / ``motion_names``: a subset of the bodies and
-    motions (still scored leave-one-shape-and-motion-out within the subset)."""
+    motions (still scored leave-one-shape-and-motion-out within the subset); ``baseline``:
+    the previous placement too, same meshes, same run."""
     motions = protocol.available_motions()
     if len(motions) < len(protocol.PROTOCOL_MOTIONS):
         print(f"no BVH data in {protocol.BVH_DIR}: the protocol runs the procedural actions only")
@@ -583,13 +593,16 @@ def protocol_main(
     if shapes is not None and set(shapes) - set(protocol.PROTOCOL_SHAPES):
         unknown = set(shapes) - set(protocol.PROTOCOL_SHAPES)
         raise SystemExit(f"unknown protocol shapes: {', '.join(sorted(unknown))}")
-    if cache is not None and cache.is_file():
-        run = protocol.ProtocolRun.load(cache)
-        print(f"per-frame skeletons read from {cache}")
-    else:
-        run = protocol.run_protocol(shapes=shapes, motions=motions, n_frames=n_frames)
-        if cache is not None:
-            run.save(cache)
+    previous = None
+    if baseline:
+        previous = _cached_run(
+            None if cache is None else cache.with_suffix(".baseline.npz"),
+            shapes,
+            motions,
+            n_frames,
+            init.InitialParams(rings=PREVIOUS_PLACEMENT),
+        )
+    run = _cached_run(cache, shapes, motions, n_frames, init.InitialParams())
     seconds = float(np.mean(run.seconds))
     print(
         f"{len(set(run.shape))} shapes x {len(set(run.motion))} motions, {len(run.cell)} frames "
@@ -613,11 +626,37 @@ def protocol_main(
         ("  + neck-anchored shoulders follow", protocol.score_run(run, True, follow_neck=True)),
     ):
         summary_line(label, scores)
+    if previous is not None:
+        print("\n=== previous placement (baseline), same meshes, same run ===")
+        summary_line("previous: rings alone", protocol.score_run(previous, False))
+        summary_line("previous: + body fit", protocol.score_run(previous, True))
+        before = float(np.mean(previous.seconds))
+        print(
+            f"  time per frame: previous {before:.3f} s, now {seconds:.3f} s, "
+            f"ratio {seconds / before:.2f}"
+        )
     if fit_all:
         from stc_service.skeleton.body_fit import fit_correction
 
         print("\nfitted on every cell (the shipped correction):")
         print(fit_correction(run.joints, run.features, run.truth))
+
+
+def _cached_run(
+    cache: Path | None,
+    shapes: list[str] | None,
+    motions: tuple[protocol.MotionSource, ...],
+    n_frames: int,
+    params: init.InitialParams,
+) -> protocol.ProtocolRun:
+    """The per-frame skeletons of the protocol, read from ``cache`` when it exists."""
+    if cache is not None and cache.is_file():
+        print(f"per-frame skeletons read from {cache}")
+        return protocol.ProtocolRun.load(cache)
+    run = protocol.run_protocol(shapes=shapes, motions=motions, n_frames=n_frames, params=params)
+    if cache is not None:
+        run.save(cache)
+    return run
 
 
 def main() -> None:
@@ -633,6 +672,9 @@ def main() -> None:
     parser.add_argument("--fit-all", action="store_true", help="print the shipped correction")
     parser.add_argument("--protocol-shapes", help="comma-separated subset of the bodies")
     parser.add_argument("--protocol-motions", help="comma-separated subset of the motions")
+    parser.add_argument(
+        "--protocol-baseline", action="store_true", help="the previous placement too, same run"
+    )
     args = parser.parse_args()
     if args.protocol:
         protocol_main(
@@ -641,6 +683,7 @@ def main() -> None:
             args.protocol_frames,
             args.protocol_shapes.split(",") if args.protocol_shapes else None,
             args.protocol_motions.split(",") if args.protocol_motions else None,
+            args.protocol_baseline,
         )
         return
     shapes = list(BODY_SHAPES)

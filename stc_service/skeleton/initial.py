@@ -12,7 +12,9 @@ and places the joints:
   (its ring slides up the thigh as the knee bends); shoulder_center on the line from the
   head's centre through a low neck ring (the rings tilt with the head).  Hips come from
   the thigh axis line (the rings near the crotch are the webbed ones); shoulders from the
-  upper-arm axis line, or, when those rings are webbed, from the neck in the trunk frame;
+  upper-arm axis line, or, when those rings are webbed (wider than the arm's own forearm
+  says they should be), from the neck in the trunk frame; a bent elbow, like a knee, where
+  its two bone axes meet;
   hip_center and spine from calibrated offsets in the trunk frame.  Constants in
   :class:`RingPlacement`, calibrated on the MakeHuman body
   (``benchmarks/bench_skeleton.py --calibrate``).  Then the trunk joints, the head and the
@@ -136,6 +138,14 @@ class RingPlacement:
     shoulder_source: Literal["auto", "axis", "trunk"] = "auto"
     """shoulders from the upper-arm axis, from the neck and trunk frame, or (auto) from the
     axis unless its rings are webbed to the trunk"""
+    arm_girth_levels: tuple[float, ...] = (0.30, 0.40)
+    """forearm levels whose rings measure the arm's own girth (``limb_girth``); the upper
+    arm's webbing test and trim (shoulders, bent elbows) scale with it.  Empty: the typical
+    profile alone (before issue 11's second round)"""
+    forearm_axis: tuple[float, float] = (0.30, 0.45)
+    elbow_bend_offset: tuple[float, float] | None = (0.0, 0.0)
+    """(forearm, upper arm) axis shifts of a bent elbow, as ``knee_bend_offset`` (not fitted:
+    an arm's centroids lie on its bones); None: the elbow stays at its ring"""
 
 
 @dataclass(frozen=True)
@@ -264,20 +274,51 @@ def _ring_quality(ring: Ring | None, persistence: float, min_persistence: float)
     return round_score * limb_score
 
 
-def limb_tube_ring(
-    seg: Segmentation, limb: Limb, fraction: float, rp: RingPlacement
-) -> tuple[Ring | None, bool]:
-    """Ring of an arm or leg at ``fraction``, trimmed to the limb when it is webbed."""
+def _typical_radius(seg: Segmentation, limb: Limb, fraction: float, rp: RingPlacement) -> float:
+    """Metres: a clean typical body's ring radius for ``limb`` at ``fraction``."""
     field = seg.limbs[limb]
-    if field is None:
-        return None, False
+    assert field is not None
     profile = rp.arm_radius if limb in (Limb.ARM_L, Limb.ARM_R) else rp.leg_radius
-    expected = float(np.interp(fraction, rp.profile_levels, profile)) * field.scale
+    return float(np.interp(fraction, rp.profile_levels, profile)) * field.scale
+
+
+def limb_tube_ring(
+    seg: Segmentation, limb: Limb, fraction: float, rp: RingPlacement, girth: float = 1.0
+) -> tuple[Ring | None, bool]:
+    """Ring of an arm or leg at ``fraction``, trimmed to the limb when it is webbed;
+    ``girth`` : the limb's own thickness relative to the typical profile (``limb_girth``)."""
+    if seg.limbs[limb] is None:
+        return None, False
+    expected = girth * _typical_radius(seg, limb, fraction, rp)
     return seg.tube_ring(limb, fraction, expected, rp.ring_growth, rp.ring_trim)
 
 
+def limb_girth(
+    seg: Segmentation, limb: Limb, levels: tuple[float, ...], rp: RingPlacement
+) -> float:
+    """The limb's thickness relative to the typical profile, at least 1: the smallest ratio
+    of ring radius to typical radius over ``levels``.
+
+    A heavy or muscular arm is thick all along, so its upper-arm rings pass the webbing test
+    against a *typical* radius without touching the trunk; judged against its own forearm
+    they do not.  The smallest ratio, because webbing (a forearm against the hip) only ever
+    widens a ring; at least 1, so a slim arm keeps the typical test."""
+    if seg.limbs[limb] is None or not levels:
+        return 1.0
+    ratios = []
+    for level in levels:
+        ring = seg.ring(limb, level)
+        if ring is not None:
+            ratios.append(ring.radius / _typical_radius(seg, limb, level, rp))
+    return max(1.0, min(ratios)) if ratios else 1.0
+
+
 def _axis_line(
-    seg: Segmentation, limb: Limb, span: tuple[float, float], rp: RingPlacement | None = None
+    seg: Segmentation,
+    limb: Limb,
+    span: tuple[float, float],
+    rp: RingPlacement | None = None,
+    girth: float = 1.0,
 ) -> AxisLine | None:
     """Line through ring centroids of ``limb`` at levels in ``span``.
 
@@ -288,7 +329,7 @@ def _axis_line(
     n_trimmed = 0
     for f in np.linspace(span[0], span[1], 5):
         if rp is not None:
-            ring, trimmed = limb_tube_ring(seg, limb, float(f), rp)
+            ring, trimmed = limb_tube_ring(seg, limb, float(f), rp, girth)
             n_trimmed += int(trimmed)
         else:
             ring = seg.ring(limb, float(f))
@@ -380,6 +421,19 @@ def _place_rings(seg: Segmentation, params: InitialParams) -> _Placer:
     forward = seg.forward
     for limb, (_, knee, _, _) in _LEG_JOINTS.items():
         _place_bent_knee(placer, seg, rp, limb, knee)
+    girths = {limb: limb_girth(seg, limb, rp.arm_girth_levels, rp) for limb in _ARM_JOINTS}
+    if rp.elbow_bend_offset is not None:
+        for limb, (_, elbow, _, _) in _ARM_JOINTS.items():
+            _place_bent_knee(
+                placer,
+                seg,
+                rp,
+                limb,
+                elbow,
+                (rp.forearm_axis, rp.upper_arm_axis),
+                rp.elbow_bend_offset,
+                girths[limb],
+            )
     # hips from the thigh axis lines: the rings near the crotch are the webbed ones
     axes = {limb: _axis_line(seg, limb, rp.thigh_axis, rp) for limb in _LEG_JOINTS}
     for limb, (hip, knee, _, _) in _LEG_JOINTS.items():
@@ -392,7 +446,7 @@ def _place_rings(seg: Segmentation, params: InitialParams) -> _Placer:
         )
         pos = _anchor_offset(knee_p, line[1], outward, forward, rp.hip_offset, leg.scale)
         placer.put(hip, pos, 0.9 * ring_q[knee])
-    _place_shoulders(placer, seg, rp, ring_q)
+    _place_shoulders(placer, seg, rp, ring_q, girths)
     _place_trunk(placer, seg, rp)
     return placer
 
@@ -440,11 +494,12 @@ def bent_joint(
     lower_span: tuple[float, float],
     upper_span: tuple[float, float],
     rp: RingPlacement,
+    girth: float = 1.0,
 ) -> BentJoint | None:
     """The bone axes of ``limb`` through its rings at ``lower_span`` and ``upper_span``
     (fractions of the limb scale), or None when either has fewer than two rings."""
-    lower = _axis_line(seg, limb, lower_span, rp)
-    upper = _axis_line(seg, limb, upper_span, rp)
+    lower = _axis_line(seg, limb, lower_span, rp, girth)
+    upper = _axis_line(seg, limb, upper_span, rp, girth)
     if lower is None or upper is None:
         return None
     w, u = lower[1], upper[1]
@@ -453,27 +508,37 @@ def bent_joint(
 
 
 def _place_bent_knee(
-    placer: _Placer, seg: Segmentation, rp: RingPlacement, limb: Limb, knee: Joint
+    placer: _Placer,
+    seg: Segmentation,
+    rp: RingPlacement,
+    limb: Limb,
+    knee: Joint,
+    spans: tuple[tuple[float, float], tuple[float, float]] | None = None,
+    offsets: tuple[float, float] | None = None,
+    girth: float = 1.0,
 ) -> None:
     """Move a bent knee towards where its shin and thigh axes meet.
 
     On a bent knee the shortest paths from the foot run round the inside of the bend, so
     the ring at the calibrated level slides up the thigh (3-4 cm at 90 degrees); the bone
     axes do not.  Between ``rp.bend_blend`` degrees the knee blends from the ring to the
-    axes' meeting point (near-parallel axes meet nowhere useful).  Elbows keep their rings:
-    on the CMU motions they stay within 1.3-2.7 cm at bends up to 133 degrees.
+    axes' meeting point (near-parallel axes meet nowhere useful).  ``spans`` / ``offsets``:
+    the (lower, upper) axis spans and shifts (default the knee's); a bent elbow, whose ring
+    slides up the upper arm the same way (2-3 cm past 45 degrees), sits where its forearm and
+    upper-arm axes meet.
     """
     ring_p, field = placer.get(knee), seg.limbs[limb]
     if ring_p is None or field is None:
         return
-    axes = bent_joint(seg, limb, rp.shin_axis, rp.thigh_axis, rp)
+    lower_span, upper_span = spans if spans is not None else (rp.shin_axis, rp.thigh_axis)
+    axes = bent_joint(seg, limb, lower_span, upper_span, rp, girth)
     if axes is None:
         return
     lo, hi = rp.bend_blend
     weight = float(np.clip((axes.bend - lo) / (hi - lo), 0.0, 1.0))
     if weight == 0.0:
         return
-    meet = axes.meet(rp.knee_bend_offset, field.scale)
+    meet = axes.meet(offsets if offsets is not None else rp.knee_bend_offset, field.scale)
     if np.linalg.norm(meet - ring_p) > rp.max_bend_shift * field.scale:
         return  # the axes cross far from the ring: one of them is off, keep the ring
     placer.put(knee, (1.0 - weight) * ring_p + weight * meet, placer.confidence[knee])
@@ -512,13 +577,18 @@ def _trunk_axes(
 
 
 def _place_shoulders(
-    placer: _Placer, seg: Segmentation, rp: RingPlacement, ring_q: dict[Joint, float]
+    placer: _Placer,
+    seg: Segmentation,
+    rp: RingPlacement,
+    ring_q: dict[Joint, float],
+    girths: dict[Limb, float] | None = None,
 ) -> None:
     """Shoulders from the upper-arm axis where its rings are clean, else from the trunk.
 
     An upper arm fused to the trunk (arms at the sides, armpit webbing) widens its rings;
     then the shoulder comes from the neck ring and the trunk frame (calibrated offsets in
-    head-scale units), which does not need the arm at all.
+    head-scale units), which does not need the arm at all.  ``girths``: each arm's own
+    thickness (``limb_girth``), which the upper arm's webbing test is judged against.
     """
     axes = _trunk_axes(placer, seg)
     head = seg.limbs[Limb.HEAD]
@@ -531,7 +601,8 @@ def _place_shoulders(
             o = rp.shoulder_trunk_offset
             trunk_pos = neck + head.scale * (o[0] * up + side * o[1] * left + o[2] * fwd)
         arm, elbow_p = seg.limbs[limb], placer.get(el)
-        line = _axis_line(seg, limb, rp.upper_arm_axis, rp) if arm is not None else None
+        girth = 1.0 if girths is None else girths.get(limb, 1.0)
+        line = _axis_line(seg, limb, rp.upper_arm_axis, rp, girth) if arm is not None else None
         use_axis = rp.shoulder_source == "axis" or (
             rp.shoulder_source == "auto" and line is not None and line[2] == 0
         )

@@ -1,0 +1,107 @@
+"""Arm joints that follow the body in front of the cameras (issue 11, second round).
+
+* Shoulders: a heavy or muscular arm is thick all along; judged against a *typical* arm its
+  upper-arm rings look webbed and the shoulders fell back to fixed offsets from the neck
+  (6-7 cm off).  Judged against the arm's own forearm (``limb_girth``) they stay on the arm.
+* Elbows: a bent elbow's ring slides up the upper arm; the elbow now sits where the forearm
+  and upper-arm axes meet, as the knee does.
+
+The bodies are protocol shapes (``benchmarks/skeleton_protocol.py``: MakeHuman targets of the
+packaged asset), none of which the ring placement was calibrated on.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import numpy as np
+import pytest
+
+from benchmarks import skeleton_protocol as protocol
+from drivers.sim.actions import make_action
+from drivers.sim.body import PosedBody
+from stc_service.skeleton.initial import (
+    FrameSkeleton,
+    InitialParams,
+    RingPlacement,
+    initial_skeleton,
+    limb_girth,
+)
+from stc_service.skeleton.joints import Joint
+from stc_service.skeleton.mesh import clean_mesh, coarsen_mesh
+from stc_service.skeleton.segment import Limb, segment_body
+
+SHOULDERS = [Joint.SHOULDER_LEFT, Joint.SHOULDER_RIGHT]
+ELBOWS = [Joint.ELBOW_LEFT, Joint.ELBOW_RIGHT]
+TYPICAL_ARM = InitialParams(rings=dataclasses.replace(RingPlacement(), arm_girth_levels=()))
+ELBOW_AT_RING = InitialParams(rings=dataclasses.replace(RingPlacement(), elbow_bend_offset=None))
+
+
+@functools.cache
+def _posed(shape: str, action: str, t: float) -> PosedBody:
+    body = protocol.body_of(shape)
+    return body.pose(make_action(action, body).pose_at(t))
+
+
+def _skeleton(posed: PosedBody, params: InitialParams | None = None) -> FrameSkeleton:
+    return initial_skeleton(posed.vertices.astype(np.float64), posed.faces, params)
+
+
+def _errors(sk: FrameSkeleton, truth: np.ndarray, joints: list[Joint]) -> np.ndarray:
+    return np.asarray(np.linalg.norm(sk.joints[joints] - truth[joints], axis=1))
+
+
+def test_a_heavy_bodys_shoulders_stay_on_its_own_arms() -> None:
+    # the protocol's arm-stretch cell starts here: arms rising, clear of the trunk
+    posed = _posed("heavy-man", "arm-stretch", 0.7)
+    own = _skeleton(posed)
+    typical = _skeleton(posed, TYPICAL_ARM)
+    own_err, typical_err = (
+        _errors(own, posed.joints, SHOULDERS),
+        _errors(typical, posed.joints, SHOULDERS),
+    )
+    print(f"\nheavy man shoulders: own arm {own_err * 100} cm, typical arm {typical_err * 100} cm")
+    assert typical.neck_anchored.all()  # the regression this guards: thick arm = "webbed"
+    assert not own.neck_anchored.any()
+    assert own_err.max() < 0.025  # measured 1.8 cm (neck-anchored: 2.7 cm)
+    assert own_err.mean() < typical_err.mean() - 0.005
+
+
+@pytest.mark.parametrize(("shape", "thick"), [("heavy-man", True), ("slim-woman", False)])
+def test_arm_girth_is_measured_against_the_typical_forearm(shape: str, thick: bool) -> None:
+    posed = _posed(shape, "walk", 1.0)
+    params = InitialParams()
+    working = coarsen_mesh(
+        clean_mesh(posed.vertices.astype(np.float64), posed.faces),
+        params.segment.max_graph_vertices,
+    )
+    seg = segment_body(working, params.segment, np.array([0.0, 1.0, 0.0]))
+    girths = [
+        limb_girth(seg, limb, params.rings.arm_girth_levels, params.rings)
+        for limb in (
+            Limb.ARM_L,
+            Limb.ARM_R,
+        )
+    ]
+    print(f"\n{shape} arm girth {girths}")
+    if thick:
+        assert min(girths) > 1.15
+    else:
+        assert girths == [1.0, 1.0]  # a slim arm keeps the typical webbing test
+    assert limb_girth(seg, Limb.ARM_L, (), params.rings) == 1.0
+
+
+def test_a_bent_elbow_sits_where_its_bone_axes_meet() -> None:
+    found = [m for m in protocol.available_motions() if m.name == "11_01 kick"]
+    if not found:
+        pytest.skip("the CMU kick needs ../shared/data/bvh (real data, team checkout only)")
+    # arms bent 45-55 degrees, a body the ring levels were not calibrated on
+    cell = protocol.make_cell("african-female-young", found[0], n_frames=1, fps=4.0)
+    posed_v, truth = cell.vertices[0], cell.truth[0]
+    meet = initial_skeleton(posed_v, cell.faces)
+    ring = initial_skeleton(posed_v, cell.faces, ELBOW_AT_RING)
+    meet_err, ring_err = _errors(meet, truth, ELBOWS), _errors(ring, truth, ELBOWS)
+    print(f"\nbent elbows: axes {meet_err * 100} cm, rings {ring_err * 100} cm")
+    assert meet_err.max() < 0.015
+    assert ring_err.min() > 0.018  # the ring slid up the upper arm
