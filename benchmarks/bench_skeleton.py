@@ -16,9 +16,9 @@ body frame, for the ring placement alone ("today") and with the body-fit correct
 without the cell's shape and motion.  ``--protocol-cache FILE`` keeps the per-frame skeletons
 between runs; ``--fit-all`` prints the correction fitted on every cell (the shipped one);
 ``--protocol-shapes a,b,c`` / ``--protocol-motions x,y`` run a subset while iterating;
-``--protocol-baseline`` also runs the placement before issue 11's second round
-(:data:`PREVIOUS_PLACEMENT`: shoulders' webbing judged against the typical arm, elbows at
-their rings) on the same meshes in the same run, and prints both summaries and the time ratio.
+``--protocol-own-arms`` also runs the opt-in ``initial.OWN_ARM_PLACEMENT`` (the upper arm's
+webbing judged against the arm's own forearm, bent elbows where the bone axes meet) on the
+same meshes in the same run, and prints both summaries and the time ratio.
 
 Meshes: the simulated MakeHuman body (drivers.sim) posed by the built-in actions, four body
 shapes; resampled to 10k / 30k / 100k vertices (midpoint subdivision + grid clustering);
@@ -535,11 +535,6 @@ def print_protocol(label: str, scores: list[protocol.CellScore], seconds: float)
     print(f"  largest |mean bias| of any joint: {np.linalg.norm(bias, axis=1).max() * 100:.2f} cm")
 
 
-PREVIOUS_PLACEMENT = dataclasses.replace(
-    init.RingPlacement(), arm_girth_levels=(), elbow_bend_offset=None
-)
-"""The ring placement before issue 11's second round, the ``--protocol-baseline``."""
-
 SUMMARY_JOINTS = (
     Joint.SHOULDER_LEFT,
     Joint.SHOULDER_RIGHT,
@@ -577,11 +572,11 @@ def protocol_main(
     n_frames: int,
     shapes: list[str] | None = None,
     motion_names: list[str] | None = None,
-    baseline: bool = False,
+    own_arms: bool = False,
 ) -> None:
     """The protocol's tables; ``shapes`` / ``motion_names``: a subset of the bodies and
-    motions (still scored leave-one-shape-and-motion-out within the subset); ``baseline``:
-    the previous placement too, same meshes, same run."""
+    motions (still scored leave-one-shape-and-motion-out within the subset); ``own_arms``:
+    ``OWN_ARM_PLACEMENT`` too, same meshes, same run."""
     motions = protocol.available_motions()
     if len(motions) < len(protocol.PROTOCOL_MOTIONS):
         print(f"no BVH data in {protocol.BVH_DIR}: the protocol runs the procedural actions only")
@@ -593,16 +588,16 @@ def protocol_main(
     if shapes is not None and set(shapes) - set(protocol.PROTOCOL_SHAPES):
         unknown = set(shapes) - set(protocol.PROTOCOL_SHAPES)
         raise SystemExit(f"unknown protocol shapes: {', '.join(sorted(unknown))}")
-    previous = None
-    if baseline:
-        previous = _cached_run(
-            None if cache is None else cache.with_suffix(".baseline.npz"),
+    run = _cached_run(cache, shapes, motions, n_frames, init.InitialParams())
+    arms = None
+    if own_arms:
+        arms = _cached_run(
+            None if cache is None else cache.with_suffix(".own-arms.npz"),
             shapes,
             motions,
             n_frames,
-            init.InitialParams(rings=PREVIOUS_PLACEMENT),
+            init.InitialParams(rings=init.OWN_ARM_PLACEMENT),
         )
-    run = _cached_run(cache, shapes, motions, n_frames, init.InitialParams())
     seconds = float(np.mean(run.seconds))
     print(
         f"{len(set(run.shape))} shapes x {len(set(run.motion))} motions, {len(run.cell)} frames "
@@ -626,14 +621,14 @@ def protocol_main(
         ("  + neck-anchored shoulders follow", protocol.score_run(run, True, follow_neck=True)),
     ):
         summary_line(label, scores)
-    if previous is not None:
-        print("\n=== previous placement (baseline), same meshes, same run ===")
-        summary_line("previous: rings alone", protocol.score_run(previous, False))
-        summary_line("previous: + body fit", protocol.score_run(previous, True))
-        before = float(np.mean(previous.seconds))
+    if arms is not None:
+        print("\n=== OWN_ARM_PLACEMENT (opt-in), same meshes, same run ===")
+        summary_line("own arms: rings alone", protocol.score_run(arms, False))
+        summary_line("own arms: + body fit", protocol.score_run(arms, True))
+        after = float(np.mean(arms.seconds))
         print(
-            f"  time per frame: previous {before:.3f} s, now {seconds:.3f} s, "
-            f"ratio {seconds / before:.2f}"
+            f"  time per frame: default {seconds:.3f} s, own arms {after:.3f} s, "
+            f"ratio {after / seconds:.2f}"
         )
     if fit_all:
         from stc_service.skeleton.body_fit import fit_correction
@@ -673,7 +668,7 @@ def main() -> None:
     parser.add_argument("--protocol-shapes", help="comma-separated subset of the bodies")
     parser.add_argument("--protocol-motions", help="comma-separated subset of the motions")
     parser.add_argument(
-        "--protocol-baseline", action="store_true", help="the previous placement too, same run"
+        "--protocol-own-arms", action="store_true", help="OWN_ARM_PLACEMENT too, same run"
     )
     args = parser.parse_args()
     if args.protocol:
@@ -683,7 +678,7 @@ def main() -> None:
             args.protocol_frames,
             args.protocol_shapes.split(",") if args.protocol_shapes else None,
             args.protocol_motions.split(",") if args.protocol_motions else None,
-            args.protocol_baseline,
+            args.protocol_own_arms,
         )
         return
     shapes = list(BODY_SHAPES)

@@ -1,4 +1,4 @@
-"""Arm joints that follow the body in front of the cameras (issue 11, second round).
+"""Arm joints that follow the body in front of the cameras: ``OWN_ARM_PLACEMENT`` (opt-in).
 
 * Shoulders: a heavy or muscular arm is thick all along; judged against a *typical* arm its
   upper-arm rings look webbed and the shoulders fell back to fixed offsets from the neck
@@ -22,9 +22,9 @@ from benchmarks import skeleton_protocol as protocol
 from drivers.sim.actions import make_action
 from drivers.sim.body import PosedBody
 from stc_service.skeleton.initial import (
+    OWN_ARM_PLACEMENT,
     FrameSkeleton,
     InitialParams,
-    RingPlacement,
     initial_skeleton,
     limb_girth,
 )
@@ -34,8 +34,9 @@ from stc_service.skeleton.segment import Limb, segment_body
 
 SHOULDERS = [Joint.SHOULDER_LEFT, Joint.SHOULDER_RIGHT]
 ELBOWS = [Joint.ELBOW_LEFT, Joint.ELBOW_RIGHT]
-TYPICAL_ARM = InitialParams(rings=dataclasses.replace(RingPlacement(), arm_girth_levels=()))
-ELBOW_AT_RING = InitialParams(rings=dataclasses.replace(RingPlacement(), elbow_bend_offset=None))
+OWN_ARMS = InitialParams(rings=OWN_ARM_PLACEMENT)
+TYPICAL_ARM = InitialParams(rings=dataclasses.replace(OWN_ARM_PLACEMENT, arm_girth_levels=()))
+ELBOW_AT_RING = InitialParams(rings=dataclasses.replace(OWN_ARM_PLACEMENT, elbow_bend_offset=None))
 
 
 @functools.cache
@@ -55,7 +56,7 @@ def _errors(sk: FrameSkeleton, truth: np.ndarray, joints: list[Joint]) -> np.nda
 def test_a_heavy_bodys_shoulders_stay_on_its_own_arms() -> None:
     # the protocol's arm-stretch cell starts here: arms rising, clear of the trunk
     posed = _posed("heavy-man", "arm-stretch", 0.7)
-    own = _skeleton(posed)
+    own = _skeleton(posed, OWN_ARMS)
     typical = _skeleton(posed, TYPICAL_ARM)
     own_err, typical_err = (
         _errors(own, posed.joints, SHOULDERS),
@@ -78,7 +79,7 @@ def test_arm_girth_is_measured_against_the_typical_forearm(shape: str, thick: bo
     )
     seg = segment_body(working, params.segment, np.array([0.0, 1.0, 0.0]))
     girths = [
-        limb_girth(seg, limb, params.rings.arm_girth_levels, params.rings)
+        limb_girth(seg, limb, OWN_ARM_PLACEMENT.arm_girth_levels, params.rings)
         for limb in (
             Limb.ARM_L,
             Limb.ARM_R,
@@ -99,7 +100,7 @@ def test_a_bent_elbow_sits_where_its_bone_axes_meet() -> None:
     # arms bent 45-55 degrees, a body the ring levels were not calibrated on
     cell = protocol.make_cell("african-female-young", found[0], n_frames=1, fps=4.0)
     posed_v, truth = cell.vertices[0], cell.truth[0]
-    meet = initial_skeleton(posed_v, cell.faces)
+    meet = initial_skeleton(posed_v, cell.faces, OWN_ARMS)
     ring = initial_skeleton(posed_v, cell.faces, ELBOW_AT_RING)
     meet_err, ring_err = _errors(meet, truth, ELBOWS), _errors(ring, truth, ELBOWS)
     print(f"\nbent elbows: axes {meet_err * 100} cm, rings {ring_err * 100} cm")

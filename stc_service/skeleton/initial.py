@@ -12,9 +12,9 @@ and places the joints:
   (its ring slides up the thigh as the knee bends); shoulder_center on the line from the
   head's centre through a low neck ring (the rings tilt with the head).  Hips come from
   the thigh axis line (the rings near the crotch are the webbed ones); shoulders from the
-  upper-arm axis line, or, when those rings are webbed (wider than the arm's own forearm
-  says they should be), from the neck in the trunk frame; a bent elbow, like a knee, where
-  its two bone axes meet;
+  upper-arm axis line, or, when those rings are webbed, from the neck in the trunk frame
+  (``OWN_ARM_PLACEMENT``, opt-in: webbing judged against the arm's own forearm, and a bent
+  elbow, like a knee, where its two bone axes meet);
   hip_center and spine from calibrated offsets in the trunk frame.  Constants in
   :class:`RingPlacement`, calibrated on the MakeHuman body
   (``benchmarks/bench_skeleton.py --calibrate``).  Then the trunk joints, the head and the
@@ -138,14 +138,23 @@ class RingPlacement:
     shoulder_source: Literal["auto", "axis", "trunk"] = "auto"
     """shoulders from the upper-arm axis, from the neck and trunk frame, or (auto) from the
     axis unless its rings are webbed to the trunk"""
-    arm_girth_levels: tuple[float, ...] = (0.30, 0.40)
+    arm_girth_levels: tuple[float, ...] = ()
     """forearm levels whose rings measure the arm's own girth (``limb_girth``); the upper
-    arm's webbing test and trim (shoulders, bent elbows) scale with it.  Empty: the typical
-    profile alone (before issue 11's second round)"""
+    arm's webbing test and trim (shoulders, bent elbows) scale with it.  Empty (default): the
+    typical profile alone.  ``OWN_ARM_PLACEMENT`` turns it on: better on clean meshes of
+    heavy bodies, worse on visual hulls, which thicken every limb (docs/skeleton-method.md)"""
     forearm_axis: tuple[float, float] = (0.30, 0.45)
-    elbow_bend_offset: tuple[float, float] | None = (0.0, 0.0)
-    """(forearm, upper arm) axis shifts of a bent elbow, as ``knee_bend_offset`` (not fitted:
-    an arm's centroids lie on its bones); None: the elbow stays at its ring"""
+    elbow_bend_offset: tuple[float, float] | None = None
+    """(forearm, upper arm) axis shifts of a bent elbow, as ``knee_bend_offset`` (zero in
+    ``OWN_ARM_PLACEMENT``, not fitted: an arm's centroids lie on its bones); None (default):
+    the elbow stays at its ring"""
+
+
+OWN_ARM_PLACEMENT = RingPlacement(arm_girth_levels=(0.30, 0.40), elbow_bend_offset=(0.0, 0.0))
+"""Opt-in: the upper arm's webbing judged against the arm's own forearm, and bent elbows
+where the forearm and upper-arm axes meet.  Held out on clean meshes (15 bodies x 9 motions)
+MPJPE 1.93 -> 1.74 cm; on visual hulls and the live preview's hull 0.1-0.6 cm worse, hence
+not the default (docs/skeleton-method.md)."""
 
 
 @dataclass(frozen=True)
