@@ -15,7 +15,10 @@ then the per-shape and per-motion means, the worst cell, and the per-joint bias 
 body frame, for the ring placement alone ("today") and with the body-fit correction fitted
 without the cell's shape and motion.  ``--protocol-cache FILE`` keeps the per-frame skeletons
 between runs; ``--fit-all`` prints the correction fitted on every cell (the shipped one);
-``--protocol-shapes a,b,c`` / ``--protocol-motions x,y`` run a subset while iterating.
+``--protocol-shapes a,b,c`` / ``--protocol-motions x,y`` run a subset while iterating;
+``--protocol-own-arms`` also runs the opt-in ``initial.OWN_ARM_PLACEMENT`` (the upper arm's
+webbing judged against the arm's own forearm, bent elbows where the bone axes meet) on the
+same meshes in the same run, and prints both summaries and the time ratio.
 
 Meshes: the simulated MakeHuman body (drivers.sim) posed by the built-in actions, four body
 shapes; resampled to 10k / 30k / 100k vertices (midpoint subdivision + grid clustering);
@@ -569,9 +572,11 @@ def protocol_main(
     n_frames: int,
     shapes: list[str] | None = None,
     motion_names: list[str] | None = None,
+    own_arms: bool = False,
 ) -> None:
     """The protocol's tables; ``shapes`` / ``motion_names``: a subset of the bodies and
-    motions (still scored leave-one-shape-and-motion-out within the subset)."""
+    motions (still scored leave-one-shape-and-motion-out within the subset); ``own_arms``:
+    ``OWN_ARM_PLACEMENT`` too, same meshes, same run."""
     motions = protocol.available_motions()
     if len(motions) < len(protocol.PROTOCOL_MOTIONS):
         print(f"no BVH data in {protocol.BVH_DIR}: the protocol runs the procedural actions only")
@@ -583,13 +588,16 @@ def protocol_main(
     if shapes is not None and set(shapes) - set(protocol.PROTOCOL_SHAPES):
         unknown = set(shapes) - set(protocol.PROTOCOL_SHAPES)
         raise SystemExit(f"unknown protocol shapes: {', '.join(sorted(unknown))}")
-    if cache is not None and cache.is_file():
-        run = protocol.ProtocolRun.load(cache)
-        print(f"per-frame skeletons read from {cache}")
-    else:
-        run = protocol.run_protocol(shapes=shapes, motions=motions, n_frames=n_frames)
-        if cache is not None:
-            run.save(cache)
+    run = _cached_run(cache, shapes, motions, n_frames, init.InitialParams())
+    arms = None
+    if own_arms:
+        arms = _cached_run(
+            None if cache is None else cache.with_suffix(".own-arms.npz"),
+            shapes,
+            motions,
+            n_frames,
+            init.InitialParams(rings=init.OWN_ARM_PLACEMENT),
+        )
     seconds = float(np.mean(run.seconds))
     print(
         f"{len(set(run.shape))} shapes x {len(set(run.motion))} motions, {len(run.cell)} frames "
@@ -613,11 +621,37 @@ def protocol_main(
         ("  + neck-anchored shoulders follow", protocol.score_run(run, True, follow_neck=True)),
     ):
         summary_line(label, scores)
+    if arms is not None:
+        print("\n=== OWN_ARM_PLACEMENT (opt-in), same meshes, same run ===")
+        summary_line("own arms: rings alone", protocol.score_run(arms, False))
+        summary_line("own arms: + body fit", protocol.score_run(arms, True))
+        after = float(np.mean(arms.seconds))
+        print(
+            f"  time per frame: default {seconds:.3f} s, own arms {after:.3f} s, "
+            f"ratio {after / seconds:.2f}"
+        )
     if fit_all:
         from stc_service.skeleton.body_fit import fit_correction
 
         print("\nfitted on every cell (the shipped correction):")
         print(fit_correction(run.joints, run.features, run.truth))
+
+
+def _cached_run(
+    cache: Path | None,
+    shapes: list[str] | None,
+    motions: tuple[protocol.MotionSource, ...],
+    n_frames: int,
+    params: init.InitialParams,
+) -> protocol.ProtocolRun:
+    """The per-frame skeletons of the protocol, read from ``cache`` when it exists."""
+    if cache is not None and cache.is_file():
+        print(f"per-frame skeletons read from {cache}")
+        return protocol.ProtocolRun.load(cache)
+    run = protocol.run_protocol(shapes=shapes, motions=motions, n_frames=n_frames, params=params)
+    if cache is not None:
+        run.save(cache)
+    return run
 
 
 def main() -> None:
@@ -633,6 +667,9 @@ def main() -> None:
     parser.add_argument("--fit-all", action="store_true", help="print the shipped correction")
     parser.add_argument("--protocol-shapes", help="comma-separated subset of the bodies")
     parser.add_argument("--protocol-motions", help="comma-separated subset of the motions")
+    parser.add_argument(
+        "--protocol-own-arms", action="store_true", help="OWN_ARM_PLACEMENT too, same run"
+    )
     args = parser.parse_args()
     if args.protocol:
         protocol_main(
@@ -641,6 +678,7 @@ def main() -> None:
             args.protocol_frames,
             args.protocol_shapes.split(",") if args.protocol_shapes else None,
             args.protocol_motions.split(",") if args.protocol_motions else None,
+            args.protocol_own_arms,
         )
         return
     shapes = list(BODY_SHAPES)
