@@ -14,7 +14,8 @@ plate's hue is a shadow, fixed thresholds, no cross-view filling, no hull check)
 ``previous`` (the code before the second pass: thresholds in proportion to the noise, floor
 vote 1.6 m around the volume with no limit on a pixel's own ratio and no first-pass body,
 no trimming) and ``now`` (the defaults), all in the same run; both fill across views only
-when the unfilled hull collapses. The last lines give, per method, how many frames meet
+when the unfilled hull collapses, at the tolerances of ``FillParams.collapse_fractions`` in
+turn (``pipeline.reconstruction_attempts``). The last lines give, per method, how many frames meet
 the issue's targets (<= 1 % per view, <= 0.6 cm, skeleton <= 1.5 cm).
 
     python benchmarks/bench_appearance.py [--cases 0 1 2] [--frames 1] [--mesh]
@@ -40,6 +41,7 @@ from stc_service.reconstruction.pipeline import (
     FrameMesh,
     ReconstructionParams,
     reconstruct_frame,
+    reconstruction_attempts,
     silhouettes_of,
 )
 from stc_service.skeleton.initial import initial_skeleton
@@ -85,25 +87,19 @@ def silhouette_errors(
 def reconstruct_with_silhouettes(
     frame: RenderedFrame, cameras: tuple[CameraCalib, ...], params: ReconstructionParams
 ) -> tuple[FrameMesh | ReconstructionError, dict[str, np.ndarray]]:
-    """The mesh (or the failure) and the silhouettes ``reconstruct_frame`` meshed: with
-    ``fill_only_on_collapse``, the unfilled ones unless their hull collapses."""
-    used = params
-    try:
-        if params.fill is not None and params.fill_only_on_collapse:
-            used = replace(params, fill=None)
-            try:
-                result: FrameMesh | ReconstructionError = reconstruct_frame(
-                    frame.images, frame.plates, cameras, used
-                )
-            except ReconstructionError as exc:
-                if exc.reason is not FailureReason.HULL_COLLAPSED:
-                    raise
-                used = params
-                result = reconstruct_frame(frame.images, frame.plates, cameras, used)
-        else:
+    """The mesh (or the failure) and the silhouettes ``reconstruct_frame`` meshed: the
+    attempts of ``reconstruction_attempts`` in turn while the hull collapses."""
+    attempts = reconstruction_attempts(params)
+    used = attempts[0]
+    result: FrameMesh | ReconstructionError
+    for used in attempts:
+        try:
             result = reconstruct_frame(frame.images, frame.plates, cameras, used)
-    except ReconstructionError as exc:
-        result = exc
+            break
+        except ReconstructionError as exc:
+            result = exc
+            if exc.reason is not FailureReason.HULL_COLLAPSED:
+                break
     masks, _ = silhouettes_of(frame.images, frame.plates, cameras, used, {})
     return result, masks
 

@@ -206,6 +206,22 @@ def test_status_page_live_capture_and_viewer(browser_page: object, tmp_path: Pat
             timeout=10_000,
         )
         assert page.is_visible("#overlay-image")  # type: ignore[attr-defined]
+        # a take whose frames failed: the row says why and links the failed frame's sheet
+        stopped = records[1].id
+        reason = "silhouettes disagree: the hull fell apart (0.41 m tall), 31 views miss the trunk"
+        pipeline.on_event(
+            JobEvent("frame_error", stopped, frame=1, stage="reconstruct", message=reason)
+        )
+        pipeline.on_event(JobEvent("failed", stopped, message="every frame failed"))
+        link = f'#sequences tr[data-sequence="{stopped}"] a.contact-sheet'
+        page.wait_for_selector(link, timeout=20_000)  # type: ignore[attr-defined]
+        row = page.text_content(f'#sequences tr[data-sequence="{stopped}"]')  # type: ignore[attr-defined]
+        assert f"frame 1 (reconstruct): {reason}" in row
+        sheet_href = page.get_attribute(link, "href")  # type: ignore[attr-defined]
+        assert sheet_href == f"/sequences/{stopped}/frames/1/contact-sheet"
+        sheet = httpx.get(f"{url}{sheet_href}", timeout=120)
+        assert sheet.status_code == 200 and sheet.content.startswith(b"\x89PNG")
+        assert sheet.headers["x-stc-verdict"]
         ARTIFACTS.mkdir(exist_ok=True)
         page.screenshot(path=str(ARTIFACTS / "status-page.png"), full_page=True)  # type: ignore[attr-defined]
 

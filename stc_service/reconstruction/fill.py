@@ -60,6 +60,18 @@ class FillParams:
     min_view_gap: float = 0.05
     """... but a view missing at least this fraction is filled all the same (one view that
     lost a limb while the others are whole)."""
+    collapse_fractions: tuple[float, ...] = (0.1, 0.33, 0.5)
+    """With ``ReconstructionParams.fill_only_on_collapse``: the tolerances
+    (``missed_fraction``) tried in turn, each a reconstruction of its own, until the hull
+    no longer collapses. Clothing of the backdrop's hue or black on a black floor vanishes
+    in every view with that backdrop behind it (a third of the rig and more), which a
+    tenth cannot fill; a larger tolerance closes concavities more views see open, so it is
+    tried only when the smaller one left the hull collapsed (docs/appearance.md)."""
+
+    def __post_init__(self) -> None:
+        fractions = (self.missed_fraction, *self.collapse_fractions)
+        if not all(0 <= f < 1 for f in fractions):
+            raise ValueError("FillParams: missed_fraction and collapse_fractions in [0, 1)")
 
 
 def hull_projection(hull: VoxelField, cam: CameraCalib) -> np.ndarray:

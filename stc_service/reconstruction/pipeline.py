@@ -91,9 +91,11 @@ class ReconstructionParams:
     consistency : the hull-collapse check; None skips it
     fill : cross-view filling of the silhouettes (``fill.py``); None skips it
     fill_only_on_collapse : reconstruct without the filling first and fill only when that
-        hull collapses (``HULL_COLLAPSED``): always filling fuses arms held at the sides into
-        the trunk at 1/8 scale and adds 0.6 % wrong pixels in the default studio, while the
-        filling is what rescues a suit of the backdrop's hue (docs/appearance.md)
+        hull collapses (``HULL_COLLAPSED``), with the tolerances of
+        ``fill.collapse_fractions`` in turn (``reconstruction_attempts``): always filling
+        fuses arms held at the sides into the trunk at 1/8 scale and adds 0.6 % wrong pixels
+        in the default studio, while the filling is what rescues a suit of the backdrop's
+        hue (docs/appearance.md)
     coarse_to_fine : silhouettes from a two-level image pyramid, full resolution only on a
         window around the person (``coarse_to_fine.py``); None = every stage on the whole
         image. A frame that needs the cross-view fill is segmented on the whole image.
@@ -479,14 +481,29 @@ def reconstruct_frame(
         NO_PERSON, OUTSIDE_VOLUME, MESHING_FAILED)
     """
     params = params or ReconstructionParams()
+    attempts = reconstruction_attempts(params)
+    for attempt in attempts[:-1]:
+        try:
+            return _reconstruct_once(images, backgrounds, cameras, attempt)
+        except ReconstructionError as exc:
+            if exc.reason is not FailureReason.HULL_COLLAPSED:
+                raise
+    return _reconstruct_once(images, backgrounds, cameras, attempts[-1])
+
+
+def reconstruction_attempts(params: ReconstructionParams) -> list[ReconstructionParams]:
+    """The parameters :func:`reconstruct_frame` tries in turn while the hull collapses:
+    with ``fill_only_on_collapse``, no fill first, then the fill at each of
+    ``fill.collapse_fractions``; otherwise ``params`` alone. Each is one reconstruction
+    (``fill_only_on_collapse`` off)."""
     if params.fill is None or not params.fill_only_on_collapse:
-        return _reconstruct_once(images, backgrounds, cameras, params)
-    try:
-        return _reconstruct_once(images, backgrounds, cameras, replace(params, fill=None))
-    except ReconstructionError as exc:
-        if exc.reason is not FailureReason.HULL_COLLAPSED:
-            raise
-    return _reconstruct_once(images, backgrounds, cameras, params)
+        return [params]
+    fill = params.fill
+    once = replace(params, fill_only_on_collapse=False)
+    return [replace(once, fill=None)] + [
+        replace(once, fill=replace(fill, missed_fraction=f))
+        for f in (fill.collapse_fractions or (fill.missed_fraction,))
+    ]
 
 
 def _reconstruct_once(

@@ -31,14 +31,19 @@ from stc_service.reconstruction.silhouette import signed_distance
 class TrimParams:
     """Trimming to the tolerant hull.
 
-    missed_fraction : the tolerant hull's points may fall outside this fraction of views
+    missed_fraction : the tolerant hull's points may fall outside this fraction of views.
+        A shadow one or a few views keep is outside any such hull; a tenth (the fill's)
+        also dropped black trousers on a black floor from the views that saw them, because
+        the views with the dark wall behind (more than a tenth) miss them: dark two-piece
+        46 % -> 22 % wrong pixels (median view) at 0.4, the hard-light black suit 1.9 % either
+        way (docs/appearance.md)
     dilate_px : the hull's projection is grown by this many pixels first
     voxel_size : finest voxel of the tolerant hull, metres (fine enough for fingers)
     levels : resolutions of the coarse-to-fine hull
     min_views : with fewer views the tolerant hull tolerates nothing: no trimming
     """
 
-    missed_fraction: float = 0.1
+    missed_fraction: float = 0.4
     dilate_px: int = 2
     voxel_size: float = 0.01
     levels: int = 4

@@ -102,6 +102,7 @@ async function loadSequences() {
       b.addEventListener("click", () => loadSkeleton(s.id, stage));
       td.appendChild(b);
     }
+    if (s.status === "failed") showFailure(s.id, td);
     tr.appendChild(td);
     return { tr, s, stage };
   });
@@ -110,6 +111,25 @@ async function loadSequences() {
     const done = rows.find((r) => r.stage && r.s.status === "done") || rows.find((r) => r.stage);
     if (done) loadSkeleton(done.s.id, done.stage);
   }
+}
+
+// A failed take: why (the sequence's message), and the contact sheet of its first failed
+// frame (every view's silhouette and the hull's outline: where the views disagree).
+async function showFailure(id, td) {
+  const { ok, body } = await api(`/sequences/${id}`);
+  if (!ok) return;
+  const why = document.createElement("span");
+  why.className = "failure";
+  const first = body.frame_errors[0];
+  why.textContent = first ? `frame ${first.frame} (${first.stage}): ${first.message}` : body.message;
+  td.appendChild(why);
+  if (!first) return;
+  const link = document.createElement("a");
+  link.className = "contact-sheet";
+  link.href = `/sequences/${id}/frames/${first.frame}/contact-sheet`;
+  link.target = "_blank";
+  link.textContent = "contact sheet";
+  td.append(" ", link);
 }
 
 async function loadSkeleton(id, stage) {
