@@ -27,6 +27,7 @@ from stc_service.reconstruction.hull import SilhouetteView, visual_hull
 from stc_service.reconstruction.pipeline import (
     ReconstructionParams,
     reconstruct_frame,
+    reconstruction_attempts,
     silhouettes_of,
 )
 
@@ -128,8 +129,14 @@ def test_a_trunk_missing_from_most_views_fails_as_a_collapsed_hull(rig_and_param
         image = images[cam_id].copy()
         image[trunk[cam_id]] = frame.plates[cam_id][trunk[cam_id]]
         images[cam_id] = image
+    # the most tolerant fill only: a larger tolerance keeps more, so if it collapses the
+    # smaller ones of the default ladder do too (two reconstructions instead of four)
+    assert params.fill is not None
+    most_tolerant = replace(
+        params, fill=replace(params.fill, collapse_fractions=(max(params.fill.collapse_fractions),))
+    )
     with pytest.raises(ReconstructionError) as caught:
-        reconstruct_frame(images, frame.plates, cameras, params)
+        reconstruct_frame(images, frame.plates, cameras, most_tolerant)
     assert caught.value.reason is FailureReason.HULL_COLLAPSED
     assert "silhouettes disagree: the hull fell apart" in str(caught.value)
     n_missing = int(str(caught.value).split(" views miss the trunk")[0].rsplit(" ", 1)[1])
@@ -192,3 +199,34 @@ def test_the_black_suit_in_front_of_its_own_shadow_stays_the_person(  # type: ig
     assert missing_before > 0.025 and worst_before > 0.5
     assert missing_after < 0.6 * missing_before and missing_after < 0.02
     assert extra_after < 0.01 and worst_after < 0.15
+
+
+def test_a_collapsed_hull_is_filled_at_a_larger_tolerance_until_it_holds(  # type: ignore[no-untyped-def]
+    rig_and_params,
+) -> None:
+    """Hard light on a mottled suit: its darker patches vanish in more views than the
+    fill's first tenth tolerates, so that hull still falls apart; the next rung (a third)
+    fills it and the hull holds."""
+    rig, cameras, params = rig_and_params
+    attempts = reconstruction_attempts(params)
+    assert attempts[0].fill is None  # no fill unless the hull collapses
+    assert [a.fill.missed_fraction for a in attempts[1:] if a.fill] == [0.1, 0.33, 0.5]
+    assert not any(a.fill_only_on_collapse for a in attempts)  # each one reconstruction
+    (frame,) = render_case(SweepCase("hard-light", "mottled", "broad"), rig, [1.0])
+    outcome = {}
+    for attempt in attempts[1:3]:
+        assert attempt.fill is not None
+        masks, sdfs = silhouettes_of(frame.images, frame.plates, cameras, attempt, {})
+        views = [SilhouetteView(cam, sdfs[cam.id]) for cam in cameras]
+        hull = visual_hull(views, params.volume, params.hull)
+        try:
+            check_hull(hull, views, params.volume)
+            held = True
+        except ReconstructionError as exc:
+            assert exc.reason is FailureReason.HULL_COLLAPSED
+            held = False
+        outcome[attempt.fill.missed_fraction] = (held, *_errors(masks, frame.masks))
+    assert outcome[0.1][0] is False and outcome[0.33][0] is True, outcome
+    missing_tenth, missing_third = outcome[0.1][1], outcome[0.33][1]
+    assert missing_third < 0.6 * missing_tenth, outcome
+    assert outcome[0.33][2] < 0.06, outcome  # what the larger tolerance adds wrongly
