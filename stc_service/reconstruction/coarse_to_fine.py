@@ -33,6 +33,8 @@ from stc_service.reconstruction.hull import SilhouetteView, VolumeBox
 from stc_service.reconstruction.shadow import (
     FloorShadow,
     FloorShadowParams,
+    body_hull,
+    body_in_view,
     floor_shadow,
     shadow_allowed,
     shadow_cells_in_view,
@@ -215,6 +217,7 @@ def coarse_to_fine_silhouettes(
             small, small_bg, [small_cam[c.id] for c in cameras], volume, coarse_scale, shadow_params
         )
     out: dict[str, WindowSilhouette] = {}
+    fine_allowed: dict[str, np.ndarray | None] = {}
     for cam in cameras:
         shape = images[cam.id].shape[:2]
         try:
@@ -233,19 +236,61 @@ def coarse_to_fine_silhouettes(
                     empty, signed_distance(empty), (slice(0, 1), slice(0, 1)), shape
                 )
                 continue
-            fine = _decided(
+            allowed = _allowed(
                 images[cam.id][window],
                 backgrounds[cam.id][window],
                 window_camera(cam, window),
-                silhouette_params.scaled(fine_scale[cam.id]),
                 shadow,
                 shadow_params,
+            )
+            fine = silhouette(
+                images[cam.id][window],
+                backgrounds[cam.id][window],
+                silhouette_params.scaled(fine_scale[cam.id]),
+                allowed,
             )
         except SilhouetteError as exc:
             reject(cam, f"camera {cam.id}: {exc}")
             continue
+        fine_allowed[cam.id] = allowed
         out[cam.id] = WindowSilhouette(fine, signed_distance(fine), window, shape)
+    if shadow is not None and shadow_params is not None:
+        scaled = {c.id: silhouette_params.scaled(fine_scale[c.id]) for c in cameras}
+        _second_pass(images, backgrounds, cameras, volume, scaled, shadow_params, out, fine_allowed)
     return out
+
+
+def _second_pass(
+    images: Mapping[str, np.ndarray],
+    backgrounds: Mapping[str, np.ndarray],
+    cameras: Sequence[CameraCalib],
+    volume: VolumeBox,
+    scaled: Mapping[str, SilhouetteParams],
+    shadow_params: FloorShadowParams,
+    windows: dict[str, WindowSilhouette],
+    allowed_of: Mapping[str, np.ndarray | None],
+) -> None:
+    """``pipeline._second_pass`` on the windows, in place: a window where the first pass
+    let a pixel of the first pass's body (``shadow.body_hull``) be the floor shadow is
+    segmented again with the body's pixels no shadow."""
+    used = [c for c in cameras if c.id in windows]
+    hull = body_hull([windows[c.id].view(c) for c in used], volume, shadow_params)
+    if hull is None:
+        return
+    for cam in used:
+        allowed, found = allowed_of.get(cam.id), windows[cam.id]
+        if allowed is None:
+            continue
+        # the whole view, then its window: a hull point outside the window must not be
+        # clipped onto its border
+        body = body_in_view(hull, cam, shadow_params)[found.window]
+        if not (allowed & body & ~found.mask).any():
+            continue
+        window = found.window
+        mask = silhouette(
+            images[cam.id][window], backgrounds[cam.id][window], scaled[cam.id], allowed & ~body
+        )
+        windows[cam.id] = WindowSilhouette(mask, signed_distance(mask), window, found.image_shape)
 
 
 def _decided(
@@ -257,10 +302,20 @@ def _decided(
     shadow_params: FloorShadowParams | None,
 ) -> np.ndarray:
     """``silhouette.silhouette`` with the floor shadow's allowed pixels of this image."""
-    allowed = None
-    if shadow is not None:
-        allowed = shadow_allowed_near_cells(cam, image, plate, shadow, shadow_params)
-    return silhouette(image, plate, params, allowed)
+    return silhouette(image, plate, params, _allowed(image, plate, cam, shadow, shadow_params))
+
+
+def _allowed(
+    image: np.ndarray,
+    plate: np.ndarray,
+    cam: CameraCalib,
+    shadow: FloorShadow | None,
+    shadow_params: FloorShadowParams | None,
+) -> np.ndarray | None:
+    """Where this image's darker pixels may be the floor shadow (None: nowhere known)."""
+    if shadow is None:
+        return None
+    return shadow_allowed_near_cells(cam, image, plate, shadow, shadow_params)
 
 
 def shadow_allowed_near_cells(

@@ -29,7 +29,13 @@ from scipy import ndimage
 from stc_service.reconstruction.calib import CameraCalib
 from stc_service.reconstruction.errors import ReconstructionError
 from stc_service.reconstruction.fill import hull_projection
-from stc_service.reconstruction.hull import HullParams, SilhouetteView, VolumeBox, visual_hull
+from stc_service.reconstruction.hull import (
+    HullParams,
+    SilhouetteView,
+    VolumeBox,
+    VoxelField,
+    visual_hull,
+)
 from stc_service.reconstruction.silhouette import as_rgb_float
 
 
@@ -296,25 +302,37 @@ def body_projections(
     """
     params = params or FloorShadowParams()
     views = [SilhouetteView(cam, sdfs[cam.id]) for cam in cameras if cam.id in sdfs]
-    if params.body_missed_fraction is None or not views:
+    hull = body_hull(views, volume, params)
+    if hull is None:
         return {}
+    return {view.camera.id: body_in_view(hull, view.camera, params) for view in views}
+
+
+def body_hull(
+    views: Sequence[SilhouetteView], volume: VolumeBox, params: FloorShadowParams
+) -> VoxelField | None:
+    """The first pass's tolerant hull (``body_missed_fraction``), None when there is none
+    (no first pass, too few views, nobody)."""
+    if params.body_missed_fraction is None or not views:
+        return None
     k = int(params.body_missed_fraction * len(views))
     hull_params = HullParams(
         voxel_size=params.body_voxel_size, levels=3, max_missed_views=k, min_views=k + 1
     )
     try:
-        hull = visual_hull(views, volume, hull_params)
+        return visual_hull(views, volume, hull_params)
     except ReconstructionError:
-        return {}
-    out: dict[str, np.ndarray] = {}
+        return None
+
+
+def body_in_view(hull: VoxelField, cam: CameraCalib, params: FloorShadowParams) -> np.ndarray:
+    """``hull``'s projection into ``cam`` shrunk by ``body_erode_px``: (H, W) bool."""
+    seen = hull_projection(hull, cam)
     r = params.body_erode_px
-    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)) if r else None
-    for view in views:
-        seen = hull_projection(hull, view.camera)
-        if kernel is not None:
-            seen = np.asarray(cv2.erode(seen.astype(np.uint8), kernel)).astype(bool)
-        out[view.camera.id] = seen
-    return out
+    if r:
+        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+        seen = np.asarray(cv2.erode(seen.astype(np.uint8), kernel)).astype(bool)
+    return seen
 
 
 def shadow_like(
