@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,8 +22,13 @@ import pytest
 from benchmarks import skeleton_protocol as protocol
 from drivers.sim.actions import make_action
 from drivers.sim.body import PosedBody
+from stc_service.export.ply import VISUAL_HULL_COMMENT, write_ply
+from stc_service.jobs.meshes import is_visual_hull, read_mesh
+from stc_service.jobs.params import MeshReading, PipelineParams
+from stc_service.jobs.tasks import mesh_task
 from stc_service.skeleton.initial import (
     OWN_ARM_PLACEMENT,
+    SURFACE_PARAMS,
     FrameSkeleton,
     InitialParams,
     initial_skeleton,
@@ -106,3 +112,32 @@ def test_a_bent_elbow_sits_where_its_bone_axes_meet() -> None:
     print(f"\nbent elbows: axes {meet_err * 100} cm, rings {ring_err * 100} cm")
     assert meet_err.max() < 0.015
     assert ring_err.min() > 0.018  # the ring slid up the upper arm
+
+
+def test_an_imported_surface_gets_its_own_arms_and_a_reconstruction_the_default(
+    tmp_path: Path,
+) -> None:
+    """The worker's mesh task (``stc skeleton``, the API's mesh import) places the arms of
+    a surface against their own girth; our visual hulls keep the defaults."""
+    posed = _posed("heavy-man", "arm-stretch", 0.7)
+    mesh_path = tmp_path / "000000.ply"
+    write_ply(mesh_path, posed.vertices.astype(np.float64), posed.faces)
+    outcome = mesh_task(str(mesh_path), 0, str(tmp_path / "out"), PipelineParams(mesh_folder="."))
+    assert outcome.ok, outcome.problems
+    joints = outcome.joints_array()
+    errors = np.linalg.norm(joints[SHOULDERS] - posed.joints[SHOULDERS], axis=1)
+    assert errors.max() < 0.025  # own arms 1.8 cm; the default's neck anchor 2.7 cm
+    # the same body written as our reconstruction writes its meshes: the default placement
+    hull_path = tmp_path / "hull" / "000000.ply"
+    hull_path.parent.mkdir()
+    write_ply(hull_path, posed.vertices.astype(np.float64), posed.faces, VISUAL_HULL_COMMENT)
+    assert is_visual_hull(hull_path) and not is_visual_hull(mesh_path)
+    as_hull = mesh_task(str(hull_path), 0, str(tmp_path / "out_hull"), PipelineParams())
+    read_back = read_mesh(hull_path, MeshReading())
+    default = initial_skeleton(*read_back, None).joints
+    assert np.allclose(as_hull.joints_array(), default, atol=1e-6, equal_nan=True)
+    assert not np.allclose(as_hull.joints_array(), joints, atol=1e-3, equal_nan=True)
+    assert PipelineParams().skeleton_for("surface") is SURFACE_PARAMS
+    assert PipelineParams().skeleton_for("hull") is None  # initial_skeleton's defaults
+    chosen = InitialParams(correction=None)
+    assert PipelineParams(skeleton=chosen).skeleton_for("surface") is chosen

@@ -8,14 +8,20 @@ import numpy as np
 
 from stc_service.fileio import atomic_write_bytes
 
+VISUAL_HULL_COMMENT = "generator stc-capture visual hull"
+"""The header comment of the meshes this product reconstructs: a visual hull thickens every
+limb, and the skeleton core treats such a mesh as one (``jobs.meshes.is_visual_hull``)."""
 
-def ply_bytes(vertices: np.ndarray, faces: np.ndarray) -> bytes:
-    """vertices : (V, 3) float, faces : (F, 3) int -> binary little-endian PLY."""
+
+def ply_bytes(vertices: np.ndarray, faces: np.ndarray, comment: str = "") -> bytes:
+    """vertices : (V, 3) float, faces : (F, 3) int -> binary little-endian PLY, with a
+    header ``comment`` line where given."""
     vertices = np.ascontiguousarray(vertices, dtype="<f4")
     faces = np.asarray(faces, dtype="<i4")
     header = (
         "ply\nformat binary_little_endian 1.0\n"
-        f"element vertex {len(vertices)}\nproperty float x\nproperty float y\nproperty float z\n"
+        + (f"comment {comment}\n" if comment else "")
+        + f"element vertex {len(vertices)}\nproperty float x\nproperty float y\nproperty float z\n"
         f"element face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n"
     ).encode("ascii")
     face_rec = np.empty(len(faces), dtype=[("n", "u1"), ("idx", "<i4", (3,))])
@@ -24,5 +30,5 @@ def ply_bytes(vertices: np.ndarray, faces: np.ndarray) -> bytes:
     return header + vertices.tobytes() + face_rec.tobytes()
 
 
-def write_ply(path: Path, vertices: np.ndarray, faces: np.ndarray) -> None:
-    atomic_write_bytes(Path(path), ply_bytes(vertices, faces))
+def write_ply(path: Path, vertices: np.ndarray, faces: np.ndarray, comment: str = "") -> None:
+    atomic_write_bytes(Path(path), ply_bytes(vertices, faces, comment))

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from stc_service.export.ply import VISUAL_HULL_COMMENT
 from stc_service.jobs.errors import JobInputError
 from stc_service.jobs.params import UNIT_TO_METRES, MeshReading
 
@@ -35,6 +36,18 @@ def list_mesh_files(mesh_dir: Path) -> list[Path]:
     if not files:
         raise MeshReadError(f"{mesh_dir}: no .ply or .obj files")
     return files
+
+
+def is_visual_hull(path: Path) -> bool:
+    """The mesh file is one this product reconstructed (its PLY header says so:
+    ``VISUAL_HULL_COMMENT``), not a body's own surface."""
+    try:
+        with Path(path).open("rb") as file:
+            head = file.read(1024)
+    except OSError:
+        return False
+    header = head.split(b"end_header", 1)[0]
+    return f"comment {VISUAL_HULL_COMMENT}\n".encode() in header
 
 
 def to_world(vertices: np.ndarray, reading: MeshReading) -> np.ndarray:

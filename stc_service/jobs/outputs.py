@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from stc_service.export.ply import write_ply
+from stc_service.export.ply import VISUAL_HULL_COMMENT, write_ply
 from stc_service.export.provenance import Provenance
 from stc_service.export.skeleton_json import write_skeleton
 from stc_service.fileio import atomic_write_json
@@ -44,9 +44,10 @@ class JobOutputs:
         return self.root / f"skeleton_{stage}.json"
 
     def write_mesh(self, index: int, vertices: np.ndarray, faces: np.ndarray) -> Path:
-        """vertices : (V, 3) float world metres, faces : (F, 3) int -> the frame's PLY."""
+        """vertices : (V, 3) float world metres, faces : (F, 3) int -> the frame's PLY
+        (marked as a visual hull: ``VISUAL_HULL_COMMENT``)."""
         path = self.mesh_path(index)
-        write_ply(path, vertices, faces)
+        write_ply(path, vertices, faces, VISUAL_HULL_COMMENT)
         return path
 
     def write_outcome(self, outcome: FrameOutcome) -> Path:

@@ -7,7 +7,7 @@ from typing import Literal
 
 from stc_service.reconstruction.pipeline import ReconstructionParams
 from stc_service.skeleton.align import AlignParams
-from stc_service.skeleton.initial import InitialParams
+from stc_service.skeleton.initial import SURFACE_PARAMS, InitialParams
 from stc_service.skeleton.temporal import AdjustParams
 
 UpAxis = Literal["z", "y"]
@@ -72,6 +72,13 @@ class PipelineParams:
                 f"mesh_folder must be a relative folder inside the output directory, "
                 f"got {self.mesh_folder!r}"
             )
+
+    def skeleton_for(self, source: Literal["hull", "surface"]) -> InitialParams | None:
+        """The initial skeleton's settings for meshes from our reconstruction (``hull``) or
+        imported surfaces (``surface``): ``skeleton`` where set, else that source's own."""
+        if self.skeleton is not None:
+            return self.skeleton
+        return SURFACE_PARAMS if source == "surface" else None
 
     def with_strict_views(self, strict: bool) -> PipelineParams:
         """These parameters with an unusable view failing its frame (``strict``) or dropped

@@ -20,11 +20,12 @@ import numpy as np
 
 from stc_service.jobs import stages
 from stc_service.jobs.capture_io import CaptureFrame, open_capture
-from stc_service.jobs.meshes import read_mesh
+from stc_service.jobs.meshes import is_visual_hull, read_mesh
 from stc_service.jobs.outcome import FrameOutcome, points_from_array
 from stc_service.jobs.outputs import JobOutputs
 from stc_service.jobs.params import PipelineParams
 from stc_service.reconstruction.pipeline import FrameMesh, reconstruct_frame
+from stc_service.skeleton.initial import InitialParams
 from stc_service.skeleton.sequence import SkeletonSequence
 
 log = logging.getLogger(__name__)
@@ -67,7 +68,7 @@ def _skeleton_outcome(
     mesh: tuple[np.ndarray, np.ndarray],
     mesh_path: str,
     facing: np.ndarray,
-    params: PipelineParams,
+    params: InitialParams | None,
     timings: dict[str, float],
     worker: str,
     noted: tuple[str, ...] = (),
@@ -78,7 +79,7 @@ def _skeleton_outcome(
     skeleton = _timed(
         "skeleton",
         timings,
-        lambda: stages.extract_skeleton(vertices, faces, facing, params.skeleton),
+        lambda: stages.extract_skeleton(vertices, faces, facing, params),
     )
     return FrameOutcome(
         index=index,
@@ -163,7 +164,7 @@ def frame_task(capture_dir: str, index: int, out_dir: str, params: PipelineParam
                 (mesh.vertices, mesh.faces),
                 mesh_path,
                 facing,
-                params,
+                params.skeleton_for("hull"),
                 timings,
                 worker,
                 noted,
@@ -192,7 +193,13 @@ def mesh_task(mesh_path: str, index: int, out_dir: str, params: PipelineParams) 
         )
         facing = np.asarray(params.facing or stages.DEFAULT_FACING, dtype=np.float64)
         outcome = _skeleton_outcome(
-            index, (vertices, faces), str(mesh_path), facing, params, timings, worker
+            index,
+            (vertices, faces),
+            str(mesh_path),
+            facing,
+            params.skeleton_for("hull" if is_visual_hull(Path(mesh_path)) else "surface"),
+            timings,
+            worker,
         )
     except _StageFailedError as failed:
         outcome = FrameOutcome.failure(index, failed.stage, failed.reason, timings, worker)

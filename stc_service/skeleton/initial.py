@@ -171,6 +171,12 @@ class InitialParams:
     """measure the body features (``FrameSkeleton.features``) even without a correction"""
 
 
+SURFACE_PARAMS = InitialParams(rings=OWN_ARM_PLACEMENT)
+"""The initial skeleton of a mesh that is a body's own surface (an imported mesh sequence,
+a scan): the arms judged against their own girth (``OWN_ARM_PLACEMENT``). The service's own
+reconstructions are visual hulls, which thicken every limb: they keep the defaults."""
+
+
 @dataclass(frozen=True)
 class FrameSkeleton:
     """The initial skeleton of one frame.
