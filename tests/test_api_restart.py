@@ -72,7 +72,13 @@ def service_process(tmp_path: Path, rig: Path) -> Iterator[tuple[str, subprocess
     finally:
         if proc.poll() is None:
             proc.terminate()
-            proc.wait(15)
+            try:
+                # a graceful stop closes the embedded Dask cluster; on a loaded host that
+                # took over 15 s, and the process left running failed the next test
+                proc.wait(30)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(10)
         log.close()
 
 

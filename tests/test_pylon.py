@@ -230,7 +230,10 @@ def test_emulator_serves_image_files_exactly(tmp_path: Path) -> None:
     images = [rng.integers(0, 256, (48, 64, 3), dtype=np.uint8) for _ in range(3)]
     for i, image in enumerate(images):
         cv2.imwrite(str(folder / f"{i:06d}.png"), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
-    with _camera(8, image_dir=tmp_path, pixel_format="RGB8") as cam:
+    # each trigger waits for the device: reading the next file the emulator is busy for a
+    # while, and on a loaded host a trigger sent meanwhile was lost
+    ready = {"trigger_ready_timeout_ms": 2000}
+    with _camera(8, image_dir=tmp_path, pixel_format="RGB8", **ready) as cam:
         cam.arm(TriggerMode.SOFTWARE)
         got = []
         for _ in range(4):
