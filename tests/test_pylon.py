@@ -140,7 +140,7 @@ def test_out_of_range_settings_name_the_device_limits() -> None:
 
 
 def test_software_triggers_give_consecutive_device_frame_ids() -> None:
-    with _camera(2) as cam:
+    with _camera(2, trigger_ready_timeout_ms=2000) as cam:
         cam.arm(TriggerMode.SOFTWARE)
         frames = []
         for _ in range(5):
@@ -189,7 +189,7 @@ def test_trigger_that_finds_the_device_busy_is_lost() -> None:
 
 
 def test_frame_lost_in_transfer_is_dropped_and_keeps_its_frame_id() -> None:
-    with _camera(6) as cam:
+    with _camera(6, trigger_ready_timeout_ms=2000) as cam:
         cam.arm(TriggerMode.SOFTWARE)
         cam.trigger()
         assert cam.grab(FRAME_WAIT_S).frame_id == 0
