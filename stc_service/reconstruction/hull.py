@@ -156,25 +156,12 @@ def hull_values(
     """
     out = np.empty(len(points), dtype=np.float32)
     k = min(max_missed, len(views) - 1)
-    if k <= 1:  # the hull's own tolerance: two running minima, no (views, points) table
-        running = _second_smallest if k == 1 else _smallest
-        for start in range(0, len(points), _CHUNK):
-            chunk = np.asarray(points[start : start + _CHUNK], dtype=np.float32)
-            value, seen = running(chunk, views)
-            out[start : start + _CHUNK] = np.where(seen >= min_views, value, _OUTSIDE)
-        return out
     for start in range(0, len(points), _CHUNK):
         chunk = np.asarray(points[start : start + _CHUNK], dtype=np.float32)
-        per_view = np.full((len(views), len(chunk)), np.inf, dtype=np.float32)
-        for row, view in enumerate(views):
-            cam = view.camera
-            uv, depth, valid = cam.project(chunk)
-            if not valid.any():
-                continue
-            d_px = view.sample(uv[valid])
-            per_view[row, valid] = d_px * depth[valid] * np.float32(1.0 / cam.focal)
-        seen = np.isfinite(per_view).sum(axis=0)
-        value = np.partition(per_view, k, axis=0)[k]
+        if k <= 1:  # the hull's own tolerance: running minima, no (views, points) table
+            value, seen = _running_minimum(chunk, views, second=k == 1)
+        else:
+            value, seen = _kth_smallest(chunk, views, k)
         out[start : start + _CHUNK] = np.where(seen >= min_views, value, _OUTSIDE)
     return out
 
@@ -192,27 +179,14 @@ def _metric_distances(
     return index, d_px * depth[index] * np.float32(1.0 / cam.focal)
 
 
-def _smallest(chunk: np.ndarray, views: Sequence[SilhouetteView]) -> tuple[np.ndarray, np.ndarray]:
-    """The smallest distance over the views that see each point, and how many do."""
-    low = np.full(len(chunk), np.inf, dtype=np.float32)
-    seen = np.zeros(len(chunk), dtype=np.int32)
-    for view in views:
-        got = _metric_distances(chunk, view)
-        if got is None:
-            continue
-        index, d = got
-        low[index] = np.minimum(low[index], d)
-        seen[index] += 1
-    return low, seen
-
-
-def _second_smallest(
-    chunk: np.ndarray, views: Sequence[SilhouetteView]
+def _running_minimum(
+    chunk: np.ndarray, views: Sequence[SilhouetteView], second: bool
 ) -> tuple[np.ndarray, np.ndarray]:
-    """k = 1 of :func:`hull_values` without the (views, points) table: the two smallest
-    distances are kept as the views go by (the same value ``np.partition`` picks)."""
+    """The smallest distance over the views that see each point (``second``: the second
+    smallest, k = 1, the same value ``np.partition`` picks), kept as the views go by; and
+    how many views see each point."""
     low = np.full(len(chunk), np.inf, dtype=np.float32)
-    second = np.full(len(chunk), np.inf, dtype=np.float32)
+    next_low = np.full(len(chunk), np.inf, dtype=np.float32) if second else None
     seen = np.zeros(len(chunk), dtype=np.int32)
     for view in views:
         got = _metric_distances(chunk, view)
@@ -220,10 +194,26 @@ def _second_smallest(
             continue
         index, d = got
         old_low = low[index]
-        second[index] = np.minimum(second[index], np.maximum(old_low, d))
+        if next_low is not None:
+            next_low[index] = np.minimum(next_low[index], np.maximum(old_low, d))
         low[index] = np.minimum(old_low, d)
         seen[index] += 1
-    return second, seen
+    return (next_low if next_low is not None else low), seen
+
+
+def _kth_smallest(
+    chunk: np.ndarray, views: Sequence[SilhouetteView], k: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The k-th smallest distance (0-based) through a (views, points) table, and how many
+    views see each point."""
+    per_view = np.full((len(views), len(chunk)), np.inf, dtype=np.float32)
+    for row, view in enumerate(views):
+        got = _metric_distances(chunk, view)
+        if got is not None:
+            index, d = got
+            per_view[row, index] = d
+    seen = np.isfinite(per_view).sum(axis=0)
+    return np.partition(per_view, k, axis=0)[k], seen
 
 
 def inside_grid(
