@@ -86,6 +86,14 @@ class Settings(BaseSettings):
     preview_width: int = Field(
         default=256, ge=32, le=4096, description="Image width the live preview works at."
     )
+    preview_workers: int = Field(
+        default=2,
+        ge=1,
+        le=16,
+        description="Processes of the live preview, each previewing the newest frame set "
+        "when it is free (two reach about twice one's rate where the capture leaves the "
+        "CPU: docs/preview.md).",
+    )
     preview_nice: int = Field(
         default=19,
         ge=0,

@@ -173,7 +173,9 @@ def create_app(
         thumbnails = ThumbnailCache()
         live_preview = (
             LivePreview(
-                params=PreviewParams(width=settings.preview_width), nice=settings.preview_nice
+                params=PreviewParams(width=settings.preview_width),
+                nice=settings.preview_nice,
+                workers=settings.preview_workers,
             )
             if settings.live_preview
             else None

@@ -85,14 +85,98 @@ class _Take:
     offered: int = 0
     previewed: int = 0
     failed: int = 0
+    late: int = 0
+    """previewed, but another worker had published a newer frame set first"""
+    last_published: int = -1
     failures: list[str] = field(default_factory=list)
 
 
-class LivePreview:
-    """The preview worker and its feeder, kept across takes (the worker starts once).
+class _Worker:
+    """One preview process and its pipe (started on first use, restarted after a crash)."""
 
-    on_skeleton : called on the feeder thread with each preview skeleton
-    nice : the worker process's niceness (19: only what the capture leaves)
+    def __init__(self, params: PreviewParams, nice: int, number: int) -> None:
+        self.params = params
+        self.nice = nice
+        self.number = number
+        self.conn: Connection | None = None
+        self.process: mp.process.BaseProcess | None = None
+        self.sent_setup: dict[str, Any] | None = None
+
+    @property
+    def alive(self) -> bool:
+        return self.conn is not None and self.process is not None and self.process.is_alive()
+
+    def start(self) -> Connection:
+        if self.alive:
+            assert self.conn is not None
+            return self.conn
+        context = mp.get_context("spawn")  # the service has threads: never fork it
+        ours, theirs = context.Pipe()
+        process = context.Process(
+            target=worker_main,
+            args=(theirs, self.params, self.nice),
+            name=f"stc-preview-{self.number}",
+            daemon=True,
+        )
+        process.start()
+        theirs.close()
+        if not ours.poll(START_TIMEOUT_S):
+            process.terminate()
+            raise RuntimeError("the preview worker did not start")
+        ours.recv()  # "ready"
+        self.conn, self.process, self.sent_setup = ours, process, None
+        return ours
+
+    def set_up(self, setup: dict[str, Any]) -> Connection:
+        """Send the take's rig (once per take; the worker builds its tables meanwhile)."""
+        conn = self.start()
+        if self.sent_setup is not setup:
+            conn.send(("setup", setup))
+            self.sent_setup = setup
+        return conn
+
+    def preview(
+        self, frame_set: FrameSet, setup: dict[str, Any]
+    ) -> tuple[np.ndarray, float, float, str]:
+        """(joints, wall s, CPU s, failure) of one frame set (shrunk here, sent, waited for)."""
+        conn = self.set_up(setup)
+        sizes = {c.id: preview_size(c, self.params.width) for c in setup["cameras"]}
+        images = {
+            cam: shrink(frame.image, sizes[cam])
+            for cam, frame in frame_set.frames.items()
+            if cam in sizes
+        }
+        conn.send(("frame", images))
+        reply: tuple[np.ndarray, float, float, str] = conn.recv()
+        return reply
+
+    def kill(self) -> int | None:
+        """Drop a failed process; returns its exit code."""
+        code = self.process.exitcode if self.process is not None else None
+        if self.process is not None:
+            self.process.kill()
+        self.conn, self.process = None, None
+        return code
+
+    def stop(self, timeout_s: float) -> None:
+        if self.conn is not None:
+            with contextlib.suppress(OSError):
+                self.conn.send(None)
+        if self.process is not None:
+            self.process.join(timeout_s)
+            if self.process.is_alive():
+                self.process.terminate()
+                self.process.join(timeout_s)
+
+
+class LivePreview:
+    """The preview workers and their feeders, kept across takes (the workers start once).
+
+    on_skeleton : called on a feeder thread with each preview skeleton, in frame order (a
+        skeleton that finishes after a newer one was published is dropped as skipped)
+    nice : the worker processes' niceness (19: only what the capture leaves)
+    workers : preview processes, each previewing the newest frame set when it is free (on
+        2 cores one worker reaches about half the rate two reach: docs/preview.md)
     """
 
     def __init__(
@@ -100,21 +184,21 @@ class LivePreview:
         on_skeleton: Callable[[PreviewSkeleton], None] = lambda _: None,
         params: PreviewParams | None = None,
         nice: int = WORKER_NICE,
+        workers: int = 1,
     ) -> None:
+        if workers < 1:
+            raise ValueError(f"the live preview needs at least one worker, got {workers}")
         self.on_skeleton = on_skeleton
         self.nice = nice
         self.params = params or PreviewParams()
         self._cond = threading.Condition()
         self._take: _Take | None = None
         self._closed = False
-        self._conn: Connection | None = None
-        self._process: mp.process.BaseProcess | None = None
-        self._thread: threading.Thread | None = None
-        self._rig_key: tuple[str, int] | None = None
-        self._warm = False
-        self._busy = False
+        self._workers = [_Worker(self.params, nice, n) for n in range(workers)]
+        self._threads: list[threading.Thread] = []
+        self._warm: set[int] = set()
+        self._busy = 0
         self._setup: dict[str, Any] = {}
-        self._sent_setup: dict[str, Any] | None = None
         self.last_error = ""
 
     # --- the capture's side (cheap) --------------------------------------------------
@@ -144,26 +228,26 @@ class LivePreview:
             self._take = _Take(sequence_id)
             self._setup = setup
             self._cond.notify_all()
-        self._ensure_thread()
+        self._ensure_threads()
 
     def warm_up(self) -> None:
-        """Start the worker process now (in the background), so the first take's preview
-        does not wait for its start-up (seconds: the imports)."""
+        """Start the worker processes now (in the background), so the first take's preview
+        does not wait for their start-up (seconds: the imports)."""
         with self._cond:
-            self._warm = True
+            self._warm = set(range(len(self._workers)))
             self._cond.notify_all()
-        self._ensure_thread()
+        self._ensure_threads()
 
     @property
     def busy(self) -> bool:
         """A frame set is being previewed, or waits to be."""
         with self._cond:
-            return self._busy or self._pending()
+            return self._busy > 0 or self._pending()
 
     @property
     def ready(self) -> bool:
-        """The worker process is running and waiting for frame sets."""
-        return self._conn is not None and self._process is not None and self._process.is_alive()
+        """Every worker process is running and waiting for frame sets."""
+        return all(worker.alive for worker in self._workers)
 
     def offer(self, frame_set: FrameSet) -> None:
         """The newest frame set of the take (on the trigger loop: keeps a reference only)."""
@@ -184,129 +268,111 @@ class LivePreview:
         return take
 
     def close(self, timeout_s: float = 5.0) -> None:
-        """Stop the feeder and the worker process."""
+        """Stop the feeders and the worker processes."""
         with self._cond:
             self._closed = True
             self._take = None
             self._cond.notify_all()
-        if self._thread is not None:
-            self._thread.join(timeout_s)
-        if self._process is not None:
-            self._process.join(timeout_s)
-            if self._process.is_alive():
-                self._process.terminate()
-                self._process.join(timeout_s)
+        for thread in self._threads:
+            thread.join(timeout_s)
+        for worker in self._workers:
+            worker.stop(timeout_s)
 
-    # --- the feeder thread -----------------------------------------------------------
-    def _ensure_thread(self) -> None:
+    # --- the feeder threads, one per worker --------------------------------------------
+    def _ensure_threads(self) -> None:
         with self._cond:
-            if self._thread is not None and self._thread.is_alive():
+            if self._threads and all(t.is_alive() for t in self._threads):
                 return
-            self._thread = threading.Thread(target=self._feed, name="preview-feeder", daemon=True)
-            self._thread.start()
+            self._threads = [
+                threading.Thread(
+                    target=self._feed, args=(worker,), name=f"preview-feeder-{n}", daemon=True
+                )
+                for n, worker in enumerate(self._workers)
+            ]
+            for thread in self._threads:
+                thread.start()
 
-    def _start_worker(self) -> Connection:
-        if self._conn is not None and self._process is not None and self._process.is_alive():
-            return self._conn
-        context = mp.get_context("spawn")  # the service has threads: never fork it
-        ours, theirs = context.Pipe()
-        process = context.Process(
-            target=worker_main,
-            args=(theirs, self.params, self.nice),
-            name="stc-preview",
-            daemon=True,
-        )
-        process.start()
-        theirs.close()
-        if not ours.poll(START_TIMEOUT_S):
-            process.terminate()
-            raise RuntimeError("the preview worker did not start")
-        ours.recv()  # "ready"
-        self._conn, self._process, self._rig_key = ours, process, None
-        return ours
-
-    def _feed(self) -> None:
+    def _feed(self, worker: _Worker) -> None:
         while True:
             with self._cond:
-                while not self._closed and not self._warm and not self._pending():
+                while not (
+                    self._closed
+                    or worker.number in self._warm
+                    or self._pending()
+                    or self._unsent(worker)
+                ):
                     self._cond.wait()
                 if self._closed:
                     break
-                self._warm = False
+                self._warm.discard(worker.number)
                 take = self._take
                 job = take.newest if take is not None else None
                 if take is not None:
                     take.newest = None
-                self._busy = job is not None
+                if job is not None:
+                    self._busy += 1
                 setup = self._setup
-            if take is None or job is None:  # warming up only
+            if take is None or job is None:  # warming up, or a new take's rig to set up
                 try:
-                    self._start_worker()
+                    worker.start()
+                    if take is not None:
+                        worker.set_up(setup)
                 except Exception as exc:  # noqa: BLE001 - retried at the next take
                     log.exception("the preview worker did not start")
                     self.last_error = f"{type(exc).__name__}: {exc}"
+                    worker.kill()
+                    time.sleep(0.5)
                 continue
-            frame_set, captured_at = job
             try:
-                joints, compute_s, cpu_s, failure = self._preview(frame_set, setup)
-            except Exception as exc:  # noqa: BLE001 - the preview must never stop a take
-                code = self._process.exitcode if self._process is not None else None
-                log.exception("preview worker failed (exit code %s)", code)
-                self.last_error = f"{type(exc).__name__}: {exc} (worker exit code {code})"
-                self._conn = None
-                self._busy = False
-                if self._process is not None:
-                    self._process.kill()
-                    self._process = None
-                time.sleep(0.5)
-                continue
-            with self._cond:  # a take that ended meanwhile still gets its last skeleton
-                if failure:
-                    self._busy = False
-                    take.failed += 1
-                    take.failures.append(f"frame {frame_set.trigger_index}: {failure}")
-                    continue
-                take.previewed += 1
-                pending = take.newest is not None
-                skipped = take.offered - take.previewed - take.failed - pending
-            skeleton = PreviewSkeleton(
-                sequence_id=take.sequence_id,
-                index=frame_set.trigger_index,
-                joints=joints,
-                captured_at=captured_at,
-                published_at=time.time(),
-                compute_s=compute_s,
-                skipped=max(0, skipped),
-                cpu_s=cpu_s,
-            )
-            try:
-                self.on_skeleton(skeleton)
-            except Exception:  # noqa: BLE001
-                log.exception("preview skeleton not published")
+                self._preview_one(worker, take, job, setup)
             finally:
-                self._busy = False
-        conn = self._conn
-        if conn is not None:
-            with contextlib.suppress(OSError):
-                conn.send(None)
+                with self._cond:
+                    self._busy -= 1
+                    self._cond.notify_all()
+
+    def _preview_one(
+        self, worker: _Worker, take: _Take, job: tuple[FrameSet, float], setup: dict[str, Any]
+    ) -> None:
+        frame_set, captured_at = job
+        try:
+            joints, compute_s, cpu_s, failure = worker.preview(frame_set, setup)
+        except Exception as exc:  # noqa: BLE001 - the preview must never stop a take
+            code = worker.kill()
+            log.exception("preview worker failed (exit code %s)", code)
+            self.last_error = f"{type(exc).__name__}: {exc} (worker exit code {code})"
+            time.sleep(0.5)
+            return
+        with self._cond:  # a take that ended meanwhile still gets its last skeleton
+            if failure:
+                take.failed += 1
+                take.failures.append(f"frame {frame_set.trigger_index}: {failure}")
+                return
+            if frame_set.trigger_index <= take.last_published:
+                take.late += 1  # another worker published a newer set meanwhile
+                return
+            take.previewed += 1
+            take.last_published = frame_set.trigger_index
+            pending = take.newest is not None
+            skipped = take.offered - take.previewed - take.failed - pending - self._busy + 1
+        skeleton = PreviewSkeleton(
+            sequence_id=take.sequence_id,
+            index=frame_set.trigger_index,
+            joints=joints,
+            captured_at=captured_at,
+            published_at=time.time(),
+            compute_s=compute_s,
+            skipped=max(0, skipped),
+            cpu_s=cpu_s,
+        )
+        try:
+            self.on_skeleton(skeleton)
+        except Exception:  # noqa: BLE001
+            log.exception("preview skeleton not published")
 
     def _pending(self) -> bool:
         return self._take is not None and self._take.newest is not None
 
-    def _preview(
-        self, frame_set: FrameSet, setup: dict[str, Any]
-    ) -> tuple[np.ndarray, float, float, str]:
-        conn = self._start_worker()
-        if self._rig_key != setup["rig_key"] or self._sent_setup is not setup:
-            conn.send(("setup", setup))
-            self._rig_key = setup["rig_key"]
-            self._sent_setup = setup
-        sizes = {c.id: preview_size(c, self.params.width) for c in setup["cameras"]}
-        images = {
-            cam: shrink(frame.image, sizes[cam])
-            for cam, frame in frame_set.frames.items()
-            if cam in sizes
-        }
-        conn.send(("frame", images))
-        reply: tuple[np.ndarray, float, float, str] = conn.recv()
-        return reply
+    def _unsent(self, worker: _Worker) -> bool:
+        """A take runs whose rig this worker has not been given yet (it builds its look-up
+        tables before the first frame set arrives)."""
+        return self._take is not None and worker.alive and worker.sent_setup is not self._setup

@@ -25,8 +25,12 @@ from skimage.measure import marching_cubes
 from stc_service.reconstruction.calib import CameraCalib
 from stc_service.reconstruction.errors import FailureReason, ReconstructionError
 from stc_service.reconstruction.hull import VolumeBox, check_view_counts
-from stc_service.reconstruction.silhouette import SilhouetteParams, foreground_score
+from stc_service.reconstruction.silhouette import SilhouetteParams
 from stc_service.skeleton.initial import FrameSkeleton, InitialParams, initial_skeleton
+
+BEHIND_PX = -1.0e6
+"""The pixel coordinate a cell behind a camera gets: outside every image, and finite, so
+that the finer levels' offsets and the rounding need no NaN handling."""
 
 
 @pydantic.dataclasses.dataclass(frozen=True)
@@ -103,12 +107,14 @@ class PreviewRig:
             lo[a] + (np.arange(self.coarse_shape[a]) + 0.5) * self.coarse_size for a in range(3)
         ]
         centres = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-        self.coarse_uv = np.empty((len(self.cameras), len(centres), 2), dtype=np.float32)
-        """(n_cameras, n_coarse_cells, 2) pixel coordinates of each coarse cell's centre
-        (NaN behind the camera)"""
+        coarse_uv = np.empty((len(self.cameras), len(centres), 2), dtype=np.float32)
         for k, cam in enumerate(self.cameras):
             projection = cam.project(centres)
-            self.coarse_uv[k] = np.where(projection.valid[:, None], projection.uv, np.nan)
+            coarse_uv[k] = np.where(projection.valid[:, None], projection.uv, BEHIND_PX)
+        self.coarse_u = np.ascontiguousarray(coarse_uv[..., 0])
+        """(n_cameras, n_coarse_cells) float32 pixel column of each coarse cell's centre
+        (``BEHIND_PX`` behind the camera); ``coarse_v`` its row"""
+        self.coarse_v = np.ascontiguousarray(coarse_uv[..., 1])
         middle = 0.5 * (lo + hi)
         octants = np.array([(a, b, c) for a in (0, 1) for b in (0, 1) for c in (0, 1)]) - 0.5
         self.offsets: list[np.ndarray] = []
@@ -137,18 +143,18 @@ class PreviewRig:
         self, images: Mapping[str, np.ndarray], backgrounds: Mapping[str, np.ndarray]
     ) -> dict[str, np.ndarray]:
         """camera id -> (h, w) bool foreground of the views in ``images`` (preview size)."""
-        silhouette = SilhouetteParams(blur_sigma_px=0.0)
         masks = {}
         for cam in self.cameras:
             if cam.id not in images or cam.id not in backgrounds:
                 continue
             size = (cam.width, cam.height)
-            score = foreground_score(
-                shrink(images[cam.id], size), shrink(backgrounds[cam.id], size), silhouette
-            )
             # no opening: an arm is 3 px wide at 1/8 scale; the specks of sensor noise are
             # carved away by the other views
-            masks[cam.id] = score > self.params.threshold
+            masks[cam.id] = foreground_mask(
+                shrink(images[cam.id], size),
+                shrink(backgrounds[cam.id], size),
+                self.params.threshold,
+            )
         return masks
 
     def occupancy(self, masks: Mapping[str, np.ndarray]) -> np.ndarray:
@@ -167,29 +173,40 @@ class PreviewRig:
         needed = len(used) - self.params.max_missed_views
         shape = self.coarse_shape
         cells = np.arange(int(np.prod(shape)))
-        uv = self.coarse_uv[used]
+        # u and v apart: a (views, cells) array each, contiguous, where the (views, cells, 2)
+        # table's pairs made every operation strided
+        u, v = self.coarse_u[used], self.coarse_v[used]
+        pixels = height * width + 1  # each view's mask and one extra True pixel
+        first_pixel = (np.arange(len(used), dtype=np.int32) * pixels)[:, None]
         for level in range(self.params.levels):
             if level:
                 cells, shape = _children(cells, shape)
-                offsets = self.offsets[level - 1][used]
-                uv = (uv[:, :, None, :] + offsets[:, None, :, :]).reshape(len(used), -1, 2)
+                offset_u, offset_v = (
+                    self.offsets[level - 1][used, :, 0],
+                    self.offsets[level - 1][used, :, 1],
+                )
+                u = (u[:, None, :] + offset_u[:, :, None]).reshape(len(used), -1)
+                v = (v[:, None, :] + offset_v[:, :, None]).reshape(len(used), -1)
             grow = level < self.params.levels - 1
-            stack = np.empty((len(used), height * width + 1), dtype=bool)
+            stack = np.empty((len(used), pixels), dtype=bool)
             for row, k in enumerate(used):
                 mask = masks[self.cameras[k].id].astype(np.uint8)
                 r = int(self.radius_px[level][k]) + 1 if grow else self.params.grow_px
                 grown = cv2.dilate(mask, np.ones((2 * r + 1, 2 * r + 1), np.uint8)) if r else mask
                 stack[row, :-1] = grown.ravel() > 0
             stack[:, -1] = True  # a view that does not see the cell carves nothing
-            with np.errstate(invalid="ignore"):  # pixel centres at integers; NaN: behind
-                u = np.floor(uv[..., 0] + 0.5)
-                v = np.floor(uv[..., 1] + 0.5)
-                seen = (u >= 0) & (v >= 0) & (u < width) & (v < height)
-            pixel = np.where(seen, v * width + u, height * width).astype(np.int64)
-            pixel += (np.arange(len(used)) * (height * width + 1))[:, None]
+            # pixel centres at integers: the pixel is floor(u + 0.5), which the cast gives
+            # wherever u >= -0.5 (the only place it is needed)
+            column = (u + 0.5).astype(np.int32)
+            line = (v + 0.5).astype(np.int32)
+            seen = (u >= -0.5) & (v >= -0.5) & (column < width) & (line < height)
+            pixel = line * width
+            pixel += column
+            pixel[~seen] = pixels - 1
+            pixel += first_pixel
             inside = stack.ravel()[pixel].sum(axis=0)
             keep = (inside >= needed) & (seen.sum(axis=0) >= self.params.min_views)
-            cells, uv = cells[keep], uv[:, keep]
+            cells, u, v = cells[keep], u[:, keep], v[:, keep]
             if len(cells) == 0:
                 raise ReconstructionError(
                     FailureReason.NO_PERSON, "the preview hull is empty: nobody in the views"
@@ -221,6 +238,35 @@ class PreviewRig:
         return vertices, faces
 
 
+def foreground_mask(image: np.ndarray, background: np.ndarray, threshold: float) -> np.ndarray:
+    """``silhouette.foreground_score(image, background) > threshold`` without the blur, in
+    one pass of float32 channel planes: the preview's decision at a fifth of the cost.
+
+    The squared distances are compared (no square roots), and the chroma distortion
+    ``|img - a bg|`` with ``a = img.bg / |bg|^2`` is ``|img|^2 - 2 a img.bg + a^2 |bg|^2``.
+
+    image, background : (H, W, 3) or (H, W) uint8, same size
+    returns : (H, W) bool
+    """
+    if image.shape != background.shape:
+        raise ValueError(f"image {image.shape} and clean plate {background.shape} differ in size")
+    if image.ndim == 2:
+        image, background = image[:, :, None], background[:, :, None]
+    img = cv2.split(image.astype(np.float32))
+    bg = cv2.split(background.astype(np.float32))
+    channels = 3 / len(img)  # a grey image counts as three equal channels
+    dot, bg_norm2, img_norm2 = (np.zeros(image.shape[:2], np.float32) for _ in range(3))
+    for i, b in zip(img, bg, strict=True):
+        dot += channels * i * b
+        bg_norm2 += channels * b * b
+        img_norm2 += channels * i * i
+    ratio = dot / np.maximum(bg_norm2, 1.0)
+    full2 = img_norm2 - 2 * dot + bg_norm2
+    chroma2 = img_norm2 - 2 * ratio * dot + ratio * ratio * bg_norm2
+    shadow_like = (ratio >= SilhouetteParams().shadow_min_ratio) & (ratio < 1.0)
+    return np.where(shadow_like, chroma2, full2) > threshold * threshold
+
+
 def _shrunk(camera: CameraCalib, size: tuple[int, int]) -> CameraCalib:
     """``camera`` at the preview ``size`` (width, height), matching ``cv2.resize``: pixel
     centres at integers, so the principal point moves by half a pixel of each scale."""
@@ -237,14 +283,15 @@ def _shrunk(camera: CameraCalib, size: tuple[int, int]) -> CameraCalib:
 
 
 def _children(cells: np.ndarray, shape: tuple[int, ...]) -> tuple[np.ndarray, tuple[int, int, int]]:
-    """The 8 children of each flat cell index, in octant order (``(cells, 8)`` raveled),
-    as flat indices on the grid of twice ``shape``; and that grid's shape."""
+    """The 8 children of each flat cell index, octant by octant (``(8, cells)`` raveled:
+    the order of ``PreviewRig.occupancy``'s pixel tables), as flat indices on the grid of
+    twice ``shape``; and that grid's shape."""
     i, j, k = np.unravel_index(cells, shape)
     octants = np.array([(a, b, c) for a in (0, 1) for b in (0, 1) for c in (0, 1)])
     fine = (2 * shape[0], 2 * shape[1], 2 * shape[2])
-    ci = (2 * i[:, None] + octants[None, :, 0]).ravel()
-    cj = (2 * j[:, None] + octants[None, :, 1]).ravel()
-    ck = (2 * k[:, None] + octants[None, :, 2]).ravel()
+    ci = (2 * i[None, :] + octants[:, 0, None]).ravel()
+    cj = (2 * j[None, :] + octants[:, 1, None]).ravel()
+    ck = (2 * k[None, :] + octants[:, 2, None]).ravel()
     return np.ravel_multi_index((ci, cj, ck), fine), fine
 
 

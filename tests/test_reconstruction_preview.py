@@ -1,0 +1,85 @@
+"""The live preview's quick path (``reconstruction/preview.py``): its one-pass foreground
+decision gives the silhouette module's, and its coarse-to-fine hull recovers a known body."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stc_service.jobs.capture_io import camera_calibs, volume_box
+from stc_service.reconstruction.preview import PreviewParams, PreviewRig, foreground_mask
+from stc_service.reconstruction.silhouette import SilhouetteParams, foreground_score
+from tests.rigs import small_sim_rig
+
+THRESHOLD = 14.0
+
+
+def _plate_and_frame(seed: int, grey: bool) -> tuple[np.ndarray, np.ndarray]:
+    """A textured plate and a frame with a darker copy of it (shadow-like), a colour cast,
+    noise, and a patch of unrelated colour (a person)."""
+    rng = np.random.default_rng(seed)
+    plate = rng.integers(20, 236, size=(64, 96, 3)).astype(np.float64)
+    frame = plate + rng.normal(0.0, 6.0, plate.shape)
+    frame[:, :32] *= rng.uniform(0.4, 1.0, size=(64, 32, 1))  # darker: shadow or not
+    frame[:, 32:48] *= rng.uniform(0.9, 1.1, size=(1, 1, 3))  # a colour cast
+    frame[20:40, 60:80] = rng.integers(0, 256, size=(20, 20, 3))  # someone
+    plate8, frame8 = (np.clip(a, 0, 255).astype(np.uint8) for a in (plate, frame))
+    if grey:
+        return plate8[..., 0], frame8[..., 0]
+    return plate8, frame8
+
+
+@pytest.mark.parametrize("grey", [False, True])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_foreground_mask_is_the_silhouette_score_above_the_threshold(seed: int, grey: bool) -> None:
+    plate, frame = _plate_and_frame(seed, grey)
+    score = foreground_score(frame, plate, SilhouetteParams(blur_sigma_px=0.0))
+    mask = foreground_mask(frame, plate, THRESHOLD)
+    decided = np.abs(score - THRESHOLD) > 1e-3  # float32 rounding at the threshold itself
+    assert 0.05 < (score > THRESHOLD).mean() < 0.95  # both answers occur
+    assert np.array_equal(mask[decided], (score > THRESHOLD)[decided])
+
+
+def test_foreground_mask_refuses_plates_of_another_size() -> None:
+    plate, frame = _plate_and_frame(0, grey=False)
+    with pytest.raises(ValueError, match="differ in size"):
+        foreground_mask(frame, plate[:-1], THRESHOLD)
+
+
+def test_quick_hull_recovers_a_ball_seen_by_the_rig() -> None:
+    """Silhouettes of a 25 cm ball (projected points, every view) -> the 2 cm hull holds the
+    ball and nothing 8 cm beyond it (a visual hull of a convex body from 25 views)."""
+    rig = small_sim_rig(n_cameras=25, scale=0.125)
+    volume = volume_box(rig)
+    preview = PreviewRig(camera_calibs(rig), volume, PreviewParams())
+    centre = 0.5 * (np.asarray(volume.lo) + np.asarray(volume.hi))
+    centre[2] = 1.0
+    radius = 0.25
+    rng = np.random.default_rng(7)
+    points = rng.normal(size=(400_000, 3))
+    points *= (
+        radius
+        * rng.uniform(0, 1, (len(points), 1)) ** (1 / 3)
+        / np.linalg.norm(points, axis=1, keepdims=True)
+    )
+    points += centre
+    masks = {}
+    for cam in preview.cameras:
+        uv = cam.project(points).uv
+        mask = np.zeros(cam.shape, dtype=bool)
+        column, line = np.floor(uv[:, 0] + 0.5).astype(int), np.floor(uv[:, 1] + 0.5).astype(int)
+        inside = (column >= 0) & (line >= 0) & (column < cam.width) & (line < cam.height)
+        mask[line[inside], column[inside]] = True
+        masks[cam.id] = mask
+    occupied = preview.occupancy(masks)
+
+    size = preview.params.voxel_size
+    axes = [preview.lo[a] + (np.arange(occupied.shape[a]) + 0.5) * size for a in range(3)]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1)
+    distance = np.linalg.norm(grid - centre, axis=-1)
+    assert occupied[distance < radius - size].all()  # the ball is kept
+    # a visual hull exceeds a ball where no view looks along it, and every silhouette is
+    # grown by a pixel (~1.5 cm at 1/8 scale): a few cm, never a whole cell layer more
+    assert not occupied[distance > radius + 0.08].any()
+    volume_ratio = occupied.sum() * size**3 / (4 / 3 * np.pi * radius**3)
+    assert 1.0 <= volume_ratio < 1.8, volume_ratio
