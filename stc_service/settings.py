@@ -78,6 +78,13 @@ class Settings(BaseSettings):
         "the refinement) or 'fast' (coarse-to-fine silhouettes, marching cubes, no "
         "refinement; docs/performance.md), the path for 0.5-scale and full-resolution rigs.",
     )
+    capture_format: Literal["png", "npy"] = Field(
+        default="png",
+        description="Image files a take records: 'png' (lossless, compressed; encoding costs "
+        "the host about 3 ms per 256x136 view and tens of ms at full resolution) or 'npy' "
+        "(raw arrays: no encoding, ~10x faster to read back; docs/performance.md), for "
+        "rigs whose rate the PNG encoder cannot keep.",
+    )
     live_preview: bool = Field(
         default=True,
         description="While a take records, turn its newest frame set into a quick skeleton "

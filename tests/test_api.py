@@ -109,6 +109,20 @@ def test_capture_records_frames_and_serves_images(client: TestClient, app: FastA
     assert all(c["frames_grabbed"] >= 4 and c["last_frame_at"] for c in rig["cameras"])
 
 
+def test_a_service_set_to_raw_files_records_npy_and_serves_them_as_png(tmp_path: Path) -> None:
+    app = make_app(tmp_path, capture_format="npy")
+    with TestClient(app) as client:
+        sid = _capture(client, frames=2)
+        assert client.get(f"/sequences/{sid}").json()["status"] == "captured"
+        frame_dir = service(app).store.files.capture_dir(sid) / "frames" / "000001"
+        stored = {f.suffix for f in frame_dir.iterdir()}
+        response = client.get(f"/sequences/{sid}/frames/1/images/cam00")
+    assert stored == {".npy"}
+    assert response.status_code == 200 and response.headers["content-type"] == "image/png"
+    served = cv2.cvtColor(_decode_png(response.content), cv2.COLOR_BGR2RGB)
+    np.testing.assert_array_equal(served, np.load(frame_dir / "cam00.npy"))
+
+
 def test_seconds_are_turned_into_frames_at_the_rig_rate(client: TestClient) -> None:
     response = client.post("/capture", json={"seconds": 0.2}, headers=AUTH)
     assert response.status_code == 202

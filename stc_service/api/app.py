@@ -187,7 +187,13 @@ def create_app(
             bus=bus,
             pipeline=pipeline,
             captures=CaptureController(
-                holder, store, bus.publish, pipeline, thumbnails, live_preview
+                holder,
+                store,
+                bus.publish,
+                pipeline,
+                thumbnails,
+                live_preview,
+                image_format=settings.capture_format,
             ),
             thumbnails=thumbnails,
             requests=counter,

@@ -18,7 +18,7 @@ from typing import Any, Literal, Protocol
 
 import numpy as np
 
-from drivers.recording import complete_frames
+from drivers.recording import ImageFormat, complete_frames
 from drivers.rig import FrameSet, Rig
 from stc_service.capture.preview import LivePreview, PreviewSkeleton
 from stc_service.capture.rig_holder import RigHolder
@@ -102,9 +102,11 @@ class CaptureController:
         processing: Processing,
         previews: Previews,
         live_preview: LivePreview | None = None,
+        image_format: ImageFormat = "png",
     ) -> None:
         """live_preview : the quick skeleton of the newest frame set while a take runs
-        (``capture.preview``); None: no preview."""
+        (``capture.preview``); None: no preview.
+        image_format : the image files a take records (``drivers.recording``)"""
         self.rig = rig
         self.store = store
         self.publish = publish
@@ -122,6 +124,7 @@ class CaptureController:
         self._unrecorded: list[StoredFrameSet] = []
         self._recorded_at = 0.0
         self.live_preview = live_preview
+        self.image_format: ImageFormat = image_format
         if live_preview is not None:
             live_preview.on_skeleton = self._on_preview
         self.latest_preview: PreviewSkeleton | None = None
@@ -183,6 +186,7 @@ class CaptureController:
                 action=record.action,
                 notes=record.notes,
                 source=f"rig {self.rig.config.name}",
+                image_format=self.image_format,
             )
             sink = self._open_sink(sid)
             self._begin_preview(sid, rig)
