@@ -307,3 +307,35 @@ def test_patch_graph_check_reports_a_fused_arm() -> None:
     labels[forearm[: len(forearm) // 4]] = Part.LOWER_TORSO
     problems = check_patch_graph(labels, cleaned.faces)
     assert any("lower_torso" in p for p in problems)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_level_set_components_number_like_scipy(seed: int) -> None:
+    """The level sets' union-find gives scipy's components, numbered alike: random graphs
+    of rings, paths and isolated nodes, as a level set of a few limbs has."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    from stc_service.skeleton.geodesic import _components
+
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(5, 300))
+    order = rng.permutation(n)
+    a, b = [], []
+    start = 0
+    while start < n:
+        size = int(rng.integers(1, 40))
+        chain = order[start : start + size]
+        a.extend(chain[:-1])
+        b.extend(chain[1:])
+        if len(chain) > 2 and rng.random() < 0.5:  # closed: a ring
+            a.append(chain[-1])
+            b.append(chain[0])
+        start += size
+    a_arr, b_arr = np.asarray(a, dtype=np.int64), np.asarray(b, dtype=np.int64)
+    count, labels = _components(n, a_arr, b_arr)
+    expected_count, expected = connected_components(
+        coo_matrix((np.ones(len(a)), (a_arr, b_arr)), shape=(n, n)), directed=False
+    )
+    assert count == expected_count > 1
+    assert np.array_equal(labels, expected)

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components, dijkstra, minimum_spanning_tree
+from scipy.sparse.csgraph import dijkstra, minimum_spanning_tree
 from scipy.spatial import cKDTree
 
 
@@ -219,9 +219,33 @@ def _level_set_segments(
     keys, inv = np.unique(np.concatenate([eb, ec]), return_inverse=True)
     m = len(f)
     inv = inv.reshape(-1)
-    link = sp.coo_matrix((np.ones(m), (inv[:m], inv[m:])), shape=(len(keys), len(keys)))
-    n_comp, edge_comp = connected_components(link, directed=False)
-    return mid, seg_len, edge_comp[inv[:m]], np.stack([eb, ec], axis=1), int(n_comp)
+    n_comp, edge_comp = _components(len(keys), inv[:m], inv[m:])
+    return mid, seg_len, edge_comp[inv[:m]], np.stack([eb, ec], axis=1), n_comp
+
+
+def _components(n_nodes: int, a: np.ndarray, b: np.ndarray) -> tuple[int, np.ndarray]:
+    """Connected components of the graph on ``n_nodes`` nodes with edges ``(a[i], b[i])``.
+
+    Returns (count, labels (n_nodes,) int), numbered in the order of each component's
+    smallest node, as ``scipy.sparse.csgraph.connected_components`` numbers them. A level
+    set has tens of segments: building a sparse matrix cost more than this union-find
+    (each node hooked to the smallest root it touches, then pointer jumping).
+    """
+    parent = np.arange(n_nodes)
+    while True:
+        root_a, root_b = parent[a], parent[b]
+        if np.array_equal(root_a, root_b):
+            break
+        low = np.minimum(root_a, root_b)
+        np.minimum.at(parent, root_a, low)
+        np.minimum.at(parent, root_b, low)
+        while True:
+            jumped = parent[parent]
+            if np.array_equal(jumped, parent):
+                break
+            parent = jumped
+    roots, labels = np.unique(parent, return_inverse=True)
+    return len(roots), labels.reshape(-1)
 
 
 def level_set_rings(
