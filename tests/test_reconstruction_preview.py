@@ -7,7 +7,12 @@ import numpy as np
 import pytest
 
 from stc_service.jobs.capture_io import camera_calibs, volume_box
-from stc_service.reconstruction.preview import PreviewParams, PreviewRig, foreground_mask
+from stc_service.reconstruction.preview import (
+    PreviewParams,
+    PreviewRig,
+    foreground_mask,
+    foreground_mask_near_person,
+)
 from stc_service.reconstruction.silhouette import SilhouetteParams, foreground_score
 from tests.rigs import small_sim_rig
 
@@ -38,6 +43,26 @@ def test_foreground_mask_is_the_silhouette_score_above_the_threshold(seed: int, 
     decided = np.abs(score - THRESHOLD) > 1e-3  # float32 rounding at the threshold itself
     assert 0.05 < (score > THRESHOLD).mean() < 0.95  # both answers occur
     assert np.array_equal(mask[decided], (score > THRESHOLD)[decided])
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_mask_near_the_person_is_the_whole_images_mask(seed: int) -> None:
+    """A body and a limb 2 px thin, in a noisy plate: the mask computed only around what every
+    other pixel sees is the whole image's, pixel for pixel (an empty view stays empty)."""
+    rng = np.random.default_rng(seed)
+    plate = rng.integers(60, 200, size=(272, 512, 3)).astype(np.uint8)
+    frame = np.clip(plate + rng.normal(0.0, 2.0, plate.shape), 0, 255).astype(np.uint8)
+    assert not foreground_mask_near_person(frame, plate, THRESHOLD).any()
+    top, left = int(rng.integers(20, 120)), int(rng.integers(40, 300))
+    frame[top : top + 120, left : left + 40] = rng.integers(0, 256, size=3)  # the trunk
+    row = top + int(rng.integers(5, 30))
+    frame[row : row + 2, left + 40 : left + 160] = (
+        255 - plate[row : row + 2, left + 40 : left + 160]
+    )
+    full = foreground_mask(frame, plate, THRESHOLD)
+    near = foreground_mask_near_person(frame, plate, THRESHOLD)
+    assert full[row : row + 2, left + 150 : left + 160].all()  # the limb's far end is seen
+    assert np.array_equal(near, full)
 
 
 def test_foreground_mask_refuses_plates_of_another_size() -> None:

@@ -150,7 +150,7 @@ class PreviewRig:
             size = (cam.width, cam.height)
             # no opening: an arm is 3 px wide at 1/8 scale; the specks of sensor noise are
             # carved away by the other views
-            masks[cam.id] = foreground_mask(
+            masks[cam.id] = foreground_mask_near_person(
                 shrink(images[cam.id], size),
                 shrink(backgrounds[cam.id], size),
                 self.params.threshold,
@@ -265,6 +265,37 @@ def foreground_mask(image: np.ndarray, background: np.ndarray, threshold: float)
     chroma2 = img_norm2 - 2 * ratio * dot + ratio * ratio * bg_norm2
     shadow_like = (ratio >= SilhouetteParams().shadow_min_ratio) & (ratio < 1.0)
     return np.where(shadow_like, chroma2, full2) > threshold * threshold
+
+
+PERSON_BOX_MARGIN_PX = 8
+"""How far beyond the half-resolution mask's box the full mask is computed: a limb 3 px wide
+at full resolution can vanish from every other pixel's mask."""
+
+
+def foreground_mask_near_person(
+    image: np.ndarray, background: np.ndarray, threshold: float
+) -> np.ndarray:
+    """:func:`foreground_mask`, computed only inside the box of the foreground seen on
+    every other pixel (grown by ``PERSON_BOX_MARGIN_PX``); False outside it.
+
+    The person fills a fraction of a studio camera's frame: at 512 px this costs about a
+    third of the whole image's mask, the same pixels wherever the person is.
+    image, background : (H, W, 3) or (H, W) uint8, same size -> (H, W) bool
+    """
+    if image.shape != background.shape:
+        raise ValueError(f"image {image.shape} and clean plate {background.shape} differ in size")
+    coarse = foreground_mask(image[::2, ::2], background[::2, ::2], threshold)
+    rows, columns = np.flatnonzero(coarse.any(axis=1)), np.flatnonzero(coarse.any(axis=0))
+    mask = np.zeros(image.shape[:2], dtype=bool)
+    if len(rows) == 0:
+        return mask
+    m = PERSON_BOX_MARGIN_PX
+    top, bottom = max(0, 2 * rows[0] - m), 2 * rows[-1] + 2 + m
+    left, right = max(0, 2 * columns[0] - m), 2 * columns[-1] + 2 + m
+    mask[top:bottom, left:right] = foreground_mask(
+        image[top:bottom, left:right], background[top:bottom, left:right], threshold
+    )
+    return mask
 
 
 def _shrunk(camera: CameraCalib, size: tuple[int, int]) -> CameraCalib:
