@@ -15,6 +15,7 @@ from collections.abc import Mapping
 from multiprocessing.connection import Connection
 from typing import Any
 
+import cv2
 import numpy as np
 
 from stc_service.reconstruction.errors import ReconstructionError
@@ -36,6 +37,7 @@ def worker_main(conn: Connection, params: PreviewParams, nice: int = WORKER_NICE
     """The preview process: ("setup", rig) then ("frame", images) -> (joints, s, failure)."""
     with contextlib.suppress(OSError):
         os.nice(max(0, nice - os.nice(0)))
+    cv2.setNumThreads(1)  # one core each: the workers run side by side, and beside the capture
     conn.send("ready")
     rig: PreviewRig | None = None
     rigs: dict[Any, PreviewRig] = {}
