@@ -339,3 +339,15 @@ def test_level_set_components_number_like_scipy(seed: int) -> None:
     )
     assert count == expected_count > 1
     assert np.array_equal(labels, expected)
+
+
+def test_mesh_edges_are_each_undirected_edge_once() -> None:
+    """Two triangles sharing an edge, a repeated face and a lone triangle: 8 edges, each once,
+    lower index first, in order."""
+    from stc_service.skeleton.mesh import mesh_edges
+
+    faces = np.array([[0, 1, 2], [2, 1, 3], [0, 1, 2], [7, 5, 6]])
+    edges = mesh_edges(faces)
+    expected = [[0, 1], [0, 2], [1, 2], [1, 3], [2, 3], [5, 6], [5, 7], [6, 7]]
+    assert edges.tolist() == expected
+    assert mesh_edges(np.zeros((0, 3), dtype=np.int64)).shape == (0, 2)

@@ -110,7 +110,10 @@ def mesh_edges(faces: np.ndarray) -> np.ndarray:
     e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
     e = np.sort(e, axis=1)
     n = int(e.max()) + 1 if len(e) else 1
-    keys = np.unique(e[:, 0] * n + e[:, 1])
+    keys = np.sort(e[:, 0] * n + e[:, 1])
+    # not np.unique: numpy 2.4's hash-based unique of int64 keys took 45 ms on a 15k-face
+    # mesh's 45k edge keys, where sorting takes 3 ms
+    keys = keys[np.concatenate([[True], keys[1:] != keys[:-1]])] if len(keys) else keys
     return np.stack([keys // n, keys % n], axis=1)
 
 
