@@ -52,9 +52,10 @@ def _capture(
     fps: float,
     preview: LivePreview | None,
     image_format: ImageFormat = "png",
+    action: str = "arm-stretch",
 ) -> CaptureSummary:
     writer = CaptureWriter(
-        out, config, fps=fps, frames_planned=frames, action="arm-stretch", image_format=image_format
+        out, config, fps=fps, frames_planned=frames, action=action, image_format=image_format
     )
 
     def on_progress(progress: CaptureProgress) -> None:
@@ -65,14 +66,14 @@ def _capture(
 
 
 def _record_once(
-    config: RigConfig, out: Path, frames: int, fps: float, image_format: ImageFormat
+    config: RigConfig, out: Path, frames: int, fps: float, image_format: ImageFormat, action: str
 ) -> None:
     """A take of the simulated rig into ``out``, unless a complete one is there already."""
     if (out / "capture.json").exists() and (out / "ground_truth.json").exists():
         return
     with Rig.from_config(config) as rig, tempfile.TemporaryDirectory(dir=out.parent) as tmp:
-        rig.prepare_take("arm-stretch")
-        _capture(rig, config, Path(tmp) / "take", frames, fps, None, image_format)
+        rig.prepare_take(action)
+        _capture(rig, config, Path(tmp) / "take", frames, fps, None, image_format, action)
         shutil.rmtree(out, ignore_errors=True)
         (Path(tmp) / "take").rename(out)
 
@@ -99,6 +100,7 @@ def main() -> None:
     parser.add_argument("--scale", type=float, default=0.125, help="render scale of sim-50")
     parser.add_argument("--width", type=int, default=256, help="preview image width")
     parser.add_argument("--nice", type=int, default=19, help="the preview worker's niceness")
+    parser.add_argument("--action", default="arm-stretch", help="sim action of the take")
     parser.add_argument("--workers", type=int, default=2, help="preview worker processes")
     parser.add_argument("--replay", action="store_true", help="replay a recorded sim take")
     parser.add_argument("--replay-dir", type=Path, default=None, help="cache of the sim take")
@@ -115,9 +117,10 @@ def main() -> None:
     replayed: Path | None = None
     if args.replay:
         replayed = args.replay_dir or Path(tempfile.gettempdir()) / (
-            f"stc-preview-replay-{args.scale:g}-{args.frames + 2}-{args.fps:g}-{args.format}"
+            f"stc-preview-replay-{args.action}-{args.scale:g}-{args.frames + 2}-{args.fps:g}-"
+            f"{args.format}"
         )
-        _record_once(config, replayed, args.frames + 2, args.fps, args.format)
+        _record_once(config, replayed, args.frames + 2, args.fps, args.format, args.action)
         config = replay_rig_config(replayed)
         options = RigOptions(replay_dir=replayed)
     cam = config.cameras[0]
@@ -141,7 +144,7 @@ def main() -> None:
     preview.warm_up()
     with tempfile.TemporaryDirectory() as tmp:
         with Rig.from_config(config, options) as rig:
-            rig.prepare_take("arm-stretch")
+            rig.prepare_take(args.action)
             while not preview.ready:  # the workers' start-up is not the take's
                 time.sleep(0.1)
             # the simulator builds its views on the first frame sets: not either take's cost
@@ -150,7 +153,7 @@ def main() -> None:
                 rig, config, Path(tmp) / "off", args.frames, args.fps, None, args.format
             )
         with Rig.from_config(config, options) as rig:  # a replay starts from its first set
-            rig.prepare_take("arm-stretch")
+            rig.prepare_take(args.action)
             if replayed is None:
                 _capture(rig, config, Path(tmp) / "warm-up-2", 2, args.fps, None, args.format)
             preview.begin("bench", config, rig.clean_plates())
