@@ -143,16 +143,19 @@ def main() -> None:
     )
     preview.warm_up()
     with tempfile.TemporaryDirectory() as tmp:
-        with Rig.from_config(config, options) as rig:
+        if replayed is not None:  # read every file once: neither take pays the cold cache
+            with Rig.from_config(config, options) as rig:
+                _capture(rig, config, Path(tmp) / "cache", args.frames, args.fps, None, args.format)
+        while not preview.ready:  # the workers' start-up is not the take's
+            time.sleep(0.1)
+        with Rig.from_config(config, options) as rig:  # a replay starts from its first set
             rig.prepare_take(args.action)
-            while not preview.ready:  # the workers' start-up is not the take's
-                time.sleep(0.1)
-            # the simulator builds its views on the first frame sets: not either take's cost
-            _capture(rig, config, Path(tmp) / "warm-up", 2, args.fps, None, args.format)
+            if replayed is None:  # the simulator builds its views on the first frame sets
+                _capture(rig, config, Path(tmp) / "warm-up", 2, args.fps, None, args.format)
             without = _capture(
                 rig, config, Path(tmp) / "off", args.frames, args.fps, None, args.format
             )
-        with Rig.from_config(config, options) as rig:  # a replay starts from its first set
+        with Rig.from_config(config, options) as rig:
             rig.prepare_take(args.action)
             if replayed is None:
                 _capture(rig, config, Path(tmp) / "warm-up-2", 2, args.fps, None, args.format)
