@@ -188,13 +188,16 @@ class PreviewRig:
                 u = (u[:, None, :] + offset_u[:, :, None]).reshape(len(used), -1)
                 v = (v[:, None, :] + offset_v[:, :, None]).reshape(len(used), -1)
             grow = level < self.params.levels - 1
-            stack = np.empty((len(used), pixels), dtype=bool)
+            stack = np.empty((len(used), pixels), dtype=np.uint8)  # 0 or 1
             for row, k in enumerate(used):
-                mask = masks[self.cameras[k].id].astype(np.uint8)
+                mask = np.ascontiguousarray(masks[self.cameras[k].id], dtype=bool).view(np.uint8)
                 r = int(self.radius_px[level][k]) + 1 if grow else self.params.grow_px
-                grown = cv2.dilate(mask, np.ones((2 * r + 1, 2 * r + 1), np.uint8)) if r else mask
-                stack[row, :-1] = grown.ravel() > 0
-            stack[:, -1] = True  # a view that does not see the cell carves nothing
+                grown = stack[row, :-1].reshape(height, width)
+                if r:
+                    cv2.dilate(mask, np.ones((2 * r + 1, 2 * r + 1), np.uint8), dst=grown)
+                else:
+                    grown[:] = mask
+            stack[:, -1] = 1  # a view that does not see the cell carves nothing
             # pixel centres at integers: the pixel is floor(u + 0.5), which the cast gives
             # wherever u >= -0.5 (the only place it is needed)
             column = (u + 0.5).astype(np.int32)
@@ -204,7 +207,7 @@ class PreviewRig:
             pixel += column
             pixel[~seen] = pixels - 1
             pixel += first_pixel
-            inside = stack.ravel()[pixel].sum(axis=0)
+            inside = stack.ravel()[pixel].sum(axis=0, dtype=np.int32)
             keep = (inside >= needed) & (seen.sum(axis=0) >= self.params.min_views)
             cells, u, v = cells[keep], u[:, keep], v[:, keep]
             if len(cells) == 0:
