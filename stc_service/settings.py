@@ -91,7 +91,7 @@ class Settings(BaseSettings):
         "(a separate low-priority process; GET /rig/preview, the 'preview' event).",
     )
     preview_width: int = Field(
-        default=256, ge=32, le=4096, description="Image width the live preview works at."
+        default=512, ge=32, le=4096, description="Image width the live preview works at."
     )
     preview_workers: int = Field(
         default=2,
