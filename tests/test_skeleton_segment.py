@@ -351,3 +351,51 @@ def test_mesh_edges_are_each_undirected_edge_once() -> None:
     expected = [[0, 1], [0, 2], [1, 2], [1, 3], [2, 3], [5, 6], [5, 7], [6, 7]]
     assert edges.tolist() == expected
     assert mesh_edges(np.zeros((0, 3), dtype=np.int64)).shape == (0, 2)
+
+
+def _textbook_persistence(graph: object, values: np.ndarray) -> dict[int, float]:
+    """0-dimensional superlevel persistence by adding vertices from the highest down."""
+    import scipy.sparse as sp
+
+    adjacency = sp.csr_matrix(graph)
+    component: dict[int, int] = {}  # vertex -> the maximum of its component
+    deaths: dict[int, float] = {}
+    for v in np.argsort(-values, kind="stable").tolist():
+        tops = {
+            component[u]
+            for u in adjacency.indices[adjacency.indptr[v] : adjacency.indptr[v + 1]]
+            if u in component
+        }
+        if not tops:
+            component[v] = v
+            continue
+        elder = max(tops, key=lambda m: values[m])
+        for m in tops - {elder}:
+            deaths[m] = float(values[m] - values[v])
+        for u, m in list(component.items()):
+            if m in tops:
+                component[u] = elder
+        component[v] = elder
+    deaths[int(np.argmax(values))] = float(values.max() - values.min())
+    return {m: p for m, p in deaths.items() if p > 0}
+
+
+@pytest.mark.parametrize("noise", [0.05, 1.0])
+def test_persistent_maxima_are_the_textbook_pairs(noise: float) -> None:
+    """A rough function on a triangulated grid (tens to hundreds of maxima): the same maxima
+    and persistences as adding the vertices from the highest down, most persistent first."""
+    import scipy.sparse as sp
+
+    rng = np.random.default_rng(3)
+    side = 30
+    idx = np.arange(side * side).reshape(side, side)
+    rows = np.concatenate([idx[:, :-1].ravel(), idx[:-1, :].ravel(), idx[:-1, :-1].ravel()])
+    cols = np.concatenate([idx[:, 1:].ravel(), idx[1:, :].ravel(), idx[1:, 1:].ravel()])
+    graph = sp.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(side**2, side**2))
+    graph = (graph + graph.T).tocsr()
+    values = np.sin(np.arange(side**2) / 37.0) + noise * rng.normal(size=side**2)
+    maxima, persistence = persistent_maxima(graph, values)
+    expected = _textbook_persistence(graph, values)
+    assert len(expected) > 10
+    assert dict(zip(maxima.tolist(), persistence.tolist(), strict=True)) == pytest.approx(expected)
+    assert (np.diff(persistence) <= 0).all()

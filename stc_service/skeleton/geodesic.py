@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import dijkstra, minimum_spanning_tree
+from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
 
@@ -61,35 +61,44 @@ def persistent_maxima(graph: sp.csr_matrix, values: np.ndarray) -> tuple[np.ndar
     its persistence is its value minus the merge level.  The global maximum gets
     ``values.max() - values.min()``.  values : (N,) float.
     Returns (maxima (K,) int, persistence (K,) float), most persistent first.
+
+    Every vertex first climbs to a maximum (steepest ascent, by pointer jumping): the part
+    of a basin above any level is connected to its maximum, so superlevel components only
+    ever merge across basin borders, at the border edge's lower value. The merge tree is
+    then a union-find over the border edges alone (tens of basins, not every vertex).
     """
     n = values.shape[0]
     coo = sp.triu(graph, k=1).tocoo()
-    level = np.minimum(values[coo.row], values[coo.col])
-    # the superlevel merge tree lives on the maximum spanning tree of edge levels
-    span = float(level.max() - level.min()) + 1.0
-    tree = minimum_spanning_tree(
-        sp.coo_matrix((span - level + 1e-9, (coo.row, coo.col)), shape=(n, n))
-    )
-    tree = tree.tocoo()
-    tree_level = np.minimum(values[tree.row], values[tree.col])
-    order = np.argsort(-tree_level, kind="stable")
-    # plain lists: scalar access to numpy arrays is what makes union-find slow in Python
-    parent = list(range(n))
-    top = list(range(n))  # for a root: the vertex of its component's maximum
+    row, col = coo.row.astype(np.int64), coo.col.astype(np.int64)
+    order = np.lexsort((np.arange(n), values))  # a total order: value, then index
+    rank = np.empty(n, dtype=np.int64)
+    rank[order] = np.arange(n)
+    highest = rank.copy()
+    np.maximum.at(highest, row, rank[col])
+    np.maximum.at(highest, col, rank[row])
+    basin = order[highest]  # the highest neighbour; a maximum points at itself
+    while True:
+        climbed = basin[basin]
+        if np.array_equal(climbed, basin):
+            break
+        basin = climbed
+    border = basin[row] != basin[col]
+    level = np.minimum(values[row[border]], values[col[border]])
+    merge_order = np.argsort(-level, kind="stable")
+    parent: dict[int, int] = {}
+    top: dict[int, int] = {}  # for a root: the vertex of its component's maximum
     vals = values.tolist()
     deaths: dict[int, float] = {}
     for a, b, c in zip(
-        tree.row[order].tolist(), tree.col[order].tolist(), tree_level[order].tolist(), strict=True
+        basin[row[border]][merge_order].tolist(),
+        basin[col[border]][merge_order].tolist(),
+        level[merge_order].tolist(),
+        strict=True,
     ):
-        while parent[a] != a:
-            parent[a] = parent[parent[a]]
-            a = parent[a]
-        while parent[b] != b:
-            parent[b] = parent[parent[b]]
-            b = parent[b]
+        a, b = _root(parent, a), _root(parent, b)
         if a == b:
             continue
-        ma, mb = top[a], top[b]
+        ma, mb = top.get(a, a), top.get(b, b)
         low, high = (ma, mb) if vals[ma] < vals[mb] else (mb, ma)
         deaths[low] = vals[low] - c
         parent[a] = b
@@ -100,8 +109,17 @@ def persistent_maxima(graph: sp.csr_matrix, values: np.ndarray) -> tuple[np.ndar
     pers = np.fromiter(deaths.values(), dtype=np.float64)
     keep = pers > 0
     maxima, pers = maxima[keep], pers[keep]
-    rank = np.argsort(-pers, kind="stable")
-    return maxima[rank], pers[rank]
+    ranked = np.argsort(-pers, kind="stable")
+    return maxima[ranked], pers[ranked]
+
+
+def _root(parent: dict[int, int], x: int) -> int:
+    """Union-find root of ``x`` (absent: its own root), halving the path on the way."""
+    while parent.get(x, x) != x:
+        up = parent[x]
+        parent[x] = parent.get(up, up)
+        x = up
+    return x
 
 
 @dataclass(frozen=True)
