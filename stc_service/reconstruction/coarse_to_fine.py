@@ -154,12 +154,28 @@ def sampled_garbled_fraction(image: np.ndarray, row_step: int, step: int = 96) -
     px = np.asarray(image)
     if px.ndim == 2:
         px = px[..., None]
-    top = px[0 : px.shape[0] - 1 : row_step].astype(np.int16)
-    below = px[1 : px.shape[0] : row_step].astype(np.int16)[: len(top)]
+    channels = px.shape[2]
+    top = px[0 : px.shape[0] - 1 : row_step]
+    below = px[1 : px.shape[0] : row_step][: len(top)]
     top = top[: len(below)]
-    right = np.abs(np.diff(top, axis=1)).max(axis=2)
-    down = np.abs(below - top)[:, :-1].max(axis=2)
-    return float(np.mean((right > step) & (down > step)))
+    n = len(top)
+    # rows of (W * C) bytes: the uint8 absolute differences in one OpenCV pass each (the
+    # int16 casts and numpy reductions over the channel axis cost ten times as much)
+    top_rows = np.ascontiguousarray(top).reshape(n, -1)
+    below_rows = np.ascontiguousarray(below).reshape(n, -1)
+    right = cv2.absdiff(top_rows[:, channels:], top_rows[:, :-channels]).reshape(n, -1, channels)
+    down = cv2.absdiff(below_rows[:, :-channels], top_rows[:, :-channels])
+    down = down.reshape(n, -1, channels)
+    garbled = (_channel_max(right) > step) & (_channel_max(down) > step)
+    return np.count_nonzero(garbled) / garbled.size if garbled.size else 0.0
+
+
+def _channel_max(pixels: np.ndarray) -> np.ndarray:
+    """(h, w, C) -> (h, w), the largest channel (pairwise maxima: no reduction kernel)."""
+    out = pixels[..., 0]
+    for k in range(1, pixels.shape[2]):
+        out = np.maximum(out, pixels[..., k])
+    return out
 
 
 def coarse_window(

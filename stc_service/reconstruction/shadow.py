@@ -39,7 +39,7 @@ from stc_service.reconstruction.hull import (
     VoxelField,
     visual_hull,
 )
-from stc_service.reconstruction.silhouette import as_rgb_float
+from stc_service.reconstruction.silhouette import as_rgb_float, channel_dot
 
 
 @pydantic.dataclasses.dataclass(frozen=True)
@@ -129,18 +129,30 @@ def _blurred(image: np.ndarray, sigma: float) -> np.ndarray:
 
 def _sample(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
     """Nearest-pixel samples of (H, W, 3) at (N, 2) -> (N, 3)."""
-    h, w = image.shape[:2]
+    return image[_nearest_pixels(image.shape[:2], uv)]
+
+
+def _nearest_pixels(shape: tuple[int, ...], uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(rows (N,), cols (N,)) of the pixels nearest to uv (N, 2), clipped to ``shape``."""
+    h, w = shape[:2]
     col = np.clip(np.rint(uv[:, 0]).astype(np.intp), 0, w - 1)
     row = np.clip(np.rint(uv[:, 1]).astype(np.intp), 0, h - 1)
-    return image[row, col]
+    return row, col
 
 
 def _colour_model(img: np.ndarray, bg: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Brightness ratio, chroma distortion and full distance of (..., 3) colours."""
-    ratio = np.sum(img * bg, axis=-1) / np.maximum(np.sum(bg * bg, axis=-1), 1.0)
-    chroma = np.linalg.norm(img - ratio[..., None] * bg, axis=-1)
-    full = np.linalg.norm(img - bg, axis=-1)
+    ratio = _ratio(img, bg)
+    chroma_vec = img - ratio[..., None] * bg
+    chroma = np.sqrt(channel_dot(chroma_vec, chroma_vec))
+    diff = img - bg
+    full = np.sqrt(channel_dot(diff, diff))
     return ratio, chroma, full
+
+
+def _ratio(img: np.ndarray, bg: np.ndarray) -> np.ndarray:
+    """Brightness ratio <I, B> / <B, B> of (..., 3) colours -> (...)."""
+    return channel_dot(img, bg) / np.maximum(channel_dot(bg, bg), 1.0)
 
 
 def floor_shadow(
@@ -175,8 +187,9 @@ def floor_shadow(
         s = (noise_scales or {}).get(cam.id, 1.0)
         uv, _, valid = cam.project(points)
         index = np.flatnonzero(valid)
-        img = _sample(_blurred(images[cam.id], params.blur_sigma_px), uv[index])
-        bg = _sample(_blurred(plates[cam.id], params.blur_sigma_px), uv[index])
+        pixels = _nearest_pixels(images[cam.id].shape, uv[index])
+        img = _blurred(images[cam.id], params.blur_sigma_px)[pixels]
+        bg = _blurred(plates[cam.id], params.blur_sigma_px)[pixels]
         ratio, chroma, full = _colour_model(img, bg)
         is_lit = full < params.lit_threshold * s
         is_dark = (
@@ -283,7 +296,7 @@ def shadow_allowed(
     # so a pixel whose own (unblurred) ratio fits qualifies too
     own = None
     for sigma in (params.blur_sigma_px, 0.0):
-        ratio, _, _ = _colour_model(_blurred(image, sigma), _blurred(plate, sigma))
+        ratio = _ratio(_blurred(image, sigma), _blurred(plate, sigma))
         within |= (ratio >= floor) & (ratio <= lightest_near + tol)
         own = ratio
     assert own is not None

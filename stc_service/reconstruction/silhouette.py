@@ -134,6 +134,16 @@ def as_rgb_float(image: np.ndarray, name: str = "image") -> np.ndarray:
     return image.astype(np.float32)
 
 
+def channel_dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(..., 3) x (..., 3) -> (...), the sum of the channels' products.
+
+    Written out over the three channels: the same float32 sums as ``np.sum(a * b, -1)``
+    and ``np.einsum`` (bit for bit), without a reduction over an axis of three, which
+    costs several times as much on a full-resolution image.
+    """
+    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
+
+
 def _blur(image: np.ndarray, sigma: float) -> np.ndarray:
     if sigma <= 0:
         return image
@@ -161,13 +171,11 @@ def foreground_score(
         raise SilhouetteError(
             f"image {img.shape[:2]} and clean plate {bg.shape[:2]} differ in size"
         )
-    dot = np.einsum("ijc,ijc->ij", img, bg)
-    bg_norm2 = np.einsum("ijc,ijc->ij", bg, bg)
-    ratio = dot / np.maximum(bg_norm2, 1.0)
+    ratio = channel_dot(img, bg) / np.maximum(channel_dot(bg, bg), 1.0)
     diff = img - bg
-    full = np.sqrt(np.einsum("ijc,ijc->ij", diff, diff))
+    full = np.sqrt(channel_dot(diff, diff))
     chroma_vec = img - ratio[:, :, None] * bg
-    chroma = np.sqrt(np.einsum("ijc,ijc->ij", chroma_vec, chroma_vec))
+    chroma = np.sqrt(channel_dot(chroma_vec, chroma_vec))
     if shadow_allowed is None:
         shadow_like = (ratio >= params.shadow_min_ratio) & (ratio < 1.0)
     else:
