@@ -102,12 +102,10 @@ class SilhouetteView:
             return bilinear(self.signed_distance, uv)
         h, w = self.signed_distance.shape
         local = uv - np.asarray(self.offset, dtype=uv.dtype)
+        # bilinear clamps to the window; the points outside it are overwritten below
+        values = bilinear(self.signed_distance, local)
         u, v = local[:, 0], local[:, 1]
         out = np.flatnonzero((u < 0) | (u > w - 1) | (v < 0) | (v > h - 1))
-        inside = np.ones(len(local), dtype=bool)
-        inside[out] = False
-        values = np.empty(len(local), dtype=np.float32)
-        values[inside] = bilinear(self.signed_distance, local[inside])
         uo, vo = u[out], v[out]
         gap_u = np.maximum(np.maximum(-uo, uo - (w - 1)), 0.0)
         gap_v = np.maximum(np.maximum(-vo, vo - (h - 1)), 0.0)
@@ -168,13 +166,16 @@ def hull_values(
 
 def _metric_distances(
     chunk: np.ndarray, view: SilhouetteView
-) -> tuple[np.ndarray, np.ndarray] | None:
-    """(indices of the points ``view`` sees, their signed distances in metres) or None."""
+) -> tuple[np.ndarray | slice, np.ndarray] | None:
+    """(the points ``view`` sees: indices, or ``slice(None)`` when it sees them all; their
+    signed distances in metres) or None when it sees none."""
     cam = view.camera
     uv, depth, valid = cam.project(chunk)
     index = np.flatnonzero(valid)
     if len(index) == 0:
         return None
+    if len(index) == len(chunk):  # the usual case in a studio: no gathers, no scatters
+        return slice(None), view.sample(uv) * depth * np.float32(1.0 / cam.focal)
     d_px = view.sample(uv[index])
     return index, d_px * depth[index] * np.float32(1.0 / cam.focal)
 

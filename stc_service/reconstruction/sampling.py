@@ -17,8 +17,9 @@ def bilinear(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
     v = np.clip(uv[:, 1], 0.0, h - 1.0)
     x0 = np.minimum(u.astype(np.intp), w - 2) if w > 1 else np.zeros(len(u), np.intp)
     y0 = np.minimum(v.astype(np.intp), h - 2) if h > 1 else np.zeros(len(v), np.intp)
-    fx = (u - x0).astype(np.float32)
-    fy = (v - y0).astype(np.float32)
+    # the fraction of a float32 position is exact in float32 (no float64 round trip)
+    fx = (u - x0.astype(u.dtype)).astype(np.float32, copy=False)
+    fy = (v - y0.astype(v.dtype)).astype(np.float32, copy=False)
     flat = image.reshape(h * w, -1)
     i00 = y0 * w + x0
     dx = 1 if w > 1 else 0
@@ -28,6 +29,8 @@ def bilinear(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
     else:
         fx = fx[:, None]
         fy = fy[:, None]
-    top = flat[i00] * (1 - fx) + flat[i00 + dx] * fx
-    bottom = flat[i00 + dy] * (1 - fx) + flat[i00 + dy + dx] * fx
-    return (top * (1 - fy) + bottom * fy).astype(np.float32)
+    gx = 1 - fx
+    top = flat[i00] * gx + flat[i00 + dx] * fx
+    i00 += dy
+    bottom = flat[i00] * gx + flat[i00 + dx] * fx
+    return (top * (1 - fy) + bottom * fy).astype(np.float32, copy=False)
