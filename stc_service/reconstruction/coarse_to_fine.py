@@ -33,6 +33,7 @@ from pydantic import Field, NonNegativeInt, PositiveInt
 
 from stc_service.reconstruction.calib import CameraCalib
 from stc_service.reconstruction.hull import SilhouetteView, VolumeBox
+from stc_service.reconstruction.parallel import map_ordered
 from stc_service.reconstruction.shadow import (
     FloorShadow,
     FloorShadowParams,
@@ -204,34 +205,47 @@ def coarse_to_fine_silhouettes(
     params: CoarseToFineParams,
     adapt_noise: bool,
     reject: Callable[[CameraCalib, str], None],
+    threads: int = 1,
 ) -> dict[str, WindowSilhouette]:
     """The silhouettes of ``cameras`` (already screened: right size, plate present).
 
     images, backgrounds : camera id -> (H, W[, 3]) uint8
-    reject : called with a camera and why its view cannot be used (it may raise)
+    reject : called with a camera and why its view cannot be used (it may raise), in the
+        order of ``cameras``
+    threads : the views handled on this many threads (``parallel.py``; the same result)
     returns : camera id -> :class:`WindowSilhouette` (an empty silhouette has a 1x1 window)
     """
     f = params.coarse_factor
-    small = {c.id: shrink(images[c.id], f) for c in cameras}
-    small_bg = {c.id: shrink(backgrounds[c.id], f) for c in cameras}
+
+    def pyramid(cam: CameraCalib) -> tuple[np.ndarray, np.ndarray, float, float]:
+        """The coarse image and plate, the fine and the coarse noise scale."""
+        image, plate = images[cam.id], backgrounds[cam.id]
+        small, small_plate = shrink(image, f), shrink(plate, f)
+        if not adapt_noise:
+            return small, small_plate, 1.0, 1.0
+        fine = noise_scale(image, plate, params.noise_step)
+        return small, small_plate, fine, noise_scale(small, small_plate)
+
+    levels = dict(zip([c.id for c in cameras], map_ordered(pyramid, cameras, threads), strict=True))
+    small = {cam_id: level[0] for cam_id, level in levels.items()}
+    small_bg = {cam_id: level[1] for cam_id, level in levels.items()}
+    fine_scale = {cam_id: level[2] for cam_id, level in levels.items()}
+    coarse_scale = {cam_id: level[3] for cam_id, level in levels.items()}
     small_cam = {c.id: coarse_camera(c, small[c.id].shape[:2]) for c in cameras}
-    fine_scale = {
-        c.id: noise_scale(images[c.id], backgrounds[c.id], params.noise_step)
-        if adapt_noise
-        else 1.0
-        for c in cameras
-    }
-    coarse_scale = {
-        c.id: noise_scale(small[c.id], small_bg[c.id]) if adapt_noise else 1.0 for c in cameras
-    }
     shadow: FloorShadow | None = None
     if shadow_params is not None and len(cameras) >= shadow_params.min_views:
         shadow = floor_shadow(
-            small, small_bg, [small_cam[c.id] for c in cameras], volume, coarse_scale, shadow_params
+            small,
+            small_bg,
+            [small_cam[c.id] for c in cameras],
+            volume,
+            coarse_scale,
+            shadow_params,
+            threads,
         )
-    out: dict[str, WindowSilhouette] = {}
-    fine_allowed: dict[str, np.ndarray | None] = {}
-    for cam in cameras:
+
+    def segment(cam: CameraCalib) -> tuple[WindowSilhouette, np.ndarray | None] | str:
+        """The view's silhouette and its shadow mask, or why it cannot be used."""
         shape = images[cam.id].shape[:2]
         try:
             coarse = _decided(
@@ -245,10 +259,10 @@ def coarse_to_fine_silhouettes(
             window = coarse_window(coarse, f, params.window_margin_px, shape)
             if window is None:
                 empty = np.zeros((1, 1), dtype=bool)
-                out[cam.id] = WindowSilhouette(
+                found = WindowSilhouette(
                     empty, signed_distance(empty), (slice(0, 1), slice(0, 1)), shape
                 )
-                continue
+                return found, None
             allowed = _allowed(
                 images[cam.id][window],
                 backgrounds[cam.id][window],
@@ -263,13 +277,21 @@ def coarse_to_fine_silhouettes(
                 allowed,
             )
         except SilhouetteError as exc:
-            reject(cam, f"camera {cam.id}: {exc}")
+            return f"camera {cam.id}: {exc}"
+        return WindowSilhouette(fine, signed_distance(fine), window, shape), allowed
+
+    out: dict[str, WindowSilhouette] = {}
+    fine_allowed: dict[str, np.ndarray | None] = {}
+    for cam, got in zip(cameras, map_ordered(segment, cameras, threads), strict=True):
+        if isinstance(got, str):
+            reject(cam, got)
             continue
-        fine_allowed[cam.id] = allowed
-        out[cam.id] = WindowSilhouette(fine, signed_distance(fine), window, shape)
+        out[cam.id], fine_allowed[cam.id] = got
     if shadow is not None and shadow_params is not None:
         scaled = {c.id: silhouette_params.scaled(fine_scale[c.id]) for c in cameras}
-        _second_pass(images, backgrounds, cameras, volume, scaled, shadow_params, out, fine_allowed)
+        _second_pass(
+            images, backgrounds, cameras, volume, scaled, shadow_params, out, fine_allowed, threads
+        )
     return out
 
 
@@ -282,28 +304,35 @@ def _second_pass(
     shadow_params: FloorShadowParams,
     windows: dict[str, WindowSilhouette],
     allowed_of: Mapping[str, np.ndarray | None],
+    threads: int = 1,
 ) -> None:
     """``pipeline._second_pass`` on the windows, in place: a window where the first pass
     let a pixel of the first pass's body (``shadow.body_hull``) be the floor shadow is
     segmented again with the body's pixels no shadow."""
     used = [c for c in cameras if c.id in windows]
-    hull = body_hull([windows[c.id].view(c) for c in used], volume, shadow_params)
+    hull = body_hull([windows[c.id].view(c) for c in used], volume, shadow_params, threads)
     if hull is None:
         return
-    for cam in used:
+
+    def again(cam: CameraCalib) -> WindowSilhouette | None:
+        """The view segmented again, or None where the first pass stands."""
         allowed, found = allowed_of.get(cam.id), windows[cam.id]
         if allowed is None:
-            continue
+            return None
         # the whole view, then its window: a hull point outside the window must not be
         # clipped onto its border
         body = body_in_view(hull, cam, shadow_params)[found.window]
         if not (allowed & body & ~found.mask).any():
-            continue
+            return None
         window = found.window
         mask = silhouette(
             images[cam.id][window], backgrounds[cam.id][window], scaled[cam.id], allowed & ~body
         )
-        windows[cam.id] = WindowSilhouette(mask, signed_distance(mask), window, found.image_shape)
+        return WindowSilhouette(mask, signed_distance(mask), window, found.image_shape)
+
+    for cam, redone in zip(used, map_ordered(again, used, threads), strict=True):
+        if redone is not None:
+            windows[cam.id] = redone
 
 
 def _decided(

@@ -78,8 +78,10 @@ def hull_agreement(
     views: Sequence[SilhouetteView],
     volume: VolumeBox,
     params: ConsistencyParams | None = None,
+    threads: int = 1,
 ) -> HullAgreement:
-    """Measure the hull against the loose hull of the same views."""
+    """Measure the hull against the loose hull of the same views (``threads``: the loose
+    hulls' points evaluated on this many threads, the same hulls)."""
     params = params or ConsistencyParams()
     lo = np.asarray(volume.lo, float)
     hi = np.asarray(volume.hi, float)
@@ -87,13 +89,13 @@ def hull_agreement(
     shape = np.maximum(np.ceil((hi - lo) / size).astype(int), 1)
     grid = (int(shape[0]), int(shape[1]), int(shape[2]))
     k = max(1, int(params.loose_missed_fraction * len(views)))
-    loose = inside_grid(views, lo, grid, size, k, k + 1, params.levels)
+    loose = inside_grid(views, lo, grid, size, k, k + 1, params.levels, threads=threads)
     loose_height, loose_volume = _inside_extent(lo, size, loose)
     height, hull_volume = _inside_extent(hull.corner, hull.voxel_size, hull.inside())
 
     missing: list[str] = []
     k_vote = max(k, int((1.0 - params.vote_fraction) * len(views)))
-    voted = inside_grid(views, lo, grid, size, k_vote, k_vote + 1, params.levels)
+    voted = inside_grid(views, lo, grid, size, k_vote, k_vote + 1, params.levels, threads=threads)
     points = lo + (np.argwhere(voted) + 0.5) * size
     if len(points):
         z0, z1 = points[:, 2].min(), points[:, 2].max()
@@ -117,10 +119,11 @@ def check_hull(
     views: Sequence[SilhouetteView],
     volume: VolumeBox,
     params: ConsistencyParams | None = None,
+    threads: int = 1,
 ) -> HullAgreement:
     """The agreement, or ReconstructionError(HULL_COLLAPSED) when the hull fell apart."""
     params = params or ConsistencyParams()
-    agreement = hull_agreement(hull, views, volume, params)
+    agreement = hull_agreement(hull, views, volume, params, threads)
     short = agreement.height < params.min_height_fraction * agreement.loose_height
     small = agreement.volume < params.min_volume_fraction * agreement.loose_volume
     no_trunk = len(agreement.views_missing_trunk) > params.max_trunk_missed * len(views)

@@ -28,6 +28,7 @@ from scipy import ndimage
 
 from stc_service.reconstruction.calib import CameraCalib
 from stc_service.reconstruction.errors import FailureReason, ReconstructionError
+from stc_service.reconstruction.parallel import chunk_bounds, map_ordered
 from stc_service.reconstruction.sampling import bilinear
 
 _OUTSIDE = np.float32(-1e3)
@@ -145,22 +146,31 @@ class VoxelField:
 
 
 def hull_values(
-    points: np.ndarray, views: Sequence[SilhouetteView], max_missed: int, min_views: int
+    points: np.ndarray,
+    views: Sequence[SilhouetteView],
+    max_missed: int,
+    min_views: int,
+    threads: int = 1,
 ) -> np.ndarray:
     """The hull field at world points.
 
     points : (N, 3) float, world metres
+    threads : chunks of the points evaluated side by side (``parallel.py``; the same values)
     returns : (N,) float32, metres (> 0 inside); ``-1000`` where too few cameras see the point
     """
     out = np.empty(len(points), dtype=np.float32)
     k = min(max_missed, len(views) - 1)
-    for start in range(0, len(points), _CHUNK):
-        chunk = np.asarray(points[start : start + _CHUNK], dtype=np.float32)
+
+    def evaluate(bounds: tuple[int, int]) -> None:
+        start, stop = bounds
+        chunk = np.asarray(points[start:stop], dtype=np.float32)
         if k <= 1:  # the hull's own tolerance: running minima, no (views, points) table
             value, seen = _running_minimum(chunk, views, second=k == 1)
         else:
             value, seen = _kth_smallest(chunk, views, k)
-        out[start : start + _CHUNK] = np.where(seen >= min_views, value, _OUTSIDE)
+        out[start:stop] = np.where(seen >= min_views, value, _OUTSIDE)
+
+    map_ordered(evaluate, chunk_bounds(len(points), _CHUNK, threads), threads)
     return out
 
 
@@ -226,6 +236,7 @@ def inside_grid(
     min_views: int,
     levels: int = 1,
     margin: float = 1.6,
+    threads: int = 1,
 ) -> np.ndarray:
     """Which centres ``lo + (index + 0.5) * size`` of a grid are inside the hull of
     tolerance ``max_missed``: (nx, ny, nz) bool.
@@ -241,7 +252,7 @@ def inside_grid(
     coarse_shape = tuple(-(-n // factor) for n in shape)
     index = np.indices(coarse_shape).reshape(3, -1).T
     values = hull_values(
-        _grid_centres(lo, coarse_size, index), views, max_missed, min_views
+        _grid_centres(lo, coarse_size, index), views, max_missed, min_views, threads
     ).reshape(coarse_shape)
     cell = coarse_size
     for _ in range(max(levels - 1, 0)):
@@ -250,7 +261,7 @@ def inside_grid(
         values = _upsample(values)
         refine = np.argwhere(_upsample(boundary))
         values[tuple(refine.T)] = hull_values(
-            _grid_centres(lo, cell, refine), views, max_missed, min_views
+            _grid_centres(lo, cell, refine), views, max_missed, min_views, threads
         )
     return values[: shape[0], : shape[1], : shape[2]] > 0
 
@@ -277,11 +288,15 @@ def _crop_to(keep: np.ndarray, pad: int) -> tuple[slice, slice, slice] | None:
 
 
 def visual_hull(
-    views: Sequence[SilhouetteView], volume: VolumeBox, params: HullParams | None = None
+    views: Sequence[SilhouetteView],
+    volume: VolumeBox,
+    params: HullParams | None = None,
+    threads: int = 1,
 ) -> VoxelField:
     """Carve the hull from coarse to fine inside ``volume``.
 
     views : the usable cameras with their silhouettes
+    threads : the field's points evaluated on this many threads (the same hull)
     returns : the field at ``params.voxel_size`` on the bounding box of the hull (a few
         voxels of margin), evaluated exactly in a band around the surface
     raises : ReconstructionError (TOO_FEW_VIEWS, NO_PERSON, OUTSIDE_VOLUME)
@@ -300,7 +315,11 @@ def visual_hull(
     corner = lo.copy()
     index = np.indices(tuple(shape)).reshape(3, -1).T
     values = hull_values(
-        _grid_centres(corner, size, index), views, params.max_missed_views, params.min_views
+        _grid_centres(corner, size, index),
+        views,
+        params.max_missed_views,
+        params.min_views,
+        threads,
     ).reshape(tuple(shape))
     exact = np.ones(values.shape, dtype=bool)
     evaluated = values.size
@@ -323,7 +342,11 @@ def visual_hull(
         exact = _upsample(boundary)
         index = np.argwhere(exact)
         values[exact] = hull_values(
-            _grid_centres(corner, size, index), views, params.max_missed_views, params.min_views
+            _grid_centres(corner, size, index),
+            views,
+            params.max_missed_views,
+            params.min_views,
+            threads,
         )
         evaluated += len(index)
 

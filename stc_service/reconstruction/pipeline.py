@@ -103,6 +103,10 @@ class ReconstructionParams:
         "marching" (marching cubes on the hull's field and Taubin smoothing,
         ``marching.py``; docs/performance.md has both measured)
     marching : the marching-cubes mesher's settings
+    threads : the coarse-to-fine silhouettes, the floor-shadow vote and the hull's points
+        on this many threads (``parallel.py``: the same mesh, one frame sooner on a
+        machine with that many idle cores); 1 on a worker that already runs one frame per
+        core
     """
 
     silhouette: SilhouetteParams = field(default_factory=SilhouetteParams)
@@ -123,12 +127,15 @@ class ReconstructionParams:
     mesher: Literal["poisson", "marching"] = "poisson"
     marching: MarchingParams = field(default_factory=MarchingParams)
     trim: TrimParams | None = field(default_factory=TrimParams)
+    threads: int = 1
 
     def __post_init__(self) -> None:
         if self.on_bad_view not in ("fail", "drop"):
             raise ValueError(f"on_bad_view must be 'fail' or 'drop', got {self.on_bad_view!r}")
         if self.mesher not in ("poisson", "marching"):
             raise ValueError(f"mesher must be 'poisson' or 'marching', got {self.mesher!r}")
+        if self.threads < 1:
+            raise ValueError(f"threads must be >= 1, got {self.threads}")
         if self.max_dropped_views < 0 or not 0 < self.max_silhouette_fraction <= 1:
             raise ValueError("max_dropped_views >= 0 and max_silhouette_fraction in (0, 1]")
 
@@ -400,6 +407,7 @@ def windowed_silhouettes(
         pyramid,
         params.adapt_noise,
         lambda cam, problem: _drop_or_fail(cam, problem, params, dropped),
+        params.threads,
     )
     out: dict[str, WindowSilhouette] = {}
     for cam in usable:
@@ -548,9 +556,9 @@ def _reconstruct_once(
     timings["silhouettes"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    hull = visual_hull(views, params.volume, params.hull)
+    hull = visual_hull(views, params.volume, params.hull, params.threads)
     if params.consistency is not None:
-        agreement = check_hull(hull, views, params.volume, params.consistency)
+        agreement = check_hull(hull, views, params.volume, params.consistency, params.threads)
         hull.stats["loose_hull_height_m"] = agreement.loose_height
         hull.stats["views_missing_trunk"] = float(len(agreement.views_missing_trunk))
     timings["hull"] = time.perf_counter() - t0

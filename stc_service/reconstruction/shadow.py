@@ -39,6 +39,7 @@ from stc_service.reconstruction.hull import (
     VoxelField,
     visual_hull,
 )
+from stc_service.reconstruction.parallel import iter_ordered
 from stc_service.reconstruction.silhouette import as_rgb_float, channel_dot
 
 
@@ -162,11 +163,13 @@ def floor_shadow(
     volume: VolumeBox,
     noise_scales: Mapping[str, float] | None = None,
     params: FloorShadowParams | None = None,
+    threads: int = 1,
 ) -> FloorShadow:
     """Vote on the floor cells around the volume (see the module docstring).
 
     images, plates : camera id -> (H, W[, 3]) uint8, the cameras to use
     noise_scales : camera id -> factor on the thresholds (``silhouette.noise_scale``)
+    threads : the views' votes taken on this many threads (``parallel.py``; the same vote)
     """
     params = params or FloorShadowParams()
     lo = np.asarray(volume.lo[:2], float) - params.margin
@@ -181,9 +184,9 @@ def floor_shadow(
     dark = np.zeros(len(points), np.int32)
     ratios: list[np.ndarray] = []
     owners: list[np.ndarray] = []
-    for cam in cameras:
-        if cam.id not in images or cam.id not in plates:
-            continue
+
+    def votes(cam: CameraCalib) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The cells ``cam`` sees (indices), its lit and shadow votes, its ratios."""
         s = (noise_scales or {}).get(cam.id, 1.0)
         uv, _, valid = cam.project(points)
         index = np.flatnonzero(valid)
@@ -198,6 +201,10 @@ def floor_shadow(
             & (ratio <= params.max_ratio)
             & (chroma < params.chroma_threshold * s)
         )
+        return index, is_lit, is_dark, ratio
+
+    voting = [cam for cam in cameras if cam.id in images and cam.id in plates]
+    for index, is_lit, is_dark, ratio in iter_ordered(votes, voting, threads):
         seen[index] += 1
         lit[index] += is_lit
         dark[index] += is_dark
@@ -328,10 +335,13 @@ def body_projections(
 
 
 def body_hull(
-    views: Sequence[SilhouetteView], volume: VolumeBox, params: FloorShadowParams
+    views: Sequence[SilhouetteView],
+    volume: VolumeBox,
+    params: FloorShadowParams,
+    threads: int = 1,
 ) -> VoxelField | None:
     """The first pass's tolerant hull (``body_missed_fraction``), None when there is none
-    (no first pass, too few views, nobody)."""
+    (no first pass, too few views, nobody); ``threads`` as ``hull.visual_hull``'s."""
     if params.body_missed_fraction is None or not views:
         return None
     k = int(params.body_missed_fraction * len(views))
@@ -339,7 +349,7 @@ def body_hull(
         voxel_size=params.body_voxel_size, levels=3, max_missed_views=k, min_views=k + 1
     )
     try:
-        return visual_hull(views, volume, hull_params)
+        return visual_hull(views, volume, hull_params, threads)
     except ReconstructionError:
         return None
 
