@@ -319,9 +319,9 @@ def _second_pass(
         allowed, found = allowed_of.get(cam.id), windows[cam.id]
         if allowed is None:
             return None
-        # the whole view, then its window: a hull point outside the window must not be
-        # clipped onto its border
-        body = body_in_view(hull, cam, shadow_params)[found.window]
+        # the whole view's projection on the window: a hull point outside the window must
+        # not be clipped onto its border
+        body = body_in_view(hull, cam, shadow_params, found.window)
         if not (allowed & body & ~found.mask).any():
             return None
         window = found.window

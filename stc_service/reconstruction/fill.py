@@ -74,26 +74,42 @@ class FillParams:
             raise ValueError("FillParams: missed_fraction and collapse_fractions in [0, 1)")
 
 
-def hull_projection(hull: VoxelField, cam: CameraCalib) -> np.ndarray:
-    """Pixels the hull's inside voxels project to: (H, W) bool (splatted, then closed)."""
+def hull_projection(
+    hull: VoxelField, cam: CameraCalib, window: tuple[slice, slice] | None = None
+) -> np.ndarray:
+    """Pixels the hull's inside voxels project to: (H, W) bool (splatted, then closed).
+
+    window : (rows, cols) slices of the image: only that part, (h, w) bool, the same pixels
+        as the whole image's (computed on the window grown by the closing's reach)
+    """
     index = np.argwhere(hull.inside())
     h, w = cam.shape
-    out = np.zeros((h, w), np.uint8)
+    rows, cols = window or (slice(0, h), slice(0, w))
+    shape = (rows.stop - rows.start, cols.stop - cols.start)
     if len(index) == 0:
-        return out.astype(bool)
+        return np.zeros(shape, bool)
     points = hull.centres(index).astype(np.float32)
     uv, depth, valid = cam.project(points)
     if not valid.any():
-        return out.astype(bool)
+        return np.zeros(shape, bool)
     col = np.clip(np.rint(uv[valid, 0]).astype(np.intp), 0, w - 1)
     row = np.clip(np.rint(uv[valid, 1]).astype(np.intp), 0, h - 1)
-    out[row, col] = 1
     # a voxel spans about this many pixels: close the gaps between splatted centres
     radius = int(np.ceil(hull.voxel_size * cam.focal / float(np.min(depth[valid])) / 2.0))
+    top, left, bottom, right = 0, 0, h, w
+    if window is not None:  # a closed pixel depends on the splats within 2 radii of it
+        pad = 2 * radius + 1
+        top, left = max(rows.start - pad, 0), max(cols.start - pad, 0)
+        bottom, right = min(rows.stop + pad, h), min(cols.stop + pad, w)
+        near = (row >= top) & (row < bottom) & (col >= left) & (col < right)
+        row, col = row[near] - top, col[near] - left
+    out = np.zeros((bottom - top, right - left), np.uint8)
+    out[row, col] = 1
     if radius > 0:
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1,) * 2)
-        return np.asarray(cv2.morphologyEx(out, cv2.MORPH_CLOSE, kernel)).astype(bool)
-    return out.astype(bool)
+        out = np.asarray(cv2.morphologyEx(out, cv2.MORPH_CLOSE, kernel))
+    inner = (slice(rows.start - top, rows.stop - top), slice(cols.start - left, cols.stop - left))
+    return out[inner].astype(bool)
 
 
 def fill_from_views(

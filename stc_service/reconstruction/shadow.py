@@ -354,14 +354,27 @@ def body_hull(
         return None
 
 
-def body_in_view(hull: VoxelField, cam: CameraCalib, params: FloorShadowParams) -> np.ndarray:
-    """``hull``'s projection into ``cam`` shrunk by ``body_erode_px``: (H, W) bool."""
-    seen = hull_projection(hull, cam)
+def body_in_view(
+    hull: VoxelField,
+    cam: CameraCalib,
+    params: FloorShadowParams,
+    window: tuple[slice, slice] | None = None,
+) -> np.ndarray:
+    """``hull``'s projection into ``cam`` shrunk by ``body_erode_px``: (H, W) bool, or
+    (h, w) on ``window`` (rows, cols) of the image (the same pixels, computed around it)."""
     r = params.body_erode_px
+    h, w = cam.shape
+    rows, cols = window or (slice(0, h), slice(0, w))
+    # the erosion looks r pixels beyond the window
+    top, left = max(rows.start - r, 0), max(cols.start - r, 0)
+    grown = (slice(top, min(rows.stop + r, h)), slice(left, min(cols.stop + r, w)))
+    seen = hull_projection(hull, cam, grown if window is not None else None)
     if r:
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
         seen = np.asarray(cv2.erode(seen.astype(np.uint8), kernel)).astype(bool)
-    return seen
+    if window is None:
+        return seen
+    return seen[rows.start - top : rows.stop - top, cols.start - left : cols.stop - left]
 
 
 def shadow_like(
