@@ -166,3 +166,15 @@ def test_the_job_skeleton_files_name_the_sequence_and_its_calibration(
         assert doc["calibration"] == calibration_identity(rig).model_dump()
         assert doc["calibration"]["n_cameras"] == 3
         assert doc["calibration"]["sha256"] != calibration_identity(recalibrated).sha256
+
+
+def _opencv_threads() -> int:
+    import cv2
+
+    return int(cv2.getNumThreads())
+
+
+def test_every_embedded_worker_runs_opencv_on_one_thread(queue: WorkerQueue) -> None:
+    # a worker runs one frame per core: OpenCV's own pool on top cost 10 % more CPU
+    threads = queue.client.run(_opencv_threads)
+    assert len(threads) == 2 and set(threads.values()) == {1}

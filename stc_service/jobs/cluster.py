@@ -44,6 +44,18 @@ worker gains nothing, and a worker that dies would take the queued frame's "allo
 failures" with it (a frame that crashes its worker could then fail an innocent one)."""
 
 
+def single_threaded_kernels() -> dict[str, int]:
+    """The environment every embedded worker process starts with: Dask's own (one BLAS and
+    OpenMP thread) and one OpenCV thread. A worker runs one frame per core; OpenCV's own
+    pool of one thread per core on top of it kept both cores' workers waiting on each
+    other's threads (docs/performance.md: 10 % more CPU per frame with two OpenCV threads
+    in one process, measured on the fast path)."""
+    import dask
+
+    environ = dict(dask.config.get("distributed.nanny.pre-spawn-environ", {}))
+    return {**environ, "OPENCV_FOR_THREADS_NUM": 1}
+
+
 NO_HTTP_ROUTES: dict[str, list[str]] = {
     "distributed.scheduler.http.routes": [],
     "distributed.worker.http.routes": [],
@@ -112,6 +124,7 @@ def open_client(config: ClusterConfig) -> tuple[Client, LocalCluster | None]:
         {
             "distributed.scheduler.allowed-failures": config.allowed_failures,
             "distributed.scheduler.worker-saturation": WORKER_SATURATION,
+            "distributed.nanny.pre-spawn-environ": single_threaded_kernels(),
             # Dask's HTTP server always listens; with no dashboard it serves nothing
             **({} if config.dashboard else NO_HTTP_ROUTES),
         }
