@@ -307,10 +307,12 @@ def is_watertight(faces: np.ndarray) -> bool:
     n = int(faces.max()) + 1
     key = directed[:, 0].astype(np.int64) * n + directed[:, 1]
     reverse = directed[:, 1].astype(np.int64) * n + directed[:, 0]
-    unique_key, counts = np.unique(key, return_counts=True)
-    if (counts != 1).any():
+    # one sort answers both: no directed edge twice, and every reverse among the edges
+    sorted_key = np.sort(key)
+    if (sorted_key[1:] == sorted_key[:-1]).any():
         return False
-    return bool(np.isin(reverse, unique_key, assume_unique=False).all())
+    at = np.minimum(np.searchsorted(sorted_key, reverse), len(sorted_key) - 1)
+    return bool((sorted_key[at] == reverse).all())
 
 
 def mesh_volume(vertices: np.ndarray, faces: np.ndarray) -> float:

@@ -188,9 +188,8 @@ def _hysteresis(weak: np.ndarray, strong: np.ndarray) -> np.ndarray:
     count, labels = cv2.connectedComponents(weak.astype(np.uint8), connectivity=8)
     if count <= 1:
         return np.zeros(weak.shape, dtype=bool)
-    strong_labels = np.unique(labels[strong & weak])
     keep = np.zeros(count, dtype=bool)
-    keep[strong_labels] = True
+    keep[labels[strong & weak]] = True  # repeated labels: no need to make them unique first
     keep[0] = False
     return keep[labels]
 
