@@ -173,14 +173,24 @@ def foreground_score(
         )
     ratio = channel_dot(img, bg) / np.maximum(channel_dot(bg, bg), 1.0)
     diff = img - bg
-    full = np.sqrt(channel_dot(diff, diff))
-    chroma_vec = img - ratio[:, :, None] * bg
-    chroma = np.sqrt(channel_dot(chroma_vec, chroma_vec))
+    score = np.sqrt(channel_dot(diff, diff)).astype(np.float32, copy=False)
     if shadow_allowed is None:
         shadow_like = (ratio >= params.shadow_min_ratio) & (ratio < 1.0)
     else:
         shadow_like = shadow_allowed & (ratio < 1.0)
-    return np.where(shadow_like, chroma, full).astype(np.float32)
+    # the chroma distortion where a shadow may be: all over, or (a floor shadow's few per
+    # cent of the pixels) only there
+    if np.count_nonzero(shadow_like) > SPARSE_SHADOW_FRACTION * shadow_like.size:
+        chroma_vec = img - ratio[:, :, None] * bg
+        return np.where(shadow_like, np.sqrt(channel_dot(chroma_vec, chroma_vec)), score)
+    at = np.nonzero(shadow_like)
+    chroma_vec = img[at] - ratio[at][:, None] * bg[at]
+    score[at] = np.sqrt(channel_dot(chroma_vec, chroma_vec))
+    return score
+
+
+SPARSE_SHADOW_FRACTION = 0.25
+"""Above this fraction of shadow-like pixels the chroma is computed on the whole image."""
 
 
 def _hysteresis(weak: np.ndarray, strong: np.ndarray) -> np.ndarray:
