@@ -36,6 +36,7 @@ within one run.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import cProfile
 import io
 import os
@@ -132,10 +133,8 @@ def run_variant(
     out = VariantResult(variant, scale)
     # a warm-up frame, untimed: a worker's first frame also pays for imports and caches
     warm = reconstruct_frame(read_views(frames[0].folder, suffix), plates, cameras, params)
-    try:
+    with contextlib.suppress(MeshRejected):
         initial_skeleton(warm.vertices, warm.faces, facing=(0.0, 1.0, 0.0))
-    except MeshRejected:
-        pass
     for k, frame in enumerate(frames):
         profiler = cProfile.Profile() if profile and k == 0 else None
         if profiler is not None:

@@ -165,3 +165,25 @@ def test_the_fast_path_meets_the_reference_paths_bounds(frame: dict) -> None:
     assert result.stats.watertight and len(result.stats.views_used) == 50
     assert _distance(result, frame) <= 0.006
     assert 1.6 < result.vertices[:, 2].max() < 1.8
+
+
+def test_the_fast_path_on_two_threads_gives_the_same_mesh(frame: dict) -> None:
+    """``threads=2`` (views and hull points side by side) changes the time, not a pixel
+    of a silhouette nor the mesh. (OpenCV's precise distance transform itself differs by
+    up to 1e-6 px between two runs of the same frame on one thread, on the commit before
+    the threads too: the distances are compared to that.)"""
+    args = (frame["images"], frame["plates"], frame["cameras"])
+    one, two = fast_params(), replace(fast_params(), threads=2)
+    windows = {n: windowed_silhouettes(*args, p, {}) for n, p in ((1, one), (2, two))}
+    assert len(windows[2]) == 50
+    for cam_id, found in windows[1].items():
+        assert found.window == windows[2][cam_id].window
+        assert np.array_equal(found.mask, windows[2][cam_id].mask)
+        np.testing.assert_allclose(
+            found.signed_distance, windows[2][cam_id].signed_distance, atol=1e-5
+        )
+    serial, threaded = (reconstruct_frame(*args, p) for p in (one, two))
+    assert serial.faces.shape == threaded.faces.shape
+    np.testing.assert_allclose(serial.vertices, threaded.vertices, atol=1e-6)
+    with pytest.raises(ValueError, match="threads"):
+        replace(one, threads=0)
