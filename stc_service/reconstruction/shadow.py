@@ -190,9 +190,10 @@ def floor_shadow(
         s = (noise_scales or {}).get(cam.id, 1.0)
         uv, _, valid = cam.project(points)
         index = np.flatnonzero(valid)
-        pixels = _nearest_pixels(images[cam.id].shape, uv[index])
-        img = _blurred(images[cam.id], params.blur_sigma_px)[pixels]
-        bg = _blurred(plates[cam.id], params.blur_sigma_px)[pixels]
+        row, col = _nearest_pixels(images[cam.id].shape, uv[index])
+        flat = row * images[cam.id].shape[1] + col  # np.take on rows: 8x the tuple index
+        img = np.take(_blurred(images[cam.id], params.blur_sigma_px).reshape(-1, 3), flat, 0)
+        bg = np.take(_blurred(plates[cam.id], params.blur_sigma_px).reshape(-1, 3), flat, 0)
         ratio, chroma, full = _colour_model(img, bg)
         is_lit = full < params.lit_threshold * s
         is_dark = (
