@@ -140,6 +140,14 @@ class CameraCalib:
             border) and where the distortion is still one-to-one (a point far outside the
             field of view can otherwise fold back into the image)
         """
+        u, v, depth, valid = self.project_columns(points)
+        return Projection(np.column_stack([u, v]), depth, valid)
+
+    def project_columns(
+        self, points: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`project` as u (N,), v (N,), depth (N,), valid (N,): the same values,
+        without stacking u and v (the hull's inner loop reads them apart)."""
         xc, yc, depth = self._to_camera_columns(points)
         valid = depth > 1e-6
         inv = 1.0 / np.where(valid, depth, 1.0)
@@ -147,7 +155,7 @@ class CameraCalib:
         valid &= x * x + y * y <= self._max_r2
         u, v = self._distort(x, y)
         valid &= (u >= -0.5) & (u <= self.width - 0.5) & (v >= -0.5) & (v <= self.height - 0.5)
-        return Projection(np.column_stack([u, v]), depth, valid)
+        return u, v, depth, valid
 
     def _distort(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Normalised undistorted coordinates (N,), (N,) -> pixel u (N,), v (N,)."""

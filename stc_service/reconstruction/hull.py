@@ -29,7 +29,7 @@ from scipy import ndimage
 from stc_service.reconstruction.calib import CameraCalib
 from stc_service.reconstruction.errors import FailureReason, ReconstructionError
 from stc_service.reconstruction.parallel import chunk_bounds, map_ordered
-from stc_service.reconstruction.sampling import bilinear
+from stc_service.reconstruction.sampling import bilinear_columns
 
 _OUTSIDE = np.float32(-1e3)
 _CHUNK = 65536
@@ -99,13 +99,17 @@ class SilhouetteView:
 
     def sample(self, uv: np.ndarray) -> np.ndarray:
         """Signed distance (pixels) at image positions uv (N, 2) -> (N,) float32."""
+        return self.sample_columns(uv[:, 0], uv[:, 1])
+
+    def sample_columns(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """:meth:`sample` at columns u (N,) and rows v (N,) given apart."""
         if self.offset == (0, 0) and self.signed_distance.shape == self.camera.shape:
-            return bilinear(self.signed_distance, uv)
+            return bilinear_columns(self.signed_distance, u, v)
         h, w = self.signed_distance.shape
-        local = uv - np.asarray(self.offset, dtype=uv.dtype)
+        u = u - u.dtype.type(self.offset[0])
+        v = v - v.dtype.type(self.offset[1])
         # bilinear clamps to the window; the points outside it are overwritten below
-        values = bilinear(self.signed_distance, local)
-        u, v = local[:, 0], local[:, 1]
+        values = bilinear_columns(self.signed_distance, u, v)
         out = np.flatnonzero((u < 0) | (u > w - 1) | (v < 0) | (v > h - 1))
         uo, vo = u[out], v[out]
         gap_u = np.maximum(np.maximum(-uo, uo - (w - 1)), 0.0)
@@ -180,13 +184,13 @@ def _metric_distances(
     """(the points ``view`` sees: indices, or ``slice(None)`` when it sees them all; their
     signed distances in metres) or None when it sees none."""
     cam = view.camera
-    uv, depth, valid = cam.project(chunk)
+    u, v, depth, valid = cam.project_columns(chunk)
     index = np.flatnonzero(valid)
     if len(index) == 0:
         return None
     if len(index) == len(chunk):  # the usual case in a studio: no gathers, no scatters
-        return slice(None), view.sample(uv) * depth * np.float32(1.0 / cam.focal)
-    d_px = view.sample(uv[index])
+        return slice(None), view.sample_columns(u, v) * depth * np.float32(1.0 / cam.focal)
+    d_px = view.sample_columns(u[index], v[index])
     return index, d_px * depth[index] * np.float32(1.0 / cam.focal)
 
 

@@ -12,9 +12,14 @@ def bilinear(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
     uv : (N, 2) float, pixel coordinates (u = column, v = row; pixel centres at integers)
     returns : (N,) or (N, C) float32
     """
+    return bilinear_columns(image, uv[:, 0], uv[:, 1])
+
+
+def bilinear_columns(image: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """:func:`bilinear` at columns u (N,) and rows v (N,) given apart."""
     h, w = image.shape[:2]
-    u = np.clip(uv[:, 0], 0.0, w - 1.0)
-    v = np.clip(uv[:, 1], 0.0, h - 1.0)
+    u = np.clip(u, 0.0, w - 1.0)
+    v = np.clip(v, 0.0, h - 1.0)
     x0 = np.minimum(u.astype(np.intp), w - 2) if w > 1 else np.zeros(len(u), np.intp)
     y0 = np.minimum(v.astype(np.intp), h - 2) if h > 1 else np.zeros(len(v), np.intp)
     # the fraction of a float32 position is exact in float32 (no float64 round trip)
