@@ -185,11 +185,11 @@ def _metric_distances(
     signed distances in metres) or None when it sees none."""
     cam = view.camera
     u, v, depth, valid = cam.project_columns(chunk)
+    if len(chunk) and valid.all():  # the usual case in a studio: no gathers, no scatters
+        return slice(None), view.sample_columns(u, v) * depth * np.float32(1.0 / cam.focal)
     index = np.flatnonzero(valid)
     if len(index) == 0:
         return None
-    if len(index) == len(chunk):  # the usual case in a studio: no gathers, no scatters
-        return slice(None), view.sample_columns(u, v) * depth * np.float32(1.0 / cam.focal)
     d_px = view.sample_columns(u[index], v[index])
     return index, d_px * depth[index] * np.float32(1.0 / cam.focal)
 
