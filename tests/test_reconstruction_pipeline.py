@@ -169,9 +169,9 @@ def test_the_fast_path_meets_the_reference_paths_bounds(frame: dict) -> None:
 
 def test_the_fast_path_on_two_threads_gives_the_same_mesh(frame: dict) -> None:
     """``threads=2`` (views and hull points side by side) changes the time, not a pixel
-    of a silhouette nor the mesh. (OpenCV's precise distance transform itself differs by
-    up to 1e-6 px between two runs of the same frame on one thread, on the commit before
-    the threads too: the distances are compared to that.)"""
+    of a silhouette nor the mesh. (Two runs of the same frame on one thread already give
+    signed distances up to 1e-6 px apart on a few views, with equal masks, on the commit
+    before the threads too: the distances and vertices are compared to that.)"""
     args = (frame["images"], frame["plates"], frame["cameras"])
     one, two = fast_params(), replace(fast_params(), threads=2)
     windows = {n: windowed_silhouettes(*args, p, {}) for n, p in ((1, one), (2, two))}
