@@ -28,7 +28,8 @@ from scipy import ndimage
 
 from stc_service.reconstruction.calib import CameraCalib
 from stc_service.reconstruction.errors import FailureReason, ReconstructionError
-from stc_service.reconstruction.sampling import bilinear
+from stc_service.reconstruction.parallel import chunk_bounds, map_ordered
+from stc_service.reconstruction.sampling import bilinear_columns
 
 _OUTSIDE = np.float32(-1e3)
 _CHUNK = 65536
@@ -98,16 +99,18 @@ class SilhouetteView:
 
     def sample(self, uv: np.ndarray) -> np.ndarray:
         """Signed distance (pixels) at image positions uv (N, 2) -> (N,) float32."""
+        return self.sample_columns(uv[:, 0], uv[:, 1])
+
+    def sample_columns(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """:meth:`sample` at columns u (N,) and rows v (N,) given apart."""
         if self.offset == (0, 0) and self.signed_distance.shape == self.camera.shape:
-            return bilinear(self.signed_distance, uv)
+            return bilinear_columns(self.signed_distance, u, v)
         h, w = self.signed_distance.shape
-        local = uv - np.asarray(self.offset, dtype=uv.dtype)
-        u, v = local[:, 0], local[:, 1]
+        u = u - u.dtype.type(self.offset[0])
+        v = v - v.dtype.type(self.offset[1])
+        # bilinear clamps to the window; the points outside it are overwritten below
+        values = bilinear_columns(self.signed_distance, u, v)
         out = np.flatnonzero((u < 0) | (u > w - 1) | (v < 0) | (v > h - 1))
-        inside = np.ones(len(local), dtype=bool)
-        inside[out] = False
-        values = np.empty(len(local), dtype=np.float32)
-        values[inside] = bilinear(self.signed_distance, local[inside])
         uo, vo = u[out], v[out]
         gap_u = np.maximum(np.maximum(-uo, uo - (w - 1)), 0.0)
         gap_v = np.maximum(np.maximum(-vo, vo - (h - 1)), 0.0)
@@ -147,35 +150,47 @@ class VoxelField:
 
 
 def hull_values(
-    points: np.ndarray, views: Sequence[SilhouetteView], max_missed: int, min_views: int
+    points: np.ndarray,
+    views: Sequence[SilhouetteView],
+    max_missed: int,
+    min_views: int,
+    threads: int = 1,
 ) -> np.ndarray:
     """The hull field at world points.
 
     points : (N, 3) float, world metres
+    threads : chunks of the points evaluated side by side (``parallel.py``; the same values)
     returns : (N,) float32, metres (> 0 inside); ``-1000`` where too few cameras see the point
     """
     out = np.empty(len(points), dtype=np.float32)
     k = min(max_missed, len(views) - 1)
-    for start in range(0, len(points), _CHUNK):
-        chunk = np.asarray(points[start : start + _CHUNK], dtype=np.float32)
+
+    def evaluate(bounds: tuple[int, int]) -> None:
+        start, stop = bounds
+        chunk = np.asarray(points[start:stop], dtype=np.float32)
         if k <= 1:  # the hull's own tolerance: running minima, no (views, points) table
             value, seen = _running_minimum(chunk, views, second=k == 1)
         else:
             value, seen = _kth_smallest(chunk, views, k)
-        out[start : start + _CHUNK] = np.where(seen >= min_views, value, _OUTSIDE)
+        out[start:stop] = np.where(seen >= min_views, value, _OUTSIDE)
+
+    map_ordered(evaluate, chunk_bounds(len(points), _CHUNK, threads), threads)
     return out
 
 
 def _metric_distances(
     chunk: np.ndarray, view: SilhouetteView
-) -> tuple[np.ndarray, np.ndarray] | None:
-    """(indices of the points ``view`` sees, their signed distances in metres) or None."""
+) -> tuple[np.ndarray | slice, np.ndarray] | None:
+    """(the points ``view`` sees: indices, or ``slice(None)`` when it sees them all; their
+    signed distances in metres) or None when it sees none."""
     cam = view.camera
-    uv, depth, valid = cam.project(chunk)
+    u, v, depth, valid = cam.project_columns(chunk)
+    if len(chunk) and valid.all():  # the usual case in a studio: no gathers, no scatters
+        return slice(None), view.sample_columns(u, v) * depth * np.float32(1.0 / cam.focal)
     index = np.flatnonzero(valid)
     if len(index) == 0:
         return None
-    d_px = view.sample(uv[index])
+    d_px = view.sample_columns(u[index], v[index])
     return index, d_px * depth[index] * np.float32(1.0 / cam.focal)
 
 
@@ -225,6 +240,7 @@ def inside_grid(
     min_views: int,
     levels: int = 1,
     margin: float = 1.6,
+    threads: int = 1,
 ) -> np.ndarray:
     """Which centres ``lo + (index + 0.5) * size`` of a grid are inside the hull of
     tolerance ``max_missed``: (nx, ny, nz) bool.
@@ -240,7 +256,7 @@ def inside_grid(
     coarse_shape = tuple(-(-n // factor) for n in shape)
     index = np.indices(coarse_shape).reshape(3, -1).T
     values = hull_values(
-        _grid_centres(lo, coarse_size, index), views, max_missed, min_views
+        _grid_centres(lo, coarse_size, index), views, max_missed, min_views, threads
     ).reshape(coarse_shape)
     cell = coarse_size
     for _ in range(max(levels - 1, 0)):
@@ -249,7 +265,7 @@ def inside_grid(
         values = _upsample(values)
         refine = np.argwhere(_upsample(boundary))
         values[tuple(refine.T)] = hull_values(
-            _grid_centres(lo, cell, refine), views, max_missed, min_views
+            _grid_centres(lo, cell, refine), views, max_missed, min_views, threads
         )
     return values[: shape[0], : shape[1], : shape[2]] > 0
 
@@ -276,11 +292,15 @@ def _crop_to(keep: np.ndarray, pad: int) -> tuple[slice, slice, slice] | None:
 
 
 def visual_hull(
-    views: Sequence[SilhouetteView], volume: VolumeBox, params: HullParams | None = None
+    views: Sequence[SilhouetteView],
+    volume: VolumeBox,
+    params: HullParams | None = None,
+    threads: int = 1,
 ) -> VoxelField:
     """Carve the hull from coarse to fine inside ``volume``.
 
     views : the usable cameras with their silhouettes
+    threads : the field's points evaluated on this many threads (the same hull)
     returns : the field at ``params.voxel_size`` on the bounding box of the hull (a few
         voxels of margin), evaluated exactly in a band around the surface
     raises : ReconstructionError (TOO_FEW_VIEWS, NO_PERSON, OUTSIDE_VOLUME)
@@ -299,7 +319,11 @@ def visual_hull(
     corner = lo.copy()
     index = np.indices(tuple(shape)).reshape(3, -1).T
     values = hull_values(
-        _grid_centres(corner, size, index), views, params.max_missed_views, params.min_views
+        _grid_centres(corner, size, index),
+        views,
+        params.max_missed_views,
+        params.min_views,
+        threads,
     ).reshape(tuple(shape))
     exact = np.ones(values.shape, dtype=bool)
     evaluated = values.size
@@ -322,7 +346,11 @@ def visual_hull(
         exact = _upsample(boundary)
         index = np.argwhere(exact)
         values[exact] = hull_values(
-            _grid_centres(corner, size, index), views, params.max_missed_views, params.min_views
+            _grid_centres(corner, size, index),
+            views,
+            params.max_missed_views,
+            params.min_views,
+            threads,
         )
         evaluated += len(index)
 

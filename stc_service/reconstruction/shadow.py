@@ -39,7 +39,8 @@ from stc_service.reconstruction.hull import (
     VoxelField,
     visual_hull,
 )
-from stc_service.reconstruction.silhouette import as_rgb_float
+from stc_service.reconstruction.parallel import iter_ordered
+from stc_service.reconstruction.silhouette import as_rgb_float, channel_dot
 
 
 @pydantic.dataclasses.dataclass(frozen=True)
@@ -129,18 +130,30 @@ def _blurred(image: np.ndarray, sigma: float) -> np.ndarray:
 
 def _sample(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
     """Nearest-pixel samples of (H, W, 3) at (N, 2) -> (N, 3)."""
-    h, w = image.shape[:2]
+    return image[_nearest_pixels(image.shape[:2], uv)]
+
+
+def _nearest_pixels(shape: tuple[int, ...], uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(rows (N,), cols (N,)) of the pixels nearest to uv (N, 2), clipped to ``shape``."""
+    h, w = shape[:2]
     col = np.clip(np.rint(uv[:, 0]).astype(np.intp), 0, w - 1)
     row = np.clip(np.rint(uv[:, 1]).astype(np.intp), 0, h - 1)
-    return image[row, col]
+    return row, col
 
 
 def _colour_model(img: np.ndarray, bg: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Brightness ratio, chroma distortion and full distance of (..., 3) colours."""
-    ratio = np.sum(img * bg, axis=-1) / np.maximum(np.sum(bg * bg, axis=-1), 1.0)
-    chroma = np.linalg.norm(img - ratio[..., None] * bg, axis=-1)
-    full = np.linalg.norm(img - bg, axis=-1)
+    ratio = _ratio(img, bg)
+    chroma_vec = img - ratio[..., None] * bg
+    chroma = np.sqrt(channel_dot(chroma_vec, chroma_vec))
+    diff = img - bg
+    full = np.sqrt(channel_dot(diff, diff))
     return ratio, chroma, full
+
+
+def _ratio(img: np.ndarray, bg: np.ndarray) -> np.ndarray:
+    """Brightness ratio <I, B> / <B, B> of (..., 3) colours -> (...)."""
+    return channel_dot(img, bg) / np.maximum(channel_dot(bg, bg), 1.0)
 
 
 def floor_shadow(
@@ -150,11 +163,13 @@ def floor_shadow(
     volume: VolumeBox,
     noise_scales: Mapping[str, float] | None = None,
     params: FloorShadowParams | None = None,
+    threads: int = 1,
 ) -> FloorShadow:
     """Vote on the floor cells around the volume (see the module docstring).
 
     images, plates : camera id -> (H, W[, 3]) uint8, the cameras to use
     noise_scales : camera id -> factor on the thresholds (``silhouette.noise_scale``)
+    threads : the views' votes taken on this many threads (``parallel.py``; the same vote)
     """
     params = params or FloorShadowParams()
     lo = np.asarray(volume.lo[:2], float) - params.margin
@@ -169,14 +184,16 @@ def floor_shadow(
     dark = np.zeros(len(points), np.int32)
     ratios: list[np.ndarray] = []
     owners: list[np.ndarray] = []
-    for cam in cameras:
-        if cam.id not in images or cam.id not in plates:
-            continue
+
+    def votes(cam: CameraCalib) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The cells ``cam`` sees (indices), its lit and shadow votes, its ratios."""
         s = (noise_scales or {}).get(cam.id, 1.0)
         uv, _, valid = cam.project(points)
         index = np.flatnonzero(valid)
-        img = _sample(_blurred(images[cam.id], params.blur_sigma_px), uv[index])
-        bg = _sample(_blurred(plates[cam.id], params.blur_sigma_px), uv[index])
+        row, col = _nearest_pixels(images[cam.id].shape, uv[index])
+        flat = row * images[cam.id].shape[1] + col  # np.take on rows: 8x the tuple index
+        img = np.take(_blurred(images[cam.id], params.blur_sigma_px).reshape(-1, 3), flat, 0)
+        bg = np.take(_blurred(plates[cam.id], params.blur_sigma_px).reshape(-1, 3), flat, 0)
         ratio, chroma, full = _colour_model(img, bg)
         is_lit = full < params.lit_threshold * s
         is_dark = (
@@ -185,6 +202,10 @@ def floor_shadow(
             & (ratio <= params.max_ratio)
             & (chroma < params.chroma_threshold * s)
         )
+        return index, is_lit, is_dark, ratio
+
+    voting = [cam for cam in cameras if cam.id in images and cam.id in plates]
+    for index, is_lit, is_dark, ratio in iter_ordered(votes, voting, threads):
         seen[index] += 1
         lit[index] += is_lit
         dark[index] += is_dark
@@ -283,7 +304,7 @@ def shadow_allowed(
     # so a pixel whose own (unblurred) ratio fits qualifies too
     own = None
     for sigma in (params.blur_sigma_px, 0.0):
-        ratio, _, _ = _colour_model(_blurred(image, sigma), _blurred(plate, sigma))
+        ratio = _ratio(_blurred(image, sigma), _blurred(plate, sigma))
         within |= (ratio >= floor) & (ratio <= lightest_near + tol)
         own = ratio
     assert own is not None
@@ -315,10 +336,13 @@ def body_projections(
 
 
 def body_hull(
-    views: Sequence[SilhouetteView], volume: VolumeBox, params: FloorShadowParams
+    views: Sequence[SilhouetteView],
+    volume: VolumeBox,
+    params: FloorShadowParams,
+    threads: int = 1,
 ) -> VoxelField | None:
     """The first pass's tolerant hull (``body_missed_fraction``), None when there is none
-    (no first pass, too few views, nobody)."""
+    (no first pass, too few views, nobody); ``threads`` as ``hull.visual_hull``'s."""
     if params.body_missed_fraction is None or not views:
         return None
     k = int(params.body_missed_fraction * len(views))
@@ -326,19 +350,32 @@ def body_hull(
         voxel_size=params.body_voxel_size, levels=3, max_missed_views=k, min_views=k + 1
     )
     try:
-        return visual_hull(views, volume, hull_params)
+        return visual_hull(views, volume, hull_params, threads)
     except ReconstructionError:
         return None
 
 
-def body_in_view(hull: VoxelField, cam: CameraCalib, params: FloorShadowParams) -> np.ndarray:
-    """``hull``'s projection into ``cam`` shrunk by ``body_erode_px``: (H, W) bool."""
-    seen = hull_projection(hull, cam)
+def body_in_view(
+    hull: VoxelField,
+    cam: CameraCalib,
+    params: FloorShadowParams,
+    window: tuple[slice, slice] | None = None,
+) -> np.ndarray:
+    """``hull``'s projection into ``cam`` shrunk by ``body_erode_px``: (H, W) bool, or
+    (h, w) on ``window`` (rows, cols) of the image (the same pixels, computed around it)."""
     r = params.body_erode_px
+    h, w = cam.shape
+    rows, cols = window or (slice(0, h), slice(0, w))
+    # the erosion looks r pixels beyond the window
+    top, left = max(rows.start - r, 0), max(cols.start - r, 0)
+    grown = (slice(top, min(rows.stop + r, h)), slice(left, min(cols.stop + r, w)))
+    seen = hull_projection(hull, cam, grown if window is not None else None)
     if r:
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
         seen = np.asarray(cv2.erode(seen.astype(np.uint8), kernel)).astype(bool)
-    return seen
+    if window is None:
+        return seen
+    return seen[rows.start - top : rows.stop - top, cols.start - left : cols.stop - left]
 
 
 def shadow_like(

@@ -134,6 +134,16 @@ def as_rgb_float(image: np.ndarray, name: str = "image") -> np.ndarray:
     return image.astype(np.float32)
 
 
+def channel_dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(..., 3) x (..., 3) -> (...), the sum of the channels' products.
+
+    Written out over the three channels: the same float32 sums as ``np.sum(a * b, -1)``
+    and ``np.einsum`` (bit for bit), without a reduction over an axis of three, which
+    costs several times as much on a full-resolution image.
+    """
+    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
+
+
 def _blur(image: np.ndarray, sigma: float) -> np.ndarray:
     if sigma <= 0:
         return image
@@ -161,18 +171,26 @@ def foreground_score(
         raise SilhouetteError(
             f"image {img.shape[:2]} and clean plate {bg.shape[:2]} differ in size"
         )
-    dot = np.einsum("ijc,ijc->ij", img, bg)
-    bg_norm2 = np.einsum("ijc,ijc->ij", bg, bg)
-    ratio = dot / np.maximum(bg_norm2, 1.0)
+    ratio = channel_dot(img, bg) / np.maximum(channel_dot(bg, bg), 1.0)
     diff = img - bg
-    full = np.sqrt(np.einsum("ijc,ijc->ij", diff, diff))
-    chroma_vec = img - ratio[:, :, None] * bg
-    chroma = np.sqrt(np.einsum("ijc,ijc->ij", chroma_vec, chroma_vec))
+    score = np.sqrt(channel_dot(diff, diff)).astype(np.float32, copy=False)
     if shadow_allowed is None:
         shadow_like = (ratio >= params.shadow_min_ratio) & (ratio < 1.0)
     else:
         shadow_like = shadow_allowed & (ratio < 1.0)
-    return np.where(shadow_like, chroma, full).astype(np.float32)
+    # the chroma distortion where a shadow may be: all over, or (a floor shadow's few per
+    # cent of the pixels) only there
+    if np.count_nonzero(shadow_like) > SPARSE_SHADOW_FRACTION * shadow_like.size:
+        chroma_vec = img - ratio[:, :, None] * bg
+        return np.where(shadow_like, np.sqrt(channel_dot(chroma_vec, chroma_vec)), score)
+    at = np.nonzero(shadow_like)
+    chroma_vec = img[at] - ratio[at][:, None] * bg[at]
+    score[at] = np.sqrt(channel_dot(chroma_vec, chroma_vec))
+    return score
+
+
+SPARSE_SHADOW_FRACTION = 0.25
+"""Above this fraction of shadow-like pixels the chroma is computed on the whole image."""
 
 
 def _hysteresis(weak: np.ndarray, strong: np.ndarray) -> np.ndarray:
@@ -180,9 +198,8 @@ def _hysteresis(weak: np.ndarray, strong: np.ndarray) -> np.ndarray:
     count, labels = cv2.connectedComponents(weak.astype(np.uint8), connectivity=8)
     if count <= 1:
         return np.zeros(weak.shape, dtype=bool)
-    strong_labels = np.unique(labels[strong & weak])
     keep = np.zeros(count, dtype=bool)
-    keep[strong_labels] = True
+    keep[labels[strong & weak]] = True  # repeated labels: no need to make them unique first
     keep[0] = False
     return keep[labels]
 
