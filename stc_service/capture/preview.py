@@ -192,6 +192,7 @@ class LivePreview:
         self.nice = nice
         self.params = params or PreviewParams()
         self._cond = threading.Condition()
+        self._publishing = threading.Lock()
         self._take: _Take | None = None
         self._closed = False
         self._workers = [_Worker(self.params, nice, n) for n in range(workers)]
@@ -342,32 +343,36 @@ class LivePreview:
             self.last_error = f"{type(exc).__name__}: {exc} (worker exit code {code})"
             time.sleep(0.5)
             return
-        with self._cond:  # a take that ended meanwhile still gets its last skeleton
-            if failure:
-                take.failed += 1
-                take.failures.append(f"frame {frame_set.trigger_index}: {failure}")
-                return
-            if frame_set.trigger_index <= take.last_published:
-                take.late += 1  # another worker published a newer set meanwhile
-                return
-            take.previewed += 1
-            take.last_published = frame_set.trigger_index
-            pending = take.newest is not None
-            skipped = take.offered - take.previewed - take.failed - pending - self._busy + 1
-        skeleton = PreviewSkeleton(
-            sequence_id=take.sequence_id,
-            index=frame_set.trigger_index,
-            joints=joints,
-            captured_at=captured_at,
-            published_at=time.time(),
-            compute_s=compute_s,
-            skipped=max(0, skipped),
-            cpu_s=cpu_s,
-        )
-        try:
-            self.on_skeleton(skeleton)
-        except Exception:  # noqa: BLE001
-            log.exception("preview skeleton not published")
+        # one publisher at a time, checking and publishing together: the skeletons go out in
+        # frame order whichever worker finishes first
+        with self._publishing:
+            with self._cond:  # a take that ended meanwhile still gets its last skeleton
+                if failure:
+                    take.failed += 1
+                    take.failures.append(f"frame {frame_set.trigger_index}: {failure}")
+                    return
+                if frame_set.trigger_index <= take.last_published:
+                    take.late += 1  # another worker published a newer set meanwhile
+                    return
+                take.previewed += 1
+                take.last_published = frame_set.trigger_index
+                pending = take.newest is not None
+                others = self._busy - 1  # sets other workers are previewing: not skipped
+                skipped = take.offered - take.previewed - take.failed - pending - others
+            skeleton = PreviewSkeleton(
+                sequence_id=take.sequence_id,
+                index=frame_set.trigger_index,
+                joints=joints,
+                captured_at=captured_at,
+                published_at=time.time(),
+                compute_s=compute_s,
+                skipped=max(0, skipped),
+                cpu_s=cpu_s,
+            )
+            try:
+                self.on_skeleton(skeleton)
+            except Exception:  # noqa: BLE001
+                log.exception("preview skeleton not published")
 
     def _pending(self) -> bool:
         return self._take is not None and self._take.newest is not None
