@@ -199,10 +199,11 @@ class PreviewRig:
                     grown[:] = mask
             stack[:, -1] = 1  # a view that does not see the cell carves nothing
             # pixel centres at integers: the pixel is floor(u + 0.5), which the cast gives
-            # wherever u >= -0.5 (the only place it is needed)
+            # wherever the cell is seen (decided on the floats: a projection far outside the
+            # image would not fit the cast)
+            seen = (u >= -0.5) & (v >= -0.5) & (u < width - 0.5) & (v < height - 0.5)
             column = (u + 0.5).astype(np.int32)
             line = (v + 0.5).astype(np.int32)
-            seen = (u >= -0.5) & (v >= -0.5) & (column < width) & (line < height)
             pixel = line * width
             pixel += column
             pixel[~seen] = pixels - 1
