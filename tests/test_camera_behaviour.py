@@ -66,7 +66,9 @@ def _sim() -> Camera:
 
 
 def _pylon() -> Camera:
-    return PylonCamera("emu", emulator_serial(20), width=64, height=48, options=PylonOptions())
+    # a trigger waits for the emulated device (a loaded host left it unready at times)
+    ready = PylonOptions(trigger_ready_timeout_ms=2000)
+    return PylonCamera("emu", emulator_serial(20), width=64, height=48, options=ready)
 
 
 def _gentl() -> Camera:

@@ -254,7 +254,10 @@ def test_fifty_emulated_cameras_two_seconds_at_15_fps_give_complete_synchronized
     # Frames carry host trigger times (the emulator has no clock), so the spread measures
     # the fan-out loop (~1.6 ms for 50 cameras) plus host scheduling on a shared machine:
     # reported, not asserted; a real rig is triggered by the box or action commands.
-    with Rig.from_config(config, sync_tolerance_ns=100_000_000) as rig:
+    # each software trigger waits for its device (~1 ms each, within the 66 ms period): on a
+    # loaded host an emulated device was at times not ready and lost the trigger
+    ready = RigOptions(backend_options={"pylon": PylonOptions(trigger_ready_timeout_ms=1000)})
+    with Rig.from_config(config, ready, sync_tolerance_ns=100_000_000) as rig:
         sets = list(rig.capture(30, fps=15.0))
         status = rig.status()
     assert len(sets) == 30
