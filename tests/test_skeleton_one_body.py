@@ -1,12 +1,18 @@
-"""One body per sequence: the take's head length and pelvis width set in every frame
-(stc_service/skeleton/one_body.py)."""
+"""One body per sequence: the take's head length and pelvis width set in every frame, and the
+bones of a clean take kept within 2 % of their own lengths (stc_service/skeleton/one_body.py)."""
 
 from __future__ import annotations
 
 import numpy as np
 
+from benchmarks import skeleton_protocol as protocol
 from stc_service.skeleton.joints import Joint
-from stc_service.skeleton.one_body import OneBodyParams, one_body_per_sequence, sequence_lengths
+from stc_service.skeleton.one_body import (
+    OneBodyParams,
+    one_body_per_sequence,
+    sequence_lengths,
+    steady_bones,
+)
 from stc_service.skeleton.temporal import AdjustParams, adjust_sequence
 from tests.skeleton_synth import synth_motion
 
@@ -96,3 +102,55 @@ def test_the_final_stage_runs_the_pass_when_asked_and_the_paper_variant_does_not
         for x in (final, paper)
     ]
     assert head[0] < 0.004 < head[1], head
+
+
+def _slipped_take(seed: int) -> tuple[np.ndarray, np.ndarray, list[tuple[int, Joint, Joint]]]:
+    """(truth, placed, slips) : a clean take (no noise) where a few frames' joints slipped
+    along their bone by 8-12 % of its length, as a hand ring or a hip offset does on a mesh;
+    slips : (frame, child, parent) of each."""
+    rng = np.random.default_rng(seed)
+    truth = synth_motion(30, 30.0, "jumping_jacks", rng)
+    placed = truth.copy()
+    slips = [
+        (4, Joint.HAND_LEFT, Joint.WRIST_LEFT),
+        (11, Joint.HIP_RIGHT, Joint.HIP_CENTER),
+        (20, Joint.SHOULDER_LEFT, Joint.SHOULDER_CENTER),
+    ]
+    for frame, child, parent in slips:
+        bone = truth[frame, child] - truth[frame, parent]
+        placed[frame, child] += rng.uniform(0.08, 0.12) * rng.choice([-1.0, 1.0]) * bone
+    return truth, placed, slips
+
+
+def test_steady_bones_bring_a_slipped_frame_back_and_leave_the_rest() -> None:
+    truth, placed, slips = _slipped_take(7)
+    fixed = steady_bones(placed, 0.02)
+    cv_before = protocol.bone_length_cv(placed)
+    cv_after = protocol.bone_length_cv(fixed)
+    assert cv_before.max() > 0.015 and cv_after.max() <= 0.02 * 0.6, (cv_before, cv_after)
+    for frame, child, parent in slips:
+        # both ends move half the way: the slipped joint's error drops, its parent takes a
+        # smaller share, and the frame's worst joint is nearer the truth
+        before, after = (np.linalg.norm(x[frame] - truth[frame], axis=1) for x in (placed, fixed))
+        assert after[child] < 0.7 * before[child], (Joint(child).name, before, after)
+        assert after.max() < 0.7 * before.max(), (Joint(child).name, before, after)
+        assert after[parent] < after[child]
+    touched = {frame for frame, _, _ in slips}
+    others = [k for k in range(len(truth)) if k not in touched]
+    np.testing.assert_array_equal(fixed[others], placed[others])  # frames that kept their bones
+    np.testing.assert_allclose(steady_bones(truth, 0.02), truth, atol=1e-12)
+    gap = placed.copy()
+    gap[3, Joint.ELBOW_RIGHT] = np.nan
+    assert np.isnan(steady_bones(gap, 0.02)[3, Joint.ELBOW_RIGHT]).all()
+
+
+def test_the_final_stage_steadies_the_bones_of_a_clean_take_unless_told_not_to() -> None:
+    truth, placed, slips = _slipped_take(8)
+    confidence = np.ones(truth.shape[:2])
+    final = adjust_sequence(placed, confidence).joints
+    left_alone = adjust_sequence(placed, confidence, AdjustParams(steady_bones=None)).joints
+    assert protocol.bone_length_cv(final).max() <= 0.02
+    assert protocol.bone_length_cv(left_alone).max() > 0.015
+    frames = [frame for frame, _, _ in slips]
+    worst = [np.linalg.norm(x[frames] - truth[frames], axis=2).max() for x in (final, left_alone)]
+    assert worst[0] < 0.7 * worst[1], worst

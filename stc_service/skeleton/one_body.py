@@ -17,7 +17,12 @@ only the joint the length is noisy in, along the bone:
   move the shoulders with the arms, so the width is not constant in a real take).
 
 Directions stay each frame's own, so the motion is kept; lengths that really change are not
-touched (the limbs: a ring placement on a bent limb is what the temporal step sees).  Pure
+touched (the limbs: a ring placement on a bent limb is what the temporal step sees).
+
+:func:`steady_bones` is the pass the final stage runs on clean input (``AdjustParams.
+steady_bones``): every bone of the 19 whose length in a frame is more than a fraction of its
+own median over the take away from it is brought back to that fraction, both ends moving half;
+the other bones, and the frames where the bone keeps its length, are not touched.  Pure
 functions on arrays.
 """
 
@@ -27,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from stc_service.skeleton.joints import Joint
+from stc_service.skeleton.joints import N_JOINTS, PARENTS, Joint
 
 LengthName = str
 
@@ -126,4 +131,41 @@ def one_body_per_sequence(
     ):
         if getattr(params, name) and np.isfinite(lengths[name]):
             out[:, left], out[:, right] = _set_width(out[:, left], out[:, right], lengths[name])
+    return out
+
+
+STEADY_ROUNDS = 10
+"""Gauss-Seidel sweeps over the 19 bones (a joint shared by two off bones settles in a few)"""
+
+
+def steady_bones(joints: np.ndarray, tolerance: float) -> np.ndarray:
+    """joints : (T, 20, 3) -> (T, 20, 3) with every bone within ``tolerance`` (a fraction) of
+    its median length over the take.
+
+    A bone further off in a frame is brought to the nearest end of that band by moving both of
+    its joints half the way along the bone, so a frame whose placement slipped (a hand ring
+    that jumped, a hip offset on a webbed ring) keeps its direction and loses the jump, and a
+    bone within the band stays exactly as it was placed.  NaN joints measure and move nothing.
+    """
+    out = np.array(joints, dtype=np.float64, copy=True)
+    if out.shape[0] == 0:
+        return out
+    lengths = np.full(N_JOINTS, np.nan)
+    for j in range(1, N_JOINTS):
+        length = np.linalg.norm(out[:, j] - out[:, PARENTS[j]], axis=1)
+        if np.isfinite(length).any():
+            lengths[j] = float(np.nanmedian(length))
+    for _ in range(STEADY_ROUNDS):
+        for j in range(1, N_JOINTS):
+            p = PARENTS[j]
+            bone = out[:, j] - out[:, p]
+            norm = np.linalg.norm(bone, axis=1)
+            ok = np.isfinite(norm) & (norm > 1e-9) & np.isfinite(lengths[j])
+            target = np.clip(norm, (1 - tolerance) * lengths[j], (1 + tolerance) * lengths[j])
+            off = ok & (target != norm)
+            if not off.any():
+                continue
+            half = 0.5 * ((1.0 - target[off] / norm[off])[:, None] * bone[off])
+            out[off, j] -= half
+            out[off, p] += half
     return out

@@ -35,6 +35,10 @@
    data (σ̂ < ``min_noise``): per-frame mesh skeletons do not keep their bone lengths exactly,
    and projecting them frame by frame adds jitter (measured on clean simulated mesh
    sequences, tests/test_skeleton_sequence.py: acceleration error up to 16 % worse).
+   There, instead (``steady_bones``, on by default), only a bone more than 2 % off its own
+   median length over the take is brought back to 2 % (``one_body.steady_bones``): on the
+   clean protocol (135 cells held out) the worst bone of a cell 10.3 -> 1.8 % CV, MPJPE 1.737
+   -> 1.735 cm (docs/skeleton-method.md).
 6. **Filling**: a joint never observed copies its parent (the root: the mean of the others).
 
 ``AdjustParams.paper()`` is the paper's form: the L0 model with its ε/β parent term, per
@@ -83,7 +87,7 @@ from stc_service.skeleton.l0 import (
     project_bone_lengths,
     solve_penalised,
 )
-from stc_service.skeleton.one_body import OneBodyParams, one_body_per_sequence
+from stc_service.skeleton.one_body import OneBodyParams, one_body_per_sequence, steady_bones
 
 BoneMode = Literal["off", "symmetric", "parent_to_child"]
 
@@ -439,6 +443,9 @@ class AdjustParams:
     one_body : step 2b, the sequence's own head length and pelvis width set in every frame
         (``one_body.py``); None (default) skips it: measured no better than step 5 on noisy
         input and slightly worse on clean input (docs/skeleton-method.md).
+    steady_bones : step 5 on clean data (where the full projection is skipped): a bone off
+        its median length over the take by more than this fraction is brought back to it
+        (``one_body.steady_bones``); None skips it.
     """
 
     min_confidence: float = 0.0
@@ -456,6 +463,7 @@ class AdjustParams:
     min_noise: float = 0.001
     bone_lengths: BoneMode = "symmetric"
     one_body: OneBodyParams | None = None
+    steady_bones: float | None = 0.02
 
     @classmethod
     def paper(cls, alpha: float = 2500.0, epsilon: float = 0.02) -> AdjustParams:
@@ -470,6 +478,7 @@ class AdjustParams:
             l0_noise_factor=None,
             smoothing=False,
             bone_lengths="off",
+            steady_bones=None,
         )
 
 
@@ -580,6 +589,9 @@ def adjust_sequence(
             current = enforce_bone_lengths(current, lengths)
         else:
             current = project_bone_lengths(current, lengths)
+    elif clean and params.steady_bones is not None:
+        # a take is one body: on clean input only the frames whose bone slipped move
+        current = steady_bones(current, params.steady_bones)
 
     if not np.all(np.isfinite(current)):
         current = fill_unobserved(current)
