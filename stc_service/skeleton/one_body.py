@@ -134,6 +134,10 @@ def one_body_per_sequence(
     return out
 
 
+NOT_A_BONE = 5.0
+"""a "bone" whose median deviation from its own length over the take is above this many
+times the tolerance is no bone of a body and is left alone (chosen: on the clean protocol
+every bone passes at 5, one cell's did not at 3; independent synthetic joints fail it)"""
 STEADY_ROUNDS = 10
 """Gauss-Seidel sweeps over the 19 bones (a joint shared by two off bones settles in a few)"""
 
@@ -145,7 +149,9 @@ def steady_bones(joints: np.ndarray, tolerance: float) -> np.ndarray:
     A bone further off in a frame is brought to the nearest end of that band by moving both of
     its joints half the way along the bone, so a frame whose placement slipped (a hand ring
     that jumped, a hip offset on a webbed ring) keeps its direction and loses the jump, and a
-    bone within the band stays exactly as it was placed.  NaN joints measure and move nothing.
+    bone within the band stays exactly as it was placed.  A pair of joints whose distance
+    wanders far more than that over the take (``NOT_A_BONE``) is no bone of a body and is left
+    alone.  NaN joints measure and move nothing.
     """
     out = np.array(joints, dtype=np.float64, copy=True)
     if out.shape[0] == 0:
@@ -153,8 +159,11 @@ def steady_bones(joints: np.ndarray, tolerance: float) -> np.ndarray:
     lengths = np.full(N_JOINTS, np.nan)
     for j in range(1, N_JOINTS):
         length = np.linalg.norm(out[:, j] - out[:, PARENTS[j]], axis=1)
-        if np.isfinite(length).any():
-            lengths[j] = float(np.nanmedian(length))
+        if not np.isfinite(length).any():
+            continue
+        median = float(np.nanmedian(length))
+        if median > 0 and np.nanmedian(np.abs(length / median - 1.0)) <= NOT_A_BONE * tolerance:
+            lengths[j] = median
     for _ in range(STEADY_ROUNDS):
         for j in range(1, N_JOINTS):
             p = PARENTS[j]
