@@ -63,6 +63,7 @@ from stc_service.skeleton.segment import (  # noqa: E402
     find_extremities,
     segment_body,
 )
+from stc_service.skeleton.temporal import AdjustParams  # noqa: E402
 from tests.hull_meshes import visual_hull  # noqa: E402
 
 Frame = tuple[str, np.ndarray, np.ndarray, np.ndarray]  # name, vertices, faces, true joints
@@ -566,6 +567,17 @@ def summary_line(label: str, scores: list[protocol.CellScore]) -> None:
     )
 
 
+OWN_ARM_ALTERNATIVES = {
+    "shoulders from the ring line": dataclasses.replace(
+        init.OWN_ARM_PLACEMENT, shoulder_from_line=True
+    ),
+    "previous": dataclasses.replace(init.OWN_ARM_PLACEMENT, shoulder_source="auto"),
+}
+"""``OWN_ARM_PLACEMENT`` run beside itself for the before/after table: the shoulders offset
+from the elbow's foot on the upper arm's ring line (tried, not kept), and as before issue 11's
+third round (webbed upper-arm rings sent the shoulders to the neck fallback)"""
+
+
 def protocol_main(
     cache: Path | None,
     fit_all: bool,
@@ -617,18 +629,46 @@ def protocol_main(
     print("\n=== what each step does (final stage, every cell held out by shape and motion) ===")
     for label, scores in (
         ("rings alone", protocol.score_run(run, False)),
+        (
+            "+ body fit, no steady bones",
+            protocol.score_run(run, True, AdjustParams(steady_bones=None)),
+        ),
         ("+ body fit (shipped)", shipped),
         ("  + neck-anchored shoulders follow", protocol.score_run(run, True, follow_neck=True)),
     ):
         summary_line(label, scores)
     if arms is not None:
-        print("\n=== OWN_ARM_PLACEMENT (opt-in), same meshes, same run ===")
-        summary_line("own arms: rings alone", protocol.score_run(arms, False))
-        summary_line("own arms: + body fit", protocol.score_run(arms, True))
-        after = float(np.mean(arms.seconds))
+        print("\n=== OWN_ARM_PLACEMENT (a body's own surface), same meshes, same run ===")
+        without_steady = AdjustParams(steady_bones=None)
+        placed_runs = {"own arms": arms}
+        for label, rings in OWN_ARM_ALTERNATIVES.items():
+            placed_runs[label] = _cached_run(
+                None if cache is None else cache.with_suffix(f".{label.replace(' ', '-')}.npz"),
+                shapes,
+                motions,
+                n_frames,
+                init.InitialParams(rings=rings),
+            )
+        for label, placed in placed_runs.items():
+            summary_line(f"{label}: rings alone", protocol.score_run(placed, False))
+            summary_line(
+                f"{label}: + body fit, no steady bones",
+                protocol.score_run(placed, True, without_steady),
+            )
+            summary_line(f"{label}: + body fit", protocol.score_run(placed, True))
+        for label, placed in placed_runs.items():
+            print_protocol(
+                f"{label} + body fit, held out",
+                protocol.score_run(placed, True),
+                float(np.mean(placed.seconds)),
+            )
         print(
-            f"  time per frame: default {seconds:.3f} s, own arms {after:.3f} s, "
-            f"ratio {after / seconds:.2f}"
+            f"  time per frame: default {seconds:.3f} s, "
+            + ", ".join(
+                f"{label} {float(np.mean(p.seconds)):.3f} s "
+                f"(ratio {float(np.mean(p.seconds)) / seconds:.2f})"
+                for label, p in placed_runs.items()
+            )
         )
     if fit_all:
         from stc_service.skeleton.body_fit import fit_correction

@@ -41,8 +41,12 @@ from stc_service.skeleton.segment import Limb, segment_body
 SHOULDERS = [Joint.SHOULDER_LEFT, Joint.SHOULDER_RIGHT]
 ELBOWS = [Joint.ELBOW_LEFT, Joint.ELBOW_RIGHT]
 OWN_ARMS = InitialParams(rings=OWN_ARM_PLACEMENT)
-TYPICAL_ARM = InitialParams(rings=dataclasses.replace(OWN_ARM_PLACEMENT, arm_girth_levels=()))
+TYPICAL_ARM = InitialParams(
+    rings=dataclasses.replace(OWN_ARM_PLACEMENT, arm_girth_levels=(), shoulder_source="auto")
+)
 ELBOW_AT_RING = InitialParams(rings=dataclasses.replace(OWN_ARM_PLACEMENT, elbow_bend_offset=None))
+NECK_FALLBACK = InitialParams(rings=dataclasses.replace(OWN_ARM_PLACEMENT, shoulder_source="auto"))
+"""the own-arm placement before the shoulders left the neck fallback"""
 
 
 @functools.cache
@@ -73,6 +77,24 @@ def test_a_heavy_bodys_shoulders_stay_on_its_own_arms() -> None:
     assert not own.neck_anchored.any()
     assert own_err.max() < 0.025  # measured 1.8 cm (neck-anchored: 2.7 cm)
     assert own_err.mean() < typical_err.mean() - 0.005
+
+
+def test_a_muscular_bodys_shoulders_stay_on_its_arms_in_a_kick() -> None:
+    """The muscular heavy man's upper arm is wider than even its own forearm predicts; some of
+    its rings got trimmed as webbed and the shoulders fell back to the neck (9-11 cm off)."""
+    found = [m for m in protocol.available_motions() if m.name == "10_03 kick"]
+    if not found:
+        pytest.skip("the CMU kick needs ../shared/data/bvh (real data, team checkout only)")
+    cell = protocol.make_cell("muscular-heavy-man", found[0], n_frames=1, fps=30.0)
+    vertices, truth = cell.vertices[0], cell.truth[0]
+    own = initial_skeleton(vertices, cell.faces, OWN_ARMS)
+    fallback = initial_skeleton(vertices, cell.faces, NECK_FALLBACK)
+    own_err, fallback_err = _errors(own, truth, SHOULDERS), _errors(fallback, truth, SHOULDERS)
+    print(f"\nmuscular heavy man, kick: shoulders {own_err * 100} cm, neck {fallback_err * 100} cm")
+    assert fallback.neck_anchored.all()  # the regression this guards
+    assert not own.neck_anchored.any()
+    assert own_err.max() < 0.065  # measured 5.5 / 5.3 cm (neck fallback 10.7 / 8.9 cm)
+    assert own_err.mean() < fallback_err.mean() - 0.03
 
 
 @pytest.mark.parametrize(("shape", "thick"), [("heavy-man", True), ("slim-woman", False)])

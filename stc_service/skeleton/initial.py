@@ -13,8 +13,9 @@ and places the joints:
   head's centre through a low neck ring (the rings tilt with the head).  Hips come from
   the thigh axis line (the rings near the crotch are the webbed ones); shoulders from the
   upper-arm axis line, or, when those rings are webbed, from the neck in the trunk frame
-  (``OWN_ARM_PLACEMENT``, opt-in: webbing judged against the arm's own forearm, and a bent
-  elbow, like a knee, where its two bone axes meet);
+  (``OWN_ARM_PLACEMENT``, for a body's own surface: webbing judged against the arm's own
+  forearm, the shoulders always from the axis, and a bent elbow, like a knee, where its two
+  bone axes meet);
   hip_center and spine from calibrated offsets in the trunk frame.  Constants in
   :class:`RingPlacement`, calibrated on the MakeHuman body
   (``benchmarks/bench_skeleton.py --calibrate``).  Then the trunk joints, the head and the
@@ -144,17 +145,26 @@ class RingPlacement:
     typical profile alone.  ``OWN_ARM_PLACEMENT`` turns it on: better on clean meshes of
     heavy bodies, worse on visual hulls, which thicken every limb (docs/skeleton-method.md)"""
     forearm_axis: tuple[float, float] = (0.30, 0.45)
+    shoulder_from_line: bool = False
+    """the shoulder's offset starts from the elbow's foot on the upper arm's ring line instead
+    of the elbow itself (``_place_shoulders``); False (default, and ``OWN_ARM_PLACEMENT``):
+    from the elbow (held out on clean meshes the line gained 0.002 cm, and its shoulders
+    jittered on a clean take: docs/skeleton-method.md)"""
     elbow_bend_offset: tuple[float, float] | None = None
     """(forearm, upper arm) axis shifts of a bent elbow, as ``knee_bend_offset`` (zero in
     ``OWN_ARM_PLACEMENT``, not fitted: an arm's centroids lie on its bones); None (default):
     the elbow stays at its ring"""
 
 
-OWN_ARM_PLACEMENT = RingPlacement(arm_girth_levels=(0.30, 0.40), elbow_bend_offset=(0.0, 0.0))
-"""Opt-in: the upper arm's webbing judged against the arm's own forearm, and bent elbows
-where the forearm and upper-arm axes meet.  Held out on clean meshes (15 bodies x 9 motions)
-MPJPE 1.93 -> 1.74 cm; on visual hulls and the live preview's hull 0.1-0.6 cm worse, hence
-not the default (docs/skeleton-method.md)."""
+OWN_ARM_PLACEMENT = RingPlacement(
+    arm_girth_levels=(0.30, 0.40), elbow_bend_offset=(0.0, 0.0), shoulder_source="axis"
+)
+"""A body's own surface: the upper arm's webbing judged against the arm's own forearm, bent
+elbows where the forearm and upper-arm axes meet, and the shoulders always from the upper-arm
+axis (never the neck fallback, which a visual hull's webbed armpit needs; a muscular arm's
+trimmed rings sent its shoulders there 9-12 cm off).  Held out on clean meshes (15 bodies x 9
+motions) MPJPE 1.93 (defaults) -> 1.71 cm; on visual hulls and the live preview's hull worse,
+hence not the default (docs/skeleton-method.md)."""
 
 
 @dataclass(frozen=True)
@@ -628,8 +638,14 @@ def _place_shoulders(
             and arm is not None
             and axes is not None
         ):
+            anchor = elbow_p
+            if rp.shoulder_from_line:
+                # a muscular upper arm's rings sit behind its bone near the shoulder: the line
+                # through them tilts, and an offset from the elbow lands further off than
+                # the line itself (docs/skeleton-method.md)
+                anchor = line[0] + float((elbow_p - line[0]) @ line[1]) * line[1]
             pos = _anchor_offset(
-                elbow_p, line[1], side * axes[1], axes[2], rp.shoulder_offset, arm.scale
+                anchor, line[1], side * axes[1], axes[2], rp.shoulder_offset, arm.scale
             )
             placer.put(sh, pos, 0.9 * ring_q.get(el, 0.0))
         elif trunk_pos is not None:
