@@ -13,13 +13,15 @@ Methods (``--compare``): ``baseline`` (the colour model alone: any darker pixel 
 plate's hue is a shadow, fixed thresholds, no cross-view filling, no hull check),
 ``previous`` (the code before the second pass: thresholds in proportion to the noise, floor
 vote 1.6 m around the volume with no limit on a pixel's own ratio and no first-pass body,
-no trimming) and ``now`` (the defaults), all in the same run; both fill across views only
+no trimming), ``plates-only`` (the defaults without the colour-informed carving of
+``informative.py``: the code before issue 12's fourth round) and ``now`` (the defaults),
+all in the same run; both fill across views only
 when the unfilled hull collapses, at the tolerances of ``FillParams.collapse_fractions`` in
 turn (``pipeline.reconstruction_attempts``). The last lines give, per method, how many frames meet
 the issue's targets (<= 1 % per view, <= 0.6 cm, skeleton <= 1.5 cm).
 
     python benchmarks/bench_appearance.py [--cases 0 1 2] [--frames 1] [--mesh]
-        [--compare previous now]
+        [--compare plates-only now]
 """
 
 from __future__ import annotations
@@ -49,13 +51,15 @@ from stc_service.skeleton.mesh import MeshRejected
 
 REPO = Path(__file__).resolve().parent.parent
 TIMES_S = (1.0, 2.2, 0.4)
-METHODS = ("baseline", "previous", "now")
+METHODS = ("baseline", "previous", "plates-only", "now")
 
 
 def method_params(name: str, now: ReconstructionParams) -> ReconstructionParams:
     """The parameters of a compared method (see the module docstring)."""
     if name == "now":
         return now
+    if name == "plates-only":
+        return replace(now, informative=None)
     if name == "baseline":
         return replace(now, floor_shadow=None, adapt_noise=False, consistency=None, fill=None)
     if name == "previous":

@@ -41,6 +41,11 @@ from stc_service.reconstruction.hull import (
     VoxelField,
     visual_hull,
 )
+from stc_service.reconstruction.informative import (
+    InformativeParams,
+    camera_gains,
+    informative_silhouettes,
+)
 from stc_service.reconstruction.marching import MarchingParams, marching_mesh
 from stc_service.reconstruction.mesh import (
     MeshParams,
@@ -123,6 +128,7 @@ class ReconstructionParams:
     mesher: Literal["poisson", "marching"] = "poisson"
     marching: MarchingParams = field(default_factory=MarchingParams)
     trim: TrimParams | None = field(default_factory=TrimParams)
+    informative: InformativeParams | None = field(default_factory=InformativeParams)
 
     def __post_init__(self) -> None:
         if self.on_bad_view not in ("fail", "drop"):
@@ -341,6 +347,8 @@ def silhouettes_of(
         sdfs[cam.id] = signed_distance(mask)
     if shadow is not None and params.floor_shadow is not None:
         _second_pass(images, backgrounds, usable, params, scales, masks, sdfs, allowed_of)
+    if params.informative is not None:
+        _add_informative(images, backgrounds, usable, params, scales, masks, sdfs)
     added = 0
     if params.fill is not None and len(masks) >= max(params.fill.min_views, params.hull.min_views):
         filled = [cam for cam in usable if cam.id in masks]
@@ -463,6 +471,35 @@ def _second_pass(
         if mask.mean() <= params.max_silhouette_fraction:
             masks[cam.id] = mask
             sdfs[cam.id] = signed_distance(mask)
+
+
+def _add_informative(
+    images: Mapping[str, np.ndarray],
+    backgrounds: Mapping[str, np.ndarray],
+    cameras: Sequence[CameraCalib],
+    params: ReconstructionParams,
+    scales: Mapping[str, float],
+    masks: dict[str, np.ndarray],
+    sdfs: dict[str, np.ndarray],
+) -> None:
+    """Add to every view, in place, what the views that could tell the person from the
+    backdrop vouch for (``informative.py``)."""
+    assert params.informative is not None
+    kept = [cam for cam in cameras if cam.id in masks]
+    gains = camera_gains(backgrounds, kept, params.volume, params.informative.floor_step)
+    result = informative_silhouettes(
+        images,
+        masks,
+        kept,
+        params.volume,
+        gains,
+        scales,
+        params.informative,
+        params.silhouette.noise_exponent,
+    )
+    for cam_id in result.added:
+        masks[cam_id] = result.masks[cam_id]
+        sdfs[cam_id] = signed_distance(masks[cam_id])
 
 
 def reconstruct_frame(

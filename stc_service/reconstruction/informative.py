@@ -1,0 +1,370 @@
+"""Carving only where a view could have told the person from its backdrop.
+
+A silhouette pixel that matches the clean plate is evidence that nothing stands there only
+if the person, had they been there, would have looked different from the plate. Clothing
+of the backdrop's colour in front of the wall matches the plate within the noise (15-19 %
+of such a suit's pixels under 5 grey levels), so a view with the wall behind the suit says
+nothing about it; the same view, or a steeper one with the floor behind, does.
+
+The rule here is per point and per view, from the views themselves: a point of the volume
+that several views see as the person (inside their silhouettes, away from the outline)
+has the colours those views record there (each camera's colours brought to one scale by
+its gains, compared on the floor every camera sees, ``camera_gains``). A view that sees the
+point *outside* its silhouette vetoes it only when the colour it records there differs from
+every one of those colours by more than the noise; a view whose pixel there looks like the
+person is *uninformative* and neither carves nor supports. A point survives when few views
+veto it (``missed_fraction``) and enough see it as the person (``min_support_fraction``).
+Each view's silhouette is then its own plus the survivors' projection over the pixels it
+did not veto: the part a garment of the backdrop's colour lost in front of the wall comes
+back from the views that saw it against the floor.
+
+Pure functions on arrays, no I/O.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
+
+import cv2
+import numpy as np
+
+from stc_service.reconstruction.calib import CameraCalib
+from stc_service.reconstruction.errors import ReconstructionError
+from stc_service.reconstruction.fill import hull_projection
+from stc_service.reconstruction.hull import HullParams, SilhouetteView, VolumeBox, visual_hull
+from stc_service.reconstruction.silhouette import as_rgb_float, signed_distance
+
+_CHUNK = 8192
+
+
+@dataclass(frozen=True)
+class InformativeParams:
+    """Colour-informed carving.
+
+    voxel_size : edge of the voxels the rule is evaluated on, metres (a coarse level of
+        twice this finds the candidates)
+    colour_tolerance : colour distance (grey levels, at the reference noise; scaled like
+        the silhouette thresholds) under which a view's colour matches the person's there
+    missed_fraction : a point survives at most this fraction of the views vetoing it
+    min_support_fraction : ... and needs at least this fraction of the views seeing it
+        inside their silhouettes (eroded by ``support_erode_px``, away from mixed pixels)
+    support_erode_px : erosion of the silhouettes whose colours describe the person
+    blur_sigma_px : blur of the images before their colours are compared (noise)
+    min_views : with fewer views there are too few to vouch for a part: off
+    floor_step : spacing of the floor points the cameras' gains are compared on, metres
+    levels : resolutions, coarse to fine; the coarsest voxel is voxel_size * 2**(levels-1)
+    min_median_added : the silhouettes change only when the median view would gain at
+        least this fraction of its own pixels: where the views already agree (the default
+        studio: 0.3 %), what is left to add is the slack of parts no view can tell from a
+        backdrop of their colour (blue jeans against the grey-blue wall), not a lost part
+        (the issue's mottled suit: 10 %); read off those two cases (docs/appearance.md)
+    """
+
+    voxel_size: float = 0.02
+    colour_tolerance: float = 12.0
+    missed_fraction: float = 0.04
+    min_support_fraction: float = 0.1
+    support_erode_px: int = 1
+    blur_sigma_px: float = 0.8
+    min_views: int = 16
+    floor_step: float = 0.05
+    levels: int = 3
+    min_median_added: float = 0.02
+
+    def __post_init__(self) -> None:
+        if self.voxel_size <= 0 or self.colour_tolerance <= 0:
+            raise ValueError("InformativeParams: voxel_size and colour_tolerance must be > 0")
+        if not (0 <= self.missed_fraction < 1 and 0 < self.min_support_fraction < 1):
+            raise ValueError("InformativeParams: fractions in [0, 1) and (0, 1)")
+
+
+def camera_gains(
+    plates: Mapping[str, np.ndarray],
+    cameras: Sequence[CameraCalib],
+    volume: VolumeBox,
+    step: float = 0.05,
+) -> dict[str, np.ndarray]:
+    """Each camera's gain per channel relative to the rig's median, from the clean plates.
+
+    Every camera sees the floor (z = 0) around the volume; the same floor point has the
+    same colour in every view up to each camera's gain and white balance. The gain of a
+    camera is the median over the floor points it sees of its plate colour divided by the
+    median of all cameras' colours there.
+    plates : camera id -> (H, W[, 3]) uint8
+    returns : camera id -> (3,) float32 (1 where the floor gives nothing to compare)
+    """
+    xs = np.arange(volume.lo[0], volume.hi[0] + 1e-9, step)
+    ys = np.arange(volume.lo[1], volume.hi[1] + 1e-9, step)
+    grid = np.stack(np.meshgrid(xs, ys, indexing="ij"), axis=-1).reshape(-1, 2)
+    points = np.column_stack([grid, np.zeros(len(grid))]).astype(np.float32)
+    colours = np.full((len(cameras), len(points), 3), np.nan, dtype=np.float32)
+    for row, cam in enumerate(cameras):
+        uv, _, valid = cam.project(points)
+        plate = as_rgb_float(plates[cam.id], "clean plate")
+        col = np.clip(np.rint(uv[valid, 0]).astype(np.intp), 0, cam.width - 1)
+        px_row = np.clip(np.rint(uv[valid, 1]).astype(np.intp), 0, cam.height - 1)
+        colours[row, valid] = plate[px_row, col]
+    seen = np.isfinite(colours[..., 0])
+    enough = seen.sum(axis=0) >= max(2, len(cameras) // 4)
+    reference = np.nanmedian(colours[:, enough], axis=0)
+    gains: dict[str, np.ndarray] = {}
+    for row, cam in enumerate(cameras):
+        ratio = colours[row, enough] / np.maximum(reference, 1.0)
+        ratio = ratio[np.isfinite(ratio[:, 0]) & (reference.min(axis=1) > 8.0)]
+        gains[cam.id] = (
+            np.median(ratio, axis=0).astype(np.float32)
+            if len(ratio) >= 10
+            else np.ones(3, np.float32)
+        )
+    return gains
+
+
+@dataclass
+class _ViewArrays:
+    """One view's inputs to the rule, gain-corrected colours in reference units."""
+
+    camera: CameraCalib
+    mask: np.ndarray
+    support: np.ndarray
+    colour_source: np.ndarray
+    colour: np.ndarray
+    tolerance: float
+    nearest_depth: float
+
+
+def _prepare(
+    images: Mapping[str, np.ndarray],
+    masks: Mapping[str, np.ndarray],
+    cameras: Sequence[CameraCalib],
+    gains: Mapping[str, np.ndarray],
+    scales: Mapping[str, float],
+    volume: VolumeBox,
+    params: InformativeParams,
+    noise_exponent: float,
+) -> list[_ViewArrays]:
+    corners = np.array(np.meshgrid(*zip(volume.lo, volume.hi, strict=True))).reshape(3, -1).T
+    kernel = None
+    if params.support_erode_px > 0:
+        r = params.support_erode_px
+        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+    out = []
+    for cam in cameras:
+        mask = np.asarray(masks[cam.id], dtype=bool)
+        support = mask
+        if kernel is not None:
+            support = np.asarray(cv2.erode(mask.astype(np.uint8), kernel)).astype(bool)
+        colour = as_rgb_float(images[cam.id])
+        if params.blur_sigma_px > 0:
+            s = params.blur_sigma_px
+            colour = cv2.GaussianBlur(colour, (0, 0), sigmaX=s, sigmaY=s)
+        colour = colour / np.maximum(gains[cam.id], 1e-3)[None, None, :]
+        tolerance = params.colour_tolerance * float(scales.get(cam.id, 1.0)) ** noise_exponent
+        near = max(float(cam.to_camera(corners)[:, 2].min()), 0.3)
+        flat = colour.reshape(-1, 3).astype(np.float32)
+        out.append(_ViewArrays(cam, mask, support, support, flat, tolerance, near))
+    return out
+
+
+def _lookup(
+    views: Sequence[_ViewArrays], points: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per view and point: seen, inside the silhouette, supporting, a source of the
+    person's colour, the colour.
+
+    points : (N, 3) float32 -> (V, N) bool x 4, (V, N, 3) float32
+    """
+    n_views, n = len(views), len(points)
+    seen = np.zeros((n_views, n), dtype=bool)
+    inside = np.zeros((n_views, n), dtype=bool)
+    support = np.zeros((n_views, n), dtype=bool)
+    source = np.zeros((n_views, n), dtype=bool)
+    colour = np.zeros((n_views, n, 3), dtype=np.float32)
+    for row, view in enumerate(views):
+        cam = view.camera
+        uv, _, valid = cam.project(points)
+        index = np.flatnonzero(valid)
+        col = np.clip(np.rint(uv[index, 0]).astype(np.intp), 0, cam.width - 1)
+        px_row = np.clip(np.rint(uv[index, 1]).astype(np.intp), 0, cam.height - 1)
+        flat = px_row * cam.width + col
+        seen[row, index] = True
+        inside[row, index] = view.mask.ravel()[flat]
+        support[row, index] = view.support.ravel()[flat]
+        source[row, index] = view.colour_source.ravel()[flat]
+        colour[row, index] = view.colour[flat]
+    return seen, inside, support, source, colour
+
+
+def _vetoes(
+    seen: np.ndarray,
+    inside: np.ndarray,
+    source: np.ndarray,
+    colour: np.ndarray,
+    tolerances: np.ndarray,
+) -> np.ndarray:
+    """(V, N) bool: the view sees the point outside its silhouette, in a colour unlike
+    every colour the supporting views record there (tolerances : (V,) grey levels)."""
+    n_views, n = seen.shape
+    nearest = np.full((n_views, n), np.inf, dtype=np.float32)
+    for row in range(n_views):
+        has = np.flatnonzero(source[row])
+        if len(has) == 0:
+            continue
+        diff = colour[:, has] - colour[row, has][None]
+        dist = np.sqrt(np.einsum("vnc,vnc->vn", diff, diff))
+        nearest[:, has] = np.minimum(nearest[:, has], dist)
+    return seen & ~inside & (nearest > tolerances[:, None])
+
+
+def _grown(views: Sequence[_ViewArrays], size: float) -> list[_ViewArrays]:
+    """The views with their silhouettes and supports grown by the half-diagonal of a cell
+    of edge ``size`` (at the nearest depth of the volume): a coarse cell is then outside a
+    silhouette only where all of it is."""
+    out = []
+    for view in views:
+        cam = view.camera
+        reach = int(np.ceil(size * np.sqrt(3.0) / 2.0 * cam.focal / view.nearest_depth))
+        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * reach + 1,) * 2)
+        mask = np.asarray(cv2.dilate(view.mask.astype(np.uint8), kernel)).astype(bool)
+        support = np.asarray(cv2.dilate(view.support.astype(np.uint8), kernel)).astype(bool)
+        out.append(replace(view, mask=mask, support=support))
+    return out
+
+
+def _survivors(
+    views: Sequence[_ViewArrays],
+    points: np.ndarray,
+    min_support: int,
+    max_vetoes: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The points (N, 3) float32 that enough views support and few veto, and for each of
+    them which views vetoed it: (M, 3) float32, (V, M) bool."""
+    tolerances = np.array([v.tolerance for v in views], dtype=np.float32)
+    kept, vetoed_by = [], []
+    for start in range(0, len(points), _CHUNK):
+        chunk = points[start : start + _CHUNK]
+        seen, inside, support, source, colour = _lookup(views, chunk)
+        enough = support.sum(axis=0) >= min_support
+        seen, inside, source = seen[:, enough], inside[:, enough], source[:, enough]
+        vetoes = _vetoes(seen, inside, source, colour[:, enough], tolerances)
+        keep = vetoes.sum(axis=0) <= max_vetoes
+        kept.append(chunk[enough][keep])
+        vetoed_by.append(vetoes[:, keep])
+    if not kept:
+        return np.zeros((0, 3), np.float32), np.zeros((len(views), 0), bool)
+    return np.concatenate(kept), np.concatenate(vetoed_by, axis=1)
+
+
+def _children(points: np.ndarray, size: float) -> np.ndarray:
+    """The 8 centres of edge ``size / 2`` in each cell of edge ``size``: (8 N, 3) float32."""
+    offsets = (np.indices((2, 2, 2)).reshape(3, -1).T - 0.5) * (size / 2.0)
+    return (points[:, None, :] + offsets[None].astype(np.float32)).reshape(-1, 3)
+
+
+def _tested_pixels(points: np.ndarray, cam: CameraCalib, size: float) -> np.ndarray:
+    """The pixels the voxel centres ``points`` project to: (H, W) bool, closed where the
+    voxels of edge ``size`` are wider than a pixel (so that they tile the image)."""
+    out = np.zeros(cam.shape, np.uint8)
+    if len(points) == 0:
+        return out.astype(bool)
+    uv, depth, valid = cam.project(points)
+    if not valid.any():
+        return out.astype(bool)
+    col = np.clip(np.rint(uv[valid, 0]).astype(np.intp), 0, cam.width - 1)
+    row = np.clip(np.rint(uv[valid, 1]).astype(np.intp), 0, cam.height - 1)
+    out[row, col] = 1
+    radius = int(size * cam.focal / float(np.min(depth[valid])) / 2.0)
+    if radius > 0:
+        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1,) * 2)
+        out = np.asarray(cv2.morphologyEx(out, cv2.MORPH_CLOSE, kernel))
+    return out.astype(bool)
+
+
+@dataclass(frozen=True)
+class InformativeResult:
+    """What the rule did.
+
+    masks : camera id -> (H, W) bool, the silhouettes with what the other views vouch for
+    added : camera id -> pixels added to that view
+    survivors : (N, 3) float32, centres of the voxels that survived
+    median_gain : what the median view would gain, a fraction of its own pixels (the
+        masks change only from ``min_median_added`` up)
+    """
+
+    masks: dict[str, np.ndarray]
+    added: dict[str, int]
+    survivors: np.ndarray
+    median_gain: float = 0.0
+
+
+def informative_silhouettes(
+    images: Mapping[str, np.ndarray],
+    masks: Mapping[str, np.ndarray],
+    cameras: Sequence[CameraCalib],
+    volume: VolumeBox,
+    gains: Mapping[str, np.ndarray],
+    scales: Mapping[str, float],
+    params: InformativeParams | None = None,
+    noise_exponent: float = 0.5,
+    hull_params: HullParams | None = None,
+) -> InformativeResult:
+    """Every view's silhouette plus the points no informative view vetoes (module doc).
+
+    images : camera id -> (H, W[, 3]) uint8, the frame
+    masks : camera id -> (H, W) bool, the views' own silhouettes
+    cameras : the cameras of ``masks``
+    gains : camera id -> (3,) float, from :func:`camera_gains`
+    scales : camera id -> noise factor (``silhouette.noise_scale``); the tolerance grows
+        as ``scale ** noise_exponent``, as the silhouette thresholds do
+    returns : :class:`InformativeResult` (the masks unchanged with too few views)
+    """
+    params = params or InformativeParams()
+    hull_params = hull_params or HullParams(voxel_size=0.01)
+    cameras = [cam for cam in cameras if cam.id in masks]
+    if len(cameras) < params.min_views:
+        return InformativeResult(dict(masks), {}, np.zeros((0, 3), np.float32))
+    views = _prepare(images, masks, cameras, gains, scales, volume, params, noise_exponent)
+    n_views = len(views)
+    min_support = max(2, int(np.ceil(params.min_support_fraction * n_views)))
+    max_vetoes = int(params.missed_fraction * n_views)
+    size = params.voxel_size * 2 ** (params.levels - 1)
+    lo, hi = np.asarray(volume.lo), np.asarray(volume.hi)
+    shape = np.maximum(np.ceil((hi - lo) / size).astype(int), 1)
+    index = np.indices(tuple(shape)).reshape(3, -1).T
+    points = (lo + (index + 0.5) * size).astype(np.float32)
+    # coarse cells are judged on silhouettes grown by their size: kept where any part of
+    # them may survive; only the finest level decides
+    for _ in range(params.levels - 1):
+        points, _ = _survivors(_grown(views, size), points, min_support, max_vetoes)
+        points = _children(points, size)
+        size /= 2.0
+    kept, vetoed = _survivors(views, points, min_support, max_vetoes)
+    grown: dict[str, np.ndarray] = {}
+    for row, view in enumerate(views):
+        # a survivor's centre outside this view's silhouette that the view did not veto is
+        # a pixel whose colour looks like the person there: uninformative
+        tested = _tested_pixels(kept[~vetoed[row]], view.camera, params.voxel_size)
+        grown[view.camera.id] = tested & ~view.mask
+    out: dict[str, np.ndarray] = dict(masks)
+    added: dict[str, int] = {}
+    gain = float(
+        np.median([float(grown[v.camera.id].sum()) / max(int(v.mask.sum()), 1) for v in views])
+    )
+    if gain < params.min_median_added:
+        return InformativeResult(out, added, kept, gain)
+    # the uninformative pixels are added only where the hull of the grown silhouettes
+    # projects: a part survives there only if no more views than the hull tolerates
+    # could see it was not there
+    hull_views = [
+        SilhouetteView(v.camera, signed_distance(v.mask | grown[v.camera.id])) for v in views
+    ]
+    try:
+        hull = visual_hull(hull_views, volume, hull_params)
+    except ReconstructionError:
+        return InformativeResult(out, added, kept, gain)
+    for view in views:
+        extra = grown[view.camera.id] & hull_projection(hull, view.camera)
+        if extra.any():
+            out[view.camera.id] = view.mask | extra
+            added[view.camera.id] = int(extra.sum())
+    return InformativeResult(out, added, kept, gain)
