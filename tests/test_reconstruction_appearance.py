@@ -43,7 +43,14 @@ def rig_and_params() -> tuple[object, tuple[CameraCalib, ...], ReconstructionPar
 
 
 def _baseline(params: ReconstructionParams) -> ReconstructionParams:
-    return replace(params, floor_shadow=None, adapt_noise=False, fill=None, consistency=None)
+    return replace(
+        params,
+        floor_shadow=None,
+        adapt_noise=False,
+        fill=None,
+        consistency=None,
+        informative=None,
+    )
 
 
 def _errors(masks: dict[str, np.ndarray], truth: dict[str, np.ndarray]) -> tuple[float, float]:
@@ -54,17 +61,21 @@ def _errors(masks: dict[str, np.ndarray], truth: dict[str, np.ndarray]) -> tuple
 
 
 def test_dark_patches_of_the_backdrop_hue_stay_on_the_person(rig_and_params) -> None:  # type: ignore[no-untyped-def]
-    """The issue's take: blue-grey and tan patches in a grey studio."""
+    """The issue's take: blue-grey and tan patches in a grey studio. The silhouettes are
+    those ``reconstruct_frame`` meshes (no fill: with the colour-informed carving the hull
+    holds); the patches the wall hides come back from the views that saw them against the
+    floor, at the price of a rim of slack where no view can tell the blue-grey patches from
+    the grey studio (measured: missing 0.5 %, extra 5.9 %, median view; mesh 0.90 cm)."""
     rig, cameras, params = rig_and_params
     (frame,) = render_case(SweepCase("grey", "mottled"), rig, [1.0])
     before, _ = silhouettes_of(frame.images, frame.plates, cameras, _baseline(params), {})
-    after, _ = silhouettes_of(frame.images, frame.plates, cameras, params, {})
+    after, _ = silhouettes_of(frame.images, frame.plates, cameras, replace(params, fill=None), {})
     missing_before, _ = _errors(before, frame.masks)
     missing_after, extra_after = _errors(after, frame.masks)
     assert missing_before > 0.15  # the issue: 15-26 % of the person missing
     # at this scale a pixel is 2.5 cm: the edges alone are a few per cent (3 % at 0.25)
-    assert missing_after < 0.35 * missing_before and missing_after < 0.12
-    assert extra_after < 0.03
+    assert missing_after < 0.1 * missing_before and missing_after < 0.02
+    assert extra_after < 0.08
 
 
 @pytest.fixture(scope="module")
@@ -82,7 +93,8 @@ def test_a_hard_floor_shadow_is_background_but_a_black_suit_is_not(  # type: ign
     rig, cameras, params = rig_and_params
     frame = hard_light_frame
     before, _ = silhouettes_of(frame.images, frame.plates, cameras, _baseline(params), {})
-    after, _ = silhouettes_of(frame.images, frame.plates, cameras, params, {})
+    # what reconstruct_frame meshes: no fill (its hull holds)
+    after, _ = silhouettes_of(frame.images, frame.plates, cameras, replace(params, fill=None), {})
     _, extra_before = _errors(before, frame.masks)
     missing_after, extra_after = _errors(after, frame.masks)
     assert extra_before > 0.1  # the shadow counted as the person
@@ -181,7 +193,9 @@ def test_the_black_suit_in_front_of_its_own_shadow_stays_the_person(  # type: ig
     _, cameras, params = rig_and_params
     frame = hard_light_frame
     assert params.floor_shadow is not None
-    params = replace(params, fill=None)  # what reconstruct_frame meshes: its hull stands
+    # what reconstruct_frame meshes (its hull stands), without the colour-informed carving
+    # (which engages here: tests/test_reconstruction_informative.py, docs/appearance.md)
+    params = replace(params, fill=None, informative=None)
     previous = replace(
         params,
         silhouette=replace(params.silhouette, noise_exponent=1.0),
@@ -208,6 +222,8 @@ def test_a_collapsed_hull_is_filled_at_a_larger_tolerance_until_it_holds(  # typ
     fill's first tenth tolerates, so that hull still falls apart; the next rung (a third)
     fills it and the hull holds."""
     rig, cameras, params = rig_and_params
+    # the ladder on the plates alone: with the colour-informed carving the first hull holds
+    params = replace(params, informative=None)
     attempts = reconstruction_attempts(params)
     assert attempts[0].fill is None  # no fill unless the hull collapses
     assert [a.fill.missed_fraction for a in attempts[1:] if a.fill] == [0.1, 0.33, 0.5]

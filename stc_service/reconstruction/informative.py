@@ -54,6 +54,8 @@ class InformativeParams:
     min_views : with fewer views there are too few to vouch for a part: off
     floor_step : spacing of the floor points the cameras' gains are compared on, metres
     levels : resolutions, coarse to fine; the coarsest voxel is voxel_size * 2**(levels-1)
+    hull_erode_px : the hull's projection is shrunk by this many pixels before the
+        uninformative pixels in it are added (its splatted outline is slightly fat)
     min_median_added : the silhouettes change only when the median view would gain at
         least this fraction of its own pixels: where the views already agree (the default
         studio: 0.3 %), what is left to add is the slack of parts no view can tell from a
@@ -71,6 +73,7 @@ class InformativeParams:
     floor_step: float = 0.05
     levels: int = 3
     min_median_added: float = 0.02
+    hull_erode_px: int = 0
 
     def __post_init__(self) -> None:
         if self.voxel_size <= 0 or self.colour_tolerance <= 0:
@@ -362,8 +365,15 @@ def informative_silhouettes(
         hull = visual_hull(hull_views, volume, hull_params)
     except ReconstructionError:
         return InformativeResult(out, added, kept, gain)
+    kernel = None
+    if params.hull_erode_px > 0:
+        r = params.hull_erode_px
+        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
     for view in views:
-        extra = grown[view.camera.id] & hull_projection(hull, view.camera)
+        vouched = hull_projection(hull, view.camera)
+        if kernel is not None:
+            vouched = np.asarray(cv2.erode(vouched.astype(np.uint8), kernel)).astype(bool)
+        extra = grown[view.camera.id] & vouched
         if extra.any():
             out[view.camera.id] = view.mask | extra
             added[view.camera.id] = int(extra.sum())

@@ -347,8 +347,6 @@ def silhouettes_of(
         sdfs[cam.id] = signed_distance(mask)
     if shadow is not None and params.floor_shadow is not None:
         _second_pass(images, backgrounds, usable, params, scales, masks, sdfs, allowed_of)
-    if params.informative is not None:
-        _add_informative(images, backgrounds, usable, params, scales, masks, sdfs)
     added = 0
     if params.fill is not None and len(masks) >= max(params.fill.min_views, params.hull.min_views):
         filled = [cam for cam in usable if cam.id in masks]
@@ -372,6 +370,11 @@ def silhouettes_of(
             return shadow_like(images[cam_id], backgrounds[cam_id], scales[cam_id], shadow_params)
 
         masks, sdfs, _ = trim_to_views(masks, sdfs, kept, params.volume, params.trim, removable)
+    # last: the colours of the supporting views must not include what the trim drops (the
+    # shadow tips a single view keeps), and the rule's own hull already vouches for what
+    # it adds
+    if params.informative is not None:
+        _add_informative(images, backgrounds, usable, params, scales, masks, sdfs)
     return masks, sdfs
 
 

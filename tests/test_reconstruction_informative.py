@@ -1,0 +1,111 @@
+"""Carving only where a view could tell the person from its backdrop (``informative.py``).
+
+Rendered on all 50 cameras of the sim rig at 0.125 scale (256x136), one frame per case;
+"plates only" is the silhouette code without the colour-informed carving, in the same test.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from drivers.config import load_rig
+from drivers.sim.appearance import studio_look
+from drivers.sim.appearance_sweep import SweepCase, render_case
+from stc_service.jobs.capture_io import camera_calibs, volume_box
+from stc_service.reconstruction.calib import CameraCalib
+from stc_service.reconstruction.consistency import check_hull
+from stc_service.reconstruction.hull import SilhouetteView, visual_hull
+from stc_service.reconstruction.informative import (
+    InformativeParams,
+    camera_gains,
+    informative_silhouettes,
+)
+from stc_service.reconstruction.pipeline import ReconstructionParams, silhouettes_of
+from stc_service.reconstruction.silhouette import noise_scale
+
+SIM_50 = Path(__file__).resolve().parent.parent / "rig_config" / "sim-50.yaml"
+SCALE = 0.125
+
+
+@pytest.fixture(scope="module")
+def rig_and_params() -> tuple[object, tuple[CameraCalib, ...], ReconstructionParams]:
+    rig = load_rig(SIM_50, render_scale=SCALE)
+    # fill=None: the first reconstruction attempt, before any cross-view fill
+    params = ReconstructionParams(volume=volume_box(rig), refine=None, fill=None)
+    return rig, camera_calibs(rig), params
+
+
+def _median_missing_extra(
+    masks: dict[str, np.ndarray], truth: dict[str, np.ndarray]
+) -> tuple[float, float]:
+    missing = [float((t & ~masks[c]).sum() / t.sum()) for c, t in truth.items()]
+    extra = [float((masks[c] & ~t).sum() / t.sum()) for c, t in truth.items()]
+    return float(np.median(missing)), float(np.median(extra))
+
+
+def test_the_cameras_gains_are_recovered_from_the_floor_in_the_clean_plates(  # type: ignore[no-untyped-def]
+    rig_and_params,
+) -> None:
+    """The grey studio draws each camera's gain (0.8-1.25) and white balance (+-8 %);
+    compared on the floor, the plates give them back relative to the rig's median."""
+    rig, cameras, params = rig_and_params
+    (frame,) = render_case(SweepCase("grey", "default"), rig, [1.0])
+    look = studio_look("grey", len(cameras))
+    assert look.responses is not None
+    true = np.array([r.factors() for r in look.responses])
+    true /= np.median(true, axis=0)
+    gains = camera_gains(frame.plates, cameras, params.volume)
+    found = np.array([gains[cam.id] for cam in cameras])
+    assert np.ptp(true[:, 1]) > 0.3  # the cameras do differ
+    assert np.abs(found / true - 1.0).max() < 0.04
+
+
+def test_a_suit_of_the_backdrops_colour_comes_back_from_the_views_that_see_it(  # type: ignore[no-untyped-def]
+    rig_and_params,
+) -> None:
+    """A suit of the grey backdrop's colour matches the wall within the noise in the views
+    with the wall behind it, which lose it (plates only: the hull falls apart); those views
+    cannot tell it from the wall, so they carve nothing there, and the views that saw it
+    against the floor give it back."""
+    rig, cameras, params = rig_and_params
+    (frame,) = render_case(SweepCase("grey", "backdrop", "broad"), rig, [1.0])
+    plates_only = replace(params, informative=None)
+    before, _ = silhouettes_of(frame.images, frame.plates, cameras, plates_only, {})
+    after, sdfs = silhouettes_of(frame.images, frame.plates, cameras, params, {})
+    missing_before, _ = _median_missing_extra(before, frame.masks)
+    missing_after, extra_after = _median_missing_extra(after, frame.masks)
+    assert missing_before > 0.2
+    assert missing_after < 0.03 and extra_after < 0.15
+    views = [SilhouetteView(cam, sdfs[cam.id]) for cam in cameras]
+    agreement = check_hull(visual_hull(views, params.volume, params.hull), views, params.volume)
+    true_height = float(np.ptp(frame.vertices[:, 2]))
+    assert abs(agreement.height - true_height) < 0.1 * true_height
+
+
+def test_views_that_already_agree_are_left_as_they_are(rig_and_params) -> None:  # type: ignore[no-untyped-def]
+    """The default studio: the rule would add only the slack of the blue jeans against
+    the grey-blue wall (well under ``min_median_added``), so every silhouette stays."""
+    rig, cameras, params = rig_and_params
+    (frame,) = render_case(SweepCase("default", "default"), rig, [1.0])
+    masks, _ = silhouettes_of(
+        frame.images, frame.plates, cameras, replace(params, informative=None), {}
+    )
+    gains = camera_gains(frame.plates, cameras, params.volume)
+    scales = {c.id: noise_scale(frame.images[c.id], frame.plates[c.id]) for c in cameras}
+    informative = InformativeParams()
+    result = informative_silhouettes(
+        frame.images, masks, cameras, params.volume, gains, scales, informative
+    )
+    assert 0 < result.median_gain < informative.min_median_added
+    assert not result.added
+    assert all((result.masks[c] == masks[c]).all() for c in masks)
+    # the rule itself holds the body: its survivors reach the raised hands (less the
+    # fingertips, thinner than its 2 cm voxels) and are centred on it
+    centre = frame.vertices.mean(axis=0)
+    assert len(result.survivors) > 1000
+    assert np.abs(result.survivors[:, 2].max() - frame.vertices[:, 2].max()) < 0.1
+    assert np.linalg.norm(result.survivors.mean(axis=0) - centre) < 0.1
