@@ -65,7 +65,7 @@ def test_dark_patches_of_the_backdrop_hue_stay_on_the_person(rig_and_params) -> 
     those ``reconstruct_frame`` meshes (no fill: with the colour-informed carving the hull
     holds); the patches the wall hides come back from the views that saw them against the
     floor, at the price of a rim of slack where no view can tell the blue-grey patches from
-    the grey studio (measured: missing 0.5 %, extra 5.9 %, median view; mesh 0.90 cm)."""
+    the grey studio (measured: missing 0.5 %, extra 5.8 %, median view; mesh 0.90 cm)."""
     rig, cameras, params = rig_and_params
     (frame,) = render_case(SweepCase("grey", "mottled"), rig, [1.0])
     before, _ = silhouettes_of(frame.images, frame.plates, cameras, _baseline(params), {})

@@ -103,9 +103,10 @@ def test_views_that_already_agree_are_left_as_they_are(rig_and_params) -> None: 
     assert 0 < result.median_gain < informative.min_median_added
     assert not result.added
     assert all((result.masks[c] == masks[c]).all() for c in masks)
-    # the rule itself holds the body: its survivors reach the raised hands (less the
-    # fingertips, thinner than its 2 cm voxels) and are centred on it
-    centre = frame.vertices.mean(axis=0)
+    # the rule itself holds the body: its survivors span it from the feet to the raised
+    # hands (less the fingertips, thinner than its 2 cm voxels), and no wider
     assert len(result.survivors) > 1000
-    assert np.abs(result.survivors[:, 2].max() - frame.vertices[:, 2].max()) < 0.1
-    assert np.linalg.norm(result.survivors.mean(axis=0) - centre) < 0.1
+    lo, hi = result.survivors.min(axis=0), result.survivors.max(axis=0)
+    true_lo, true_hi = frame.vertices.min(axis=0), frame.vertices.max(axis=0)
+    assert lo[2] < 0.05 and abs(hi[2] - true_hi[2]) < 0.1
+    assert (lo[:2] > true_lo[:2] - 0.05).all() and (hi[:2] < true_hi[:2] + 0.05).all()

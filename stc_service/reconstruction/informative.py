@@ -47,6 +47,7 @@ class InformativeParams:
     colour_tolerance : colour distance (grey levels, at the reference noise; scaled like
         the silhouette thresholds) under which a view's colour matches the person's there
     missed_fraction : a point survives at most this fraction of the views vetoing it
+        (0.1 let more slack through: grey/backdrop 14.2 % wrong against 10.0 %)
     min_support_fraction : ... and needs at least this fraction of the views seeing it
         inside their silhouettes (eroded by ``support_erode_px``, away from mixed pixels)
     support_erode_px : erosion of the silhouettes whose colours describe the person
@@ -55,7 +56,9 @@ class InformativeParams:
     floor_step : spacing of the floor points the cameras' gains are compared on, metres
     levels : resolutions, coarse to fine; the coarsest voxel is voxel_size * 2**(levels-1)
     hull_erode_px : the hull's projection is shrunk by this many pixels before the
-        uninformative pixels in it are added (its splatted outline is slightly fat)
+        uninformative pixels in it are added; 1 trades the rim of slack for missing pixels
+        (grey/mottled 4.6 % wrong, 1.7 % missing against 6.5 / 0.5 %, median view), not run
+        on the meshes, so 0
     min_median_added : the silhouettes change only when the median view would gain at
         least this fraction of its own pixels: where the views already agree (the default
         studio: 0.3 %), what is left to add is the slack of parts no view can tell from a

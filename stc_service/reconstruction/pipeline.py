@@ -108,6 +108,10 @@ class ReconstructionParams:
         "marching" (marching cubes on the hull's field and Taubin smoothing,
         ``marching.py``; docs/performance.md has both measured)
     marching : the marching-cubes mesher's settings
+    trim : trimming each view's shadow-like pixels to what the other views vouch for
+    informative : carving only where a view could tell the person from its backdrop
+        (``informative.py``), the last step of the whole-image silhouettes; None = off
+        (the fast path's windowed silhouettes do not run it)
     """
 
     silhouette: SilhouetteParams = field(default_factory=SilhouetteParams)
