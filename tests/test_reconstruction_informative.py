@@ -110,3 +110,12 @@ def test_views_that_already_agree_are_left_as_they_are(rig_and_params) -> None: 
     true_lo, true_hi = frame.vertices.min(axis=0), frame.vertices.max(axis=0)
     assert lo[2] < 0.05 and abs(hi[2] - true_hi[2]) < 0.1
     assert (lo[:2] > true_lo[:2] - 0.05).all() and (hi[:2] < true_hi[:2] + 0.05).all()
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [{"voxel_size": 0.0}, {"colour_tolerance": -1.0}, {"missed_fraction": 1.0}, {"levels": 0}],
+)
+def test_bad_settings_are_refused_with_the_setting_named(bad: dict[str, float]) -> None:
+    with pytest.raises(ValueError, match="InformativeParams"):
+        InformativeParams(**bad)  # type: ignore[arg-type]

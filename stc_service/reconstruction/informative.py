@@ -4,7 +4,7 @@ A silhouette pixel that matches the clean plate is evidence that nothing stands 
 if the person, had they been there, would have looked different from the plate. Clothing
 of the backdrop's colour in front of the wall matches the plate within the noise (15-19 %
 of such a suit's pixels under 5 grey levels), so a view with the wall behind the suit says
-nothing about it; the same view, or a steeper one with the floor behind, does.
+nothing about it; a steeper view with the floor behind it does.
 
 The rule here is per point and per view, from the views themselves: a point of the volume
 that several views see as the person (inside their silhouettes, away from the outline)
@@ -28,6 +28,7 @@ from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
+import pydantic.dataclasses
 
 from stc_service.reconstruction.calib import CameraCalib
 from stc_service.reconstruction.errors import ReconstructionError
@@ -38,12 +39,11 @@ from stc_service.reconstruction.silhouette import as_rgb_float, signed_distance
 _CHUNK = 8192
 
 
-@dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True)
 class InformativeParams:
     """Colour-informed carving.
 
-    voxel_size : edge of the voxels the rule is evaluated on, metres (a coarse level of
-        twice this finds the candidates)
+    voxel_size : edge of the finest voxels the rule is evaluated on, metres
     colour_tolerance : colour distance (grey levels, at the reference noise; scaled like
         the silhouette thresholds) under which a view's colour matches the person's there
     missed_fraction : a point survives at most this fraction of the views vetoing it
@@ -83,6 +83,8 @@ class InformativeParams:
             raise ValueError("InformativeParams: voxel_size and colour_tolerance must be > 0")
         if not (0 <= self.missed_fraction < 1 and 0 < self.min_support_fraction < 1):
             raise ValueError("InformativeParams: fractions in [0, 1) and (0, 1)")
+        if self.levels < 1 or self.min_views < 2:
+            raise ValueError("InformativeParams: levels >= 1 and min_views >= 2")
 
 
 def camera_gains(
