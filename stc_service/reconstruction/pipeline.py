@@ -41,6 +41,11 @@ from stc_service.reconstruction.hull import (
     VoxelField,
     visual_hull,
 )
+from stc_service.reconstruction.informative import (
+    InformativeParams,
+    camera_gains,
+    informative_silhouettes,
+)
 from stc_service.reconstruction.marching import MarchingParams, marching_mesh
 from stc_service.reconstruction.mesh import (
     MeshParams,
@@ -107,6 +112,10 @@ class ReconstructionParams:
         on this many threads (``parallel.py``: the same mesh, one frame sooner on a
         machine with that many idle cores); 1 on a worker that already runs one frame per
         core
+    trim : trimming each view's shadow-like pixels to what the other views vouch for
+    informative : carving only where a view could tell the person from its backdrop
+        (``informative.py``), the last step of the whole-image silhouettes; None = off
+        (the fast path's windowed silhouettes do not run it)
     """
 
     silhouette: SilhouetteParams = field(default_factory=SilhouetteParams)
@@ -128,6 +137,7 @@ class ReconstructionParams:
     marching: MarchingParams = field(default_factory=MarchingParams)
     trim: TrimParams | None = field(default_factory=TrimParams)
     threads: int = 1
+    informative: InformativeParams | None = field(default_factory=InformativeParams)
 
     def __post_init__(self) -> None:
         if self.on_bad_view not in ("fail", "drop"):
@@ -371,6 +381,11 @@ def silhouettes_of(
             return shadow_like(images[cam_id], backgrounds[cam_id], scales[cam_id], shadow_params)
 
         masks, sdfs, _ = trim_to_views(masks, sdfs, kept, params.volume, params.trim, removable)
+    # last: the colours of the supporting views must not include what the trim drops (the
+    # shadow tips a single view keeps), and the rule's own hull already vouches for what
+    # it adds
+    if params.informative is not None:
+        _add_informative(images, backgrounds, usable, params, scales, masks, sdfs)
     return masks, sdfs
 
 
@@ -471,6 +486,35 @@ def _second_pass(
         if mask.mean() <= params.max_silhouette_fraction:
             masks[cam.id] = mask
             sdfs[cam.id] = signed_distance(mask)
+
+
+def _add_informative(
+    images: Mapping[str, np.ndarray],
+    backgrounds: Mapping[str, np.ndarray],
+    cameras: Sequence[CameraCalib],
+    params: ReconstructionParams,
+    scales: Mapping[str, float],
+    masks: dict[str, np.ndarray],
+    sdfs: dict[str, np.ndarray],
+) -> None:
+    """Add to every view, in place, what the views that could tell the person from the
+    backdrop vouch for (``informative.py``)."""
+    assert params.informative is not None
+    kept = [cam for cam in cameras if cam.id in masks]
+    gains = camera_gains(backgrounds, kept, params.volume, params.informative.floor_step)
+    result = informative_silhouettes(
+        images,
+        masks,
+        kept,
+        params.volume,
+        gains,
+        scales,
+        params.informative,
+        params.silhouette.noise_exponent,
+    )
+    for cam_id in result.added:
+        masks[cam_id] = result.masks[cam_id]
+        sdfs[cam_id] = signed_distance(masks[cam_id])
 
 
 def reconstruct_frame(
