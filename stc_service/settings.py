@@ -91,7 +91,11 @@ class Settings(BaseSettings):
         "(a separate low-priority process; GET /rig/preview, the 'preview' event).",
     )
     preview_width: int = Field(
-        default=512, ge=32, le=4096, description="Image width the live preview works at."
+        default=256,
+        ge=32,
+        le=4096,
+        description="Image width the live preview works at (512 separates arms held at the "
+        "sides, but on 2 cores costs the capture its rate: docs/preview.md).",
     )
     preview_workers: int = Field(
         default=2,

@@ -50,7 +50,7 @@ class PreviewParams:
         boundary; higher: a thinner body, undoing part of ``grow_px``)
     """
 
-    width: Annotated[int, Field(ge=16)] = 512
+    width: Annotated[int, Field(ge=16)] = 256
     voxel_size: PositiveFloat = 0.02
     levels: PositiveInt = 3
     threshold: float = 14.0
