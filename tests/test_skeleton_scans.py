@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from benchmarks.skeleton_protocol import final_stage
-from stc_service.skeleton.initial import InitialParams, initial_skeleton
+from stc_service.skeleton.initial import SURFACE_PARAMS, initial_skeleton
 from stc_service.skeleton.joints import JOINT_NAMES
 from tests import scan_checks
 from tests.conftest import SHARED_DATA
@@ -40,7 +40,7 @@ def _run(name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, lis
     vertices = vertices[first : first + count]
     joints, confidence, wrong = [], [], []
     for v in vertices:
-        sk = initial_skeleton(v, faces, InitialParams())
+        sk = initial_skeleton(v, faces, SURFACE_PARAMS)  # what an imported surface gets
         joints.append(sk.joints)
         confidence.append(sk.confidence)
         wrong.append(scan_checks.wrong_side(sk.joints, v, sk.labels))
