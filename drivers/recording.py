@@ -31,6 +31,7 @@ and the upload check all use it, and it imports nothing of theirs.
 
 from __future__ import annotations
 
+import contextlib
 import datetime as dt
 import json
 import re
@@ -383,7 +384,12 @@ class IndexWriter:
         self._last_index = -1
         self.bytes_written = 0
         self._file = self.layout.index_path.open("w", encoding="utf-8")
-        self._append({"record": "start", **self.meta})
+        try:
+            self._append({"record": "start", **self.meta})
+        except BaseException:  # a full disk: no index, and no open file left behind
+            with contextlib.suppress(OSError):
+                self._file.close()
+            raise
 
     def _append(self, entry: Mapping[str, Any]) -> None:
         line = json.dumps(entry, separators=(",", ":")) + "\n"
@@ -427,7 +433,12 @@ class IndexWriter:
         if status != "complete":
             self.meta["stopped_at"] = self._last_index + 1
         end = {k: self.meta[k] for k in ("status", "finished_at", "stopped_at", "error")}
-        self._append({"record": "end", **end})
+        try:
+            self._append({"record": "end", **end})
+        except BaseException:  # a full disk fails the write: close the file all the same
+            with contextlib.suppress(OSError):
+                self._file.close()
+            raise
         self._file.close()
         return self.summary()
 

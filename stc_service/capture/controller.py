@@ -9,6 +9,7 @@ through the small interfaces below, so it imports nothing of ``stc_service.api``
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import threading
 import time
@@ -176,6 +177,7 @@ class CaptureController:
         sid = record.id
         sink: FrameSink | None = None
         self._unrecorded, self._recorded_at = [], time.monotonic()
+        writer: CaptureWriter | None = None
         try:
             rig = self.rig.prepare(record.action)
             writer = CaptureWriter(
@@ -203,6 +205,9 @@ class CaptureController:
             self._end_preview()
             log.exception("capture %s failed", sid)
             message = self.store.redact(str(exc))
+            if writer is not None:  # failed before run_capture ended it: its files, threads
+                with contextlib.suppress(Exception):
+                    writer.finish("failed", message)
             try:  # the count agrees with the complete frame sets that reached the disk
                 self._record_stored(sid)
                 kept = complete_frames(self.store.files.capture_dir(sid))

@@ -68,10 +68,10 @@ def run_capture(
     grab_s = 0.0
     status, error = "complete", None
     writer.on_stored = on_stored
-    writer.write_backgrounds(rig.clean_plates())
     done = 0
     frames = rig.capture(n_frames, fps)
     try:
+        writer.write_backgrounds(rig.clean_plates())  # a full disk fails here: finish below
         t0 = time.monotonic()
         for frame_set in frames:
             grab_s += time.monotonic() - t0
