@@ -1,13 +1,14 @@
 """The live skeleton preview: the newest frame set of a running take -> a quick skeleton.
 
-The work runs in a separate, lower-priority process (``reconstruction.preview``'s quick
+The work runs in separate, lower-priority processes (``reconstruction.preview``'s quick
 path is Python-heavy; in the capture process it would hold the GIL against the trigger
 loop and the encoders). The capture side only keeps a reference to the newest frame set
 (:meth:`LivePreview.offer`, called on the trigger loop: no copy, no wait). One feeder
-thread waits for the worker to be free, shrinks the newest set's views to the preview
-size, sends them through a pipe and waits for the skeleton: latest wins, the sets that
-arrive meanwhile are skipped. The recorded take is never touched: the images are only
-read, and the worker gets shrunk copies.
+thread per worker waits for its worker to be free, shrinks the newest set's views to the
+preview size, sends them through a pipe and waits for the skeleton: latest wins, the sets
+that arrive while every worker is busy are skipped, and the skeletons are published in
+frame order. The recorded take is never touched: the images are only read, and the
+workers get shrunk copies.
 """
 
 from __future__ import annotations
