@@ -10,6 +10,7 @@ import pytest
 
 from stc_service.reconstruction.coarse_to_fine import CoarseToFineParams
 from stc_service.reconstruction.hull import HullParams
+from stc_service.reconstruction.informative import InformativeParams
 from stc_service.reconstruction.mesh import MeshParams
 from stc_service.reconstruction.preview import PreviewParams
 from stc_service.reconstruction.refine import RefineParams
@@ -44,12 +45,21 @@ BELOW_RANGE: dict[type[Any], dict[str, float]] = {
         "screen_row_step": 0,
     },
     FloorShadowParams: {"cell": 0.0, "margin": -1.0, "min_ratio": 0.0},
+    InformativeParams: {
+        "voxel_size": 0.0,
+        "colour_tolerance": 0.0,
+        "missed_fraction": -0.01,
+        "min_support_fraction": 0.0,
+        "min_views": 1,
+        "levels": 0,
+    },
 }
 ABOVE_RANGE: dict[type[Any], dict[str, float]] = {
     MeshParams: {"poisson_depth": 13},
     RefineParams: {"max_view_angle_deg": 90.0},
     SilhouetteParams: {"shadow_min_ratio": 1.01, "min_area_fraction": 1.0, "noise_exponent": 1.5},
     FloorShadowParams: {"max_ratio": 1.01},
+    InformativeParams: {"missed_fraction": 1.0, "min_support_fraction": 1.0},
 }
 OUT_OF_RANGE = [
     (params, name, value)
@@ -100,6 +110,7 @@ def test_replace_checks_the_new_values() -> None:
         SilhouetteParams().scaled(2.0),
         CoarseToFineParams(coarse_factor=8),
         FloorShadowParams(own_ratio_slack=None),
+        InformativeParams(levels=2),
     ],
 )
 def test_settings_pickle_to_a_worker_unchanged_and_stay_frozen(params: Any) -> None:

@@ -25,10 +25,12 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
+from typing import Annotated
 
 import cv2
 import numpy as np
 import pydantic.dataclasses
+from pydantic import Field, PositiveFloat, PositiveInt
 
 from stc_service.reconstruction.calib import CameraCalib
 from stc_service.reconstruction.errors import ReconstructionError
@@ -66,25 +68,17 @@ class InformativeParams:
         (the issue's mottled suit: 10 %); read off those two cases (docs/appearance.md)
     """
 
-    voxel_size: float = 0.02
-    colour_tolerance: float = 12.0
-    missed_fraction: float = 0.04
-    min_support_fraction: float = 0.1
+    voxel_size: PositiveFloat = 0.02
+    colour_tolerance: PositiveFloat = 12.0
+    missed_fraction: Annotated[float, Field(ge=0, lt=1)] = 0.04
+    min_support_fraction: Annotated[float, Field(gt=0, lt=1)] = 0.1
     support_erode_px: int = 1
     blur_sigma_px: float = 0.8
-    min_views: int = 16
+    min_views: Annotated[int, Field(ge=2)] = 16
     floor_step: float = 0.05
-    levels: int = 3
+    levels: PositiveInt = 3
     min_median_added: float = 0.02
     hull_erode_px: int = 0
-
-    def __post_init__(self) -> None:
-        if self.voxel_size <= 0 or self.colour_tolerance <= 0:
-            raise ValueError("InformativeParams: voxel_size and colour_tolerance must be > 0")
-        if not (0 <= self.missed_fraction < 1 and 0 < self.min_support_fraction < 1):
-            raise ValueError("InformativeParams: fractions in [0, 1) and (0, 1)")
-        if self.levels < 1 or self.min_views < 2:
-            raise ValueError("InformativeParams: levels >= 1 and min_views >= 2")
 
 
 def camera_gains(
