@@ -116,8 +116,10 @@ def test_a_service_set_to_raw_files_records_npy_and_serves_them_as_png(tmp_path:
         assert client.get(f"/sequences/{sid}").json()["status"] == "captured"
         frame_dir = service(app).store.files.capture_dir(sid) / "frames" / "000001"
         stored = {f.suffix for f in frame_dir.iterdir()}
+        plates = {f.suffix for f in (frame_dir.parent.parent / "background").iterdir()}
         response = client.get(f"/sequences/{sid}/frames/1/images/cam00")
     assert stored == {".npy"}
+    assert plates == {".png"}  # the capture directory's contract: background/<camera>.png
     assert response.status_code == 200 and response.headers["content-type"] == "image/png"
     served = cv2.cvtColor(_decode_png(response.content), cv2.COLOR_BGR2RGB)
     np.testing.assert_array_equal(served, np.load(frame_dir / "cam00.npy"))

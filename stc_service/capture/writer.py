@@ -131,10 +131,12 @@ class CaptureWriter:
         return self.index.frame_count
 
     def write_backgrounds(self, plates: dict[str, np.ndarray]) -> None:
+        """The clean plates, always PNG (the capture directory's contract: one plate per
+        camera, written once per take, so raw frames gain nothing here)."""
         for cam_id, image in plates.items():
-            data = self._encode(image, self.image_format)
-            path = self.layout.background_dir / f"{cam_id}.{self.image_format}"
-            atomic_write_bytes(path, data)
+            atomic_write_bytes(
+                self.layout.background_dir / f"{cam_id}.png", self._encode(image, "png")
+            )
 
     def write_frame_set(self, frame_set: FrameSet, truth: GroundTruth | None = None) -> None:
         """Queue a frame set for writing; returns at once (raises the committer's error)."""
