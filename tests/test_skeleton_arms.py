@@ -79,13 +79,19 @@ def test_a_heavy_bodys_shoulders_stay_on_its_own_arms() -> None:
     assert own_err.mean() < typical_err.mean() - 0.005
 
 
+def _cmu_motion(name: str) -> protocol.MotionSource:
+    """One of the protocol's CMU takes; skips where ../shared is absent."""
+    found = [m for m in protocol.available_motions() if m.name == name]
+    if not found:
+        pytest.skip(f"the CMU {name} needs ../shared/data/bvh (real data, team checkout only)")
+    return found[0]
+
+
 def test_a_muscular_bodys_shoulders_stay_on_its_arms_in_a_kick() -> None:
     """The muscular heavy man's upper arm is wider than even its own forearm predicts; some of
     its rings got trimmed as webbed and the shoulders fell back to the neck (9-11 cm off)."""
-    found = [m for m in protocol.available_motions() if m.name == "10_03 kick"]
-    if not found:
-        pytest.skip("the CMU kick needs ../shared/data/bvh (real data, team checkout only)")
-    cell = protocol.make_cell("muscular-heavy-man", found[0], n_frames=1, fps=30.0)
+    motion = _cmu_motion("10_03 kick")
+    cell = protocol.make_cell("muscular-heavy-man", motion, n_frames=1, fps=30.0)
     vertices, truth = cell.vertices[0], cell.truth[0]
     own = initial_skeleton(vertices, cell.faces, OWN_ARMS)
     fallback = initial_skeleton(vertices, cell.faces, NECK_FALLBACK)
@@ -122,11 +128,9 @@ def test_arm_girth_is_measured_against_the_typical_forearm(shape: str, thick: bo
 
 
 def test_a_bent_elbow_sits_where_its_bone_axes_meet() -> None:
-    found = [m for m in protocol.available_motions() if m.name == "11_01 kick"]
-    if not found:
-        pytest.skip("the CMU kick needs ../shared/data/bvh (real data, team checkout only)")
+    motion = _cmu_motion("11_01 kick")
     # arms bent 45-55 degrees, a body the ring levels were not calibrated on
-    cell = protocol.make_cell("african-female-young", found[0], n_frames=1, fps=4.0)
+    cell = protocol.make_cell("african-female-young", motion, n_frames=1, fps=4.0)
     posed_v, truth = cell.vertices[0], cell.truth[0]
     meet = initial_skeleton(posed_v, cell.faces, OWN_ARMS)
     ring = initial_skeleton(posed_v, cell.faces, ELBOW_AT_RING)
