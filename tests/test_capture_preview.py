@@ -7,11 +7,13 @@ from __future__ import annotations
 import contextlib
 import json
 import threading
+from multiprocessing.shared_memory import SharedMemory
 from pathlib import Path
 from typing import Any
 
 import httpx
 import numpy as np
+import pytest
 
 from stc_service.api.app import create_app
 from stc_service.jobs.protocol import PendingProcessor
@@ -90,7 +92,12 @@ def test_preview_skeletons_follow_the_truth_and_leave_the_take_alone(tmp_path: P
         sid, previews = _capture(url, app, MAX_FRAMES, until_previews=2)
         frames_on, missing_on, truth = _recorded(app, sid)
         latest = httpx.get(f"{url}/rig/preview")
+        blocks = [w.frames.memory.name for w in preview._workers if w.frames is not None]
     assert latest.status_code == 200, latest.text
+    assert blocks  # the frame sets went through shared memory ...
+    for name in blocks:  # ... and the service's shutdown removed it
+        with pytest.raises(FileNotFoundError):
+            SharedMemory(name=name)
     indices = [p["index"] for p in previews]
     timing = [(p["index"], p["compute_s"], p["age_s"]) for p in previews]
     assert len(set(indices)) >= 2, timing  # more than one frame set previewed, live

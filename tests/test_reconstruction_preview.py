@@ -71,16 +71,11 @@ def test_foreground_mask_refuses_plates_of_another_size() -> None:
         foreground_mask(frame, plate[:-1], THRESHOLD)
 
 
-def test_quick_hull_recovers_a_ball_seen_by_the_rig() -> None:
-    """Silhouettes of a 25 cm ball (projected points, every view) -> the 2 cm hull holds the
-    ball and nothing 8 cm beyond it (a visual hull of a convex body from 25 views)."""
-    rig = small_sim_rig(n_cameras=25, scale=0.125)
-    volume = volume_box(rig)
-    preview = PreviewRig(camera_calibs(rig), volume, PreviewParams())
-    centre = 0.5 * (np.asarray(volume.lo) + np.asarray(volume.hi))
-    centre[2] = 1.0
-    radius = 0.25
-    rng = np.random.default_rng(7)
+def _ball_masks(
+    preview: PreviewRig, centre: np.ndarray, radius: float, seed: int
+) -> dict[str, np.ndarray]:
+    """Each view's silhouette of a solid ball (400 000 points inside it, projected)."""
+    rng = np.random.default_rng(seed)
     points = rng.normal(size=(400_000, 3))
     points *= (
         radius
@@ -96,7 +91,19 @@ def test_quick_hull_recovers_a_ball_seen_by_the_rig() -> None:
         inside = (column >= 0) & (line >= 0) & (column < cam.width) & (line < cam.height)
         mask[line[inside], column[inside]] = True
         masks[cam.id] = mask
-    occupied = preview.occupancy(masks)
+    return masks
+
+
+def test_quick_hull_recovers_a_ball_seen_by_the_rig() -> None:
+    """Silhouettes of a 25 cm ball (projected points, every view) -> the 2 cm hull holds the
+    ball and nothing 8 cm beyond it (a visual hull of a convex body from 25 views)."""
+    rig = small_sim_rig(n_cameras=25, scale=0.125)
+    volume = volume_box(rig)
+    preview = PreviewRig(camera_calibs(rig), volume, PreviewParams())
+    centre = 0.5 * (np.asarray(volume.lo) + np.asarray(volume.hi))
+    centre[2] = 1.0
+    radius = 0.25
+    occupied = preview.occupancy(_ball_masks(preview, centre, radius, seed=7))
 
     size = preview.params.voxel_size
     axes = [preview.lo[a] + (np.arange(occupied.shape[a]) + 0.5) * size for a in range(3)]
@@ -108,3 +115,24 @@ def test_quick_hull_recovers_a_ball_seen_by_the_rig() -> None:
     assert not occupied[distance > radius + 0.08].any()
     volume_ratio = occupied.sum() * size**3 / (4 / 3 * np.pi * radius**3)
     assert 1.0 <= volume_ratio < 1.8, volume_ratio
+
+
+def test_the_hull_is_the_same_whichever_views_are_tested_first() -> None:
+    """The hull drops a cell as soon as it has missed more silhouettes than allowed: testing
+    the views one, seven or all at once gives the same cells, with views missing parts."""
+    rig = small_sim_rig(n_cameras=25, scale=0.125)
+    volume = volume_box(rig)
+    preview = PreviewRig(camera_calibs(rig), volume, PreviewParams(max_missed_views=2))
+    centre = 0.5 * (np.asarray(volume.lo) + np.asarray(volume.hi))
+    rng = np.random.default_rng(3)
+    masks = {}
+    for offset, radius, seed in (((0.2, 0, 1.0), 0.2, 1), ((-0.25, 0.1, 0.6), 0.12, 2)):
+        for camera_id, mask in _ball_masks(preview, centre + offset, radius, seed).items():
+            masks[camera_id] = masks.get(camera_id, mask) | mask
+    for camera_id in list(masks)[::4]:  # some views miss a stripe of both balls
+        column = int(rng.integers(60, 190))
+        masks[camera_id][:, column : column + 12] = False
+    del masks[next(iter(masks))]  # and one camera gave no image
+    hulls = [preview.occupancy(masks, view_batch=n) for n in (1, 7, len(masks))]
+    assert hulls[0].sum() > 1000  # both balls are there
+    assert all(np.array_equal(hulls[0], hull) for hull in hulls[1:])

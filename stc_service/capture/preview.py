@@ -5,10 +5,11 @@ path is Python-heavy; in the capture process it would hold the GIL against the t
 loop and the encoders). The capture side only keeps a reference to the newest frame set
 (:meth:`LivePreview.offer`, called on the trigger loop: no copy, no wait). One feeder
 thread per worker waits for its worker to be free, shrinks the newest set's views to the
-preview size, sends them through a pipe and waits for the skeleton: latest wins, the sets
-that arrive while every worker is busy are skipped, and the skeletons are published in
-frame order. The recorded take is never touched: the images are only read, and the
-workers get shrunk copies.
+preview size straight into a block of shared memory that its worker reads, sends the
+worker a short message and waits for the skeleton: latest wins, the sets that arrive while
+every worker is busy are skipped, and the skeletons are published in frame order. The
+recorded take is never touched: the images are only read, and the workers get shrunk
+copies.
 """
 
 from __future__ import annotations
@@ -21,13 +22,15 @@ import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from multiprocessing.connection import Connection
+from multiprocessing.shared_memory import SharedMemory
 from typing import Any
 
+import cv2
 import numpy as np
 
 from drivers.config import RigConfig
 from drivers.rig import FrameSet
-from stc_service.capture.preview_worker import WORKER_NICE, worker_main
+from stc_service.capture.preview_worker import WORKER_NICE, FrameLayout, worker_main
 from stc_service.jobs.capture_io import camera_calibs, volume_box
 from stc_service.reconstruction.preview import PreviewParams, preview_size, shrink
 
@@ -92,8 +95,51 @@ class _Take:
     failures: list[str] = field(default_factory=list)
 
 
+class _SharedFrames:
+    """The block of shared memory one worker reads its frame sets from: every camera's
+    shrunk view at a fixed place (``FrameLayout``), written by the feeder while the worker
+    waits, read by the worker while the feeder waits (no pickling of pixels, no pipe
+    traffic but a short message; the capture process's GIL is held only for the call)."""
+
+    def __init__(self, shapes: Mapping[str, tuple[int, ...]]) -> None:
+        layout: FrameLayout = {}
+        offset = 0
+        for camera_id, shape in shapes.items():
+            layout[camera_id] = (offset, shape)
+            offset += int(np.prod(shape))
+        self.memory = SharedMemory(create=True, size=max(offset, 1))
+        self.layout = layout
+        self.views = {
+            camera_id: np.ndarray(shape, np.uint8, buffer=self.memory.buf, offset=start)
+            for camera_id, (start, shape) in layout.items()
+        }
+
+    def write(self, frame_set: FrameSet) -> list[str]:
+        """Shrink the set's views into the block; returns the cameras written (a camera
+        whose image does not match its clean plate's layout is left out)."""
+        written = []
+        for camera_id, frame in frame_set.frames.items():
+            view = self.views.get(camera_id)
+            image = frame.image
+            if view is None or image.ndim != view.ndim or image.shape[2:] != view.shape[2:]:
+                continue
+            if image.shape == view.shape:
+                np.copyto(view, image)
+            else:
+                cv2.resize(image, view.shape[1::-1], dst=view, interpolation=cv2.INTER_AREA)
+            written.append(camera_id)
+        return written
+
+    def release(self) -> None:
+        self.views = {}
+        self.memory.close()
+        with contextlib.suppress(FileNotFoundError):
+            self.memory.unlink()
+
+
 class _Worker:
-    """One preview process and its pipe (started on first use, restarted after a crash)."""
+    """One preview process, its pipe and its shared frame block (started on first use,
+    restarted after a crash)."""
 
     def __init__(self, params: PreviewParams, nice: int, number: int) -> None:
         self.params = params
@@ -102,6 +148,7 @@ class _Worker:
         self.conn: Connection | None = None
         self.process: mp.process.BaseProcess | None = None
         self.sent_setup: dict[str, Any] | None = None
+        self.frames: _SharedFrames | None = None
 
     @property
     def alive(self) -> bool:
@@ -129,10 +176,13 @@ class _Worker:
         return ours
 
     def set_up(self, setup: dict[str, Any]) -> Connection:
-        """Send the take's rig (once per take; the worker builds its tables meanwhile)."""
+        """Send the take's rig (once per take; the worker builds its tables meanwhile) and
+        the shared block its frame sets will come in."""
         conn = self.start()
         if self.sent_setup is not setup:
-            conn.send(("setup", setup))
+            self._release_frames()
+            self.frames = _SharedFrames({c: p.shape for c, p in setup["backgrounds"].items()})
+            conn.send(("setup", {**setup, "frames": (self.frames.memory.name, self.frames.layout)}))
             self.sent_setup = setup
         return conn
 
@@ -141,15 +191,15 @@ class _Worker:
     ) -> tuple[np.ndarray, float, float, str]:
         """(joints, wall s, CPU s, failure) of one frame set (shrunk here, sent, waited for)."""
         conn = self.set_up(setup)
-        sizes = {c.id: preview_size(c, self.params.width) for c in setup["cameras"]}
-        images = {
-            cam: shrink(frame.image, sizes[cam])
-            for cam, frame in frame_set.frames.items()
-            if cam in sizes
-        }
-        conn.send(("frame", images))
+        assert self.frames is not None
+        conn.send(("frame", self.frames.write(frame_set)))
         reply: tuple[np.ndarray, float, float, str] = conn.recv()
         return reply
+
+    def _release_frames(self) -> None:
+        if self.frames is not None:
+            self.frames.release()
+            self.frames = None
 
     def kill(self) -> int | None:
         """Drop a failed process; returns its exit code."""
@@ -168,6 +218,7 @@ class _Worker:
             if self.process.is_alive():
                 self.process.terminate()
                 self.process.join(timeout_s)
+        self._release_frames()
 
 
 class LivePreview:

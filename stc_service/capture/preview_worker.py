@@ -1,8 +1,10 @@
 """The preview worker process (``capture.preview`` starts it): imports only the quick path.
 
 Messages on its pipe: ``("setup", {...})`` once per take (the rig's calibrations, volume,
-shrunk clean plates, facing), then ``("frame", images)`` answered by
-``(joints (20, 3), wall seconds, CPU seconds, failure reason or "")``; ``None`` ends it.
+shrunk clean plates, facing, and the name and layout of the shared memory block the frame
+sets come in), then ``("frame", camera ids)`` when the block holds a new set's views of
+those cameras, answered by ``(joints (20, 3), wall seconds, CPU seconds, failure reason or
+"")``; ``None`` ends it.
 """
 
 from __future__ import annotations
@@ -12,17 +14,26 @@ import math
 import os
 import time
 from collections.abc import Mapping
+from multiprocessing import resource_tracker
 from multiprocessing.connection import Connection
+from multiprocessing.shared_memory import SharedMemory
 from typing import Any
 
 import cv2
 import numpy as np
 
 from stc_service.reconstruction.errors import ReconstructionError
-from stc_service.reconstruction.preview import PreviewParams, PreviewRig, preview_skeleton
+from stc_service.reconstruction.preview import (
+    PreviewParams,
+    PreviewPlate,
+    PreviewRig,
+    preview_skeleton,
+)
 from stc_service.skeleton.initial import InitialParams
 from stc_service.skeleton.mesh import MeshRejected
 
+FrameLayout = dict[str, tuple[int, tuple[int, ...]]]
+"""camera id -> (byte offset, uint8 image shape) of its view in the shared frame block"""
 WORKER_NICE = 19
 """The default niceness: the worker yields the CPU to the capture (trigger, grabbing,
 encoding). On a simulated rig the "cameras" render on the same CPU, so whatever the preview
@@ -41,7 +52,8 @@ def worker_main(conn: Connection, params: PreviewParams, nice: int = WORKER_NICE
     conn.send("ready")
     rig: PreviewRig | None = None
     rigs: dict[Any, PreviewRig] = {}
-    backgrounds: Mapping[str, np.ndarray] = {}
+    plates: Mapping[str, PreviewPlate] = {}
+    frames: _SharedViews | None = None
     facing = np.array([0.0, 1.0, 0.0])
     nan = np.full((20, 3), math.nan)
     while True:
@@ -50,6 +62,8 @@ def worker_main(conn: Connection, params: PreviewParams, nice: int = WORKER_NICE
         except EOFError:
             return
         if message is None:
+            if frames is not None:
+                frames.close()
             return
         kind, body = message
         if kind == "setup":
@@ -58,19 +72,41 @@ def worker_main(conn: Connection, params: PreviewParams, nice: int = WORKER_NICE
                 rigs.clear()
                 rigs[key] = PreviewRig(body["cameras"], body["volume"], params)
             rig = rigs[key]
-            backgrounds = body["backgrounds"]
+            plates = rig.plates(body["backgrounds"])
+            if frames is not None:
+                frames.close()
+            frames = _SharedViews(*body["frames"])
             facing = np.asarray(body["facing"], dtype=np.float64)
             continue
         start, cpu_start = time.perf_counter(), time.process_time()
         failure = ""
         joints = nan
-        if rig is None:
+        if rig is None or frames is None:
             failure = "no rig set up"
         else:
             try:
-                joints = preview_skeleton(rig, body, backgrounds, facing, SKELETON_PARAMS).joints
+                images = {camera_id: frames.views[camera_id] for camera_id in body}
+                joints = preview_skeleton(rig, images, plates, facing, SKELETON_PARAMS).joints
             except (ReconstructionError, MeshRejected) as exc:
                 failure = str(exc)
             except Exception as exc:  # noqa: BLE001 - one odd frame must not end the preview
                 failure = f"{type(exc).__name__}: {exc}"
         conn.send((joints, time.perf_counter() - start, time.process_time() - cpu_start, failure))
+
+
+class _SharedViews:
+    """The worker's side of the capture's shared frame block: a view per camera."""
+
+    def __init__(self, name: str, layout: FrameLayout) -> None:
+        self.memory = SharedMemory(name=name)
+        # the capture process owns the block and unlinks it; attaching registers it with
+        # this process's resource tracker too, which would unlink it (and warn) at exit
+        resource_tracker.unregister(self.memory._name, "shared_memory")  # type: ignore[attr-defined]
+        self.views = {
+            camera_id: np.ndarray(shape, np.uint8, buffer=self.memory.buf, offset=offset)
+            for camera_id, (offset, shape) in layout.items()
+        }
+
+    def close(self) -> None:
+        self.views = {}
+        self.memory.close()

@@ -13,6 +13,7 @@ pipeline later; this only has to be quick and roughly right.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Annotated
 
 import cv2
@@ -31,6 +32,13 @@ from stc_service.skeleton.initial import FrameSkeleton, InitialParams, initial_s
 BEHIND_PX = -1.0e6
 """The pixel coordinate a cell behind a camera gets: outside every image, and finite, so
 that the finer levels' offsets and the rounding need no NaN handling."""
+VIEW_BATCH = 10
+"""Views a hull level tests its cells against at once, before dropping the cells already
+carved (small enough that the empty space dies after the first batches, large enough that
+the per-batch overhead stays small)."""
+VIEW_STRIDE = 5
+"""The hull takes the views in this stride (0, 5, 10, ..., 1, 6, ...): neighbouring cameras
+see the volume alike, spread ones carve it from around the rig."""
 
 
 @pydantic.dataclasses.dataclass(frozen=True)
@@ -110,10 +118,11 @@ class PreviewRig:
         coarse_uv = np.empty((len(self.cameras), len(centres), 2), dtype=np.float32)
         for k, cam in enumerate(self.cameras):
             projection = cam.project(centres)
-            coarse_uv[k] = np.where(projection.valid[:, None], projection.uv, BEHIND_PX)
+            coarse_uv[k] = np.where(projection.valid[:, None], projection.uv + 0.5, BEHIND_PX)
         self.coarse_u = np.ascontiguousarray(coarse_uv[..., 0])
-        """(n_cameras, n_coarse_cells) float32 pixel column of each coarse cell's centre
-        (``BEHIND_PX`` behind the camera); ``coarse_v`` its row"""
+        """(n_cameras, n_coarse_cells) float32 pixel column of each coarse cell's centre plus
+        half a pixel (pixel centres are at integers: its pixel is the floor), ``BEHIND_PX``
+        behind the camera; ``coarse_v`` its row"""
         self.coarse_v = np.ascontiguousarray(coarse_uv[..., 1])
         middle = 0.5 * (lo + hi)
         octants = np.array([(a, b, c) for a in (0, 1) for b in (0, 1) for c in (0, 1)]) - 0.5
@@ -140,27 +149,50 @@ class PreviewRig:
         (half the cell's diagonal seen from the camera's nearest cell)"""
 
     def silhouettes(
-        self, images: Mapping[str, np.ndarray], backgrounds: Mapping[str, np.ndarray]
+        self, images: Mapping[str, np.ndarray], plates: Mapping[str, PreviewPlate]
     ) -> dict[str, np.ndarray]:
-        """camera id -> (h, w) bool foreground of the views in ``images`` (preview size)."""
+        """camera id -> (h, w) bool foreground of the views in ``images`` (preview size).
+
+        images : camera id -> (H, W[, 3]) uint8 at any size (shrunk to the preview's)
+        plates : :meth:`plates` of the take's clean plates
+        """
         masks = {}
         for cam in self.cameras:
-            if cam.id not in images or cam.id not in backgrounds:
+            if cam.id not in images or cam.id not in plates:
                 continue
-            size = (cam.width, cam.height)
             # no opening: an arm is 3 px wide at 1/8 scale; the specks of sensor noise are
             # carved away by the other views
             masks[cam.id] = foreground_mask_near_person(
-                shrink(images[cam.id], size),
-                shrink(backgrounds[cam.id], size),
+                shrink(images[cam.id], (cam.width, cam.height)),
+                plates[cam.id],
                 self.params.threshold,
             )
         return masks
 
-    def occupancy(self, masks: Mapping[str, np.ndarray]) -> np.ndarray:
+    def plates(self, backgrounds: Mapping[str, np.ndarray]) -> dict[str, PreviewPlate]:
+        """The take's clean plates, shrunk to the preview size with their share of the
+        foreground decision computed (once per take: the plates do not change).
+
+        backgrounds : camera id -> (H, W[, 3]) uint8 at any size
+        """
+        return {
+            cam.id: PreviewPlate.of(shrink(backgrounds[cam.id], (cam.width, cam.height)))
+            for cam in self.cameras
+            if cam.id in backgrounds
+        }
+
+    def occupancy(
+        self, masks: Mapping[str, np.ndarray], view_batch: int = VIEW_BATCH
+    ) -> np.ndarray:
         """The hull of the silhouettes on the finest grid.
 
+        Each level tests its cells against the views a few at a time and drops a cell as
+        soon as it has fallen outside more than ``max_missed_views`` silhouettes: the same
+        cells as testing every view, for a fraction of the look-ups (most of the coarse
+        grid is empty space that the first views already carve).
+
         masks : camera id -> (h, w) bool at preview size (an absent camera is a missing view)
+        view_batch : views tested at once (the hull is the same for any)
         returns : inside (nx, ny, nz) bool on the finest grid, from ``self.lo``
         """
         used = [k for k, cam in enumerate(self.cameras) if cam.id in masks]
@@ -169,15 +201,15 @@ class PreviewRig:
                 FailureReason.TOO_FEW_VIEWS,
                 f"{len(used)} views for the preview, it needs {self.params.min_views}",
             )
+        # spread views first: each batch sees the volume from around the rig
+        used = [used[i] for i in np.argsort(np.arange(len(used)) % VIEW_STRIDE, kind="stable")]
         height, width = self.cameras[used[0]].shape
-        needed = len(used) - self.params.max_missed_views
         shape = self.coarse_shape
         cells = np.arange(int(np.prod(shape)))
         # u and v apart: a (views, cells) array each, contiguous, where the (views, cells, 2)
         # table's pairs made every operation strided
         u, v = self.coarse_u[used], self.coarse_v[used]
-        pixels = height * width + 1  # each view's mask and one extra True pixel
-        first_pixel = (np.arange(len(used), dtype=np.int32) * pixels)[:, None]
+        boxes = [_box(masks[self.cameras[k].id]) for k in used]
         for level in range(self.params.levels):
             if level:
                 cells, shape = _children(cells, shape)
@@ -188,29 +220,38 @@ class PreviewRig:
                 u = (u[:, None, :] + offset_u[:, :, None]).reshape(len(used), -1)
                 v = (v[:, None, :] + offset_v[:, :, None]).reshape(len(used), -1)
             grow = level < self.params.levels - 1
-            stack = np.empty((len(used), pixels), dtype=np.uint8)  # 0 or 1
-            for row, k in enumerate(used):
-                mask = np.ascontiguousarray(masks[self.cameras[k].id], dtype=bool).view(np.uint8)
-                r = int(self.radius_px[level][k]) + 1 if grow else self.params.grow_px
-                grown = stack[row, :-1].reshape(height, width)
-                if r:
-                    cv2.dilate(mask, np.ones((2 * r + 1, 2 * r + 1), np.uint8), dst=grown)
-                else:
-                    grown[:] = mask
-            stack[:, -1] = 1  # a view that does not see the cell carves nothing
-            # pixel centres at integers: the pixel is floor(u + 0.5), which the cast gives
-            # wherever the cell is seen (decided on the floats: a projection far outside the
-            # image would not fit the cast)
-            seen = (u >= -0.5) & (v >= -0.5) & (u < width - 0.5) & (v < height - 0.5)
-            column = (u + 0.5).astype(np.int32)
-            line = (v + 0.5).astype(np.int32)
-            pixel = line * width
-            pixel += column
-            pixel[~seen] = pixels - 1
-            pixel += first_pixel
-            inside = stack.ravel()[pixel].sum(axis=0, dtype=np.int32)
-            keep = (inside >= needed) & (seen.sum(axis=0) >= self.params.min_views)
-            cells, u, v = cells[keep], u[:, keep], v[:, keep]
+            missed = np.zeros(len(cells), dtype=np.int32)
+            seen_by = np.zeros(len(cells), dtype=np.int32)
+            alive = np.arange(len(cells))
+            for first in range(0, len(used), view_batch):
+                rows = range(first, min(first + view_batch, len(used)))
+                stack = np.zeros((len(rows), height * width + 1), dtype=np.uint8)  # 0 or 1
+                for row, at in enumerate(rows):
+                    k = used[at]
+                    r = int(self.radius_px[level][k]) + 1 if grow else self.params.grow_px
+                    _grow_into(
+                        stack[row, :-1].reshape(height, width),
+                        masks[self.cameras[k].id],
+                        boxes[at],
+                        r,
+                    )
+                stack[:, -1] = 1  # a view that does not see the cell carves nothing
+                cu, cv = u[first : rows.stop][:, alive], v[first : rows.stop][:, alive]
+                # the tables hold pixel + 0.5: the pixel is the cast's floor wherever the
+                # cell is seen (decided on the floats: a projection far outside the image
+                # would not fit the cast)
+                seen = (cu >= 0) & (cv >= 0) & (cu < width) & (cv < height)
+                pixel = cv.astype(np.int32)
+                pixel *= width
+                pixel += cu.astype(np.int32)
+                pixel[~seen] = height * width
+                pixel += (np.arange(len(rows), dtype=np.int32) * (height * width + 1))[:, None]
+                inside = stack.ravel()[pixel].sum(axis=0, dtype=np.int32)
+                missed[alive] += len(rows) - inside
+                seen_by[alive] += seen.sum(axis=0, dtype=np.int32)
+                alive = alive[missed[alive] <= self.params.max_missed_views]
+            alive = alive[seen_by[alive] >= self.params.min_views]
+            cells, u, v = cells[alive], u[:, alive], v[:, alive]
             if len(cells) == 0:
                 raise ReconstructionError(
                     FailureReason.NO_PERSON, "the preview hull is empty: nobody in the views"
@@ -242,33 +283,85 @@ class PreviewRig:
         return vertices, faces
 
 
-def foreground_mask(image: np.ndarray, background: np.ndarray, threshold: float) -> np.ndarray:
+@dataclass(frozen=True)
+class PlateTerms:
+    """A clean plate's share of :func:`foreground_mask`'s arithmetic (once per take).
+
+    planes : (H, W, C) float32, the plate (C = 3, or 1 for a grey camera)
+    norm2 : (H, W) float32, its squared length (a grey pixel counts as three equal channels)
+    inverse_norm2 : (H, W) float32, ``1 / max(norm2, 1)``
+    """
+
+    planes: np.ndarray
+    norm2: np.ndarray
+    inverse_norm2: np.ndarray
+
+    @classmethod
+    def of(cls, plate: np.ndarray) -> PlateTerms:
+        """plate : (H, W, 3) or (H, W) uint8."""
+        planes = np.ascontiguousarray(plate.reshape(*plate.shape[:2], -1), dtype=np.float32)
+        norm2 = _channel_sum(planes * planes)
+        return cls(planes, norm2, 1.0 / np.maximum(norm2, 1.0))
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        """The plate image's shape: (H, W, 3) or (H, W)."""
+        return self.planes.shape if self.planes.shape[2] > 1 else self.planes.shape[:2]
+
+    def crop(self, rows: slice, columns: slice) -> PlateTerms:
+        """The terms of a window of the plate (views, no copy)."""
+        return PlateTerms(
+            self.planes[rows, columns], self.norm2[rows, columns], self.inverse_norm2[rows, columns]
+        )
+
+
+@dataclass(frozen=True)
+class PreviewPlate:
+    """One camera's clean plate at the preview size, ready for
+    :func:`foreground_mask_near_person`: its terms at every pixel and on every other one."""
+
+    whole: PlateTerms
+    half: PlateTerms
+
+    @classmethod
+    def of(cls, plate: np.ndarray) -> PreviewPlate:
+        """plate : (H, W, 3) or (H, W) uint8 at the preview size."""
+        return cls(PlateTerms.of(plate), PlateTerms.of(plate[::2, ::2]))
+
+
+def foreground_mask(
+    image: np.ndarray, background: np.ndarray | PlateTerms, threshold: float
+) -> np.ndarray:
     """``silhouette.foreground_score(image, background) > threshold`` without the blur, in
-    one pass of float32 channel planes: the preview's decision at a fifth of the cost.
+    one pass of float32 channel planes: the preview's decision at a tenth of the cost.
 
-    The squared distances are compared (no square roots), and the chroma distortion
-    ``|img - a bg|`` with ``a = img.bg / |bg|^2`` is ``|img|^2 - 2 a img.bg + a^2 |bg|^2``.
+    The squared distances are compared (no square roots). With ``a = img.bg / |bg|^2`` the
+    chroma distortion ``|img - a bg|^2`` is ``|img|^2 - a img.bg`` (``img.bg`` is 0 where
+    ``|bg|`` is).
 
-    image, background : (H, W, 3) or (H, W) uint8, same size
+    image : (H, W, 3) or (H, W) uint8
+    background : the clean plate, (H, W, 3) or (H, W) uint8, or its :class:`PlateTerms`
     returns : (H, W) bool
     """
-    if image.shape != background.shape:
-        raise ValueError(f"image {image.shape} and clean plate {background.shape} differ in size")
-    if image.ndim == 2:
-        image, background = image[:, :, None], background[:, :, None]
-    img = cv2.split(image.astype(np.float32))
-    bg = cv2.split(background.astype(np.float32))
-    channels = 3 / len(img)  # a grey image counts as three equal channels
-    dot, bg_norm2, img_norm2 = (np.zeros(image.shape[:2], np.float32) for _ in range(3))
-    for i, b in zip(img, bg, strict=True):
-        dot += channels * i * b
-        bg_norm2 += channels * b * b
-        img_norm2 += channels * i * i
-    ratio = dot / np.maximum(bg_norm2, 1.0)
-    full2 = img_norm2 - 2 * dot + bg_norm2
-    chroma2 = img_norm2 - 2 * ratio * dot + ratio * ratio * bg_norm2
+    plate = background if isinstance(background, PlateTerms) else PlateTerms.of(background)
+    if image.shape != plate.shape:
+        raise ValueError(f"image {image.shape} and clean plate {plate.shape} differ in size")
+    img = image.reshape(*image.shape[:2], -1).astype(np.float32)
+    dot = _channel_sum(img * plate.planes)
+    img_norm2 = _channel_sum(img * img)
+    ratio = dot * plate.inverse_norm2
+    distance2 = img_norm2 - 2 * dot
+    distance2 += plate.norm2
     shadow_like = (ratio >= SilhouetteParams().shadow_min_ratio) & (ratio < 1.0)
-    return np.where(shadow_like, chroma2, full2) > threshold * threshold
+    np.copyto(distance2, img_norm2 - ratio * dot, where=shadow_like)  # the chroma distortion
+    return distance2 > threshold * threshold
+
+
+def _channel_sum(planes: np.ndarray) -> np.ndarray:
+    """(H, W, C) float32 -> (H, W) float32 sum over the channels, a grey one counted thrice."""
+    if planes.shape[2] == 1:
+        return 3 * planes[:, :, 0]
+    return cv2.transform(planes, np.ones((1, planes.shape[2]), np.float32))
 
 
 PERSON_BOX_MARGIN_PX = 8
@@ -277,29 +370,54 @@ at full resolution can vanish from every other pixel's mask."""
 
 
 def foreground_mask_near_person(
-    image: np.ndarray, background: np.ndarray, threshold: float
+    image: np.ndarray, background: np.ndarray | PreviewPlate, threshold: float
 ) -> np.ndarray:
     """:func:`foreground_mask`, computed only inside the box of the foreground seen on
     every other pixel (grown by ``PERSON_BOX_MARGIN_PX``); False outside it.
 
     The person fills a fraction of a studio camera's frame: at 512 px this costs about a
     third of the whole image's mask, the same pixels wherever the person is.
-    image, background : (H, W, 3) or (H, W) uint8, same size -> (H, W) bool
+    image : (H, W, 3) or (H, W) uint8
+    background : the clean plate, the same size, or its :class:`PreviewPlate`
+    returns : (H, W) bool
     """
-    if image.shape != background.shape:
-        raise ValueError(f"image {image.shape} and clean plate {background.shape} differ in size")
-    coarse = foreground_mask(image[::2, ::2], background[::2, ::2], threshold)
+    plate = background if isinstance(background, PreviewPlate) else PreviewPlate.of(background)
+    if image.shape != plate.whole.shape:
+        raise ValueError(f"image {image.shape} and clean plate {plate.whole.shape} differ in size")
+    coarse = foreground_mask(np.ascontiguousarray(image[::2, ::2]), plate.half, threshold)
     rows, columns = np.flatnonzero(coarse.any(axis=1)), np.flatnonzero(coarse.any(axis=0))
     mask = np.zeros(image.shape[:2], dtype=bool)
     if len(rows) == 0:
         return mask
     m = PERSON_BOX_MARGIN_PX
-    top, bottom = max(0, 2 * rows[0] - m), 2 * rows[-1] + 2 + m
-    left, right = max(0, 2 * columns[0] - m), 2 * columns[-1] + 2 + m
-    mask[top:bottom, left:right] = foreground_mask(
-        image[top:bottom, left:right], background[top:bottom, left:right], threshold
+    box = (
+        slice(max(0, 2 * rows[0] - m), 2 * rows[-1] + 2 + m),
+        slice(max(0, 2 * columns[0] - m), 2 * columns[-1] + 2 + m),
     )
+    mask[box] = foreground_mask(image[box], plate.whole.crop(*box), threshold)
     return mask
+
+
+def _box(mask: np.ndarray) -> tuple[slice, slice] | None:
+    """The rows and columns of ``mask``'s (h, w) bool True pixels, None if it has none."""
+    x, y, w, h = cv2.boundingRect(np.ascontiguousarray(mask).view(np.uint8))
+    return (slice(y, y + h), slice(x, x + w)) if w and h else None
+
+
+def _grow_into(
+    out: np.ndarray, mask: np.ndarray, box: tuple[slice, slice] | None, radius: int
+) -> None:
+    """``out`` (h, w) uint8, zeros -> 1 where ``mask`` (h, w) bool dilated by a square of
+    ``radius`` pixels is; only the mask's ``box`` (:func:`_box`) grown by the radius is
+    touched, the mask being empty outside it."""
+    if box is None:
+        return
+    height, width = mask.shape
+    rows = slice(max(0, box[0].start - radius), min(height, box[0].stop + radius))
+    columns = slice(max(0, box[1].start - radius), min(width, box[1].stop + radius))
+    window = np.ascontiguousarray(mask[rows, columns]).view(np.uint8)
+    kernel = np.ones((2 * radius + 1, 2 * radius + 1), np.uint8)
+    out[rows, columns] = cv2.dilate(window, kernel) if radius else window
 
 
 def _shrunk(camera: CameraCalib, size: tuple[int, int]) -> CameraCalib:
@@ -333,17 +451,18 @@ def _children(cells: np.ndarray, shape: tuple[int, ...]) -> tuple[np.ndarray, tu
 def preview_skeleton(
     rig: PreviewRig,
     images: Mapping[str, np.ndarray],
-    backgrounds: Mapping[str, np.ndarray],
+    plates: Mapping[str, PreviewPlate],
     facing: np.ndarray,
     skeleton: InitialParams | None = None,
 ) -> FrameSkeleton:
     """The quick skeleton of one frame set.
 
-    images, backgrounds : camera id -> (H, W[, 3]) uint8 at any size (shrunk to the preview's)
+    images : camera id -> (H, W[, 3]) uint8 at any size (shrunk to the preview's)
+    plates : ``rig.plates`` of the take's clean plates
     facing : (3,) the actor's expected forward direction
     raises : ReconstructionError (too few views, nobody), MeshRejected (not a person)
     """
-    masks = rig.silhouettes(images, backgrounds)
+    masks = rig.silhouettes(images, plates)
     inside = rig.occupancy(masks)
     vertices, faces = rig.mesh(inside)
     return initial_skeleton(vertices, faces, skeleton, facing=facing)
