@@ -14,7 +14,6 @@ import math
 import os
 import time
 from collections.abc import Mapping
-from multiprocessing import resource_tracker
 from multiprocessing.connection import Connection
 from multiprocessing.shared_memory import SharedMemory
 from typing import Any
@@ -98,10 +97,9 @@ class _SharedViews:
     """The worker's side of the capture's shared frame block: a view per camera."""
 
     def __init__(self, name: str, layout: FrameLayout) -> None:
+        # the capture process owns the block and unlinks it; this spawned process shares
+        # its resource tracker, where attaching registers the same name again (a no-op)
         self.memory = SharedMemory(name=name)
-        # the capture process owns the block and unlinks it; attaching registers it with
-        # this process's resource tracker too, which would unlink it (and warn) at exit
-        resource_tracker.unregister(self.memory._name, "shared_memory")  # type: ignore[attr-defined]
         self.views = {
             camera_id: np.ndarray(shape, np.uint8, buffer=self.memory.buf, offset=offset)
             for camera_id, (offset, shape) in layout.items()
