@@ -12,6 +12,7 @@ from stc_service.reconstruction.preview import (
     PreviewRig,
     foreground_mask,
     foreground_mask_near_person,
+    person_box_step,
 )
 from stc_service.reconstruction.silhouette import SilhouetteParams, foreground_score
 from tests.rigs import small_sim_rig
@@ -45,23 +46,25 @@ def test_foreground_mask_is_the_silhouette_score_above_the_threshold(seed: int, 
     assert np.array_equal(mask[decided], (score > THRESHOLD)[decided])
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_the_mask_near_the_person_is_the_whole_images_mask(seed: int) -> None:
-    """A body and a limb 2 px thin, in a noisy plate: the mask computed only around what every
-    other pixel sees is the whole image's, pixel for pixel (an empty view stays empty)."""
+@pytest.mark.parametrize(("seed", "width"), [(0, 512), (1, 512), (2, 256)])
+def test_the_mask_near_the_person_is_the_whole_images_mask(seed: int, width: int) -> None:
+    """A body and a limb as thin as the coarse grid's step (4 px at 512, 2 at 256), in a
+    noisy plate: the mask computed only around what the coarse grid sees is the whole
+    image's, pixel for pixel (an empty view stays empty)."""
     rng = np.random.default_rng(seed)
-    plate = rng.integers(60, 200, size=(272, 512, 3)).astype(np.uint8)
+    height = width * 17 // 32
+    thickness = person_box_step(width)
+    plate = rng.integers(60, 200, size=(height, width, 3)).astype(np.uint8)
     frame = np.clip(plate + rng.normal(0.0, 2.0, plate.shape), 0, 255).astype(np.uint8)
     assert not foreground_mask_near_person(frame, plate, THRESHOLD).any()
-    top, left = int(rng.integers(20, 120)), int(rng.integers(40, 300))
-    frame[top : top + 120, left : left + 40] = rng.integers(0, 256, size=3)  # the trunk
+    top, left = int(rng.integers(10, height // 2)), int(rng.integers(20, width // 2))
+    frame[top : top + height // 3, left : left + width // 12] = rng.integers(0, 256, size=3)
     row = top + int(rng.integers(5, 30))
-    frame[row : row + 2, left + 40 : left + 160] = (
-        255 - plate[row : row + 2, left + 40 : left + 160]
-    )
+    limb = (slice(row, row + thickness), slice(left + width // 12, left + width // 3))
+    frame[limb] = 255 - plate[limb]
     full = foreground_mask(frame, plate, THRESHOLD)
     near = foreground_mask_near_person(frame, plate, THRESHOLD)
-    assert full[row : row + 2, left + 150 : left + 160].all()  # the limb's far end is seen
+    assert full[limb][:, -10:].all()  # the limb's far end is seen
     assert np.array_equal(near, full)
 
 

@@ -318,15 +318,18 @@ class PlateTerms:
 @dataclass(frozen=True)
 class PreviewPlate:
     """One camera's clean plate at the preview size, ready for
-    :func:`foreground_mask_near_person`: its terms at every pixel and on every other one."""
+    :func:`foreground_mask_near_person`: its terms at every pixel, and on every ``step``-th
+    pixel of every ``step``-th row (``coarse``)."""
 
     whole: PlateTerms
-    half: PlateTerms
+    coarse: PlateTerms
+    step: int
 
     @classmethod
     def of(cls, plate: np.ndarray) -> PreviewPlate:
         """plate : (H, W, 3) or (H, W) uint8 at the preview size."""
-        return cls(PlateTerms.of(plate), PlateTerms.of(plate[::2, ::2]))
+        step = person_box_step(plate.shape[1])
+        return cls(PlateTerms.of(plate), PlateTerms.of(plate[::step, ::step]), step)
 
 
 def foreground_mask(
@@ -364,19 +367,30 @@ def _channel_sum(planes: np.ndarray) -> np.ndarray:
     return cv2.transform(planes, np.ones((1, planes.shape[2]), np.float32))
 
 
-PERSON_BOX_MARGIN_PX = 8
-"""How far beyond the half-resolution mask's box the full mask is computed: a limb 3 px wide
-at full resolution can vanish from every other pixel's mask."""
+COARSE_BOX_WIDTH_PX = 128
+"""The width of the coarse mask that finds each view's person box: the steps between its
+pixels are ``person_box_step`` (2 at 256 px, 4 at 512 px)."""
+PERSON_BOX_MARGIN_STEPS = 4
+"""How far beyond the coarse mask's box the full mask is computed, in coarse steps: a limb
+thinner than a step can vanish from the coarse mask, and its end with it."""
+
+
+def person_box_step(width: int) -> int:
+    """Pixels between the coarse mask's samples for an image ``width`` px wide: a limb at
+    least this thick is always sampled."""
+    return max(2, width // COARSE_BOX_WIDTH_PX)
 
 
 def foreground_mask_near_person(
     image: np.ndarray, background: np.ndarray | PreviewPlate, threshold: float
 ) -> np.ndarray:
-    """:func:`foreground_mask`, computed only inside the box of the foreground seen on
-    every other pixel (grown by ``PERSON_BOX_MARGIN_PX``); False outside it.
+    """:func:`foreground_mask`, computed only inside the box of the foreground seen on a
+    coarse grid (every ``person_box_step`` pixels; grown by ``PERSON_BOX_MARGIN_STEPS``
+    steps); False outside it.
 
     The person fills a fraction of a studio camera's frame: at 512 px this costs about a
-    third of the whole image's mask, the same pixels wherever the person is.
+    quarter of the whole image's mask, the same pixels wherever the person is (a limb as
+    thick as a step is always found).
     image : (H, W, 3) or (H, W) uint8
     background : the clean plate, the same size, or its :class:`PreviewPlate`
     returns : (H, W) bool
@@ -384,15 +398,16 @@ def foreground_mask_near_person(
     plate = background if isinstance(background, PreviewPlate) else PreviewPlate.of(background)
     if image.shape != plate.whole.shape:
         raise ValueError(f"image {image.shape} and clean plate {plate.whole.shape} differ in size")
-    coarse = foreground_mask(np.ascontiguousarray(image[::2, ::2]), plate.half, threshold)
+    step = plate.step
+    coarse = foreground_mask(np.ascontiguousarray(image[::step, ::step]), plate.coarse, threshold)
     rows, columns = np.flatnonzero(coarse.any(axis=1)), np.flatnonzero(coarse.any(axis=0))
     mask = np.zeros(image.shape[:2], dtype=bool)
     if len(rows) == 0:
         return mask
-    m = PERSON_BOX_MARGIN_PX
+    m = PERSON_BOX_MARGIN_STEPS * step
     box = (
-        slice(max(0, 2 * rows[0] - m), 2 * rows[-1] + 2 + m),
-        slice(max(0, 2 * columns[0] - m), 2 * columns[-1] + 2 + m),
+        slice(max(0, step * rows[0] - m), step * (rows[-1] + 1) + m),
+        slice(max(0, step * columns[0] - m), step * (columns[-1] + 1) + m),
     )
     mask[box] = foreground_mask(image[box], plate.whole.crop(*box), threshold)
     return mask
