@@ -128,7 +128,7 @@ def test_the_hull_is_the_same_whichever_views_are_tested_first() -> None:
     preview = PreviewRig(camera_calibs(rig), volume, PreviewParams(max_missed_views=2))
     centre = 0.5 * (np.asarray(volume.lo) + np.asarray(volume.hi))
     rng = np.random.default_rng(3)
-    masks = {}
+    masks: dict[str, np.ndarray] = {}
     for offset, radius, seed in (((0.2, 0, 1.0), 0.2, 1), ((-0.25, 0.1, 0.6), 0.12, 2)):
         for camera_id, mask in _ball_masks(preview, centre + offset, radius, seed).items():
             masks[camera_id] = masks.get(camera_id, mask) | mask
