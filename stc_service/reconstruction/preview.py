@@ -204,29 +204,24 @@ class PreviewRig:
         # spread views first: each batch sees the volume from around the rig
         used = [used[i] for i in np.argsort(np.arange(len(used)) % VIEW_STRIDE, kind="stable")]
         height, width = self.cameras[used[0]].shape
+        cameras = np.array(used)
         shape = self.coarse_shape
         cells = np.arange(int(np.prod(shape)))
-        # u and v apart: a (views, cells) array each, contiguous, where the (views, cells, 2)
-        # table's pairs made every operation strided
-        u, v = self.coarse_u[used], self.coarse_v[used]
         boxes = [_box(masks[self.cameras[k].id]) for k in used]
+        pixels = _CellPixels(self.coarse_u, self.coarse_v, cameras)
         for level in range(self.params.levels):
             if level:
                 cells, shape = _children(cells, shape)
-                offset_u, offset_v = (
-                    self.offsets[level - 1][used, :, 0],
-                    self.offsets[level - 1][used, :, 1],
-                )
-                u = (u[:, None, :] + offset_u[:, :, None]).reshape(len(used), -1)
-                v = (v[:, None, :] + offset_v[:, :, None]).reshape(len(used), -1)
+                pixels = pixels.children(self.offsets[level - 1][cameras])
             grow = level < self.params.levels - 1
             missed = np.zeros(len(cells), dtype=np.int32)
             seen_by = np.zeros(len(cells), dtype=np.int32)
             alive = np.arange(len(cells))
             for first in range(0, len(used), view_batch):
-                rows = range(first, min(first + view_batch, len(used)))
-                stack = np.zeros((len(rows), height * width + 1), dtype=np.uint8)  # 0 or 1
-                for row, at in enumerate(rows):
+                rows = slice(first, min(first + view_batch, len(used)))
+                n_rows = rows.stop - first
+                stack = np.zeros((n_rows, height * width + 1), dtype=np.uint8)  # 0 or 1
+                for row, at in enumerate(range(first, rows.stop)):
                     k = used[at]
                     r = int(self.radius_px[level][k]) + 1 if grow else self.params.grow_px
                     _grow_into(
@@ -236,7 +231,7 @@ class PreviewRig:
                         r,
                     )
                 stack[:, -1] = 1  # a view that does not see the cell carves nothing
-                cu, cv = u[first : rows.stop][:, alive], v[first : rows.stop][:, alive]
+                cu, cv = pixels.look_up(rows, alive)
                 # the tables hold pixel + 0.5: the pixel is the cast's floor wherever the
                 # cell is seen (decided on the floats: a projection far outside the image
                 # would not fit the cast)
@@ -245,17 +240,19 @@ class PreviewRig:
                 pixel *= width
                 pixel += cu.astype(np.int32)
                 pixel[~seen] = height * width
-                pixel += (np.arange(len(rows), dtype=np.int32) * (height * width + 1))[:, None]
+                pixel += (np.arange(n_rows, dtype=np.int32) * (height * width + 1))[:, None]
                 inside = stack.ravel()[pixel].sum(axis=0, dtype=np.int32)
-                missed[alive] += len(rows) - inside
+                missed[alive] += n_rows - inside
                 seen_by[alive] += seen.sum(axis=0, dtype=np.int32)
                 alive = alive[missed[alive] <= self.params.max_missed_views]
             alive = alive[seen_by[alive] >= self.params.min_views]
-            cells, u, v = cells[alive], u[:, alive], v[:, alive]
-            if len(cells) == 0:
+            if len(alive) == 0:
                 raise ReconstructionError(
                     FailureReason.NO_PERSON, "the preview hull is empty: nobody in the views"
                 )
+            if level < self.params.levels - 1:
+                pixels = pixels.survivors(alive)
+            cells = cells[alive]
         occupied = np.zeros(int(np.prod(shape)), dtype=bool)
         occupied[cells] = True
         return occupied.reshape(shape)
@@ -448,6 +445,50 @@ def _shrunk(camera: CameraCalib, size: tuple[int, int]) -> CameraCalib:
     K[0, 2] = (K[0, 2] + 0.5) * sx - 0.5
     K[1, 2] = (K[1, 2] + 0.5) * sy - 0.5
     return CameraCalib(camera.id, K, camera.dist, camera.R, camera.t, size[0], size[1])
+
+
+class _CellPixels:
+    """The pixels of one hull level's cells in the views used, looked up only for the cells
+    still alive: a child's are its parent's plus its octant's offset, so the children of
+    the level above's survivors are never all laid out in every view.
+
+    u, v : (table rows, parents) float32 pixel column and row (plus half a pixel) of the
+        parents (or of the cells themselves, without offsets)
+    view_rows : (views,) the table's row of each view used
+    offsets : (views, 8, 2) float32 child octant offsets, or None (the cells are the table's)
+    """
+
+    def __init__(
+        self,
+        u: np.ndarray,
+        v: np.ndarray,
+        view_rows: np.ndarray,
+        offsets: np.ndarray | None = None,
+    ) -> None:
+        self.u, self.v, self.view_rows, self.offsets = u, v, view_rows, offsets
+
+    def look_up(self, views: slice, cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(views, len(cells)) u and v of ``cells`` (indices on this level) in ``views``."""
+        rows = self.view_rows[views]
+        if self.offsets is None:
+            at = np.ix_(rows, cells)
+            return self.u[at], self.v[at]
+        # children are octant-major (``_children``): child i is octant i // n of parent i % n
+        parent, octant = np.divmod(cells, self.u.shape[1])[::-1]
+        offsets = self.offsets[views]
+        return (
+            self.u[rows][:, parent] + offsets[:, octant, 0],
+            self.v[rows][:, parent] + offsets[:, octant, 1],
+        )
+
+    def survivors(self, cells: np.ndarray) -> _CellPixels:
+        """The table of ``cells`` in every view, without offsets (the next level's parents)."""
+        u, v = self.look_up(slice(None), cells)
+        return _CellPixels(u, v, np.arange(len(self.view_rows)))
+
+    def children(self, offsets: np.ndarray) -> _CellPixels:
+        """These cells as parents of the next level, its octant ``offsets`` (views, 8, 2)."""
+        return _CellPixels(self.u, self.v, self.view_rows, offsets)
 
 
 def _children(cells: np.ndarray, shape: tuple[int, ...]) -> tuple[np.ndarray, tuple[int, int, int]]:
