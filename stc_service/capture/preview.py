@@ -116,12 +116,17 @@ class _SharedFrames:
 
     def write(self, frame_set: FrameSet) -> list[str]:
         """Shrink the set's views into the block; returns the cameras written (a camera
-        whose image does not match its clean plate's layout is left out)."""
+        whose image does not match its clean plate's channels or type is left out)."""
         written = []
         for camera_id, frame in frame_set.frames.items():
             view = self.views.get(camera_id)
             image = frame.image
-            if view is None or image.ndim != view.ndim or image.shape[2:] != view.shape[2:]:
+            if (
+                view is None
+                or image.dtype != np.uint8
+                or image.ndim != view.ndim
+                or image.shape[2:] != view.shape[2:]
+            ):
                 continue
             if image.shape == view.shape:
                 np.copyto(view, image)
