@@ -21,6 +21,7 @@ from stc_service.reconstruction.consistency import check_hull
 from stc_service.reconstruction.hull import SilhouetteView, visual_hull
 from stc_service.reconstruction.informative import (
     InformativeParams,
+    TakeGains,
     camera_gains,
     informative_silhouettes,
 )
@@ -96,7 +97,13 @@ def test_views_that_already_agree_are_left_as_they_are(rig_and_params) -> None: 
     )
     gains = camera_gains(frame.plates, cameras, params.volume)
     scales = {c.id: noise_scale(frame.images[c.id], frame.plates[c.id]) for c in cameras}
-    informative = InformativeParams()
+    # before any voxel work: no view has a pixel beside its silhouette like the person
+    gated = informative_silhouettes(frame.images, masks, cameras, params.volume, gains, scales)
+    assert gated.band_gain < InformativeParams().min_median_band
+    assert not gated.added and len(gated.survivors) == 0
+    assert all((gated.masks[c] == masks[c]).all() for c in masks)
+    # the rule itself, run past that estimate, would add too little to change anything
+    informative = InformativeParams(min_median_band=0.0)
     result = informative_silhouettes(
         frame.images, masks, cameras, params.volume, gains, scales, informative
     )
@@ -112,9 +119,35 @@ def test_views_that_already_agree_are_left_as_they_are(rig_and_params) -> None: 
     assert (lo[:2] > true_lo[:2] - 0.05).all() and (hi[:2] < true_hi[:2] + 0.05).all()
 
 
+def test_the_gains_are_computed_once_per_take(rig_and_params) -> None:  # type: ignore[no-untyped-def]
+    """The plates are fixed for a take: the same plate arrays give the memo's gains
+    without a second computation; other plates (another take) are computed afresh."""
+    rig, cameras, params = rig_and_params
+    frames = render_case(SweepCase("grey", "default"), rig, [1.0, 1.2])
+    memo = TakeGains()
+    first = memo(frames[0].plates, cameras, params.volume)
+    again = memo(frames[0].plates, cameras, params.volume)
+    assert memo.computed == 1 and again is first
+    copied = {cam_id: plate.copy() for cam_id, plate in frames[0].plates.items()}
+    other = memo(copied, cameras, params.volume)
+    assert memo.computed == 2
+    direct = camera_gains(copied, cameras, params.volume)
+    assert all(np.array_equal(other[c.id], direct[c.id]) for c in cameras)
+    assert all(np.array_equal(other[c.id], first[c.id]) for c in cameras)
+    darker = {cam_id: (plate // 2).astype(np.uint8) for cam_id, plate in copied.items()}
+    assert memo(darker, cameras, params.volume) is not first and memo.computed == 3
+
+
 @pytest.mark.parametrize(
     "bad",
-    [{"voxel_size": 0.0}, {"colour_tolerance": -1.0}, {"missed_fraction": 1.0}, {"levels": 0}],
+    [
+        {"voxel_size": 0.0},
+        {"colour_tolerance": -1.0},
+        {"missed_fraction": 1.0},
+        {"levels": 0},
+        {"band_m": 0.0},
+        {"min_median_band": -0.1},
+    ],
 )
 def test_bad_settings_are_refused_with_the_setting_named(bad: dict[str, float]) -> None:
     with pytest.raises(ValueError, match="InformativeParams"):

@@ -23,6 +23,7 @@ Pure functions on arrays, no I/O.
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Annotated
@@ -36,7 +37,7 @@ from stc_service.reconstruction.calib import CameraCalib
 from stc_service.reconstruction.errors import ReconstructionError
 from stc_service.reconstruction.fill import hull_projection
 from stc_service.reconstruction.hull import HullParams, SilhouetteView, VolumeBox, visual_hull
-from stc_service.reconstruction.silhouette import as_rgb_float, signed_distance
+from stc_service.reconstruction.silhouette import as_rgb_float, channel_dot, signed_distance
 
 _CHUNK = 8192
 
@@ -66,6 +67,13 @@ class InformativeParams:
         studio: 0.3 %), what is left to add is the slack of parts no view can tell from a
         backdrop of their colour (blue jeans against the grey-blue wall), not a lost part
         (the issue's mottled suit: 10 %); read off those two cases (docs/appearance.md)
+    band_m : width of the band outside each silhouette that :func:`median_band_gain`
+        looks at before any voxel work, metres at the volume's nearest depth (3-4 px at
+        1/8 scale on the sim rig)
+    min_median_band : the rule runs only when the median view has at least this fraction
+        (of its own pixels) of band pixels like the person beside them; 0 = always. The
+        default studio has none (0.00 %), the issue's mottled suit 3.5 %; the cases whose
+        views the rule changes have 0.3 % or more (docs/appearance.md)
     """
 
     voxel_size: PositiveFloat = 0.02
@@ -79,6 +87,8 @@ class InformativeParams:
     levels: PositiveInt = 3
     min_median_added: float = 0.02
     hull_erode_px: int = 0
+    band_m: PositiveFloat = 0.05
+    min_median_band: Annotated[float, Field(ge=0, lt=1)] = 0.001
 
 
 def camera_gains(
@@ -103,10 +113,12 @@ def camera_gains(
     colours = np.full((len(cameras), len(points), 3), np.nan, dtype=np.float32)
     for row, cam in enumerate(cameras):
         uv, _, valid = cam.project(points)
-        plate = as_rgb_float(plates[cam.id], "clean plate")
         col = np.clip(np.rint(uv[valid, 0]).astype(np.intp), 0, cam.width - 1)
         px_row = np.clip(np.rint(uv[valid, 1]).astype(np.intp), 0, cam.height - 1)
-        colours[row, valid] = plate[px_row, col]
+        # only the floor points' pixels are converted, not the whole plate
+        colours[row, valid] = as_rgb_float(
+            np.asarray(plates[cam.id])[px_row, col][None], "clean plate"
+        )[0]
     seen = np.isfinite(colours[..., 0])
     enough = seen.sum(axis=0) >= max(2, len(cameras) // 4)
     reference = np.nanmedian(colours[:, enough], axis=0)
@@ -120,6 +132,134 @@ def camera_gains(
             else np.ones(3, np.float32)
         )
     return gains
+
+
+class TakeGains:
+    """:func:`camera_gains` once per take: the clean plates are fixed for a take, so the
+    gains of the same plates (the same array objects, as a capture's worker holds them
+    from frame to frame), cameras, volume and step are computed once.
+
+    The last ``size`` results are kept with references to their plates, so an entry is
+    only ever matched by the very arrays it was computed from (plates must not be changed
+    in place).
+    """
+
+    def __init__(self, size: int = 2) -> None:
+        self._size = size
+        self._entries: list[tuple[tuple[object, ...], list[np.ndarray], dict[str, np.ndarray]]]
+        self._entries = []
+        self._lock = threading.Lock()
+        self.computed = 0
+
+    @staticmethod
+    def _key(
+        plates: Mapping[str, np.ndarray],
+        cameras: Sequence[CameraCalib],
+        volume: VolumeBox,
+        step: float,
+    ) -> tuple[object, ...]:
+        cams = tuple(
+            (c.id, c.K.tobytes(), c.dist.tobytes(), c.R.tobytes(), c.t.tobytes(), c.shape)
+            + (id(plates[c.id]),)
+            for c in cameras
+        )
+        return (step, tuple(volume.lo), tuple(volume.hi), cams)
+
+    def __call__(
+        self,
+        plates: Mapping[str, np.ndarray],
+        cameras: Sequence[CameraCalib],
+        volume: VolumeBox,
+        step: float = 0.05,
+    ) -> dict[str, np.ndarray]:
+        """:func:`camera_gains`, from the memo when these plates were seen before."""
+        key = self._key(plates, cameras, volume, step)
+        held = [plates[c.id] for c in cameras]
+        with self._lock:
+            for entry_key, entry_plates, gains in self._entries:
+                same = all(a is b for a, b in zip(entry_plates, held, strict=True))
+                if entry_key == key and same:
+                    return gains
+        gains = camera_gains(plates, cameras, volume, step)
+        with self._lock:
+            self.computed += 1
+            self._entries = [(key, held, gains), *self._entries][: self._size]
+        return gains
+
+
+TAKE_GAINS = TakeGains()
+"""The gains the pipeline uses: one computation per take and worker process."""
+
+
+def median_band_gain(
+    images: Mapping[str, np.ndarray],
+    masks: Mapping[str, np.ndarray],
+    cameras: Sequence[CameraCalib],
+    gains: Mapping[str, np.ndarray],
+    scales: Mapping[str, float],
+    volume: VolumeBox,
+    params: InformativeParams,
+    noise_exponent: float = 0.5,
+) -> float:
+    """A cheap estimate, before any voxel work, of whether the rule would add anything.
+
+    The rule adds a view's pixels outside its silhouette whose colour is like the
+    person's there. In each view, the pixels in a band outside the silhouette (``band_m``
+    at the volume's nearest depth) are compared with the nearest supporting pixel (inside
+    the silhouette eroded by ``support_erode_px``), in the same gain-corrected, blurred
+    colours and within the same tolerance as the rule; where the views already agree,
+    every such pixel differs from the person beside it.
+    returns : the median view's fraction (of its own pixels) of band pixels like the person
+    """
+    corners = np.array(np.meshgrid(*zip(volume.lo, volume.hi, strict=True))).reshape(3, -1).T
+    fractions = []
+    for cam in cameras:
+        mask = np.asarray(masks[cam.id], dtype=bool)
+        area = int(mask.sum())
+        if area == 0:
+            fractions.append(0.0)
+            continue
+        near = max(float(cam.to_camera(corners)[:, 2].min()), 0.3)
+        band = max(int(np.ceil(params.band_m * cam.focal / near)), 1)
+        rows, cols = np.nonzero(mask)
+        pad = band + params.support_erode_px + 3
+        top, left = max(int(rows.min()) - pad, 0), max(int(cols.min()) - pad, 0)
+        bottom = min(int(rows.max()) + pad + 1, cam.height)
+        right = min(int(cols.max()) + pad + 1, cam.width)
+        window = mask[top:bottom, left:right].astype(np.uint8)
+        support = window
+        if params.support_erode_px > 0:
+            r = params.support_erode_px
+            kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+            support = np.asarray(cv2.erode(window, kernel))
+        if not support.any():
+            fractions.append(0.0)
+            continue
+        distance, labels = cv2.distanceTransformWithLabels(
+            1 - support, cv2.DIST_L2, 3, labelType=cv2.DIST_LABEL_PIXEL
+        )
+        in_band = (window == 0) & (distance <= band)
+        if not in_band.any():
+            fractions.append(0.0)
+            continue
+        # each support pixel is its own label: the label -> its row and column
+        sup_rows, sup_cols = np.nonzero(support)
+        label_row = np.zeros(int(labels.max()) + 1, np.intp)
+        label_col = np.zeros_like(label_row)
+        label_row[labels[sup_rows, sup_cols]] = sup_rows
+        label_col[labels[sup_rows, sup_cols]] = sup_cols
+        colour = as_rgb_float(np.asarray(images[cam.id])[top:bottom, left:right])
+        if params.blur_sigma_px > 0:
+            s = params.blur_sigma_px
+            colour = cv2.GaussianBlur(colour, (0, 0), sigmaX=s, sigmaY=s)
+        colour = colour / np.maximum(gains[cam.id], 1e-3)[None, None, :]
+        band_rows, band_cols = np.nonzero(in_band)
+        nearest = labels[band_rows, band_cols]
+        diff = colour[band_rows, band_cols] - colour[label_row[nearest], label_col[nearest]]
+        tolerance = params.colour_tolerance * float(scales.get(cam.id, 1.0)) ** noise_exponent
+        similar = int((channel_dot(diff, diff) <= np.float32(tolerance**2)).sum())
+        fractions.append(similar / area)
+    return float(np.median(fractions)) if fractions else 0.0
 
 
 @dataclass
@@ -203,19 +343,40 @@ def _vetoes(
     source: np.ndarray,
     colour: np.ndarray,
     tolerances: np.ndarray,
+    points_at_risk: np.ndarray | None = None,
 ) -> np.ndarray:
     """(V, N) bool: the view sees the point outside its silhouette, in a colour unlike
-    every colour the supporting views record there (tolerances : (V,) grey levels)."""
-    n_views, n = seen.shape
-    nearest = np.full((n_views, n), np.inf, dtype=np.float32)
-    for row in range(n_views):
-        has = np.flatnonzero(source[row])
-        if len(has) == 0:
+    every colour the supporting views record there (tolerances : (V,) grey levels).
+
+    Only the pairs of a view that sees the point outside its silhouette are compared (a
+    view inside cannot veto); ``points_at_risk`` : (N,) bool limits them further to those
+    points (the others are left unvetoed).
+    """
+    candidate = seen & ~inside
+    if points_at_risk is not None:
+        candidate &= points_at_risk[None, :]
+    # the candidate pairs grouped by point, so that each supporting view visits only the
+    # pairs of the points it supports
+    point_of, view_of = np.nonzero(candidate.T)
+    out = np.zeros(seen.shape, dtype=bool)
+    if len(view_of) == 0:
+        return out
+    per_point = np.bincount(point_of, minlength=seen.shape[1])
+    first = np.cumsum(per_point) - per_point
+    own = colour[view_of, point_of]
+    # the least squared distance to a supporting colour; its root is the least distance
+    nearest = np.full(len(view_of), np.inf, dtype=np.float32)
+    for row in range(seen.shape[0]):
+        points = np.flatnonzero(source[row] & (per_point > 0))
+        if len(points) == 0:
             continue
-        diff = colour[:, has] - colour[row, has][None]
-        dist = np.sqrt(np.einsum("vnc,vnc->vn", diff, diff))
-        nearest[:, has] = np.minimum(nearest[:, has], dist)
-    return seen & ~inside & (nearest > tolerances[:, None])
+        counts = per_point[points]
+        ends = np.cumsum(counts)
+        pairs = np.repeat(first[points] - ends + counts, counts) + np.arange(ends[-1])
+        diff = own[pairs] - colour[row, point_of[pairs]]
+        nearest[pairs] = np.minimum(nearest[pairs], channel_dot(diff, diff))
+    out[view_of, point_of] = np.sqrt(nearest) > tolerances[view_of]
+    return out
 
 
 def _grown(views: Sequence[_ViewArrays], size: float) -> list[_ViewArrays]:
@@ -238,9 +399,11 @@ def _survivors(
     points: np.ndarray,
     min_support: int,
     max_vetoes: int,
+    with_vetoes: bool = True,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The points (N, 3) float32 that enough views support and few veto, and for each of
-    them which views vetoed it: (M, 3) float32, (V, M) bool."""
+    them which views vetoed it: (M, 3) float32, (V, M) bool (``with_vetoes`` False: only
+    the vetoes that decide a point are computed, the others read False)."""
     tolerances = np.array([v.tolerance for v in views], dtype=np.float32)
     kept, vetoed_by = [], []
     for start in range(0, len(points), _CHUNK):
@@ -248,7 +411,9 @@ def _survivors(
         seen, inside, support, source, colour = _lookup(views, chunk)
         enough = support.sum(axis=0) >= min_support
         seen, inside, source = seen[:, enough], inside[:, enough], source[:, enough]
-        vetoes = _vetoes(seen, inside, source, colour[:, enough], tolerances)
+        # a point seen outside by at most max_vetoes views survives whatever its colours
+        at_risk = None if with_vetoes else (seen & ~inside).sum(axis=0) > max_vetoes
+        vetoes = _vetoes(seen, inside, source, colour[:, enough], tolerances, at_risk)
         keep = vetoes.sum(axis=0) <= max_vetoes
         kept.append(chunk[enough][keep])
         vetoed_by.append(vetoes[:, keep])
@@ -290,13 +455,16 @@ class InformativeResult:
     added : camera id -> pixels added to that view
     survivors : (N, 3) float32, centres of the voxels that survived
     median_gain : what the median view would gain, a fraction of its own pixels (the
-        masks change only from ``min_median_added`` up)
+        masks change only from ``min_median_added`` up); NaN when the band said no
+    band_gain : :func:`median_band_gain`, the estimate made before the voxel work (the
+        rule runs from ``min_median_band`` up)
     """
 
     masks: dict[str, np.ndarray]
     added: dict[str, int]
     survivors: np.ndarray
     median_gain: float = 0.0
+    band_gain: float = float("nan")
 
 
 def informative_silhouettes(
@@ -325,6 +493,15 @@ def informative_silhouettes(
     cameras = [cam for cam in cameras if cam.id in masks]
     if len(cameras) < params.min_views:
         return InformativeResult(dict(masks), {}, np.zeros((0, 3), np.float32))
+    band = float("nan")
+    if params.min_median_band > 0:
+        band = median_band_gain(
+            images, masks, cameras, gains, scales, volume, params, noise_exponent
+        )
+        if band < params.min_median_band:
+            return InformativeResult(
+                dict(masks), {}, np.zeros((0, 3), np.float32), float("nan"), band
+            )
     views = _prepare(images, masks, cameras, gains, scales, volume, params, noise_exponent)
     n_views = len(views)
     min_support = max(2, int(np.ceil(params.min_support_fraction * n_views)))
@@ -337,7 +514,7 @@ def informative_silhouettes(
     # coarse cells are judged on silhouettes grown by their size: kept where any part of
     # them may survive; only the finest level decides
     for _ in range(params.levels - 1):
-        points, _ = _survivors(_grown(views, size), points, min_support, max_vetoes)
+        points, _ = _survivors(_grown(views, size), points, min_support, max_vetoes, False)
         points = _children(points, size)
         size /= 2.0
     kept, vetoed = _survivors(views, points, min_support, max_vetoes)
@@ -353,7 +530,7 @@ def informative_silhouettes(
         np.median([float(grown[v.camera.id].sum()) / max(int(v.mask.sum()), 1) for v in views])
     )
     if gain < params.min_median_added:
-        return InformativeResult(out, added, kept, gain)
+        return InformativeResult(out, added, kept, gain, band)
     # the uninformative pixels are added only where the hull of the grown silhouettes
     # projects: a part survives there only if no more views than the hull tolerates
     # could see it was not there
@@ -363,7 +540,7 @@ def informative_silhouettes(
     try:
         hull = visual_hull(hull_views, volume, hull_params)
     except ReconstructionError:
-        return InformativeResult(out, added, kept, gain)
+        return InformativeResult(out, added, kept, gain, band)
     kernel = None
     if params.hull_erode_px > 0:
         r = params.hull_erode_px
@@ -376,4 +553,4 @@ def informative_silhouettes(
         if extra.any():
             out[view.camera.id] = view.mask | extra
             added[view.camera.id] = int(extra.sum())
-    return InformativeResult(out, added, kept, gain)
+    return InformativeResult(out, added, kept, gain, band)

@@ -42,8 +42,8 @@ from stc_service.reconstruction.hull import (
     visual_hull,
 )
 from stc_service.reconstruction.informative import (
+    TAKE_GAINS,
     InformativeParams,
-    camera_gains,
     informative_silhouettes,
 )
 from stc_service.reconstruction.marching import MarchingParams, marching_mesh
@@ -501,7 +501,7 @@ def _add_informative(
     backdrop vouch for (``informative.py``)."""
     assert params.informative is not None
     kept = [cam for cam in cameras if cam.id in masks]
-    gains = camera_gains(backgrounds, kept, params.volume, params.informative.floor_step)
+    gains = TAKE_GAINS(backgrounds, kept, params.volume, params.informative.floor_step)
     result = informative_silhouettes(
         images,
         masks,
