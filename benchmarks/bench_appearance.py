@@ -14,7 +14,9 @@ plate's hue is a shadow, fixed thresholds, no cross-view filling, no hull check)
 ``previous`` (the code before the second pass: thresholds in proportion to the noise, floor
 vote 1.6 m around the volume with no limit on a pixel's own ratio and no first-pass body,
 no trimming), ``plates-only`` (the defaults without the colour-informed carving of
-``informative.py``: the code before issue 12's fourth round) and ``now`` (the defaults),
+``informative.py``: the code before issue 12's fourth round), ``round4`` (the carving as
+issue 12's fourth round left it: one matching supporting colour makes a view
+uninformative, no band estimate) and ``now`` (the defaults),
 all in the same run; both fill across views only
 when the unfilled hull collapses, at the tolerances of ``FillParams.collapse_fractions`` in
 turn (``pipeline.reconstruction_attempts``). The last lines give, per method, how many frames meet
@@ -51,7 +53,7 @@ from stc_service.skeleton.mesh import MeshRejected
 
 REPO = Path(__file__).resolve().parent.parent
 TIMES_S = (1.0, 2.2, 0.4)
-METHODS = ("baseline", "previous", "plates-only", "now")
+METHODS = ("baseline", "previous", "plates-only", "round4", "now")
 
 
 def method_params(name: str, now: ReconstructionParams) -> ReconstructionParams:
@@ -60,6 +62,12 @@ def method_params(name: str, now: ReconstructionParams) -> ReconstructionParams:
         return now
     if name == "plates-only":
         return replace(now, informative=None)
+    if name == "round4":
+        assert now.informative is not None
+        return replace(
+            now,
+            informative=replace(now.informative, matching_fraction=0.0, min_median_band=0.0),
+        )
     if name == "baseline":
         return replace(now, floor_shadow=None, adapt_noise=False, consistency=None, fill=None)
     if name == "previous":
@@ -127,6 +135,8 @@ class Tally:
     """What one method scored over the frames."""
 
     worst_views: list[float] = field(default_factory=list)
+    missing: list[float] = field(default_factory=list)
+    extra: list[float] = field(default_factory=list)
     distances: list[float] = field(default_factory=list)
     skeletons: list[float] = field(default_factory=list)
     failures: int = 0
@@ -148,10 +158,11 @@ def main() -> None:
     cases = [SWEEP[i] for i in (args.cases if args.cases is not None else range(len(SWEEP)))]
     print(
         f"sim-50 at scale {args.scale}, {args.frames} frame(s) per case; per method: "
-        "silhouette error % of person pixels (median / worst view)"
+        "silhouette error % of person pixels (median / worst view, then the median "
+        "view's missing - and extra + pixels)"
         + (", surface distance cm, skeleton vs true-mesh skeleton cm" if args.mesh else "")
     )
-    width = 28 if args.mesh else 17
+    width = 45 if args.mesh else 34
     print(f"{'case':<34}" + "".join(f" | {name:^{width}}" for name in methods))
     tallies = {name: Tally() for name in methods}
     for case in cases:
@@ -162,9 +173,15 @@ def main() -> None:
             for name, params in methods.items():
                 tally = tallies[name]
                 result, masks = reconstruct_with_silhouettes(frame, cameras, params)
-                wrong, _ = silhouette_errors(masks, frame.masks)
+                wrong, missing = silhouette_errors(masks, frame.masks)
                 tally.worst_views.append(float(wrong.max()))
-                row += f" | {100 * np.median(wrong):6.2f} / {100 * wrong.max():6.2f}"
+                tally.missing.append(float(np.median(missing)))
+                extra = float(np.median(wrong - missing))
+                tally.extra.append(extra)
+                row += (
+                    f" | {100 * np.median(wrong):5.2f} / {100 * wrong.max():5.2f}"
+                    f" ({100 * np.median(missing):5.2f} - {100 * extra:5.2f} +)"
+                )
                 if not args.mesh:
                     continue
                 if isinstance(result, ReconstructionError):
@@ -186,7 +203,11 @@ def main() -> None:
     for name, tally in tallies.items():
         n = len(tally.worst_views)
         ok = sum(w <= 0.01 for w in tally.worst_views)
-        line = f"{name}: every view <= 1 %: {ok} of {n} frames"
+        line = (
+            f"{name}: every view <= 1 %: {ok} of {n} frames; median view missing / extra, "
+            f"mean over frames: {100 * np.mean(tally.missing):.2f} / "
+            f"{100 * np.mean(tally.extra):.2f} %"
+        )
         if args.mesh:
             d, s = np.array(tally.distances), np.array(tally.skeletons)
             line += (

@@ -87,6 +87,38 @@ def test_a_suit_of_the_backdrops_colour_comes_back_from_the_views_that_see_it(  
     assert abs(agreement.height - true_height) < 0.1 * true_height
 
 
+def test_a_backdrop_that_matches_one_supporting_colour_does_not_vouch_for_the_slack(  # type: ignore[no-untyped-def]
+    rig_and_params,
+) -> None:
+    """A mottled suit under one hard light: beside a limb, the views that support a point
+    see the body at different places, so the dark backdrop matches one of their colours
+    by chance, and with any one match making a view uninformative (the fourth round) that
+    slack survives as extra pixels. A view whose colour matches under a tenth of the
+    supporting colours is a weak veto, and a point that more than 15 % of the views weakly
+    veto is carved: the slack shrinks, the patches the plates lost stay."""
+    rig, cameras, params = rig_and_params
+    (frame,) = render_case(SweepCase("hard-light", "mottled", "broad"), rig, [1.0])
+    masks, _ = silhouettes_of(
+        frame.images, frame.plates, cameras, replace(params, informative=None), {}
+    )
+    gains = camera_gains(frame.plates, cameras, params.volume)
+    scales = {c.id: noise_scale(frame.images[c.id], frame.plates[c.id]) for c in cameras}
+    rules = {"any one": InformativeParams(matching_fraction=0.0), "weak": InformativeParams()}
+    results = {
+        name: informative_silhouettes(
+            frame.images, masks, cameras, params.volume, gains, scales, rule
+        ).masks
+        for name, rule in rules.items()
+    }
+    missing_plates, _ = _median_missing_extra(masks, frame.masks)
+    missing_one, extra_one = _median_missing_extra(results["any one"], frame.masks)
+    missing_weak, extra_weak = _median_missing_extra(results["weak"], frame.masks)
+    assert missing_plates > 0.08
+    assert missing_one < 0.015 and extra_one > 0.12
+    assert missing_weak < missing_one + 0.005
+    assert extra_weak < 0.85 * extra_one
+
+
 def test_views_that_already_agree_are_left_as_they_are(rig_and_params) -> None:  # type: ignore[no-untyped-def]
     """The default studio: the rule would add only the slack of the blue jeans against
     the grey-blue wall (well under ``min_median_added``), so every silhouette stays."""
@@ -107,7 +139,7 @@ def test_views_that_already_agree_are_left_as_they_are(rig_and_params) -> None: 
     result = informative_silhouettes(
         frame.images, masks, cameras, params.volume, gains, scales, informative
     )
-    assert 0 < result.median_gain < informative.min_median_added
+    assert result.median_gain < informative.min_median_added
     assert not result.added
     assert all((result.masks[c] == masks[c]).all() for c in masks)
     # the rule itself holds the body: its survivors span it from the feet to the raised

@@ -70,6 +70,17 @@ class InformativeParams:
     band_m : width of the band outside each silhouette that :func:`median_band_gain`
         looks at before any voxel work, metres at the volume's nearest depth (3-4 px at
         1/8 scale on the sim rig)
+    matching_fraction : a view that sees the point outside its silhouette in a colour
+        that matches fewer than this fraction of the supporting colours there is a *weak*
+        veto (0 = no weak vetoes: the fourth round). A point beside a limb is supported by
+        views whose rays meet the body at different places, so a dark backdrop matches one
+        of their colours by chance; a point of a lost part is seen by its supporters in
+        its own colour, which the backdrop of a view that lost it matches
+    weak_veto_fraction : a point survives at most this fraction of the views weakly
+        vetoing it (as well as ``missed_fraction`` vetoing it). 0.1 and 0.15 were read off
+        cases 8, 9 and 11: 0.25 halved their wrong pixels but cut dark/two-piece's mesh
+        in two (3.97 -> 16.6 cm), 0.1 and 0.15 cut hard-light/mottled's extra pixels by a
+        quarter with every mesh as good (docs/appearance.md)
     min_median_band : the rule runs only when the median view has at least this fraction
         (of its own pixels) of band pixels like the person beside them; 0 = always. The
         default studio has none (0.00 %), the issue's mottled suit 3.5 %; the cases whose
@@ -88,6 +99,8 @@ class InformativeParams:
     min_median_added: float = 0.02
     hull_erode_px: int = 0
     band_m: PositiveFloat = 0.05
+    matching_fraction: Annotated[float, Field(ge=0, lt=1)] = 0.1
+    weak_veto_fraction: Annotated[float, Field(ge=0, lt=1)] = 0.15
     min_median_band: Annotated[float, Field(ge=0, lt=1)] = 0.001
 
 
@@ -344,9 +357,12 @@ def _vetoes(
     colour: np.ndarray,
     tolerances: np.ndarray,
     points_at_risk: np.ndarray | None = None,
-) -> np.ndarray:
+    matching_fraction: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray | None]:
     """(V, N) bool: the view sees the point outside its silhouette, in a colour unlike
-    every colour the supporting views record there (tolerances : (V,) grey levels).
+    every colour the supporting views record there (tolerances : (V,) grey levels); and,
+    with ``matching_fraction`` > 0, the weak vetoes: unlike all but fewer than that
+    fraction of them (None otherwise). Every veto is a weak veto.
 
     Only the pairs of a view that sees the point outside its silhouette are compared (a
     view inside cannot veto); ``points_at_risk`` : (N,) bool limits them further to those
@@ -359,13 +375,16 @@ def _vetoes(
     # pairs of the points it supports
     point_of, view_of = np.nonzero(candidate.T)
     out = np.zeros(seen.shape, dtype=bool)
+    weak = np.zeros(seen.shape, dtype=bool) if matching_fraction > 0 else None
     if len(view_of) == 0:
-        return out
+        return out, weak
     per_point = np.bincount(point_of, minlength=seen.shape[1])
     first = np.cumsum(per_point) - per_point
     own = colour[view_of, point_of]
     # the least squared distance to a supporting colour; its root is the least distance
     nearest = np.full(len(view_of), np.inf, dtype=np.float32)
+    matches = np.zeros(len(view_of), dtype=np.int32)
+    squared = tolerances[view_of] ** 2
     for row in range(seen.shape[0]):
         points = np.flatnonzero(source[row] & (per_point > 0))
         if len(points) == 0:
@@ -374,9 +393,15 @@ def _vetoes(
         ends = np.cumsum(counts)
         pairs = np.repeat(first[points] - ends + counts, counts) + np.arange(ends[-1])
         diff = own[pairs] - colour[row, point_of[pairs]]
-        nearest[pairs] = np.minimum(nearest[pairs], channel_dot(diff, diff))
+        distance = channel_dot(diff, diff)
+        nearest[pairs] = np.minimum(nearest[pairs], distance)
+        if weak is not None:
+            matches[pairs] += distance <= squared[pairs]
     out[view_of, point_of] = np.sqrt(nearest) > tolerances[view_of]
-    return out
+    if weak is not None:
+        needed = np.maximum(np.ceil(matching_fraction * source.sum(axis=0)), 1)
+        weak[view_of, point_of] = matches < needed[point_of]
+    return out, weak
 
 
 def _grown(views: Sequence[_ViewArrays], size: float) -> list[_ViewArrays]:
@@ -400,10 +425,14 @@ def _survivors(
     min_support: int,
     max_vetoes: int,
     with_vetoes: bool = True,
+    matching_fraction: float = 0.0,
+    max_weak_vetoes: int = 0,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The points (N, 3) float32 that enough views support and few veto, and for each of
-    them which views vetoed it: (M, 3) float32, (V, M) bool (``with_vetoes`` False: only
-    the vetoes that decide a point are computed, the others read False)."""
+    """The points (N, 3) float32 that enough views support and few veto (at most
+    ``max_vetoes``, and with ``matching_fraction`` > 0 at most ``max_weak_vetoes`` weak
+    vetoes), and for each of them which views vetoed it: (M, 3) float32, (V, M) bool
+    (``with_vetoes`` False: only the vetoes that decide a point are computed, the others
+    read False)."""
     tolerances = np.array([v.tolerance for v in views], dtype=np.float32)
     kept, vetoed_by = [], []
     for start in range(0, len(points), _CHUNK):
@@ -412,9 +441,15 @@ def _survivors(
         enough = support.sum(axis=0) >= min_support
         seen, inside, source = seen[:, enough], inside[:, enough], source[:, enough]
         # a point seen outside by at most max_vetoes views survives whatever its colours
-        at_risk = None if with_vetoes else (seen & ~inside).sum(axis=0) > max_vetoes
-        vetoes = _vetoes(seen, inside, source, colour[:, enough], tolerances, at_risk)
+        at_risk = None
+        if not with_vetoes:
+            at_risk = (seen & ~inside).sum(axis=0) > min(max_vetoes, max_weak_vetoes)
+        vetoes, weak = _vetoes(
+            seen, inside, source, colour[:, enough], tolerances, at_risk, matching_fraction
+        )
         keep = vetoes.sum(axis=0) <= max_vetoes
+        if weak is not None:
+            keep &= weak.sum(axis=0) <= max_weak_vetoes
         kept.append(chunk[enough][keep])
         vetoed_by.append(vetoes[:, keep])
     if not kept:
@@ -506,6 +541,7 @@ def informative_silhouettes(
     n_views = len(views)
     min_support = max(2, int(np.ceil(params.min_support_fraction * n_views)))
     max_vetoes = int(params.missed_fraction * n_views)
+    weak_rule = (params.matching_fraction, int(params.weak_veto_fraction * n_views))
     size = params.voxel_size * 2 ** (params.levels - 1)
     lo, hi = np.asarray(volume.lo), np.asarray(volume.hi)
     shape = np.maximum(np.ceil((hi - lo) / size).astype(int), 1)
@@ -514,10 +550,12 @@ def informative_silhouettes(
     # coarse cells are judged on silhouettes grown by their size: kept where any part of
     # them may survive; only the finest level decides
     for _ in range(params.levels - 1):
-        points, _ = _survivors(_grown(views, size), points, min_support, max_vetoes, False)
+        points, _ = _survivors(
+            _grown(views, size), points, min_support, max_vetoes, False, *weak_rule
+        )
         points = _children(points, size)
         size /= 2.0
-    kept, vetoed = _survivors(views, points, min_support, max_vetoes)
+    kept, vetoed = _survivors(views, points, min_support, max_vetoes, True, *weak_rule)
     grown: dict[str, np.ndarray] = {}
     for row, view in enumerate(views):
         # a survivor's centre outside this view's silhouette that the view did not veto is
