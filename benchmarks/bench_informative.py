@@ -7,13 +7,16 @@ step as the pipeline runs it on every frame of the take: the cameras' gains and 
 
 * **now**: the gains from ``TAKE_GAINS`` (once per take), the band estimate before any
   voxel work, the rule only where the estimate says it may add something.
+* **same rule**: as now, but with the fourth round's rule (no weak vetoes,
+  ``matching_fraction`` 0), whose silhouettes must equal the base's where the base is
+  the fourth round's code.
 * **base**: the same step in another checkout (``--baseline-tree``: its
   ``stc_service/reconstruction/informative.py``, loaded beside this tree's other modules),
   or without one: this tree with the gains computed per frame and no band estimate.
 
-The two are interleaved frame by frame (the best of ``--repeats`` each); it prints, per
-case, seconds per frame for each, their ratio, and whether the silhouettes are the same
-to the pixel.
+The three are interleaved frame by frame (the best of ``--repeats`` each); it prints, per
+case, seconds per frame for each, the ratios base / same rule and base / now, and in how
+many views the same rule's silhouettes differ from the base's.
 
     python benchmarks/bench_informative.py [--cases 0 1 6 10 13] [--scale 0.125]
         [--frames 3] [--baseline-tree /path/to/a/checkout]
@@ -83,7 +86,8 @@ def main() -> None:
     rig = load_rig(REPO / "rig_config" / "sim-50.yaml", render_scale=args.scale)
     cameras = camera_calibs(rig)
     volume = volume_box(rig)
-    before = ReconstructionParams(volume=volume, refine=None, informative=None)
+    # the first reconstruction attempt's silhouettes (no cross-view fill), less the step
+    before = ReconstructionParams(volume=volume, refine=None, fill=None, informative=None)
     if args.baseline_tree is not None:
         old = load_baseline(args.baseline_tree)
         base = step_of(old, memo=False, params=old.InformativeParams())
@@ -96,41 +100,52 @@ def main() -> None:
         f"sim-50 at scale {args.scale}, {args.frames} frames per case, best of "
         f"{args.repeats}; base = {base_name}; seconds per frame (gains + rule)"
     )
-    totals = {"base": 0.0, "now": 0.0}
+    names = ("base", "same rule", "now")
+    totals = dict.fromkeys(names, 0.0)
     for index in args.cases:
         case = SWEEP[index]
         frames = render_case(case, rig, [1.0 + 0.2 * k for k in range(args.frames)])
         plates = frames[0].plates  # one take: the same plate arrays for every frame
-        now = step_of(informative, memo=True, params=informative.InformativeParams())
+        steps = {
+            "base": base,
+            "same rule": step_of(
+                informative, True, informative.InformativeParams(matching_fraction=0.0)
+            ),
+            "now": step_of(informative, memo=True, params=informative.InformativeParams()),
+        }
         inputs = []
         for frame in frames:
             masks, _ = silhouettes_of(frame.images, plates, cameras, before, {})
             scales = {c.id: noise_scale(frame.images[c.id], plates[c.id]) for c in cameras}
             inputs.append((frame.images, plates, masks, cameras, volume, scales))
-        seconds = {"base": 0.0, "now": 0.0}
-        same = True
+        seconds = dict.fromkeys(names, 0.0)
+        differ = 0
         for frame_inputs in inputs:
-            best = {"base": np.inf, "now": np.inf}
+            best = dict.fromkeys(names, np.inf)
             outs = {}
             for _ in range(args.repeats):
-                for name, step in (("base", base), ("now", now)):
+                for name, step in steps.items():
                     start = time.perf_counter()
                     outs[name] = step(*frame_inputs)
                     best[name] = min(best[name], time.perf_counter() - start)
-            same &= all(np.array_equal(outs["base"][c], outs["now"][c]) for c in outs["base"])
-            for name in seconds:
+            base_out, same_out = outs["base"], outs["same rule"]
+            differ += sum(not np.array_equal(base_out[c], same_out[c]) for c in base_out)
+            for name in names:
                 seconds[name] += best[name] / len(inputs)
-        for name in totals:
+        for name in names:
             totals[name] += seconds[name] / len(args.cases)
         print(
-            f"{case.label:<34} base {seconds['base']:6.3f} s  now {seconds['now']:6.3f} s  "
-            f"x{seconds['base'] / max(seconds['now'], 1e-9):6.1f}  "
-            f"silhouettes {'identical' if same else 'DIFFER'}",
+            f"{case.label:<34} base {seconds['base']:6.3f} s  same rule "
+            f"{seconds['same rule']:6.3f} s (x{seconds['base'] / seconds['same rule']:5.1f})  "
+            f"now {seconds['now']:6.3f} s (x{seconds['base'] / seconds['now']:5.1f})  "
+            f"views differing, base vs same rule: {differ} of {len(inputs) * len(cameras)}",
             flush=True,
         )
     print(
-        f"mean over cases: base {totals['base']:.3f} s, now {totals['now']:.3f} s per frame "
-        f"(x{totals['base'] / max(totals['now'], 1e-9):.2f})"
+        "mean over cases, s per frame: "
+        + ", ".join(f"{name} {totals[name]:.3f}" for name in names)
+        + f" (base / same rule x{totals['base'] / totals['same rule']:.2f}, "
+        f"base / now x{totals['base'] / totals['now']:.2f})"
     )
 
 
