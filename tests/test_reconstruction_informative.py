@@ -103,7 +103,7 @@ def test_a_backdrop_that_matches_one_supporting_colour_does_not_vouch_for_the_sl
     )
     gains = camera_gains(frame.plates, cameras, params.volume)
     scales = {c.id: noise_scale(frame.images[c.id], frame.plates[c.id]) for c in cameras}
-    rules = {"any one": InformativeParams(matching_fraction=0.0), "weak": InformativeParams()}
+    rules = {"any one": InformativeParams(), "weak": InformativeParams(matching_fraction=0.1)}
     results = {
         name: informative_silhouettes(
             frame.images, masks, cameras, params.volume, gains, scales, rule

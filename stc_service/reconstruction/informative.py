@@ -80,7 +80,11 @@ class InformativeParams:
         vetoing it (as well as ``missed_fraction`` vetoing it). 0.1 and 0.15 were read off
         cases 8, 9 and 11: 0.25 halved their wrong pixels but cut dark/two-piece's mesh
         in two (3.97 -> 16.6 cm), 0.1 and 0.15 cut hard-light/mottled's extra pixels by a
-        quarter with every mesh as good (docs/appearance.md)
+        quarter with every mesh as good (docs/appearance.md). Off by default
+        (``matching_fraction`` 0): on the sweep cases not used to choose them they made
+        nine meshes 0.01-0.34 cm better and cost green-screen/backdrop a lower leg (4.23 ->
+        5.59 cm, its skeleton rejected); a rule that loses a limb where it was not chosen
+        is not shipped on
     min_median_band : the rule runs only when the median view has at least this fraction
         (of its own pixels) of band pixels like the person beside them; 0 = always. The
         default studio has none (0.00 %), the issue's mottled suit 3.5 %; the cases whose
@@ -99,7 +103,7 @@ class InformativeParams:
     min_median_added: float = 0.02
     hull_erode_px: int = 0
     band_m: PositiveFloat = 0.05
-    matching_fraction: Annotated[float, Field(ge=0, lt=1)] = 0.1
+    matching_fraction: Annotated[float, Field(ge=0, lt=1)] = 0.0
     weak_veto_fraction: Annotated[float, Field(ge=0, lt=1)] = 0.15
     min_median_band: Annotated[float, Field(ge=0, lt=1)] = 0.001
 
