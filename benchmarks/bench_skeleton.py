@@ -633,6 +633,7 @@ def protocol_main(
             "+ body fit, no steady bones",
             protocol.score_run(run, True, AdjustParams(steady_bones=None)),
         ),
+        ("+ body fit, least squares (round 3)", protocol.score_run(run, True, robust=False)),
         ("+ body fit (shipped)", shipped),
         ("  + neck-anchored shoulders follow", protocol.score_run(run, True, follow_neck=True)),
     ):
@@ -654,6 +655,10 @@ def protocol_main(
             summary_line(
                 f"{label}: + body fit, no steady bones",
                 protocol.score_run(placed, True, without_steady),
+            )
+            summary_line(
+                f"{label}: + least-squares fit (round 3)",
+                protocol.score_run(placed, True, robust=False),
             )
             summary_line(f"{label}: + body fit", protocol.score_run(placed, True))
         for label, placed in placed_runs.items():

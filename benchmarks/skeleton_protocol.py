@@ -360,12 +360,16 @@ def score_run(
     stage: str = "final",
     per_sequence: bool = True,
     follow_neck: bool = False,
+    robust: bool = True,
 ) -> list[CellScore]:
     """Every cell's figures at ``stage`` ("aligned" or "final"); ``corrected``: each cell's
     trunk joints moved by a ``body_fit`` correction fitted leave-one-shape-out and
     leave-one-motion-out, with the sequence's median body (``per_sequence``) or each frame's
     own measurements; ``follow_neck``: neck-anchored shoulders move with shoulder_center
-    (measured worse, not the product's)."""
+    (measured worse, not the product's); ``robust=False``: the correction as before issue 11's
+    fourth round (plain least squares, no bound on the features)."""
+    import dataclasses
+
     from stc_service.skeleton.body_fit import apply_correction, correct_sequence, fit_correction
 
     scores = []
@@ -375,7 +379,15 @@ def score_run(
         joints = run.joints[rows]
         if corrected:
             train = held_out_mask(run.shape, run.motion, shape, motion)
-            fit = fit_correction(run.joints[train], run.features[train], run.truth[train], ridge)
+            fit = fit_correction(
+                run.joints[train],
+                run.features[train],
+                run.truth[train],
+                ridge,
+                **({} if robust else {"huber": None}),
+            )
+            if not robust:
+                fit = dataclasses.replace(fit, feature_range=None)
             anchored = run.neck_anchored[rows] if follow_neck else None
             if per_sequence:
                 joints = correct_sequence(joints, run.features[rows], fit, anchored)

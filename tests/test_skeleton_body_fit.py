@@ -9,6 +9,7 @@ from drivers.sim.body import BODY_SHAPES, BodyModel, load_body_asset
 from stc_service.skeleton.body_fit import (
     CORRECTED_JOINTS,
     FITTED_JOINTS,
+    HUBER_K,
     N_FEATURES,
     BodyCorrection,
     apply_correction,
@@ -57,6 +58,80 @@ def test_fit_recovers_a_known_linear_offset_in_the_body_frame() -> None:
     left = CORRECTED_JOINTS.index(Joint.HIP_LEFT)
     right = CORRECTED_JOINTS.index(Joint.HIP_RIGHT)
     np.testing.assert_allclose(offsets[right], offsets[left] * [-1.0, 1.0, 1.0])
+
+
+def _mixed_bodies(
+    rng: np.random.Generator, truth_w: np.ndarray, n: int, unlike: float, shift: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """n frames whose truth is placed + frame @ (W f) plus 3 mm noise, except a fraction
+    ``unlike`` (one body unlike the others) whose joints all sit ``shift`` metres further
+    forward.  Returns placed, features, truth (N, 20, 3 / N_FEATURES) and the (N,) bool mask
+    of the unlike frames."""
+    correction = BodyCorrection(tuple(tuple(tuple(r) for r in c) for c in truth_w))
+    placed, features, truth = [], [], []
+    odd = rng.uniform(size=n) < unlike
+    for k in range(n):
+        yaw = rng.uniform(0, 6.3)
+        joints = _turned(REST_POSE + rng.normal(0.0, 0.01, REST_POSE.shape), yaw)
+        f = np.concatenate([[1.0], rng.uniform(0.1, 1.0, N_FEATURES - 1)])
+        true = apply_correction(joints, f, correction) + rng.normal(0.0, 0.003, joints.shape)
+        if odd[k]:
+            frame = body_frame(joints)
+            assert frame is not None
+            true = true + frame @ np.array([0.0, shift, 0.0])
+        placed.append(joints)
+        features.append(f)
+        truth.append(true)
+    return np.array(placed), np.array(features), np.array(truth), odd
+
+
+def test_robust_fit_is_not_pulled_by_one_body_unlike_the_others() -> None:
+    """One body in seven whose joints sit 6 cm off (as the muscular heavy man's do in the
+    protocol): least squares moves every other body's correction towards it (9 mm), the Huber
+    fit much less (2 mm)."""
+    rng = np.random.default_rng(5)
+    truth_w = rng.normal(0.0, 0.02, (len(FITTED_JOINTS), 3, N_FEATURES))
+    placed, features, truth, odd = _mixed_bodies(rng, truth_w, 400, 1.0 / 7.0, 0.06)
+    known = BodyCorrection(tuple(tuple(tuple(r) for r in c) for c in truth_w))
+    joints = list(CORRECTED_JOINTS)
+    wanted = np.array(
+        [apply_correction(j, f, known) for j, f in zip(placed, features, strict=True)]
+    )
+    errors = {}
+    for name, huber in (("least squares", None), ("huber", HUBER_K)):
+        fit = fit_correction(placed, features, truth, ridge=0.0, huber=huber)
+        moved = np.array(
+            [apply_correction(j, f, fit) for j, f in zip(placed, features, strict=True)]
+        )
+        errors[name] = float(
+            np.mean(np.linalg.norm(moved[~odd][:, joints] - wanted[~odd][:, joints], axis=2))
+        )
+    assert errors["least squares"] > 0.006, errors  # measured 9.1 mm
+    assert errors["huber"] < 0.003, errors  # measured 2.2 mm
+    assert errors["huber"] < 0.4 * errors["least squares"], errors
+
+
+def test_correction_is_bounded_by_the_bodies_it_was_fitted_on() -> None:
+    """A body beyond every fitted one (a feature past the fitted range) is corrected as the
+    nearest fitted body; inside the range nothing changes."""
+    rng = np.random.default_rng(9)
+    truth_w = rng.normal(0.0, 0.02, (len(FITTED_JOINTS), 3, N_FEATURES))
+    placed, features, truth, _ = _mixed_bodies(rng, truth_w, 200, 0.0, 0.0)
+    fit = fit_correction(placed, features, truth)
+    assert fit.feature_range is not None
+    low, high = (np.array(r) for r in fit.feature_range)
+    np.testing.assert_allclose(low[1:], features[:, 1:].min(axis=0), atol=1e-5)
+    np.testing.assert_allclose(high[1:], features[:, 1:].max(axis=0), atol=1e-5)
+    inside = features[0]
+    np.testing.assert_array_equal(
+        correction_offsets(inside, fit), correction_offsets(fit.clip(inside), fit)
+    )
+    beyond = inside.copy()
+    beyond[3] = high[3] + 0.5  # half a metre wider in the pelvis than any fitted body
+    edge = beyond.copy()
+    edge[3] = high[3]
+    np.testing.assert_allclose(correction_offsets(beyond, fit), correction_offsets(edge, fit))
+    assert not np.allclose(correction_offsets(edge, fit), correction_offsets(inside, fit))
 
 
 def test_correction_leaves_the_frame_alone_without_features() -> None:

@@ -164,17 +164,30 @@ def body_features(seg: Segmentation, joints: np.ndarray, thigh_radius: float) ->
 @dataclass(frozen=True)
 class BodyCorrection:
     """coefficients : (len(FITTED_JOINTS), 3, N_FEATURES) float, metres of body-frame offset
-    per unit of each feature."""
+    per unit of each feature.
+
+    feature_range : ((N_FEATURES,), (N_FEATURES,)) float, the least and greatest value of each
+    feature over the frames it was fitted on, or None (no limit).  A body outside that range
+    (heavier, more muscular than any fitted one) is corrected as the nearest fitted body would
+    be: a linear fit is not trusted beyond its data."""
 
     coefficients: tuple[tuple[tuple[float, ...], ...], ...]
+    feature_range: tuple[tuple[float, ...], tuple[float, ...]] | None = None
 
     def matrix(self) -> np.ndarray:
         return np.asarray(self.coefficients, dtype=np.float64)
 
+    def clip(self, features: np.ndarray) -> np.ndarray:
+        """features : (N_FEATURES,) -> (N_FEATURES,) within ``feature_range``."""
+        if self.feature_range is None:
+            return features
+        low, high = (np.asarray(r, dtype=np.float64) for r in self.feature_range)
+        return np.asarray(np.clip(features, low, high))
+
 
 def correction_offsets(features: np.ndarray, correction: BodyCorrection) -> np.ndarray:
     """offsets : (len(CORRECTED_JOINTS), 3) float, body-frame metres (x right->left hip)."""
-    fitted = correction.matrix() @ features  # (len(FITTED_JOINTS), 3)
+    fitted = correction.matrix() @ correction.clip(features)  # (len(FITTED_JOINTS), 3)
     by_joint = {j: fitted[k] for k, j in enumerate(FITTED_JOINTS)}
     mirror = np.array([-1.0, 1.0, 1.0])
     return np.array(
@@ -215,23 +228,42 @@ def apply_correction(
     return out
 
 
+HUBER_K = 1.345
+"""Huber's tuning constant, in robust standard deviations of the residuals (the textbook value:
+95 % of least squares' efficiency on normal errors; chosen, not fitted)"""
+ROBUST_ITERATIONS = 10
+MIN_RESIDUAL_SCALE_M = 1e-6
+"""metres: below this residual scale every frame keeps full weight (an exact fit)"""
+
+
 def fit_correction(
-    joints: np.ndarray, features: np.ndarray, truth: np.ndarray, ridge: float = 1e-4
+    joints: np.ndarray,
+    features: np.ndarray,
+    truth: np.ndarray,
+    ridge: float = 1e-4,
+    huber: float | None = HUBER_K,
 ) -> BodyCorrection:
-    """Least squares of the body-frame errors on the features.
+    """Least squares of the body-frame errors on the features, made robust.
 
     joints : (N, 20, 3) placed, features : (N, N_FEATURES), truth : (N, 20, 3); frames with a
     missing feature, frame or joint are skipped.  ``ridge`` (relative to the mean square of
     each feature) keeps collinear features (scales that grow together) from cancelling.
+    ``huber``: iteratively reweighted, each frame's weight min(1, huber * s / |residual|)
+    with s the residuals' robust scale (1.4826 x their median length), so one body unlike
+    the others (a muscular heavy man whose joints sit 5 cm off) does not pull the fit for
+    every other body; None: plain least squares.  The fitted frames' feature range bounds
+    the correction (``BodyCorrection.feature_range``).
     """
     rows: dict[Joint, tuple[list[np.ndarray], list[np.ndarray]]] = {
         j: ([], []) for j in FITTED_JOINTS
     }
+    used: list[np.ndarray] = []
     mirror = np.array([-1.0, 1.0, 1.0])
     for placed, feats, true in zip(joints, features, truth, strict=True):
         frame = body_frame(placed)
         if frame is None or not np.isfinite(feats).all():
             continue
+        used.append(feats)
         for joint in CORRECTED_JOINTS:
             if not np.isfinite(placed[joint]).all():
                 continue
@@ -245,13 +277,34 @@ def fit_correction(
         if len(x) < 2 * N_FEATURES:
             coefficients.append(np.zeros((3, N_FEATURES)))
             continue
-        penalty = ridge * np.diag(np.mean(x * x, axis=0)) * len(x)
-        penalty[0, 0] = 0.0  # the constant term is not shrunk
-        solution = np.linalg.solve(x.T @ x + penalty, x.T @ y)  # (N_FEATURES, 3)
-        coefficients.append(solution.T)
+        coefficients.append(_robust_solve(x, y, ridge, huber).T)
+    feature_range = None
+    if used:
+        measured = np.array(used)
+        feature_range = (
+            tuple(round(float(v), 5) for v in measured.min(axis=0)),
+            tuple(round(float(v), 5) for v in measured.max(axis=0)),
+        )
     return BodyCorrection(
-        tuple(tuple(tuple(round(float(v), 5) for v in row) for row in c) for c in coefficients)
+        tuple(tuple(tuple(round(float(v), 5) for v in row) for row in c) for c in coefficients),
+        feature_range,
     )
+
+
+def _robust_solve(x: np.ndarray, y: np.ndarray, ridge: float, huber: float | None) -> np.ndarray:
+    """x : (N, F), y : (N, 3) -> (F, 3): ridge least squares, Huber-reweighted per row."""
+    penalty = ridge * np.diag(np.mean(x * x, axis=0)) * len(x)
+    penalty[0, 0] = 0.0  # the constant term is not shrunk
+    weights = np.ones(len(x))
+    solution = np.linalg.solve(x.T @ x + penalty, x.T @ y)
+    for _ in range(ROBUST_ITERATIONS if huber is not None else 0):
+        assert huber is not None
+        residual = np.linalg.norm(y - x @ solution, axis=1)
+        scale = max(1.4826 * float(np.median(residual)), MIN_RESIDUAL_SCALE_M)
+        weights = np.minimum(1.0, huber * scale / np.maximum(residual, 1e-12))
+        weighted = x * weights[:, None]
+        solution = np.linalg.solve(weighted.T @ x + penalty * weights.mean(), weighted.T @ y)
+    return np.asarray(solution)
 
 
 def sequence_features(features: np.ndarray) -> np.ndarray:
@@ -287,242 +340,275 @@ DEFAULT_BODY_CORRECTION = BodyCorrection(
     (
         (
             (
-                0.00667,
-                0.04634,
-                -0.02702,
-                -0.04382,
-                0.00968,
-                -0.03876,
-                0.04048,
-                0.06245,
-                0.07203,
-                0.00138,
-                0.01348,
-                -0.03238,
-                -0.00226,
+                0.00349,
+                0.03578,
+                -0.02023,
+                -0.02371,
+                0.01454,
+                -0.04171,
+                0.04941,
+                0.05583,
+                0.04512,
+                -0.0171,
+                0.03917,
+                -0.04028,
+                0.01186,
             ),
             (
-                0.01695,
-                -0.08782,
-                -0.0048,
-                0.09538,
-                -0.41033,
-                0.10658,
-                0.13289,
-                0.25806,
-                0.14013,
-                0.0212,
-                -0.17879,
-                0.77251,
-                -0.06786,
+                0.01512,
+                -0.06899,
+                -0.01163,
+                0.09158,
+                -0.46596,
+                0.09584,
+                0.10913,
+                0.40641,
+                0.17822,
+                0.0217,
+                -0.17431,
+                0.85399,
+                -0.11657,
             ),
             (
-                0.02211,
-                -0.09588,
-                0.03803,
-                0.23724,
-                -0.0336,
-                0.00551,
-                -0.0685,
-                -0.20867,
-                0.08198,
-                0.02426,
-                0.70557,
-                -0.11976,
-                -0.06445,
+                0.02255,
+                -0.08964,
+                0.03172,
+                0.23415,
+                -0.01721,
+                0.0131,
+                -0.05112,
+                -0.27287,
+                0.08907,
+                0.01699,
+                0.70705,
+                -0.14868,
+                -0.04096,
             ),
         ),
         (
             (
-                -0.00101,
-                0.05872,
-                -0.03692,
-                -0.01594,
-                0.01016,
-                -0.07549,
-                0.0862,
-                0.10334,
-                0.07395,
-                -0.03996,
-                0.04569,
-                -0.00905,
-                0.14201,
+                -0.00309,
+                0.04619,
+                -0.02763,
+                -0.0138,
+                0.01179,
+                -0.08975,
+                0.09458,
+                0.13157,
+                0.0531,
+                -0.04903,
+                0.05298,
+                -0.00091,
+                0.1575,
             ),
             (
-                -0.02725,
-                -0.15325,
-                0.03569,
-                0.07206,
-                -0.25233,
-                -0.11628,
-                0.34261,
-                0.03039,
-                0.20627,
-                -0.04188,
-                -0.18075,
-                0.5041,
-                0.56255,
+                -0.01893,
+                -0.11423,
+                0.00862,
+                0.05883,
+                -0.22675,
+                -0.03385,
+                0.28642,
+                0.07552,
+                0.21999,
+                -0.06882,
+                -0.08113,
+                0.4117,
+                0.52468,
             ),
             (
-                0.03718,
-                0.03361,
-                -0.03117,
-                0.02392,
-                -0.19056,
-                0.2501,
-                -0.16792,
-                0.33221,
-                0.07471,
-                -0.21677,
-                0.56755,
-                0.20951,
-                -0.07453,
+                0.03633,
+                0.0372,
+                -0.03172,
+                0.01246,
+                -0.18612,
+                0.24461,
+                -0.16915,
+                0.31914,
+                0.08884,
+                -0.20755,
+                0.55373,
+                0.20398,
+                -0.07771,
             ),
         ),
         (
             (
-                -0.00419,
-                0.03848,
-                -0.01484,
-                0.00774,
-                0.02322,
-                -0.08099,
-                0.03807,
-                0.04436,
-                -0.01413,
-                0.00922,
-                -0.05746,
-                -0.04947,
-                0.02253,
+                -0.00047,
+                0.03737,
+                -0.01702,
+                0.00357,
+                0.02638,
+                -0.07602,
+                0.04258,
+                0.04246,
+                -0.01541,
+                0.01475,
+                -0.05725,
+                -0.05578,
+                0.02295,
             ),
             (
-                0.04016,
-                -0.07981,
-                0.0265,
-                -0.00971,
-                0.03371,
-                0.20969,
-                -0.23866,
-                0.06645,
-                -0.19164,
-                0.13416,
-                0.05082,
-                -0.10207,
-                0.20717,
+                0.02943,
+                -0.03987,
+                0.00534,
+                0.01522,
+                0.00623,
+                0.1114,
+                -0.09565,
+                0.08438,
+                -0.13514,
+                0.13912,
+                0.04984,
+                -0.08998,
+                0.08646,
             ),
             (
-                -0.03189,
-                -0.03381,
-                0.04666,
-                -0.1176,
-                -0.23217,
-                0.30758,
-                -0.2278,
-                0.12817,
-                0.09015,
-                -0.28898,
-                0.08732,
-                0.47762,
-                -0.05116,
+                -0.03358,
+                -0.00573,
+                0.02875,
+                -0.10056,
+                -0.2438,
+                0.27211,
+                -0.17058,
+                0.11321,
+                0.12311,
+                -0.28244,
+                0.08618,
+                0.47471,
+                -0.09504,
             ),
         ),
         (
             (
-                -0.02226,
-                -0.04029,
-                0.02502,
-                0.11059,
-                -0.04254,
-                -0.14117,
-                0.11862,
-                0.01142,
-                0.01397,
-                -0.02253,
-                0.01044,
-                0.05551,
-                -0.00067,
+                -0.01344,
+                -0.02428,
+                0.00946,
+                0.10893,
+                -0.0113,
+                -0.12708,
+                0.12287,
+                -0.06287,
+                0.00726,
+                -0.00392,
+                0.0119,
+                -0.00083,
+                0.01691,
             ),
             (
-                0.05653,
-                0.04081,
-                -0.03351,
-                -0.17266,
-                -0.02795,
-                0.35176,
-                -0.42998,
-                0.39139,
-                -0.18933,
-                -0.22012,
-                -0.06343,
-                0.18799,
-                0.36792,
+                0.04964,
+                0.11306,
+                -0.07907,
+                -0.15156,
+                -0.07154,
+                0.20237,
+                -0.14751,
+                0.43256,
+                -0.08949,
+                -0.21456,
+                -0.02901,
+                0.18176,
+                0.12431,
             ),
             (
-                -0.03059,
-                0.18562,
-                -0.08322,
-                0.00827,
-                -0.15518,
-                -0.29934,
-                0.50469,
-                0.0929,
-                0.14075,
-                -0.1186,
-                0.03297,
-                0.16423,
-                -0.42103,
+                -0.02232,
+                0.10567,
+                -0.03142,
+                -0.01404,
+                -0.09528,
+                -0.13367,
+                0.16405,
+                0.0722,
+                0.01437,
+                -0.13508,
+                -0.01338,
+                0.16033,
+                -0.12796,
             ),
         ),
         (
             (
-                -0.00529,
-                0.0744,
-                0.01651,
-                0.0294,
-                -0.02734,
-                0.07241,
-                -0.00834,
-                -0.17089,
-                -0.46403,
-                -0.00061,
-                0.05266,
-                0.01906,
-                -0.0186,
+                -0.00696,
+                0.07126,
+                0.01644,
+                0.02715,
+                -0.02951,
+                0.08594,
+                0.00206,
+                -0.22495,
+                -0.45263,
+                0.00209,
+                0.0428,
+                0.02893,
+                -0.01707,
             ),
             (
-                0.01009,
-                -0.08419,
-                -0.00769,
-                0.14247,
-                -0.37465,
-                0.07972,
-                0.13136,
-                0.08265,
-                0.15643,
-                0.07913,
-                -0.17115,
-                0.7278,
-                -0.01444,
+                0.01218,
+                -0.07196,
+                -0.01258,
+                0.12089,
+                -0.39453,
+                0.07952,
+                0.09448,
+                0.21244,
+                0.18738,
+                0.06955,
+                -0.16839,
+                0.75737,
+                -0.03096,
             ),
             (
-                0.03045,
-                -0.14352,
-                0.08429,
-                0.13088,
-                0.04142,
-                -0.07525,
-                -0.12622,
-                0.2053,
-                -0.04688,
-                0.03135,
-                0.73132,
-                -0.21917,
-                -0.05705,
+                0.0312,
+                -0.13714,
+                0.08196,
+                0.10544,
+                0.02948,
+                -0.07396,
+                -0.14426,
+                0.28446,
+                -0.01584,
+                0.02598,
+                0.72941,
+                -0.19711,
+                -0.06941,
             ),
         ),
-    )
+    ),
+    feature_range=(
+        (
+            1.0,
+            0.83013,
+            1.61153,
+            0.2428,
+            0.11127,
+            0.18601,
+            0.16409,
+            0.03441,
+            0.06512,
+            -0.04309,
+            -0.146,
+            -0.02271,
+            -0.01489,
+        ),
+        (
+            1.0,
+            1.17681,
+            2.19153,
+            0.48644,
+            0.65793,
+            0.44258,
+            0.36312,
+            0.11453,
+            0.30403,
+            0.14615,
+            0.00194,
+            0.26974,
+            0.10936,
+        ),
+    ),
 )
 """Fitted on every cell of the protocol (15 MakeHuman bodies x 9 motions, 5 frames each at
-30 fps: ``benchmarks/bench_skeleton.py --protocol --fit-all``); the figures quoted for it are
-leave-one-shape-out and leave-one-motion-out refits of the same least squares.  The acceptance
-tests' four ``BODY_SHAPES`` are not among the fitted bodies."""
+30 fps, the default placement: ``benchmarks/bench_skeleton.py --protocol --fit-all``), Huber-
+reweighted, with the fitted frames' feature range; the figures quoted for it are
+leave-one-shape-out and leave-one-motion-out refits of the same fit.  The acceptance tests'
+four ``BODY_SHAPES`` are not among the fitted bodies."""
