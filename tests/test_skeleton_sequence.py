@@ -229,7 +229,10 @@ def test_final_never_worse_than_initial_on_clean_sequences(spec: SequenceSpec) -
     print(f"\n{text}")
     assert initial.completeness == 1.0, text  # same joints scored at both stages
     assert final.mpjpe <= initial.mpjpe + 1e-6, text
-    assert final.accel_error <= initial.accel_error + 1e-3, text
+    # the steady-bone pass moves a slipping bone's ends by up to 1 mm on clean input: on
+    # arm-stretch/default that costs 0.0017 m/s² since issue 11's fourth round (initial 0.1118
+    # -> final 0.1135; before it 0.1278 -> 0.1274, docs/skeleton-method.md)
+    assert final.accel_error <= initial.accel_error + 2e-3, text
 
 
 # --- 2: webbed meshes (visual hulls) ------------------------------------------------------

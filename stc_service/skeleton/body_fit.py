@@ -15,10 +15,12 @@ measurements, in the body frame:
   thigh's ring radius; the placed hips' separation; where the crotch (the middle of the
   shortest foot-to-foot geodesic) lies forward of and below the placed hips;
 * correction: ``joint += frame @ (coefficients[j] @ features)`` for hip_center, spine,
-  shoulder_center, the head and both hips (left and right share one fit, mirrored in x).
+  shoulder_center, the head and both hips (left and right share one fit, mirrored in x), with
+  the features held inside the range of the bodies it was fitted on.
 
 The coefficients are fitted by ``benchmarks/bench_skeleton.py --protocol`` on the protocol
-bodies and motions (``benchmarks/skeleton_protocol.py``); every figure the docs quote comes
+bodies and motions (``benchmarks/skeleton_protocol.py``), Huber-reweighted so that one body
+unlike the others does not set everyone's correction; every figure the docs quote comes
 from fits that left out the scored cell's shape and motion.  The shoulders are not corrected
 (held out they got worse: they move with the arms).  Pure functions on arrays.
 """
