@@ -34,6 +34,7 @@ from pydantic import Field, NonNegativeInt, PositiveInt
 from stc_service.reconstruction.calib import CameraCalib
 from stc_service.reconstruction.hull import SilhouetteView, VolumeBox
 from stc_service.reconstruction.parallel import map_ordered
+from stc_service.reconstruction.plates import derived_once
 from stc_service.reconstruction.shadow import (
     FloorShadow,
     FloorShadowParams,
@@ -220,7 +221,8 @@ def coarse_to_fine_silhouettes(
     def pyramid(cam: CameraCalib) -> tuple[np.ndarray, np.ndarray, float, float]:
         """The coarse image and plate, the fine and the coarse noise scale."""
         image, plate = images[cam.id], backgrounds[cam.id]
-        small, small_plate = shrink(image, f), shrink(plate, f)
+        # the plates are the take's: their coarse level is made once (``plates.py``)
+        small, small_plate = shrink(image, f), derived_once(plate, f, lambda p: shrink(p, f))
         if not adapt_noise:
             return small, small_plate, 1.0, 1.0
         fine = noise_scale(image, plate, params.noise_step)

@@ -17,7 +17,7 @@ seen by fewer than ``min_views`` cameras (outside their fields of view) counts a
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Annotated
 
@@ -28,6 +28,7 @@ from scipy import ndimage
 
 from stc_service.reconstruction.calib import CameraCalib
 from stc_service.reconstruction.errors import FailureReason, ReconstructionError
+from stc_service.reconstruction.lattice import Lattice, ProjectedLattice, projected
 from stc_service.reconstruction.parallel import chunk_bounds, map_ordered
 from stc_service.reconstruction.sampling import bilinear_columns
 
@@ -163,29 +164,128 @@ def hull_values(
     returns : (N,) float32, metres (> 0 inside); ``-1000`` where too few cameras see the point
     """
     out = np.empty(len(points), dtype=np.float32)
-    k = min(max_missed, len(views) - 1)
 
     def evaluate(bounds: tuple[int, int]) -> None:
         start, stop = bounds
         chunk = np.asarray(points[start:stop], dtype=np.float32)
-        if k <= 1:  # the hull's own tolerance: running minima, no (views, points) table
-            value, seen = _running_minimum(chunk, views, second=k == 1)
-        else:
-            value, seen = _kth_smallest(chunk, views, k)
-        out[start:stop] = np.where(seen >= min_views, value, _OUTSIDE)
+        out[start:stop] = _field(
+            lambda row: views[row].camera.project_columns(chunk),
+            len(chunk),
+            views,
+            max_missed,
+            min_views,
+        )
 
     map_ordered(evaluate, chunk_bounds(len(points), _CHUNK, threads), threads)
     return out
 
 
+def lattice_values(
+    lattice: Lattice,
+    flat: np.ndarray | None,
+    views: Sequence[SilhouetteView],
+    max_missed: int,
+    min_views: int,
+    threads: int = 1,
+) -> np.ndarray:
+    """:func:`hull_values` at centres of a fixed grid, from projections kept across frames
+    (``lattice.py``): the same values.
+
+    flat : (N,) int64 C-order cells of ``lattice`` (``Lattice.flat``); None = every cell
+    returns : (N,) float32, metres (> 0 inside); ``-1000`` where too few cameras see the point
+    """
+    tables = [projected(view.camera, lattice) for view in views]
+    count = lattice.count if flat is None else len(flat)
+    out = np.empty(count, dtype=np.float32)
+
+    def evaluate(bounds: tuple[int, int]) -> None:
+        start, stop = bounds
+        at = slice(start, stop) if flat is None else flat[start:stop]
+        out[start:stop] = _field(
+            lambda row: _kept_columns(tables[row], at), stop - start, views, max_missed, min_views
+        )
+
+    map_ordered(evaluate, chunk_bounds(count, _CHUNK, threads), threads)
+    return out
+
+
+def lattice_inside(
+    lattice: Lattice,
+    flat: np.ndarray | None,
+    views: Sequence[SilhouetteView],
+    max_missed: int,
+    min_views: int,
+    threads: int = 1,
+) -> np.ndarray:
+    """``lattice_values(...) > 0`` from the silhouettes' sides alone: (N,) bool.
+
+    The k-th smallest distance (k = ``max_missed``, the views that do not see a point
+    counting as +inf) is > 0 exactly when at most k of the views that see the point have
+    it on or outside their outline; a view's side is the sign of its pixel distance (the
+    depth scale is positive). So no distances in metres, no (views, points) table, no
+    partition.
+    """
+    tables = [projected(view.camera, lattice, need_depth=False) for view in views]
+    count = lattice.count if flat is None else len(flat)
+    out = np.empty(count, dtype=bool)
+    k = min(max_missed, len(views) - 1)
+
+    def evaluate(bounds: tuple[int, int]) -> None:
+        start, stop = bounds
+        at = slice(start, stop) if flat is None else flat[start:stop]
+        n = stop - start
+        outside = np.zeros(n, dtype=np.int32)
+        seen = np.zeros(n, dtype=np.int32)
+        for view, table in zip(views, tables, strict=True):
+            u, v, valid = table.u[at], table.v[at], table.valid[at]
+            if n and valid.all():
+                outside += view.sample_columns(u, v) <= 0
+                seen += 1
+                continue
+            index = np.flatnonzero(valid)
+            if len(index):
+                outside[index] += view.sample_columns(u[index], v[index]) <= 0
+                seen[index] += 1
+        out[start:stop] = (seen >= min_views) & (outside <= k)
+
+    map_ordered(evaluate, chunk_bounds(count, _CHUNK, threads), threads)
+    return out
+
+
+Columns = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+"""u (N,), v (N,), depth (N,), valid (N,) of points in one camera."""
+
+
+def _kept_columns(table: ProjectedLattice, at: slice | np.ndarray) -> Columns:
+    assert table.depth is not None
+    return table.u[at], table.v[at], table.depth[at], table.valid[at]
+
+
+def _field(
+    project: Callable[[int], Columns],
+    n: int,
+    views: Sequence[SilhouetteView],
+    max_missed: int,
+    min_views: int,
+) -> np.ndarray:
+    """The hull field of ``n`` points whose projection into ``views[row]`` is
+    ``project(row)``: (n,) float32."""
+    k = min(max_missed, len(views) - 1)
+    if k <= 1:  # the hull's own tolerance: running minima, no (views, points) table
+        value, seen = _running_minimum(project, n, views, second=k == 1)
+    else:
+        value, seen = _kth_smallest(project, n, views, k)
+    return np.where(seen >= min_views, value, _OUTSIDE)
+
+
 def _metric_distances(
-    chunk: np.ndarray, view: SilhouetteView
+    columns: Columns, view: SilhouetteView
 ) -> tuple[np.ndarray | slice, np.ndarray] | None:
     """(the points ``view`` sees: indices, or ``slice(None)`` when it sees them all; their
     signed distances in metres) or None when it sees none."""
     cam = view.camera
-    u, v, depth, valid = cam.project_columns(chunk)
-    if len(chunk) and valid.all():  # the usual case in a studio: no gathers, no scatters
+    u, v, depth, valid = columns
+    if len(u) and valid.all():  # the usual case in a studio: no gathers, no scatters
         return slice(None), view.sample_columns(u, v) * depth * np.float32(1.0 / cam.focal)
     index = np.flatnonzero(valid)
     if len(index) == 0:
@@ -195,16 +295,16 @@ def _metric_distances(
 
 
 def _running_minimum(
-    chunk: np.ndarray, views: Sequence[SilhouetteView], second: bool
+    project: Callable[[int], Columns], n: int, views: Sequence[SilhouetteView], second: bool
 ) -> tuple[np.ndarray, np.ndarray]:
     """The smallest distance over the views that see each point (``second``: the second
     smallest, k = 1, the same value ``np.partition`` picks), kept as the views go by; and
     how many views see each point."""
-    low = np.full(len(chunk), np.inf, dtype=np.float32)
-    next_low = np.full(len(chunk), np.inf, dtype=np.float32) if second else None
-    seen = np.zeros(len(chunk), dtype=np.int32)
-    for view in views:
-        got = _metric_distances(chunk, view)
+    low = np.full(n, np.inf, dtype=np.float32)
+    next_low = np.full(n, np.inf, dtype=np.float32) if second else None
+    seen = np.zeros(n, dtype=np.int32)
+    for row, view in enumerate(views):
+        got = _metric_distances(project(row), view)
         if got is None:
             continue
         index, d = got
@@ -217,13 +317,13 @@ def _running_minimum(
 
 
 def _kth_smallest(
-    chunk: np.ndarray, views: Sequence[SilhouetteView], k: int
+    project: Callable[[int], Columns], n: int, views: Sequence[SilhouetteView], k: int
 ) -> tuple[np.ndarray, np.ndarray]:
     """The k-th smallest distance (0-based) through a (views, points) table, and how many
     views see each point."""
-    per_view = np.full((len(views), len(chunk)), np.inf, dtype=np.float32)
+    per_view = np.full((len(views), n), np.inf, dtype=np.float32)
     for row, view in enumerate(views):
-        got = _metric_distances(chunk, view)
+        got = _metric_distances(project(row), view)
         if got is not None:
             index, d = got
             per_view[row, index] = d
@@ -248,26 +348,39 @@ def inside_grid(
     ``levels`` > 1 evaluates coarse to fine, as :func:`visual_hull` does: a cell of a
     coarser grid whose value exceeds ``margin`` times its half-diagonal is all inside or
     all outside and is not evaluated further (the same answer wherever the field is
-    1-Lipschitz), so only the cells near the surface reach the given grid.
+    1-Lipschitz), so only the cells near the surface reach the given grid. The grids are
+    fixed by ``lo``, so their projections are kept across frames (``lattice.py``), and
+    the given grid's cells are decided by their sides alone (:func:`lattice_inside`).
     """
     shape = (int(shape[0]), int(shape[1]), int(shape[2]))
-    factor = 2 ** max(levels - 1, 0)
-    coarse_size = size * factor
-    coarse_shape = tuple(-(-n // factor) for n in shape)
-    index = np.indices(coarse_shape).reshape(3, -1).T
-    values = hull_values(
-        _grid_centres(lo, coarse_size, index), views, max_missed, min_views, threads
-    ).reshape(coarse_shape)
-    cell = coarse_size
-    for _ in range(max(levels - 1, 0)):
+    steps = max(levels - 1, 0)
+    factor = 2**steps
+    cell = size * factor
+    level_shape = tuple(-(-n // factor) for n in shape)
+    lattice = Lattice.of(lo, cell, level_shape)
+    if steps == 0:
+        inside = lattice_inside(lattice, None, views, max_missed, min_views, threads)
+        return inside.reshape(level_shape)[: shape[0], : shape[1], : shape[2]]
+    values = lattice_values(lattice, None, views, max_missed, min_views, threads)
+    values = values.reshape(level_shape)
+    for step in range(steps):
         boundary = np.abs(values) <= margin * cell * np.sqrt(3.0) / 2.0
         cell /= 2.0
+        level_shape = tuple(2 * n for n in level_shape)
+        lattice = Lattice.of(lo, cell, level_shape)
+        refine = lattice.flat(np.argwhere(_upsample(boundary)))
+        if step == steps - 1:
+            break
         values = _upsample(values)
-        refine = np.argwhere(_upsample(boundary))
-        values[tuple(refine.T)] = hull_values(
-            _grid_centres(lo, cell, refine), views, max_missed, min_views, threads
+        values.reshape(-1)[refine] = lattice_values(
+            lattice, refine, views, max_missed, min_views, threads
         )
-    return values[: shape[0], : shape[1], : shape[2]] > 0
+    # the given grid: only the sign is asked
+    inside = _upsample(values) > 0
+    inside.reshape(-1)[refine] = lattice_inside(
+        lattice, refine, views, max_missed, min_views, threads
+    )
+    return inside[: shape[0], : shape[1], : shape[2]]
 
 
 def _grid_centres(corner: np.ndarray, size: float, index: np.ndarray) -> np.ndarray:
@@ -317,9 +430,10 @@ def visual_hull(
     size = params.voxel_size * 2 ** (params.levels - 1)
     shape = np.maximum(np.ceil((hi - lo) / size).astype(int), 1)
     corner = lo.copy()
-    index = np.indices(tuple(shape)).reshape(3, -1).T
-    values = hull_values(
-        _grid_centres(corner, size, index),
+    # the coarsest grid hangs from the volume's corner: its projections are kept
+    values = lattice_values(
+        Lattice.of(corner, size, tuple(shape)),
+        None,
         views,
         params.max_missed_views,
         params.min_views,
