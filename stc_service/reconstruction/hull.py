@@ -328,7 +328,10 @@ def _kth_smallest(
             index, d = got
             per_view[row, index] = d
     seen = np.isfinite(per_view).sum(axis=0)
-    return np.partition(per_view, k, axis=0)[k], seen
+    # along contiguous rows: the transposed copy and the partition cost half the partition
+    # down the columns
+    per_point = np.ascontiguousarray(per_view.T)
+    return np.partition(per_point, k, axis=1)[:, k], seen
 
 
 def inside_grid(
