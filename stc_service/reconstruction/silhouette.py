@@ -165,8 +165,19 @@ def foreground_score(
     returns : (H, W) float32, grey levels
     """
     params = params or SilhouetteParams()
-    img = _blur(as_rgb_float(image, "image"), params.blur_sigma_px)
-    bg = _blur(as_rgb_float(background, "background"), params.blur_sigma_px)
+    floats = as_rgb_float(image, "image"), as_rgb_float(background, "background")
+    return _score_of_floats(*floats, params, shadow_allowed)
+
+
+def _score_of_floats(
+    image: np.ndarray,
+    background: np.ndarray,
+    params: SilhouetteParams,
+    shadow_allowed: np.ndarray | None,
+) -> np.ndarray:
+    """:func:`foreground_score` of (H, W, 3) float32 grey levels (not written to)."""
+    img = _blur(image, params.blur_sigma_px)
+    bg = _blur(background, params.blur_sigma_px)
     if img.shape != bg.shape:
         raise SilhouetteError(
             f"image {img.shape[:2]} and clean plate {bg.shape[:2]} differ in size"
@@ -312,8 +323,9 @@ def silhouette(
         return full
     image, background = image[region], background[region]
     allowed = None if shadow_allowed is None else shadow_allowed[region]
-    smooth = foreground_score(image, background, params, allowed)
-    sharp = foreground_score(image, background, replace(params, blur_sigma_px=0.0), allowed)
+    floats = as_rgb_float(image, "image"), as_rgb_float(background, "background")
+    smooth = _score_of_floats(*floats, params, allowed)
+    sharp = _score_of_floats(*floats, replace(params, blur_sigma_px=0.0), allowed)
     # a finger one pixel wide is diluted by the blur: it counts where it stands out sharply
     weak = (smooth > params.low_threshold) | (sharp > params.sharp_strong_threshold)
     mask = _hysteresis(weak, smooth > params.high_threshold)
