@@ -194,9 +194,13 @@ def _score_of_floats(
     if np.count_nonzero(shadow_like) > SPARSE_SHADOW_FRACTION * shadow_like.size:
         chroma_vec = img - ratio[:, :, None] * bg
         return np.where(shadow_like, np.sqrt(channel_dot(chroma_vec, chroma_vec)), score)
-    at = np.nonzero(shadow_like)
-    chroma_vec = img[at] - ratio[at][:, None] * bg[at]
-    score[at] = np.sqrt(channel_dot(chroma_vec, chroma_vec))
+    # flat positions and np.take on rows of pixels: several times the 2-D tuple index
+    at = np.flatnonzero(shadow_like)
+    pixels = img.shape[0] * img.shape[1]
+    chroma_vec = np.take(img.reshape(pixels, -1), at, axis=0) - np.take(ratio, at)[:, None] * (
+        np.take(bg.reshape(pixels, -1), at, axis=0)
+    )
+    score.reshape(-1)[at] = np.sqrt(channel_dot(chroma_vec, chroma_vec))
     return score
 
 
