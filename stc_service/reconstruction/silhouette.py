@@ -218,7 +218,7 @@ def _hysteresis(weak: np.ndarray, strong: np.ndarray) -> np.ndarray:
     # few times numpy's boolean and fancy indexing of a 2-D image
     keep[np.take(labels, np.flatnonzero(strong & weak))] = True
     keep[0] = False
-    return np.take(keep, labels)
+    return np.take(keep, np.asarray(labels, dtype=np.int32))
 
 
 def _fill_small_holes(mask: np.ndarray, max_area: int) -> np.ndarray:
@@ -235,7 +235,7 @@ def _fill_small_holes(mask: np.ndarray, max_area: int) -> np.ndarray:
     touches = (x == 0) | (y == 0) | (x + bw == w) | (y + bh == h)
     fill = small & ~touches
     fill[0] = False  # label 0 is the foreground itself
-    return mask | np.take(fill, labels)
+    return mask | np.take(fill, np.asarray(labels, dtype=np.int32))
 
 
 def _drop_specks(mask: np.ndarray, min_fraction: float) -> np.ndarray:
@@ -246,7 +246,7 @@ def _drop_specks(mask: np.ndarray, min_fraction: float) -> np.ndarray:
         return mask
     areas = stats[1:, cv2.CC_STAT_AREA]
     keep = np.concatenate([[False], areas >= min_fraction * areas.max()])
-    return np.take(keep, labels)
+    return np.take(keep, np.asarray(labels, dtype=np.int32))
 
 
 def clean_mask(mask: np.ndarray, params: SilhouetteParams | None = None) -> np.ndarray:
