@@ -141,7 +141,10 @@ def channel_dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     and ``np.einsum`` (bit for bit), without a reduction over an axis of three, which
     costs several times as much on a full-resolution image.
     """
-    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
+    products = a * b  # one contiguous pass; the same products, summed in the same order
+    out = products[..., 0] + products[..., 1]
+    out += products[..., 2]
+    return out
 
 
 def _blur(image: np.ndarray, sigma: float) -> np.ndarray:
