@@ -178,3 +178,21 @@ def test_every_embedded_worker_runs_opencv_on_one_thread(queue: WorkerQueue) -> 
     # a worker runs one frame per core: OpenCV's own pool on top cost 10 % more CPU
     threads = queue.client.run(_opencv_threads)
     assert len(threads) == 2 and set(threads.values()) == {1}
+
+
+def _page_faults_of_temporaries(count: int = 50, megabytes: int = 4) -> int:
+    """Minor page faults while ``count`` arrays of ``megabytes`` are made, filled and freed."""
+    import resource
+
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    for _ in range(count):
+        np.ones(megabytes * 2**20 // 8)
+    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before
+
+
+def test_every_embedded_worker_reuses_the_memory_of_its_temporaries(queue: WorkerQueue) -> None:
+    # with Dask's fixed malloc trim threshold every 4 MB temporary was mapped anew: 1024
+    # faults each (50 x 1024 here); glibc's own thresholds reuse the freed block
+    faults = queue.client.run(_page_faults_of_temporaries)
+    pages = 4 * 2**20 // 4096
+    assert len(faults) == 2 and all(f < 5 * pages for f in faults.values()), faults

@@ -49,10 +49,16 @@ def single_threaded_kernels() -> dict[str, int]:
     OpenMP thread) and one OpenCV thread. A worker runs one frame per core; OpenCV's own
     pool of one thread per core on top of it kept both cores' workers waiting on each
     other's threads (docs/performance.md: 10 % more CPU per frame with two OpenCV threads
-    in one process, measured on the fast path)."""
+    in one process, measured on the fast path).
+
+    Dask's ``MALLOC_TRIM_THRESHOLD_`` is left out: setting it fixes glibc's thresholds, so
+    every array over 128 kB is mapped and unmapped anew and each temporary pays for fresh
+    zeroed pages. A full-resolution frame on the fast path cost a worker 8-10 CPU seconds
+    with it and 3.5-3.9 without, as in a plain process (docs/performance.md)."""
     import dask
 
     environ = dict(dask.config.get("distributed.nanny.pre-spawn-environ", {}))
+    environ.pop("MALLOC_TRIM_THRESHOLD_", None)
     return {**environ, "OPENCV_FOR_THREADS_NUM": 1}
 
 
