@@ -141,7 +141,10 @@ def channel_dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     and ``np.einsum`` (bit for bit), without a reduction over an axis of three, which
     costs several times as much on a full-resolution image.
     """
-    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
+    products = a * b  # one contiguous pass; the same products, summed in the same order
+    out = products[..., 0] + products[..., 1]
+    out += products[..., 2]
+    return out
 
 
 def _blur(image: np.ndarray, sigma: float) -> np.ndarray:
@@ -165,8 +168,19 @@ def foreground_score(
     returns : (H, W) float32, grey levels
     """
     params = params or SilhouetteParams()
-    img = _blur(as_rgb_float(image, "image"), params.blur_sigma_px)
-    bg = _blur(as_rgb_float(background, "background"), params.blur_sigma_px)
+    floats = as_rgb_float(image, "image"), as_rgb_float(background, "background")
+    return _score_of_floats(*floats, params, shadow_allowed)
+
+
+def _score_of_floats(
+    image: np.ndarray,
+    background: np.ndarray,
+    params: SilhouetteParams,
+    shadow_allowed: np.ndarray | None,
+) -> np.ndarray:
+    """:func:`foreground_score` of (H, W, 3) float32 grey levels (not written to)."""
+    img = _blur(image, params.blur_sigma_px)
+    bg = _blur(background, params.blur_sigma_px)
     if img.shape != bg.shape:
         raise SilhouetteError(
             f"image {img.shape[:2]} and clean plate {bg.shape[:2]} differ in size"
@@ -183,9 +197,13 @@ def foreground_score(
     if np.count_nonzero(shadow_like) > SPARSE_SHADOW_FRACTION * shadow_like.size:
         chroma_vec = img - ratio[:, :, None] * bg
         return np.where(shadow_like, np.sqrt(channel_dot(chroma_vec, chroma_vec)), score)
-    at = np.nonzero(shadow_like)
-    chroma_vec = img[at] - ratio[at][:, None] * bg[at]
-    score[at] = np.sqrt(channel_dot(chroma_vec, chroma_vec))
+    # flat positions and np.take on rows of pixels: several times the 2-D tuple index
+    at = np.flatnonzero(shadow_like)
+    pixels = img.shape[0] * img.shape[1]
+    chroma_vec = np.take(img.reshape(pixels, -1), at, axis=0) - np.take(ratio, at)[:, None] * (
+        np.take(bg.reshape(pixels, -1), at, axis=0)
+    )
+    score.reshape(-1)[at] = np.sqrt(channel_dot(chroma_vec, chroma_vec))
     return score
 
 
@@ -199,9 +217,11 @@ def _hysteresis(weak: np.ndarray, strong: np.ndarray) -> np.ndarray:
     if count <= 1:
         return np.zeros(weak.shape, dtype=bool)
     keep = np.zeros(count, dtype=bool)
-    keep[labels[strong & weak]] = True  # repeated labels: no need to make them unique first
+    # repeated labels: no need to make them unique first; np.take on flat positions is a
+    # few times numpy's boolean and fancy indexing of a 2-D image
+    keep[np.take(labels, np.flatnonzero(strong & weak))] = True
     keep[0] = False
-    return keep[labels]
+    return np.take(keep, np.asarray(labels, dtype=np.int32))
 
 
 def _fill_small_holes(mask: np.ndarray, max_area: int) -> np.ndarray:
@@ -218,7 +238,7 @@ def _fill_small_holes(mask: np.ndarray, max_area: int) -> np.ndarray:
     touches = (x == 0) | (y == 0) | (x + bw == w) | (y + bh == h)
     fill = small & ~touches
     fill[0] = False  # label 0 is the foreground itself
-    return mask | fill[labels]
+    return mask | np.take(fill, np.asarray(labels, dtype=np.int32))
 
 
 def _drop_specks(mask: np.ndarray, min_fraction: float) -> np.ndarray:
@@ -229,7 +249,7 @@ def _drop_specks(mask: np.ndarray, min_fraction: float) -> np.ndarray:
         return mask
     areas = stats[1:, cv2.CC_STAT_AREA]
     keep = np.concatenate([[False], areas >= min_fraction * areas.max()])
-    return keep[labels]
+    return np.take(keep, np.asarray(labels, dtype=np.int32))
 
 
 def clean_mask(mask: np.ndarray, params: SilhouetteParams | None = None) -> np.ndarray:
@@ -312,8 +332,9 @@ def silhouette(
         return full
     image, background = image[region], background[region]
     allowed = None if shadow_allowed is None else shadow_allowed[region]
-    smooth = foreground_score(image, background, params, allowed)
-    sharp = foreground_score(image, background, replace(params, blur_sigma_px=0.0), allowed)
+    floats = as_rgb_float(image, "image"), as_rgb_float(background, "background")
+    smooth = _score_of_floats(*floats, params, allowed)
+    sharp = _score_of_floats(*floats, replace(params, blur_sigma_px=0.0), allowed)
     # a finger one pixel wide is diluted by the blur: it counts where it stands out sharply
     weak = (smooth > params.low_threshold) | (sharp > params.sharp_strong_threshold)
     mask = _hysteresis(weak, smooth > params.high_threshold)
