@@ -152,9 +152,11 @@ def main() -> None:
             rig.prepare_take(args.action)
             if replayed is None:  # the simulator builds its views on the first frame sets
                 _capture(rig, config, Path(tmp) / "warm-up", 2, args.fps, None, args.format)
+            cpu_start = time.process_time()
             without = _capture(
                 rig, config, Path(tmp) / "off", args.frames, args.fps, None, args.format
             )
+            capture_cpu_s = time.process_time() - cpu_start
         with Rig.from_config(config, options) as rig:
             rig.prepare_take(args.action)
             if replayed is None:
@@ -180,6 +182,11 @@ def main() -> None:
 
     print(_line("without preview", without))
     print(_line("with preview", with_preview))
+    print(
+        f"the capture process without the preview: {capture_cpu_s / without.frames_written:.3f}"
+        f" CPU s per frame set, {capture_cpu_s / without.timings['trigger_s']:.2f} of the "
+        f"{os.cpu_count()} cores while it records"
+    )
     rate_off = without.frames_written / without.timings["trigger_s"]
     rate_on = with_preview.frames_written / with_preview.timings["trigger_s"]
     print(f"capture rate with / without preview: {rate_on / rate_off:.3f}")
