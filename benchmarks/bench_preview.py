@@ -98,7 +98,7 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=20)
     parser.add_argument("--fps", type=float, default=15.0)
     parser.add_argument("--scale", type=float, default=0.125, help="render scale of sim-50")
-    parser.add_argument("--width", type=int, default=256, help="preview image width")
+    parser.add_argument("--width", type=int, default=512, help="preview image width")
     parser.add_argument("--nice", type=int, default=19, help="the preview worker's niceness")
     parser.add_argument("--action", default="arm-stretch", help="sim action of the take")
     parser.add_argument("--workers", type=int, default=2, help="preview worker processes")

@@ -91,11 +91,12 @@ class Settings(BaseSettings):
         "(a separate low-priority process; GET /rig/preview, the 'preview' event).",
     )
     preview_width: int = Field(
-        default=256,
+        default=512,
         ge=32,
         le=4096,
         description="Image width the live preview works at (512 separates arms held at the "
-        "sides, but on 2 cores costs the capture its rate: docs/preview.md).",
+        "sides; 256 previews about three times as often, with arms fused to the trunk: "
+        "docs/preview.md).",
     )
     preview_workers: int = Field(
         default=2,

@@ -36,6 +36,10 @@ from stc_service.reconstruction.preview import PreviewParams, preview_size, shri
 
 log = logging.getLogger(__name__)
 START_TIMEOUT_S = 120.0
+ORDER_WAIT_S = 5.0
+"""How long a finished skeleton waits for an older frame set another worker is still
+previewing, so that both are published in frame order instead of the older one dropped
+(a quick-path skeleton takes well under a second)."""
 
 
 @dataclass(frozen=True)
@@ -93,6 +97,8 @@ class _Take:
     """previewed, but another worker had published a newer frame set first"""
     last_published: int = -1
     failures: list[str] = field(default_factory=list)
+    in_flight: set[int] = field(default_factory=set)
+    """trigger indices the workers are previewing now"""
 
 
 class _SharedFrames:
@@ -369,6 +375,8 @@ class LivePreview:
                     take.newest = None
                 if job is not None:
                     self._busy += 1
+                    assert take is not None
+                    take.in_flight.add(job[0].trigger_index)
                 setup = self._setup
             if take is None or job is None:  # warming up, or a new take's rig to set up
                 try:
@@ -386,6 +394,7 @@ class LivePreview:
             finally:
                 with self._cond:
                     self._busy -= 1
+                    take.in_flight.discard(job[0].trigger_index)
                     self._cond.notify_all()
 
     def _preview_one(
@@ -400,6 +409,9 @@ class LivePreview:
             self.last_error = f"{type(exc).__name__}: {exc} (worker exit code {code})"
             time.sleep(0.5)
             return
+        index = frame_set.trigger_index
+        with self._cond:  # an older set another worker is still on goes out first
+            self._cond.wait_for(lambda: min(take.in_flight) >= index, ORDER_WAIT_S)
         # one publisher at a time, checking and publishing together: the skeletons go out in
         # frame order whichever worker finishes first
         with self._publishing:

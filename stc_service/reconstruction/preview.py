@@ -1,8 +1,8 @@
 """A quick skeleton of one frame set, for the live preview while a take is recorded.
 
-The reduced path of the preview (``capture/preview.py``): small images (1/8 of a studio
-camera's width), one colour-difference threshold per pixel (``foreground_score``, shadows
-discounted anywhere), a visual hull on a 2 cm grid read from per-camera pixel look-up
+The reduced path of the preview (``capture/preview.py``): small images (a quarter of a
+studio camera's width), one colour-difference threshold per pixel (``foreground_score``,
+shadows discounted anywhere), a visual hull on a 2 cm grid read from per-camera pixel look-up
 tables that are computed once per rig (coarse-to-fine: 8, 4, 2 cm, each level testing only
 the children of the cells the level above kept), marching cubes on the lightly smoothed
 occupancy, then the same skeleton core as the recorded take (``initial_skeleton``). No
@@ -58,7 +58,7 @@ class PreviewParams:
         boundary; higher: a thinner body, undoing part of ``grow_px``)
     """
 
-    width: Annotated[int, Field(ge=16)] = 256
+    width: Annotated[int, Field(ge=16)] = 512
     voxel_size: PositiveFloat = 0.02
     levels: PositiveInt = 3
     threshold: float = 14.0
