@@ -14,7 +14,9 @@ from __future__ import annotations
 
 import threading
 from collections import OrderedDict
+from collections.abc import Hashable
 from dataclasses import dataclass
+from typing import Generic, Protocol, TypeVar
 
 import numpy as np
 
@@ -83,24 +85,32 @@ def camera_key(cam: CameraCalib) -> tuple[object, ...]:
     return (cam.id, cam.width, cam.height, *(np.ascontiguousarray(a).tobytes() for a in arrays))
 
 
-class _Kept:
-    """Projected lattices by (camera, lattice), least recently used dropped first."""
+class _Sized(Protocol):
+    @property
+    def nbytes(self) -> int: ...
+
+
+_V = TypeVar("_V", bound=_Sized)
+
+
+class KeptByKey(Generic[_V]):
+    """Values by key, at most ``max_bytes`` of them, least recently used dropped first
+    (shared by threads; the floor-shadow grid keeps its own, ``floor_grid.py``)."""
 
     def __init__(self, max_bytes: int) -> None:
         self.max_bytes = max_bytes
-        self.entries: OrderedDict[tuple[object, ...], ProjectedLattice] = OrderedDict()
+        self.entries: OrderedDict[Hashable, _V] = OrderedDict()
         self.bytes = 0
         self.lock = threading.Lock()
 
-    def get(self, key: tuple[object, ...], need_depth: bool) -> ProjectedLattice | None:
+    def get(self, key: Hashable) -> _V | None:
         with self.lock:
             found = self.entries.get(key)
-            if found is None or (need_depth and found.depth is None):
-                return None
-            self.entries.move_to_end(key)
+            if found is not None:
+                self.entries.move_to_end(key)
             return found
 
-    def put(self, key: tuple[object, ...], value: ProjectedLattice) -> None:
+    def put(self, key: Hashable, value: _V) -> None:
         with self.lock:
             old = self.entries.pop(key, None)
             if old is not None:
@@ -119,14 +129,14 @@ class _Kept:
             self.bytes = 0
 
 
-_KEPT = _Kept(MAX_KEPT_BYTES)
+_KEPT: KeptByKey[ProjectedLattice] = KeptByKey(MAX_KEPT_BYTES)
 
 
 def projected(cam: CameraCalib, lattice: Lattice, need_depth: bool = True) -> ProjectedLattice:
     """``cam.project_columns`` of every float32 centre of ``lattice`` (kept across calls)."""
     key = (camera_key(cam), lattice)
-    found = _KEPT.get(key, need_depth)
-    if found is not None:
+    found = _KEPT.get(key)
+    if found is not None and not (need_depth and found.depth is None):
         return found
     n = lattice.count
     u = np.empty(n, np.float32)

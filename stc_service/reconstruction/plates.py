@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import threading
 import weakref
-from collections.abc import Callable
+from collections.abc import Callable, Hashable
 
 import numpy as np
 
@@ -19,7 +19,7 @@ _SAMPLE_STEP = (61, 67)
 """Rows and columns between the pixels that fingerprint a plate (about 600 at 2048x1088)."""
 
 _lock = threading.Lock()
-_kept: dict[tuple[int, int], tuple[weakref.ref[np.ndarray], bytes, np.ndarray]] = {}
+_kept: dict[tuple[int, Hashable], tuple[weakref.ref[np.ndarray], bytes, np.ndarray]] = {}
 
 
 def _fingerprint(plate: np.ndarray) -> bytes:
@@ -27,11 +27,12 @@ def _fingerprint(plate: np.ndarray) -> bytes:
 
 
 def derived_once(
-    plate: np.ndarray, tag: int, derive: Callable[[np.ndarray], np.ndarray]
+    plate: np.ndarray, tag: Hashable, derive: Callable[[np.ndarray], np.ndarray]
 ) -> np.ndarray:
     """``derive(plate)``, kept while ``plate`` lives and its sampled pixels stay the same.
 
-    tag : tells apart what is derived from one plate (e.g. the shrink factor)
+    tag : tells apart what is derived from one plate (the shrink factor; the floor-shadow
+        grid's pixels, ``floor_grid.py``)
     returns : the derived array (read-only: shared by every frame)
     """
     key = (id(plate), tag)
@@ -43,7 +44,7 @@ def derived_once(
     derived = np.asarray(derive(plate))
     derived.flags.writeable = False
 
-    def forget(_: weakref.ref[np.ndarray], key: tuple[int, int] = key) -> None:
+    def forget(_: weakref.ref[np.ndarray], key: tuple[int, Hashable] = key) -> None:
         with _lock:
             entry = _kept.get(key)
             if entry is not None and entry[0]() is None:

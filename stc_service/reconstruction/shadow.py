@@ -32,6 +32,14 @@ from scipy import ndimage
 from stc_service.reconstruction.calib import CameraCalib
 from stc_service.reconstruction.errors import ReconstructionError
 from stc_service.reconstruction.fill import hull_projection
+from stc_service.reconstruction.floor_grid import (
+    FloorPixels,
+    blurred,
+    floor_lattice,
+    floor_pixels,
+    plate_at,
+    sampled,
+)
 from stc_service.reconstruction.hull import (
     HullParams,
     SilhouetteView,
@@ -40,7 +48,7 @@ from stc_service.reconstruction.hull import (
     visual_hull,
 )
 from stc_service.reconstruction.parallel import iter_ordered
-from stc_service.reconstruction.silhouette import as_rgb_float, channel_dot
+from stc_service.reconstruction.silhouette import channel_dot
 
 
 @pydantic.dataclasses.dataclass(frozen=True)
@@ -123,24 +131,6 @@ class FloorShadow:
         return int(self.shadow.sum())
 
 
-def _blurred(image: np.ndarray, sigma: float) -> np.ndarray:
-    img = as_rgb_float(image)
-    return cv2.GaussianBlur(img, (0, 0), sigma) if sigma > 0 else img
-
-
-def _sample(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
-    """Nearest-pixel samples of (H, W, 3) at (N, 2) -> (N, 3)."""
-    return image[_nearest_pixels(image.shape[:2], uv)]
-
-
-def _nearest_pixels(shape: tuple[int, ...], uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(rows (N,), cols (N,)) of the pixels nearest to uv (N, 2), clipped to ``shape``."""
-    h, w = shape[:2]
-    col = np.clip(np.rint(uv[:, 0]).astype(np.intp), 0, w - 1)
-    row = np.clip(np.rint(uv[:, 1]).astype(np.intp), 0, h - 1)
-    return row, col
-
-
 def _colour_model(img: np.ndarray, bg: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Brightness ratio, chroma distortion and full distance of (..., 3) colours."""
     ratio = _ratio(img, bg)
@@ -172,28 +162,24 @@ def floor_shadow(
     threads : the views' votes taken on this many threads (``parallel.py``; the same vote)
     """
     params = params or FloorShadowParams()
-    lo = np.asarray(volume.lo[:2], float) - params.margin
-    hi = np.asarray(volume.hi[:2], float) + params.margin
-    n = np.maximum(np.ceil((hi - lo) / params.cell).astype(int), 1)
-    gx = lo[0] + params.cell * (np.arange(n[0]) + 0.5)
-    gy = lo[1] + params.cell * (np.arange(n[1]) + 0.5)
-    xx, yy = np.meshgrid(gx, gy, indexing="ij")
-    points = np.column_stack([xx.ravel(), yy.ravel(), np.zeros(xx.size)]).astype(np.float32)
-    seen = np.zeros(len(points), np.int32)
-    lit = np.zeros(len(points), np.int32)
-    dark = np.zeros(len(points), np.int32)
+    # the grid and each view's pixels on it are the rig's, the plates' colours there the
+    # take's: both kept across frames (``floor_grid.py``)
+    lattice = floor_lattice(volume, params.margin, params.cell)
+    n = lattice.shape[:2]
+    cells = lattice.count
+    seen = np.zeros(cells, np.int32)
+    lit = np.zeros(cells, np.int32)
+    dark = np.zeros(cells, np.int32)
     ratios: list[np.ndarray] = []
     owners: list[np.ndarray] = []
 
-    def votes(cam: CameraCalib) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """The cells ``cam`` sees (indices), its lit and shadow votes, its ratios."""
+    def votes(cam: CameraCalib) -> tuple[FloorPixels, np.ndarray, np.ndarray, np.ndarray]:
+        """The cells ``cam`` sees, its lit and shadow votes on them, its ratios."""
         s = (noise_scales or {}).get(cam.id, 1.0)
-        uv, _, valid = cam.project(points)
-        index = np.flatnonzero(valid)
-        row, col = _nearest_pixels(images[cam.id].shape, uv[index])
-        flat = row * images[cam.id].shape[1] + col  # np.take on rows: 8x the tuple index
-        img = np.take(_blurred(images[cam.id], params.blur_sigma_px).reshape(-1, 3), flat, 0)
-        bg = np.take(_blurred(plates[cam.id], params.blur_sigma_px).reshape(-1, 3), flat, 0)
+        image = images[cam.id]
+        pixels = floor_pixels(cam, lattice, image.shape)
+        img = sampled(image, pixels.pixels, params.blur_sigma_px)
+        bg = plate_at(plates[cam.id], cam, lattice, image.shape, params.blur_sigma_px)
         ratio, chroma, full = _colour_model(img, bg)
         is_lit = full < params.lit_threshold * s
         is_dark = (
@@ -202,21 +188,25 @@ def floor_shadow(
             & (ratio <= params.max_ratio)
             & (chroma < params.chroma_threshold * s)
         )
-        return index, is_lit, is_dark, ratio
+        return pixels, is_lit, is_dark, ratio
 
     voting = [cam for cam in cameras if cam.id in images and cam.id in plates]
-    for index, is_lit, is_dark, ratio in iter_ordered(votes, voting, threads):
-        seen[index] += 1
-        lit[index] += is_lit
-        dark[index] += is_dark
+    on_grid = np.zeros(cells, bool)
+    for pixels, is_lit, is_dark, ratio in iter_ordered(votes, voting, threads):
+        # whole-grid adds of the views' votes: half the time of adds at their cells
+        seen += pixels.seen
+        on_grid[pixels.cells] = is_lit
+        lit += on_grid
+        on_grid[pixels.cells] = False
+        dark[pixels.cells[is_dark]] += 1
         ratios.append(ratio[is_dark].astype(np.float32))
-        owners.append(index[is_dark])
+        owners.append(pixels.cells[is_dark])
     shadow = (
         (dark >= params.min_votes)
         & (dark >= params.min_vote_fraction * np.maximum(seen, 1))
         & (lit <= params.max_lit_fraction * (lit + dark))
     )
-    ratio_map = np.ones(len(points), np.float32)
+    ratio_map = np.ones(cells, np.float32)
     if owners and shadow.any():
         owner = np.concatenate(owners)
         value = np.concatenate(ratios)
@@ -239,7 +229,7 @@ def floor_shadow(
         ratio_grid = np.where(closed, ratio_grid[ix, iy], 1.0).astype(np.float32)
         shadow_grid = closed
     return FloorShadow(
-        corner=np.array([gx[0], gy[0]]),
+        corner=lattice.centres(np.zeros((1, 3), int))[0, :2],
         cell=params.cell,
         shadow=shadow_grid,
         ratio=ratio_grid,
@@ -304,7 +294,7 @@ def shadow_allowed(
     # so a pixel whose own (unblurred) ratio fits qualifies too
     own = None
     for sigma in (params.blur_sigma_px, 0.0):
-        ratio = _ratio(_blurred(image, sigma), _blurred(plate, sigma))
+        ratio = _ratio(blurred(image, sigma), blurred(plate, sigma))
         within |= (ratio >= floor) & (ratio <= lightest_near + tol)
         own = ratio
     assert own is not None
@@ -391,7 +381,7 @@ def shadow_like(
     """
     params = params or FloorShadowParams()
     ratio, chroma, _ = _colour_model(
-        _blurred(image, params.blur_sigma_px), _blurred(plate, params.blur_sigma_px)
+        blurred(image, params.blur_sigma_px), blurred(plate, params.blur_sigma_px)
     )
     return (
         (ratio >= params.min_ratio)
