@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Annotated
 
 import cv2
@@ -129,6 +130,14 @@ class FloorShadow:
     @property
     def cell_count(self) -> int:
         return int(self.shadow.sum())
+
+    @cached_property
+    def cells(self) -> tuple[np.ndarray, np.ndarray]:
+        """The shadowed cells (N, 2) int grid indices and their centres (N, 3) float32 on the
+        floor, found once: every view's shadow mask asks for them, twice."""
+        cells = np.argwhere(self.shadow)
+        xy = self.corner + cells * self.cell
+        return cells, np.column_stack([xy, np.zeros(len(xy))]).astype(np.float32)
 
 
 def _colour_model(img: np.ndarray, bg: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -242,11 +251,9 @@ def shadow_cells_in_view(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """The shadowed floor cells in front of ``cam``: cells (N, 2) int grid indices, their
     centres' pixels uv (N, 2) float and depths (N,) float; None when it sees none."""
-    if not shadow.shadow.any():
+    cells, points = shadow.cells
+    if not len(cells):
         return None
-    cells = np.argwhere(shadow.shadow)
-    xy = shadow.corner + cells * shadow.cell
-    points = np.column_stack([xy, np.zeros(len(xy))]).astype(np.float32)
     uv, depth, valid = cam.project(points)
     if not valid.any():
         return None
