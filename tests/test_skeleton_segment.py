@@ -18,6 +18,7 @@ from stc_service.skeleton.geodesic import (
     level_set_rings,
     persistent_maxima,
     robust_circle_centre,
+    unique_inverse,
 )
 from stc_service.skeleton.initial import EXPECTED_PATCH_EDGES, check_patch_graph
 from stc_service.skeleton.joints import Joint
@@ -104,6 +105,17 @@ def _cylinder(radius: float, height: float, n_around: int = 48, n_up: int = 40):
             p, q = i * n_around + j, i * n_around + (j + 1) % n_around
             faces += [[p, q, p + n_around], [q, q + n_around, p + n_around]]
     return v, np.array(faces)
+
+
+@pytest.mark.parametrize("size", [0, 1, 7, 300])
+def test_unique_inverse_is_numpys_unique(size: int) -> None:
+    """The level sets' sort-based unique gives numpy's unique keys and inverse, in order."""
+    values = np.random.default_rng(size).integers(0, max(size // 3, 1), size).astype(np.int64)
+    keys, inverse = unique_inverse(values)
+    expected_keys, expected_inverse = np.unique(values, return_inverse=True)
+    assert np.array_equal(keys, expected_keys) and keys.dtype == expected_keys.dtype
+    assert np.array_equal(inverse, expected_inverse.reshape(-1))
+    assert np.array_equal(keys[inverse], values)
 
 
 def test_level_set_ring_on_a_cylinder_is_its_cross_section() -> None:

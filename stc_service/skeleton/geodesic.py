@@ -234,11 +234,26 @@ def _level_set_segments(
     n = vertices.shape[0]
     eb = np.minimum(a, b) * n + np.maximum(a, b)
     ec = np.minimum(a, c) * n + np.maximum(a, c)
-    keys, inv = np.unique(np.concatenate([eb, ec]), return_inverse=True)
+    keys, inv = unique_inverse(np.concatenate([eb, ec]))
     m = len(f)
-    inv = inv.reshape(-1)
     n_comp, edge_comp = _components(len(keys), inv[:m], inv[m:])
     return mid, seg_len, edge_comp[inv[:m]], np.stack([eb, ec], axis=1), n_comp
+
+
+def unique_inverse(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``np.unique(values, return_inverse=True)`` for (n,) integers, by one sort: numpy
+    2.4's hash-based unique costs several times more on the small int64 arrays of a level
+    set (tens to hundreds of keys, a thousand calls a frame)."""
+    if len(values) == 0:
+        return values.copy(), np.zeros(0, dtype=np.intp)
+    order = np.argsort(values, kind="stable")
+    ordered = values[order]
+    first = np.empty(len(values), dtype=bool)
+    first[0] = True
+    np.not_equal(ordered[1:], ordered[:-1], out=first[1:])
+    inverse = np.empty(len(values), dtype=np.intp)
+    inverse[order] = np.cumsum(first) - 1
+    return ordered[first], inverse
 
 
 def _components(n_nodes: int, a: np.ndarray, b: np.ndarray) -> tuple[int, np.ndarray]:
@@ -262,8 +277,8 @@ def _components(n_nodes: int, a: np.ndarray, b: np.ndarray) -> tuple[int, np.nda
             if np.array_equal(jumped, parent):
                 break
             parent = jumped
-    roots, labels = np.unique(parent, return_inverse=True)
-    return len(roots), labels.reshape(-1)
+    roots, labels = unique_inverse(parent)
+    return len(roots), labels
 
 
 def level_set_rings(
@@ -315,7 +330,8 @@ def ring_through_edge(
     if n_comp == 1 or (merge_radius <= 0 and gap <= 0):
         return ring_from_points(mid[take], seg_len[take])
     # a piece is open where it ends on a hole: one of its crossed edges belongs to one face
-    _, key_inv, key_count = np.unique(keys.reshape(-1), return_inverse=True, return_counts=True)
+    _, key_inv = unique_inverse(keys.reshape(-1))
+    key_count = np.bincount(key_inv)
     seg_open = (key_count[key_inv.reshape(-1, 2)] == 1).any(axis=1)
     comp_open = np.zeros(n_comp, dtype=bool)
     comp_open[comp[seg_open]] = True

@@ -141,7 +141,8 @@ class LimbField:
     scale: float
     persistence: float
     face_range: np.ndarray
-    """(F, 2) float, min and max distance over each face's vertices (ring look-ups)"""
+    """(2, F) float, min and max distance over each face's vertices (ring look-ups;
+    :func:`face_range`)"""
 
 
 GIVEN_FACING_USED = "feet do not agree on a forward direction; used the given facing"
@@ -237,7 +238,7 @@ def limb_ring(
     if k <= 0 or k >= len(field.path):
         return None
     edge = (int(field.path[k - 1]), int(field.path[k]))
-    near = (field.face_range[:, 0] < level) & (field.face_range[:, 1] >= level)
+    near = (field.face_range[0] < level) & (field.face_range[1] >= level)
     return ring_through_edge(
         mesh.vertices, mesh.faces[near], d, level, edge, merge_radius, HOLE_GAP
     )
@@ -278,10 +279,23 @@ def find_extremities(
     return centre, maxima, pers
 
 
-def tip_girth(mesh: BodyMesh, distance: np.ndarray, depth: float) -> float:
-    """Radius of the widest level-set ring ``depth`` metres from a tip (0 if none)."""
-    fv = distance[mesh.faces]
-    near = (fv.min(axis=1) < depth) & (fv.max(axis=1) >= depth)
+def face_range(distance: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """distance (N,) at the vertices, faces (F, 3) -> (2, F): each face's smallest and
+    largest distance (column by column: a reduction along an axis of 3 is several times
+    slower, for the same values)."""
+    a, b, c = (distance[faces[:, i]] for i in range(3))
+    return np.stack([np.minimum(np.minimum(a, b), c), np.maximum(np.maximum(a, b), c)])
+
+
+def tip_girth(
+    mesh: BodyMesh, distance: np.ndarray, depth: float, ranges: np.ndarray | None = None
+) -> float:
+    """Radius of the widest level-set ring ``depth`` metres from a tip (0 if none).
+
+    ranges : (2, F) ``face_range(distance, mesh.faces)``, if already known
+    """
+    low, high = face_range(distance, mesh.faces) if ranges is None else ranges
+    near = (low < depth) & (high >= depth)
     rings = level_set_rings(mesh.vertices, mesh.faces[near], distance, depth)
     return max((r.radius for r in rings if r.length > 0), default=0.0)
 
@@ -536,7 +550,10 @@ def segment_body(mesh: BodyMesh, params: SegmentParams, facing: np.ndarray) -> S
     pairwise = dist[:, tips]
     if not np.isfinite(pairwise).all():
         raise MeshRejected("extremities are not connected on the mesh graph")
-    girth = np.array([tip_girth(mesh, dist[k], params.girth_depth) for k in range(len(tips))])
+    ranges = [face_range(dist[k], mesh.faces) for k in range(len(tips))]
+    girth = np.array(
+        [tip_girth(mesh, dist[k], params.girth_depth, ranges[k]) for k in range(len(tips))]
+    )
     lab = label_extremities(pairwise, girth)
     problems += list(lab.problems)
     arm_scale, leg_scale, head_scale, scale_problems = _scales(pairwise, lab, params)
@@ -546,14 +563,13 @@ def segment_body(mesh: BodyMesh, params: SegmentParams, facing: np.ndarray) -> S
     def field(k: int, scale: float) -> LimbField:
         # limbs run towards the head: a hand fused to the hip must not lead the path there
         target = centre if k == lab.head else head_tip
-        fv = dist[k][mesh.faces]
         return LimbField(
             tip=int(tips[k]),
             distance=dist[k],
             path=_path(pred[k], int(tips[k]), target),
             scale=scale,
             persistence=float(pers[k]),
-            face_range=np.stack([fv.min(axis=1), fv.max(axis=1)], axis=1),
+            face_range=ranges[k],
         )
 
     arms = tuple(field(k, arm_scale) for k in lab.hands)
