@@ -30,7 +30,12 @@ import numpy as np
 
 from drivers.config import RigConfig
 from drivers.rig import FrameSet
-from stc_service.capture.preview_worker import WORKER_NICE, FrameLayout, worker_main
+from stc_service.capture.preview_worker import (
+    WORKER_NICE,
+    FrameLayout,
+    layout_views,
+    worker_main,
+)
 from stc_service.jobs.capture_io import camera_calibs, volume_box
 from stc_service.reconstruction.preview import PreviewParams, preview_size, shrink
 
@@ -115,10 +120,7 @@ class _SharedFrames:
             offset += int(np.prod(shape))
         self.memory = SharedMemory(create=True, size=max(offset, 1))
         self.layout = layout
-        self.views = {
-            camera_id: np.ndarray(shape, np.uint8, buffer=self.memory.buf, offset=start)
-            for camera_id, (start, shape) in layout.items()
-        }
+        self.views = layout_views(self.memory, layout)
 
     def write(self, frame_set: FrameSet) -> list[str]:
         """Shrink the set's views into the block; returns the cameras written (a camera

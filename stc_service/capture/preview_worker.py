@@ -33,6 +33,20 @@ from stc_service.skeleton.mesh import MeshRejected
 
 FrameLayout = dict[str, tuple[int, tuple[int, ...]]]
 """camera id -> (byte offset, uint8 image shape) of its view in the shared frame block"""
+
+
+def layout_views(memory: SharedMemory, layout: FrameLayout) -> dict[str, np.ndarray]:
+    """camera id -> its uint8 image in the shared frame block (views, no copy); the
+    capture's writer and the worker's reader both see the block through these."""
+    buffer = memory.buf
+    if buffer is None:
+        raise ValueError(f"shared memory {memory.name} is closed")
+    return {
+        camera_id: np.ndarray(shape, np.uint8, buffer=buffer, offset=offset)
+        for camera_id, (offset, shape) in layout.items()
+    }
+
+
 WORKER_NICE = 19
 """The default niceness: the worker yields the CPU to the capture (trigger, grabbing,
 encoding). On a simulated rig the "cameras" render on the same CPU, so whatever the preview
@@ -100,10 +114,7 @@ class _SharedViews:
         # the capture process owns the block and unlinks it; this spawned process shares
         # its resource tracker, where attaching registers the same name again (a no-op)
         self.memory = SharedMemory(name=name)
-        self.views = {
-            camera_id: np.ndarray(shape, np.uint8, buffer=self.memory.buf, offset=offset)
-            for camera_id, (offset, shape) in layout.items()
-        }
+        self.views = layout_views(self.memory, layout)
 
     def close(self) -> None:
         self.views = {}

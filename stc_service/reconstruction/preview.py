@@ -333,7 +333,7 @@ def foreground_mask(
     image: np.ndarray, background: np.ndarray | PlateTerms, threshold: float
 ) -> np.ndarray:
     """``silhouette.foreground_score(image, background) > threshold`` without the blur, in
-    one pass of float32 channel planes: the preview's decision at a tenth of the cost.
+    one pass of float32 channel planes: the preview's decision at several times less cost.
 
     The squared distances are compared (no square roots). With ``a = img.bg / |bg|^2`` the
     chroma distortion ``|img - a bg|^2`` is ``|img|^2 - a img.bg`` (``img.bg`` is 0 where
@@ -385,8 +385,8 @@ def foreground_mask_near_person(
     coarse grid (every ``person_box_step`` pixels; grown by ``PERSON_BOX_MARGIN_STEPS``
     steps); False outside it.
 
-    The person fills a fraction of a studio camera's frame: at 512 px this costs about a
-    quarter of the whole image's mask, the same pixels wherever the person is (a limb as
+    The person fills a fraction of a studio camera's frame: at 512 px this costs a third to
+    a half of the whole image's mask, the same pixels wherever the person is (a limb as
     thick as a step is always found).
     image : (H, W, 3) or (H, W) uint8
     background : the clean plate, the same size, or its :class:`PreviewPlate`
