@@ -22,6 +22,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
 
+from stc_service.skeleton.crown import crown_tip
 from stc_service.skeleton.geodesic import (
     Ring,
     geodesic_centre,
@@ -518,6 +519,48 @@ def _scales(
     return arm, leg, head_foot, problems + arm_problems
 
 
+CLEAR_HEAD_GIRTH = 1.3
+"""a head tip whose girth is below this times every other tip's measured no head"""
+CROWN_GIRTH_GAIN = 1.3
+"""the crown tip replaces it only when its own girth is this much wider"""
+HEAD_TIP_ON_CROWN = "the head extremity lay in the face; its tip moved to the crown"
+
+
+def _tip_on_crown(
+    mesh: BodyMesh,
+    graph: sp.csr_matrix,
+    centre: int,
+    tips: np.ndarray,
+    lab: ExtremityLabels,
+    dist: np.ndarray,
+    pred: np.ndarray,
+    ranges: list[np.ndarray],
+    girth: np.ndarray,
+    params: SegmentParams,
+) -> bool:
+    """Move the head tip (``tips[lab.head]``) to the crown (:func:`crown.crown_tip`) when
+    the crown's ring is clearly wider than the old tip's; updates ``tips``, ``dist``,
+    ``pred``, ``ranges`` and ``girth`` in place.  Returns whether it moved."""
+    head, (f0, f1) = lab.head, lab.feet
+    scale = 0.5 * float(dist[head, tips[f0]] + dist[head, tips[f1]])
+    crown = crown_tip(dist[head], dist[f0] + dist[f1], scale)
+    if crown is None or crown == int(tips[head]):
+        return False
+    d_new, p_new = dijkstra(graph, directed=False, indices=crown, return_predecessors=True)
+    r_new = face_range(d_new, mesh.faces)
+    g_new = tip_girth(mesh, d_new, params.girth_depth, r_new)
+    if g_new < CROWN_GIRTH_GAIN * girth[head]:
+        return False
+    tips[head], dist[head], pred[head], ranges[head], girth[head] = (
+        crown,
+        d_new,
+        p_new,
+        r_new,
+        g_new,
+    )
+    return True
+
+
 def segment_body(mesh: BodyMesh, params: SegmentParams, facing: np.ndarray) -> Segmentation:
     """Extremities, limb distance fields, sides and patch labels of a cleaned body mesh.
 
@@ -545,7 +588,7 @@ def segment_body(mesh: BodyMesh, params: SegmentParams, facing: np.ndarray) -> S
             f"only {n_strong} persistent extremities (persistence in m: {shown}): "
             "a hand fused to the body?"
         )
-    tips = maxima[: min(n_strong, 5)]
+    tips = maxima[: min(n_strong, 5)].copy()
     dist, pred = dijkstra(graph, directed=False, indices=tips, return_predecessors=True)
     pairwise = dist[:, tips]
     if not np.isfinite(pairwise).all():
@@ -556,6 +599,12 @@ def segment_body(mesh: BodyMesh, params: SegmentParams, facing: np.ndarray) -> S
     )
     lab = label_extremities(pairwise, girth)
     problems += list(lab.problems)
+    others = max((float(g) for i, g in enumerate(girth) if i != lab.head), default=0.0)
+    if girth[lab.head] < CLEAR_HEAD_GIRTH * others:
+        moved = _tip_on_crown(mesh, graph, centre, tips, lab, dist, pred, ranges, girth, params)
+        if moved:
+            problems.append(HEAD_TIP_ON_CROWN)
+            pairwise = dist[:, tips]
     arm_scale, leg_scale, head_scale, scale_problems = _scales(pairwise, lab, params)
     problems += scale_problems
     head_tip = int(tips[lab.head])
