@@ -150,6 +150,11 @@ class RingPlacement:
     of the elbow itself (``_place_shoulders``); False (default, and ``OWN_ARM_PLACEMENT``):
     from the elbow (held out on clean meshes the line gained 0.002 cm, and its shoulders
     jittered on a clean take: docs/skeleton-method.md)"""
+    knee_shift_by_girth: bool = False
+    """a bent knee's shin-axis shift (``knee_bend_offset[0]``) scales with the shin's own
+    girth (its rings' radius over the typical one at ``shin_axis``): the calf, which puts
+    the rings' centroids behind the tibia, is a body's own (``OWN_ARM_PLACEMENT``; False,
+    the default: a visual hull thickens every limb)"""
     elbow_bend_offset: tuple[float, float] | None = None
     """(forearm, upper arm) axis shifts of a bent elbow, as ``knee_bend_offset`` (zero in
     ``OWN_ARM_PLACEMENT``, not fitted: an arm's centroids lie on its bones); None (default):
@@ -157,7 +162,10 @@ class RingPlacement:
 
 
 OWN_ARM_PLACEMENT = RingPlacement(
-    arm_girth_levels=(0.30, 0.40), elbow_bend_offset=(0.0, 0.0), shoulder_source="axis"
+    arm_girth_levels=(0.30, 0.40),
+    elbow_bend_offset=(0.0, 0.0),
+    shoulder_source="axis",
+    knee_shift_by_girth=True,
 )
 """A body's own surface: the upper arm's webbing judged against the arm's own forearm, bent
 elbows where the forearm and upper-arm axes meet, and the shoulders always from the upper-arm
@@ -338,6 +346,20 @@ def limb_girth(
     return max(1.0, min(ratios)) if ratios else 1.0
 
 
+def shin_girth(seg: Segmentation, limb: Limb, rp: RingPlacement) -> float:
+    """The shin's thickness relative to the typical profile: the mean radius of its rings
+    at ``rp.shin_axis`` over the typical mean there (1.0 when none is found).
+
+    Unlike ``limb_girth`` not held at 1 or above: a slim calf needs a smaller shift too."""
+    radii, typical = [], []
+    for level in np.linspace(rp.shin_axis[0], rp.shin_axis[1], 5):
+        ring, _ = limb_tube_ring(seg, limb, float(level), rp)
+        if ring is not None:
+            radii.append(ring.radius)
+            typical.append(_typical_radius(seg, limb, float(level), rp))
+    return float(np.mean(radii) / np.mean(typical)) if radii else 1.0
+
+
 def _axis_line(
     seg: Segmentation,
     limb: Limb,
@@ -445,7 +467,10 @@ def _place_rings(seg: Segmentation, params: InitialParams) -> _Placer:
 
     forward = seg.forward
     for limb, (_, knee, _, _) in _LEG_JOINTS.items():
-        _place_bent_knee(placer, seg, rp, limb, knee)
+        shin, thigh = rp.knee_bend_offset
+        if rp.knee_shift_by_girth:
+            shin *= shin_girth(seg, limb, rp)
+        _place_bent_knee(placer, seg, rp, limb, knee, offsets=(shin, thigh))
     girths = {limb: limb_girth(seg, limb, rp.arm_girth_levels, rp) for limb in _ARM_JOINTS}
     if rp.elbow_bend_offset is not None:
         for limb, (_, elbow, _, _) in _ARM_JOINTS.items():
