@@ -49,7 +49,13 @@ from stc_service.skeleton.joints import (
     RIGHT_LEG,
     Joint,
 )
-from stc_service.skeleton.mesh import BodyMesh, MeshRejected, clean_mesh, coarsen_mesh
+from stc_service.skeleton.mesh import (
+    BodyMesh,
+    MeshRejected,
+    clean_mesh,
+    coarsen_mesh,
+    winding_number,
+)
 from stc_service.skeleton.segment import (
     UNLABELLED,
     Limb,
@@ -876,13 +882,19 @@ def keep_inside(joints: np.ndarray, seg: Segmentation, min_depth: float) -> np.n
     if not rows or min_depth <= 0:
         return out
     vertices, normals = seg.mesh.vertices, seg.normals
-    _, nearest = cKDTree(vertices).query(joints[rows], k=DEPTH_NEIGHBOURS)
-    for joint, near in zip(rows, nearest, strict=True):
+    gaps, nearest = cKDTree(vertices).query(joints[rows], k=DEPTH_NEIGHBOURS)
+    for joint, near, gap in zip(rows, nearest, gaps[:, 0], strict=True):
         n = normals[near]
         depth = float(np.mean(np.einsum("ki,ki->k", vertices[near] - joints[joint], n)))
-        if depth < min_depth:
-            inward = -_unit(n.mean(axis=0))
-            out[joint] = joints[joint] + (min_depth - depth) * inward
+        if depth >= min_depth:
+            continue
+        if gap > min_depth and abs(winding_number(joints[joint], vertices, seg.mesh.faces)) > 0.5:
+            # farther than min_depth from every vertex and inside: the nearest skin is
+            # folded into the body (a heavy thigh raised against the belly) and its normals
+            # point the wrong way; pushed along them the hip_center went 5-7 cm off
+            continue
+        inward = -_unit(n.mean(axis=0))
+        out[joint] = joints[joint] + (min_depth - depth) * inward
     return out
 
 

@@ -238,3 +238,20 @@ def coarsen_mesh(mesh: BodyMesh, max_vertices: int) -> BodyMesh:
         mesh.source_index >= 0, new_index[cluster[np.maximum(mesh.source_index, 0)]], -1
     )
     return BodyMesh(vertices=kv, faces=kf, source_index=through)
+
+
+def winding_number(point: np.ndarray, vertices: np.ndarray, faces: np.ndarray) -> float:
+    """The generalised winding number of ``point`` (3,) for the surface ``vertices`` (V, 3),
+    ``faces`` (F, 3): about 1 inside a closed outward surface, 0 outside; |w| for a surface
+    wound inward (solid angles, Jacobson et al. 2013).  Robust where vertex normals are not:
+    skin folded into itself (a heavy thigh raised against the belly)."""
+    a, b, c = (vertices[faces[:, i]] - point for i in range(3))
+    la, lb, lc = (np.linalg.norm(x, axis=1) for x in (a, b, c))
+    det = np.einsum("ij,ij->i", a, np.cross(b, c))
+    den = (
+        la * lb * lc
+        + np.einsum("ij,ij->i", a, b) * lc
+        + np.einsum("ij,ij->i", b, c) * la
+        + np.einsum("ij,ij->i", c, a) * lb
+    )
+    return float(np.sum(2.0 * np.arctan2(det, den)) / (4.0 * np.pi))
