@@ -699,8 +699,70 @@ def _cached_run(
     return run
 
 
+TIMING_CELLS = (
+    ("muscular-heavy-man", "walk"),
+    ("muscular-heavy-man", "11_01 kick"),
+    ("heavy-man", "11_01 kick"),
+    ("heavy-man", "squat"),
+    ("slim-woman", "10_03 kick"),
+    ("slim-woman", "arm-stretch"),
+)
+"""The meshes ``--timing-against`` times: bodies and motions where the head's tip lies in the
+face, where the skin folds, and ordinary ones"""
+
+_TIMING_SNIPPET = """
+import json, sys, time
+sys.path.insert(0, sys.argv[1])
+import numpy as np
+from benchmarks import skeleton_protocol as protocol
+from stc_service.skeleton.initial import SURFACE_PARAMS, initial_skeleton
+motions = {m.name: m for m in protocol.PROTOCOL_MOTIONS}
+seconds = []
+for shape, motion in json.loads(sys.argv[2]):
+    cell = protocol.make_cell(shape, motions[motion], n_frames=2, fps=30.0)
+    for vertices in cell.vertices:
+        started = time.process_time()
+        initial_skeleton(vertices, cell.faces, SURFACE_PARAMS)
+        seconds.append(time.process_time() - started)
+print(json.dumps(seconds))
+"""
+
+
+def timing_against(tree: Path, rounds: int) -> None:
+    """CPU seconds per frame of ``initial_skeleton`` (``SURFACE_PARAMS``) with this checkout
+    and with the code in ``tree`` (an export of an earlier commit), on the same meshes
+    (``TIMING_CELLS``, 2 frames each), in separate processes, alternated ``rounds`` times."""
+    import json
+    import subprocess
+
+    here = Path(__file__).resolve().parents[1]
+    cells = json.dumps(TIMING_CELLS)
+    runs: dict[str, list[float]] = {"baseline": [], "this checkout": []}
+    for _ in range(rounds):
+        for label, root in (("baseline", tree.resolve()), ("this checkout", here)):
+            out = subprocess.run(
+                [sys.executable, "-c", _TIMING_SNIPPET, str(root), cells],
+                capture_output=True,
+                text=True,
+                check=True,
+                env={"PYTHONPATH": str(root), "PATH": "/usr/bin:/bin"},
+            )
+            runs[label].append(float(np.mean(json.loads(out.stdout.splitlines()[-1]))))
+    base, now = (float(np.median(runs[k])) for k in ("baseline", "this checkout"))
+    print(f"initial_skeleton, SURFACE_PARAMS, {2 * len(TIMING_CELLS)} meshes, {rounds} rounds:")
+    for label, values in runs.items():
+        print(f"  {label:14s} " + " ".join(f"{v:.3f}" for v in values) + " s/frame")
+    print(f"  median {base:.3f} -> {now:.3f} s/frame, ratio {now / base:.2f} (limit 1.5)")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--timing-against",
+        type=Path,
+        help="an export of an earlier commit (git archive): time the same meshes with both",
+    )
+    parser.add_argument("--timing-rounds", type=int, default=3, help="for --timing-against")
     parser.add_argument("--no-hull", action="store_true", help="skip visual-hull meshes")
     parser.add_argument("--no-timing", action="store_true", help="skip the 10k/30k/100k timing")
     parser.add_argument("--no-teasar", action="store_true", help="skip the TEASAR baseline")
@@ -716,6 +778,9 @@ def main() -> None:
         "--protocol-own-arms", action="store_true", help="OWN_ARM_PLACEMENT too, same run"
     )
     args = parser.parse_args()
+    if args.timing_against is not None:
+        timing_against(args.timing_against, args.timing_rounds)
+        return
     if args.protocol:
         protocol_main(
             args.protocol_cache,
