@@ -174,10 +174,11 @@ OWN_ARM_PLACEMENT = RingPlacement(
     knee_shift_by_girth=True,
 )
 """A body's own surface: the upper arm's webbing judged against the arm's own forearm, bent
-elbows where the forearm and upper-arm axes meet, and the shoulders always from the upper-arm
-axis (never the neck fallback, which a visual hull's webbed armpit needs; a muscular arm's
-trimmed rings sent its shoulders there 9-12 cm off).  Held out on clean meshes (15 bodies x 9
-motions) MPJPE 1.93 (defaults) -> 1.71 cm; on visual hulls and the live preview's hull worse,
+elbows where the forearm and upper-arm axes meet, a bent knee's shin shift in units of the
+shin's own girth, and the shoulders always from the upper-arm axis (never the neck fallback,
+which a visual hull's webbed armpit needs; a muscular arm's trimmed rings sent its shoulders
+there 9-12 cm off).  Held out on clean meshes (15 bodies x 9 motions) MPJPE 1.84 (defaults)
+-> 1.60 cm since issue 11's fifth round; on visual hulls and the live preview's hull worse,
 hence not the default (docs/skeleton-method.md)."""
 
 
@@ -874,7 +875,8 @@ def keep_inside(joints: np.ndarray, seg: Segmentation, min_depth: float) -> np.n
     distance behind each vertex's tangent plane; a shallower joint moves along the mean
     inward normal.  Offsets calibrated on clean bodies can land a shoulder or the head just
     outside a real person's surface (loose clothing, a small head); inside is where a joint
-    is."""
+    is.  A joint farther than ``min_depth`` from every vertex and inside by the generalised
+    winding number stays put whatever the tangent planes say (skin folded into the body)."""
     from scipy.spatial import cKDTree
 
     out = joints.copy()

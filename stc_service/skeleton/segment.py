@@ -5,7 +5,8 @@ persistent maxima of geodesic distance from it (five on a free body; a hand fuse
 trunk is no extremity and leaves its arm out) -> head = the widest tip (its ring radius a
 few cm in), feet = the two tips geodesically farthest from the head, hands = the others
 (cross-checked against "head = smallest sum of distances", which wins when the widest
-is hardly wider or gives no body layout) -> left/right from the body
+is hardly wider or gives no body layout; a head tip that measured no head girth moves to the
+crown, ``crown.crown_tip``) -> left/right from the body
 (toes point forward, up x forward = left; the caller's facing only as fallback) -> limbs
 cut along geodesic level sets from each extremity, at fractions of a per-limb scale (for
 arms the geometric mean of half the hand-to-hand geodesic and a head-to-hand estimate, for
