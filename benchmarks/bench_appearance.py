@@ -16,7 +16,10 @@ vote 1.6 m around the volume with no limit on a pixel's own ratio and no first-p
 no trimming), ``plates-only`` (the defaults without the colour-informed carving of
 ``informative.py``: the code before issue 12's fourth round), ``round4`` (the carving as
 issue 12's fourth round left it: one matching supporting colour makes a view
-uninformative, no band estimate) and ``now`` (the defaults),
+uninformative, no band estimate), ``round5`` (the carving as the fifth round shipped it:
+with the band estimate, no test of the colours of the views that see a survivor first),
+``view-first`` (the defaults, but only the survivor a view sees first along its ray is
+judged: the sixth round's first form) and ``now`` (the defaults),
 all in the same run; both fill across views only
 when the unfilled hull collapses, at the tolerances of ``FillParams.collapse_fractions`` in
 turn (``pipeline.reconstruction_attempts``). The last lines give, per method, how many frames meet
@@ -53,7 +56,7 @@ from stc_service.skeleton.mesh import MeshRejected
 
 REPO = Path(__file__).resolve().parent.parent
 TIMES_S = (1.0, 2.2, 0.4)
-METHODS = ("baseline", "previous", "plates-only", "round4", "now")
+METHODS = ("baseline", "previous", "plates-only", "round4", "round5", "view-first", "now")
 
 
 def method_params(name: str, now: ReconstructionParams) -> ReconstructionParams:
@@ -67,6 +70,15 @@ def method_params(name: str, now: ReconstructionParams) -> ReconstructionParams:
         return replace(
             now,
             informative=replace(now.informative, matching_fraction=0.0, min_median_band=0.0),
+        )
+    if name == "view-first":
+        assert now.informative is not None
+        return replace(now, informative=replace(now.informative, visible_view_first=True))
+    if name == "round5":
+        assert now.informative is not None
+        return replace(
+            now,
+            informative=replace(now.informative, matching_fraction=0.0, visible_match_fraction=0.0),
         )
     if name == "baseline":
         return replace(now, floor_shadow=None, adapt_noise=False, consistency=None, fill=None)

@@ -23,6 +23,7 @@ from stc_service.reconstruction.informative import (
     InformativeParams,
     TakeGains,
     camera_gains,
+    front_pixels,
     informative_silhouettes,
 )
 from stc_service.reconstruction.pipeline import ReconstructionParams, silhouettes_of
@@ -87,15 +88,9 @@ def test_a_suit_of_the_backdrops_colour_comes_back_from_the_views_that_see_it(  
     assert abs(agreement.height - true_height) < 0.1 * true_height
 
 
-def test_a_backdrop_that_matches_one_supporting_colour_does_not_vouch_for_the_slack(  # type: ignore[no-untyped-def]
-    rig_and_params,
-) -> None:
-    """A mottled suit under one hard light: beside a limb, the views that support a point
-    see the body at different places, so the dark backdrop matches one of their colours
-    by chance, and with any one match making a view uninformative (the fourth round) that
-    slack survives as extra pixels. A view whose colour matches under a tenth of the
-    supporting colours is a weak veto, and a point that more than 15 % of the views weakly
-    veto is carved: the slack shrinks, the patches the plates lost stay."""
+@pytest.fixture(scope="module")
+def hard_light_mottled(rig_and_params):  # type: ignore[no-untyped-def]
+    """A mottled suit under one hard light, its plates-only silhouettes, gains and noise."""
     rig, cameras, params = rig_and_params
     (frame,) = render_case(SweepCase("hard-light", "mottled", "broad"), rig, [1.0])
     masks, _ = silhouettes_of(
@@ -103,7 +98,24 @@ def test_a_backdrop_that_matches_one_supporting_colour_does_not_vouch_for_the_sl
     )
     gains = camera_gains(frame.plates, cameras, params.volume)
     scales = {c.id: noise_scale(frame.images[c.id], frame.plates[c.id]) for c in cameras}
-    rules = {"any one": InformativeParams(), "weak": InformativeParams(matching_fraction=0.1)}
+    return frame, masks, gains, scales
+
+
+def test_a_backdrop_that_matches_one_supporting_colour_does_not_vouch_for_the_slack(  # type: ignore[no-untyped-def]
+    rig_and_params, hard_light_mottled
+) -> None:
+    """A mottled suit under one hard light: beside a limb, the views that support a point
+    see the body at different places, so the dark backdrop matches one of their colours
+    by chance, and with any one match making a view uninformative (the fourth round) that
+    slack survives as extra pixels. A view whose colour matches under a tenth of the
+    supporting colours is a weak veto, and a point that more than 15 % of the views weakly
+    veto is carved: the slack shrinks, the patches the plates lost stay."""
+    _, cameras, params = rig_and_params
+    frame, masks, gains, scales = hard_light_mottled
+    rules = {
+        "any one": InformativeParams(visible_match_fraction=0.0),
+        "weak": InformativeParams(matching_fraction=0.1, visible_match_fraction=0.0),
+    }
     results = {
         name: informative_silhouettes(
             frame.images, masks, cameras, params.volume, gains, scales, rule
@@ -117,6 +129,58 @@ def test_a_backdrop_that_matches_one_supporting_colour_does_not_vouch_for_the_sl
     assert missing_one < 0.015 and extra_one > 0.12
     assert missing_weak < missing_one + 0.005
     assert extra_weak < 0.85 * extra_one
+
+
+def test_a_view_adds_only_what_the_views_that_see_the_point_first_see_in_its_colour(  # type: ignore[no-untyped-def]
+    rig_and_params, hard_light_mottled
+) -> None:
+    """The same slack, judged by visibility: a survivor adds a view's pixel only when the
+    view sees it first along its ray and records a colour that the supporting views that
+    also see it first record (a surface point: one colour up to gain). The slack beside a
+    limb is seen by them in front of different parts of the body, so its pixels go; the
+    patches the plates lost, seen first by their supporters in their own colour, stay.
+    What is added is a part of what the fifth round's rule adds, view by view."""
+    _, cameras, params = rig_and_params
+    frame, masks, gains, scales = hard_light_mottled
+    rules = {
+        "fifth round": InformativeParams(visible_match_fraction=0.0),
+        "visible": InformativeParams(visible_match_fraction=0.1),
+    }
+    results = {
+        name: informative_silhouettes(
+            frame.images, masks, cameras, params.volume, gains, scales, rule
+        )
+        for name, rule in rules.items()
+    }
+    before, after = results["fifth round"], results["visible"]
+    missing_before, extra_before = _median_missing_extra(before.masks, frame.masks)
+    missing_after, extra_after = _median_missing_extra(after.masks, frame.masks)
+    missing_plates, _ = _median_missing_extra(masks, frame.masks)
+    assert extra_before > 0.12
+    assert extra_after < 0.4 * extra_before
+    # the lost patches stay: far fewer missing than the plates alone
+    assert missing_after < missing_before + 0.015 and missing_after < 0.35 * missing_plates
+    assert after.median_gain == before.median_gain  # the rule engages where it did
+    assert all(not (after.masks[c] & ~before.masks[c]).any() for c in masks)
+
+
+def test_the_first_point_along_a_ray_is_the_one_the_view_sees() -> None:
+    """Two points on one camera's ray, 0.5 m apart: that camera sees the nearer one first
+    (within a depth slack shorter than their distance, both with a longer one); a camera
+    looking across the ray sees both."""
+    rig = load_rig(SIM_50, render_scale=SCALE)
+    cameras = camera_calibs(rig)
+    along, across = cameras[0], cameras[len(cameras) // 4]
+    centre = np.array([0.0, 0.0, 1.0])
+    direction = centre - along.center
+    direction /= np.linalg.norm(direction)
+    points = np.stack([centre, centre + 0.5 * direction]).astype(np.float32)
+    pixel, front = front_pixels([along, across], points, 0.04)
+    assert pixel[0, 0] == pixel[0, 1]
+    assert front[0].tolist() == [True, False]
+    assert pixel[1, 0] != pixel[1, 1] and front[1].all()
+    _, front_long = front_pixels([along, across], points, 0.6)
+    assert front_long.all()
 
 
 def test_views_that_already_agree_are_left_as_they_are(rig_and_params) -> None:  # type: ignore[no-untyped-def]
@@ -179,6 +243,8 @@ def test_the_gains_are_computed_once_per_take(rig_and_params) -> None:  # type: 
         {"levels": 0},
         {"band_m": 0.0},
         {"min_median_band": -0.1},
+        {"visible_match_fraction": 1.5},
+        {"visible_depth_voxels": 0.0},
     ],
 )
 def test_bad_settings_are_refused_with_the_setting_named(bad: dict[str, float]) -> None:

@@ -85,6 +85,23 @@ class InformativeParams:
         nine meshes 0.01-0.34 cm better and cost green-screen/backdrop a lower leg (4.23 ->
         5.59 cm, its skeleton rejected); a rule that loses a limb where it was not chosen
         is not shipped on
+    visible_match_fraction : photo-consistency of the survivors that would add pixels
+        (0 = off, the fifth round; docs/appearance.md, sixth round). A view that sees a
+        survivor outside its silhouette, does not veto it and sees it *first* along its ray
+        is consistent with it when its colour there matches at least this fraction of the
+        colours of the supporting views that see the survivor first too (no other survivor
+        in front of it along their rays, within ``visible_depth_voxels``). A surface
+        point's visible supporters see one colour up to gain (the same point); a slack
+        point beside a limb is seen by them in front of different parts of the body
+    visible_depth_voxels : depth slack of "first along the ray", in finest voxels
+    visible_tolerance_factor : the colour tolerance of that test, times ``colour_tolerance``
+    visible_view_first : only a survivor the view itself sees first is judged (False:
+        every survivor along the view's ray, the pixel added when any is consistent)
+    agreed_fraction : a survivor that at least this fraction of the views that see it
+        outside their silhouettes without vetoing it are consistent with (two or more) is
+        added to all of them: a part most views agree on is not taken from the few whose
+        colour missed by chance (the hull, which tolerates one view missing a part, would
+        cut it away); 0 = off
     min_median_band : the rule runs only when the median view has at least this fraction
         (of its own pixels) of band pixels like the person beside them; 0 = always. The
         default studio has none (0.00 %), the issue's mottled suit 3.5 %; the cases whose
@@ -106,6 +123,11 @@ class InformativeParams:
     matching_fraction: Annotated[float, Field(ge=0, lt=1)] = 0.0
     weak_veto_fraction: Annotated[float, Field(ge=0, lt=1)] = 0.15
     min_median_band: Annotated[float, Field(ge=0, lt=1)] = 0.001
+    visible_match_fraction: Annotated[float, Field(ge=0, le=1)] = 0.1
+    visible_depth_voxels: Annotated[float, Field(gt=0)] = 2.0
+    visible_tolerance_factor: PositiveFloat = 1.0
+    visible_view_first: bool = False
+    agreed_fraction: Annotated[float, Field(ge=0, le=1)] = 0.0
 
 
 def camera_gains(
@@ -486,6 +508,74 @@ def _tested_pixels(points: np.ndarray, cam: CameraCalib, size: float) -> np.ndar
     return out.astype(bool)
 
 
+def front_pixels(
+    cameras: Sequence[CameraCalib], points: np.ndarray, slack: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per camera and point: the flat pixel it projects to (-1 unseen) and whether it is
+    first along that pixel's ray among ``points`` (within ``slack`` metres of depth).
+
+    points : (N, 3) float32 -> (C, N) intp, (C, N) bool
+    """
+    pixel = np.full((len(cameras), len(points)), -1, dtype=np.intp)
+    front = np.zeros((len(cameras), len(points)), dtype=bool)
+    for row, cam in enumerate(cameras):
+        uv, depth, valid = cam.project(points)
+        index = np.flatnonzero(valid)
+        col = np.clip(np.rint(uv[index, 0]).astype(np.intp), 0, cam.width - 1)
+        px_row = np.clip(np.rint(uv[index, 1]).astype(np.intp), 0, cam.height - 1)
+        flat = px_row * cam.width + col
+        nearest = np.full(cam.width * cam.height, np.inf, dtype=np.float32)
+        np.minimum.at(nearest, flat, depth[index].astype(np.float32))
+        pixel[row, index] = flat
+        front[row, index] = depth[index] <= nearest[flat] + slack
+    return pixel, front
+
+
+def _photo_consistent(
+    views: Sequence[_ViewArrays],
+    points: np.ndarray,
+    vetoed: np.ndarray,
+    params: InformativeParams,
+) -> np.ndarray:
+    """(V, N) bool: the survivors ``points`` (N, 3) float32 that may add pixels to each
+    view (``vetoed`` : (V, N) bool, the views' vetoes).
+
+    A view that sees a point outside its silhouette without vetoing it is *consistent*
+    with it when the colour it records there matches (within ``visible_tolerance_factor``
+    times its tolerance) at least ``visible_match_fraction`` of the colours of the
+    supporting views that see the point first (no other survivor in front of it along
+    their rays, within ``visible_depth_voxels``); any colour when none does. The points
+    inside a view's silhouette add nothing but close its tested pixels.
+    """
+    seen, inside, _, source, colour = _lookup(views, points)
+    slack = params.visible_depth_voxels * params.voxel_size
+    _, front = front_pixels([v.camera for v in views], points, slack)
+    visible = source & front
+    factor = params.visible_tolerance_factor
+    tolerances = np.array([v.tolerance * factor for v in views], dtype=np.float32)
+    judged = seen & ~inside & ~vetoed
+    if params.visible_view_first:
+        judged &= front
+    out = seen & inside
+    for row in range(len(views)):
+        candidates = np.flatnonzero(judged[row])
+        if len(candidates) == 0:
+            continue
+        diff = colour[:, candidates] - colour[row, candidates][None]
+        close = channel_dot(diff, diff) <= np.float32(tolerances[row] ** 2)
+        by = visible[:, candidates]
+        total = by.sum(axis=0)
+        matches = (close & by).sum(axis=0)
+        needed = np.maximum(np.ceil(params.visible_match_fraction * total), 1)
+        out[row, candidates] = (total == 0) | (matches >= needed)
+    if params.agreed_fraction > 0:
+        outside = seen & ~inside & ~vetoed
+        agreeing = (out & outside).sum(axis=0)
+        agreed = (agreeing >= 2) & (agreeing >= params.agreed_fraction * outside.sum(axis=0))
+        out |= outside & agreed[None, :]
+    return out
+
+
 @dataclass(frozen=True)
 class InformativeResult:
     """What the rule did.
@@ -573,6 +663,13 @@ def informative_silhouettes(
     )
     if gain < params.min_median_added:
         return InformativeResult(out, added, kept, gain, band)
+    if params.visible_match_fraction > 0 and len(kept):
+        # the gate above decides whether the views disagree (on every survivor a view
+        # did not veto); what is added is only what the views that see it first vouch for
+        adds = _photo_consistent(views, kept, vetoed, params)
+        for row, view in enumerate(views):
+            tested = _tested_pixels(kept[adds[row]], view.camera, params.voxel_size)
+            grown[view.camera.id] = tested & ~view.mask
     # the uninformative pixels are added only where the hull of the grown silhouettes
     # projects: a part survives there only if no more views than the hull tolerates
     # could see it was not there

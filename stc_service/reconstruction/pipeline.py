@@ -385,7 +385,7 @@ def silhouettes_of(
     # shadow tips a single view keeps), and the rule's own hull already vouches for what
     # it adds
     if params.informative is not None:
-        _add_informative(images, backgrounds, usable, params, scales, masks, sdfs)
+        _add_informative(images, backgrounds, usable, params, scales, masks, sdfs, added > 0)
     return masks, sdfs
 
 
@@ -496,12 +496,18 @@ def _add_informative(
     scales: Mapping[str, float],
     masks: dict[str, np.ndarray],
     sdfs: dict[str, np.ndarray],
+    filled: bool = False,
 ) -> None:
     """Add to every view, in place, what the views that could tell the person from the
-    backdrop vouch for (``informative.py``)."""
+    backdrop vouch for (``informative.py``). After a cross-view fill (``filled``) the
+    silhouettes hold pixels no image showed, so their colours are not held to one
+    surface colour (``visible_match_fraction`` off)."""
     assert params.informative is not None
+    informative = params.informative
+    if filled:
+        informative = replace(informative, visible_match_fraction=0.0)
     kept = [cam for cam in cameras if cam.id in masks]
-    gains = TAKE_GAINS(backgrounds, kept, params.volume, params.informative.floor_step)
+    gains = TAKE_GAINS(backgrounds, kept, params.volume, informative.floor_step)
     result = informative_silhouettes(
         images,
         masks,
@@ -509,7 +515,7 @@ def _add_informative(
         params.volume,
         gains,
         scales,
-        params.informative,
+        informative,
         params.silhouette.noise_exponent,
     )
     for cam_id in result.added:
