@@ -7,9 +7,9 @@ step as the pipeline runs it on every frame of the take: the cameras' gains and 
 
 * **now**: the gains from ``TAKE_GAINS`` (once per take), the band estimate before any
   voxel work, the rule only where the estimate says it may add something.
-* **same rule**: as now, but with the fourth round's rule (no weak vetoes,
-  ``matching_fraction`` 0), whose silhouettes must equal the base's where the base is
-  the fourth round's code.
+* **same rule**: as now, but with the fifth round's rule (no weak vetoes, no test of the
+  colours of the views that see a survivor first: ``visible_match_fraction`` 0), whose
+  silhouettes must equal the base's where the base is the fifth round's code.
 * **base**: the same step in another checkout (``--baseline-tree``: its
   ``stc_service/reconstruction/informative.py``, loaded beside this tree's other modules),
   or without one: this tree with the gains computed per frame and no band estimate.
@@ -109,7 +109,7 @@ def main() -> None:
         steps = {
             "base": base,
             "same rule": step_of(
-                informative, True, informative.InformativeParams(matching_fraction=0.0)
+                informative, True, informative.InformativeParams(visible_match_fraction=0.0)
             ),
             "now": step_of(informative, memo=True, params=informative.InformativeParams()),
         }
