@@ -26,8 +26,12 @@ from stc_service.reconstruction.informative import (
     front_pixels,
     informative_silhouettes,
 )
-from stc_service.reconstruction.pipeline import ReconstructionParams, silhouettes_of
-from stc_service.reconstruction.silhouette import noise_scale
+from stc_service.reconstruction.pipeline import (
+    ReconstructionParams,
+    _add_informative,
+    silhouettes_of,
+)
+from stc_service.reconstruction.silhouette import noise_scale, signed_distance
 
 SIM_50 = Path(__file__).resolve().parent.parent / "rig_config" / "sim-50.yaml"
 SCALE = 0.125
@@ -250,3 +254,28 @@ def test_the_gains_are_computed_once_per_take(rig_and_params) -> None:  # type: 
 def test_bad_settings_are_refused_with_the_setting_named(bad: dict[str, float]) -> None:
     with pytest.raises(ValueError, match="InformativeParams"):
         InformativeParams(**bad)  # type: ignore[arg-type]
+
+
+def test_after_a_cross_view_fill_the_colours_are_not_held_to_one_surface(  # type: ignore[no-untyped-def]
+    rig_and_params, hard_light_mottled
+) -> None:
+    """The fill ladder's silhouettes hold pixels of a tolerant hull that no image showed:
+    after a fill the pipeline runs the rule as the fifth round left it (the test of the
+    colours the views see first is off); without one, the test changes the silhouettes."""
+    _, cameras, params = rig_and_params
+    frame, masks, _, scales = hard_light_mottled
+    assert params.informative is not None
+    off = replace(params, informative=replace(params.informative, visible_match_fraction=0.0))
+    runs = {}
+    for name, used, filled in (
+        ("filled", params, True),
+        ("unfilled", params, False),
+        ("off", off, False),
+    ):
+        out = dict(masks)
+        sdfs = {c: signed_distance(m) for c, m in masks.items()}
+        _add_informative(frame.images, frame.plates, cameras, used, scales, out, sdfs, filled)
+        runs[name] = out
+    assert all((runs["filled"][c] == runs["off"][c]).all() for c in masks)
+    differing = sum(int((runs["unfilled"][c] != runs["off"][c]).sum()) for c in masks)
+    assert differing > 1000
