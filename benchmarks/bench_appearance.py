@@ -73,7 +73,7 @@ def method_params(name: str, now: ReconstructionParams) -> ReconstructionParams:
         )
     if name == "view-first":
         assert now.informative is not None
-        return replace(now, informative=replace(now.informative, visible_view_first=True))
+        return replace(now, informative=replace(now.informative, view_depth_voxels=2.0))
     if name == "round5":
         assert now.informative is not None
         return replace(

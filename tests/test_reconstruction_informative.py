@@ -163,7 +163,7 @@ def test_a_view_adds_only_what_the_views_that_see_the_point_first_see_in_its_col
     assert extra_before > 0.12
     assert extra_after < 0.4 * extra_before
     # the lost patches stay: far fewer missing than the plates alone
-    assert missing_after < missing_before + 0.015 and missing_after < 0.35 * missing_plates
+    assert missing_after < missing_before + 0.015 and missing_after < 0.4 * missing_plates
     assert after.median_gain == before.median_gain  # the rule engages where it did
     assert all(not (after.masks[c] & ~before.masks[c]).any() for c in masks)
 

@@ -95,8 +95,11 @@ class InformativeParams:
         point beside a limb is seen by them in front of different parts of the body
     visible_depth_voxels : depth slack of "first along the ray", in finest voxels
     visible_tolerance_factor : the colour tolerance of that test, times ``colour_tolerance``
-    visible_view_first : only a survivor the view itself sees first is judged (False:
-        every survivor along the view's ray, the pixel added when any is consistent)
+    view_depth_voxels : a view judges the survivors within this depth (finest voxels) of
+        the first one along its ray, and its pixel is added when any is consistent. 2 (only
+        the one it sees first, the first form) lost a short body's raised hands behind a
+        slack survivor; None (all of them) lets more slack through; 3 was set on cases 3,
+        8, 9, 11 (docs/appearance.md, sixth round)
     agreed_fraction : a survivor that at least this fraction of the views that see it
         outside their silhouettes without vetoing it are consistent with (two or more) is
         added to all of them: a part most views agree on is not taken from the few whose
@@ -126,7 +129,7 @@ class InformativeParams:
     visible_match_fraction: Annotated[float, Field(ge=0, le=1)] = 0.1
     visible_depth_voxels: Annotated[float, Field(gt=0)] = 2.0
     visible_tolerance_factor: PositiveFloat = 1.0
-    visible_view_first: bool = False
+    view_depth_voxels: PositiveFloat | None = 3.0
     agreed_fraction: Annotated[float, Field(ge=0, le=1)] = 0.0
 
 
@@ -549,13 +552,15 @@ def _photo_consistent(
     """
     seen, inside, _, source, colour = _lookup(views, points)
     slack = params.visible_depth_voxels * params.voxel_size
-    _, front = front_pixels([v.camera for v in views], points, slack)
+    cameras = [v.camera for v in views]
+    _, front = front_pixels(cameras, points, slack)
     visible = source & front
     factor = params.visible_tolerance_factor
     tolerances = np.array([v.tolerance * factor for v in views], dtype=np.float32)
     judged = seen & ~inside & ~vetoed
-    if params.visible_view_first:
-        judged &= front
+    if params.view_depth_voxels is not None:
+        reach = params.view_depth_voxels * params.voxel_size
+        judged &= front if reach == slack else front_pixels(cameras, points, reach)[1]
     out = seen & inside
     for row in range(len(views)):
         candidates = np.flatnonzero(judged[row])
