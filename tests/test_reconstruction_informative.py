@@ -249,6 +249,7 @@ def test_the_gains_are_computed_once_per_take(rig_and_params) -> None:  # type: 
         {"min_median_band": -0.1},
         {"visible_match_fraction": 1.5},
         {"visible_depth_voxels": 0.0},
+        {"view_depth_voxels": -1.0},
     ],
 )
 def test_bad_settings_are_refused_with_the_setting_named(bad: dict[str, float]) -> None:

@@ -87,24 +87,22 @@ class InformativeParams:
         is not shipped on
     visible_match_fraction : photo-consistency of the survivors that would add pixels
         (0 = off, the fifth round; docs/appearance.md, sixth round). A view that sees a
-        survivor outside its silhouette, does not veto it and sees it *first* along its ray
-        is consistent with it when its colour there matches at least this fraction of the
-        colours of the supporting views that see the survivor first too (no other survivor
-        in front of it along their rays, within ``visible_depth_voxels``). A surface
-        point's visible supporters see one colour up to gain (the same point); a slack
-        point beside a limb is seen by them in front of different parts of the body
+        survivor outside its silhouette, does not veto it and sees it near the front of
+        its ray (``view_depth_voxels``) is consistent with it when its colour there matches
+        at least this fraction (and at least one) of the colours of the supporting views
+        that see the survivor first (no other survivor in front of it along their rays,
+        within ``visible_depth_voxels``). A surface point's visible supporters see one
+        colour up to gain (the same point); a slack point beside a limb is seen by them in
+        front of different parts of the body. 0.1 against 0.25 (which cut dark/two-piece
+        in two) was set on cases 8, 9, 11. Off after a cross-view fill (the pipeline)
     visible_depth_voxels : depth slack of "first along the ray", in finest voxels
     visible_tolerance_factor : the colour tolerance of that test, times ``colour_tolerance``
+        (1.5 and 2 let the slack back: hard-light/mottled 5.6 -> 6.4 / 7.7 % extra)
     view_depth_voxels : a view judges the survivors within this depth (finest voxels) of
         the first one along its ray, and its pixel is added when any is consistent. 2 (only
         the one it sees first, the first form) lost a short body's raised hands behind a
         slack survivor; None (all of them) lets more slack through; 3 was set on cases 3,
         8, 9, 11 (docs/appearance.md, sixth round)
-    agreed_fraction : a survivor that at least this fraction of the views that see it
-        outside their silhouettes without vetoing it are consistent with (two or more) is
-        added to all of them: a part most views agree on is not taken from the few whose
-        colour missed by chance (the hull, which tolerates one view missing a part, would
-        cut it away); 0 = off
     min_median_band : the rule runs only when the median view has at least this fraction
         (of its own pixels) of band pixels like the person beside them; 0 = always. The
         default studio has none (0.00 %), the issue's mottled suit 3.5 %; the cases whose
@@ -130,7 +128,6 @@ class InformativeParams:
     visible_depth_voxels: Annotated[float, Field(gt=0)] = 2.0
     visible_tolerance_factor: PositiveFloat = 1.0
     view_depth_voxels: PositiveFloat | None = 3.0
-    agreed_fraction: Annotated[float, Field(ge=0, le=1)] = 0.0
 
 
 def camera_gains(
@@ -543,12 +540,13 @@ def _photo_consistent(
     """(V, N) bool: the survivors ``points`` (N, 3) float32 that may add pixels to each
     view (``vetoed`` : (V, N) bool, the views' vetoes).
 
-    A view that sees a point outside its silhouette without vetoing it is *consistent*
-    with it when the colour it records there matches (within ``visible_tolerance_factor``
-    times its tolerance) at least ``visible_match_fraction`` of the colours of the
-    supporting views that see the point first (no other survivor in front of it along
-    their rays, within ``visible_depth_voxels``); any colour when none does. The points
-    inside a view's silhouette add nothing but close its tested pixels.
+    A view that sees a point outside its silhouette without vetoing it, within
+    ``view_depth_voxels`` of the first survivor along its ray, is *consistent* with it
+    when the colour it records there matches (within ``visible_tolerance_factor`` times
+    its tolerance) at least ``visible_match_fraction`` of the colours of the supporting
+    views that see the point first (no other survivor in front of it along their rays,
+    within ``visible_depth_voxels``); any colour when none does. The points inside a
+    view's silhouette add nothing but close its tested pixels.
     """
     seen, inside, _, source, colour = _lookup(views, points)
     slack = params.visible_depth_voxels * params.voxel_size
@@ -573,11 +571,6 @@ def _photo_consistent(
         matches = (close & by).sum(axis=0)
         needed = np.maximum(np.ceil(params.visible_match_fraction * total), 1)
         out[row, candidates] = (total == 0) | (matches >= needed)
-    if params.agreed_fraction > 0:
-        outside = seen & ~inside & ~vetoed
-        agreeing = (out & outside).sum(axis=0)
-        agreed = (agreeing >= 2) & (agreeing >= params.agreed_fraction * outside.sum(axis=0))
-        out |= outside & agreed[None, :]
     return out
 
 
