@@ -16,7 +16,10 @@ person is *uninformative* and neither carves nor supports. A point survives when
 veto it (``missed_fraction``) and enough see it as the person (``min_support_fraction``).
 Each view's silhouette is then its own plus the survivors' projection over the pixels it
 did not veto: the part a garment of the backdrop's colour lost in front of the wall comes
-back from the views that saw it against the floor.
+back from the views that saw it against the floor. A survivor adds a view's pixel only
+where the view's colour matches the colours of the supporting views that see the survivor
+*first* along their rays (``visible_match_fraction``): those look at that very surface
+point, while a slack point's supporters look past it at different parts of the body.
 
 Pure functions on arrays, no I/O.
 """
