@@ -3,7 +3,7 @@ and seconds per frame by stage.
 
     .venv/bin/python benchmarks/bench_pipeline.py [--frames 8] [--cameras 50] [--scale 0.25]
         [--workers 1 2] [--capture DIR] [--source images|meshes]
-        [--fast] [--cached-take --format npy|png]
+        [--fast] [--cached-take --format npy|png] [--worker-env NAME=VALUE ...]
 
 ``--source images`` (default) runs the real per-frame task on a recorded capture (read,
 reconstruct with its sub-stages, write mesh, initial skeleton); ``--source meshes`` runs the
@@ -15,15 +15,28 @@ otherwise idle machine for figures to quote; the ratio of worker counts in one r
 compares. ``--fast`` runs the tasks with ``pipeline.fast_params()``; ``--cached-take`` uses
 the take ``bench_fullres.py`` rendered (``fullres_cache.py``, at ``--scale``, its frames
 repeated to ``--frames``) instead of recording one, in ``--format``.
+
+Beside the wall clock it prints what a loaded machine does not blur: each stage's CPU seconds
+per frame on the thread that ran it (median over the frames), alone (one worker) and beside
+the other worker (two), their ratio (the contention factor: CPU time rises under cache and
+memory contention, not when cores are merely shared), minor page faults per frame, and the
+CPU seconds per frame of the main process (scheduler and client) and of the workers'
+processes outside the frame's thread (event loop, nanny). ``--worker-env`` adds variables to
+the workers' environment (to try allocator settings, say).
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import resource
+import statistics
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
+
+import psutil
 
 from drivers.config import load_rig
 from drivers.registry import RigOptions
@@ -52,21 +65,140 @@ def record(out: Path, frames: int, cameras: int, scale: float) -> None:
     )
 
 
+@dataclass(frozen=True)
+class ProcessCpu:
+    """CPU seconds over one job. main : this process (scheduler, nannies, client, their
+    threads); workers : the worker processes, all threads; others : other child processes;
+    threads : by thread name (digits dropped) over this process and the workers."""
+
+    main: float
+    workers: float
+    others: float
+    threads: dict[str, float]
+
+
+def _python_threads() -> dict[int, str]:
+    """This process's Python threads: native thread id -> name, digits dropped."""
+    import threading
+
+    return {
+        t.native_id: "".join(c for c in t.name if not c.isdigit()).strip("-_ ")
+        for t in threading.enumerate()
+        if t.native_id is not None
+    }
+
+
+def _thread_cpu(
+    names: dict[int, dict[int, str]],
+) -> dict[tuple[int, int], tuple[str, float]]:
+    """(pid, thread id) -> (name, CPU seconds so far) for every thread of the processes in
+    ``names`` (pid -> native thread id -> Python name; other threads are native ones)."""
+    out = {}
+    for pid, known in names.items():
+        try:
+            threads = psutil.Process(pid).threads()
+        except psutil.Error:
+            continue
+        tag = "main process" if pid == os.getpid() else "worker"
+        for thread in threads:
+            name = known.get(thread.id, "native")
+            out[(pid, thread.id)] = (f"{tag}: {name}", thread.user_time + thread.system_time)
+    return out
+
+
+def _cpu_of(pids: list[int]) -> dict[int, float]:
+    out = {}
+    for pid in pids:
+        try:
+            times = psutil.Process(pid).cpu_times()
+        except psutil.Error:
+            continue
+        out[pid] = times.user + times.system
+    return out
+
+
+def _main_cpu() -> float:
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_utime + usage.ru_stime
+
+
 def run(
     capture: Path, workers: int, source: str, work: Path, params: PipelineParams | None = None
-) -> tuple[float, JobSummary]:
+) -> tuple[float, JobSummary, ProcessCpu]:
     start = time.perf_counter()
     with WorkerQueue(ClusterConfig(workers=workers)) as queue:
         missing = {m for names in queue.warm_up().values() for m in names}
         if missing:
             print(f"  missing on the workers: {', '.join(sorted(missing))}")
         up = time.perf_counter() - start
+        worker_pids = set(queue.client.run(os.getpid).values())
+        children = [p.pid for p in psutil.Process().children(recursive=True)]
+        unnamed = dict.fromkeys([os.getpid(), *worker_pids], dict[int, str]())
+        before, main_before = _cpu_of(children), _main_cpu()
+        threads_before = _thread_cpu(unnamed)
         out = work / f"out-{source}-{workers}"
         if source == "meshes":
             summary = queue.process_meshes(capture / "meshes", out, 15.0)
         else:
             summary = queue.process_capture(capture, out, params=params)
-    return up, summary
+        main = _main_cpu() - main_before
+        after = _cpu_of(children)
+        # named after the job: a worker starts its executor thread with its first task
+        names = {os.getpid(): _python_threads()}
+        for pid, threads in zip(
+            queue.client.run(os.getpid).values(),
+            queue.client.run(_python_threads).values(),
+            strict=True,
+        ):
+            names[pid] = threads
+        threads_after = _thread_cpu(names)
+    used = {pid: after[pid] - before[pid] for pid in after if pid in before}
+    by_name: dict[str, float] = {}
+    for key, (name, seconds) in threads_after.items():
+        by_name[name] = by_name.get(name, 0.0) + seconds - threads_before.get(key, (name, 0.0))[1]
+    cpu = ProcessCpu(
+        main=main,
+        workers=sum(v for pid, v in used.items() if pid in worker_pids),
+        others=sum(v for pid, v in used.items() if pid not in worker_pids),
+        threads=by_name,
+    )
+    return up, summary, cpu
+
+
+def report_cpu(summary: JobSummary, cpu: ProcessCpu) -> None:
+    """Each stage's median thread CPU and page faults per frame; the processes' CPU."""
+    n = max(summary.n_frames, 1)
+    faults = summary_faults(summary)
+    print("  CPU s per frame on the frame's thread (median), minor page faults per frame:")
+    for stage, seconds in summary.cpu_seconds_by_stage(statistics.median).items():
+        print(f"    {stage:<26} {seconds:8.3f} s   {faults.get(stage, 0.0):10.0f} faults")
+    frame_cpu = sum(o.cpu_s.get("total", 0.0) for o in summary.outcomes)
+    print(
+        f"  main process (scheduler, nannies, client) {cpu.main / n:.3f} CPU s per frame; "
+        f"worker processes outside the frames' threads {(cpu.workers - frame_cpu) / n:.3f}; "
+        f"other child processes {cpu.others / n:.3f}"
+    )
+    busiest = sorted(cpu.threads.items(), key=lambda item: -item[1])[:6]
+    print("  by thread, CPU s per frame: " + ", ".join(f"{k} {v / n:.3f}" for k, v in busiest))
+
+
+def summary_faults(summary: JobSummary) -> dict[str, float]:
+    values: dict[str, list[float]] = {}
+    for outcome in summary.outcomes:
+        for stage, count in outcome.minor_faults.items():
+            values.setdefault(stage, []).append(count)
+    return {stage: statistics.median(v) for stage, v in values.items()}
+
+
+def report_contention(alone: JobSummary, beside: JobSummary) -> None:
+    """Median thread CPU per frame and stage with two workers over that with one."""
+    one = alone.cpu_seconds_by_stage(statistics.median)
+    two = beside.cpu_seconds_by_stage(statistics.median)
+    print("\ncontention (median CPU s per frame: one worker alone -> each of two workers):")
+    for stage in one:
+        if stage in two and one[stage] > 0.005:
+            ratio = two[stage] / one[stage]
+            print(f"  {stage:<28} {one[stage]:7.3f} -> {two[stage]:7.3f}  x{ratio:.3f}")
 
 
 def report(workers: int, up: float, summary: JobSummary) -> None:
@@ -96,7 +228,15 @@ def main() -> None:
     parser.add_argument("--fast", action="store_true", help="the fast full-resolution path")
     parser.add_argument("--cached-take", action="store_true", help="bench_fullres's take")
     parser.add_argument("--format", choices=("npy", "png"), default="npy")
+    parser.add_argument("--worker-env", nargs="*", default=[], metavar="NAME=VALUE")
     args = parser.parse_args()
+    if args.worker_env:
+        import dask
+
+        extra = dict(item.split("=", 1) for item in args.worker_env)
+        environ = dict(dask.config.get("distributed.nanny.pre-spawn-environ", {}))
+        dask.config.set({"distributed.nanny.pre-spawn-environ": {**environ, **extra}})
+        print(f"worker environment adds {extra}")
     params = None
     if args.fast:
         from stc_service.reconstruction.pipeline import fast_params
@@ -123,12 +263,17 @@ def main() -> None:
             record(capture, args.frames, args.cameras, args.scale)
         results = []
         for workers in args.workers:
-            up, summary = run(capture, workers, args.source, work, params)
+            up, summary, cpu = run(capture, workers, args.source, work, params)
             report(workers, up, summary)
-            results.append((workers, summary.n_frames / summary.elapsed_s))
+            report_cpu(summary, cpu)
+            results.append((workers, summary))
     if len(results) > 1:
-        base = results[0][1]
-        print("\nspeed-up: " + ", ".join(f"{w} workers x{rate / base:.2f}" for w, rate in results))
+        report_contention(results[0][1], results[-1][1])
+        base = results[0][1].n_frames / results[0][1].elapsed_s
+        print(
+            "\nspeed-up (wall): "
+            + ", ".join(f"{w} workers x{s.n_frames / s.elapsed_s / base:.2f}" for w, s in results)
+        )
 
 
 if __name__ == "__main__":

@@ -7,6 +7,7 @@ import json
 import threading
 from collections import Counter
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -178,6 +179,37 @@ def test_every_embedded_worker_runs_opencv_on_one_thread(queue: WorkerQueue) -> 
     # a worker runs one frame per core: OpenCV's own pool on top cost 10 % more CPU
     threads = queue.client.run(_opencv_threads)
     assert len(threads) == 2 and set(threads.values()) == {1}
+
+
+def _chores_of_this_worker(dask_worker: Any) -> tuple[int, float]:
+    """(stack samples the profiler took, the event loop's tick interval in s) on this
+    worker, after its tasks ran."""
+    history = sum(p["count"] for _, p in dask_worker.profile_history)
+    return int(dask_worker.profile_recent["count"] + history), float(dask_worker._tick_interval)
+
+
+def _busy(seconds: float) -> float:
+    import time
+
+    start = time.thread_time()
+    while time.thread_time() - start < seconds:
+        sum(range(1000))
+    return seconds
+
+
+def test_embedded_workers_run_no_profiler_and_a_slow_tick(queue: WorkerQueue) -> None:
+    # Dask's profiler (every 10 ms), 20 ms ticks and 100 ms work stealing took 5 % of two
+    # cores from the frames (docs/performance.md); a frame waits on the scheduler anyway
+    busy = [
+        queue.client.submit(_busy, 0.3, pure=False, workers=[w])
+        for w in queue.client.run(_opencv_threads)
+    ]
+    assert [f.result() for f in busy] == [0.3, 0.3]
+    chores = queue.client.run(_chores_of_this_worker)
+    assert len(chores) == 2 and set(chores.values()) == {(0, 1.0)}
+    assert not queue.client.run_on_scheduler(
+        lambda dask_scheduler: "stealing" in dask_scheduler.extensions
+    )
 
 
 def _page_faults_of_temporaries(count: int = 50, megabytes: int = 4) -> int:

@@ -63,6 +63,8 @@ def test_fifty_views_give_a_closed_mesh_within_six_millimetres(frame: dict) -> N
     assert result.stats.watertight
     assert len(result.stats.views_used) == 50 and not result.stats.views_missing
     assert set(STAGES) <= set(result.timings) and result.timings["total"] > 0
+    assert set(result.cpu_s) == set(result.minor_faults) == set(result.timings)
+    assert 0 < result.cpu_s["total"] <= result.timings["total"] * 1.02 + 0.005  # one thread
     assert result.stats.counts["surface_points"] > 10000
     # the body's own size: standing, about 1.7 m tall, feet on the floor
     assert result.vertices[:, 2].min() == pytest.approx(0.0, abs=0.01)

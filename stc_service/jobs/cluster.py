@@ -62,6 +62,21 @@ def single_threaded_kernels() -> dict[str, int]:
     return {**environ, "OPENCV_FOR_THREADS_NUM": 1}
 
 
+QUIET_CHORES: dict[str, object] = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "5s",
+    "distributed.scheduler.work-stealing": False,
+}
+"""Dask's periodic chores, slowed or off in the embedded cluster. The statistical profiler
+(every worker's stack sampled each 10 ms), the event-loop tick (20 ms, in the scheduler,
+every nanny and worker), the system monitor (500 ms) and work stealing (100 ms) cost an idle
+two-worker cluster 34 CPU ms a second in the main process and 46 in the workers; with a
+frame on each core they take from the frames, where one worker leaves them the other core
+(docs/performance.md: 5 % of two cores, the two-worker ratio's gap). Nothing is stolen
+anyway: with ``WORKER_SATURATION`` a frame waits on the scheduler until a worker is free. The
+profiler stays on with the dashboard, which shows it."""
+
 NO_HTTP_ROUTES: dict[str, list[str]] = {
     "distributed.scheduler.http.routes": [],
     "distributed.worker.http.routes": [],
@@ -131,6 +146,8 @@ def open_client(config: ClusterConfig) -> tuple[Client, LocalCluster | None]:
             "distributed.scheduler.allowed-failures": config.allowed_failures,
             "distributed.scheduler.worker-saturation": WORKER_SATURATION,
             "distributed.nanny.pre-spawn-environ": single_threaded_kernels(),
+            **QUIET_CHORES,
+            **({"distributed.worker.profile.enabled": True} if config.dashboard else {}),
             # Dask's HTTP server always listens; with no dashboard it serves nothing
             **({} if config.dashboard else NO_HTTP_ROUTES),
         }

@@ -37,6 +37,9 @@ class FrameOutcome:
     timings : seconds by stage (``read``, ``reconstruct``, its sub-stages as
         ``reconstruct.<name>``, ``write_mesh``, ``skeleton``, ``total``)
     worker : the Dask worker (or ``local``) that produced it
+    cpu_s : CPU seconds of the thread that ran the task, minor_faults : its minor page
+        faults, by the same stages as ``timings`` (``reconstruction/usage.py``; empty in
+        outcomes written before they were recorded)
     """
 
     index: int
@@ -50,12 +53,30 @@ class FrameOutcome:
     problems: tuple[str, ...] = ()
     timings: dict[str, float] = field(default_factory=dict)
     worker: str = ""
+    cpu_s: dict[str, float] = field(default_factory=dict)
+    minor_faults: dict[str, float] = field(default_factory=dict)
 
     @classmethod
     def failure(
-        cls, index: int, stage: str, reason: str, timings: dict[str, float], worker: str
+        cls,
+        index: int,
+        stage: str,
+        reason: str,
+        timings: dict[str, float],
+        worker: str,
+        cpu_s: dict[str, float] | None = None,
+        minor_faults: dict[str, float] | None = None,
     ) -> FrameOutcome:
-        return cls(index=index, ok=False, stage=stage, error=reason, timings=timings, worker=worker)
+        return cls(
+            index=index,
+            ok=False,
+            stage=stage,
+            error=reason,
+            timings=timings,
+            worker=worker,
+            cpu_s=cpu_s or {},
+            minor_faults=minor_faults or {},
+        )
 
     def joints_array(self) -> np.ndarray:
         """(20, 3) float, world metres, NaN where missing (all NaN for a failed frame)."""
@@ -95,11 +116,17 @@ class FrameOutcome:
                 confidence=tuple(float(c) for c in doc.get("confidence", [])),
                 graph_ok=bool(doc.get("graph_ok", False)),
                 problems=tuple(str(p) for p in doc.get("problems", [])),
-                timings={str(k): float(v) for k, v in doc.get("timings", {}).items()},
+                timings=_seconds(doc.get("timings", {})),
                 worker=str(doc.get("worker", "")),
+                cpu_s=_seconds(doc.get("cpu_s", {})),
+                minor_faults=_seconds(doc.get("minor_faults", {})),
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise OutcomeFormatError(f"not a frame outcome: {exc}") from None
+
+
+def _seconds(raw: Any) -> dict[str, float]:
+    return {str(k): float(v) for k, v in raw.items()}
 
 
 def _point(raw: Any) -> Point | None:

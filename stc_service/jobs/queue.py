@@ -93,6 +93,15 @@ class JobSummary:
                 totals.setdefault(stage, []).append(seconds)
         return {stage: sum(v) / len(v) for stage, v in sorted(totals.items())}
 
+    def cpu_seconds_by_stage(self, statistic: Callable[[list[float]], float]) -> dict[str, float]:
+        """``statistic`` (e.g. ``statistics.median``) of each stage's CPU seconds per frame
+        on the thread that ran it, over the frames that recorded it."""
+        values: dict[str, list[float]] = {}
+        for outcome in self.outcomes:
+            for stage, seconds in outcome.cpu_s.items():
+                values.setdefault(stage, []).append(seconds)
+        return {stage: statistic(v) for stage, v in sorted(values.items())}
+
 
 ENDED = ("finished", "error", "cancelled")
 

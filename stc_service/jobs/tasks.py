@@ -11,7 +11,6 @@ the frame index, so a re-run after a worker died overwrites them and never dupli
 from __future__ import annotations
 
 import logging
-import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TypeVar
@@ -25,6 +24,7 @@ from stc_service.jobs.outcome import FrameOutcome, points_from_array
 from stc_service.jobs.outputs import JobOutputs
 from stc_service.jobs.params import PipelineParams
 from stc_service.reconstruction.pipeline import FrameMesh, reconstruct_frame
+from stc_service.reconstruction.usage import StageUsage, ThreadUsage
 from stc_service.skeleton.initial import InitialParams
 from stc_service.skeleton.sequence import SkeletonSequence
 
@@ -40,17 +40,16 @@ class _StageFailedError(Exception):
         self.reason = reason
 
 
-def _timed(stage: str, timings: dict[str, float], run: Callable[[], T]) -> T:
-    """Run one stage, record its seconds, and turn any exception into a stage failure."""
-    start = time.perf_counter()
+def _timed(stage: str, usage: StageUsage, run: Callable[[], T]) -> T:
+    """Run one stage, record its seconds (wall and CPU) and page faults, and turn any
+    exception into a stage failure."""
     try:
-        return run()
+        with usage.stage(stage):
+            return run()
     except _StageFailedError:
         raise
     except Exception as exc:  # noqa: BLE001 -- a bad frame must never fail the sequence
         raise _StageFailedError(stage, stages.describe_failure(exc)) from exc
-    finally:
-        timings[stage] = timings.get(stage, 0.0) + time.perf_counter() - start
 
 
 def worker_name() -> str:
@@ -69,7 +68,7 @@ def _skeleton_outcome(
     mesh_path: str,
     facing: np.ndarray,
     params: InitialParams | None,
-    timings: dict[str, float],
+    usage: StageUsage,
     worker: str,
     noted: tuple[str, ...] = (),
 ) -> FrameOutcome:
@@ -78,7 +77,7 @@ def _skeleton_outcome(
     vertices, faces = mesh
     skeleton = _timed(
         "skeleton",
-        timings,
+        usage,
         lambda: stages.extract_skeleton(vertices, faces, facing, params),
     )
     return FrameOutcome(
@@ -89,13 +88,24 @@ def _skeleton_outcome(
         confidence=tuple(float(c) for c in np.nan_to_num(skeleton.confidence)),
         graph_ok=bool(skeleton.graph_ok),
         problems=noted + tuple(skeleton.problems),
-        timings=timings,
+        timings=usage.wall_s,
         worker=worker,
+        cpu_s=usage.cpu_s,
+        minor_faults=usage.minor_faults,
     )
 
 
-def _finish(outputs: JobOutputs, outcome: FrameOutcome, started: float) -> FrameOutcome:
-    outcome.timings["total"] = time.perf_counter() - started
+def _failed(index: int, failed: _StageFailedError, usage: StageUsage, worker: str) -> FrameOutcome:
+    return FrameOutcome.failure(
+        index, failed.stage, failed.reason, usage.wall_s, worker, usage.cpu_s, usage.minor_faults
+    )
+
+
+def _finish(outputs: JobOutputs, outcome: FrameOutcome, started: ThreadUsage) -> FrameOutcome:
+    used = ThreadUsage.now().since(started)
+    outcome.timings["total"] = used.wall_s
+    outcome.cpu_s["total"] = used.cpu_s
+    outcome.minor_faults["total"] = float(used.minor_faults)
     try:
         outputs.write_outcome(outcome)
     except OSError as exc:
@@ -106,6 +116,8 @@ def _finish(outputs: JobOutputs, outcome: FrameOutcome, started: float) -> Frame
             f"cannot write the outcome: {exc}",
             outcome.timings,
             outcome.worker,
+            outcome.cpu_s,
+            outcome.minor_faults,
         )
     return outcome
 
@@ -133,28 +145,30 @@ def frame_task(capture_dir: str, index: int, out_dir: str, params: PipelineParam
     Writes ``<mesh_folder>/<index:06d>.ply`` (world metres) and ``frames/<index:06d>.json``
     (the outcome) under ``out_dir``; returns the outcome.
     """
-    started = time.perf_counter()
-    timings: dict[str, float] = {}
+    started = ThreadUsage.now()
+    usage = StageUsage()
     worker = worker_name()
     outputs = JobOutputs(Path(out_dir), params.mesh_folder)
     try:
         strict = params.reconstruction is not None and params.reconstruction.on_bad_view == "fail"
         frame = _timed(
             "read",
-            timings,
+            usage,
             lambda: open_capture(Path(capture_dir)).frame(index, "fail" if strict else "skip"),
         )
         views = (frame.images, frame.backgrounds, frame.cameras)
         settings = frame.params_for(params.reconstruction)  # in the capture's own volume
-        mesh = _timed("reconstruct", timings, lambda: reconstruct_frame(*views, settings))
-        timings.update(
-            {f"reconstruct.{name}": float(s) for name, s in mesh.timings.items() if name != "total"}
-        )
+        mesh = _timed("reconstruct", usage, lambda: reconstruct_frame(*views, settings))
+        for name, seconds in mesh.timings.items():
+            if name != "total":
+                usage.wall_s[f"reconstruct.{name}"] = float(seconds)
+                usage.cpu_s[f"reconstruct.{name}"] = float(mesh.cpu_s.get(name, 0.0))
+                usage.minor_faults[f"reconstruct.{name}"] = float(mesh.minor_faults.get(name, 0))
         noted = mesh_problems(frame, mesh)
         mesh_path = ""
         if params.keep_meshes:
             written = _timed(
-                "write_mesh", timings, lambda: outputs.write_mesh(index, mesh.vertices, mesh.faces)
+                "write_mesh", usage, lambda: outputs.write_mesh(index, mesh.vertices, mesh.faces)
             )
             mesh_path = str(written)
         if params.extract_skeleton:
@@ -165,16 +179,23 @@ def frame_task(capture_dir: str, index: int, out_dir: str, params: PipelineParam
                 mesh_path,
                 facing,
                 params.skeleton_for("hull"),
-                timings,
+                usage,
                 worker,
                 noted,
             )
         else:
             outcome = FrameOutcome(
-                index, ok=True, mesh_path=mesh_path, problems=noted, timings=timings, worker=worker
+                index,
+                ok=True,
+                mesh_path=mesh_path,
+                problems=noted,
+                timings=usage.wall_s,
+                worker=worker,
+                cpu_s=usage.cpu_s,
+                minor_faults=usage.minor_faults,
             )
     except _StageFailedError as failed:
-        outcome = FrameOutcome.failure(index, failed.stage, failed.reason, timings, worker)
+        outcome = _failed(index, failed, usage, worker)
     return _finish(outputs, outcome, started)
 
 
@@ -183,13 +204,13 @@ def mesh_task(mesh_path: str, index: int, out_dir: str, params: PipelineParams) 
 
     Writes ``frames/<index:06d>.json`` under ``out_dir``; the mesh itself is not copied.
     """
-    started = time.perf_counter()
-    timings: dict[str, float] = {}
+    started = ThreadUsage.now()
+    usage = StageUsage()
     worker = worker_name()
     outputs = JobOutputs(Path(out_dir), params.mesh_folder)
     try:
         vertices, faces = _timed(
-            "read", timings, lambda: read_mesh(Path(mesh_path), params.mesh_reading)
+            "read", usage, lambda: read_mesh(Path(mesh_path), params.mesh_reading)
         )
         facing = np.asarray(params.facing or stages.DEFAULT_FACING, dtype=np.float64)
         outcome = _skeleton_outcome(
@@ -198,11 +219,11 @@ def mesh_task(mesh_path: str, index: int, out_dir: str, params: PipelineParams) 
             str(mesh_path),
             facing,
             params.skeleton_for("hull" if is_visual_hull(Path(mesh_path)) else "surface"),
-            timings,
+            usage,
             worker,
         )
     except _StageFailedError as failed:
-        outcome = FrameOutcome.failure(index, failed.stage, failed.reason, timings, worker)
+        outcome = _failed(index, failed, usage, worker)
     return _finish(outputs, outcome, started)
 
 

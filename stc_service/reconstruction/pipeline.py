@@ -17,7 +17,6 @@ recorded (one broken transfer out of 50 views must not lose the frame); strict
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Literal
@@ -72,6 +71,7 @@ from stc_service.reconstruction.silhouette import (
     silhouette,
 )
 from stc_service.reconstruction.trim import TrimParams, trim_to_views
+from stc_service.reconstruction.usage import StageUsage, ThreadUsage
 
 STAGES: tuple[str, ...] = ("silhouettes", "hull", "refinement", "poisson")
 """The timed stages; ``poisson`` is the meshing stage, whichever ``mesher`` runs it."""
@@ -200,12 +200,16 @@ class FrameMesh:
     faces : (F, 3) int64, outward-facing triangles
     stats : :class:`FrameStats`
     timings : seconds by stage (``STAGES``) and ``total``
+    cpu_s : the calling thread's CPU seconds, minor_faults : its minor page faults, by the
+        same stages (``usage.py``)
     """
 
     vertices: np.ndarray
     faces: np.ndarray
     stats: FrameStats
     timings: Mapping[str, float]
+    cpu_s: Mapping[str, float] = field(default_factory=dict)
+    minor_faults: Mapping[str, float] = field(default_factory=dict)
 
 
 def _bad(message: str) -> ReconstructionError:
@@ -565,8 +569,8 @@ def _reconstruct_once(
     params: ReconstructionParams,
 ) -> FrameMesh:
     """:func:`reconstruct_frame` with ``params`` as they are (no fill fallback)."""
-    start = time.perf_counter()
-    timings: dict[str, float] = {}
+    start = ThreadUsage.now()
+    usage = StageUsage()
     known = [cam for cam in cameras if cam.id in images]
     if not images or not known:
         raise ReconstructionError(
@@ -576,7 +580,7 @@ def _reconstruct_once(
         )
     missing = tuple(cam.id for cam in cameras if cam.id not in images)
 
-    t0 = time.perf_counter()
+    silhouettes_start = ThreadUsage.now()
     dropped: dict[str, str] = {}
     if params.coarse_to_fine is not None and params.fill is None:
         windows = windowed_silhouettes(images, backgrounds, known, params, dropped)
@@ -597,39 +601,36 @@ def _reconstruct_once(
         raise ReconstructionError(
             FailureReason.NO_PERSON, "no silhouette in any view: nobody in front of the cameras"
         )
-    timings["silhouettes"] = time.perf_counter() - t0
+    usage.add("silhouettes", ThreadUsage.now().since(silhouettes_start))
 
-    t0 = time.perf_counter()
-    hull = visual_hull(views, params.volume, params.hull, params.threads)
-    if params.consistency is not None:
-        agreement = check_hull(hull, views, params.volume, params.consistency, params.threads)
-        hull.stats["loose_hull_height_m"] = agreement.loose_height
-        hull.stats["views_missing_trunk"] = float(len(agreement.views_missing_trunk))
-    timings["hull"] = time.perf_counter() - t0
+    with usage.stage("hull"):
+        hull = visual_hull(views, params.volume, params.hull, params.threads)
+        if params.consistency is not None:
+            agreement = check_hull(hull, views, params.volume, params.consistency, params.threads)
+            hull.stats["loose_hull_height_m"] = agreement.loose_height
+            hull.stats["views_missing_trunk"] = float(len(agreement.views_missing_trunk))
 
-    t0 = time.perf_counter()
-    refined: VoxelField = hull
-    counts = dict(hull.stats)
-    if params.refine is not None:
-        colour = colour_views(used, images, _full_distances(views), params.refine.blur_sigma_px)
-        carve = space_carve(hull, colour, params.refine)
-        refined = carved_field(hull, carve)
-        counts.update(carve.stats)
-    timings["refinement"] = time.perf_counter() - t0
+    with usage.stage("refinement"):
+        refined: VoxelField = hull
+        counts = dict(hull.stats)
+        if params.refine is not None:
+            colour = colour_views(used, images, _full_distances(views), params.refine.blur_sigma_px)
+            carve = space_carve(hull, colour, params.refine)
+            refined = carved_field(hull, carve)
+            counts.update(carve.stats)
 
-    t0 = time.perf_counter()
-    if params.mesher == "marching":
-        vertices, faces, mesh_stats = marching_mesh(refined, params.marching)
-    else:
-        points, normals = surface_points(refined)
-        box = params.unit_box or UnitBox.from_volume(params.volume)
-        vertices, faces = poisson_mesh(points, normals, box, params.mesh)
-        vertices, faces, mesh_stats = crop_to_support(vertices, faces, points, params.mesh)
-        mesh_stats["surface_points"] = float(len(points))
-    counts.update(mesh_stats)
-    counts.update({"mesh_vertices": float(len(vertices)), "mesh_faces": float(len(faces))})
-    timings["poisson"] = time.perf_counter() - t0
-    timings["total"] = time.perf_counter() - start
+    with usage.stage("poisson"):
+        if params.mesher == "marching":
+            vertices, faces, mesh_stats = marching_mesh(refined, params.marching)
+        else:
+            points, normals = surface_points(refined)
+            box = params.unit_box or UnitBox.from_volume(params.volume)
+            vertices, faces = poisson_mesh(points, normals, box, params.mesh)
+            vertices, faces, mesh_stats = crop_to_support(vertices, faces, points, params.mesh)
+            mesh_stats["surface_points"] = float(len(points))
+        counts.update(mesh_stats)
+        counts.update({"mesh_vertices": float(len(vertices)), "mesh_faces": float(len(faces))})
+    usage.add("total", ThreadUsage.now().since(start))
 
     stats = FrameStats(
         views_used=tuple(cam.id for cam in used),
@@ -639,4 +640,11 @@ def _reconstruct_once(
         counts=counts,
         watertight=is_watertight(faces),
     )
-    return FrameMesh(vertices=vertices, faces=faces, stats=stats, timings=timings)
+    return FrameMesh(
+        vertices=vertices,
+        faces=faces,
+        stats=stats,
+        timings=usage.wall_s,
+        cpu_s=usage.cpu_s,
+        minor_faults=usage.minor_faults,
+    )
