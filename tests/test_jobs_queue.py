@@ -181,11 +181,13 @@ def test_every_embedded_worker_runs_opencv_on_one_thread(queue: WorkerQueue) -> 
     assert len(threads) == 2 and set(threads.values()) == {1}
 
 
-def _chores_of_this_worker(dask_worker: Any) -> tuple[int, float]:
-    """(stack samples the profiler took, the event loop's tick interval in s) on this
-    worker, after its tasks ran."""
+def _chores_of_this_worker(dask_worker: Any) -> tuple[int, float, float]:
+    """(stack samples the profiler took, the event loop's tick interval in s, the memory
+    monitor's in s) on this worker, after its tasks ran."""
     history = sum(p["count"] for _, p in dask_worker.profile_history)
-    return int(dask_worker.profile_recent["count"] + history), float(dask_worker._tick_interval)
+    samples = int(dask_worker.profile_recent["count"] + history)
+    monitor = dask_worker.periodic_callbacks["memory_monitor"].callback_time / 1000
+    return samples, float(dask_worker._tick_interval), float(monitor)
 
 
 def _busy(seconds: float) -> float:
@@ -198,15 +200,15 @@ def _busy(seconds: float) -> float:
 
 
 def test_embedded_workers_run_no_profiler_and_a_slow_tick(queue: WorkerQueue) -> None:
-    # Dask's profiler (every 10 ms), 20 ms ticks and 100 ms work stealing took 5 % of two
-    # cores from the frames (docs/performance.md); a frame waits on the scheduler anyway
+    # Dask's profiler (every 10 ms), 20 ms ticks, 100 ms work stealing and memory checks
+    # took 4 % of two cores from the frames (docs/performance.md)
     busy = [
         queue.client.submit(_busy, 0.3, pure=False, workers=[w])
         for w in queue.client.run(_opencv_threads)
     ]
     assert [f.result() for f in busy] == [0.3, 0.3]
     chores = queue.client.run(_chores_of_this_worker)
-    assert len(chores) == 2 and set(chores.values()) == {(0, 1.0)}
+    assert len(chores) == 2 and set(chores.values()) == {(0, 1.0, 0.5)}
     assert not queue.client.run_on_scheduler(
         lambda dask_scheduler: "stealing" in dask_scheduler.extensions
     )

@@ -67,15 +67,17 @@ QUIET_CHORES: dict[str, object] = {
     "distributed.admin.tick.interval": "1s",
     "distributed.admin.system-monitor.interval": "5s",
     "distributed.scheduler.work-stealing": False,
+    "distributed.worker.memory.monitor-interval": "500ms",
 }
 """Dask's periodic chores, slowed or off in the embedded cluster. The statistical profiler
 (every worker's stack sampled each 10 ms), the event-loop tick (20 ms, in the scheduler,
-every nanny and worker), the system monitor (500 ms) and work stealing (100 ms) cost an idle
-two-worker cluster 34 CPU ms a second in the main process and 46 in the workers; with a
-frame on each core they take from the frames, where one worker leaves them the other core
-(docs/performance.md: 5 % of two cores, the two-worker ratio's gap). Nothing is stolen
-anyway: with ``WORKER_SATURATION`` a frame waits on the scheduler until a worker is free. The
-profiler stays on with the dashboard, which shows it."""
+every nanny and worker), the system monitor (500 ms), work stealing (100 ms) and the
+workers' and nannies' memory monitors (100 ms) cost a two-worker cluster 34 CPU ms a
+second in the main process and 46 in the workers while idle; with a frame on each core they
+take from the frames, where one worker leaves them the other core (docs/performance.md).
+Nothing is stolen anyway: with ``WORKER_SATURATION`` a frame waits on the scheduler until a
+worker is free. A worker over its memory limit is still stopped, half a second later at
+most. The profiler stays on with the dashboard, which shows it."""
 
 NO_HTTP_ROUTES: dict[str, list[str]] = {
     "distributed.scheduler.http.routes": [],
