@@ -123,10 +123,15 @@ def _main_cpu() -> float:
 
 
 def run(
-    capture: Path, workers: int, source: str, work: Path, params: PipelineParams | None = None
+    capture: Path,
+    workers: int,
+    source: str,
+    work: Path,
+    params: PipelineParams | None = None,
+    quiet_chores: bool = True,
 ) -> tuple[float, JobSummary, ProcessCpu]:
     start = time.perf_counter()
-    with WorkerQueue(ClusterConfig(workers=workers)) as queue:
+    with WorkerQueue(ClusterConfig(workers=workers, quiet_chores=quiet_chores)) as queue:
         missing = {m for names in queue.warm_up().values() for m in names}
         if missing:
             print(f"  missing on the workers: {', '.join(sorted(missing))}")
@@ -136,7 +141,7 @@ def run(
         unnamed = dict.fromkeys([os.getpid(), *worker_pids], dict[int, str]())
         before, main_before = _cpu_of(children), _main_cpu()
         threads_before = _thread_cpu(unnamed)
-        out = work / f"out-{source}-{workers}"
+        out = work / f"out-{source}-{workers}-{quiet_chores}"
         if source == "meshes":
             summary = queue.process_meshes(capture / "meshes", out, 15.0)
         else:
@@ -229,6 +234,11 @@ def main() -> None:
     parser.add_argument("--cached-take", action="store_true", help="bench_fullres's take")
     parser.add_argument("--format", choices=("npy", "png"), default="npy")
     parser.add_argument("--worker-env", nargs="*", default=[], metavar="NAME=VALUE")
+    parser.add_argument(
+        "--baseline-chores",
+        action="store_true",
+        help="also run each worker count with Dask's own periodic chores (the baseline)",
+    )
     args = parser.parse_args()
     if args.worker_env:
         import dask
@@ -261,19 +271,33 @@ def main() -> None:
         if capture is None:
             capture = work / "capture"
             record(capture, args.frames, args.cameras, args.scale)
-        results = []
-        for workers in args.workers:
-            up, summary, cpu = run(capture, workers, args.source, work, params)
-            report(workers, up, summary)
-            report_cpu(summary, cpu)
-            results.append((workers, summary))
-    if len(results) > 1:
-        report_contention(results[0][1], results[-1][1])
-        base = results[0][1].n_frames / results[0][1].elapsed_s
-        print(
-            "\nspeed-up (wall): "
-            + ", ".join(f"{w} workers x{s.n_frames / s.elapsed_s / base:.2f}" for w, s in results)
-        )
+        runs = [(False, "Dask's own chores (baseline)")] if args.baseline_chores else []
+        runs.append((True, "quiet chores"))
+        rates: dict[bool, float] = {}
+        for quiet, label in runs:
+            results = []
+            for workers in args.workers:
+                up, summary, cpu = run(capture, workers, args.source, work, params, quiet)
+                print(f"\n[{label}]", end="")
+                report(workers, up, summary)
+                report_cpu(summary, cpu)
+                results.append((workers, summary))
+            if len(results) > 1:
+                report_contention(results[0][1], results[-1][1])
+                base = results[0][1].n_frames / results[0][1].elapsed_s
+                print(
+                    f"\nspeed-up (wall, {label}): "
+                    + ", ".join(
+                        f"{w} workers x{s.n_frames / s.elapsed_s / base:.2f}" for w, s in results
+                    )
+                )
+            last = results[-1][1]
+            rates[quiet] = last.n_frames / last.elapsed_s
+        if len(rates) == 2:
+            print(
+                f"quiet chores against Dask's own, {args.workers[-1]} workers: "
+                f"x{rates[True] / rates[False]:.2f} throughput (wall)"
+            )
 
 
 if __name__ == "__main__":

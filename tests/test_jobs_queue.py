@@ -214,6 +214,34 @@ def test_embedded_workers_run_no_profiler_and_a_slow_tick(queue: WorkerQueue) ->
     )
 
 
+def _page_faults_of_a_fresh_block(megabytes: int = 64) -> int:
+    """Minor page faults while a fresh block from malloc (a zeroed bytearray) is made."""
+    import resource
+
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    block = bytearray(megabytes * 2**20)
+    faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before
+    del block
+    return faults
+
+
+def _transparent_huge_pages() -> bool:
+    try:
+        mode = Path("/sys/kernel/mm/transparent_hugepage/enabled").read_text()
+    except OSError:
+        return False
+    return "[never]" not in mode
+
+
+@pytest.mark.skipif(not _transparent_huge_pages(), reason="no transparent huge pages here")
+def test_every_embedded_worker_gets_huge_pages_from_malloc(queue: WorkerQueue) -> None:
+    # glibc.malloc.hugetlb=1: OpenCV's and open3d's buffers fault 2 MB at a time (a
+    # full-resolution frame: ~100 faults instead of ~40 000, 2.5-4 % less CPU)
+    faults = queue.client.run(_page_faults_of_a_fresh_block)
+    pages = 64 * 2**20 // 4096
+    assert len(faults) == 2 and all(f < pages / 8 for f in faults.values()), faults
+
+
 def _page_faults_of_temporaries(count: int = 50, megabytes: int = 4) -> int:
     """Minor page faults while ``count`` arrays of ``megabytes`` are made, filled and freed."""
     import resource

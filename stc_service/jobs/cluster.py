@@ -44,7 +44,7 @@ worker gains nothing, and a worker that dies would take the queued frame's "allo
 failures" with it (a frame that crashes its worker could then fail an innocent one)."""
 
 
-def single_threaded_kernels() -> dict[str, int]:
+def single_threaded_kernels() -> dict[str, int | str]:
     """The environment every embedded worker process starts with: Dask's own (one BLAS and
     OpenMP thread) and one OpenCV thread. A worker runs one frame per core; OpenCV's own
     pool of one thread per core on top of it kept both cores' workers waiting on each
@@ -54,12 +54,25 @@ def single_threaded_kernels() -> dict[str, int]:
     Dask's ``MALLOC_TRIM_THRESHOLD_`` is left out: setting it fixes glibc's thresholds, so
     every array over 128 kB is mapped and unmapped anew and each temporary pays for fresh
     zeroed pages. A full-resolution frame on the fast path cost a worker 8-10 CPU seconds
-    with it and 3.5-3.9 without, as in a plain process (docs/performance.md)."""
+    with it and 3.5-3.9 without, as in a plain process (docs/performance.md).
+
+    ``GLIBC_TUNABLES`` gains ``glibc.malloc.hugetlb=1``: glibc asks for transparent huge
+    pages on the memory it takes from the kernel (numpy already does on its own arrays of
+    4 MB and more; OpenCV's and open3d's buffers did not get them). A full-resolution frame
+    then faults about 100 pages instead of 37-46 thousand and takes 2.5-4 % less CPU, at
+    the same peak memory (docs/performance.md). Unlike the malloc thresholds, it leaves
+    glibc's dynamic thresholds on."""
     import dask
 
     environ = dict(dask.config.get("distributed.nanny.pre-spawn-environ", {}))
     environ.pop("MALLOC_TRIM_THRESHOLD_", None)
-    return {**environ, "OPENCV_FOR_THREADS_NUM": 1}
+    tunables = [t for t in str(environ.get("GLIBC_TUNABLES", "")).split(":") if t]
+    tunables = [t for t in tunables if not t.startswith("glibc.malloc.hugetlb=")]
+    return {
+        **environ,
+        "OPENCV_FOR_THREADS_NUM": 1,
+        "GLIBC_TUNABLES": ":".join([*tunables, "glibc.malloc.hugetlb=1"]),
+    }
 
 
 QUIET_CHORES: dict[str, object] = {
@@ -101,6 +114,8 @@ class ClusterConfig:
     connect_timeout_s : how long to wait for the scheduler.
     log_level : level of Dask's own loggers while the queue is open.
     dashboard : start the embedded cluster's dashboard, on 127.0.0.1 (a free port).
+    quiet_chores : run the embedded cluster with Dask's periodic chores slowed
+        (``QUIET_CHORES``); False = Dask's own settings (benchmarks measure what they cost).
     """
 
     scheduler: str = ""
@@ -109,6 +124,7 @@ class ClusterConfig:
     connect_timeout_s: float = 30.0
     log_level: int = logging.ERROR
     dashboard: bool = False
+    quiet_chores: bool = True
 
     def __post_init__(self) -> None:
         if self.workers < 1:
@@ -148,7 +164,7 @@ def open_client(config: ClusterConfig) -> tuple[Client, LocalCluster | None]:
             "distributed.scheduler.allowed-failures": config.allowed_failures,
             "distributed.scheduler.worker-saturation": WORKER_SATURATION,
             "distributed.nanny.pre-spawn-environ": single_threaded_kernels(),
-            **QUIET_CHORES,
+            **(QUIET_CHORES if config.quiet_chores else {}),
             **({"distributed.worker.profile.enabled": True} if config.dashboard else {}),
             # Dask's HTTP server always listens; with no dashboard it serves nothing
             **({} if config.dashboard else NO_HTTP_ROUTES),
