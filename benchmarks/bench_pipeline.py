@@ -45,6 +45,7 @@ from drivers.sim.scene import SimOptions
 from stc_service.capture.session import run_capture
 from stc_service.capture.writer import CaptureWriter
 from stc_service.jobs.cluster import ClusterConfig
+from stc_service.jobs.outcome import FrameOutcome
 from stc_service.jobs.params import PipelineParams
 from stc_service.jobs.queue import JobSummary, WorkerQueue
 
@@ -183,6 +184,17 @@ def report_cpu(summary: JobSummary, cpu: ProcessCpu) -> None:
         f"worker processes outside the frames' threads {(cpu.workers - frame_cpu) / n:.3f}; "
         f"other child processes {cpu.others / n:.3f}"
     )
+    first: dict[str, FrameOutcome] = {}
+    for outcome in summary.outcomes:
+        if outcome.worker not in first or outcome.index < first[outcome.worker].index:
+            first[outcome.worker] = outcome
+    later = [o.cpu_s.get("total", 0.0) for o in summary.outcomes if o not in first.values()]
+    if later:
+        firsts = ", ".join(f"{o.cpu_s.get('total', 0.0):.2f}" for o in first.values())
+        print(
+            f"  each worker's first frame (builds the kept projections): {firsts} CPU s, "
+            f"the others {statistics.median(later):.2f} (median)"
+        )
     busiest = sorted(cpu.threads.items(), key=lambda item: -item[1])[:6]
     print("  by thread, CPU s per frame: " + ", ".join(f"{k} {v / n:.3f}" for k, v in busiest))
 
