@@ -18,7 +18,12 @@ from stc_service.reconstruction.hull import (
     lattice_inside,
     lattice_values,
 )
-from stc_service.reconstruction.lattice import Lattice, forget_projections, projected
+from stc_service.reconstruction.lattice import (
+    Lattice,
+    float32_centres,
+    forget_projections,
+    projected,
+)
 from stc_service.reconstruction.plates import derived_once, kept_count
 from stc_service.reconstruction.silhouette import signed_distance
 from tests.test_reconstruction_fast import _cameras, _sphere_mask, _windowed
@@ -107,3 +112,14 @@ def test_a_plates_coarse_level_is_made_once_and_again_when_the_plate_changes() -
     del plate, first, redone
     gc.collect()
     assert kept_count() == before  # a plate let go takes its entries with it
+
+
+def test_a_lattices_centres_are_made_once_for_every_camera() -> None:
+    grid = Lattice.of(np.array([-1.0, -0.5, 0.0]), 0.04, (30, 20, 70))
+    every = np.column_stack(np.unravel_index(np.arange(grid.count), grid.shape))
+    centres = float32_centres(grid)
+    assert centres.dtype == np.float32 and centres.shape == (grid.count, 3)
+    assert np.array_equal(centres, grid.centres(every).astype(np.float32))
+    assert float32_centres(grid) is centres
+    forget_projections()
+    assert float32_centres(grid) is not centres

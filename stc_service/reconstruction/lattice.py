@@ -130,6 +130,24 @@ class KeptByKey(Generic[_V]):
 
 
 _KEPT: KeptByKey[ProjectedLattice] = KeptByKey(MAX_KEPT_BYTES)
+_CENTRES: KeptByKey[np.ndarray] = KeptByKey(64 * 2**20)
+"""Each lattice's float32 centres, made once for all cameras (sim-50's grids: about 2 MB)."""
+
+
+def float32_centres(lattice: Lattice) -> np.ndarray:
+    """Every centre of ``lattice`` in C order, (count, 3) float32 (kept across calls): the
+    float64 centres rounded to float32, chunk by chunk."""
+    found = _CENTRES.get(lattice)
+    if found is not None:
+        return found
+    n = lattice.count
+    centres = np.empty((n, 3), np.float32)
+    for start in range(0, n, _CHUNK):
+        stop = min(start + _CHUNK, n)
+        index = np.column_stack(np.unravel_index(np.arange(start, stop), lattice.shape))
+        centres[start:stop] = lattice.centres(index)
+    _CENTRES.put(lattice, centres)
+    return centres
 
 
 def projected(cam: CameraCalib, lattice: Lattice, need_depth: bool = True) -> ProjectedLattice:
@@ -143,11 +161,10 @@ def projected(cam: CameraCalib, lattice: Lattice, need_depth: bool = True) -> Pr
     v = np.empty(n, np.float32)
     valid = np.empty(n, bool)
     depth = np.empty(n, np.float32) if need_depth else None
+    centres = float32_centres(lattice)  # the same for every camera
     for start in range(0, n, _CHUNK):
         stop = min(start + _CHUNK, n)
-        index = np.column_stack(np.unravel_index(np.arange(start, stop), lattice.shape))
-        points = lattice.centres(index).astype(np.float32)
-        cu, cv, cdepth, cvalid = cam.project_columns(points)
+        cu, cv, cdepth, cvalid = cam.project_columns(centres[start:stop])
         u[start:stop], v[start:stop], valid[start:stop] = cu, cv, cvalid
         if depth is not None:
             depth[start:stop] = cdepth
@@ -159,3 +176,4 @@ def projected(cam: CameraCalib, lattice: Lattice, need_depth: bool = True) -> Pr
 def forget_projections() -> None:
     """Drop every kept projection (tests; a process that changes rigs need not call it)."""
     _KEPT.clear()
+    _CENTRES.clear()

@@ -580,7 +580,7 @@ def _reconstruct_once(
         )
     missing = tuple(cam.id for cam in cameras if cam.id not in images)
 
-    silhouettes_start = ThreadUsage.now()
+    t0 = ThreadUsage.now()
     dropped: dict[str, str] = {}
     if params.coarse_to_fine is not None and params.fill is None:
         windows = windowed_silhouettes(images, backgrounds, known, params, dropped)
@@ -601,35 +601,38 @@ def _reconstruct_once(
         raise ReconstructionError(
             FailureReason.NO_PERSON, "no silhouette in any view: nobody in front of the cameras"
         )
-    usage.add("silhouettes", ThreadUsage.now().since(silhouettes_start))
+    usage.add("silhouettes", ThreadUsage.now().since(t0))
 
-    with usage.stage("hull"):
-        hull = visual_hull(views, params.volume, params.hull, params.threads)
-        if params.consistency is not None:
-            agreement = check_hull(hull, views, params.volume, params.consistency, params.threads)
-            hull.stats["loose_hull_height_m"] = agreement.loose_height
-            hull.stats["views_missing_trunk"] = float(len(agreement.views_missing_trunk))
+    t0 = ThreadUsage.now()
+    hull = visual_hull(views, params.volume, params.hull, params.threads)
+    if params.consistency is not None:
+        agreement = check_hull(hull, views, params.volume, params.consistency, params.threads)
+        hull.stats["loose_hull_height_m"] = agreement.loose_height
+        hull.stats["views_missing_trunk"] = float(len(agreement.views_missing_trunk))
+    usage.add("hull", ThreadUsage.now().since(t0))
 
-    with usage.stage("refinement"):
-        refined: VoxelField = hull
-        counts = dict(hull.stats)
-        if params.refine is not None:
-            colour = colour_views(used, images, _full_distances(views), params.refine.blur_sigma_px)
-            carve = space_carve(hull, colour, params.refine)
-            refined = carved_field(hull, carve)
-            counts.update(carve.stats)
+    t0 = ThreadUsage.now()
+    refined: VoxelField = hull
+    counts = dict(hull.stats)
+    if params.refine is not None:
+        colour = colour_views(used, images, _full_distances(views), params.refine.blur_sigma_px)
+        carve = space_carve(hull, colour, params.refine)
+        refined = carved_field(hull, carve)
+        counts.update(carve.stats)
+    usage.add("refinement", ThreadUsage.now().since(t0))
 
-    with usage.stage("poisson"):
-        if params.mesher == "marching":
-            vertices, faces, mesh_stats = marching_mesh(refined, params.marching)
-        else:
-            points, normals = surface_points(refined)
-            box = params.unit_box or UnitBox.from_volume(params.volume)
-            vertices, faces = poisson_mesh(points, normals, box, params.mesh)
-            vertices, faces, mesh_stats = crop_to_support(vertices, faces, points, params.mesh)
-            mesh_stats["surface_points"] = float(len(points))
-        counts.update(mesh_stats)
-        counts.update({"mesh_vertices": float(len(vertices)), "mesh_faces": float(len(faces))})
+    t0 = ThreadUsage.now()
+    if params.mesher == "marching":
+        vertices, faces, mesh_stats = marching_mesh(refined, params.marching)
+    else:
+        points, normals = surface_points(refined)
+        box = params.unit_box or UnitBox.from_volume(params.volume)
+        vertices, faces = poisson_mesh(points, normals, box, params.mesh)
+        vertices, faces, mesh_stats = crop_to_support(vertices, faces, points, params.mesh)
+        mesh_stats["surface_points"] = float(len(points))
+    counts.update(mesh_stats)
+    counts.update({"mesh_vertices": float(len(vertices)), "mesh_faces": float(len(faces))})
+    usage.add("poisson", ThreadUsage.now().since(t0))
     usage.add("total", ThreadUsage.now().since(start))
 
     stats = FrameStats(
@@ -640,11 +643,4 @@ def _reconstruct_once(
         counts=counts,
         watertight=is_watertight(faces),
     )
-    return FrameMesh(
-        vertices=vertices,
-        faces=faces,
-        stats=stats,
-        timings=usage.wall_s,
-        cpu_s=usage.cpu_s,
-        minor_faults=usage.minor_faults,
-    )
+    return FrameMesh(vertices, faces, stats, usage.wall_s, usage.cpu_s, usage.minor_faults)
