@@ -195,6 +195,16 @@ def report_cpu(summary: JobSummary, cpu: ProcessCpu) -> None:
             f"  each worker's first frame (builds the kept projections): {firsts} CPU s, "
             f"the others {statistics.median(later):.2f} (median)"
         )
+    by_worker: dict[str, list[float]] = {}
+    for outcome in summary.outcomes:
+        by_worker.setdefault(outcome.worker, []).append(outcome.cpu_s.get("total", 0.0))
+    print(
+        "  per worker, CPU s per frame (median, frames): "
+        + ", ".join(
+            f"{name.rsplit(':', 1)[-1]} {statistics.median(v):.3f} ({len(v)})"
+            for name, v in sorted(by_worker.items())
+        )
+    )
     busiest = sorted(cpu.threads.items(), key=lambda item: -item[1])[:6]
     print("  by thread, CPU s per frame: " + ", ".join(f"{k} {v / n:.3f}" for k, v in busiest))
 

@@ -21,7 +21,12 @@ import numpy as np
 
 from stc_service.reconstruction.calib import CameraCalib
 from stc_service.reconstruction.hull import VolumeBox
-from stc_service.reconstruction.lattice import KeptByKey, Lattice, camera_key
+from stc_service.reconstruction.lattice import (
+    KeptByKey,
+    Lattice,
+    camera_key,
+    float32_centres,
+)
 from stc_service.reconstruction.plates import derived_once
 from stc_service.reconstruction.silhouette import as_rgb_float
 
@@ -61,9 +66,9 @@ def floor_lattice(volume: VolumeBox, margin: float, cell: float) -> Lattice:
 
 
 def floor_points(lattice: Lattice) -> np.ndarray:
-    """Every centre of a :func:`floor_lattice`, C order: (nx * ny, 3) float32, z = 0."""
-    index = np.column_stack(np.unravel_index(np.arange(lattice.count), lattice.shape))
-    return lattice.centres(index).astype(np.float32)
+    """Every centre of a :func:`floor_lattice`, C order: (nx * ny, 3) float32, z = 0,
+    read-only (made once for every camera: ``lattice.float32_centres``)."""
+    return float32_centres(lattice)
 
 
 def floor_pixels(cam: CameraCalib, lattice: Lattice, image_shape: tuple[int, ...]) -> FloorPixels:

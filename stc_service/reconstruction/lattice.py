@@ -135,8 +135,8 @@ _CENTRES: KeptByKey[np.ndarray] = KeptByKey(64 * 2**20)
 
 
 def float32_centres(lattice: Lattice) -> np.ndarray:
-    """Every centre of ``lattice`` in C order, (count, 3) float32 (kept across calls): the
-    float64 centres rounded to float32, chunk by chunk."""
+    """Every centre of ``lattice`` in C order, (count, 3) float32, read-only, kept across
+    calls: the float64 centres rounded to float32."""
     found = _CENTRES.get(lattice)
     if found is not None:
         return found
@@ -146,6 +146,7 @@ def float32_centres(lattice: Lattice) -> np.ndarray:
         stop = min(start + _CHUNK, n)
         index = np.column_stack(np.unravel_index(np.arange(start, stop), lattice.shape))
         centres[start:stop] = lattice.centres(index)
+    centres.flags.writeable = False
     _CENTRES.put(lattice, centres)
     return centres
 
