@@ -17,12 +17,14 @@ the take ``bench_fullres.py`` rendered (``fullres_cache.py``, at ``--scale``, it
 repeated to ``--frames``) instead of recording one, in ``--format``.
 
 Beside the wall clock it prints what a loaded machine does not blur: each stage's CPU seconds
-per frame on the thread that ran it (median over the frames), alone (one worker) and beside
-the other worker (two), their ratio (the contention factor: CPU time rises under cache and
-memory contention, not when cores are merely shared), minor page faults per frame, and the
-CPU seconds per frame of the main process (scheduler and client) and of the workers'
-processes outside the frame's thread (event loop, nanny). ``--worker-env`` adds variables to
-the workers' environment (to try allocator settings, say).
+per frame on the thread that ran it (mean over the frames, each worker's first left out: it
+builds what is kept across frames, and is printed apart), alone (one worker) and beside the
+other worker (two), their ratio (the contention factor: CPU time rises under cache and
+memory contention, not when cores are merely shared), minor page faults per frame, each
+worker's median, and the CPU seconds per frame of the main process (scheduler, nannies,
+client) and of the workers' processes outside the frames' threads (event loop).
+``--worker-env`` adds variables to the workers' environment (to try allocator settings,
+say); ``--baseline-chores`` also runs each worker count with Dask's own periodic chores.
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ import resource
 import statistics
 import tempfile
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import psutil
@@ -172,11 +174,14 @@ def run(
 
 
 def report_cpu(summary: JobSummary, cpu: ProcessCpu) -> None:
-    """Each stage's median thread CPU and page faults per frame; the processes' CPU."""
+    """Each stage's mean thread CPU and page faults per frame; the processes' CPU."""
     n = max(summary.n_frames, 1)
-    faults = summary_faults(summary)
-    print("  CPU s per frame on the frame's thread (median), minor page faults per frame:")
-    for stage, seconds in summary.cpu_seconds_by_stage(statistics.median).items():
+    faults = summary_faults(steady(summary))
+    print(
+        "  CPU s per frame on the frame's thread, minor page faults per frame (means, each "
+        "worker's first frame left out):"
+    )
+    for stage, seconds in steady(summary).cpu_seconds_by_stage(statistics.fmean).items():
         print(f"    {stage:<26} {seconds:8.3f} s   {faults.get(stage, 0.0):10.0f} faults")
     frame_cpu = sum(o.cpu_s.get("total", 0.0) for o in summary.outcomes)
     print(
@@ -209,19 +214,32 @@ def report_cpu(summary: JobSummary, cpu: ProcessCpu) -> None:
     print("  by thread, CPU s per frame: " + ", ".join(f"{k} {v / n:.3f}" for k, v in busiest))
 
 
+def steady(summary: JobSummary) -> JobSummary:
+    """The job without each worker's first frame (which builds what is kept across frames),
+    when there are other frames."""
+    first: dict[str, int] = {}
+    for outcome in summary.outcomes:
+        first[outcome.worker] = min(first.get(outcome.worker, outcome.index), outcome.index)
+    later = tuple(o for o in summary.outcomes if first[o.worker] != o.index)
+    return replace(summary, outcomes=later) if later else summary
+
+
 def summary_faults(summary: JobSummary) -> dict[str, float]:
     values: dict[str, list[float]] = {}
     for outcome in summary.outcomes:
         for stage, count in outcome.minor_faults.items():
             values.setdefault(stage, []).append(count)
-    return {stage: statistics.median(v) for stage, v in values.items()}
+    return {stage: statistics.fmean(v) for stage, v in values.items()}
 
 
 def report_contention(alone: JobSummary, beside: JobSummary) -> None:
-    """Median thread CPU per frame and stage with two workers over that with one."""
-    one = alone.cpu_seconds_by_stage(statistics.median)
-    two = beside.cpu_seconds_by_stage(statistics.median)
-    print("\ncontention (median CPU s per frame: one worker alone -> each of two workers):")
+    """Mean thread CPU per frame and stage with two workers over that with one."""
+    one = steady(alone).cpu_seconds_by_stage(statistics.fmean)
+    two = steady(beside).cpu_seconds_by_stage(statistics.fmean)
+    print(
+        "\ncontention (mean CPU s per frame, first frames left out: one worker alone -> "
+        "each of two workers):"
+    )
     for stage in one:
         if stage in two and one[stage] > 0.005:
             ratio = two[stage] / one[stage]
