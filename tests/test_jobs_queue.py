@@ -7,6 +7,7 @@ import json
 import threading
 from collections import Counter
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -178,6 +179,67 @@ def test_every_embedded_worker_runs_opencv_on_one_thread(queue: WorkerQueue) -> 
     # a worker runs one frame per core: OpenCV's own pool on top cost 10 % more CPU
     threads = queue.client.run(_opencv_threads)
     assert len(threads) == 2 and set(threads.values()) == {1}
+
+
+def _chores_of_this_worker(dask_worker: Any) -> tuple[int, float, float]:
+    """(stack samples the profiler took, the event loop's tick interval in s, the memory
+    monitor's in s) on this worker, after its tasks ran."""
+    history = sum(p["count"] for _, p in dask_worker.profile_history)
+    samples = int(dask_worker.profile_recent["count"] + history)
+    monitor = dask_worker.periodic_callbacks["memory_monitor"].callback_time / 1000
+    return samples, float(dask_worker._tick_interval), float(monitor)
+
+
+def _busy(seconds: float) -> float:
+    import time
+
+    start = time.thread_time()
+    while time.thread_time() - start < seconds:
+        sum(range(1000))
+    return seconds
+
+
+def test_embedded_workers_run_no_profiler_and_a_slow_tick(queue: WorkerQueue) -> None:
+    # Dask's profiler (every 10 ms), 20 ms ticks, 100 ms work stealing and memory checks
+    # took 4 % of two cores from the frames (docs/performance.md)
+    busy = [
+        queue.client.submit(_busy, 0.3, pure=False, workers=[w])
+        for w in queue.client.run(_opencv_threads)
+    ]
+    assert [f.result() for f in busy] == [0.3, 0.3]
+    chores = queue.client.run(_chores_of_this_worker)
+    assert len(chores) == 2 and set(chores.values()) == {(0, 1.0, 0.5)}
+    assert not queue.client.run_on_scheduler(
+        lambda dask_scheduler: "stealing" in dask_scheduler.extensions
+    )
+
+
+def _page_faults_of_a_fresh_block(megabytes: int = 64) -> int:
+    """Minor page faults while a fresh block from malloc (a zeroed bytearray) is made."""
+    import resource
+
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    block = bytearray(megabytes * 2**20)
+    faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before
+    del block
+    return faults
+
+
+def _transparent_huge_pages() -> bool:
+    try:
+        mode = Path("/sys/kernel/mm/transparent_hugepage/enabled").read_text()
+    except OSError:
+        return False
+    return "[never]" not in mode
+
+
+@pytest.mark.skipif(not _transparent_huge_pages(), reason="no transparent huge pages here")
+def test_every_embedded_worker_gets_huge_pages_from_malloc(queue: WorkerQueue) -> None:
+    # glibc.malloc.hugetlb=1: OpenCV's and open3d's buffers fault 2 MB at a time (a
+    # full-resolution frame: ~100 faults instead of ~40 000, 2.5-4 % less CPU)
+    faults = queue.client.run(_page_faults_of_a_fresh_block)
+    pages = 64 * 2**20 // 4096
+    assert len(faults) == 2 and all(f < pages / 8 for f in faults.values()), faults
 
 
 def _page_faults_of_temporaries(count: int = 50, megabytes: int = 4) -> int:
