@@ -52,6 +52,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from benchmarks import skeleton_protocol as protocol  # noqa: E402
+from benchmarks.shoulder_bulk_protocol import held_out_bulk_run  # noqa: E402
 from drivers.sim.actions import ACTIONS, make_action  # noqa: E402
 from drivers.sim.body import BODY_SHAPES, BodyModel, load_body_asset  # noqa: E402
 from stc_service.skeleton import initial as init  # noqa: E402
@@ -578,6 +579,9 @@ from the elbow's foot on the upper arm's ring line (tried, not kept), and as bef
 third round (webbed upper-arm rings sent the shoulders to the neck fallback)"""
 
 
+BULK_LABEL = "shoulders in from a bulky upper arm (fitted per cell, held out)"
+
+
 def protocol_main(
     cache: Path | None,
     fit_all: bool,
@@ -650,6 +654,13 @@ def protocol_main(
                 n_frames,
                 init.InitialParams(rings=rings),
             )
+        bulk_cache = None if cache is None else cache.with_suffix(".shoulder-bulk.npz")
+        if bulk_cache is not None and bulk_cache.is_file():
+            placed_runs[BULK_LABEL] = protocol.ProtocolRun.load(bulk_cache)
+        else:
+            placed_runs[BULK_LABEL] = held_out_bulk_run(arms, shapes, motions, n_frames)
+            if bulk_cache is not None:
+                placed_runs[BULK_LABEL].save(bulk_cache)
         for label, placed in placed_runs.items():
             summary_line(f"{label}: rings alone", protocol.score_run(placed, False))
             summary_line(

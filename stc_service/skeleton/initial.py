@@ -161,10 +161,24 @@ class RingPlacement:
     girth (its rings' radius over the typical one at ``shin_axis``): the calf, which puts
     the rings' centroids behind the tibia, is a body's own (``OWN_ARM_PLACEMENT``; False,
     the default: a visual hull thickens every limb)"""
+    shoulder_bulk: tuple[float, float, float] | None = None
+    """(ratio, inward, forward): a shoulder placed from the upper-arm axis moves inwards and
+    forwards by these factors times the upper arm's bulk (``upper_arm_bulk``: metres of its
+    ring radius at ``bulk_levels`` beyond ``ratio`` times the forearm's).  A thick deltoid and
+    biceps carry the ring line, and the shoulder with it, out and behind the humerus.  None
+    (default): no shift (docs/skeleton-method.md, issue 11's sixth round: tried, not shipped)"""
+    bulk_levels: tuple[float, ...] = (0.65, 0.70)
     elbow_bend_offset: tuple[float, float] | None = None
     """(forearm, upper arm) axis shifts of a bent elbow, as ``knee_bend_offset`` (zero in
     ``OWN_ARM_PLACEMENT``, not fitted: an arm's centroids lie on its bones); None (default):
     the elbow stays at its ring"""
+
+
+SHOULDER_BULK: tuple[float, float, float] = (1.9, 1.57, 1.40)
+"""``RingPlacement.shoulder_bulk`` fitted on frame 0 of every protocol cell (15 bodies x 9
+motions, 268 arms; ``benchmarks/shoulder_bulk_protocol.py``, which also fits it per cell held
+out for the protocol table): an upper arm of more than 1.9 forearm radii moves its shoulder
+1.57 x the excess inwards and 1.40 x forwards."""
 
 
 OWN_ARM_PLACEMENT = RingPlacement(
@@ -351,6 +365,21 @@ def limb_girth(
         if ring is not None:
             ratios.append(ring.radius / _typical_radius(seg, limb, level, rp))
     return max(1.0, min(ratios)) if ratios else 1.0
+
+
+def upper_arm_bulk(seg: Segmentation, limb: Limb, rp: RingPlacement, ratio: float) -> float:
+    """Metres of the upper arm's mean raw ring radius at ``rp.bulk_levels`` beyond ``ratio``
+    times the forearm's (the smallest ring radius at ``rp.arm_girth_levels``), at least 0.
+
+    Ordinary arms measure 1.5-1.9 forearm radii there, the muscular men's 2.2-2.3."""
+    upper = [seg.ring(limb, level) for level in rp.bulk_levels]
+    fore = [seg.ring(limb, level) for level in rp.arm_girth_levels]
+    upper_r = [r.radius for r in upper if r is not None]
+    fore_r = [r.radius for r in fore if r is not None]
+    if not upper_r or not fore_r:
+        return 0.0
+    forearm = min(fore_r)
+    return max(0.0, float(np.mean(upper_r)) - ratio * forearm)
 
 
 def shin_girth(seg: Segmentation, limb: Limb, rp: RingPlacement) -> float:
@@ -679,6 +708,10 @@ def _place_shoulders(
             pos = _anchor_offset(
                 anchor, line[1], side * axes[1], axes[2], rp.shoulder_offset, arm.scale
             )
+            if rp.shoulder_bulk is not None:
+                ratio, inward, forward = rp.shoulder_bulk
+                bulk = upper_arm_bulk(seg, limb, rp, ratio)
+                pos = pos + bulk * (forward * axes[2] - inward * side * axes[1])
             placer.put(sh, pos, 0.9 * ring_q.get(el, 0.0))
         elif trunk_pos is not None:
             base = placer.confidence[Joint.SHOULDER_CENTER]

@@ -1,0 +1,160 @@
+"""Issue 11, sixth round: ``RingPlacement.shoulder_bulk`` fitted and placed held out.
+
+The shift's three constants (the forearm-radius ratio beyond which an upper arm counts as
+bulky, the inward and the forward factor) are fitted, for each protocol cell, on frame 0 of
+the cells that share neither its shape nor its motion, and that cell's frames are then placed
+with them: the protocol table of this placement is held out like every other one.
+
+Training rows: one per arm and cell, from the ``OWN_ARM_PLACEMENT`` run without the shift
+(its shoulders' error in the placed trunk frame) and the frame's upper-arm and forearm ring
+radii (``initial.upper_arm_bulk``'s measurements).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from benchmarks import skeleton_protocol as protocol
+from stc_service.skeleton import initial as init
+from stc_service.skeleton.joints import Joint
+from stc_service.skeleton.mesh import MeshRejected, clean_mesh, coarsen_mesh
+from stc_service.skeleton.segment import Limb, segment_body
+
+BULK_RATIOS: tuple[float, ...] = (1.7, 1.8, 1.9, 2.0, 2.1)
+"""candidate forearm-radius ratios, chosen per fold on its training rows"""
+
+_ARMS = ((Limb.ARM_L, Joint.SHOULDER_LEFT, 1.0), (Limb.ARM_R, Joint.SHOULDER_RIGHT, -1.0))
+
+
+@dataclass(frozen=True)
+class BulkRows:
+    """One row per arm and cell (frame 0).
+
+    shape, motion : (R,) str; upper, forearm : (R,) float metres (mean raw ring radius at
+    ``bulk_levels``, smallest at ``arm_girth_levels``); error : (R, 2) float metres, the placed
+    shoulder minus the true one along (outward, forward) of the placed trunk frame."""
+
+    shape: np.ndarray
+    motion: np.ndarray
+    upper: np.ndarray
+    forearm: np.ndarray
+    error: np.ndarray
+
+
+def _trunk_frame(joints: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """(left, forward) unit vectors as ``initial._trunk_axes`` builds them, joints (20, 3)."""
+    hl, hr, neck = joints[Joint.HIP_LEFT], joints[Joint.HIP_RIGHT], joints[Joint.SHOULDER_CENTER]
+    if not (np.isfinite(hl).all() and np.isfinite(hr).all() and np.isfinite(neck).all()):
+        return None
+    up = neck - 0.5 * (hl + hr)
+    up = up / np.linalg.norm(up)
+    left = (hl - hr) - float((hl - hr) @ up) * up
+    left = left / np.linalg.norm(left)
+    return left, np.cross(left, up)
+
+
+def bulk_rows(run: protocol.ProtocolRun, rp: init.RingPlacement) -> BulkRows:
+    """Training rows from frame 0 of every cell of ``run`` (placed without the shift)."""
+    motions = {m.name: m for m in protocol.available_motions()}
+    params = init.SURFACE_PARAMS.segment
+    out: dict[str, list] = {k: [] for k in ("shape", "motion", "upper", "forearm", "error")}
+    for index in np.unique(run.cell):
+        first = int(np.flatnonzero(run.cell == index)[0])
+        shape, motion = str(run.shape[first]), str(run.motion[first])
+        frame = _trunk_frame(run.joints[first])
+        if frame is None:
+            continue
+        cell = protocol.make_cell(shape, motions[motion], 1, run.fps)
+        try:
+            working = coarsen_mesh(
+                clean_mesh(cell.vertices[0], cell.faces), params.max_graph_vertices
+            )
+            seg = segment_body(working, params, np.array([0.0, 1.0, 0.0]))
+        except MeshRejected:
+            continue
+        left, forward = frame
+        for limb, joint, side in _ARMS:
+            upper = [seg.ring(limb, level) for level in rp.bulk_levels]
+            fore = [seg.ring(limb, level) for level in rp.arm_girth_levels]
+            upper_r = [r.radius for r in upper if r is not None]
+            fore_r = [r.radius for r in fore if r is not None]
+            err = run.joints[first, joint] - run.truth[first, joint]
+            if not upper_r or not fore_r or not np.isfinite(err).all():
+                continue
+            for key, value in (
+                ("shape", shape),
+                ("motion", motion),
+                ("upper", float(np.mean(upper_r))),
+                ("forearm", float(min(fore_r))),
+                ("error", (side * float(err @ left), float(err @ forward))),
+            ):
+                out[key].append(value)
+    return BulkRows(**{k: np.array(v) for k, v in out.items()})
+
+
+def fit_shoulder_bulk(
+    upper: np.ndarray, forearm: np.ndarray, error: np.ndarray
+) -> tuple[float, float, float]:
+    """(ratio, inward, forward) for ``RingPlacement.shoulder_bulk``: for each of
+    :data:`BULK_RATIOS`, least-squares factors of the error on the bulk, held to inward and
+    forward shifts; the ratio whose corrected shoulders are nearest their truth on these rows.
+
+    upper, forearm : (R,) float metres; error : (R, 2) float metres (outward, forward)."""
+    best: tuple[float, tuple[float, float, float]] | None = None
+    for ratio in BULK_RATIOS:
+        bulk = np.maximum(0.0, upper - ratio * forearm)
+        norm = float(bulk @ bulk)
+        if norm <= 0:
+            continue
+        # inward and forward only, the way a bulky arm's rings leave its bone: a fold whose
+        # only bulky arms are a little over the ratio must not fit their noise outward
+        slope = (bulk @ error) / norm  # error per metre of bulk: (outward, forward)
+        k = np.array([max(0.0, float(slope[0])), min(0.0, float(slope[1]))])
+        residual = float(np.linalg.norm(error - np.outer(bulk, k), axis=1).mean())
+        if best is None or residual < best[0]:
+            best = (residual, (ratio, float(k[0]), -float(k[1])))
+    return (BULK_RATIOS[-1], 0.0, 0.0) if best is None else best[1]
+
+
+def held_out_bulk_run(
+    base: protocol.ProtocolRun,
+    shapes: list[str] | None,
+    motions: tuple[protocol.MotionSource, ...],
+    n_frames: int,
+) -> protocol.ProtocolRun:
+    """Every cell placed with ``OWN_ARM_PLACEMENT`` plus a ``shoulder_bulk`` fitted on the
+    rows (from ``base``, the placement without it) of the cells sharing neither its shape
+    nor its motion.  Prints each fold's constants' range."""
+    rows = bulk_rows(base, init.OWN_ARM_PLACEMENT)
+    runs, fitted = [], []
+    for shape in shapes if shapes is not None else list(protocol.PROTOCOL_SHAPES):
+        for source in motions:
+            train = (rows.shape != shape) & (rows.motion != source.name)
+            bulk = fit_shoulder_bulk(rows.upper[train], rows.forearm[train], rows.error[train])
+            fitted.append(bulk)
+            rp = dataclasses.replace(init.OWN_ARM_PLACEMENT, shoulder_bulk=bulk)
+            runs.append(
+                protocol.run_protocol(
+                    shapes=[shape],
+                    motions=(source,),
+                    n_frames=n_frames,
+                    params=init.InitialParams(rings=rp),
+                )
+            )
+    constants = np.array(fitted)
+    print(
+        "shoulder bulk fitted per cell (held out): ratio "
+        + ", ".join(f"{r:g} x{int((constants[:, 0] == r).sum())}" for r in BULK_RATIOS)
+        + f"; inward {constants[:, 1].min():.2f}-{constants[:, 1].max():.2f}"
+        f", forward {constants[:, 2].min():.2f}-{constants[:, 2].max():.2f}"
+    )
+    arrays = {
+        key: np.concatenate([getattr(r, key) for r in runs])
+        for key in protocol._RUN_ARRAYS
+        if key != "cell"
+    }
+    cell = np.concatenate([np.full(len(r.cell), i) for i, r in enumerate(runs)])
+    return protocol.ProtocolRun(**arrays, cell=cell, fps=runs[0].fps)
