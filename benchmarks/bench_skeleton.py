@@ -568,18 +568,24 @@ def summary_line(label: str, scores: list[protocol.CellScore]) -> None:
     )
 
 
+WITHOUT_BULK = "without the shoulder bulk"
+"""``OWN_ARM_PLACEMENT`` as before issue 11's sixth round; the held-out shoulder-bulk fit
+(``shoulder_bulk_protocol``) learns from its shoulders' errors"""
+
 OWN_ARM_ALTERNATIVES = {
     "shoulders from the ring line": dataclasses.replace(
         init.OWN_ARM_PLACEMENT, shoulder_from_line=True
     ),
     "previous": dataclasses.replace(init.OWN_ARM_PLACEMENT, shoulder_source="auto"),
+    WITHOUT_BULK: dataclasses.replace(init.OWN_ARM_PLACEMENT, shoulder_bulk=None),
 }
 """``OWN_ARM_PLACEMENT`` run beside itself for the before/after table: the shoulders offset
-from the elbow's foot on the upper arm's ring line (tried, not kept), and as before issue 11's
-third round (webbed upper-arm rings sent the shoulders to the neck fallback)"""
+from the elbow's foot on the upper arm's ring line (tried, not kept), as before issue 11's
+third round (webbed upper-arm rings sent the shoulders to the neck fallback), and as before its
+sixth round (no shoulder bulk)"""
 
 
-BULK_LABEL = "shoulders in from a bulky upper arm (fitted per cell, held out)"
+BULK_LABEL = "own arms, the shoulder bulk fitted per cell (held out)"
 
 
 def protocol_main(
@@ -645,7 +651,8 @@ def protocol_main(
     if arms is not None:
         print("\n=== OWN_ARM_PLACEMENT (a body's own surface), same meshes, same run ===")
         without_steady = AdjustParams(steady_bones=None)
-        placed_runs = {"own arms": arms}
+        # the shipped SHOULDER_BULK was fitted on every cell: BULK_LABEL is its held-out row
+        placed_runs = {"own arms (shipped)": arms}
         for label, rings in OWN_ARM_ALTERNATIVES.items():
             placed_runs[label] = _cached_run(
                 None if cache is None else cache.with_suffix(f".{label.replace(' ', '-')}.npz"),
@@ -658,7 +665,9 @@ def protocol_main(
         if bulk_cache is not None and bulk_cache.is_file():
             placed_runs[BULK_LABEL] = protocol.ProtocolRun.load(bulk_cache)
         else:
-            placed_runs[BULK_LABEL] = held_out_bulk_run(arms, shapes, motions, n_frames)
+            placed_runs[BULK_LABEL] = held_out_bulk_run(
+                placed_runs[WITHOUT_BULK], shapes, motions, n_frames
+            )
             if bulk_cache is not None:
                 placed_runs[BULK_LABEL].save(bulk_cache)
         for label, placed in placed_runs.items():

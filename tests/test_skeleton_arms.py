@@ -99,7 +99,8 @@ def test_a_muscular_bodys_shoulders_stay_on_its_arms_in_a_kick() -> None:
     print(f"\nmuscular heavy man, kick: shoulders {own_err * 100} cm, neck {fallback_err * 100} cm")
     assert fallback.neck_anchored.all()  # the regression this guards
     assert not own.neck_anchored.any()
-    assert own_err.max() < 0.065  # measured 5.5 / 5.3 cm (neck fallback 10.7 / 8.9 cm)
+    # measured 1.7 / 3.6 cm (5.5 / 5.3 before the shoulder bulk; neck fallback 10.8 / 8.6 cm)
+    assert own_err.max() < 0.045
     assert own_err.mean() < fallback_err.mean() - 0.03
 
 

@@ -27,10 +27,14 @@ from stc_service.skeleton.mesh import clean_mesh, coarsen_mesh
 from stc_service.skeleton.segment import Limb, SegmentParams, segment_body
 
 SHOULDERS = [Joint.SHOULDER_LEFT, Joint.SHOULDER_RIGHT]
-WITHOUT = InitialParams(rings=OWN_ARM_PLACEMENT, correction=None)
-WITH = InitialParams(
-    rings=dataclasses.replace(OWN_ARM_PLACEMENT, shoulder_bulk=SHOULDER_BULK), correction=None
+WITHOUT = InitialParams(
+    rings=dataclasses.replace(OWN_ARM_PLACEMENT, shoulder_bulk=None), correction=None
 )
+WITH = InitialParams(rings=OWN_ARM_PLACEMENT, correction=None)
+
+
+def test_a_bodys_own_surface_gets_the_shift() -> None:
+    assert OWN_ARM_PLACEMENT.shoulder_bulk == SHOULDER_BULK
 
 
 @functools.cache

@@ -166,7 +166,8 @@ class RingPlacement:
     forwards by these factors times the upper arm's bulk (``upper_arm_bulk``: metres of its
     ring radius at ``bulk_levels`` beyond ``ratio`` times the forearm's).  A thick deltoid and
     biceps carry the ring line, and the shoulder with it, out and behind the humerus.  None
-    (default): no shift (docs/skeleton-method.md, issue 11's sixth round: tried, not shipped)"""
+    (default): no shift; ``OWN_ARM_PLACEMENT`` uses ``SHOULDER_BULK`` (a visual hull thickens
+    every limb; docs/skeleton-method.md, issue 11's sixth round)"""
     bulk_levels: tuple[float, ...] = (0.65, 0.70)
     elbow_bend_offset: tuple[float, float] | None = None
     """(forearm, upper arm) axis shifts of a bent elbow, as ``knee_bend_offset`` (zero in
@@ -186,13 +187,15 @@ OWN_ARM_PLACEMENT = RingPlacement(
     elbow_bend_offset=(0.0, 0.0),
     shoulder_source="axis",
     knee_shift_by_girth=True,
+    shoulder_bulk=SHOULDER_BULK,
 )
 """A body's own surface: the upper arm's webbing judged against the arm's own forearm, bent
 elbows where the forearm and upper-arm axes meet, a bent knee's shin shift in units of the
 shin's own girth, and the shoulders always from the upper-arm axis (never the neck fallback,
 which a visual hull's webbed armpit needs; a muscular arm's trimmed rings sent its shoulders
-there 9-12 cm off).  Held out on clean meshes (15 bodies x 9 motions) MPJPE 1.84 (defaults)
--> 1.60 cm since issue 11's fifth round; on visual hulls and the live preview's hull worse,
+there 9-12 cm off), moved in and forward on a bulky upper arm (``SHOULDER_BULK``).  Held out
+on clean meshes (15 bodies x 9 motions) MPJPE 1.84 (defaults) -> 1.59 cm since issue 11's
+sixth round; on visual hulls and the live preview's hull worse,
 hence not the default (docs/skeleton-method.md)."""
 
 
