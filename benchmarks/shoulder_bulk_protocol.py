@@ -5,9 +5,9 @@ bulky, the inward and the forward factor) are fitted, for each protocol cell, on
 the cells that share neither its shape nor its motion, and that cell's frames are then placed
 with them: the protocol table of this placement is held out like every other one.
 
-Training rows: one per arm and cell, from the ``OWN_ARM_PLACEMENT`` run without the shift
-(its shoulders' error in the placed trunk frame) and the frame's upper-arm and forearm ring
-radii (``initial.upper_arm_bulk``'s measurements).
+Training rows: one per cell, from the ``OWN_ARM_PLACEMENT`` run without the shift (both
+shoulders' error in the placed trunk frame) and the frame's upper-arm and forearm ring radii
+(``initial.upper_arm_bulk``'s measurements).
 """
 
 from __future__ import annotations
@@ -31,11 +31,12 @@ _ARMS = ((Limb.ARM_L, Joint.SHOULDER_LEFT, 1.0), (Limb.ARM_R, Joint.SHOULDER_RIG
 
 @dataclass(frozen=True)
 class BulkRows:
-    """One row per arm and cell (frame 0).
+    """One row per cell (frame 0) with both arms measured.
 
-    shape, motion : (R,) str; upper, forearm : (R,) float metres (mean raw ring radius at
-    ``bulk_levels``, smallest at ``arm_girth_levels``); error : (R, 2) float metres, the placed
-    shoulder minus the true one along (outward, forward) of the placed trunk frame."""
+    shape, motion : (R,) str; upper, forearm : (R, 2) float metres, (left, right) arm's mean raw
+    ring radius at ``bulk_levels`` and smallest at ``arm_girth_levels``; error : (R, 2, 2) float
+    metres, each (left, right) placed shoulder minus the true one along (outward, forward) of
+    the placed trunk frame."""
 
     shape: np.ndarray
     motion: np.ndarray
@@ -76,6 +77,7 @@ def bulk_rows(run: protocol.ProtocolRun, rp: init.RingPlacement) -> BulkRows:
         except MeshRejected:
             continue
         left, forward = frame
+        arms = []
         for limb, joint, side in _ARMS:
             upper = [seg.ring(limb, level) for level in rp.bulk_levels]
             fore = [seg.ring(limb, level) for level in rp.arm_girth_levels]
@@ -83,37 +85,40 @@ def bulk_rows(run: protocol.ProtocolRun, rp: init.RingPlacement) -> BulkRows:
             fore_r = [r.radius for r in fore if r is not None]
             err = run.joints[first, joint] - run.truth[first, joint]
             if not upper_r or not fore_r or not np.isfinite(err).all():
-                continue
-            for key, value in (
-                ("shape", shape),
-                ("motion", motion),
-                ("upper", float(np.mean(upper_r))),
-                ("forearm", float(min(fore_r))),
-                ("error", (side * float(err @ left), float(err @ forward))),
-            ):
-                out[key].append(value)
-    return BulkRows(**{k: np.array(v) for k, v in out.items()})
+                break
+            arms.append((float(np.mean(upper_r)), min(fore_r), (side * err @ left, err @ forward)))
+        if len(arms) < 2:
+            continue
+        for key, value in (
+            ("shape", shape),
+            ("motion", motion),
+            ("upper", [a[0] for a in arms]),
+            ("forearm", [a[1] for a in arms]),
+            ("error", [a[2] for a in arms]),
+        ):
+            out[key].append(value)
+    return BulkRows(**{k: np.array(v, dtype=None) for k, v in out.items()})
 
 
 def fit_shoulder_bulk(
     upper: np.ndarray, forearm: np.ndarray, error: np.ndarray
 ) -> tuple[float, float, float]:
     """(ratio, inward, forward) for ``RingPlacement.shoulder_bulk``: for each of
-    :data:`BULK_RATIOS`, least-squares factors of the error on the bulk, held to inward and
-    forward shifts; the ratio whose corrected shoulders are nearest their truth on these rows.
+    :data:`BULK_RATIOS`, least-squares factors of both shoulders' errors on the body's bulk
+    (the smaller arm's, as the placement takes it), held to inward and forward shifts; the
+    ratio whose corrected shoulders are nearest their truth on these rows.
 
-    upper, forearm : (R,) float metres; error : (R, 2) float metres (outward, forward)."""
+    upper, forearm : (R, 2) float metres; error : (R, 2, 2) float metres (see ``BulkRows``)."""
     best: tuple[float, tuple[float, float, float]] | None = None
+    errors = error.reshape(-1, 2)
     for ratio in BULK_RATIOS:
-        bulk = np.maximum(0.0, upper - ratio * forearm)
+        bulk = np.repeat(np.maximum(0.0, upper - ratio * forearm).min(axis=1), 2)
         norm = float(bulk @ bulk)
         if norm <= 0:
             continue
-        # inward and forward only, the way a bulky arm's rings leave its bone: a fold whose
-        # only bulky arms are a little over the ratio must not fit their noise outward
-        slope = (bulk @ error) / norm  # error per metre of bulk: (outward, forward)
+        slope = (bulk @ errors) / norm  # error per metre of bulk: (outward, forward)
         k = np.array([max(0.0, float(slope[0])), min(0.0, float(slope[1]))])
-        residual = float(np.linalg.norm(error - np.outer(bulk, k), axis=1).mean())
+        residual = float(np.linalg.norm(errors - np.outer(bulk, k), axis=1).mean())
         if best is None or residual < best[0]:
             best = (residual, (ratio, float(k[0]), -float(k[1])))
     return (BULK_RATIOS[-1], 0.0, 0.0) if best is None else best[1]

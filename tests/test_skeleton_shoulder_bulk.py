@@ -83,11 +83,11 @@ def test_an_ordinary_or_fat_arm_is_not_bulky(shape: str) -> None:
 
 def test_the_fit_recovers_a_known_shift_and_ignores_outward_noise() -> None:
     rng = np.random.default_rng(11)
-    forearm = rng.uniform(0.025, 0.04, 300)
-    upper = forearm * rng.uniform(1.5, 2.4, 300)
-    bulk = np.maximum(0.0, upper - 2.0 * forearm)
-    noise = rng.normal(0.0, 0.003, (300, 2))
-    error = np.column_stack([1.5 * bulk, -1.2 * bulk]) + noise  # out and behind
+    forearm = rng.uniform(0.025, 0.04, (300, 1)) * np.ones((1, 2))
+    upper = forearm * rng.uniform(1.5, 2.4, (300, 1)) + rng.normal(0.0, 0.001, (300, 2))
+    bulk = np.maximum(0.0, upper - 2.0 * forearm).min(axis=1)
+    noise = rng.normal(0.0, 0.003, (300, 2, 2))
+    error = np.stack([1.5 * bulk, -1.2 * bulk], axis=1)[:, None, :] + noise  # out and behind
     ratio, inward, forward = fit_shoulder_bulk(upper, forearm, error)
     assert ratio == 2.0 and ratio in BULK_RATIOS
     assert abs(inward - 1.5) < 0.15 and abs(forward - 1.2) < 0.15
@@ -95,5 +95,7 @@ def test_the_fit_recovers_a_known_shift_and_ignores_outward_noise() -> None:
     ratio, inward, forward = fit_shoulder_bulk(upper, forearm, -error)
     assert inward == 0.0 and forward == 0.0
     # no arm beyond any ratio: no shift
-    slim = forearm * 1.6
-    assert fit_shoulder_bulk(slim, forearm, noise)[1:] == (0.0, 0.0)
+    assert fit_shoulder_bulk(forearm * 1.6, forearm, noise)[1:] == (0.0, 0.0)
+    # one bulky arm (a loose sleeve) is not a bulky body
+    one_sided = np.column_stack([upper[:, 0], forearm[:, 1] * 1.6])
+    assert fit_shoulder_bulk(one_sided, forearm, error)[1:] == (0.0, 0.0)

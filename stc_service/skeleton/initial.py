@@ -163,8 +163,9 @@ class RingPlacement:
     the default: a visual hull thickens every limb)"""
     shoulder_bulk: tuple[float, float, float] | None = None
     """(ratio, inward, forward): a shoulder placed from the upper-arm axis moves inwards and
-    forwards by these factors times the upper arm's bulk (``upper_arm_bulk``: metres of its
-    ring radius at ``bulk_levels`` beyond ``ratio`` times the forearm's).  A thick deltoid and
+    forwards by these factors times the upper arms' bulk (``upper_arm_bulk``: metres of an
+    upper arm's ring radius at ``bulk_levels`` beyond ``ratio`` times its forearm's; the
+    smaller of the two arms').  A thick deltoid and
     biceps carry the ring line, and the shoulder with it, out and behind the humerus.  None
     (default): no shift; ``OWN_ARM_PLACEMENT`` uses ``SHOULDER_BULK`` (a visual hull thickens
     every limb; docs/skeleton-method.md, issue 11's sixth round)"""
@@ -175,11 +176,11 @@ class RingPlacement:
     the elbow stays at its ring"""
 
 
-SHOULDER_BULK: tuple[float, float, float] = (1.9, 1.57, 1.40)
+SHOULDER_BULK: tuple[float, float, float] = (1.9, 1.62, 1.47)
 """``RingPlacement.shoulder_bulk`` fitted on frame 0 of every protocol cell (15 bodies x 9
-motions, 268 arms; ``benchmarks/shoulder_bulk_protocol.py``, which also fits it per cell held
-out for the protocol table): an upper arm of more than 1.9 forearm radii moves its shoulder
-1.57 x the excess inwards and 1.40 x forwards."""
+motions, 134 cells with both arms; ``benchmarks/shoulder_bulk_protocol.py``, which also fits
+it per cell held out for the protocol table): upper arms of more than 1.9 forearm radii move
+the shoulders 1.62 x the smaller arm's excess inwards and 1.47 x forwards."""
 
 
 OWN_ARM_PLACEMENT = RingPlacement(
@@ -681,6 +682,11 @@ def _place_shoulders(
     """
     axes = _trunk_axes(placer, seg)
     head = seg.limbs[Limb.HEAD]
+    bulk = 0.0
+    if rp.shoulder_bulk is not None:
+        # the body's, not one arm's: the smaller of the two, so that a loose sleeve or a hand
+        # on one upper arm (a scan's jumper: 2.2 cm on one arm in 2 of 10 frames) moves nothing
+        bulk = min(upper_arm_bulk(seg, limb, rp, rp.shoulder_bulk[0]) for limb in _ARM_JOINTS)
     for k, (limb, (sh, el, _, _)) in enumerate(_ARM_JOINTS.items()):
         side = 1.0 if limb == Limb.ARM_L else -1.0
         trunk_pos = None
@@ -712,8 +718,7 @@ def _place_shoulders(
                 anchor, line[1], side * axes[1], axes[2], rp.shoulder_offset, arm.scale
             )
             if rp.shoulder_bulk is not None:
-                ratio, inward, forward = rp.shoulder_bulk
-                bulk = upper_arm_bulk(seg, limb, rp, ratio)
+                _, inward, forward = rp.shoulder_bulk
                 pos = pos + bulk * (forward * axes[2] - inward * side * axes[1])
             placer.put(sh, pos, 0.9 * ring_q.get(el, 0.0))
         elif trunk_pos is not None:
