@@ -25,6 +25,8 @@ from stc_service.skeleton.initial import (
 from stc_service.skeleton.joints import Joint
 from stc_service.skeleton.mesh import clean_mesh, coarsen_mesh
 from stc_service.skeleton.segment import Limb, SegmentParams, segment_body
+from tests import scan_checks
+from tests.conftest import SHARED_DATA
 
 SHOULDERS = [Joint.SHOULDER_LEFT, Joint.SHOULDER_RIGHT]
 WITHOUT = InitialParams(
@@ -99,3 +101,22 @@ def test_the_fit_recovers_a_known_shift_and_ignores_outward_noise() -> None:
     # one bulky arm (a loose sleeve) is not a bulky body
     one_sided = np.column_stack([upper[:, 0], forearm[:, 1] * 1.6])
     assert fit_shoulder_bulk(one_sided, forearm, error)[1:] == (0.0, 0.0)
+
+
+def test_one_bulky_sleeve_moves_no_shoulder_on_a_scan() -> None:
+    """The jumper's loose sleeve measures 2.2 cm of bulk on one arm in 2 of 10 frames; judged
+    arm by arm it moved that shoulder 4.6 cm in those frames alone."""
+    path = SHARED_DATA / "scans" / "pjump.npz"
+    if not path.is_file():
+        pytest.skip(f"scan {path} not present (real data, only in the team checkout)")
+    vertices, faces = scan_checks.read_scan(path)
+    params = SegmentParams()
+    for v in vertices[30:32]:  # left upper arm 1.8 and 2.2 cm beyond 1.9 forearm radii
+        working = coarsen_mesh(clean_mesh(v, faces), params.max_graph_vertices)
+        seg = segment_body(working, params, np.array([0.0, 1.0, 0.0]))
+        ratio = SHOULDER_BULK[0]
+        assert upper_arm_bulk(seg, Limb.ARM_L, OWN_ARM_PLACEMENT, ratio) > 0.015
+        assert upper_arm_bulk(seg, Limb.ARM_R, OWN_ARM_PLACEMENT, ratio) == 0.0
+        with_bulk = initial_skeleton(v, faces, WITH)
+        without = initial_skeleton(v, faces, WITHOUT)
+        np.testing.assert_array_equal(with_bulk.joints[SHOULDERS], without.joints[SHOULDERS])
