@@ -14,8 +14,8 @@ and places the joints:
   the thigh axis line (the rings near the crotch are the webbed ones); shoulders from the
   upper-arm axis line, or, when those rings are webbed, from the neck in the trunk frame
   (``OWN_ARM_PLACEMENT``, for a body's own surface: webbing judged against the arm's own
-  forearm, the shoulders always from the axis, and a bent elbow, like a knee, where its two
-  bone axes meet);
+  forearm, the shoulders always from the axis, moved in and forward when both upper arms are
+  bulky against their forearms, and a bent elbow, like a knee, where its two bone axes meet);
   hip_center and spine from calibrated offsets in the trunk frame.  Constants in
   :class:`RingPlacement`, calibrated on the MakeHuman body
   (``benchmarks/bench_skeleton.py --calibrate``).  Then the trunk joints, the head and the
