@@ -52,6 +52,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from benchmarks import skeleton_protocol as protocol  # noqa: E402
+from benchmarks.shoulder_bulk_protocol import held_out_bulk_run  # noqa: E402
 from drivers.sim.actions import ACTIONS, make_action  # noqa: E402
 from drivers.sim.body import BODY_SHAPES, BodyModel, load_body_asset  # noqa: E402
 from stc_service.skeleton import initial as init  # noqa: E402
@@ -567,15 +568,24 @@ def summary_line(label: str, scores: list[protocol.CellScore]) -> None:
     )
 
 
+WITHOUT_BULK = "without the shoulder bulk"
+"""``OWN_ARM_PLACEMENT`` as before issue 11's sixth round; the held-out shoulder-bulk fit
+(``shoulder_bulk_protocol``) learns from its shoulders' errors"""
+
 OWN_ARM_ALTERNATIVES = {
     "shoulders from the ring line": dataclasses.replace(
         init.OWN_ARM_PLACEMENT, shoulder_from_line=True
     ),
     "previous": dataclasses.replace(init.OWN_ARM_PLACEMENT, shoulder_source="auto"),
+    WITHOUT_BULK: dataclasses.replace(init.OWN_ARM_PLACEMENT, shoulder_bulk=None),
 }
 """``OWN_ARM_PLACEMENT`` run beside itself for the before/after table: the shoulders offset
-from the elbow's foot on the upper arm's ring line (tried, not kept), and as before issue 11's
-third round (webbed upper-arm rings sent the shoulders to the neck fallback)"""
+from the elbow's foot on the upper arm's ring line (tried, not kept), as before issue 11's
+third round (webbed upper-arm rings sent the shoulders to the neck fallback), and as before its
+sixth round (no shoulder bulk)"""
+
+
+BULK_LABEL = "own arms, the shoulder bulk fitted per cell (held out)"
 
 
 def protocol_main(
@@ -641,7 +651,8 @@ def protocol_main(
     if arms is not None:
         print("\n=== OWN_ARM_PLACEMENT (a body's own surface), same meshes, same run ===")
         without_steady = AdjustParams(steady_bones=None)
-        placed_runs = {"own arms": arms}
+        # the shipped SHOULDER_BULK was fitted on every cell: BULK_LABEL is its held-out row
+        placed_runs = {"own arms (shipped)": arms}
         for label, rings in OWN_ARM_ALTERNATIVES.items():
             placed_runs[label] = _cached_run(
                 None if cache is None else cache.with_suffix(f".{label.replace(' ', '-')}.npz"),
@@ -650,6 +661,15 @@ def protocol_main(
                 n_frames,
                 init.InitialParams(rings=rings),
             )
+        bulk_cache = None if cache is None else cache.with_suffix(".shoulder-bulk.npz")
+        if bulk_cache is not None and bulk_cache.is_file():
+            placed_runs[BULK_LABEL] = protocol.ProtocolRun.load(bulk_cache)
+        else:
+            placed_runs[BULK_LABEL] = held_out_bulk_run(
+                placed_runs[WITHOUT_BULK], shapes, motions, n_frames
+            )
+            if bulk_cache is not None:
+                placed_runs[BULK_LABEL].save(bulk_cache)
         for label, placed in placed_runs.items():
             summary_line(f"{label}: rings alone", protocol.score_run(placed, False))
             summary_line(

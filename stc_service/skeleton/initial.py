@@ -14,8 +14,8 @@ and places the joints:
   the thigh axis line (the rings near the crotch are the webbed ones); shoulders from the
   upper-arm axis line, or, when those rings are webbed, from the neck in the trunk frame
   (``OWN_ARM_PLACEMENT``, for a body's own surface: webbing judged against the arm's own
-  forearm, the shoulders always from the axis, and a bent elbow, like a knee, where its two
-  bone axes meet);
+  forearm, the shoulders always from the axis, moved in and forward when both upper arms are
+  bulky against their forearms, and a bent elbow, like a knee, where its two bone axes meet);
   hip_center and spine from calibrated offsets in the trunk frame.  Constants in
   :class:`RingPlacement`, calibrated on the MakeHuman body
   (``benchmarks/bench_skeleton.py --calibrate``).  Then the trunk joints, the head and the
@@ -161,10 +161,26 @@ class RingPlacement:
     girth (its rings' radius over the typical one at ``shin_axis``): the calf, which puts
     the rings' centroids behind the tibia, is a body's own (``OWN_ARM_PLACEMENT``; False,
     the default: a visual hull thickens every limb)"""
+    shoulder_bulk: tuple[float, float, float] | None = None
+    """(ratio, inward, forward): a shoulder placed from the upper-arm axis moves inwards and
+    forwards by these factors times the upper arms' bulk (``upper_arm_bulk``: metres of an
+    upper arm's ring radius at ``bulk_levels`` beyond ``ratio`` times its forearm's; the
+    smaller of the two arms').  A thick deltoid and
+    biceps carry the ring line, and the shoulder with it, out and behind the humerus.  None
+    (default): no shift; ``OWN_ARM_PLACEMENT`` uses ``SHOULDER_BULK`` (a visual hull thickens
+    every limb; docs/skeleton-method.md, issue 11's sixth round)"""
+    bulk_levels: tuple[float, ...] = (0.65, 0.70)
     elbow_bend_offset: tuple[float, float] | None = None
     """(forearm, upper arm) axis shifts of a bent elbow, as ``knee_bend_offset`` (zero in
     ``OWN_ARM_PLACEMENT``, not fitted: an arm's centroids lie on its bones); None (default):
     the elbow stays at its ring"""
+
+
+SHOULDER_BULK: tuple[float, float, float] = (1.9, 1.62, 1.47)
+"""``RingPlacement.shoulder_bulk`` fitted on frame 0 of every protocol cell (15 bodies x 9
+motions, 134 cells with both arms; ``benchmarks/shoulder_bulk_protocol.py``, which also fits
+it per cell held out for the protocol table): upper arms of more than 1.9 forearm radii move
+the shoulders 1.62 x the smaller arm's excess inwards and 1.47 x forwards."""
 
 
 OWN_ARM_PLACEMENT = RingPlacement(
@@ -172,13 +188,15 @@ OWN_ARM_PLACEMENT = RingPlacement(
     elbow_bend_offset=(0.0, 0.0),
     shoulder_source="axis",
     knee_shift_by_girth=True,
+    shoulder_bulk=SHOULDER_BULK,
 )
 """A body's own surface: the upper arm's webbing judged against the arm's own forearm, bent
 elbows where the forearm and upper-arm axes meet, a bent knee's shin shift in units of the
 shin's own girth, and the shoulders always from the upper-arm axis (never the neck fallback,
 which a visual hull's webbed armpit needs; a muscular arm's trimmed rings sent its shoulders
-there 9-12 cm off).  Held out on clean meshes (15 bodies x 9 motions) MPJPE 1.84 (defaults)
--> 1.60 cm since issue 11's fifth round; on visual hulls and the live preview's hull worse,
+there 9-12 cm off), moved in and forward on a bulky upper arm (``SHOULDER_BULK``).  Held out
+on clean meshes (15 bodies x 9 motions) MPJPE 1.84 (defaults) -> 1.59 cm since issue 11's
+sixth round; on visual hulls and the live preview's hull worse,
 hence not the default (docs/skeleton-method.md)."""
 
 
@@ -351,6 +369,21 @@ def limb_girth(
         if ring is not None:
             ratios.append(ring.radius / _typical_radius(seg, limb, level, rp))
     return max(1.0, min(ratios)) if ratios else 1.0
+
+
+def upper_arm_bulk(seg: Segmentation, limb: Limb, rp: RingPlacement, ratio: float) -> float:
+    """Metres of the upper arm's mean raw ring radius at ``rp.bulk_levels`` beyond ``ratio``
+    times the forearm's (the smallest ring radius at ``rp.arm_girth_levels``), at least 0.
+
+    Ordinary arms measure 1.5-1.9 forearm radii there, the muscular men's 2.2-2.3."""
+    upper = [seg.ring(limb, level) for level in rp.bulk_levels]
+    fore = [seg.ring(limb, level) for level in rp.arm_girth_levels]
+    upper_r = [r.radius for r in upper if r is not None]
+    fore_r = [r.radius for r in fore if r is not None]
+    if not upper_r or not fore_r:
+        return 0.0
+    forearm = min(fore_r)
+    return max(0.0, float(np.mean(upper_r)) - ratio * forearm)
 
 
 def shin_girth(seg: Segmentation, limb: Limb, rp: RingPlacement) -> float:
@@ -649,6 +682,11 @@ def _place_shoulders(
     """
     axes = _trunk_axes(placer, seg)
     head = seg.limbs[Limb.HEAD]
+    bulk = 0.0
+    if rp.shoulder_bulk is not None:
+        # the body's, not one arm's: the smaller of the two, so that a loose sleeve or a hand
+        # on one upper arm (a scan's jumper: 2.2 cm on one arm in 2 of 10 frames) moves nothing
+        bulk = min(upper_arm_bulk(seg, limb, rp, rp.shoulder_bulk[0]) for limb in _ARM_JOINTS)
     for k, (limb, (sh, el, _, _)) in enumerate(_ARM_JOINTS.items()):
         side = 1.0 if limb == Limb.ARM_L else -1.0
         trunk_pos = None
@@ -679,6 +717,9 @@ def _place_shoulders(
             pos = _anchor_offset(
                 anchor, line[1], side * axes[1], axes[2], rp.shoulder_offset, arm.scale
             )
+            if rp.shoulder_bulk is not None:
+                _, inward, forward = rp.shoulder_bulk
+                pos = pos + bulk * (forward * axes[2] - inward * side * axes[1])
             placer.put(sh, pos, 0.9 * ring_q.get(el, 0.0))
         elif trunk_pos is not None:
             base = placer.confidence[Joint.SHOULDER_CENTER]
