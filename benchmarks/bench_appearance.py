@@ -19,7 +19,10 @@ issue 12's fourth round left it: one matching supporting colour makes a view
 uninformative, no band estimate), ``round5`` (the carving as the fifth round shipped it:
 with the band estimate, no test of the colours of the views that see a survivor first),
 ``view-first`` (the defaults, but only the survivor a view sees first along its ray is
-judged: the sixth round's first form) and ``now`` (the defaults),
+judged: the sixth round's first form), ``round6`` (the sixth round as shipped: no outline
+pixels), ``outline`` (the defaults plus ``outline.py``: the plate-like rim removed, the
+outline pixels added), ``outline-add`` (only the outline pixels added) and ``now`` (the
+defaults),
 all in the same run; both fill across views only
 when the unfilled hull collapses, at the tolerances of ``FillParams.collapse_fractions`` in
 turn (``pipeline.reconstruction_attempts``). The last lines give, per method, how many frames meet
@@ -44,6 +47,7 @@ from stc_service.jobs.capture_io import camera_calibs, volume_box
 from stc_service.reconstruction.calib import CameraCalib
 from stc_service.reconstruction.errors import FailureReason, ReconstructionError
 from stc_service.reconstruction.metrics import surface_distance
+from stc_service.reconstruction.outline import OutlineParams
 from stc_service.reconstruction.pipeline import (
     FrameMesh,
     ReconstructionParams,
@@ -56,13 +60,30 @@ from stc_service.skeleton.mesh import MeshRejected
 
 REPO = Path(__file__).resolve().parent.parent
 TIMES_S = (1.0, 2.2, 0.4)
-METHODS = ("baseline", "previous", "plates-only", "round4", "round5", "view-first", "now")
+METHODS = (
+    "baseline",
+    "previous",
+    "plates-only",
+    "round4",
+    "round5",
+    "view-first",
+    "round6",
+    "outline",
+    "outline-add",
+    "now",
+)
 
 
 def method_params(name: str, now: ReconstructionParams) -> ReconstructionParams:
     """The parameters of a compared method (see the module docstring)."""
     if name == "now":
         return now
+    if name == "round6":
+        return replace(now, outline=None)
+    if name == "outline":
+        return replace(now, outline=OutlineParams())
+    if name == "outline-add":
+        return replace(now, outline=OutlineParams(max_rim_plate_distance=0.0))
     if name == "plates-only":
         return replace(now, informative=None)
     if name == "round4":

@@ -55,6 +55,7 @@ from stc_service.reconstruction.mesh import (
     poisson_mesh,
     surface_points,
 )
+from stc_service.reconstruction.outline import OutlineParams, refined_outline
 from stc_service.reconstruction.refine import RefineParams, carved_field, colour_views, space_carve
 from stc_service.reconstruction.shadow import (
     FloorShadowParams,
@@ -116,6 +117,10 @@ class ReconstructionParams:
     informative : carving only where a view could tell the person from its backdrop
         (``informative.py``), the last step of the whole-image silhouettes; None = off
         (the fast path's windowed silhouettes do not run it)
+    outline : removing each silhouette's plate-like rim pixels and adding the pixels next
+        to it that look like the person beside them (``outline.py``), after
+        ``informative`` and not after a cross-view fill; None = off (docs/appearance.md,
+        seventh round)
     """
 
     silhouette: SilhouetteParams = field(default_factory=SilhouetteParams)
@@ -138,6 +143,7 @@ class ReconstructionParams:
     trim: TrimParams | None = field(default_factory=TrimParams)
     threads: int = 1
     informative: InformativeParams | None = field(default_factory=InformativeParams)
+    outline: OutlineParams | None = None
 
     def __post_init__(self) -> None:
         if self.on_bad_view not in ("fail", "drop"):
@@ -386,6 +392,14 @@ def silhouettes_of(
     # it adds
     if params.informative is not None:
         _add_informative(images, backgrounds, usable, params, scales, masks, sdfs, added > 0)
+    if params.outline is not None and added == 0:
+        for cam_id in masks:
+            refined = refined_outline(
+                images[cam_id], backgrounds[cam_id], masks[cam_id], params.outline, scales[cam_id]
+            )
+            if (refined != masks[cam_id]).any():
+                masks[cam_id] = refined
+                sdfs[cam_id] = signed_distance(refined)
     return masks, sdfs
 
 

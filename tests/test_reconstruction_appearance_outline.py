@@ -1,0 +1,85 @@
+"""Outline pixels (``outline.py``): a drawn person on a noisy plate, the silhouette off by
+one pixel either way, recovered; a limb too thin to have an inside is left alone."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stc_service.reconstruction.outline import OutlineParams, outline_pixels, refined_outline
+
+SIZE = 64
+
+
+def _scene(seed: int, person_rgb: tuple[int, int, int]) -> tuple[np.ndarray, ...]:
+    """A textured plate with camera noise, a disc (radius 12 px) of the person's colour and
+    a vertical 'arm' one pixel wide beside it.
+
+    returns : image, plate (SIZE, SIZE, 3) uint8; disc, arm (SIZE, SIZE) bool
+    """
+    rng = np.random.default_rng(seed)
+    plate = np.clip(
+        rng.normal(110.0, 12.0, (SIZE, SIZE, 3)).round() + np.arange(SIZE)[:, None, None] * 0.5,
+        0,
+        255,
+    )
+    rows, cols = np.mgrid[:SIZE, :SIZE]
+    disc = (rows - 32) ** 2 + (cols - 26) ** 2 <= 12**2
+    arm = (cols == 50) & (rows > 10) & (rows < 54)
+    image = plate.copy()
+    image[disc | arm] = person_rgb
+    image = np.clip(image + rng.normal(0.0, 2.0, image.shape), 0, 255)
+    return image.astype(np.uint8), plate.astype(np.uint8), disc, arm
+
+
+def _ring(mask: np.ndarray) -> np.ndarray:
+    from scipy import ndimage
+
+    return mask & ~ndimage.binary_erosion(mask)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_the_outline_a_silhouette_missed_comes_back(seed: int) -> None:
+    """The disc's silhouette without its outermost pixel ring: every lost pixel is added
+    back, and none of the plate around it."""
+    image, plate, disc, arm = _scene(seed, (200, 60, 40))
+    truth = disc | arm
+    lost = truth & ~_ring(disc) & ~arm
+    added = outline_pixels(image, plate, lost, OutlineParams())
+    assert not (added & lost).any()
+    missing_before = (truth & ~lost).sum()
+    missing_after = (truth & ~(lost | added)).sum()
+    assert missing_before > 60
+    # the arm touches nothing inside: only its pixels beside the disc could come back
+    assert (disc & ~(lost | added)).sum() == 0
+    assert missing_after <= arm.sum()
+    assert (added & ~truth).sum() == 0
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_plate_like_rim_is_taken_off_but_a_thin_limb_stays(seed: int) -> None:
+    """The silhouette one pixel too wide around the disc (the slack beside a limb) and
+    holding an arm one pixel wide of the backdrop's own colour: the slack goes, the arm,
+    which has no inside to be compared with, stays."""
+    from scipy import ndimage
+
+    image, plate, disc, arm = _scene(seed, (200, 60, 40))
+    # the arm in the plate's colour: a garment of the backdrop's hue
+    image[arm] = plate[arm]
+    slack = ndimage.binary_dilation(disc) & ~disc
+    mask = disc | slack | arm
+    refined = refined_outline(image, plate, mask, OutlineParams())
+    assert (refined & slack).sum() == 0
+    assert refined[arm].all()
+    assert refined[disc].all()
+
+
+def test_a_person_of_the_plates_colour_gains_nothing() -> None:
+    """A disc of the plate's own colours (within the camera noise): the pixels outside
+    its silhouette say nothing, and none is added."""
+    image, plate, disc, _ = _scene(3, (110, 110, 110))
+    rng = np.random.default_rng(3)
+    image = np.clip(plate + rng.normal(0.0, 2.0, plate.shape), 0, 255).astype(np.uint8)
+    lost = disc & ~_ring(disc)
+    added = outline_pixels(image, plate, lost, OutlineParams())
+    assert added.sum() == 0
