@@ -20,8 +20,8 @@ uninformative, no band estimate), ``round5`` (the carving as the fifth round shi
 with the band estimate, no test of the colours of the views that see a survivor first),
 ``view-first`` (the defaults, but only the survivor a view sees first along its ray is
 judged: the sixth round's first form), ``round6`` (the sixth round as shipped: no outline
-pixels), ``outline`` (the defaults plus ``outline.py``: the plate-like rim removed, the
-outline pixels added), ``outline-add`` (only the outline pixels added) and ``now`` (the
+pixels), ``outline-rim`` (the defaults, and ``outline.py``'s plate-like rim pixels
+removed too) and ``now`` (the
 defaults),
 all in the same run; both fill across views only
 when the unfilled hull collapses, at the tolerances of ``FillParams.collapse_fractions`` in
@@ -47,7 +47,6 @@ from stc_service.jobs.capture_io import camera_calibs, volume_box
 from stc_service.reconstruction.calib import CameraCalib
 from stc_service.reconstruction.errors import FailureReason, ReconstructionError
 from stc_service.reconstruction.metrics import surface_distance
-from stc_service.reconstruction.outline import OutlineParams
 from stc_service.reconstruction.pipeline import (
     FrameMesh,
     ReconstructionParams,
@@ -68,8 +67,7 @@ METHODS = (
     "round5",
     "view-first",
     "round6",
-    "outline",
-    "outline-add",
+    "outline-rim",
     "now",
 )
 
@@ -80,10 +78,9 @@ def method_params(name: str, now: ReconstructionParams) -> ReconstructionParams:
         return now
     if name == "round6":
         return replace(now, outline=None)
-    if name == "outline":
-        return replace(now, outline=OutlineParams())
-    if name == "outline-add":
-        return replace(now, outline=OutlineParams(max_rim_plate_distance=0.0))
+    if name == "outline-rim":
+        assert now.outline is not None
+        return replace(now, outline=replace(now.outline, max_rim_plate_distance=8.0))
     if name == "plates-only":
         return replace(now, informative=None)
     if name == "round4":

@@ -1,12 +1,20 @@
 """Outline pixels (``outline.py``): a drawn person on a noisy plate, the silhouette off by
-one pixel either way, recovered; a limb too thin to have an inside is left alone."""
+one pixel either way, recovered; a limb too thin to have an inside is left alone; then the
+pipeline's step on the rendered sim rig."""
 
 from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from drivers.config import load_rig
+from drivers.sim.appearance_sweep import SweepCase, render_case
+from stc_service.jobs.capture_io import camera_calibs, volume_box
 from stc_service.reconstruction.outline import OutlineParams, outline_pixels, refined_outline
+from stc_service.reconstruction.pipeline import ReconstructionParams, silhouettes_of
 
 SIZE = 64
 
@@ -68,7 +76,7 @@ def test_a_plate_like_rim_is_taken_off_but_a_thin_limb_stays(seed: int) -> None:
     image[arm] = plate[arm]
     slack = ndimage.binary_dilation(disc) & ~disc
     mask = disc | slack | arm
-    refined = refined_outline(image, plate, mask, OutlineParams())
+    refined = refined_outline(image, plate, mask, OutlineParams(max_rim_plate_distance=8.0))
     assert (refined & slack).sum() == 0
     assert refined[arm].all()
     assert refined[disc].all()
@@ -83,3 +91,43 @@ def test_a_person_of_the_plates_colour_gains_nothing() -> None:
     lost = disc & ~_ring(disc)
     added = outline_pixels(image, plate, lost, OutlineParams())
     assert added.sum() == 0
+
+
+SIM_50 = Path(__file__).resolve().parent.parent / "rig_config" / "sim-50.yaml"
+
+
+def _median_missing_extra(
+    masks: dict[str, np.ndarray], truth: dict[str, np.ndarray]
+) -> tuple[float, float]:
+    missing = [float((t & ~masks[c]).sum() / t.sum()) for c, t in truth.items()]
+    extra = [float((masks[c] & ~t).sum() / t.sum()) for c, t in truth.items()]
+    return float(np.median(missing)), float(np.median(extra))
+
+
+def test_the_rendered_outline_comes_back_where_the_views_disagree() -> None:
+    """All 50 sim cameras at 1/8 (the person about 700 px a view, a third of them on the
+    rim). Hard light on the mottled suit: the outline pixels take the median view's missing
+    pixels down by more than a third for at most a point more extra, and every pixel they
+    add lies outside the sixth round's silhouettes. The default studio, where the views
+    agree, keeps its silhouettes to the pixel."""
+    rig = load_rig(SIM_50, render_scale=0.125)
+    cameras = camera_calibs(rig)
+    # fill=None: the first reconstruction attempt, before any cross-view fill
+    after = ReconstructionParams(volume=volume_box(rig), refine=None, fill=None)
+    assert after.outline == OutlineParams()  # the default
+    before = replace(after, outline=None)
+    (frame,) = render_case(SweepCase("hard-light", "mottled", "broad"), rig, [1.0])
+    old, _ = silhouettes_of(frame.images, frame.plates, cameras, before, {})
+    new, _ = silhouettes_of(frame.images, frame.plates, cameras, after, {})
+    old_missing, old_extra = _median_missing_extra(old, frame.masks)
+    new_missing, new_extra = _median_missing_extra(new, frame.masks)
+    assert old_missing > 0.01
+    assert new_missing < 0.67 * old_missing
+    assert new_extra < old_extra + 0.01
+    assert all((old[c] & ~new[c]).sum() == 0 for c in old)
+    assert sum(int((new[c] & ~old[c]).sum()) for c in old) > 100
+
+    (clean,) = render_case(SweepCase("default", "default"), rig, [1.0])
+    old, _ = silhouettes_of(clean.images, clean.plates, cameras, before, {})
+    new, _ = silhouettes_of(clean.images, clean.plates, cameras, after, {})
+    assert all(np.array_equal(old[c], new[c]) for c in old)

@@ -36,16 +36,22 @@ class OutlineParams:
         its 8 neighbours inside the silhouette. 20 and 0.3 were read off cases 8, 9, 11
         (docs/appearance.md, seventh round)
     max_rim_plate_distance : a rim pixel closer than this to its plate (grey levels,
-        scaled likewise; 0 = keep the rim) ...
+        scaled likewise; 0 = keep the rim, the default) ...
     min_interior_ratio : ... and farther than this times that distance from every
         neighbour deeper inside the silhouette is removed. 8 and 1.5 were read off cases 8,
-        9, 11
+        9, 11: the median view's extra pixels fall by a third to a half, but the rim pixels
+        of thin parts it takes in several views cut them from the hull (dark/two-piece
+        2.21 -> 11.56 cm), so off
+    only_disagreeing : run only on the frames where ``informative.py`` changed a view (the
+        views disagreed); where they agree (the default studio) the silhouettes are kept
+        to the pixel
     """
 
     min_plate_distance: PositiveFloat = 20.0
     max_ratio: PositiveFloat = 0.3
-    max_rim_plate_distance: float = 8.0
+    max_rim_plate_distance: float = 0.0
     min_interior_ratio: PositiveFloat = 1.5
+    only_disagreeing: bool = True
 
 
 def _shifted(array: np.ndarray, dy: int, dx: int, fill: float | bool) -> np.ndarray:

@@ -119,7 +119,8 @@ class ReconstructionParams:
         (the fast path's windowed silhouettes do not run it)
     outline : removing each silhouette's plate-like rim pixels and adding the pixels next
         to it that look like the person beside them (``outline.py``), after
-        ``informative`` and not after a cross-view fill; None = off (docs/appearance.md,
+        ``informative``, where that changed a view (``OutlineParams.only_disagreeing``), and
+        not after a cross-view fill; None = off (the sixth round; docs/appearance.md,
         seventh round)
     """
 
@@ -143,7 +144,7 @@ class ReconstructionParams:
     trim: TrimParams | None = field(default_factory=TrimParams)
     threads: int = 1
     informative: InformativeParams | None = field(default_factory=InformativeParams)
-    outline: OutlineParams | None = None
+    outline: OutlineParams | None = field(default_factory=OutlineParams)
 
     def __post_init__(self) -> None:
         if self.on_bad_view not in ("fail", "drop"):
@@ -390,12 +391,16 @@ def silhouettes_of(
     # last: the colours of the supporting views must not include what the trim drops (the
     # shadow tips a single view keeps), and the rule's own hull already vouches for what
     # it adds
+    views_disagree = False
     if params.informative is not None:
-        _add_informative(images, backgrounds, usable, params, scales, masks, sdfs, added > 0)
-    if params.outline is not None and added == 0:
+        views_disagree = _add_informative(
+            images, backgrounds, usable, params, scales, masks, sdfs, added > 0
+        )
+    outline = params.outline
+    if outline is not None and added == 0 and (views_disagree or not outline.only_disagreeing):
         for cam_id in masks:
             refined = refined_outline(
-                images[cam_id], backgrounds[cam_id], masks[cam_id], params.outline, scales[cam_id]
+                images[cam_id], backgrounds[cam_id], masks[cam_id], outline, scales[cam_id]
             )
             if (refined != masks[cam_id]).any():
                 masks[cam_id] = refined
@@ -511,11 +516,13 @@ def _add_informative(
     masks: dict[str, np.ndarray],
     sdfs: dict[str, np.ndarray],
     filled: bool = False,
-) -> None:
+) -> bool:
     """Add to every view, in place, what the views that could tell the person from the
     backdrop vouch for (``informative.py``). After a cross-view fill (``filled``) the
     silhouettes hold pixels no image showed, so their colours are not held to one
-    surface colour (``visible_match_fraction`` off)."""
+    surface colour (``visible_match_fraction`` off).
+
+    returns : whether any view gained pixels (the views disagreed)"""
     assert params.informative is not None
     informative = params.informative
     if filled:
@@ -535,6 +542,7 @@ def _add_informative(
     for cam_id in result.added:
         masks[cam_id] = result.masks[cam_id]
         sdfs[cam_id] = signed_distance(masks[cam_id])
+    return bool(result.added)
 
 
 def reconstruct_frame(
