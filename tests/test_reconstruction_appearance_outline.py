@@ -13,7 +13,12 @@ import pytest
 from drivers.config import load_rig
 from drivers.sim.appearance_sweep import SweepCase, render_case
 from stc_service.jobs.capture_io import camera_calibs, volume_box
-from stc_service.reconstruction.outline import OutlineParams, outline_pixels, refined_outline
+from stc_service.reconstruction.outline import (
+    OutlineParams,
+    _refined,
+    outline_pixels,
+    refined_outline,
+)
 from stc_service.reconstruction.pipeline import ReconstructionParams, silhouettes_of
 
 SIZE = 64
@@ -131,3 +136,15 @@ def test_the_rendered_outline_comes_back_where_the_views_disagree() -> None:
     old, _ = silhouettes_of(clean.images, clean.plates, cameras, before, {})
     new, _ = silhouettes_of(clean.images, clean.plates, cameras, after, {})
     assert all(np.array_equal(old[c], new[c]) for c in old)
+
+
+def test_the_crop_around_the_silhouette_changes_nothing() -> None:
+    """The step runs on a crop two pixels around the silhouette: the same pixels as on
+    the whole image, both decisions, including a silhouette at the image's edge."""
+    image, plate, disc, arm = _scene(5, (200, 60, 40))
+    params = OutlineParams(max_rim_plate_distance=8.0)
+    for mask in (disc & ~_ring(disc), disc | arm, np.roll(disc, 20, axis=1)):
+        cropped = refined_outline(image, plate, mask, params)
+        whole = _refined(image, plate, mask, params, 1.0)
+        assert np.array_equal(cropped, whole)
+        assert (cropped != mask).any()

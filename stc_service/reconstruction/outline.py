@@ -91,6 +91,28 @@ def refined_outline(
     noise_scale : the camera's noise relative to the reference (``silhouette.noise_scale``)
     returns : (H, W) bool, the refined silhouette
     """
+    rows, cols = np.nonzero(mask)
+    if rows.size == 0:
+        return mask.copy()
+    # every pixel either decision can touch lies within a pixel of the silhouette; two
+    # keep the crop's edge (and the erosion's border) away from it: the same result
+    window = (
+        slice(max(int(rows.min()) - 2, 0), int(rows.max()) + 3),
+        slice(max(int(cols.min()) - 2, 0), int(cols.max()) + 3),
+    )
+    out = np.zeros_like(mask)
+    out[window] = _refined(image[window], plate[window], mask[window], params, noise_scale)
+    return out
+
+
+def _refined(
+    image: np.ndarray,
+    plate: np.ndarray,
+    mask: np.ndarray,
+    params: OutlineParams,
+    noise_scale: float,
+) -> np.ndarray:
+    """:func:`refined_outline` on a crop around the silhouette (same shapes)."""
     kept = mask
     if params.max_rim_plate_distance > 0:
         colour = image.astype(np.float32)
