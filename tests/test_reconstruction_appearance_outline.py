@@ -140,11 +140,17 @@ def test_the_rendered_outline_comes_back_where_the_views_disagree() -> None:
 
 def test_the_crop_around_the_silhouette_changes_nothing() -> None:
     """The step runs on a crop two pixels around the silhouette: the same pixels as on
-    the whole image, both decisions, including a silhouette at the image's edge."""
-    image, plate, disc, arm = _scene(5, (200, 60, 40))
+    the whole image, both decisions, including a silhouette across the image's edges."""
+    from scipy import ndimage
+
+    image, plate, disc, _ = _scene(5, (200, 60, 40))
     params = OutlineParams(max_rim_plate_distance=8.0)
-    for mask in (disc & ~_ring(disc), disc | arm, np.roll(disc, 20, axis=1)):
-        cropped = refined_outline(image, plate, mask, params)
-        whole = _refined(image, plate, mask, params, 1.0)
-        assert np.array_equal(cropped, whole)
-        assert (cropped != mask).any()
+    lost = disc & ~_ring(disc)
+    slack = ndimage.binary_dilation(disc)
+    for shift in (0, -20):  # -20: the disc across the left and right edges
+        moved = [np.roll(a, shift, axis=1) for a in (image, plate, lost, slack)]
+        for mask in moved[2:]:
+            cropped = refined_outline(moved[0], moved[1], mask, params)
+            whole = _refined(moved[0], moved[1], mask, params, 1.0)
+            assert np.array_equal(cropped, whole)
+            assert (cropped != mask).any()
