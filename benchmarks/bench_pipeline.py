@@ -24,7 +24,8 @@ memory contention, not when cores are merely shared), minor page faults per fram
 worker's median, and the CPU seconds per frame of the main process (scheduler, nannies,
 client) and of the workers' processes outside the frames' threads (event loop).
 ``--worker-env`` adds variables to the workers' environment (to try allocator settings,
-say); ``--baseline-chores`` also runs each worker count with Dask's own periodic chores.
+say); ``--baseline-chores`` also runs each worker count with Dask's own periodic chores,
+``--baseline-floating`` with the workers not pinned to cores (``jobs/pinning.py``).
 """
 
 from __future__ import annotations
@@ -132,9 +133,11 @@ def run(
     work: Path,
     params: PipelineParams | None = None,
     quiet_chores: bool = True,
+    pin_workers: bool = True,
 ) -> tuple[float, JobSummary, ProcessCpu]:
     start = time.perf_counter()
-    with WorkerQueue(ClusterConfig(workers=workers, quiet_chores=quiet_chores)) as queue:
+    config = ClusterConfig(workers=workers, quiet_chores=quiet_chores, pin_workers=pin_workers)
+    with WorkerQueue(config) as queue:
         missing = {m for names in queue.warm_up().values() for m in names}
         if missing:
             print(f"  missing on the workers: {', '.join(sorted(missing))}")
@@ -144,7 +147,7 @@ def run(
         unnamed = dict.fromkeys([os.getpid(), *worker_pids], dict[int, str]())
         before, main_before = _cpu_of(children), _main_cpu()
         threads_before = _thread_cpu(unnamed)
-        out = work / f"out-{source}-{workers}-{quiet_chores}"
+        out = work / f"out-{source}-{workers}-{quiet_chores}-{pin_workers}"
         if source == "meshes":
             summary = queue.process_meshes(capture / "meshes", out, 15.0)
         else:
@@ -279,6 +282,11 @@ def main() -> None:
         action="store_true",
         help="also run each worker count with Dask's own periodic chores (the baseline)",
     )
+    parser.add_argument(
+        "--baseline-floating",
+        action="store_true",
+        help="also run each worker count with the workers not pinned to cores (the baseline)",
+    )
     args = parser.parse_args()
     if args.worker_env:
         import dask
@@ -311,13 +319,16 @@ def main() -> None:
         if capture is None:
             capture = work / "capture"
             record(capture, args.frames, args.cameras, args.scale)
-        runs = [(False, "Dask's own chores (baseline)")] if args.baseline_chores else []
-        runs.append((True, "quiet chores"))
-        rates: dict[bool, float] = {}
-        for quiet, label in runs:
+        shipped = "quiet chores, pinned workers"
+        runs = [(False, True, "Dask's own chores (baseline)")] if args.baseline_chores else []
+        if args.baseline_floating:
+            runs.append((True, False, "floating workers (baseline)"))
+        runs.append((True, True, shipped))
+        rates: dict[str, float] = {}
+        for quiet, pinned, label in runs:
             results = []
             for workers in args.workers:
-                up, summary, cpu = run(capture, workers, args.source, work, params, quiet)
+                up, summary, cpu = run(capture, workers, args.source, work, params, quiet, pinned)
                 print(f"\n[{label}]", end="")
                 report(workers, up, summary)
                 report_cpu(summary, cpu)
@@ -332,12 +343,13 @@ def main() -> None:
                     )
                 )
             last = results[-1][1]
-            rates[quiet] = last.n_frames / last.elapsed_s
-        if len(rates) == 2:
-            print(
-                f"quiet chores against Dask's own, {args.workers[-1]} workers: "
-                f"x{rates[True] / rates[False]:.2f} throughput (wall)"
-            )
+            rates[label] = last.n_frames / last.elapsed_s
+        for label, rate in rates.items():
+            if label != shipped:
+                print(
+                    f"{shipped} against {label}, {args.workers[-1]} workers: "
+                    f"x{rates[shipped] / rate:.2f} throughput (wall)"
+                )
 
 
 if __name__ == "__main__":

@@ -258,3 +258,47 @@ def test_every_embedded_worker_reuses_the_memory_of_its_temporaries(queue: Worke
     faults = queue.client.run(_page_faults_of_temporaries)
     pages = 4 * 2**20 // 4096
     assert len(faults) == 2 and all(f < 5 * pages for f in faults.values()), faults
+
+
+def _cores_of_every_thread() -> set[frozenset[int]]:
+    """The distinct affinities of this process's threads."""
+    import os
+
+    return {frozenset(os.sched_getaffinity(int(t))) for t in os.listdir("/proc/self/task")}
+
+
+def _pinned_cores(client: Any) -> list[int]:
+    """The core of each worker, ascending (every thread of a worker pinned to one core)."""
+    cores = client.run(_cores_of_every_thread).values()
+    assert all(len(c) == 1 and len(next(iter(c))) == 1 for c in cores), cores
+    return sorted(next(iter(next(iter(c)))) for c in cores)
+
+
+def _usable_cores() -> int:
+    import os
+
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 0
+
+
+@pytest.mark.skipif(_usable_cores() < 2, reason="one usable core: two workers are not pinned")
+def test_every_embedded_worker_has_a_core_of_its_own(queue: WorkerQueue) -> None:
+    # floating, a frame's thread woke up on the other worker's core after each short sleep:
+    # two Poisson solves side by side took 5.0-5.1 s each floating, 4.3-4.4 s pinned
+    # every thread of a worker on one and the same core, and the two workers on two cores
+    cores = _pinned_cores(queue.client)
+    assert len(cores) == 2 and len(set(cores)) == 2, cores
+
+
+@pytest.mark.skipif(_usable_cores() < 2, reason="one usable core: two workers are not pinned")
+def test_a_restarted_worker_gets_its_core_back_and_unpinned_workers_float() -> None:
+    with WorkerQueue(ClusterConfig(workers=2)) as q:
+        before = _pinned_cores(q.client)
+        q.client.restart(wait_for_workers=True)
+        after = _pinned_cores(q.client)
+    assert before == after and len(set(before)) == 2, (before, after)
+    with WorkerQueue(ClusterConfig(workers=2, pin_workers=False)) as q:
+        floating = q.client.run(_cores_of_every_thread)
+    import os
+
+    everywhere = {frozenset(os.sched_getaffinity(0))}
+    assert all(c == everywhere for c in floating.values()), floating

@@ -116,6 +116,8 @@ class ClusterConfig:
     dashboard : start the embedded cluster's dashboard, on 127.0.0.1 (a free port).
     quiet_chores : run the embedded cluster with Dask's periodic chores slowed
         (``QUIET_CHORES``); False = Dask's own settings (benchmarks measure what they cost).
+    pin_workers : give each embedded worker process a core of its own (``pinning.py``)
+        when there are at least as many usable cores as workers; False = they float.
     """
 
     scheduler: str = ""
@@ -125,6 +127,7 @@ class ClusterConfig:
     log_level: int = logging.ERROR
     dashboard: bool = False
     quiet_chores: bool = True
+    pin_workers: bool = True
 
     def __post_init__(self) -> None:
         if self.workers < 1:
@@ -146,6 +149,8 @@ def open_client(config: ClusterConfig) -> tuple[Client, LocalCluster | None]:
     import dask
     from distributed import Client, LocalCluster
     from distributed.security import Security
+
+    from stc_service.jobs.pinning import core_per_worker
 
     quiet_dask_logs(config.log_level)
     if config.scheduler:
@@ -190,6 +195,9 @@ def open_client(config: ClusterConfig) -> tuple[Client, LocalCluster | None]:
                 f"the embedded Dask cluster did not start: {exc}"
             ) from None
     client = Client(cluster, security=security, set_as_default=False)
+    pinning = core_per_worker(config.workers) if config.pin_workers else None
+    if pinning is not None:
+        client.register_plugin(pinning)
     return client, cluster
 
 
