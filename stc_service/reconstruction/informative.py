@@ -511,16 +511,16 @@ def _tested_pixels(points: np.ndarray, cam: CameraCalib, size: float) -> np.ndar
     return out.astype(bool)
 
 
-def front_pixels(
-    cameras: Sequence[CameraCalib], points: np.ndarray, slack: float
+def depth_behind_first(
+    cameras: Sequence[CameraCalib], points: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Per camera and point: the flat pixel it projects to (-1 unseen) and whether it is
-    first along that pixel's ray among ``points`` (within ``slack`` metres of depth).
+    """Per camera and point: the flat pixel it projects to (-1 unseen) and how far behind
+    the first of ``points`` along that pixel's ray it lies (metres; inf unseen).
 
-    points : (N, 3) float32 -> (C, N) intp, (C, N) bool
+    points : (N, 3) float32 -> (C, N) intp, (C, N) float
     """
     pixel = np.full((len(cameras), len(points)), -1, dtype=np.intp)
-    front = np.zeros((len(cameras), len(points)), dtype=bool)
+    behind = np.full((len(cameras), len(points)), np.inf)
     for row, cam in enumerate(cameras):
         uv, depth, valid = cam.project(points)
         index = np.flatnonzero(valid)
@@ -530,8 +530,20 @@ def front_pixels(
         nearest = np.full(cam.width * cam.height, np.inf, dtype=np.float32)
         np.minimum.at(nearest, flat, depth[index].astype(np.float32))
         pixel[row, index] = flat
-        front[row, index] = depth[index] <= nearest[flat] + slack
-    return pixel, front
+        behind[row, index] = depth[index] - nearest[flat]
+    return pixel, behind
+
+
+def front_pixels(
+    cameras: Sequence[CameraCalib], points: np.ndarray, slack: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per camera and point: the flat pixel it projects to (-1 unseen) and whether it is
+    first along that pixel's ray among ``points`` (within ``slack`` metres of depth).
+
+    points : (N, 3) float32 -> (C, N) intp, (C, N) bool
+    """
+    pixel, behind = depth_behind_first(cameras, points)
+    return pixel, behind <= slack
 
 
 def _photo_consistent(
@@ -552,16 +564,13 @@ def _photo_consistent(
     view's silhouette add nothing but close its tested pixels.
     """
     seen, inside, _, source, colour = _lookup(views, points)
-    slack = params.visible_depth_voxels * params.voxel_size
-    cameras = [v.camera for v in views]
-    _, front = front_pixels(cameras, points, slack)
-    visible = source & front
+    _, behind = depth_behind_first([v.camera for v in views], points)
+    visible = source & (behind <= params.visible_depth_voxels * params.voxel_size)
     factor = params.visible_tolerance_factor
     tolerances = np.array([v.tolerance * factor for v in views], dtype=np.float32)
     judged = seen & ~inside & ~vetoed
     if params.view_depth_voxels is not None:
-        reach = params.view_depth_voxels * params.voxel_size
-        judged &= front if reach == slack else front_pixels(cameras, points, reach)[1]
+        judged &= behind <= params.view_depth_voxels * params.voxel_size
     out = seen & inside
     for row in range(len(views)):
         candidates = np.flatnonzero(judged[row])

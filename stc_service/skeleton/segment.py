@@ -312,6 +312,10 @@ class ExtremityLabels:
     problems: tuple[str, ...]
 
 
+CLEAR_HEAD_GIRTH = 1.3
+"""a head tip whose girth is below this times every other tip's measured no head"""
+
+
 def label_extremities(pairwise: np.ndarray, girth: np.ndarray) -> ExtremityLabels:
     """Head, hands and feet among 3-5 extremities.
 
@@ -327,7 +331,7 @@ def label_extremities(pairwise: np.ndarray, girth: np.ndarray) -> ExtremityLabel
     problems: list[str] = []
     widest = int(np.argmax(girth))
     runner_up = max((girth[i] for i in range(k) if i != widest), default=0.0)
-    clearly_widest = girth[widest] >= 1.3 * runner_up
+    clearly_widest = girth[widest] >= CLEAR_HEAD_GIRTH * runner_up
     candidates = [widest]
     if k == 5:
         central = int(np.argmin(pairwise.sum(axis=1)))
@@ -520,8 +524,6 @@ def _scales(
     return arm, leg, head_foot, problems + arm_problems
 
 
-CLEAR_HEAD_GIRTH = 1.3
-"""a head tip whose girth is below this times every other tip's measured no head"""
 CROWN_GIRTH_GAIN = 1.3
 """the crown tip replaces it only when its own girth is this much wider"""
 HEAD_TIP_ON_CROWN = "the head extremity lay in the face; its tip moved to the crown"
@@ -530,7 +532,6 @@ HEAD_TIP_ON_CROWN = "the head extremity lay in the face; its tip moved to the cr
 def _tip_on_crown(
     mesh: BodyMesh,
     graph: sp.csr_matrix,
-    centre: int,
     tips: np.ndarray,
     lab: ExtremityLabels,
     dist: np.ndarray,
@@ -602,7 +603,7 @@ def segment_body(mesh: BodyMesh, params: SegmentParams, facing: np.ndarray) -> S
     problems += list(lab.problems)
     others = max((float(g) for i, g in enumerate(girth) if i != lab.head), default=0.0)
     if girth[lab.head] < CLEAR_HEAD_GIRTH * others:
-        moved = _tip_on_crown(mesh, graph, centre, tips, lab, dist, pred, ranges, girth, params)
+        moved = _tip_on_crown(mesh, graph, tips, lab, dist, pred, ranges, girth, params)
         if moved:
             problems.append(HEAD_TIP_ON_CROWN)
             pairwise = dist[:, tips]
