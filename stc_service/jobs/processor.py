@@ -36,11 +36,14 @@ class _JobOptions(TypedDict):
 
 class _Stream:
     """Frame indices handed over by the capture thread, submitted by the job's thread (once
-    the cluster is up); ``waiting`` counts those not submitted yet."""
+    the cluster is up); ``waiting`` counts those not submitted yet.
 
-    def __init__(self) -> None:
+    ``handover`` is held while a frame set moves from ``waiting`` to the cluster, and by
+    whoever counts both, so a frame set is never counted twice (or not at all) mid-move."""
+
+    def __init__(self, handover: threading.Lock) -> None:
         self._new: thread_queue.SimpleQueue[int] = thread_queue.SimpleQueue()
-        self._lock = threading.Lock()
+        self._lock = handover
         self.waiting = 0
         self.closed = threading.Event()
 
@@ -55,8 +58,9 @@ class _Stream:
     def submit_to(self, job: SequenceJob) -> None:
         """Submit every frame set added so far to ``job``."""
         while not self._new.empty():
-            job.submit(self._new.get())
+            index = self._new.get()
             with self._lock:
+                job.submit(index)
                 self.waiting -= 1
 
 
@@ -71,6 +75,7 @@ class QueueProcessor:
         self._lock = threading.Lock()
         self._running: dict[str, threading.Thread] = {}
         self._streams: dict[str, _Stream] = {}
+        self._handover = threading.Lock()
         self._closing = False
 
     @property
@@ -87,7 +92,7 @@ class QueueProcessor:
         self._start(job, on_event, None)
 
     def open_stream(self, job: ProcessingJob, on_event: EventCallback) -> FrameStream:
-        stream = _Stream()
+        stream = _Stream(self._handover)
         self._start(job, on_event, stream)
         return stream
 
@@ -165,8 +170,10 @@ class QueueProcessor:
     def counts(self) -> QueueCounts:
         with self._lock:
             queue, running = self._queue, len(self._running)
-            waiting = sum(stream.waiting for stream in self._streams.values())
-        on_cluster = queue.frames_pending() if queue is not None else 0
+            streams = list(self._streams.values())
+        with self._handover:
+            waiting = sum(stream.waiting for stream in streams)
+            on_cluster = queue.frames_pending() if queue is not None else 0
         workers = queue.worker_count() if queue is not None else 0
         return QueueCounts(self.available, waiting + on_cluster, running, workers)
 
