@@ -25,6 +25,7 @@ from stc_service.skeleton.joints import Joint
 from stc_service.skeleton.mesh import MeshRejected, clean_mesh, coarsen_mesh, edge_graph
 from stc_service.skeleton.segment import (
     HEAD_FROM_CENTRAL,
+    HEAD_FROM_UPRIGHT,
     Limb,
     Part,
     SegmentParams,
@@ -411,3 +412,41 @@ def test_persistent_maxima_are_the_textbook_pairs(noise: float) -> None:
     assert len(expected) > 10
     assert dict(zip(maxima.tolist(), persistence.tolist(), strict=True)) == pytest.approx(expected)
     assert (np.diff(persistence) <= 0).all()
+
+
+def test_extremity_labels_never_put_the_head_below_the_feet() -> None:
+    # four tips (one hand fused), arms raised: a foot measured widest (a boot, a prop) gives
+    # a layout that fits a body (its "feet" a raised hand and the other foot), upside down
+    to_trunk = np.array([0.25, 0.7, 1.05, 1.1])  # head, hand, foot, foot
+    pairwise = to_trunk[:, None] + to_trunk[None, :] - 2 * np.diag(to_trunk)
+    girth = np.array([0.09, 0.03, 0.13, 0.04])
+    blind = label_extremities(pairwise, girth)
+    assert blind.head == 2 and set(blind.feet) == {1, 3}
+    heights = np.array([1.70, 2.10, 0.05, 0.05])  # head, raised hand, foot, foot (+z up)
+    lab = label_extremities(pairwise, girth, heights)
+    assert lab.head == 0 and lab.hands == (1,) and set(lab.feet) == {2, 3}
+    assert HEAD_FROM_UPRIGHT in lab.problems
+    # upright as measured: nothing changes, nothing is flagged
+    upright = label_extremities(pairwise, np.array([0.13, 0.03, 0.09, 0.04]), heights)
+    assert upright.head == 0 and upright.problems == ()
+
+
+def test_a_body_upside_down_is_rejected_not_read_with_its_arms_as_legs() -> None:
+    posed = _posed("default", "arm-stretch", 1.2)  # arms overhead
+    upright = segment_body(
+        coarsen_mesh(clean_mesh(posed.vertices, posed.faces), 6000),
+        SegmentParams(),
+        np.array([0.0, 1.0, 0.0]),
+    )
+    head = upright.limbs[Limb.HEAD]
+    assert head is not None
+    assert upright.mesh.vertices[head.tip, 2] > posed.joints[Joint.HIP_CENTER, 2] + 0.4
+    assert HEAD_FROM_UPRIGHT not in upright.problems
+    # turned half round about x (the world's +z now points at its feet): no layout is upright
+    flipped = posed.vertices * np.array([1.0, -1.0, -1.0])
+    with pytest.raises(MeshRejected, match="upside down"):
+        segment_body(
+            coarsen_mesh(clean_mesh(flipped, posed.faces), 6000),
+            SegmentParams(),
+            np.array([0.0, 1.0, 0.0]),
+        )

@@ -177,7 +177,7 @@ class Segmentation:
     @property
     def head_from_central(self) -> bool:
         """The head tip was chosen as the most central extremity: its girth did not show."""
-        return HEAD_FROM_CENTRAL in self.problems
+        return HEAD_FROM_CENTRAL in self.problems or HEAD_FROM_UPRIGHT in self.problems
 
     @property
     def sides_from_given_facing(self) -> bool:
@@ -316,16 +316,30 @@ CLEAR_HEAD_GIRTH = 1.3
 """a head tip whose girth is below this times every other tip's measured no head"""
 
 
-def label_extremities(pairwise: np.ndarray, girth: np.ndarray) -> ExtremityLabels:
+UPSIDE_DOWN_M = 0.5
+"""metres: a layout whose head tip lies this far below the middle of its two feet tips is
+upside down.  The world is +z up: a standing, squatting, kicking or bending person keeps the
+head above the feet (over the protocol's 675 frames by 1.04 m at least), a person lying down
+about level with them; a foot taken for the head puts it at the floor and a raised hand among
+the feet (arm-stretch read upside down on a reconstruction, docs/skeleton-method.md)"""
+HEAD_FROM_UPRIGHT = "the widest extremity gives an upside-down body: the head is the upright one"
+
+
+def label_extremities(
+    pairwise: np.ndarray, girth: np.ndarray, heights: np.ndarray | None = None
+) -> ExtremityLabels:
     """Head, hands and feet among 3-5 extremities.
 
-    pairwise : (K, K) geodesic distances, girth : (K,) ring radius near each tip.
+    pairwise : (K, K) geodesic distances, girth : (K,) ring radius near each tip, heights :
+    (K,) world z of each tip (+z up) or None (no up/down check).
     Head = the widest tip, cross-checked with the most central one (smallest sum of
     distances) when all five are there; feet = the two tips farthest from the head; hands
     = the others, which must be clearly nearer the head than the feet.  When the widest
     tip is hardly wider than the rest (a tip in the mouth or under the chin measures no
-    head girth) or gives no body layout, the central tip is tried as the head.  Raises
-    :class:`MeshRejected` when no candidate gives a body layout.
+    head girth) or gives no body layout, the central tip is tried as the head.  With
+    ``heights``, a layout whose head lies more than :data:`UPSIDE_DOWN_M` below the middle of
+    its feet is never returned: the other tips are tried as the head, widest first.  Raises
+    :class:`MeshRejected` when no candidate gives an (upright) body layout.
     """
     k = len(girth)
     problems: list[str] = []
@@ -344,20 +358,46 @@ def label_extremities(pairwise: np.ndarray, girth: np.ndarray) -> ExtremityLabel
         problems.append(
             f"head hardly wider than a hand or foot ({girth[widest]:.3f} vs {runner_up:.3f} m)"
         )
-    failures = []
-    for head in candidates:
+    failures: list[str] = []
+    upside_down = False
+
+    def layout(head: int) -> ExtremityLabels | None:
+        nonlocal upside_down
         others = sorted((i for i in range(k) if i != head), key=lambda i: pairwise[head, i])
         feet = (others[-1], others[-2])
         hands = tuple(others[:-2])
         nearest_foot = min(pairwise[head, feet[0]], pairwise[head, feet[1]])
         far = [h for h in hands if pairwise[head, h] > 0.8 * nearest_foot]
-        if not far:
+        if far:
+            failures.append(
+                f"three extremities are about as far from the head as feet are "
+                f"({pairwise[head, far[0]]:.2f} vs {nearest_foot:.2f} m)"
+            )
+            return None
+        if heights is not None:
+            drop = 0.5 * (heights[feet[0]] + heights[feet[1]]) - heights[head]
+            if drop > UPSIDE_DOWN_M:
+                upside_down = True
+                failures.append(f"the head would lie {drop:.2f} m below the feet")
+                return None
+        return ExtremityLabels(head, hands, feet, ())
+
+    for head in candidates:
+        found = layout(head)
+        if found is not None:
             if head != widest:
                 problems.append(HEAD_FROM_CENTRAL)
-            return ExtremityLabels(head, hands, feet, tuple(problems))
-        failures.append(
-            f"three extremities are about as far from the head as feet are "
-            f"({pairwise[head, far[0]]:.2f} vs {nearest_foot:.2f} m)"
+            return ExtremityLabels(found.head, found.hands, found.feet, tuple(problems))
+    if upside_down:
+        # a foot read as the head (and a raised hand as a foot): the other tips, widest first
+        for head in sorted((i for i in range(k) if i not in candidates), key=lambda i: -girth[i]):
+            found = layout(head)
+            if found is not None:
+                problems.append(HEAD_FROM_UPRIGHT)
+                return ExtremityLabels(found.head, found.hands, found.feet, tuple(problems))
+        below = next(f for f in failures if "below the feet" in f)
+        raise MeshRejected(
+            f"{below}: every layout that fits a body is upside down (the world is +z up)"
         )
     raise MeshRejected(f"{failures[0]}: the layout fits no body")
 
@@ -599,7 +639,7 @@ def segment_body(mesh: BodyMesh, params: SegmentParams, facing: np.ndarray) -> S
     girth = np.array(
         [tip_girth(mesh, dist[k], params.girth_depth, ranges[k]) for k in range(len(tips))]
     )
-    lab = label_extremities(pairwise, girth)
+    lab = label_extremities(pairwise, girth, mesh.vertices[tips, 2])
     problems += list(lab.problems)
     others = max((float(g) for i, g in enumerate(girth) if i != lab.head), default=0.0)
     if girth[lab.head] < CLEAR_HEAD_GIRTH * others:
