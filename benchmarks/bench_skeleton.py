@@ -680,6 +680,10 @@ def protocol_main(
                 f"{label}: + least-squares fit (round 3)",
                 protocol.score_run(placed, True, robust=False),
             )
+            summary_line(
+                f"{label}: + body fit without the trunk's pitch (round 6)",
+                protocol.score_run(placed, True, pitch=False),
+            )
             summary_line(f"{label}: + body fit", protocol.score_run(placed, True))
         for label, placed in placed_runs.items():
             print_protocol(
@@ -698,8 +702,11 @@ def protocol_main(
     if fit_all:
         from stc_service.skeleton.body_fit import fit_correction
 
-        print("\nfitted on every cell (the shipped correction):")
+        print("\nfitted on every cell (DEFAULT_BODY_CORRECTION's form; not refit, see docs):")
         print(fit_correction(run.joints, run.features, run.truth))
+        if arms is not None:
+            print("\nfitted on every own-arm cell (the shipped SURFACE_BODY_CORRECTION):")
+            print(fit_correction(arms.joints, arms.features, arms.truth))
 
 
 def _cached_run(

@@ -217,7 +217,23 @@ class ProtocolRun:
             conf = arrays["confidence"]
             sc = conf[:, 2:3]
             arrays["neck_anchored"] = np.isclose(conf[:, [4, 8]], 0.6 * sc) & (sc > 0)
+        arrays["features"] = _with_trunk_pitch(arrays["features"], arrays["joints"])
         return cls(**arrays, fps=fps)
+
+
+def _with_trunk_pitch(features: np.ndarray, joints: np.ndarray) -> np.ndarray:
+    """Caches written before issue 11's seventh round lack the last feature, the trunk's pitch:
+    it is measured here from the cached joints (the placement, after the inside step, which
+    moves a trunk joint by millimetres at most; the placement itself measures it before).
+
+    features : (N, F) float, joints : (N, 20, 3) -> (N, N_FEATURES)"""
+    from stc_service.skeleton.body_fit import N_FEATURES, trunk_pitch
+
+    if features.shape[1] == N_FEATURES:
+        return features
+    pitch = np.array([trunk_pitch(j) for j in joints])[:, None]
+    pitch[~np.isfinite(features).all(axis=1)] = np.nan
+    return np.concatenate([features, pitch], axis=1)
 
 
 _RUN_ARRAYS = (
@@ -361,16 +377,23 @@ def score_run(
     per_sequence: bool = True,
     follow_neck: bool = False,
     robust: bool = True,
+    pitch: bool = True,
 ) -> list[CellScore]:
     """Every cell's figures at ``stage`` ("aligned" or "final"); ``corrected``: each cell's
     trunk joints moved by a ``body_fit`` correction fitted leave-one-shape-out and
     leave-one-motion-out, with the sequence's median body (``per_sequence``) or each frame's
     own measurements; ``follow_neck``: neck-anchored shoulders move with shoulder_center
     (measured worse, not the product's); ``robust=False``: the correction as before issue 11's
-    fourth round (plain least squares, no bound on the features)."""
+    fourth round (plain least squares, no bound on the features); ``pitch=False``: no joint
+    fitted on the trunk's pitch (as before the seventh round)."""
     import dataclasses
 
-    from stc_service.skeleton.body_fit import apply_correction, correct_sequence, fit_correction
+    from stc_service.skeleton.body_fit import (
+        POSE_JOINTS,
+        apply_correction,
+        correct_sequence,
+        fit_correction,
+    )
 
     scores = []
     for index in np.unique(run.cell):
@@ -385,6 +408,7 @@ def score_run(
                 run.truth[train],
                 ridge,
                 **({} if robust else {"huber": None}),
+                pose_joints=POSE_JOINTS if pitch else (),
             )
             if not robust:
                 fit = dataclasses.replace(fit, feature_range=None)

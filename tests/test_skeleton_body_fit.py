@@ -11,11 +11,15 @@ from stc_service.skeleton.body_fit import (
     FITTED_JOINTS,
     HUBER_K,
     N_FEATURES,
+    POSE_FEATURES,
+    POSE_JOINTS,
     BodyCorrection,
     apply_correction,
     body_frame,
+    correct_sequence,
     correction_offsets,
     fit_correction,
+    trunk_pitch,
 )
 from stc_service.skeleton.initial import InitialParams, initial_skeleton
 from stc_service.skeleton.joints import Joint
@@ -39,11 +43,22 @@ def test_body_frame_points_left_forward_and_up() -> None:
     assert body_frame(missing) is None
 
 
+def _model_weights(rng: np.random.Generator, scale: float) -> np.ndarray:
+    """(len(FITTED_JOINTS), 3, N_FEATURES) random weights of the correction's own form: no
+    pose feature for a joint outside ``POSE_JOINTS``."""
+    weights = rng.normal(0.0, scale, (len(FITTED_JOINTS), 3, N_FEATURES))
+    for k, joint in enumerate(FITTED_JOINTS):
+        if joint not in POSE_JOINTS:
+            weights[k][:, list(POSE_FEATURES)] = 0.0
+    return weights
+
+
 def test_fit_recovers_a_known_linear_offset_in_the_body_frame() -> None:
     """Truth = placed + frame @ (W f): the fit finds W, for bodies turned any way, and the
-    right side follows the left one mirrored in x."""
+    right side follows the left one mirrored in x; the joints outside ``POSE_JOINTS`` get no
+    pose coefficient."""
     rng = np.random.default_rng(7)
-    truth_w = rng.normal(0.0, 0.05, (len(FITTED_JOINTS), 3, N_FEATURES))
+    truth_w = _model_weights(rng, 0.05)
     correction = BodyCorrection(tuple(tuple(tuple(r) for r in c) for c in truth_w))
     placed, features, truth = [], [], []
     for _ in range(200):
@@ -58,6 +73,37 @@ def test_fit_recovers_a_known_linear_offset_in_the_body_frame() -> None:
     left = CORRECTED_JOINTS.index(Joint.HIP_LEFT)
     right = CORRECTED_JOINTS.index(Joint.HIP_RIGHT)
     np.testing.assert_allclose(offsets[right], offsets[left] * [-1.0, 1.0, 1.0])
+
+
+def test_the_neck_follows_each_frames_pitch_while_the_body_is_the_takes() -> None:
+    """One body per take, the pose per frame: in the second pass the body's features are the
+    take's medians, the trunk's pitch stays each frame's own, and only the neck and the head
+    move with it."""
+    lean = np.radians(30.0)  # the stick figure bends forward about its hips
+    c, s = np.cos(lean), np.sin(lean)
+    hips = 0.5 * (REST_POSE[Joint.HIP_LEFT] + REST_POSE[Joint.HIP_RIGHT])
+    bent = (REST_POSE - hips) @ np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]]) + hips
+    assert abs(trunk_pitch(REST_POSE)) < 1e-9
+    assert trunk_pitch(bent) == pytest.approx(-s, abs=1e-9)
+    pitch = POSE_FEATURES[0]
+    weights = np.zeros((len(FITTED_JOINTS), 3, N_FEATURES))
+    for k, joint in enumerate(FITTED_JOINTS):
+        weights[k, 1, 1] = 0.01  # every joint 1 cm forward per unit of feature 1 (a size)
+        if joint in POSE_JOINTS:
+            weights[k, 1, pitch] = 0.1  # 10 cm forward per unit of pitch
+    correction = BodyCorrection(tuple(tuple(tuple(r) for r in c) for c in weights))
+    features = np.ones((3, N_FEATURES))
+    features[:, 1] = [1.0, 5.0, 1.0]  # one frame mismeasured the body: the median is 1
+    features[:, pitch] = [0.0, -s, 0.0]
+    placed = np.array([REST_POSE, bent, REST_POSE])
+    out = correct_sequence(placed, features, correction)
+    for frame_index, own_pitch in ((0, 0.0), (1, -s)):
+        frame = body_frame(placed[frame_index])
+        assert frame is not None
+        forward = (out[frame_index] - placed[frame_index]) @ frame[:, 1]  # (20,) metres
+        for joint in CORRECTED_JOINTS:
+            expected = 0.01 + (0.1 * own_pitch if joint in POSE_JOINTS else 0.0)
+            assert forward[joint] == pytest.approx(expected, abs=1e-9), joint.name
 
 
 def _mixed_bodies(
@@ -90,7 +136,7 @@ def test_robust_fit_is_not_pulled_by_one_body_unlike_the_others() -> None:
     protocol): least squares moves every other body's correction towards it (9 mm), the Huber
     fit much less (2 mm)."""
     rng = np.random.default_rng(5)
-    truth_w = rng.normal(0.0, 0.02, (len(FITTED_JOINTS), 3, N_FEATURES))
+    truth_w = _model_weights(rng, 0.02)
     placed, features, truth, odd = _mixed_bodies(rng, truth_w, 400, 1.0 / 7.0, 0.06)
     known = BodyCorrection(tuple(tuple(tuple(r) for r in c) for c in truth_w))
     joints = list(CORRECTED_JOINTS)
@@ -115,7 +161,7 @@ def test_correction_is_bounded_by_the_bodies_it_was_fitted_on() -> None:
     """A body beyond every fitted one (a feature past the fitted range) is corrected as the
     nearest fitted body; inside the range nothing changes."""
     rng = np.random.default_rng(9)
-    truth_w = rng.normal(0.0, 0.02, (len(FITTED_JOINTS), 3, N_FEATURES))
+    truth_w = _model_weights(rng, 0.02)
     placed, features, truth, _ = _mixed_bodies(rng, truth_w, 200, 0.0, 0.0)
     fit = fit_correction(placed, features, truth)
     assert fit.feature_range is not None

@@ -14,6 +14,8 @@ measurements, in the body frame:
   hip width); the chest's (the upper-torso patch halfway between spine and shoulders); the
   thigh's ring radius; the placed hips' separation; where the crotch (the middle of the
   shortest foot-to-foot geodesic) lies forward of and below the placed hips;
+  and one feature of the pose, not the body: the trunk's pitch (the world height of the body
+  frame's forward axis), which only the neck and the head use (``POSE_JOINTS``);
 * correction: ``joint += frame @ (coefficients[j] @ features)`` for hip_center, spine,
   shoulder_center, the head and both hips (left and right share one fit, mirrored in x), with
   the features held inside the range of the bodies it was fitted on.
@@ -48,8 +50,12 @@ FEATURE_NAMES: tuple[str, ...] = (
     "crotch_z",
     "pelvis_centre_y",
     "chest_centre_y",
+    "trunk_pitch",
 )
 N_FEATURES = len(FEATURE_NAMES)
+POSE_FEATURES: tuple[int, ...] = (FEATURE_NAMES.index("trunk_pitch"),)
+"""Features of the frame's pose, not of the body: a sequence's second pass
+(``correct_sequence``) takes the body's features as medians over the take and these per frame"""
 
 CORRECTED_JOINTS: tuple[Joint, ...] = (
     Joint.HIP_CENTER,
@@ -64,6 +70,11 @@ worse held out (3.6 -> 3.8 cm, docs/skeleton-method.md)."""
 MIRRORED: dict[Joint, Joint] = {Joint.HIP_RIGHT: Joint.HIP_LEFT}
 """Right-side joints that use their left counterpart's fit with x mirrored."""
 FITTED_JOINTS: tuple[Joint, ...] = tuple(j for j in CORRECTED_JOINTS if j not in MIRRORED)
+POSE_JOINTS: tuple[Joint, ...] = (Joint.SHOULDER_CENTER, Joint.HEAD)
+"""The joints whose correction uses ``POSE_FEATURES`` (the others' coefficients there are 0):
+the neck and the head sit ahead of or behind the trunk's line as it pitches (a squat's lean,
+a kick's lean back); the hips' and the lower trunk's errors did not follow the pitch (held out
+on the protocol: hips 2.04 / 1.91 -> 2.20 / 2.09 cm with it, docs/skeleton-method.md)"""
 
 _ARM_PARTS = [
     Part.UPPER_ARM_L,
@@ -88,6 +99,13 @@ def body_frame(joints: np.ndarray) -> np.ndarray | None:
     x = (hl - hr) - float((hl - hr) @ up) * up
     x = x / max(float(np.linalg.norm(x)), 1e-9)
     return np.stack([x, np.cross(x, up), up], axis=1)
+
+
+def trunk_pitch(joints: np.ndarray) -> float:
+    """The world z (+z up) of the body frame's forward axis (``body_frame``) of joints
+    (20, 3): 0 upright, negative leaning forward; NaN without a body frame."""
+    frame = body_frame(joints)
+    return float("nan") if frame is None else float(frame[2, 1])
 
 
 def _extent(values: np.ndarray) -> float:
@@ -137,6 +155,7 @@ def body_features(seg: Segmentation, joints: np.ndarray, thigh_radius: float) ->
     """
     out = np.full(N_FEATURES, np.nan)
     out[0] = 1.0
+    out[POSE_FEATURES[0]] = trunk_pitch(joints)
     leg = [seg.limbs[limb] for limb in (Limb.LEG_L, Limb.LEG_R)]
     head = seg.limbs[Limb.HEAD]
     if leg[0] is not None and leg[1] is not None:
@@ -244,6 +263,7 @@ def fit_correction(
     truth: np.ndarray,
     ridge: float = 1e-4,
     huber: float | None = HUBER_K,
+    pose_joints: tuple[Joint, ...] = POSE_JOINTS,
 ) -> BodyCorrection:
     """Least squares of the body-frame errors on the features, made robust.
 
@@ -254,7 +274,8 @@ def fit_correction(
     with s the residuals' robust scale (1.4826 x their median length), so one body unlike
     the others (a muscular heavy man whose joints sit 5 cm off) does not pull the fit for
     every other body; None: plain least squares.  The fitted frames' feature range bounds
-    the correction (``BodyCorrection.feature_range``).
+    the correction (``BodyCorrection.feature_range``).  ``pose_joints``: the joints fitted on
+    the pose features too (() : none, as before issue 11's seventh round).
     """
     rows: dict[Joint, tuple[list[np.ndarray], list[np.ndarray]]] = {
         j: ([], []) for j in FITTED_JOINTS
@@ -276,10 +297,11 @@ def fit_correction(
     coefficients = []
     for joint in FITTED_JOINTS:
         x, y = np.array(rows[joint][0]), np.array(rows[joint][1])
-        if len(x) < 2 * N_FEATURES:
-            coefficients.append(np.zeros((3, N_FEATURES)))
-            continue
-        coefficients.append(_robust_solve(x, y, ridge, huber).T)
+        columns = joint_features(joint, pose_joints)
+        fitted = np.zeros((3, N_FEATURES))
+        if len(x) >= 2 * len(columns):
+            fitted[:, columns] = _robust_solve(x[:, columns], y, ridge, huber).T
+        coefficients.append(fitted)
     feature_range = None
     if used:
         measured = np.array(used)
@@ -291,6 +313,11 @@ def fit_correction(
         tuple(tuple(tuple(round(float(v), 5) for v in row) for row in c) for c in coefficients),
         feature_range,
     )
+
+
+def joint_features(joint: Joint, pose_joints: tuple[Joint, ...] = POSE_JOINTS) -> list[int]:
+    """The feature indices the correction of ``joint`` (a ``FITTED_JOINTS`` entry) uses."""
+    return [k for k in range(N_FEATURES) if joint in pose_joints or k not in POSE_FEATURES]
 
 
 def _robust_solve(x: np.ndarray, y: np.ndarray, ridge: float, huber: float | None) -> np.ndarray:
@@ -312,7 +339,8 @@ def _robust_solve(x: np.ndarray, y: np.ndarray, ridge: float, huber: float | Non
 def sequence_features(features: np.ndarray) -> np.ndarray:
     """One body per sequence: the median of each feature over the frames that measured it.
 
-    features : (T, N_FEATURES) float, NaN where not measured -> (N_FEATURES,) float."""
+    features : (T, N_FEATURES) float, NaN where not measured -> (N_FEATURES,) float (the pose
+    features too: ``correct_sequence`` puts each frame's own back)."""
     measured = np.isfinite(features).all(axis=1)
     if not measured.any():
         return np.full(features.shape[1], np.nan)
@@ -330,12 +358,16 @@ def correct_sequence(
     joints : (T, 20, 3) placed (uncorrected), features : (T, N_FEATURES) per frame,
     neck_anchored : (T, 2) bool or None -> (T, 20, 3); each frame keeps its own body frame,
     the features are the sequence's median (``sequence_features``), so a frame whose
-    cross-section caught a hand or a fold is corrected like its neighbours."""
+    cross-section caught a hand or a fold is corrected like its neighbours; the pose features
+    (``POSE_FEATURES``) stay each frame's own."""
     body = sequence_features(features)
     anchored = np.zeros((len(joints), 2), dtype=bool) if neck_anchored is None else neck_anchored
-    return np.array(
-        [apply_correction(f, body, correction, a) for f, a in zip(joints, anchored, strict=True)]
-    )
+    out = []
+    for placed, own, a in zip(joints, features, anchored, strict=True):
+        frame_features = body.copy()
+        frame_features[list(POSE_FEATURES)] = own[list(POSE_FEATURES)]
+        out.append(apply_correction(placed, frame_features, correction, a))
+    return np.array(out)
 
 
 DEFAULT_BODY_CORRECTION = BodyCorrection(
@@ -355,6 +387,7 @@ DEFAULT_BODY_CORRECTION = BodyCorrection(
                 0.03917,
                 -0.04028,
                 0.01186,
+                0.0,
             ),
             (
                 0.01512,
@@ -370,6 +403,7 @@ DEFAULT_BODY_CORRECTION = BodyCorrection(
                 -0.17431,
                 0.85399,
                 -0.11657,
+                0.0,
             ),
             (
                 0.02255,
@@ -385,6 +419,7 @@ DEFAULT_BODY_CORRECTION = BodyCorrection(
                 0.70705,
                 -0.14868,
                 -0.04096,
+                0.0,
             ),
         ),
         (
@@ -402,6 +437,7 @@ DEFAULT_BODY_CORRECTION = BodyCorrection(
                 0.05298,
                 -0.00091,
                 0.1575,
+                0.0,
             ),
             (
                 -0.01893,
@@ -417,6 +453,7 @@ DEFAULT_BODY_CORRECTION = BodyCorrection(
                 -0.08113,
                 0.4117,
                 0.52468,
+                0.0,
             ),
             (
                 0.03633,
@@ -432,6 +469,7 @@ DEFAULT_BODY_CORRECTION = BodyCorrection(
                 0.55373,
                 0.20398,
                 -0.07771,
+                0.0,
             ),
         ),
         (
@@ -449,6 +487,7 @@ DEFAULT_BODY_CORRECTION = BodyCorrection(
                 -0.05725,
                 -0.05578,
                 0.02295,
+                0.0,
             ),
             (
                 0.02943,
@@ -464,6 +503,7 @@ DEFAULT_BODY_CORRECTION = BodyCorrection(
                 0.04984,
                 -0.08998,
                 0.08646,
+                0.0,
             ),
             (
                 -0.03358,
@@ -479,6 +519,7 @@ DEFAULT_BODY_CORRECTION = BodyCorrection(
                 0.08618,
                 0.47471,
                 -0.09504,
+                0.0,
             ),
         ),
         (
@@ -496,6 +537,7 @@ DEFAULT_BODY_CORRECTION = BodyCorrection(
                 0.0119,
                 -0.00083,
                 0.01691,
+                0.0,
             ),
             (
                 0.04964,
@@ -511,6 +553,7 @@ DEFAULT_BODY_CORRECTION = BodyCorrection(
                 -0.02901,
                 0.18176,
                 0.12431,
+                0.0,
             ),
             (
                 -0.02232,
@@ -526,6 +569,7 @@ DEFAULT_BODY_CORRECTION = BodyCorrection(
                 -0.01338,
                 0.16033,
                 -0.12796,
+                0.0,
             ),
         ),
         (
@@ -543,6 +587,7 @@ DEFAULT_BODY_CORRECTION = BodyCorrection(
                 0.0428,
                 0.02893,
                 -0.01707,
+                0.0,
             ),
             (
                 0.01218,
@@ -558,6 +603,7 @@ DEFAULT_BODY_CORRECTION = BodyCorrection(
                 -0.16839,
                 0.75737,
                 -0.03096,
+                0.0,
             ),
             (
                 0.0312,
@@ -573,6 +619,7 @@ DEFAULT_BODY_CORRECTION = BodyCorrection(
                 0.72941,
                 -0.19711,
                 -0.06941,
+                0.0,
             ),
         ),
     ),
@@ -591,6 +638,7 @@ DEFAULT_BODY_CORRECTION = BodyCorrection(
             -0.146,
             -0.02271,
             -0.01489,
+            -1.0,
         ),
         (
             1.0,
@@ -606,6 +654,7 @@ DEFAULT_BODY_CORRECTION = BodyCorrection(
             0.00194,
             0.26974,
             0.10936,
+            1.0,
         ),
     ),
 )

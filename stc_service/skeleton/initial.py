@@ -65,6 +65,9 @@ from stc_service.skeleton.segment import (
     patch_adjacency,
     segment_body,
 )
+from stc_service.skeleton.surface_correction import (
+    SURFACE_BODY_CORRECTION,
+)
 
 __all__ = [
     "EXPECTED_PATCH_EDGES",
@@ -214,10 +217,12 @@ class InitialParams:
     """measure the body features (``FrameSkeleton.features``) even without a correction"""
 
 
-SURFACE_PARAMS = InitialParams(rings=OWN_ARM_PLACEMENT)
+SURFACE_PARAMS = InitialParams(rings=OWN_ARM_PLACEMENT, correction=SURFACE_BODY_CORRECTION)
 """The initial skeleton of a mesh that is a body's own surface (an imported mesh sequence,
-a scan): the arms judged against their own girth (``OWN_ARM_PLACEMENT``). The service's own
-reconstructions are visual hulls, which thicken every limb: they keep the defaults."""
+a scan): the arms judged against their own girth (``OWN_ARM_PLACEMENT``) and the trunk
+corrected by the fit on that placement (``SURFACE_BODY_CORRECTION``, with the trunk's pitch).
+The service's own reconstructions are visual hulls, which thicken every limb: they keep the
+defaults."""
 
 
 @dataclass(frozen=True)
