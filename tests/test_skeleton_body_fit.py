@@ -152,8 +152,8 @@ def test_robust_fit_is_not_pulled_by_one_body_unlike_the_others() -> None:
         errors[name] = float(
             np.mean(np.linalg.norm(moved[~odd][:, joints] - wanted[~odd][:, joints], axis=2))
         )
-    assert errors["least squares"] > 0.006, errors  # measured 9.1 mm
-    assert errors["huber"] < 0.003, errors  # measured 2.2 mm
+    assert errors["least squares"] > 0.006, errors  # measured 9.4 mm
+    assert errors["huber"] < 0.003, errors  # measured 2.3 mm
     assert errors["huber"] < 0.4 * errors["least squares"], errors
 
 

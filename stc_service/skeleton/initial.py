@@ -198,8 +198,8 @@ elbows where the forearm and upper-arm axes meet, a bent knee's shin shift in un
 shin's own girth, and the shoulders always from the upper-arm axis (never the neck fallback,
 which a visual hull's webbed armpit needs; a muscular arm's trimmed rings sent its shoulders
 there 9-12 cm off), moved in and forward on a bulky upper arm (``SHOULDER_BULK``).  Held out
-on clean meshes (15 bodies x 9 motions) MPJPE 1.84 (defaults) -> 1.59 cm since issue 11's
-sixth round; on visual hulls and the live preview's hull worse,
+on clean meshes (15 bodies x 9 motions) MPJPE 1.82 (defaults) -> 1.57 cm since issue 11's
+seventh round; on visual hulls and the live preview's hull worse,
 hence not the default (docs/skeleton-method.md)."""
 
 
