@@ -68,6 +68,7 @@ METHODS = (
     "view-first",
     "round6",
     "outline-rim",
+    "round7",  # the seventh round as shipped: outline pixels next to any silhouette pixel
     "now",
 )
 
@@ -78,6 +79,8 @@ def method_params(name: str, now: ReconstructionParams) -> ReconstructionParams:
         return now
     if name == "round6":
         return replace(now, outline=None)
+    if name == "round7" and now.outline is not None:
+        return replace(now, outline=replace(now.outline, anchor=None))
     if name == "outline-rim":
         assert now.outline is not None
         return replace(now, outline=replace(now.outline, max_rim_plate_distance=8.0))

@@ -73,6 +73,7 @@ from stc_service.reconstruction.silhouette import (
 )
 from stc_service.reconstruction.trim import TrimParams, trim_to_views
 from stc_service.reconstruction.usage import StageUsage, ThreadUsage
+from stc_service.reconstruction.vouched import vouched_pixels
 
 STAGES: tuple[str, ...] = ("silhouettes", "hull", "refinement", "poisson")
 """The timed stages; ``poisson`` is the meshing stage, whichever ``mesher`` runs it."""
@@ -402,9 +403,18 @@ def silhouettes_of(
         )
     outline = params.outline
     if outline is not None and added == 0 and (views_disagree or not outline.only_disagreeing):
+        anchors: dict[str, np.ndarray] = {}
+        if outline.anchor is not None:
+            kept = [cam for cam in usable if cam.id in masks]
+            anchors = vouched_pixels(masks, kept, params.volume, outline.anchor)
         for cam_id in masks:
             refined = refined_outline(
-                images[cam_id], backgrounds[cam_id], masks[cam_id], outline, scales[cam_id]
+                images[cam_id],
+                backgrounds[cam_id],
+                masks[cam_id],
+                outline,
+                scales[cam_id],
+                anchors.get(cam_id),
             )
             if (refined != masks[cam_id]).any():
                 masks[cam_id] = refined
