@@ -80,7 +80,7 @@ def method_params(name: str, now: ReconstructionParams) -> ReconstructionParams:
     if name == "round6":
         return replace(now, outline=None)
     if name == "round7" and now.outline is not None:
-        return replace(now, outline=replace(now.outline, anchor=None))
+        return replace(now, outline=replace(now.outline, anchor=None), shadow_carving=None)
     if name == "outline-rim":
         assert now.outline is not None
         return replace(now, outline=replace(now.outline, max_rim_plate_distance=8.0))

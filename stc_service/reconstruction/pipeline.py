@@ -63,6 +63,7 @@ from stc_service.reconstruction.shadow import (
     shadow_allowed,
     shadow_like,
 )
+from stc_service.reconstruction.shadow_carving import ShadowCarvingParams, shadow_carved
 from stc_service.reconstruction.silhouette import (
     SilhouetteError,
     SilhouetteParams,
@@ -123,6 +124,9 @@ class ReconstructionParams:
         ``informative``, where that changed a view (``OutlineParams.only_disagreeing``), and
         not after a cross-view fill; None = off (the sixth round; docs/appearance.md,
         seventh round)
+    shadow_carving : after a cross-view fill (a frame whose views could not tell the
+        person from the backdrop), carving the points that stand where the floor shows
+        the key light passing (``shadow_carving.py``); None = off
     """
 
     silhouette: SilhouetteParams = field(default_factory=SilhouetteParams)
@@ -146,6 +150,7 @@ class ReconstructionParams:
     threads: int = 1
     informative: InformativeParams | None = field(default_factory=InformativeParams)
     outline: OutlineParams | None = field(default_factory=OutlineParams)
+    shadow_carving: ShadowCarvingParams | None = field(default_factory=ShadowCarvingParams)
 
     def __post_init__(self) -> None:
         if self.on_bad_view not in ("fail", "drop"):
@@ -401,6 +406,24 @@ def silhouettes_of(
         views_disagree = _add_informative(
             images, backgrounds, usable, params, scales, masks, sdfs, added > 0
         )
+    if params.shadow_carving is not None and added > 0 and shadow is not None:
+        assert params.floor_shadow is not None
+        kept = [cam for cam in usable if cam.id in masks]
+        carving = shadow_carved(
+            images,
+            backgrounds,
+            masks,
+            kept,
+            params.volume,
+            scales,
+            shadow,
+            params.floor_shadow,
+            params.shadow_carving,
+        )
+        for cam_id in masks:
+            if carving.masks[cam_id] is not masks[cam_id]:
+                masks[cam_id] = carving.masks[cam_id]
+                sdfs[cam_id] = signed_distance(masks[cam_id])
     outline = params.outline
     if outline is not None and added == 0 and (views_disagree or not outline.only_disagreeing):
         anchors: dict[str, np.ndarray] = {}
