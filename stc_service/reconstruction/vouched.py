@@ -36,14 +36,16 @@ class VouchedParams:
         tall-male against 0.1 (which also drops outline pixels that are the person:
         grey/mottled-fine 145 -> 121 right ones, 1/1 216 -> 127) and 1 view
         (docs/appearance-greenscreen.md)
-    voxel_size : finest voxel, metres (fine enough for the hands at 1/8 scale)
+    voxel_size : finest voxel, metres: 2 cm gives the same outline pixels within 3 % as 1 cm
+        (cases 3, 4, 5, 8, 11, 12) at a fifth of the cost (0.33 against 1.4-1.6 s CPU a
+        frame at 1/8)
     levels : resolutions of the coarse-to-fine hull
     min_views : with fewer views the hull tolerates nothing: no anchor
     """
 
     missed_fraction: Annotated[float, Field(ge=0, lt=1)] = 0.4
-    voxel_size: PositiveFloat = 0.01
-    levels: PositiveInt = 4
+    voxel_size: PositiveFloat = 0.02
+    levels: PositiveInt = 3
     min_views: PositiveInt = 16
 
 
