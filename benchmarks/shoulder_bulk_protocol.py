@@ -45,8 +45,8 @@ class BulkRows:
     error: np.ndarray
 
 
-def _trunk_frame(joints: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-    """(left, forward) unit vectors as ``initial._trunk_axes`` builds them, joints (20, 3)."""
+def _trunk_frame(joints: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """(left, forward, up) unit vectors as ``initial._trunk_axes`` builds them, joints (20, 3)."""
     hl, hr, neck = joints[Joint.HIP_LEFT], joints[Joint.HIP_RIGHT], joints[Joint.SHOULDER_CENTER]
     if not (np.isfinite(hl).all() and np.isfinite(hr).all() and np.isfinite(neck).all()):
         return None
@@ -54,7 +54,7 @@ def _trunk_frame(joints: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     up = up / np.linalg.norm(up)
     left = (hl - hr) - float((hl - hr) @ up) * up
     left = left / np.linalg.norm(left)
-    return left, np.cross(left, up)
+    return left, np.cross(left, up), up
 
 
 def bulk_rows(run: protocol.ProtocolRun, rp: init.RingPlacement) -> BulkRows:
@@ -76,9 +76,16 @@ def bulk_rows(run: protocol.ProtocolRun, rp: init.RingPlacement) -> BulkRows:
             seg = segment_body(working, params, np.array([0.0, 1.0, 0.0]))
         except MeshRejected:
             continue
-        left, forward = frame
+        left, forward, up = frame
         arms = []
         for limb, joint, side in _ARMS:
+            outward, ahead = side * left, forward
+            if rp.bulk_in_arm_frame:
+                girth = init.limb_girth(seg, limb, rp.arm_girth_levels, rp)
+                line = init._axis_line(seg, limb, rp.upper_arm_axis, rp, girth)
+                if line is None:
+                    break
+                outward, ahead = init.arm_bulk_frame(up, outward, forward, -line[1])
             upper = [seg.ring(limb, level) for level in rp.bulk_levels]
             fore = [seg.ring(limb, level) for level in rp.arm_girth_levels]
             upper_r = [r.radius for r in upper if r is not None]
@@ -86,7 +93,7 @@ def bulk_rows(run: protocol.ProtocolRun, rp: init.RingPlacement) -> BulkRows:
             err = run.joints[first, joint] - run.truth[first, joint]
             if not upper_r or not fore_r or not np.isfinite(err).all():
                 break
-            arms.append((float(np.mean(upper_r)), min(fore_r), (side * err @ left, err @ forward)))
+            arms.append((float(np.mean(upper_r)), min(fore_r), (err @ outward, err @ ahead)))
         if len(arms) < 2:
             continue
         for key, value in (
@@ -124,23 +131,76 @@ def fit_shoulder_bulk(
     return (BULK_RATIOS[-1], 0.0, 0.0) if best is None else best[1]
 
 
+def fit_all_rows(rows: BulkRows) -> tuple[float, float, float]:
+    """``fit_shoulder_bulk`` on every row, rounded as ``SHOULDER_BULK`` is written."""
+    ratio, inward, forward = fit_shoulder_bulk(rows.upper, rows.forearm, rows.error)
+    return ratio, round(inward, 2), round(forward, 2)
+
+
+def calibrate_root_weight(level: float) -> float:
+    """``RingPlacement.shoulder_root``'s weight on the 48 calibration frames of the four
+    ``BODY_SHAPES`` (none a protocol body): least squares of the ring line's shoulders' outward
+    error (trunk frame, no bulk shift) on the root ring's outward offset from them."""
+    from benchmarks.bench_skeleton import frames  # the calibration frames live there
+    from drivers.sim.body import BODY_SHAPES
+
+    rp = dataclasses.replace(init.OWN_ARM_PLACEMENT, shoulder_bulk=None, shoulder_root=None)
+    params = init.InitialParams(rings=rp, correction=None)
+    offsets, errors = [], []
+    for _, vertices, faces, truth in frames(list(BODY_SHAPES)):
+        working = coarsen_mesh(clean_mesh(vertices, faces), params.segment.max_graph_vertices)
+        seg = segment_body(working, params.segment, np.array([0.0, 1.0, 0.0]))
+        joints = init._place_rings(seg, params).joints
+        frame = _trunk_frame(joints)
+        if frame is None:
+            continue
+        for limb, joint, side in _ARMS:
+            girth = init.limb_girth(seg, limb, rp.arm_girth_levels, rp)
+            root, _ = init.limb_tube_ring(seg, limb, level, rp, girth)
+            if root is None or not np.isfinite(joints[joint]).all():
+                continue
+            outward = side * frame[0]
+            offsets.append(float((root.centroid - joints[joint]) @ outward))
+            errors.append(float((joints[joint] - truth[joint]) @ outward))
+    d, e = np.array(offsets), np.array(errors)
+    print(
+        f"{len(d)} calibration shoulders: outward rms {np.sqrt(np.mean(e**2)) * 100:.2f} cm"
+        f" -> {np.sqrt(np.mean((e - (d @ e) / (d @ d) * d) ** 2)) * 100:.2f}"
+    )
+    return round(-float(d @ e) / float(d @ d), 2)
+
+
+def frame0_fit() -> tuple[float, float, float]:
+    """``SHOULDER_BULK`` as shipped: frame 0 of every protocol cell placed without the shift,
+    fitted on all rows."""
+    base = protocol.run_protocol(
+        n_frames=1,
+        params=init.InitialParams(
+            rings=dataclasses.replace(init.OWN_ARM_PLACEMENT, shoulder_bulk=None)
+        ),
+    )
+    return fit_all_rows(bulk_rows(base, init.OWN_ARM_PLACEMENT))
+
+
 def held_out_bulk_run(
     base: protocol.ProtocolRun,
     shapes: list[str] | None,
     motions: tuple[protocol.MotionSource, ...],
     n_frames: int,
+    rings: init.RingPlacement = init.OWN_ARM_PLACEMENT,
 ) -> protocol.ProtocolRun:
-    """Every cell placed with ``OWN_ARM_PLACEMENT`` plus a ``shoulder_bulk`` fitted on the
-    rows (from ``base``, the placement without it) of the cells sharing neither its shape
-    nor its motion.  Prints each fold's constants' range."""
-    rows = bulk_rows(base, init.OWN_ARM_PLACEMENT)
+    """Every cell placed with ``rings`` plus a ``shoulder_bulk`` fitted on the rows (from
+    ``base``, ``rings`` without it) of the cells sharing neither its shape nor its motion.
+    Prints each fold's constants' range."""
+    rows = bulk_rows(base, rings)
+    print(f"shoulder bulk fitted on all {len(rows.shape)} rows: {fit_all_rows(rows)}")
     runs, fitted = [], []
     for shape in shapes if shapes is not None else list(protocol.PROTOCOL_SHAPES):
         for source in motions:
             train = (rows.shape != shape) & (rows.motion != source.name)
             bulk = fit_shoulder_bulk(rows.upper[train], rows.forearm[train], rows.error[train])
             fitted.append(bulk)
-            rp = dataclasses.replace(init.OWN_ARM_PLACEMENT, shoulder_bulk=bulk)
+            rp = dataclasses.replace(rings, shoulder_bulk=bulk)
             runs.append(
                 protocol.run_protocol(
                     shapes=[shape],
@@ -163,3 +223,16 @@ def held_out_bulk_run(
     }
     cell = np.concatenate([np.full(len(r.cell), i) for i, r in enumerate(runs)])
     return protocol.ProtocolRun(**arrays, cell=cell, fps=runs[0].fps)
+
+
+if __name__ == "__main__":
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--calibrate-root", action="store_true", help="shoulder_root's weight")
+    parser.add_argument("--fit-frame0", action="store_true", help="SHOULDER_BULK on every cell")
+    args = parser.parse_args()
+    if args.calibrate_root:
+        print("shoulder_root weight:", calibrate_root_weight(init.SHOULDER_ROOT[0]))
+    if args.fit_frame0:
+        print("SHOULDER_BULK:", frame0_fit())

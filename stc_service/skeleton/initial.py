@@ -173,17 +173,37 @@ class RingPlacement:
     (default): no shift; ``OWN_ARM_PLACEMENT`` uses ``SHOULDER_BULK`` (a visual hull thickens
     every limb; docs/skeleton-method.md, issue 11's sixth round)"""
     bulk_levels: tuple[float, ...] = (0.65, 0.70)
+    bulk_in_arm_frame: bool = False
+    """the ``shoulder_bulk`` shift's inward and forward directions turn with the upper arm
+    (``arm_bulk_frame``): a bulky arm's rings sit towards the back and the outside of the
+    *arm*, which is behind the bone with the arm hanging and below it with the arm held
+    forward.  False (default): the trunk's inward and forward (issue 11's sixth round)"""
+    shoulder_root: tuple[float, float] | None = None
+    """(level, weight): a shoulder placed from the upper-arm axis moves ``weight`` of the way,
+    along the trunk's outward direction only, to the centroid of the arm's ring at ``level``
+    (its root, trimmed to the arm's own girth).  The ring line's shoulder lies too far out with
+    the arm hanging and too far in with it raised, the root ring the other way round.  None
+    (default): the line alone"""
     elbow_bend_offset: tuple[float, float] | None = None
     """(forearm, upper arm) axis shifts of a bent elbow, as ``knee_bend_offset`` (zero in
     ``OWN_ARM_PLACEMENT``, not fitted: an arm's centroids lie on its bones); None (default):
     the elbow stays at its ring"""
 
 
-SHOULDER_BULK: tuple[float, float, float] = (1.9, 1.62, 1.47)
+SHOULDER_BULK: tuple[float, float, float] = (1.9, 1.48, 1.83)
 """``RingPlacement.shoulder_bulk`` fitted on frame 0 of every protocol cell (15 bodies x 9
 motions, 134 cells with both arms; ``benchmarks/shoulder_bulk_protocol.py``, which also fits
-it per cell held out for the protocol table): upper arms of more than 1.9 forearm radii move
-the shoulders 1.62 x the smaller arm's excess inwards and 1.47 x forwards."""
+it per cell held out for the protocol table; ``--fit-frame0`` prints this one): upper arms of
+more than 1.9 forearm radii move the shoulders 1.48 x the smaller arm's excess inwards and
+1.83 x forwards, in the arm's own frame (``bulk_in_arm_frame``; issue 11's eighth round, after
+the pull towards the root ring; the sixth round's trunk-frame fit was 1.62 / 1.47)."""
+
+
+SHOULDER_ROOT: tuple[float, float] = (0.805, 0.54)
+"""``RingPlacement.shoulder_root``: the weight is the least-squares one on the 48 calibration
+frames of the four ``BODY_SHAPES`` (outward error of the ring line's shoulder on the root ring's
+outward offset, both arms; ``benchmarks/shoulder_bulk_protocol.py --calibrate-root``), none of
+them a protocol body; the level is the calibrated ``shoulder_ring``."""
 
 
 OWN_ARM_PLACEMENT = RingPlacement(
@@ -192,6 +212,8 @@ OWN_ARM_PLACEMENT = RingPlacement(
     shoulder_source="axis",
     knee_shift_by_girth=True,
     shoulder_bulk=SHOULDER_BULK,
+    bulk_in_arm_frame=True,
+    shoulder_root=SHOULDER_ROOT,
 )
 """A body's own surface: the upper arm's webbing judged against the arm's own forearm, bent
 elbows where the forearm and upper-arm axes meet, a bent knee's shin shift in units of the
@@ -722,14 +744,44 @@ def _place_shoulders(
             pos = _anchor_offset(
                 anchor, line[1], side * axes[1], axes[2], rp.shoulder_offset, arm.scale
             )
+            outward = side * axes[1]
+            if rp.shoulder_root is not None:
+                root, _ = limb_tube_ring(seg, limb, rp.shoulder_root[0], rp, girth)
+                if root is not None:
+                    pos = (
+                        pos + rp.shoulder_root[1] * float((root.centroid - pos) @ outward) * outward
+                    )
             if rp.shoulder_bulk is not None:
                 _, inward, forward = rp.shoulder_bulk
-                pos = pos + bulk * (forward * axes[2] - inward * side * axes[1])
+                out_dir, fwd_dir = outward, axes[2]
+                if rp.bulk_in_arm_frame:
+                    out_dir, fwd_dir = arm_bulk_frame(axes[0], outward, axes[2], -line[1])
+                pos = pos + bulk * (forward * fwd_dir - inward * out_dir)
             placer.put(sh, pos, 0.9 * ring_q.get(el, 0.0))
         elif trunk_pos is not None:
             base = placer.confidence[Joint.SHOULDER_CENTER]
             placer.put(sh, trunk_pos, 0.6 * base)
             placer.neck_anchored[k] = True
+
+
+def arm_bulk_frame(
+    up: np.ndarray, outward: np.ndarray, forward: np.ndarray, arm: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The trunk's outward and forward (3,) unit vectors carried along with the upper arm:
+    turned by the smallest rotation that takes a hanging arm (-``up``) onto ``arm`` (3,) unit,
+    shoulder towards elbow.  With the arm hanging they are the trunk's; held forward, the
+    trunk's forward becomes the arm's up.  An arm pointing straight up has no smallest
+    rotation: below 1e-6 of it the trunk's own directions are returned."""
+    hanging = -up
+    c = float(hanging @ arm)
+    if 1.0 + c < 1e-6:
+        return outward, forward
+    k = np.cross(hanging, arm)
+
+    def turn(v: np.ndarray) -> np.ndarray:
+        return np.asarray(v * c + np.cross(k, v) + k * float(k @ v) / (1.0 + c))
+
+    return turn(outward), turn(forward)
 
 
 def trunk_frame(
