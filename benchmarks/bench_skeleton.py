@@ -574,7 +574,6 @@ WITHOUT_BULK = "without the shoulder bulk"
 
 SEVENTH_ROUND = dataclasses.replace(
     init.OWN_ARM_PLACEMENT,
-    bulk_in_arm_frame=False,
     shoulder_root=None,
     shoulder_bulk=(1.9, 1.62, 1.47),
 )

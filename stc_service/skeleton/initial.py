@@ -190,13 +190,13 @@ class RingPlacement:
     the elbow stays at its ring"""
 
 
-SHOULDER_BULK: tuple[float, float, float] = (1.9, 1.48, 1.83)
+SHOULDER_BULK: tuple[float, float, float] = (1.9, 1.39, 1.47)
 """``RingPlacement.shoulder_bulk`` fitted on frame 0 of every protocol cell (15 bodies x 9
 motions, 134 cells with both arms; ``benchmarks/shoulder_bulk_protocol.py``, which also fits
 it per cell held out for the protocol table; ``--fit-frame0`` prints this one): upper arms of
-more than 1.9 forearm radii move the shoulders 1.48 x the smaller arm's excess inwards and
-1.83 x forwards, in the arm's own frame (``bulk_in_arm_frame``; issue 11's eighth round, after
-the pull towards the root ring; the sixth round's trunk-frame fit was 1.62 / 1.47)."""
+more than 1.9 forearm radii move the shoulders 1.39 x the smaller arm's excess inwards and
+1.47 x forwards (issue 11's eighth round, after the pull towards the root ring,
+``SHOULDER_ROOT``; the sixth round's fit without it was 1.62 / 1.47)."""
 
 
 SHOULDER_ROOT: tuple[float, float] = (0.805, 0.54)
@@ -212,7 +212,6 @@ OWN_ARM_PLACEMENT = RingPlacement(
     shoulder_source="axis",
     knee_shift_by_girth=True,
     shoulder_bulk=SHOULDER_BULK,
-    bulk_in_arm_frame=True,
     shoulder_root=SHOULDER_ROOT,
 )
 """A body's own surface: the upper arm's webbing judged against the arm's own forearm, bent
