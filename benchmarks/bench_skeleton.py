@@ -572,31 +572,27 @@ WITHOUT_BULK = "without the shoulder bulk"
 """``OWN_ARM_PLACEMENT`` as before issue 11's sixth round; the held-out shoulder-bulk fit
 (``shoulder_bulk_protocol``) learns from its shoulders' errors"""
 
-SEVENTH_ROUND = dataclasses.replace(
-    init.OWN_ARM_PLACEMENT,
-    shoulder_root=None,
-    shoulder_bulk=(1.9, 1.62, 1.47),
-)
-"""``OWN_ARM_PLACEMENT`` as before issue 11's eighth round: the shoulder bulk's shift in the
-trunk's frame with the seventh round's ``SHOULDER_BULK``, no pull towards the arm's root ring"""
-SEVENTH_WITHOUT_BULK = "seventh round without the shoulder bulk"
+ROOT_PULL = "root pull"
+ROOT_PULL_WITHOUT_BULK = "root pull without the shoulder bulk"
 
 OWN_ARM_ALTERNATIVES = {
-    "seventh round": SEVENTH_ROUND,
-    "shoulders from the ring line": dataclasses.replace(SEVENTH_ROUND, shoulder_from_line=True),
-    "previous": dataclasses.replace(SEVENTH_ROUND, shoulder_source="auto"),
-    SEVENTH_WITHOUT_BULK: dataclasses.replace(SEVENTH_ROUND, shoulder_bulk=None),
+    "shoulders from the ring line": dataclasses.replace(
+        init.OWN_ARM_PLACEMENT, shoulder_from_line=True
+    ),
+    "previous": dataclasses.replace(init.OWN_ARM_PLACEMENT, shoulder_source="auto"),
     WITHOUT_BULK: dataclasses.replace(init.OWN_ARM_PLACEMENT, shoulder_bulk=None),
+    ROOT_PULL: init.ROOT_PULL_PLACEMENT,
+    ROOT_PULL_WITHOUT_BULK: dataclasses.replace(init.ROOT_PULL_PLACEMENT, shoulder_bulk=None),
 }
-"""Own-arm placements run beside ``OWN_ARM_PLACEMENT`` for the before/after table, on the
-seventh round's placement (so their caches stay valid): the shoulders offset from the elbow's
-foot on the upper arm's ring line (tried, not kept), as before issue 11's third round (webbed
-upper-arm rings sent the shoulders to the neck fallback), and as before its sixth round (no
-shoulder bulk); and today's without the shoulder bulk, which the held-out bulk fit learns from"""
+"""``OWN_ARM_PLACEMENT`` run beside itself for the before/after table: the shoulders offset
+from the elbow's foot on the upper arm's ring line (tried, not kept), as before issue 11's
+third round (webbed upper-arm rings sent the shoulders to the neck fallback), as before its
+sixth round (no shoulder bulk), and with its eighth round's pull towards the arm's root ring
+(``ROOT_PULL_PLACEMENT``, opt-in), with and without the bulk's shift"""
 
 
 BULK_LABEL = "own arms, the shoulder bulk fitted per cell (held out)"
-SEVENTH_BULK_LABEL = "seventh round, the shoulder bulk fitted per cell (held out)"
+ROOT_PULL_BULK_LABEL = "root pull, the shoulder bulk fitted per cell (held out)"
 
 
 def protocol_main(
@@ -673,13 +669,13 @@ def protocol_main(
                 init.InitialParams(rings=rings),
             )
         for label, suffix, without, rings in (
-            (
-                SEVENTH_BULK_LABEL,
-                ".seventh-round-shoulder-bulk.npz",
-                SEVENTH_WITHOUT_BULK,
-                SEVENTH_ROUND,
-            ),
             (BULK_LABEL, ".shoulder-bulk.npz", WITHOUT_BULK, init.OWN_ARM_PLACEMENT),
+            (
+                ROOT_PULL_BULK_LABEL,
+                ".root-pull-shoulder-bulk.npz",
+                ROOT_PULL_WITHOUT_BULK,
+                init.ROOT_PULL_PLACEMENT,
+            ),
         ):
             bulk_cache = None if cache is None else cache.with_suffix(suffix)
             if bulk_cache is not None and bulk_cache.is_file():

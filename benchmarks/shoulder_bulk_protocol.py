@@ -144,7 +144,7 @@ def calibrate_root_weight(level: float) -> float:
     from benchmarks.bench_skeleton import frames  # the calibration frames live there
     from drivers.sim.body import BODY_SHAPES
 
-    rp = dataclasses.replace(init.OWN_ARM_PLACEMENT, shoulder_bulk=None, shoulder_root=None)
+    rp = dataclasses.replace(init.OWN_ARM_PLACEMENT, shoulder_bulk=None)
     params = init.InitialParams(rings=rp, correction=None)
     offsets, errors = [], []
     for _, vertices, faces, truth in frames(list(BODY_SHAPES)):
@@ -170,16 +170,14 @@ def calibrate_root_weight(level: float) -> float:
     return round(-float(d @ e) / float(d @ d), 2)
 
 
-def frame0_fit() -> tuple[float, float, float]:
-    """``SHOULDER_BULK`` as shipped: frame 0 of every protocol cell placed without the shift,
-    fitted on all rows."""
+def frame0_fit(rings: init.RingPlacement) -> tuple[float, float, float]:
+    """``rings.shoulder_bulk`` as shipped (``SHOULDER_BULK``, ``ROOT_PULL_BULK``): frame 0 of
+    every protocol cell placed without the shift, fitted on all rows."""
     base = protocol.run_protocol(
         n_frames=1,
-        params=init.InitialParams(
-            rings=dataclasses.replace(init.OWN_ARM_PLACEMENT, shoulder_bulk=None)
-        ),
+        params=init.InitialParams(rings=dataclasses.replace(rings, shoulder_bulk=None)),
     )
-    return fit_all_rows(bulk_rows(base, init.OWN_ARM_PLACEMENT))
+    return fit_all_rows(bulk_rows(base, rings))
 
 
 def held_out_bulk_run(
@@ -230,9 +228,12 @@ if __name__ == "__main__":
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--calibrate-root", action="store_true", help="shoulder_root's weight")
-    parser.add_argument("--fit-frame0", action="store_true", help="SHOULDER_BULK on every cell")
+    parser.add_argument(
+        "--fit-frame0", action="store_true", help="SHOULDER_BULK and ROOT_PULL_BULK, every cell"
+    )
     args = parser.parse_args()
     if args.calibrate_root:
         print("shoulder_root weight:", calibrate_root_weight(init.SHOULDER_ROOT[0]))
     if args.fit_frame0:
-        print("SHOULDER_BULK:", frame0_fit())
+        print("SHOULDER_BULK:", frame0_fit(init.OWN_ARM_PLACEMENT))
+        print("ROOT_PULL_BULK:", frame0_fit(init.ROOT_PULL_PLACEMENT))

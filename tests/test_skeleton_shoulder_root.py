@@ -1,16 +1,15 @@
-"""The shoulders' width no longer follows the arm's pose (``RingPlacement.shoulder_root``).
+"""The shoulders' width hardly follows the arm's pose with the pull towards the arm's root
+ring (``RingPlacement.shoulder_root``, ``ROOT_PULL_PLACEMENT``, opt-in).
 
 The upper-arm ring line puts a shoulder too far in with the arm raised and too far out with it
 hanging or held forward; the arm's root ring (at the calibrated ``shoulder_ring``) errs the
 other way round, so the shoulder's outward coordinate moves part of the way to it
-(docs/skeleton-method.md, issue 11's eighth round).  Scored against the seventh round's
-placement (no pull, the shoulder bulk's shift as fitted then) on bodies the weight was not
-fitted on (it comes from the four calibration bodies).
+(docs/skeleton-method.md, issue 11's eighth round).  Scored against ``OWN_ARM_PLACEMENT`` (no
+pull) on bodies the weight was not fitted on (it comes from the four calibration bodies).
 """
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 
 import numpy as np
@@ -19,19 +18,15 @@ import pytest
 from benchmarks import skeleton_protocol as protocol
 from stc_service.skeleton.initial import (
     OWN_ARM_PLACEMENT,
+    ROOT_PULL_PLACEMENT,
     InitialParams,
     arm_bulk_frame,
     initial_skeleton,
 )
 from stc_service.skeleton.joints import Joint
 
-SEVENTH_ROUND = InitialParams(
-    rings=dataclasses.replace(
-        OWN_ARM_PLACEMENT, shoulder_root=None, shoulder_bulk=(1.9, 1.62, 1.47)
-    ),
-    correction=None,
-)
-NOW = InitialParams(rings=OWN_ARM_PLACEMENT, correction=None)
+SHIPPED = InitialParams(rings=OWN_ARM_PLACEMENT, correction=None)
+ROOT_PULL = InitialParams(rings=ROOT_PULL_PLACEMENT, correction=None)
 POSES = ("arm-stretch", "walk", "squat")
 """arms raised, hanging, held forward"""
 
@@ -55,8 +50,8 @@ def _width_errors(shape: str, params: InitialParams) -> tuple[np.ndarray, np.nda
 
 @pytest.mark.parametrize("shape", ["muscular-heavy-man", "heavy-man"])
 def test_the_shoulder_width_hardly_follows_the_arms_pose(shape: str) -> None:
-    before, before_err = _width_errors(shape, SEVENTH_ROUND)
-    after, after_err = _width_errors(shape, NOW)
+    before, before_err = _width_errors(shape, SHIPPED)
+    after, after_err = _width_errors(shape, ROOT_PULL)
     print(
         f"\n{shape} width error (arms raised, hanging, forward): {before * 100} -> {after * 100} cm"
     )

@@ -28,7 +28,7 @@ and places the joints:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
@@ -190,20 +190,22 @@ class RingPlacement:
     the elbow stays at its ring"""
 
 
-SHOULDER_BULK: tuple[float, float, float] = (1.9, 1.39, 1.47)
+SHOULDER_BULK: tuple[float, float, float] = (1.9, 1.62, 1.47)
 """``RingPlacement.shoulder_bulk`` fitted on frame 0 of every protocol cell (15 bodies x 9
 motions, 134 cells with both arms; ``benchmarks/shoulder_bulk_protocol.py``, which also fits
-it per cell held out for the protocol table; ``--fit-frame0`` prints this one): upper arms of
-more than 1.9 forearm radii move the shoulders 1.39 x the smaller arm's excess inwards and
-1.47 x forwards (issue 11's eighth round, after the pull towards the root ring,
-``SHOULDER_ROOT``; the sixth round's fit without it was 1.62 / 1.47)."""
+it per cell held out for the protocol table): upper arms of more than 1.9 forearm radii move
+the shoulders 1.62 x the smaller arm's excess inwards and 1.47 x forwards."""
 
 
 SHOULDER_ROOT: tuple[float, float] = (0.805, 0.54)
-"""``RingPlacement.shoulder_root``: the weight is the least-squares one on the 48 calibration
-frames of the four ``BODY_SHAPES`` (outward error of the ring line's shoulder on the root ring's
-outward offset, both arms; ``benchmarks/shoulder_bulk_protocol.py --calibrate-root``), none of
-them a protocol body; the level is the calibrated ``shoulder_ring``."""
+"""``RingPlacement.shoulder_root`` of ``ROOT_PULL_PLACEMENT``: the weight is the least-squares
+one on the 48 calibration frames of the four ``BODY_SHAPES`` (outward error of the ring line's
+shoulder on the root ring's outward offset, both arms; ``benchmarks/shoulder_bulk_protocol.py
+--calibrate-root``), none of them a protocol body; the level is the calibrated
+``shoulder_ring``."""
+ROOT_PULL_BULK: tuple[float, float, float] = (1.9, 1.39, 1.47)
+"""``SHOULDER_BULK`` refit after the pull (frame 0 of every protocol cell,
+``shoulder_bulk_protocol.py --fit-frame0`` with ``ROOT_PULL_PLACEMENT``)."""
 
 
 OWN_ARM_PLACEMENT = RingPlacement(
@@ -212,7 +214,6 @@ OWN_ARM_PLACEMENT = RingPlacement(
     shoulder_source="axis",
     knee_shift_by_girth=True,
     shoulder_bulk=SHOULDER_BULK,
-    shoulder_root=SHOULDER_ROOT,
 )
 """A body's own surface: the upper arm's webbing judged against the arm's own forearm, bent
 elbows where the forearm and upper-arm axes meet, a bent knee's shin shift in units of the
@@ -222,6 +223,15 @@ there 9-12 cm off), moved in and forward on a bulky upper arm (``SHOULDER_BULK``
 on clean meshes (15 bodies x 9 motions) MPJPE 1.82 (defaults) -> 1.57 cm since issue 11's
 seventh round; on visual hulls and the live preview's hull worse,
 hence not the default (docs/skeleton-method.md)."""
+
+
+ROOT_PULL_PLACEMENT = replace(
+    OWN_ARM_PLACEMENT, shoulder_root=SHOULDER_ROOT, shoulder_bulk=ROOT_PULL_BULK
+)
+"""``OWN_ARM_PLACEMENT`` with the shoulders pulled towards the arm's root ring (issue 11's
+eighth round): better held out on clean meshes, but on the clean arm-stretch/default take its
+shoulder-elbow bones slip past the steady-bone tolerance, so the final stage comes out rougher
+than the initial one (docs/skeleton-method.md); not used by default."""
 
 
 @dataclass(frozen=True)
