@@ -18,7 +18,9 @@ between runs; ``--fit-all`` prints the correction fitted on every cell (the ship
 ``--protocol-shapes a,b,c`` / ``--protocol-motions x,y`` run a subset while iterating;
 ``--protocol-own-arms`` also runs the opt-in ``initial.OWN_ARM_PLACEMENT`` (the upper arm's
 webbing judged against the arm's own forearm, bent elbows where the bone axes meet) on the
-same meshes in the same run, and prints both summaries and the time ratio.
+same meshes in the same run, and prints both summaries and the time ratio, with its
+alternatives beside it (``OWN_ARM_ALTERNATIVES``, among them the opt-in root pull,
+``initial.ROOT_PULL_PLACEMENT``, and its shoulder bulk fitted per cell held out).
 
 Meshes: the simulated MakeHuman body (drivers.sim) posed by the built-in actions, four body
 shapes; resampled to 10k / 30k / 100k vertices (midpoint subdivision + grid clustering);
