@@ -18,7 +18,9 @@ between runs; ``--fit-all`` prints the correction fitted on every cell (the ship
 ``--protocol-shapes a,b,c`` / ``--protocol-motions x,y`` run a subset while iterating;
 ``--protocol-own-arms`` also runs the opt-in ``initial.OWN_ARM_PLACEMENT`` (the upper arm's
 webbing judged against the arm's own forearm, bent elbows where the bone axes meet) on the
-same meshes in the same run, and prints both summaries and the time ratio.
+same meshes in the same run, and prints both summaries and the time ratio, with its
+alternatives beside it (``OWN_ARM_ALTERNATIVES``, among them the opt-in root pull,
+``initial.ROOT_PULL_PLACEMENT``, and its shoulder bulk fitted per cell held out).
 
 Meshes: the simulated MakeHuman body (drivers.sim) posed by the built-in actions, four body
 shapes; resampled to 10k / 30k / 100k vertices (midpoint subdivision + grid clustering);
@@ -572,20 +574,27 @@ WITHOUT_BULK = "without the shoulder bulk"
 """``OWN_ARM_PLACEMENT`` as before issue 11's sixth round; the held-out shoulder-bulk fit
 (``shoulder_bulk_protocol``) learns from its shoulders' errors"""
 
+ROOT_PULL = "root pull"
+ROOT_PULL_WITHOUT_BULK = "root pull without the shoulder bulk"
+
 OWN_ARM_ALTERNATIVES = {
     "shoulders from the ring line": dataclasses.replace(
         init.OWN_ARM_PLACEMENT, shoulder_from_line=True
     ),
     "previous": dataclasses.replace(init.OWN_ARM_PLACEMENT, shoulder_source="auto"),
     WITHOUT_BULK: dataclasses.replace(init.OWN_ARM_PLACEMENT, shoulder_bulk=None),
+    ROOT_PULL: init.ROOT_PULL_PLACEMENT,
+    ROOT_PULL_WITHOUT_BULK: dataclasses.replace(init.ROOT_PULL_PLACEMENT, shoulder_bulk=None),
 }
 """``OWN_ARM_PLACEMENT`` run beside itself for the before/after table: the shoulders offset
 from the elbow's foot on the upper arm's ring line (tried, not kept), as before issue 11's
-third round (webbed upper-arm rings sent the shoulders to the neck fallback), and as before its
-sixth round (no shoulder bulk)"""
+third round (webbed upper-arm rings sent the shoulders to the neck fallback), as before its
+sixth round (no shoulder bulk), and with its eighth round's pull towards the arm's root ring
+(``ROOT_PULL_PLACEMENT``, opt-in), with and without the bulk's shift"""
 
 
 BULK_LABEL = "own arms, the shoulder bulk fitted per cell (held out)"
+ROOT_PULL_BULK_LABEL = "root pull, the shoulder bulk fitted per cell (held out)"
 
 
 def protocol_main(
@@ -661,15 +670,24 @@ def protocol_main(
                 n_frames,
                 init.InitialParams(rings=rings),
             )
-        bulk_cache = None if cache is None else cache.with_suffix(".shoulder-bulk.npz")
-        if bulk_cache is not None and bulk_cache.is_file():
-            placed_runs[BULK_LABEL] = protocol.ProtocolRun.load(bulk_cache)
-        else:
-            placed_runs[BULK_LABEL] = held_out_bulk_run(
-                placed_runs[WITHOUT_BULK], shapes, motions, n_frames
-            )
-            if bulk_cache is not None:
-                placed_runs[BULK_LABEL].save(bulk_cache)
+        for label, suffix, without, rings in (
+            (BULK_LABEL, ".shoulder-bulk.npz", WITHOUT_BULK, init.OWN_ARM_PLACEMENT),
+            (
+                ROOT_PULL_BULK_LABEL,
+                ".root-pull-shoulder-bulk.npz",
+                ROOT_PULL_WITHOUT_BULK,
+                init.ROOT_PULL_PLACEMENT,
+            ),
+        ):
+            bulk_cache = None if cache is None else cache.with_suffix(suffix)
+            if bulk_cache is not None and bulk_cache.is_file():
+                placed_runs[label] = protocol.ProtocolRun.load(bulk_cache)
+            else:
+                placed_runs[label] = held_out_bulk_run(
+                    placed_runs[without], shapes, motions, n_frames, rings
+                )
+                if bulk_cache is not None:
+                    placed_runs[label].save(bulk_cache)
         for label, placed in placed_runs.items():
             summary_line(f"{label}: rings alone", protocol.score_run(placed, False))
             summary_line(
