@@ -28,8 +28,13 @@ when the unfilled hull collapses, at the tolerances of ``FillParams.collapse_fra
 turn (``pipeline.reconstruction_attempts``). The last lines give, per method, how many frames meet
 the issue's targets (<= 1 % per view, <= 0.6 cm, skeleton <= 1.5 cm).
 
+With ``--take N`` (and ``--fps``, ``--start``), each case is instead a take of N frames, and
+the measure is the acceptance's: the final skeleton of the product's sequence pipeline from
+the reconstructed meshes against the one from the same take's true meshes (MPJPE, the gap of
+both to the simulator's joints, the per-joint bias; ``appearance_take.py``).
+
     python benchmarks/bench_appearance.py [--cases 0 1 2] [--frames 1] [--mesh]
-        [--compare plates-only now]
+        [--compare plates-only now] [--scale 0.25] [--take 6 --fps 5]
 """
 
 from __future__ import annotations
@@ -41,8 +46,9 @@ from pathlib import Path
 
 import numpy as np
 
-from drivers.config import load_rig
-from drivers.sim.appearance_sweep import SWEEP, RenderedFrame, render_case
+from benchmarks.appearance_take import TakeScore, score_take, true_mesh_skeleton
+from drivers.config import RigConfig, load_rig
+from drivers.sim.appearance_sweep import SWEEP, RenderedFrame, SweepCase, render_case
 from stc_service.jobs.capture_io import camera_calibs, volume_box
 from stc_service.reconstruction.calib import CameraCalib
 from stc_service.reconstruction.errors import FailureReason, ReconstructionError
@@ -55,6 +61,7 @@ from stc_service.reconstruction.pipeline import (
     silhouettes_of,
 )
 from stc_service.skeleton.initial import initial_skeleton
+from stc_service.skeleton.joints import JOINT_NAMES
 from stc_service.skeleton.mesh import MeshRejected
 
 REPO = Path(__file__).resolve().parent.parent
@@ -126,10 +133,10 @@ def silhouette_errors(
     return np.array(wrong), np.array(missing)
 
 
-def reconstruct_with_silhouettes(
+def reconstruct(
     frame: RenderedFrame, cameras: tuple[CameraCalib, ...], params: ReconstructionParams
-) -> tuple[FrameMesh | ReconstructionError, dict[str, np.ndarray]]:
-    """The mesh (or the failure) and the silhouettes ``reconstruct_frame`` meshed: the
+) -> tuple[FrameMesh | ReconstructionError, ReconstructionParams]:
+    """The mesh (or the failure) and the parameters of the attempt that made it: the
     attempts of ``reconstruction_attempts`` in turn while the hull collapses."""
     attempts = reconstruction_attempts(params)
     used = attempts[0]
@@ -142,6 +149,14 @@ def reconstruct_with_silhouettes(
             result = exc
             if exc.reason is not FailureReason.HULL_COLLAPSED:
                 break
+    return result, used
+
+
+def reconstruct_with_silhouettes(
+    frame: RenderedFrame, cameras: tuple[CameraCalib, ...], params: ReconstructionParams
+) -> tuple[FrameMesh | ReconstructionError, dict[str, np.ndarray]]:
+    """The mesh (or the failure) and the silhouettes ``reconstruct_frame`` meshed."""
+    result, used = reconstruct(frame, cameras, params)
     masks, _ = silhouettes_of(frame.images, frame.plates, cameras, used, {})
     return result, masks
 
@@ -158,6 +173,79 @@ def skeleton_gap(mesh: FrameMesh, frame: RenderedFrame, facing: np.ndarray) -> f
     if not found.any():
         return float("nan")
     return float(np.linalg.norm(ours[found] - true[found], axis=1).mean())
+
+
+def take_sweep(
+    args: argparse.Namespace,
+    rig: RigConfig,
+    cases: list[SweepCase],
+    methods: dict[str, ReconstructionParams],
+) -> None:
+    """``--take N``: per case and method, the take's frames reconstructed, their mean surface
+    distance, and the final skeleton from the images against the final skeleton from the
+    true meshes (MPJPE, and the gap of both to the simulator's joints); then per method the
+    per-joint MPJPE and bias over the cases."""
+    cameras = camera_calibs(rig)
+    facing = np.asarray(rig.actor.facing, float)
+    times = tuple(args.start + k / args.fps for k in range(args.take))
+    print(
+        f"sim-50 at scale {args.scale}, a take of {args.take} frames at {args.fps:g} fps from "
+        f"{args.start:g} s per case (arm-stretch); per method: frames reconstructed, mean "
+        "surface distance cm, final skeleton from the images vs from the true meshes: MPJPE "
+        "cm, gap to the simulator's joints (images - true meshes) cm, largest bias cm (joint)"
+    )
+    width = 50
+    print(f"{'case':<34}" + "".join(f" | {name:^{width}}" for name in methods))
+    scores: dict[str, list[TakeScore]] = {name: [] for name in methods}
+    failed: dict[str, int] = {name: 0 for name in methods}
+    for case in cases:
+        start = time.perf_counter()
+        frames = render_case(case, rig, times, fps=args.fps)
+        true_meshes = true_mesh_skeleton(frames, facing)
+        row = f"{case.label:<34}"
+        for name, params in methods.items():
+            results = []
+            for frame in frames:
+                result, _ = reconstruct(frame, cameras, params)
+                results.append(None if isinstance(result, ReconstructionError) else result)
+            score = score_take(frames, results, true_meshes, facing)
+            if score is None:
+                failed[name] += 1
+                row += f" | {'take failed':^{width}}"
+                continue
+            scores[name].append(score)
+            bias = np.linalg.norm(score.bias, axis=1)
+            worst = int(np.argmax(bias))
+            mean_cm = 100 * score.distances.mean() if len(score.distances) else float("nan")
+            row += (
+                f" | {score.reconstructed:2d}/{score.n_frames:<2d} {mean_cm:5.2f}"
+                f" {100 * score.mpjpe:6.2f} {100 * score.gap:+6.2f}"
+                f" {100 * bias[worst]:5.1f} ({JOINT_NAMES[worst]})"
+            )
+        print(row + f"   ({time.perf_counter() - start:.0f} s)", flush=True)
+    for name, taken in scores.items():
+        if not taken:
+            print(f"{name}: every take failed ({failed[name]})")
+            continue
+        mpjpe = np.array([s.mpjpe for s in taken])
+        gap = np.array([s.gap for s in taken])
+        distances = np.concatenate([s.distances for s in taken])
+        print(
+            f"\n{name}: takes scored {len(taken)} of {len(taken) + failed[name]}; image-route "
+            f"skeleton within 1.5 cm of the true meshes': {int((mpjpe <= 0.015).sum())}, mean "
+            f"{100 * mpjpe.mean():.2f} cm (median {100 * np.median(mpjpe):.2f}); gap to the "
+            f"simulator's joints mean {100 * gap.mean():+.2f} cm; frames reconstructed "
+            f"{sum(s.reconstructed for s in taken)} of {sum(s.n_frames for s in taken)}, "
+            f"surface distance mean {100 * distances.mean():.2f} cm"
+        )
+        per_joint = np.mean([s.per_joint for s in taken], axis=0)
+        bias = np.mean([s.bias for s in taken], axis=0)
+        print(f"  {'joint':<16} {'MPJPE cm':>9}   mean bias over the takes (x y z cm, body frame)")
+        for j, joint in enumerate(JOINT_NAMES):
+            print(
+                f"  {joint:<16} {100 * per_joint[j]:9.2f}   "
+                f"({100 * bias[j, 0]:+5.1f} {100 * bias[j, 1]:+5.1f} {100 * bias[j, 2]:+5.1f})"
+            )
 
 
 @dataclass
@@ -179,13 +267,27 @@ def main() -> None:
     parser.add_argument("--scale", type=float, default=0.25)
     parser.add_argument("--mesh", action="store_true", help="also the meshes and skeletons")
     parser.add_argument("--compare", nargs="+", default=list(METHODS), choices=METHODS)
+    parser.add_argument(
+        "--take",
+        type=int,
+        default=0,
+        help="instead of one frame: a take of N frames per case, its sequence skeleton "
+        "from the images against the true meshes' (appearance_take.py)",
+    )
+    parser.add_argument("--fps", type=float, default=5.0, help="the take's frame rate")
+    parser.add_argument("--start", type=float, default=0.0, help="the take's first time, s")
     args = parser.parse_args()
+    if args.take and args.take < 3:
+        raise SystemExit("--take needs at least 3 frames (the sequence stages)")
     rig = load_rig(REPO / "rig_config" / "sim-50.yaml", render_scale=args.scale)
     cameras = camera_calibs(rig)
     facing = np.asarray(rig.actor.facing, float)
     now = ReconstructionParams(volume=volume_box(rig), refine=None)
     methods = {name: method_params(name, now) for name in args.compare}
     cases = [SWEEP[i] for i in (args.cases if args.cases is not None else range(len(SWEEP)))]
+    if args.take:
+        take_sweep(args, rig, cases, methods)
+        return
     print(
         f"sim-50 at scale {args.scale}, {args.frames} frame(s) per case; per method: "
         "silhouette error % of person pixels (median / worst view, then the median "
