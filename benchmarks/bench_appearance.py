@@ -21,8 +21,8 @@ with the band estimate, no test of the colours of the views that see a survivor 
 ``view-first`` (the defaults, but only the survivor a view sees first along its ray is
 judged: the sixth round's first form), ``round6`` (the sixth round as shipped: no outline
 pixels), ``outline-rim`` (the defaults, and ``outline.py``'s plate-like rim pixels
-removed too) and ``now`` (the
-defaults),
+removed too), ``round7`` (the seventh round as shipped: the colour-informed rule on 2 cm
+voxels at every resolution) and ``now`` (the defaults),
 all in the same run; both fill across views only
 when the unfilled hull collapses, at the tolerances of ``FillParams.collapse_fractions`` in
 turn (``pipeline.reconstruction_attempts``). The last lines give, per method, how many frames meet
@@ -75,6 +75,7 @@ METHODS = (
     "view-first",
     "round6",
     "outline-rim",
+    "round7",
     "now",
 )
 
@@ -85,6 +86,9 @@ def method_params(name: str, now: ReconstructionParams) -> ReconstructionParams:
         return now
     if name == "round6":
         return replace(now, outline=None)
+    if name == "round7":
+        assert now.informative is not None
+        return replace(now, informative=replace(now.informative, voxel_px=None))
     if name == "outline-rim":
         assert now.outline is not None
         return replace(now, outline=replace(now.outline, max_rim_plate_distance=8.0))

@@ -49,7 +49,19 @@ _CHUNK = 8192
 class InformativeParams:
     """Colour-informed carving.
 
-    voxel_size : edge of the finest voxels the rule is evaluated on, metres
+    voxel_size : edge of the finest voxels the rule is evaluated on, metres (with
+        ``voxel_px``: the largest, at the coarsest images)
+    voxel_px : the finest voxel follows the images' resolution: ``voxel_size`` halved
+        while it is wider than about this many pixels at the cameras' median distance to
+        the volume's centre (:func:`at_resolution`), down to ``min_voxel_size``, with one
+        level more per halving (the coarsest voxel stays the same); None = ``voxel_size``
+        at every resolution (the seventh round). A 2 cm voxel is 0.8 px on the sim rig at
+        1/8 scale but 1.6 px at 1/4: its survivors then miss the pixels between them and
+        the rule's hull carves the part they were to bring back (grey/backdrop at 1/4:
+        4.75 % missing, 6.73 cm; docs/appearance.md, eighth round). 1 keeps 2 cm at 1/8
+        (0.8 px: the rounds before were tuned there), 1 cm at 1/4, 5 mm at 1/2
+    min_voxel_size : the finest voxel ``voxel_px`` may ask for, metres (the voxel work
+        grows with the surface in voxels)
     colour_tolerance : colour distance (grey levels, at the reference noise; scaled like
         the silhouette thresholds) under which a view's colour matches the person's there
     missed_fraction : a point survives at most this fraction of the views vetoing it
@@ -113,6 +125,8 @@ class InformativeParams:
     """
 
     voxel_size: PositiveFloat = 0.02
+    voxel_px: PositiveFloat | None = 1.0
+    min_voxel_size: PositiveFloat = 0.005
     colour_tolerance: PositiveFloat = 12.0
     missed_fraction: Annotated[float, Field(ge=0, lt=1)] = 0.04
     min_support_fraction: Annotated[float, Field(gt=0, lt=1)] = 0.1
@@ -606,6 +620,31 @@ class InformativeResult:
     band_gain: float = float("nan")
 
 
+def at_resolution(
+    params: InformativeParams, cameras: Sequence[CameraCalib], volume: VolumeBox
+) -> InformativeParams:
+    """``params`` with the finest voxel for these cameras' images (``voxel_px``): halved,
+    with one level more, while it is wider than ``voxel_px`` pixels at the cameras' median
+    distance to the volume's centre and not below ``min_voxel_size``."""
+    if params.voxel_px is None or not cameras:
+        return params
+    centre = 0.5 * (np.asarray(volume.lo, float) + np.asarray(volume.hi, float))
+    widths = []
+    for cam in cameras:
+        _, depth, valid = cam.project(centre[None, :])
+        if valid[0] and depth[0] > 0:
+            widths.append(cam.focal / float(depth[0]))
+    if not widths:
+        return params
+    pixel_m = 1.0 / float(np.median(widths))
+    size, levels = params.voxel_size, params.levels
+    while size / 2 >= params.min_voxel_size and size > params.voxel_px * pixel_m:
+        size, levels = size / 2, levels + 1
+    if size == params.voxel_size:
+        return params
+    return replace(params, voxel_size=size, levels=levels)
+
+
 def informative_silhouettes(
     images: Mapping[str, np.ndarray],
     masks: Mapping[str, np.ndarray],
@@ -627,9 +666,9 @@ def informative_silhouettes(
         as ``scale ** noise_exponent``, as the silhouette thresholds do
     returns : :class:`InformativeResult` (the masks unchanged with too few views)
     """
-    params = params or InformativeParams()
     hull_params = hull_params or HullParams(voxel_size=0.01)
     cameras = [cam for cam in cameras if cam.id in masks]
+    params = at_resolution(params or InformativeParams(), cameras, volume)
     if len(cameras) < params.min_views:
         return InformativeResult(dict(masks), {}, np.zeros((0, 3), np.float32))
     band = float("nan")
