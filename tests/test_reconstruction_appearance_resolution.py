@@ -78,3 +78,9 @@ def test_a_suit_of_the_backdrops_colour_comes_back_at_quarter_scale() -> None:
     assert plates_missing > 0.15
     assert missing["fixed"] > 0.03
     assert missing["auto"] < 0.015
+
+
+@pytest.mark.parametrize("bad", [{"voxel_px": 0.0}, {"voxel_px": -1.0}, {"min_voxel_size": 0.0}])
+def test_a_voxel_of_no_width_is_refused_with_the_setting_named(bad: dict[str, float]) -> None:
+    with pytest.raises(ValueError, match="InformativeParams"):
+        InformativeParams(**bad)  # type: ignore[arg-type]
