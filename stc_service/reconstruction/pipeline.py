@@ -557,13 +557,15 @@ def _add_informative(
     """Add to every view, in place, what the views that could tell the person from the
     backdrop vouch for (``informative.py``). After a cross-view fill (``filled``) the
     silhouettes hold pixels no image showed, so their colours are not held to one
-    surface colour (``visible_match_fraction`` off).
+    surface colour (``visible_match_fraction`` off), and the rule keeps its 2 cm voxels at
+    every resolution (``voxel_px`` off: on the finer voxels green-screen/backdrop's filled
+    frame came back too thin and its hull collapsed at 1/4; docs/appearance.md, eighth round).
 
     returns : whether any view gained pixels (the views disagreed)"""
     assert params.informative is not None
     informative = params.informative
     if filled:
-        informative = replace(informative, visible_match_fraction=0.0)
+        informative = replace(informative, visible_match_fraction=0.0, voxel_px=None)
     kept = [cam for cam in cameras if cam.id in masks]
     gains = TAKE_GAINS(backgrounds, kept, params.volume, informative.floor_step)
     result = informative_silhouettes(
