@@ -41,29 +41,33 @@ both to the simulator's joints, the per-joint bias; ``appearance_take.py``).
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
-from benchmarks.appearance_take import TakeScore, score_take, true_mesh_skeleton
-from drivers.config import RigConfig, load_rig
-from drivers.sim.appearance_sweep import SWEEP, RenderedFrame, SweepCase, render_case
-from stc_service.jobs.capture_io import camera_calibs, volume_box
-from stc_service.reconstruction.calib import CameraCalib
-from stc_service.reconstruction.errors import FailureReason, ReconstructionError
-from stc_service.reconstruction.metrics import surface_distance
-from stc_service.reconstruction.pipeline import (
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))  # run as a script: its sibling modules
+
+from benchmarks.appearance_take import TakeScore, score_take, true_mesh_skeleton  # noqa: E402
+from drivers.config import RigConfig, load_rig  # noqa: E402
+from drivers.sim.appearance_sweep import SWEEP, RenderedFrame, SweepCase, render_case  # noqa: E402
+from stc_service.jobs.capture_io import camera_calibs, volume_box  # noqa: E402
+from stc_service.reconstruction.calib import CameraCalib  # noqa: E402
+from stc_service.reconstruction.errors import FailureReason, ReconstructionError  # noqa: E402
+from stc_service.reconstruction.metrics import surface_distance  # noqa: E402
+from stc_service.reconstruction.pipeline import (  # noqa: E402
     FrameMesh,
     ReconstructionParams,
     reconstruct_frame,
     reconstruction_attempts,
     silhouettes_of,
 )
-from stc_service.skeleton.initial import initial_skeleton
-from stc_service.skeleton.joints import JOINT_NAMES
-from stc_service.skeleton.mesh import MeshRejected
+from stc_service.skeleton.initial import initial_skeleton  # noqa: E402
+from stc_service.skeleton.joints import JOINT_NAMES  # noqa: E402
+from stc_service.skeleton.mesh import MeshRejected  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 TIMES_S = (1.0, 2.2, 0.4)

@@ -18,16 +18,20 @@ from __future__ import annotations
 import argparse
 import contextlib
 import io
+import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
-from benchmarks.skeleton_protocol import score_cell
-from stc_service.cli import main as stc
-from stc_service.export.skeleton_json import read_skeleton
-from stc_service.skeleton.joints import BONES, JOINT_NAMES
-from stc_service.skeleton.metrics import evaluate
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))  # run as a script: its sibling modules
+
+from benchmarks.skeleton_protocol import score_cell  # noqa: E402
+from stc_service.cli import main as stc  # noqa: E402
+from stc_service.export.skeleton_json import read_skeleton  # noqa: E402
+from stc_service.skeleton.joints import BONES, JOINT_NAMES  # noqa: E402
+from stc_service.skeleton.metrics import evaluate  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 
