@@ -48,7 +48,7 @@ class ShadowCarvingParams:
     erode_cells : a point is carved only when its shadow's cell and the cells within this
         many of it are lit: the tip of a raised hand casts a shadow too thin for the floor
         vote, 1.6 m from the feet (green-screen/saturated, forced on: 1 carved 25 of its
-        points, 3 six, at 2.0-2.07 m; docs/appearance-greenscreen.md)
+        points, 3 six, at 2.0-2.07 m; docs/appearance.md, eighth round)
     azimuth_step_deg, elevation_step_deg : the grid the light's direction is searched on
     min_elevation_deg, max_elevation_deg : the elevations searched
     min_overlap : the found direction's shadow must overlap the floor's shadow cells by at

@@ -35,7 +35,7 @@ class VouchedParams:
         0.4 (the trim's) was chosen on textured/mottled-coarse and textured/backdrop/
         tall-male against 0.1 (which also drops outline pixels that are the person:
         grey/mottled-fine 145 -> 121 right ones, 1/1 216 -> 127) and 1 view
-        (docs/appearance-greenscreen.md)
+        (docs/appearance.md, eighth round)
     voxel_size : finest voxel, metres: 2 cm gives the same outline pixels within 3 % as 1 cm
         (cases 3, 4, 5, 8, 11, 12) at a fifth of the cost (0.33 against 1.4-1.6 s CPU a
         frame at 1/8)
