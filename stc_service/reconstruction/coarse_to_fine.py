@@ -65,12 +65,17 @@ class CoarseToFineParams:
         does not see still lies within a hand's reach of the box)
     noise_step : sub-sampling of rows and columns when measuring the noise at full resolution
     screen_row_step : the broken-transfer check looks at every n-th pair of rows
+    redo_where_views_disagree : where the colour-informed step's band gate opens on the
+        windows (``fast_appearance.views_disagree``), the frame's silhouettes are made
+        again on the whole images with every appearance step (docs/appearance-fast.md);
+        False = the windows stand whatever the views say
     """
 
     coarse_factor: Annotated[int, Field(ge=2)] = 4
     window_margin_px: NonNegativeInt = 32
     noise_step: PositiveInt = 12
     screen_row_step: PositiveInt = 8
+    redo_where_views_disagree: bool = True
 
 
 @dataclass(frozen=True)

@@ -32,6 +32,7 @@ from stc_service.reconstruction.coarse_to_fine import (
 )
 from stc_service.reconstruction.consistency import ConsistencyParams, check_hull
 from stc_service.reconstruction.errors import FailureReason, ReconstructionError
+from stc_service.reconstruction.fast_appearance import views_disagree
 from stc_service.reconstruction.fill import FillParams, fill_from_views
 from stc_service.reconstruction.hull import (
     HullParams,
@@ -498,6 +499,30 @@ def windowed_silhouettes(
     return out
 
 
+def _redo_on_whole_images(
+    images: Mapping[str, np.ndarray],
+    backgrounds: Mapping[str, np.ndarray],
+    cameras: Sequence[CameraCalib],
+    windows: Mapping[str, WindowSilhouette],
+    params: ReconstructionParams,
+) -> bool:
+    """Whether the windows' views disagree, so that the frame's silhouettes are made again
+    on the whole images with every appearance step (``fast_appearance.py``)."""
+    assert params.coarse_to_fine is not None
+    if not params.coarse_to_fine.redo_where_views_disagree:
+        return False
+    return views_disagree(
+        images,
+        backgrounds,
+        cameras,
+        windows,
+        params.volume,
+        params.informative,
+        params.silhouette.noise_exponent,
+        params.coarse_to_fine.noise_step,
+    )
+
+
 def _full_distances(views: Sequence[SilhouetteView]) -> dict[str, np.ndarray]:
     """Camera id -> (H, W) signed distance of each view (windows put back on the image)."""
     out = {}
@@ -643,8 +668,13 @@ def _reconstruct_once(
 
     t0 = ThreadUsage.now()
     dropped: dict[str, str] = {}
+    windows = None
     if params.coarse_to_fine is not None and params.fill is None:
         windows = windowed_silhouettes(images, backgrounds, known, params, dropped)
+        if _redo_on_whole_images(images, backgrounds, known, windows, params):
+            windows = None
+            dropped.clear()
+    if windows is not None:
         views = [windows[cam.id].view(cam) for cam in known if cam.id in windows]
         touching = tuple(c for c, w in windows.items() if w.touches_border())
         any_person = any(w.mask.any() for w in windows.values())
