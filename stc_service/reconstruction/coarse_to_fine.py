@@ -69,6 +69,9 @@ class CoarseToFineParams:
         windows (``fast_appearance.views_disagree``), the frame's silhouettes are made
         again on the whole images with every appearance step (docs/appearance-fast.md);
         False = the windows stand whatever the views say
+    redo_min_median_band : that gate's threshold on the windows (the median view's
+        fraction of band pixels like the person beside them); None = the step's own
+        ``InformativeParams.min_median_band``
     """
 
     coarse_factor: Annotated[int, Field(ge=2)] = 4
@@ -76,6 +79,7 @@ class CoarseToFineParams:
     noise_step: PositiveInt = 12
     screen_row_step: PositiveInt = 8
     redo_where_views_disagree: bool = True
+    redo_min_median_band: Annotated[float, Field(ge=0, lt=1)] | None = None
 
 
 @dataclass(frozen=True)

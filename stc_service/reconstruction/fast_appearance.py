@@ -79,12 +79,17 @@ def views_disagree(
     params: InformativeParams | None,
     noise_exponent: float = 0.5,
     noise_step: int = 12,
+    min_median_band: float | None = None,
 ) -> bool:
     """Whether the colour-informed step's band gate opens on the windowed silhouettes
-    (False when the step is off or too few views have a window: it would not run)."""
+    (False when the step is off or too few views have a window: it would not run).
+
+    min_median_band : the gate's threshold; None = ``params.min_median_band``
+    """
     if params is None or sum(cam.id in windows for cam in cameras) < params.min_views:
         return False
     band = windowed_band_gain(
         images, backgrounds, cameras, windows, volume, params, noise_exponent, noise_step
     )
-    return band >= params.min_median_band
+    threshold = params.min_median_band if min_median_band is None else min_median_band
+    return band >= threshold

@@ -119,7 +119,8 @@ class ReconstructionParams:
     trim : trimming each view's shadow-like pixels to what the other views vouch for
     informative : carving only where a view could tell the person from its backdrop
         (``informative.py``), the last step of the whole-image silhouettes; None = off
-        (the fast path's windowed silhouettes do not run it)
+        (the fast path's windowed silhouettes do not run it: where its band gate opens on
+        the windows, they are made again on the whole images, ``fast_appearance.py``)
     outline : removing each silhouette's plate-like rim pixels and adding the pixels next
         to it that look like the person beside them (``outline.py``), after
         ``informative``, where that changed a view (``OutlineParams.only_disagreeing``), and
@@ -520,6 +521,7 @@ def _redo_on_whole_images(
         params.informative,
         params.silhouette.noise_exponent,
         params.coarse_to_fine.noise_step,
+        params.coarse_to_fine.redo_min_median_band,
     )
 
 
