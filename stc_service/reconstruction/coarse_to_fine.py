@@ -72,6 +72,8 @@ class CoarseToFineParams:
     redo_min_median_band : that gate's threshold on the windows (the median view's
         fraction of band pixels like the person beside them); None = the step's own
         ``InformativeParams.min_median_band``
+    redo_band_width_px : that gate is judged on the windows shrunk as their image would be
+        to about this many columns (``fast_appearance.windowed_band_gain``)
     """
 
     coarse_factor: Annotated[int, Field(ge=2)] = 4
@@ -80,6 +82,7 @@ class CoarseToFineParams:
     screen_row_step: PositiveInt = 8
     redo_where_views_disagree: bool = True
     redo_min_median_band: Annotated[float, Field(ge=0, lt=1)] | None = None
+    redo_band_width_px: Annotated[int, Field(ge=16)] = 512
 
 
 @dataclass(frozen=True)

@@ -23,7 +23,12 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from stc_service.reconstruction.calib import CameraCalib
-from stc_service.reconstruction.coarse_to_fine import WindowSilhouette, window_camera
+from stc_service.reconstruction.coarse_to_fine import (
+    WindowSilhouette,
+    coarse_camera,
+    shrink,
+    window_camera,
+)
 from stc_service.reconstruction.hull import VolumeBox
 from stc_service.reconstruction.informative import (
     TAKE_GAINS,
@@ -31,6 +36,12 @@ from stc_service.reconstruction.informative import (
     median_band_gain,
 )
 from stc_service.reconstruction.silhouette import noise_scale
+
+
+def band_factor(image_width: int, band_width_px: int) -> int:
+    """The shrink factor that brings an image of ``image_width`` pixels to about
+    ``band_width_px`` (1 when it is no wider)."""
+    return max(1, round(image_width / band_width_px))
 
 
 def windowed_band_gain(
@@ -42,9 +53,16 @@ def windowed_band_gain(
     params: InformativeParams,
     noise_exponent: float = 0.5,
     noise_step: int = 12,
+    band_width_px: int = 512,
 ) -> float:
-    """``informative.median_band_gain`` of the windowed silhouettes.
+    """``informative.median_band_gain`` of the windowed silhouettes, each window shrunk
+    (area average) as its image would be to about ``band_width_px`` columns.
 
+    The estimate counts, as a fraction of a view's pixels, the band pixels that look like
+    the person beside them; at full resolution the soft edges (the floor shadow's
+    penumbra, the outline's mixed pixels) are many pixels wide and look like their
+    neighbours, so the default studio's windows measure 1.0-1.6 % there against 0.04 % at
+    512 columns (docs/appearance-fast.md): the gate is judged at the width it was set on.
     images, backgrounds : camera id -> (H, W[, 3]) uint8, the frame and its clean plates
     cameras : the rig's cameras; those with a window are used
     windows : camera id -> :class:`WindowSilhouette`
@@ -58,16 +76,22 @@ def windowed_band_gain(
     crops: dict[str, np.ndarray] = {}
     masks: dict[str, np.ndarray] = {}
     scales: dict[str, float] = {}
-    window_cams: list[CameraCalib] = []
+    band_cams: list[CameraCalib] = []
     for cam in used:
         found = windows[cam.id]
-        crops[cam.id] = np.asarray(images[cam.id])[found.window]
-        masks[cam.id] = found.mask
+        crop = np.asarray(images[cam.id])[found.window]
+        mask = found.mask
+        band_cam = window_camera(cam, found.window)
+        factor = band_factor(cam.width, band_width_px)
+        if factor > 1 and min(mask.shape) >= factor:
+            crop = shrink(crop, factor)
+            mask = shrink(mask.astype(np.uint8) * 255, factor) >= 128
+            band_cam = coarse_camera(band_cam, mask.shape)
+        crops[cam.id] = crop
+        masks[cam.id] = mask
         scales[cam.id] = noise_scale(images[cam.id], backgrounds[cam.id], noise_step)
-        window_cams.append(window_camera(cam, found.window))
-    return median_band_gain(
-        crops, masks, window_cams, gains, scales, volume, params, noise_exponent
-    )
+        band_cams.append(band_cam)
+    return median_band_gain(crops, masks, band_cams, gains, scales, volume, params, noise_exponent)
 
 
 def views_disagree(
@@ -80,6 +104,7 @@ def views_disagree(
     noise_exponent: float = 0.5,
     noise_step: int = 12,
     min_median_band: float | None = None,
+    band_width_px: int = 512,
 ) -> bool:
     """Whether the colour-informed step's band gate opens on the windowed silhouettes
     (False when the step is off or too few views have a window: it would not run).
@@ -89,7 +114,15 @@ def views_disagree(
     if params is None or sum(cam.id in windows for cam in cameras) < params.min_views:
         return False
     band = windowed_band_gain(
-        images, backgrounds, cameras, windows, volume, params, noise_exponent, noise_step
+        images,
+        backgrounds,
+        cameras,
+        windows,
+        volume,
+        params,
+        noise_exponent,
+        noise_step,
+        band_width_px,
     )
     threshold = params.min_median_band if min_median_band is None else min_median_band
     return band >= threshold
