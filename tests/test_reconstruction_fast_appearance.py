@@ -80,3 +80,25 @@ def test_a_suit_of_the_backdrops_colour_on_the_fast_path_comes_back_like_the_ref
 
     mesh = reconstruct_frame(frame.images, frame.plates, cameras, fast)
     assert _surface_cm(mesh.vertices, mesh.faces, frame) <= REFERENCE_CM + 0.25
+
+
+def test_the_default_studios_fast_frame_is_left_as_it_was() -> None:
+    """The product's own studio at 0.25 scale: the views agree, the band gate stays shut
+    on the windows, and the fast path's mesh is the one it makes without the gate, to the
+    bit (the windows are not redone)."""
+    rig = load_rig(SIM_50, render_scale=0.25)
+    cameras = camera_calibs(rig)
+    (frame,) = render_case(SweepCase("default", "default"), rig, [1.0])
+    fast = fast_params(ReconstructionParams(volume=volume_box(rig), refine=None))
+    assert fast.coarse_to_fine is not None
+    first = replace(fast, fill=None)
+    windows = windowed_silhouettes(frame.images, frame.plates, cameras, first, {})
+    assert not _redo_on_whole_images(frame.images, frame.plates, cameras, windows, first)
+    without = replace(
+        fast, coarse_to_fine=replace(fast.coarse_to_fine, redo_where_views_disagree=False)
+    )
+    mesh = reconstruct_frame(frame.images, frame.plates, cameras, fast)
+    same = reconstruct_frame(frame.images, frame.plates, cameras, without)
+    np.testing.assert_array_equal(mesh.vertices, same.vertices)
+    np.testing.assert_array_equal(mesh.faces, same.faces)
+    assert _surface_cm(mesh.vertices, mesh.faces, frame) < 0.4
