@@ -93,12 +93,15 @@ class WindowSilhouette:
     signed_distance : (h, w) float32, pixels, > 0 inside (``silhouette.signed_distance``)
     window : (rows, cols) slices of the full image
     image_shape : (H, W) of the full image
+    noise_scale : the camera's noise factor at full resolution (``silhouette.noise_scale``,
+        1 without ``adapt_noise``)
     """
 
     mask: np.ndarray
     signed_distance: np.ndarray
     window: Window
     image_shape: tuple[int, int]
+    noise_scale: float = 1.0
 
     @property
     def offset(self) -> tuple[int, int]:
@@ -274,7 +277,11 @@ def coarse_to_fine_silhouettes(
             if window is None:
                 empty = np.zeros((1, 1), dtype=bool)
                 found = WindowSilhouette(
-                    empty, signed_distance(empty), (slice(0, 1), slice(0, 1)), shape
+                    empty,
+                    signed_distance(empty),
+                    (slice(0, 1), slice(0, 1)),
+                    shape,
+                    fine_scale[cam.id],
                 )
                 return found, None
             allowed = _allowed(
@@ -292,7 +299,8 @@ def coarse_to_fine_silhouettes(
             )
         except SilhouetteError as exc:
             return f"camera {cam.id}: {exc}"
-        return WindowSilhouette(fine, signed_distance(fine), window, shape), allowed
+        found = WindowSilhouette(fine, signed_distance(fine), window, shape, fine_scale[cam.id])
+        return found, allowed
 
     out: dict[str, WindowSilhouette] = {}
     fine_allowed: dict[str, np.ndarray | None] = {}
@@ -342,7 +350,9 @@ def _second_pass(
         mask = silhouette(
             images[cam.id][window], backgrounds[cam.id][window], scaled[cam.id], allowed & ~body
         )
-        return WindowSilhouette(mask, signed_distance(mask), window, found.image_shape)
+        return WindowSilhouette(
+            mask, signed_distance(mask), window, found.image_shape, found.noise_scale
+        )
 
     for cam, redone in zip(used, map_ordered(again, used, threads), strict=True):
         if redone is not None:

@@ -35,7 +35,6 @@ from stc_service.reconstruction.informative import (
     InformativeParams,
     median_band_gain,
 )
-from stc_service.reconstruction.silhouette import noise_scale
 
 
 def band_factor(image_width: int, band_width_px: int) -> int:
@@ -52,7 +51,6 @@ def windowed_band_gain(
     volume: VolumeBox,
     params: InformativeParams,
     noise_exponent: float = 0.5,
-    noise_step: int = 12,
     band_width_px: int = 512,
 ) -> float:
     """``informative.median_band_gain`` of the windowed silhouettes, each window shrunk
@@ -65,8 +63,7 @@ def windowed_band_gain(
     512 columns (docs/appearance-fast.md): the gate is judged at the width it was set on.
     images, backgrounds : camera id -> (H, W[, 3]) uint8, the frame and its clean plates
     cameras : the rig's cameras; those with a window are used
-    windows : camera id -> :class:`WindowSilhouette`
-    noise_step : sub-sampling of the noise scale's rows and columns (as the windows')
+    windows : camera id -> :class:`WindowSilhouette` (with its camera's noise scale)
     returns : the median view's fraction (of its own pixels) of band pixels like the
         person beside them; a band that would reach past a window is cut at its edge
         (those pixels lie beyond the coarse silhouette's box and its margin)
@@ -89,7 +86,7 @@ def windowed_band_gain(
             band_cam = coarse_camera(band_cam, mask.shape)
         crops[cam.id] = crop
         masks[cam.id] = mask
-        scales[cam.id] = noise_scale(images[cam.id], backgrounds[cam.id], noise_step)
+        scales[cam.id] = found.noise_scale
         band_cams.append(band_cam)
     return median_band_gain(crops, masks, band_cams, gains, scales, volume, params, noise_exponent)
 
@@ -102,7 +99,6 @@ def views_disagree(
     volume: VolumeBox,
     params: InformativeParams | None,
     noise_exponent: float = 0.5,
-    noise_step: int = 12,
     min_median_band: float | None = None,
     band_width_px: int = 512,
 ) -> bool:
@@ -121,7 +117,6 @@ def views_disagree(
         volume,
         params,
         noise_exponent,
-        noise_step,
         band_width_px,
     )
     threshold = params.min_median_band if min_median_band is None else min_median_band

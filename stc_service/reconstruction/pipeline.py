@@ -520,7 +520,6 @@ def _redo_on_whole_images(
         params.volume,
         params.informative,
         params.silhouette.noise_exponent,
-        params.coarse_to_fine.noise_step,
         params.coarse_to_fine.redo_min_median_band,
         params.coarse_to_fine.redo_band_width_px,
     )
