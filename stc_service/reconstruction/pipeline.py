@@ -107,7 +107,9 @@ class ReconstructionParams:
         hue (docs/appearance.md)
     coarse_to_fine : silhouettes from a two-level image pyramid, full resolution only on a
         window around the person (``coarse_to_fine.py``); None = every stage on the whole
-        image. A frame that needs the cross-view fill is segmented on the whole image.
+        image. A frame that needs the cross-view fill is segmented on the whole image, and
+        so is one whose windows the colour-informed step's band gate opens on
+        (``CoarseToFineParams.redo_where_views_disagree``, ``fast_appearance.py``).
     mesher : "poisson" (the method's screened Poisson on the hull's surface points) or
         "marching" (marching cubes on the hull's field and Taubin smoothing,
         ``marching.py``; docs/performance.md has both measured)
