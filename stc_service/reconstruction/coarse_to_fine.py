@@ -65,12 +65,24 @@ class CoarseToFineParams:
         does not see still lies within a hand's reach of the box)
     noise_step : sub-sampling of rows and columns when measuring the noise at full resolution
     screen_row_step : the broken-transfer check looks at every n-th pair of rows
+    redo_where_views_disagree : where the colour-informed step's band gate opens on the
+        windows (``fast_appearance.views_disagree``), the frame's silhouettes are made
+        again on the whole images with every appearance step (docs/appearance-fast.md);
+        False = the windows stand whatever the views say
+    redo_min_median_band : that gate's threshold on the windows (the median view's
+        fraction of band pixels like the person beside them); None = the step's own
+        ``InformativeParams.min_median_band``
+    redo_band_width_px : that gate is judged on the windows shrunk as their image would be
+        to about this many columns (``fast_appearance.windowed_band_gain``)
     """
 
     coarse_factor: Annotated[int, Field(ge=2)] = 4
     window_margin_px: NonNegativeInt = 32
     noise_step: PositiveInt = 12
     screen_row_step: PositiveInt = 8
+    redo_where_views_disagree: bool = True
+    redo_min_median_band: Annotated[float, Field(ge=0, lt=1)] | None = None
+    redo_band_width_px: Annotated[int, Field(ge=16)] = 512
 
 
 @dataclass(frozen=True)
@@ -81,12 +93,15 @@ class WindowSilhouette:
     signed_distance : (h, w) float32, pixels, > 0 inside (``silhouette.signed_distance``)
     window : (rows, cols) slices of the full image
     image_shape : (H, W) of the full image
+    noise_scale : the camera's noise factor at full resolution (``silhouette.noise_scale``,
+        1 without ``adapt_noise``)
     """
 
     mask: np.ndarray
     signed_distance: np.ndarray
     window: Window
     image_shape: tuple[int, int]
+    noise_scale: float = 1.0
 
     @property
     def offset(self) -> tuple[int, int]:
@@ -262,7 +277,11 @@ def coarse_to_fine_silhouettes(
             if window is None:
                 empty = np.zeros((1, 1), dtype=bool)
                 found = WindowSilhouette(
-                    empty, signed_distance(empty), (slice(0, 1), slice(0, 1)), shape
+                    empty,
+                    signed_distance(empty),
+                    (slice(0, 1), slice(0, 1)),
+                    shape,
+                    fine_scale[cam.id],
                 )
                 return found, None
             allowed = _allowed(
@@ -280,7 +299,8 @@ def coarse_to_fine_silhouettes(
             )
         except SilhouetteError as exc:
             return f"camera {cam.id}: {exc}"
-        return WindowSilhouette(fine, signed_distance(fine), window, shape), allowed
+        found = WindowSilhouette(fine, signed_distance(fine), window, shape, fine_scale[cam.id])
+        return found, allowed
 
     out: dict[str, WindowSilhouette] = {}
     fine_allowed: dict[str, np.ndarray | None] = {}
@@ -330,7 +350,9 @@ def _second_pass(
         mask = silhouette(
             images[cam.id][window], backgrounds[cam.id][window], scaled[cam.id], allowed & ~body
         )
-        return WindowSilhouette(mask, signed_distance(mask), window, found.image_shape)
+        return WindowSilhouette(
+            mask, signed_distance(mask), window, found.image_shape, found.noise_scale
+        )
 
     for cam, redone in zip(used, map_ordered(again, used, threads), strict=True):
         if redone is not None:

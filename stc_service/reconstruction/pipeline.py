@@ -32,6 +32,7 @@ from stc_service.reconstruction.coarse_to_fine import (
 )
 from stc_service.reconstruction.consistency import ConsistencyParams, check_hull
 from stc_service.reconstruction.errors import FailureReason, ReconstructionError
+from stc_service.reconstruction.fast_appearance import views_disagree
 from stc_service.reconstruction.fill import FillParams, fill_from_views
 from stc_service.reconstruction.hull import (
     HullParams,
@@ -106,7 +107,9 @@ class ReconstructionParams:
         hue (docs/appearance.md)
     coarse_to_fine : silhouettes from a two-level image pyramid, full resolution only on a
         window around the person (``coarse_to_fine.py``); None = every stage on the whole
-        image. A frame that needs the cross-view fill is segmented on the whole image.
+        image. A frame that needs the cross-view fill is segmented on the whole image, and
+        so is one whose windows the colour-informed step's band gate opens on
+        (``CoarseToFineParams.redo_where_views_disagree``, ``fast_appearance.py``).
     mesher : "poisson" (the method's screened Poisson on the hull's surface points) or
         "marching" (marching cubes on the hull's field and Taubin smoothing,
         ``marching.py``; docs/performance.md has both measured)
@@ -118,7 +121,8 @@ class ReconstructionParams:
     trim : trimming each view's shadow-like pixels to what the other views vouch for
     informative : carving only where a view could tell the person from its backdrop
         (``informative.py``), the last step of the whole-image silhouettes; None = off
-        (the fast path's windowed silhouettes do not run it)
+        (the fast path's windowed silhouettes do not run it: where its band gate opens on
+        the windows, they are made again on the whole images, ``fast_appearance.py``)
     outline : removing each silhouette's plate-like rim pixels and adding the pixels next
         to it that look like the person beside them (``outline.py``), after
         ``informative``, where that changed a view (``OutlineParams.only_disagreeing``), and
@@ -498,6 +502,31 @@ def windowed_silhouettes(
     return out
 
 
+def _redo_on_whole_images(
+    images: Mapping[str, np.ndarray],
+    backgrounds: Mapping[str, np.ndarray],
+    cameras: Sequence[CameraCalib],
+    windows: Mapping[str, WindowSilhouette],
+    params: ReconstructionParams,
+) -> bool:
+    """Whether the windows' views disagree, so that the frame's silhouettes are made again
+    on the whole images with every appearance step (``fast_appearance.py``)."""
+    assert params.coarse_to_fine is not None
+    if not params.coarse_to_fine.redo_where_views_disagree:
+        return False
+    return views_disagree(
+        images,
+        backgrounds,
+        cameras,
+        windows,
+        params.volume,
+        params.informative,
+        params.silhouette.noise_exponent,
+        params.coarse_to_fine.redo_min_median_band,
+        params.coarse_to_fine.redo_band_width_px,
+    )
+
+
 def _full_distances(views: Sequence[SilhouetteView]) -> dict[str, np.ndarray]:
     """Camera id -> (H, W) signed distance of each view (windows put back on the image)."""
     out = {}
@@ -645,8 +674,13 @@ def _reconstruct_once(
 
     t0 = ThreadUsage.now()
     dropped: dict[str, str] = {}
+    windows = None
     if params.coarse_to_fine is not None and params.fill is None:
         windows = windowed_silhouettes(images, backgrounds, known, params, dropped)
+        if _redo_on_whole_images(images, backgrounds, known, windows, params):
+            windows = None
+            dropped.clear()
+    if windows is not None:
         views = [windows[cam.id].view(cam) for cam in known if cam.id in windows]
         touching = tuple(c for c, w in windows.items() if w.touches_border())
         any_person = any(w.mask.any() for w in windows.values())
