@@ -32,7 +32,7 @@ SIM_50 = Path(__file__).resolve().parent.parent / "rig_config" / "sim-50.yaml"
 SCALE = 0.125
 REFERENCE_CM = 0.96
 """The reference path's surface distance on this frame (``bench_appearance_fast.py
---scale 0.125 --cases 2``; docs/appearance-fast.md)."""
+--scale 0.125 --cases 2``; docs/appearance.md, eighth round, the fast path)."""
 
 
 def _surface_cm(mesh_vertices: np.ndarray, mesh_faces: np.ndarray, frame: RenderedFrame) -> float:

@@ -67,7 +67,8 @@ class CoarseToFineParams:
     screen_row_step : the broken-transfer check looks at every n-th pair of rows
     redo_where_views_disagree : where the colour-informed step's band gate opens on the
         windows (``fast_appearance.views_disagree``), the frame's silhouettes are made
-        again on the whole images with every appearance step (docs/appearance-fast.md);
+        again on the whole images with every appearance step (docs/appearance.md, eighth
+        round, the fast path);
         False = the windows stand whatever the views say
     redo_min_median_band : that gate's threshold on the windows (the median view's
         fraction of band pixels like the person beside them); None = the step's own

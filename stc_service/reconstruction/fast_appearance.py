@@ -60,7 +60,8 @@ def windowed_band_gain(
     the person beside them; at full resolution the soft edges (the floor shadow's
     penumbra, the outline's mixed pixels) are many pixels wide and look like their
     neighbours, so the default studio's windows measure 1.0-1.6 % there against 0.04 % at
-    512 columns (docs/appearance-fast.md): the gate is judged at the width it was set on.
+    512 columns (docs/appearance.md, eighth round, the fast path): the gate is judged at
+    the width it was set on.
     images, backgrounds : camera id -> (H, W[, 3]) uint8, the frame and its clean plates
     cameras : the rig's cameras; those with a window are used
     windows : camera id -> :class:`WindowSilhouette` (with its camera's noise scale)
