@@ -20,6 +20,7 @@ from stc_service.reconstruction.outline import (
     refined_outline,
 )
 from stc_service.reconstruction.pipeline import ReconstructionParams, silhouettes_of
+from tests.silhouette_checks import median_missing_extra
 
 SIZE = 64
 
@@ -101,14 +102,6 @@ def test_a_person_of_the_plates_colour_gains_nothing() -> None:
 SIM_50 = Path(__file__).resolve().parent.parent / "rig_config" / "sim-50.yaml"
 
 
-def _median_missing_extra(
-    masks: dict[str, np.ndarray], truth: dict[str, np.ndarray]
-) -> tuple[float, float]:
-    missing = [float((t & ~masks[c]).sum() / t.sum()) for c, t in truth.items()]
-    extra = [float((masks[c] & ~t).sum() / t.sum()) for c, t in truth.items()]
-    return float(np.median(missing)), float(np.median(extra))
-
-
 def test_the_rendered_outline_comes_back_where_the_views_disagree() -> None:
     """All 50 sim cameras at 1/8 (the person about 700 px a view, a third of them on the
     rim). Hard light on the mottled suit: the outline pixels take the median view's missing
@@ -124,8 +117,8 @@ def test_the_rendered_outline_comes_back_where_the_views_disagree() -> None:
     (frame,) = render_case(SweepCase("hard-light", "mottled", "broad"), rig, [1.0])
     old, _ = silhouettes_of(frame.images, frame.plates, cameras, before, {})
     new, _ = silhouettes_of(frame.images, frame.plates, cameras, after, {})
-    old_missing, old_extra = _median_missing_extra(old, frame.masks)
-    new_missing, new_extra = _median_missing_extra(new, frame.masks)
+    old_missing, old_extra = median_missing_extra(old, frame.masks)
+    new_missing, new_extra = median_missing_extra(new, frame.masks)
     assert old_missing > 0.01
     assert new_missing < 0.67 * old_missing
     assert new_extra < old_extra + 0.01

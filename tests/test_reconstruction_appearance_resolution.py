@@ -9,7 +9,6 @@ from __future__ import annotations
 from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from drivers.config import load_rig
@@ -23,6 +22,7 @@ from stc_service.reconstruction.informative import (
 )
 from stc_service.reconstruction.pipeline import ReconstructionParams, silhouettes_of
 from stc_service.reconstruction.silhouette import noise_scale
+from tests.silhouette_checks import median_missing_extra
 
 SIM_50 = Path(__file__).resolve().parent.parent / "rig_config" / "sim-50.yaml"
 
@@ -45,14 +45,6 @@ def test_the_rules_finest_voxel_follows_the_images_resolution(
     assert at_resolution(fixed, camera_calibs(rig), volume_box(rig)) == fixed
 
 
-def _median_missing_extra(
-    masks: dict[str, np.ndarray], truth: dict[str, np.ndarray]
-) -> tuple[float, float]:
-    missing = [float((t & ~masks[c]).sum() / t.sum()) for c, t in truth.items()]
-    extra = [float((masks[c] & ~t).sum() / t.sum()) for c, t in truth.items()]
-    return float(np.median(missing)), float(np.median(extra))
-
-
 def test_a_suit_of_the_backdrops_colour_comes_back_at_quarter_scale() -> None:
     """grey / backdrop / broad at 1/4: the plates lose a quarter of the suit; the rule on
     2 cm voxels (1.6 px) brings back all but about 5 % of the median view's pixels, on
@@ -71,10 +63,10 @@ def test_a_suit_of_the_backdrops_colour_comes_back_at_quarter_scale() -> None:
         result = informative_silhouettes(
             frame.images, masks, cameras, params.volume, gains, scales, rule
         )
-        missing[name], extra = _median_missing_extra(result.masks, frame.masks)
+        missing[name], extra = median_missing_extra(result.masks, frame.masks)
         if name == "auto":
             assert extra < 0.04
-    plates_missing, _ = _median_missing_extra(masks, frame.masks)
+    plates_missing, _ = median_missing_extra(masks, frame.masks)
     assert plates_missing > 0.15
     assert missing["fixed"] > 0.03
     assert missing["auto"] < 0.015

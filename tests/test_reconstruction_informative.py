@@ -32,6 +32,7 @@ from stc_service.reconstruction.pipeline import (
     silhouettes_of,
 )
 from stc_service.reconstruction.silhouette import noise_scale, signed_distance
+from tests.silhouette_checks import median_missing_extra
 
 SIM_50 = Path(__file__).resolve().parent.parent / "rig_config" / "sim-50.yaml"
 SCALE = 0.125
@@ -43,14 +44,6 @@ def rig_and_params() -> tuple[object, tuple[CameraCalib, ...], ReconstructionPar
     # fill=None: the first reconstruction attempt, before any cross-view fill
     params = ReconstructionParams(volume=volume_box(rig), refine=None, fill=None)
     return rig, camera_calibs(rig), params
-
-
-def _median_missing_extra(
-    masks: dict[str, np.ndarray], truth: dict[str, np.ndarray]
-) -> tuple[float, float]:
-    missing = [float((t & ~masks[c]).sum() / t.sum()) for c, t in truth.items()]
-    extra = [float((masks[c] & ~t).sum() / t.sum()) for c, t in truth.items()]
-    return float(np.median(missing)), float(np.median(extra))
 
 
 def test_the_cameras_gains_are_recovered_from_the_floor_in_the_clean_plates(  # type: ignore[no-untyped-def]
@@ -82,8 +75,8 @@ def test_a_suit_of_the_backdrops_colour_comes_back_from_the_views_that_see_it(  
     plates_only = replace(params, informative=None)
     before, _ = silhouettes_of(frame.images, frame.plates, cameras, plates_only, {})
     after, sdfs = silhouettes_of(frame.images, frame.plates, cameras, params, {})
-    missing_before, _ = _median_missing_extra(before, frame.masks)
-    missing_after, extra_after = _median_missing_extra(after, frame.masks)
+    missing_before, _ = median_missing_extra(before, frame.masks)
+    missing_after, extra_after = median_missing_extra(after, frame.masks)
     assert missing_before > 0.2
     assert missing_after < 0.03 and extra_after < 0.15
     views = [SilhouetteView(cam, sdfs[cam.id]) for cam in cameras]
@@ -126,9 +119,9 @@ def test_a_backdrop_that_matches_one_supporting_colour_does_not_vouch_for_the_sl
         ).masks
         for name, rule in rules.items()
     }
-    missing_plates, _ = _median_missing_extra(masks, frame.masks)
-    missing_one, extra_one = _median_missing_extra(results["any one"], frame.masks)
-    missing_weak, extra_weak = _median_missing_extra(results["weak"], frame.masks)
+    missing_plates, _ = median_missing_extra(masks, frame.masks)
+    missing_one, extra_one = median_missing_extra(results["any one"], frame.masks)
+    missing_weak, extra_weak = median_missing_extra(results["weak"], frame.masks)
     assert missing_plates > 0.08
     assert missing_one < 0.015 and extra_one > 0.12
     assert missing_weak < missing_one + 0.005
@@ -157,9 +150,9 @@ def test_a_view_adds_only_what_the_views_that_see_the_point_first_see_in_its_col
         for name, rule in rules.items()
     }
     before, after = results["fifth round"], results["visible"]
-    missing_before, extra_before = _median_missing_extra(before.masks, frame.masks)
-    missing_after, extra_after = _median_missing_extra(after.masks, frame.masks)
-    missing_plates, _ = _median_missing_extra(masks, frame.masks)
+    missing_before, extra_before = median_missing_extra(before.masks, frame.masks)
+    missing_after, extra_after = median_missing_extra(after.masks, frame.masks)
+    missing_plates, _ = median_missing_extra(masks, frame.masks)
     assert extra_before > 0.12
     assert extra_after < 0.4 * extra_before
     # the lost patches stay: far fewer missing than the plates alone
