@@ -152,15 +152,33 @@ def test_hostile_archives_are_refused_cheaply(client: TestClient, app: FastAPI) 
     assert honest.status_code == 201, honest.text
 
 
+def _grid_mesh(n: int) -> bytes:
+    """An n x n vertex grid, 2 (n-1)^2 triangles, as PLY bytes."""
+    u, v = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    vertices = np.stack([u.ravel(), v.ravel(), np.zeros(n * n)], axis=1) * 1e-3
+    corner = (u[:-1, :-1] * n + v[:-1, :-1]).ravel()
+    faces = np.concatenate(
+        [
+            np.stack([corner, corner + n, corner + 1], 1),
+            np.stack([corner + 1, corner + n, corner + n + 1], 1),
+        ]
+    )
+    return ply_bytes(vertices, faces)
+
+
 def test_the_unpacking_child_is_limited_in_time_and_memory(tmp_path: Path) -> None:
     mesh = ply_bytes(np.eye(3), np.array([[0, 1, 2]]))
+    # The limited imports read a mesh of 160 000 vertices: reading it needs several MiB of
+    # new address space and far more than a millisecond, whatever the allocator kept free
+    # (with a one-triangle mesh, one CI run saw a limited import succeed).
+    big = _grid_mesh(400)
     for limits, reason in (
         (ImportLimits(seconds=0.001), "longer than"),
         (ImportLimits(memory_bytes=64 << 20), "more memory"),
     ):
         work = tmp_path / f"work-{limits.seconds}"
         work.mkdir()
-        (work / "upload").write_bytes(_tar({"m/000.ply": mesh}))
+        (work / "upload").write_bytes(_tar({"m/000.ply": big}))
         with pytest.raises(UploadRejectedError, match=reason):
             prepare_in_sandbox(work / "upload", work, "z", "m", limits)
     work = tmp_path / "work-ok"
