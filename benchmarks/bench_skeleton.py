@@ -537,6 +537,19 @@ def print_protocol(label: str, scores: list[protocol.CellScore], seconds: float)
             f"{np.mean([c.per_joint[j] for c in scores]) * 100:5.2f}"
         )
     print(f"  largest |mean bias| of any joint: {np.linalg.norm(bias, axis=1).max() * 100:.2f} cm")
+    worst_cells_table(scores)
+
+
+def worst_cells_table(scores: list[protocol.CellScore], count: int = 5) -> None:
+    """Each joint's mean error (cm) in the ``count`` worst cells, and its bias vector there."""
+    worst = sorted(scores, key=lambda c: -c.mpjpe)[:count]
+    print(f"\n  per joint in the {count} worst cells: mean error cm (bias x y z, body frame)")
+    print("    " + " " * 16 + " ".join(f"{c.shape[:14]:>14s}/{c.motion[:11]:11s}" for c in worst))
+    for j in range(N_JOINTS):
+        print(
+            f"    {JOINT_NAMES[j]:16s}"
+            + " ".join(f" {c.per_joint[j] * 100:5.2f} {_bias_line(c.bias[j]):19s}" for c in worst)
+        )
 
 
 SUMMARY_JOINTS = (
@@ -597,6 +610,18 @@ BULK_LABEL = "own arms, the shoulder bulk fitted per cell (held out)"
 ROOT_PULL_BULK_LABEL = "root pull, the shoulder bulk fitted per cell (held out)"
 
 
+def original_motions_line(label: str, scores: list[protocol.CellScore]) -> None:
+    """``summary_line`` of the cells of the nine motions before the ninth round, when the
+    run has others too (their fits also saw the new motions' cells)."""
+    old = [c for c in scores if c.motion in protocol.ORIGINAL_MOTIONS]
+    if old and len(old) < len(scores):
+        above = sum(c.mpjpe > 0.02 for c in old)
+        summary_line(f"{label}, the 9 earlier motions' cells ({above} > 2 cm)", old)
+        new = [c for c in scores if c.motion not in protocol.ORIGINAL_MOTIONS]
+        above = sum(c.mpjpe > 0.02 for c in new)
+        summary_line(f"{label}, the new motions' cells ({above} > 2 cm)", new)
+
+
 def protocol_main(
     cache: Path | None,
     fit_all: bool,
@@ -604,13 +629,20 @@ def protocol_main(
     shapes: list[str] | None = None,
     motion_names: list[str] | None = None,
     own_arms: bool = False,
+    alternatives: list[str] | None = None,
 ) -> None:
     """The protocol's tables; ``shapes`` / ``motion_names``: a subset of the bodies and
-    motions (still scored leave-one-shape-and-motion-out within the subset); ``own_arms``:
-    ``OWN_ARM_PLACEMENT`` too, same meshes, same run."""
+    motions (still scored leave-one-shape-and-motion-out within the subset; a cache is cut to
+    it); ``own_arms``: ``OWN_ARM_PLACEMENT`` too, same meshes, same run; ``alternatives``:
+    which of ``OWN_ARM_ALTERNATIVES`` (and the held-out shoulder-bulk rows) run beside it
+    (None: all)."""
     motions = protocol.available_motions()
     if len(motions) < len(protocol.PROTOCOL_MOTIONS):
         print(f"no BVH data in {protocol.BVH_DIR}: the protocol runs the procedural actions only")
+    chosen = list(OWN_ARM_ALTERNATIVES) if alternatives is None else alternatives
+    if set(chosen) - set(OWN_ARM_ALTERNATIVES):
+        unknown = set(chosen) - set(OWN_ARM_ALTERNATIVES)
+        raise SystemExit(f"unknown own-arm alternatives: {', '.join(sorted(unknown))}")
     if motion_names is not None:
         unknown = set(motion_names) - {m.name for m in motions}
         if unknown:
@@ -645,6 +677,7 @@ def protocol_main(
         shipped,
         seconds,
     )
+    original_motions_line("default placement + body fit", shipped)
     print("\n=== what each step does (final stage, every cell held out by shape and motion) ===")
     for label, scores in (
         ("rings alone", protocol.score_run(run, False)),
@@ -663,6 +696,8 @@ def protocol_main(
         # the shipped SHOULDER_BULK was fitted on every cell: BULK_LABEL is its held-out row
         placed_runs = {"own arms (shipped)": arms}
         for label, rings in OWN_ARM_ALTERNATIVES.items():
+            if label not in chosen:
+                continue
             placed_runs[label] = _cached_run(
                 None if cache is None else cache.with_suffix(f".{label.replace(' ', '-')}.npz"),
                 shapes,
@@ -679,9 +714,13 @@ def protocol_main(
                 init.ROOT_PULL_PLACEMENT,
             ),
         ):
+            if without not in chosen:
+                continue
             bulk_cache = None if cache is None else cache.with_suffix(suffix)
             if bulk_cache is not None and bulk_cache.is_file():
-                placed_runs[label] = protocol.ProtocolRun.load(bulk_cache)
+                placed_runs[label] = protocol.ProtocolRun.load(bulk_cache).subset(
+                    shapes, [m.name for m in motions]
+                )
             else:
                 placed_runs[label] = held_out_bulk_run(
                     placed_runs[without], shapes, motions, n_frames, rings
@@ -703,6 +742,7 @@ def protocol_main(
                 protocol.score_run(placed, True, pitch=False),
             )
             summary_line(f"{label}: + body fit", protocol.score_run(placed, True))
+            original_motions_line(f"{label}: + body fit", protocol.score_run(placed, True))
         for label, placed in placed_runs.items():
             print_protocol(
                 f"{label} + body fit, held out",
@@ -734,10 +774,11 @@ def _cached_run(
     n_frames: int,
     params: init.InitialParams,
 ) -> protocol.ProtocolRun:
-    """The per-frame skeletons of the protocol, read from ``cache`` when it exists."""
+    """The per-frame skeletons of the protocol, read from ``cache`` when it exists (cut to
+    ``shapes`` and ``motions``)."""
     if cache is not None and cache.is_file():
         print(f"per-frame skeletons read from {cache}")
-        return protocol.ProtocolRun.load(cache)
+        return protocol.ProtocolRun.load(cache).subset(shapes, [m.name for m in motions])
     run = protocol.run_protocol(shapes=shapes, motions=motions, n_frames=n_frames, params=params)
     if cache is not None:
         run.save(cache)
@@ -822,6 +863,10 @@ def main() -> None:
     parser.add_argument(
         "--protocol-own-arms", action="store_true", help="OWN_ARM_PLACEMENT too, same run"
     )
+    parser.add_argument(
+        "--protocol-alternatives",
+        help="comma-separated own-arm alternatives to run beside it ('none'; default all)",
+    )
     args = parser.parse_args()
     if args.timing_against is not None:
         timing_against(args.timing_against, args.timing_rounds)
@@ -834,6 +879,9 @@ def main() -> None:
             args.protocol_shapes.split(",") if args.protocol_shapes else None,
             args.protocol_motions.split(",") if args.protocol_motions else None,
             args.protocol_own_arms,
+            None
+            if args.protocol_alternatives is None
+            else [a for a in args.protocol_alternatives.split(",") if a and a != "none"],
         )
         return
     shapes = list(BODY_SHAPES)

@@ -107,9 +107,18 @@ PROTOCOL_MOTIONS: tuple[MotionSource, ...] = (
     MotionSource("10_01 kick", "10_01", 2.0, True),
     MotionSource("10_03 kick", "10_03", 1.2, True),
     MotionSource("11_01 kick", "11_01", 2.6, True),
+    MotionSource("arms-forward", "arms-forward", 1.0, False),
+    MotionSource("arms-raised", "arms-raised", 1.3, False),
+    MotionSource("arms-crossed", "arms-crossed", 1.3, False),
 )
-"""The protocol's motions: three procedural actions, six CMU takes (all three BVH naming
-styles, the soccer kicks included), each from a start time past its T-pose."""
+"""The protocol's motions: six procedural actions, six CMU takes (all three BVH naming
+styles, the soccer kicks included), each from a start time past its T-pose.  The last three
+(issue 11's ninth round) hold the arms forward, overhead in front, and crossed in front of the
+trunk, so that leaving one motion out still leaves each arm pose in the training set."""
+
+ORIGINAL_MOTIONS: tuple[str, ...] = tuple(m.name for m in PROTOCOL_MOTIONS[:9])
+"""The nine motions of the protocol before the ninth round: the table over them alone stays
+comparable with the earlier rounds' figures."""
 
 
 def available_motions() -> tuple[MotionSource, ...]:
@@ -203,6 +212,18 @@ class ProtocolRun:
     neck_anchored: np.ndarray
     fps: float
 
+    def subset(self, shapes: list[str] | None, motions: list[str] | None) -> ProtocolRun:
+        """The frames of the cells whose shape and motion are in ``shapes`` / ``motions``
+        (None: all), cells renumbered."""
+        keep = np.ones(len(self.cell), dtype=bool)
+        if shapes is not None:
+            keep &= np.isin(self.shape, shapes)
+        if motions is not None:
+            keep &= np.isin(self.motion, motions)
+        _, cell = np.unique(self.cell[keep], return_inverse=True)
+        arrays = {k: getattr(self, k)[keep] for k in _RUN_ARRAYS if k != "cell"}
+        return ProtocolRun(**arrays, cell=cell, fps=self.fps)
+
     def save(self, path: Path) -> None:
         np.savez_compressed(path, fps=self.fps, **{k: getattr(self, k) for k in _RUN_ARRAYS})
 
@@ -219,6 +240,19 @@ class ProtocolRun:
             arrays["neck_anchored"] = np.isclose(conf[:, [4, 8]], 0.6 * sc) & (sc > 0)
         arrays["features"] = _with_trunk_pitch(arrays["features"], arrays["joints"])
         return cls(**arrays, fps=fps)
+
+
+def concat_runs(*runs: ProtocolRun) -> ProtocolRun:
+    """One run of every frame of ``runs`` (same fps), cells renumbered in order (a cache of
+    the new motions' cells appended to an earlier run's: ``python
+    benchmarks/skeleton_protocol.py --merge OUT IN...``)."""
+    arrays = {k: np.concatenate([getattr(r, k) for r in runs]) for k in _RUN_ARRAYS if k != "cell"}
+    cell, offset = [], 0
+    for r in runs:
+        _, index = np.unique(r.cell, return_inverse=True)
+        cell.append(index + offset)
+        offset += int(index.max()) + 1 if len(index) else 0
+    return ProtocolRun(**arrays, cell=np.concatenate(cell), fps=runs[0].fps)
 
 
 def _with_trunk_pitch(features: np.ndarray, joints: np.ndarray) -> np.ndarray:
@@ -425,3 +459,20 @@ def score_run(
         final = final_stage(joints, run.confidence[rows], adjust, stage)
         scores.append(score_cell(shape, motion, final, run.truth[rows], run.fps))
     return scores
+
+
+if __name__ == "__main__":
+    import argparse
+
+    parser = argparse.ArgumentParser(description="merge protocol caches (ProtocolRun npz)")
+    parser.add_argument("--merge", nargs="+", type=Path, metavar=("OUT", "IN"), required=True)
+    args = parser.parse_args()
+    out, *inputs = args.merge
+    if not inputs or out.exists():
+        raise SystemExit("--merge OUT IN...: OUT must not exist and at least one IN is needed")
+    merged = concat_runs(*(ProtocolRun.load(p) for p in inputs))
+    merged.save(out)
+    print(
+        f"{out}: {len(set(merged.shape))} shapes x {len(set(merged.motion))} motions, "
+        f"{len(merged.cell)} frames"
+    )

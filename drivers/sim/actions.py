@@ -7,6 +7,15 @@
   the cycle loops; about 6 s.
 * ``squat``: feet planted, hips down and back, trunk leaning forward, arms forward; about 3 s.
 
+Three more (:data:`ARM_ACTIONS`, standing, feet planted; the skeleton protocol's arm poses,
+``benchmarks/skeleton_protocol.py``, so that leaving one motion out still leaves every arm pose
+in the training set):
+
+* ``arms-forward``: both arms rise in front to shoulder height, hold, and come back; 3 s.
+* ``arms-raised``: both arms rise in front all the way overhead and come back; 3 s.
+* ``arms-crossed``: the arms fold across the front of the trunk (upper arms forward and in,
+  elbows bent, the forearms crossing in front of the chest) and open again; 3 s.
+
 All of them scale with the body (leg length, shoulder width), keep the feet on the floor, stay
 inside x, y in [-1, 1] m and below 2.3 m for the shapes of ``BODY_SHAPES``, and loop
 (the last frame equals the first).
@@ -23,6 +32,9 @@ from drivers.sim.body import BodyModel
 from drivers.sim.motion import Motion, axis_angle, swing_rotation
 
 ACTIONS: tuple[str, ...] = ("arm-stretch", "walk", "squat")
+"""The actions the calibration and the acceptance tests use."""
+ARM_ACTIONS: tuple[str, ...] = ("arms-forward", "arms-raised", "arms-crossed")
+"""Standing arm poses that the skeleton protocol adds (not calibrated on)."""
 SAMPLE_FPS = 60.0
 """Keyframe rate of the procedural actions (poses in between are interpolated)."""
 
@@ -119,10 +131,11 @@ def _arm_rotations(
     sign: float,
     abduction: np.ndarray,
     flexion: np.ndarray,
-    elbow_bend_deg: float,
+    elbow_bend_deg: float | np.ndarray,
 ) -> None:
     """Point one arm: ``abduction`` (rad, from hanging down, sideways in the coronal plane),
-    then ``flexion`` (rad, forward about the world x axis); the elbow bent by ``elbow_bend_deg``.
+    then ``flexion`` (rad, forward about the world x axis); the elbow bent by ``elbow_bend_deg``
+    (degrees, one for all frames or (T,)).
     """
     hanging = np.stack(
         [sign * np.sin(abduction), np.zeros_like(abduction), -np.cos(abduction)], axis=-1
@@ -137,7 +150,7 @@ def _arm_rotations(
     )
     hinge = np.cross(upper_rest, fore_rest)
     # unbend the elbow about its own hinge axis (in the upper arm's frame), then follow it
-    elbow = axis_angle(hinge, math.radians(elbow_bend_deg) - rest_bend)
+    elbow = axis_angle(hinge, np.radians(elbow_bend_deg) - rest_bend)
     for bone in ("upperarm01", "upperarm02"):
         frames.set_global(f"{bone}.{side}", upper)
     for bone in ("lowerarm01", "lowerarm02"):
@@ -280,10 +293,94 @@ def _squat(body: BodyModel, period_s: float) -> Motion:
     return frames.motion("squat", SAMPLE_FPS)
 
 
+_ACROSS_THE_TRUNK = {"L": np.array([1.0, 0.6, 0.3]), "R": np.array([-1.0, 0.3, -0.1])}
+"""Each crossing forearm's direction (towards the midline, forward, up): the left one above
+and in front of the right, so that they cross without passing through each other."""
+
+
+def _turn_forearm(frames: _PoseFrames, limbs: _Limbs, side: str, weight: np.ndarray) -> None:
+    """Turn the posed forearm (T frames) by the smallest rotation towards the crossing direction,
+    ``weight`` (T,) of the way (0: as the elbow's bend put it)."""
+    bone = limbs.body.bone_index(f"lowerarm01.{side}")
+    posed = np.array(frames._global[bone])
+    now = np.einsum("tij,j->ti", posed, limbs.forearm(side))
+    now /= np.linalg.norm(now, axis=-1, keepdims=True)
+    target = _ACROSS_THE_TRUNK[side] / np.linalg.norm(_ACROSS_THE_TRUNK[side])
+    wanted = (1.0 - weight)[:, None] * now + weight[:, None] * target
+    turned = swing_rotation(now, wanted) @ posed
+    for name in ("lowerarm01", "lowerarm02"):
+        frames.set_global(f"{name}.{side}", turned)
+
+
+def _standing_arms(
+    body: BodyModel,
+    period_s: float,
+    name: str,
+    abduction_deg: list[tuple[float, float]],
+    flexion_deg: list[tuple[float, float]],
+    elbow_deg: list[tuple[float, float]],
+    across: list[tuple[float, float]] | None = None,
+) -> Motion:
+    """Feet planted, trunk upright; both arms (mirrored) follow the smoothstep keys (u in [0,
+    1], degrees): ``abduction_deg`` sideways from hanging (negative: towards the midline),
+    ``flexion_deg`` forward, ``elbow_deg`` the elbow's bend; ``across`` (weights in [0, 1]):
+    how far each forearm turns from where the elbow's bend points it towards
+    :data:`_ACROSS_THE_TRUNK` (the forearms crossing in front of the trunk)."""
+    n = int(round(period_s * SAMPLE_FPS)) + 1
+    u = np.linspace(0.0, 1.0, n)
+    frames = _PoseFrames(body, n)
+    limbs = _Limbs(body)
+    abduction = np.radians(_smooth_keys(u, abduction_deg))
+    flexion = np.radians(_smooth_keys(u, flexion_deg))
+    elbow = _smooth_keys(u, elbow_deg)
+    for side, sign in _SIDES:
+        _arm_rotations(frames, limbs, side, sign, abduction, flexion, elbow)
+        if across is not None:
+            _turn_forearm(frames, limbs, side, _smooth_keys(u, across))
+    return frames.motion(name, SAMPLE_FPS)
+
+
+def _arms_forward(body: BodyModel, period_s: float) -> Motion:
+    return _standing_arms(
+        body,
+        period_s,
+        "arms-forward",
+        [(0.0, 12.0), (0.3, 4.0), (0.7, 4.0), (1.0, 12.0)],
+        [(0.0, 0.0), (0.3, 90.0), (0.5, 90.0), (0.6, 75.0), (0.7, 90.0), (1.0, 0.0)],
+        [(0.0, 15.0), (0.3, 10.0), (0.7, 10.0), (1.0, 15.0)],
+    )
+
+
+def _arms_raised(body: BodyModel, period_s: float) -> Motion:
+    return _standing_arms(
+        body,
+        period_s,
+        "arms-raised",
+        [(0.0, 12.0), (0.4, 8.0), (0.6, 8.0), (1.0, 12.0)],
+        [(0.0, 0.0), (0.4, 165.0), (0.6, 165.0), (1.0, 0.0)],
+        [(0.0, 15.0), (0.4, 8.0), (0.6, 8.0), (1.0, 15.0)],
+    )
+
+
+def _arms_crossed(body: BodyModel, period_s: float) -> Motion:
+    return _standing_arms(
+        body,
+        period_s,
+        "arms-crossed",
+        [(0.0, 12.0), (0.35, -5.0), (0.65, -5.0), (1.0, 12.0)],
+        [(0.0, 0.0), (0.35, 40.0), (0.65, 40.0), (1.0, 0.0)],
+        [(0.0, 15.0), (0.35, 60.0), (0.65, 60.0), (1.0, 15.0)],
+        [(0.0, 0.0), (0.35, 1.0), (0.65, 1.0), (1.0, 0.0)],
+    )
+
+
 _BUILDERS: dict[str, tuple[Callable[[BodyModel, float], Motion], float]] = {
     "arm-stretch": (_arm_stretch, 2.8),
     "walk": (_walk, 0.6),
     "squat": (_squat, 3.0),
+    "arms-forward": (_arms_forward, 3.0),
+    "arms-raised": (_arms_raised, 3.0),
+    "arms-crossed": (_arms_crossed, 3.0),
 }
 """Action -> (builder, its base period in seconds at speed 1)."""
 
@@ -291,7 +388,8 @@ _BUILDERS: dict[str, tuple[Callable[[BodyModel, float], Motion], float]] = {
 def make_action(name: str, body: BodyModel, *, speed: float = 1.0) -> Motion:
     """A built-in action on ``body``; ``speed`` > 1 plays it faster (shorter duration)."""
     if name not in _BUILDERS:
-        raise ValueError(f"unknown action {name!r}; choose one of {', '.join(ACTIONS)}")
+        known = ", ".join(ACTIONS + ARM_ACTIONS)
+        raise ValueError(f"unknown action {name!r}; choose one of {known}")
     if not 0.25 <= speed <= 4.0:
         raise ValueError(f"speed must be in [0.25, 4], got {speed}")
     builder, period_s = _BUILDERS[name]
