@@ -483,6 +483,7 @@ def _bias_line(bias: np.ndarray) -> str:
 def print_protocol(label: str, scores: list[protocol.CellScore], seconds: float) -> None:
     """The per-cell table, the per-shape / per-motion means, the worst cell, the bias table."""
     print(f"\n=== {label} ===")
+    placed = _placed(scores)
     print(
         f"  {'shape':22s} {'motion':13s} {'MPJPE':>6s} {'PCK2':>6s} {'PCK5':>6s} {'compl':>6s} "
         f"{'swaps':>5s} {'boneCV':>12s}  largest bias (x y z) cm"
@@ -499,20 +500,21 @@ def print_protocol(label: str, scores: list[protocol.CellScore], seconds: float)
         print(f"\n  mean per held-out {key}:")
         for name in dict.fromkeys(getattr(c, key) for c in scores):
             group = [c for c in scores if getattr(c, key) == name]
+            found = _placed(group) or group
             print(
-                f"    {name:22s} MPJPE {np.mean([c.mpjpe for c in group]) * 100:5.2f} cm, "
+                f"    {name:22s} MPJPE {np.mean([c.mpjpe for c in found]) * 100:5.2f} cm, "
                 f"PCK@5cm {np.mean([c.pck_5cm for c in group]) * 100:5.1f} %, worst cell "
-                f"{max(c.mpjpe for c in group) * 100:5.2f} cm"
+                f"{max(c.mpjpe for c in found) * 100:5.2f} cm"
             )
-    worst_cell = max(scores, key=lambda c: c.mpjpe)
-    bias = np.mean([c.bias for c in scores], axis=0)
-    shapes = list(dict.fromkeys(c.shape for c in scores))
+    worst_cell = max(placed, key=lambda c: c.mpjpe)
+    bias = np.mean([c.bias for c in placed], axis=0)
+    shapes = list(dict.fromkeys(c.shape for c in placed))
     shape_bias = np.array(
-        [np.mean([c.bias for c in scores if c.shape == s], axis=0) for s in shapes]
+        [np.mean([c.bias for c in placed if c.shape == s], axis=0) for s in shapes]
     )
-    cv = np.array([c.bone_cv for c in scores])
+    cv = np.array([c.bone_cv for c in placed])
     print(
-        f"\n  ALL {len(scores)} cells: MPJPE {np.mean([c.mpjpe for c in scores]) * 100:.2f} cm, "
+        f"\n  ALL {len(scores)} cells: MPJPE {np.mean([c.mpjpe for c in placed]) * 100:.2f} cm, "
         f"PCK@2cm {np.mean([c.pck_2cm for c in scores]) * 100:.1f} %, "
         f"PCK@5cm {np.mean([c.pck_5cm for c in scores]) * 100:.1f} %, "
         f"completeness {np.mean([c.completeness for c in scores]) * 100:.1f} %, "
@@ -534,15 +536,31 @@ def print_protocol(label: str, scores: list[protocol.CellScore], seconds: float)
         print(
             f"    {JOINT_NAMES[j]:16s} {_bias_line(bias[j])} "
             f"|{np.linalg.norm(bias[j]) * 100:4.1f}|  {shapes[k]:22s} |{norms[k] * 100:4.1f}|  "
-            f"{np.mean([c.per_joint[j] for c in scores]) * 100:5.2f}"
+            f"{np.mean([c.per_joint[j] for c in placed]) * 100:5.2f}"
         )
     print(f"  largest |mean bias| of any joint: {np.linalg.norm(bias, axis=1).max() * 100:.2f} cm")
+    _rejected_line(scores)
     worst_cells_table(scores)
+
+
+def _placed(scores: list[protocol.CellScore]) -> list[protocol.CellScore]:
+    """The cells with at least one joint found: MPJPE, bias and bone CV are means over them
+    (a cell whose every mesh was rejected has none); PCK and completeness count every cell."""
+    return [c for c in scores if c.completeness > 0]
+
+
+def _rejected_line(scores: list[protocol.CellScore]) -> None:
+    rejected = [f"{c.shape} / {c.motion}" for c in scores if c.completeness == 0]
+    if rejected:
+        print(
+            f"  cells with every mesh rejected (no joints; PCK 0, out of the MPJPE): "
+            f"{', '.join(rejected)}"
+        )
 
 
 def worst_cells_table(scores: list[protocol.CellScore], count: int = 5) -> None:
     """Each joint's mean error (cm) in the ``count`` worst cells, and its bias vector there."""
-    worst = sorted(scores, key=lambda c: -c.mpjpe)[:count]
+    worst = sorted(_placed(scores), key=lambda c: -c.mpjpe)[:count]
     print(f"\n  per joint in the {count} worst cells: mean error cm (bias x y z, body frame)")
     print("    " + " " * 16 + " ".join(f"{c.shape[:14]:>14s}/{c.motion[:11]:11s}" for c in worst))
     for j in range(N_JOINTS):
@@ -564,21 +582,23 @@ SUMMARY_JOINTS = (
 def summary_line(label: str, scores: list[protocol.CellScore]) -> None:
     """One line per variant: MPJPE, worst cell, PCK, largest mean bias, and the shoulders',
     hips' and head's mean error / |mean bias| (cm)."""
-    bias = np.mean([c.bias for c in scores], axis=0)
+    placed = _placed(scores)
+    bias = np.mean([c.bias for c in placed], axis=0)
     norms = np.linalg.norm(bias, axis=1)
-    worst = max(scores, key=lambda c: c.mpjpe)
-    per_joint = np.mean([c.per_joint for c in scores], axis=0)
-    cv = np.array([c.bone_cv for c in scores])
+    worst = max(placed, key=lambda c: c.mpjpe)
+    per_joint = np.mean([c.per_joint for c in placed], axis=0)
+    cv = np.array([c.bone_cv for c in placed])
     joints = " ".join(
         f"{JOINT_NAMES[j]} {per_joint[j] * 100:.2f}/{norms[j] * 100:.1f}" for j in SUMMARY_JOINTS
     )
     print(
-        f"  {label:34s} MPJPE {np.mean([c.mpjpe for c in scores]) * 100:.2f}  worst "
+        f"  {label:34s} MPJPE {np.mean([c.mpjpe for c in placed]) * 100:.2f}  worst "
         f"{worst.mpjpe * 100:.2f} ({worst.shape}/{worst.motion})  PCK@2 "
         f"{np.mean([c.pck_2cm for c in scores]) * 100:.1f}  PCK@5 "
         f"{np.mean([c.pck_5cm for c in scores]) * 100:.1f}  max|bias| {norms.max() * 100:.2f} "
         f"({JOINT_NAMES[int(np.argmax(norms))]})  boneCV {cv.mean() * 100:.2f}/"
-        f"{cv.max() * 100:.1f}%  swaps {sum(c.swapped_frames for c in scores)}\n"
+        f"{cv.max() * 100:.1f}%  swaps {sum(c.swapped_frames for c in scores)}  compl "
+        f"{np.mean([c.completeness for c in scores]) * 100:.1f}\n"
         f"  {'':34s} {joints}"
     )
 

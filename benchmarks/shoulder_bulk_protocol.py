@@ -137,16 +137,19 @@ def fit_all_rows(rows: BulkRows) -> tuple[float, float, float]:
     return ratio, round(inward, 2), round(forward, 2)
 
 
-def calibrate_root_weight(level: float) -> float:
+def calibrate_root_weight(level: float, across: bool = False) -> float:
     """``RingPlacement.shoulder_root``'s weight on the 48 calibration frames of the four
     ``BODY_SHAPES`` (none a protocol body): least squares of the ring line's shoulders' outward
-    error (trunk frame, no bulk shift) on the root ring's outward offset from them."""
+    error (trunk frame, no bulk shift) on the root ring's outward offset from them; ``across``:
+    along the outward direction's part across the upper-arm line
+    (its length the sine of the angle: the pull fades as the arm turns sideways; issue 11's
+    ninth round, not a placement option: it calibrates to no pull)."""
     from benchmarks.bench_skeleton import frames  # the calibration frames live there
     from drivers.sim.body import BODY_SHAPES
 
     rp = dataclasses.replace(init.OWN_ARM_PLACEMENT, shoulder_bulk=None)
     params = init.InitialParams(rings=rp, correction=None)
-    offsets, errors = [], []
+    offsets, errors, lengths = [], [], []
     for _, vertices, faces, truth in frames(list(BODY_SHAPES)):
         working = coarsen_mesh(clean_mesh(vertices, faces), params.segment.max_graph_vertices)
         seg = segment_body(working, params.segment, np.array([0.0, 1.0, 0.0]))
@@ -157,17 +160,25 @@ def calibrate_root_weight(level: float) -> float:
         for limb, joint, side in _ARMS:
             girth = init.limb_girth(seg, limb, rp.arm_girth_levels, rp)
             root, _ = init.limb_tube_ring(seg, limb, level, rp, girth)
-            if root is None or not np.isfinite(joints[joint]).all():
+            line = init._axis_line(seg, limb, rp.upper_arm_axis, rp, girth)
+            if root is None or line is None or not np.isfinite(joints[joint]).all():
                 continue
-            outward = side * frame[0]
-            offsets.append(float((root.centroid - joints[joint]) @ outward))
-            errors.append(float((joints[joint] - truth[joint]) @ outward))
-    d, e = np.array(offsets), np.array(errors)
+            pull = side * frame[0]
+            if across:
+                pull = pull - float(pull @ line[1]) * line[1]
+            offsets.append(float((root.centroid - joints[joint]) @ pull))
+            errors.append(float((joints[joint] - truth[joint]) @ pull))
+            lengths.append(float(pull @ pull))
+    d, e, n = np.array(offsets), np.array(errors), np.array(lengths)
+    # error after the pull along pull: e + w d |pull|^2 (in units of pull's length)
+    weight = -float(d @ e) / float((d * d) @ n)
+    scale = np.sqrt(np.maximum(n, 1e-12))
     print(
-        f"{len(d)} calibration shoulders: outward rms {np.sqrt(np.mean(e**2)) * 100:.2f} cm"
-        f" -> {np.sqrt(np.mean((e - (d @ e) / (d @ d) * d) ** 2)) * 100:.2f}"
+        f"{len(d)} calibration shoulders: rms along the pull "
+        f"{np.sqrt(np.mean((e / scale) ** 2)) * 100:.2f} cm"
+        f" -> {np.sqrt(np.mean(((e + weight * d * n) / scale) ** 2)) * 100:.2f}"
     )
-    return round(-float(d @ e) / float(d @ d), 2)
+    return round(weight, 2)
 
 
 def frame0_fit(rings: init.RingPlacement) -> tuple[float, float, float]:
@@ -229,11 +240,14 @@ if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--calibrate-root", action="store_true", help="shoulder_root's weight")
     parser.add_argument(
+        "--across", action="store_true", help="--calibrate-root across the upper-arm line"
+    )
+    parser.add_argument(
         "--fit-frame0", action="store_true", help="SHOULDER_BULK and ROOT_PULL_BULK, every cell"
     )
     args = parser.parse_args()
     if args.calibrate_root:
-        print("shoulder_root weight:", calibrate_root_weight(init.SHOULDER_ROOT[0]))
+        print("shoulder_root weight:", calibrate_root_weight(init.SHOULDER_ROOT[0], args.across))
     if args.fit_frame0:
         print("SHOULDER_BULK:", frame0_fit(init.OWN_ARM_PLACEMENT))
         print("ROOT_PULL_BULK:", frame0_fit(init.ROOT_PULL_PLACEMENT))

@@ -364,6 +364,21 @@ def score_cell(
     from stc_service.skeleton.joints import LEFT_ARM, LEFT_LEG, RIGHT_ARM, RIGHT_LEG
     from stc_service.skeleton.metrics import limb_swap_frames
 
+    if not np.isfinite(pred).any():
+        # every mesh rejected: no joint found; the means over the cell are NaN, not an error
+        n_frames, n_joints = pred.shape[:2]
+        return CellScore(
+            shape,
+            motion,
+            float("nan"),
+            0.0,
+            0.0,
+            0.0,
+            0,
+            np.full((n_joints, 3), np.nan),
+            np.full(n_joints - 1, np.nan),
+            np.full(n_joints, np.nan),
+        )
     error = pred - truth
     distance = np.linalg.norm(error, axis=2)
     found = np.isfinite(distance)
@@ -456,7 +471,10 @@ def score_run(
                         for k, (j, f) in enumerate(zip(joints, run.features[rows], strict=True))
                     ]
                 )
-        final = final_stage(joints, run.confidence[rows], adjust, stage)
+        if np.isfinite(joints).any():
+            final = final_stage(joints, run.confidence[rows], adjust, stage)
+        else:
+            final = joints  # every mesh of the cell rejected: nothing to align or adjust
         scores.append(score_cell(shape, motion, final, run.truth[rows], run.fps))
     return scores
 

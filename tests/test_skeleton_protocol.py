@@ -126,3 +126,12 @@ def test_a_cache_cut_to_a_subset_and_merged_back_is_the_same_run() -> None:
     back = np.lexsort((merged.motion, merged.shape))
     np.testing.assert_array_equal(merged.joints[back], run.joints[order])
     assert run.subset(["b"], ["y"]).joints.shape == (2, 20, 3)
+
+
+def test_a_cell_whose_every_mesh_was_rejected_scores_as_missing_not_as_an_error() -> None:
+    rng = np.random.default_rng(3)
+    truth = rng.normal(size=(3, 20, 3))
+    score = protocol.score_cell("a", "x", np.full((3, 20, 3), np.nan), truth, 30.0)
+    assert score.completeness == 0.0 and score.pck_5cm == 0.0 and np.isnan(score.mpjpe)
+    exact = protocol.score_cell("a", "x", truth.copy(), truth, 30.0)
+    assert exact.completeness == 1.0 and exact.pck_2cm == 1.0 and exact.mpjpe == 0.0

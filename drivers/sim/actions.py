@@ -293,7 +293,7 @@ def _squat(body: BodyModel, period_s: float) -> Motion:
     return frames.motion("squat", SAMPLE_FPS)
 
 
-_ACROSS_THE_TRUNK = {"L": np.array([1.0, 0.6, 0.3]), "R": np.array([-1.0, 0.3, -0.1])}
+_ACROSS_THE_TRUNK = {"L": np.array([1.0, 0.7, 0.45]), "R": np.array([-1.0, 0.3, -0.2])}
 """Each crossing forearm's direction (towards the midline, forward, up): the left one above
 and in front of the right, so that they cross without passing through each other."""
 
@@ -368,7 +368,7 @@ def _arms_crossed(body: BodyModel, period_s: float) -> Motion:
         period_s,
         "arms-crossed",
         [(0.0, 12.0), (0.35, -5.0), (0.65, -5.0), (1.0, 12.0)],
-        [(0.0, 0.0), (0.35, 40.0), (0.65, 40.0), (1.0, 0.0)],
+        [(0.0, 0.0), (0.35, 50.0), (0.65, 50.0), (1.0, 0.0)],
         [(0.0, 15.0), (0.35, 60.0), (0.65, 60.0), (1.0, 15.0)],
         [(0.0, 0.0), (0.35, 1.0), (0.65, 1.0), (1.0, 0.0)],
     )
