@@ -13,8 +13,9 @@ Shapes: each of the twelve MakeHuman targets of the packaged asset alone, at its
 those tests stay held out by shape.
 
 Motions: every BVH of ``../shared/data/bvh`` (three naming styles) at a start time past its
-T-pose, and the three procedural actions.  The BVHs are real data: when the folder is absent
-only the procedural actions are used (and the protocol says so).
+T-pose, and six procedural actions (the three the calibration uses and three standing arm
+poses, ``drivers.sim.actions.ARM_ACTIONS``).  The BVHs are real data: when the folder is
+absent only the procedural actions are used (and the protocol says so).
 """
 
 from __future__ import annotations
@@ -107,9 +108,9 @@ PROTOCOL_MOTIONS: tuple[MotionSource, ...] = (
     MotionSource("10_01 kick", "10_01", 2.0, True),
     MotionSource("10_03 kick", "10_03", 1.2, True),
     MotionSource("11_01 kick", "11_01", 2.6, True),
-    MotionSource("arms-forward", "arms-forward", 1.0, False),
-    MotionSource("arms-raised", "arms-raised", 1.3, False),
-    MotionSource("arms-crossed", "arms-crossed", 1.3, False),
+    MotionSource("arms-forward", "arms-forward", 0.75, False),
+    MotionSource("arms-raised", "arms-raised", 1.0, False),
+    MotionSource("arms-crossed", "arms-crossed", 1.0, False),
 )
 """The protocol's motions: six procedural actions, six CMU takes (all three BVH naming
 styles, the soccer kicks included), each from a start time past its T-pose.  The last three
