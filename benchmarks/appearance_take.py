@@ -15,15 +15,15 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
-from drivers.sim.appearance_sweep import RenderedFrame
 from stc_service.jobs import stages
 from stc_service.jobs.params import PipelineParams
 from stc_service.reconstruction.metrics import surface_distance
-from stc_service.reconstruction.pipeline import FrameMesh
 from stc_service.skeleton.body_fit import body_frame
+from stc_service.skeleton.initial import InitialParams
 from stc_service.skeleton.joints import N_JOINTS
 from stc_service.skeleton.mesh import MeshRejected
 
@@ -77,12 +77,16 @@ class TakeScore:
 
 
 def sequence_skeleton(
-    meshes: Sequence[tuple[np.ndarray, np.ndarray] | None], facing: np.ndarray, source: str
+    meshes: Sequence[tuple[np.ndarray, np.ndarray] | None],
+    facing: np.ndarray,
+    source: str,
+    params: InitialParams | None = None,
 ) -> np.ndarray:
     """The final skeleton (T, 20, 3) of a mesh sequence: ``meshes`` as (vertices (V, 3),
     faces (F, 3)) per frame, None for a failed frame; ``source`` "hull" (reconstructed) or
-    "surface" (true meshes). Raises ``ValueError`` when no frame gives a skeleton."""
-    params = PIPELINE.skeleton_for("hull" if source == "hull" else "surface")
+    "surface" (true meshes), whose settings the product chooses unless ``params`` is given.
+    Raises ``ValueError`` when no frame gives a skeleton."""
+    params = params or PIPELINE.skeleton_for("hull" if source == "hull" else "surface")
     joints = np.full((len(meshes), N_JOINTS, 3), np.nan)
     confidence = np.zeros((len(meshes), N_JOINTS))
     for k, mesh in enumerate(meshes):
@@ -101,20 +105,37 @@ def sequence_skeleton(
     return np.asarray(final)
 
 
-def true_mesh_skeleton(frames: Sequence[RenderedFrame], facing: np.ndarray) -> np.ndarray:
+def true_mesh_skeleton(frames: Sequence[TrueFrame], facing: np.ndarray) -> np.ndarray:
     """The final skeleton (T, 20, 3) of the take's true meshes."""
     return sequence_skeleton([(f.vertices, f.faces) for f in frames], facing, "surface")
 
 
+class TrueFrame(Protocol):
+    """A frame's truth: its true mesh (vertices (V, 3), faces (F, 3)), joints (20, 3)."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    joints: np.ndarray
+
+
+class Mesh(Protocol):
+    """A reconstructed mesh: vertices (V, 3), faces (F, 3)."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
+
+
 def score_take(
-    frames: Sequence[RenderedFrame],
-    results: Sequence[FrameMesh | None],
+    frames: Sequence[TrueFrame],
+    results: Sequence[Mesh | None],
     true_meshes: np.ndarray,
     facing: np.ndarray,
+    hull_params: InitialParams | None = None,
 ) -> TakeScore | None:
     """Score a take's reconstructions (None = the frame failed) against the skeleton of its
     true meshes, ``true_meshes`` (T, 20, 3); None when no reconstructed frame gave a
-    skeleton (the take failed)."""
+    skeleton (the take failed).  ``hull_params``: the reconstructions' skeleton settings,
+    None for the product's."""
     distances = [
         surface_distance(
             r.vertices, r.faces, f.vertices, f.faces, rng=np.random.default_rng(0)
@@ -124,7 +145,10 @@ def score_take(
     ]
     try:
         images = sequence_skeleton(
-            [None if r is None else (r.vertices, r.faces) for r in results], facing, "hull"
+            [None if r is None else (r.vertices, r.faces) for r in results],
+            facing,
+            "hull",
+            hull_params,
         )
     except ValueError:
         return None

@@ -41,6 +41,11 @@ from stc_service.skeleton.body_fit import (
     body_features,
 )
 from stc_service.skeleton.geodesic import Ring
+from stc_service.skeleton.hull_extremities import (
+    HULL_EXTREMITY_OFFSETS,
+    ExtremityOffsets,
+    correct_extremities,
+)
 from stc_service.skeleton.joints import (
     LEFT_ARM,
     LEFT_LEG,
@@ -246,6 +251,9 @@ class InitialParams:
     (:mod:`stc_service.skeleton.body_fit`); None: the ring placement alone"""
     measure_body: bool = True
     """measure the body features (``FrameSkeleton.features``) even without a correction"""
+    extremities: ExtremityOffsets | None = None
+    """a visual hull's wrists, hands, ankles and feet moved in their limb frames
+    (:mod:`stc_service.skeleton.hull_extremities`); None: at their rings"""
 
 
 SURFACE_PARAMS = InitialParams(rings=OWN_ARM_PLACEMENT, correction=SURFACE_BODY_CORRECTION)
@@ -254,6 +262,10 @@ a scan): the arms judged against their own girth (``OWN_ARM_PLACEMENT``) and the
 corrected by the fit on that placement (``SURFACE_BODY_CORRECTION``, with the trunk's pitch).
 The service's own reconstructions are visual hulls, which thicken every limb: they keep the
 defaults."""
+HULL_PARAMS = InitialParams(extremities=HULL_EXTREMITY_OFFSETS)
+"""The initial skeleton of our own reconstructions, visual hulls (what ``initial_skeleton``
+uses when given no settings): the defaults, with the wrists, hands, ankles and feet moved
+from their rings by the offsets fitted on hulls (:mod:`stc_service.skeleton.hull_extremities`)."""
 
 
 @dataclass(frozen=True)
@@ -910,10 +922,11 @@ def initial_skeleton(
     vertices : (V, 3) float, world metres, +z up; faces : (F, 3) int.
     ``facing`` : the actor's expected forward direction (the rig's start orientation),
     used only when the body itself (toe direction) cannot tell.
+    ``params`` None: ``HULL_PARAMS`` (the service's own reconstructions are visual hulls).
     Returns a :class:`FrameSkeleton`; raises :class:`MeshRejected` when the mesh is empty,
     has NaN vertices or no faces, or is not a person.
     """
-    params = params or InitialParams()
+    params = params or HULL_PARAMS
     cleaned = clean_mesh(vertices, faces)
     if cleaned.n_vertices < 100:
         raise MeshRejected(
@@ -936,6 +949,8 @@ def initial_skeleton(
             # neck-anchored shoulders stay put: moving them with the corrected neck was worse
             # held out (docs/skeleton-method.md)
             placer.joints = apply_correction(placer.joints, features, params.correction)
+        if params.extremities is not None:
+            placer.joints = correct_extremities(placer.joints, params.extremities)
         placer.joints = keep_inside(placer.joints, seg, params.rings.min_joint_depth)
     labels = np.full(working.source_index.shape[0], UNLABELLED, dtype=np.int64)
     mapped = working.source_index >= 0
