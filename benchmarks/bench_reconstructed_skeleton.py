@@ -10,7 +10,10 @@ Records a take on the simulated 50-camera rig (render scale ``--scale``), option
 (``stc skeleton``), and prints both evaluations against the ground truth and the gap, per
 body shape (``--body-shape``, repeatable; the sim's presets): per-joint MPJPE, the per-joint
 bias vector in the subject's true body frame (x right hip -> left hip, y forward, z up) and
-each bone's length coefficient of variation over the take.
+each bone's length coefficient of variation over the take.  The column "before" is the
+skeleton of the same reconstructed meshes with the hull settings before the extremity offsets
+(``InitialParams()``: wrists, hands, ankles and feet at their rings; the sequence stages with
+``PipelineParams``' defaults, as ``benchmarks/appearance_take.py`` runs them).
 """
 
 from __future__ import annotations
@@ -27,9 +30,12 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))  # run as a script: its sibling modules
 
+from benchmarks.appearance_take import sequence_skeleton  # noqa: E402
 from benchmarks.skeleton_protocol import score_cell  # noqa: E402
 from stc_service.cli import main as stc  # noqa: E402
 from stc_service.export.skeleton_json import read_skeleton  # noqa: E402
+from stc_service.jobs.meshes import MeshReading, read_mesh  # noqa: E402
+from stc_service.skeleton.initial import InitialParams  # noqa: E402
 from stc_service.skeleton.joints import BONES, JOINT_NAMES  # noqa: E402
 from stc_service.skeleton.metrics import evaluate  # noqa: E402
 
@@ -91,6 +97,10 @@ def run_shape(args: argparse.Namespace, shape: str) -> None:
         joints = {
             name: read_skeleton(root / f"{name}.json").joints for name in ("images", "true_meshes")
         }
+        paths = [root / "images.work" / "meshes" / f"{k:06d}.ply" for k in range(truth.shape[0])]
+        meshes = [read_mesh(p, MeshReading()) if p.is_file() else None for p in paths]
+        facing = np.array([0.0, 1.0, 0.0])  # sim-50's actor.facing
+        joints["before"] = sequence_skeleton(meshes, facing, "hull", InitialParams())
     reports = {name: evaluate(j, truth, args.fps) for name, j in joints.items()}
     cells = {name: score_cell(shape, args.action, j, truth, args.fps) for name, j in joints.items()}
     print(
@@ -98,15 +108,16 @@ def run_shape(args: argparse.Namespace, shape: str) -> None:
         f"at {args.scale:g}, {len(lost)} missing ({', '.join(lost) or 'none'}) ==="
     )
     print(
-        f"{'joint':<16} {'from images':>12} {'true meshes':>12}   (MPJPE cm)   "
-        "bias from images / true meshes (x y z cm, body frame)"
+        f"{'joint':<16} {'before':>7} {'from images':>12} {'true meshes':>12}   (MPJPE cm)   "
+        "bias before / from images / true meshes (x y z cm, body frame)"
     )
     for j, name in enumerate(JOINT_NAMES):
         a = 100 * reports["images"].per_joint_mpjpe[j]
         b = 100 * reports["true_meshes"].per_joint_mpjpe[j]
+        c = 100 * reports["before"].per_joint_mpjpe[j]
         print(
-            f"{name:<16} {a:12.2f} {b:12.2f}   {_bias(cells['images'].bias[j])} "
-            f"{_bias(cells['true_meshes'].bias[j])}"
+            f"{name:<16} {c:7.2f} {a:12.2f} {b:12.2f}   {_bias(cells['before'].bias[j])} "
+            f"{_bias(cells['images'].bias[j])} {_bias(cells['true_meshes'].bias[j])}"
         )
     print("bone-length CV over the take (%), from images / true meshes:")
     for k, (parent, child) in enumerate(BONES):
@@ -125,7 +136,16 @@ def run_shape(args: argparse.Namespace, shape: str) -> None:
             f"{100 * np.nanmean(cv):.2f} % max {100 * np.nanmax(cv):.2f} %"
         )
     gap = 100 * (reports["images"].mpjpe - reports["true_meshes"].mpjpe)
-    print(f"gap (images - true meshes): {gap:+.2f} cm")
+    before = 100 * (reports["before"].mpjpe - reports["true_meshes"].mpjpe)
+    to_true = {
+        name: 100 * np.linalg.norm(joints[name] - joints["true_meshes"], axis=2).mean()
+        for name in ("before", "images")
+    }
+    print(
+        f"gap (images - true meshes): {gap:+.2f} cm (before {before:+.2f}); from images against "
+        f"the true meshes' skeleton: MPJPE {to_true['images']:.2f} cm (before "
+        f"{to_true['before']:.2f})"
+    )
 
 
 def main() -> None:

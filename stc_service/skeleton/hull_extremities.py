@@ -191,9 +191,14 @@ def fit_extremity_offsets(placed: np.ndarray, reference: np.ndarray) -> Extremit
 
 
 HULL_EXTREMITY_OFFSETS = ExtremityOffsets(
-    wrist=(0.0127, 0.0011, -0.0008),
-    hand=(0.0412, 0.0008, -0.0029),
-    ankle=(0.0078, 0.0005, -0.0125),
-    foot=(0.0398, 0.0035, -0.0044),
+    wrist=(0.0139, 0.0007, -0.0006),
+    hand=(0.0403, 0.0001, -0.0026),
+    ankle=(0.0072, 0.0006, -0.0118),
+    foot=(0.0374, 0.0036, -0.0036),
 )
-"""The offsets of our reconstructions' visual hulls (placeholder until fitted)."""
+"""The offsets of our reconstructions' visual hulls: ``fit_extremity_offsets`` on the 24
+training frames of ``benchmarks/bench_hull_extremities.py --fit`` (sim-50 at 1/4, the default
+studio, the four ``BODY_SHAPES`` bodies in walk and squat), none of them the acceptance's
+arm-stretch take or a sweep studio.  One set for every image scale: at 1/2 the hands' own fit
+is ~0.7 cm shorter along the forearm, at 1/8 (coarser hulls) ~4 cm longer
+(docs/appearance-hull-skeleton.md)."""
