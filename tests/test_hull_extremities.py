@@ -72,7 +72,7 @@ def test_fit_recovers_planted_offsets_and_moves_only_extremities() -> None:
 def test_left_and_right_are_mirror_images() -> None:
     """A body mirrored across its sagittal plane gets the mirrored correction."""
     (placed,) = _poses(1, np.random.default_rng(5))
-    mirror = np.diag([-1.0, 1.0, 1.0])  # the sim's body: left at -x... any plane through x
+    mirror = np.diag([-1.0, 1.0, 1.0])  # reflect x, then swap the left and right labels
     mirrored = (placed @ mirror)[MIRROR]
     a = correct_extremities(placed, PLANTED)
     b = correct_extremities(mirrored, PLANTED)
