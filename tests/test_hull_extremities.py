@@ -125,9 +125,9 @@ def test_reconstructed_hands_and_feet_land_nearer_the_true_meshes(reconstructed_
     others = [j for j in range(20) if j not in EXTREMITY_JOINTS]
     assert np.array_equal(before[others], after[others], equal_nan=True)
     ends = [Joint.HAND_LEFT, Joint.HAND_RIGHT, Joint.FOOT_LEFT, Joint.FOOT_RIGHT]
-    # measured: hands and feet 7.5 / 8.9 / 8.9 / 4.9 cm -> 3.4 / 4.8 / 5.0 / 0.9 cm
+    # measured: hands and feet 7.5 / 8.9 / 8.9 / 4.9 cm -> 3.5 / 4.9 / 5.2 / 1.2 cm
     assert err_before[ends].mean() > 0.065
     assert err_after[ends].mean() < 0.045
     assert np.all(err_before[ends] - err_after[ends] > 0.02)
-    # all eight: 6.6 -> 3.9 cm (a 1/8 hull is coarser than the 1/4 ones the offsets are fitted on)
+    # all eight: 6.6 -> 4.0 cm (a 1/8 hull is coarser than the 1/4 ones the offsets are fitted on)
     assert err_after[EXTREMITY_JOINTS].mean() < 0.75 * err_before[EXTREMITY_JOINTS].mean()

@@ -200,5 +200,5 @@ HULL_EXTREMITY_OFFSETS = ExtremityOffsets(
 training frames of ``benchmarks/bench_hull_extremities.py --fit`` (sim-50 at 1/4, the default
 studio, the four ``BODY_SHAPES`` bodies in walk and squat), none of them the acceptance's
 arm-stretch take or a sweep studio.  One set for every image scale: at 1/2 the hands' own fit
-is ~0.7 cm shorter along the forearm, at 1/8 (coarser hulls) ~4 cm longer
+is ~1 cm shorter along the forearm, at 1/8 (coarser hulls) ~4 cm longer
 (docs/appearance-hull-skeleton.md)."""
