@@ -19,6 +19,7 @@ from drivers.sim.appearance_sweep import SweepCase, render_case
 from drivers.sim.body import BODY_SHAPES, BodyModel, load_body_asset
 from stc_service.jobs.capture_io import camera_calibs, volume_box
 from stc_service.reconstruction.pipeline import ReconstructionParams, reconstruct_frame
+from stc_service.skeleton.body_fit import body_frame
 from stc_service.skeleton.hull_extremities import (
     HULL_EXTREMITY_OFFSETS,
     KIND_OF,
@@ -77,6 +78,23 @@ def test_left_and_right_are_mirror_images() -> None:
     a = correct_extremities(placed, PLANTED)
     b = correct_extremities(mirrored, PLANTED)
     assert np.abs((b @ mirror)[MIRROR] - a).max() < 1e-9
+
+
+def test_outward_points_away_from_the_midline_on_either_side() -> None:
+    """Arms hanging, feet forward (walk): the frames' outward axes along the body's x."""
+    (placed,) = _poses(1, np.random.default_rng(9))
+    frames, body = limb_frames(placed), body_frame(placed)
+    assert body is not None
+    left_x = body[:, 0]  # right hip -> left hip
+    for joint, column, side in (
+        (Joint.HAND_LEFT, 2, 1.0),
+        (Joint.HAND_RIGHT, 2, -1.0),
+        (Joint.FOOT_LEFT, 1, 1.0),
+        (Joint.FOOT_RIGHT, 1, -1.0),
+    ):
+        assert side * float(frames[joint][:, column] @ left_x) > 0.9
+    assert float(frames[Joint.HAND_LEFT][:, 0] @ body[:, 2]) < -0.8  # along: down the arm
+    assert float(frames[Joint.FOOT_LEFT][:, 0] @ body[:, 1]) > 0.8  # along: forward
 
 
 def test_joints_without_a_limb_frame_stay_put() -> None:

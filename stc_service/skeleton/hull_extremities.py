@@ -110,7 +110,7 @@ def leg_frame(
     along = _unit(flat - float(flat @ up) * up)
     if along is None:
         along = body[:, 1]
-    outward = side * np.cross(along, up)
+    outward = side * np.cross(up, along)
     return np.stack([along, outward, up], axis=1)
 
 
@@ -193,8 +193,8 @@ def fit_extremity_offsets(placed: np.ndarray, reference: np.ndarray) -> Extremit
 HULL_EXTREMITY_OFFSETS = ExtremityOffsets(
     wrist=(0.0139, 0.0007, -0.0006),
     hand=(0.0403, 0.0001, -0.0026),
-    ankle=(0.0072, 0.0006, -0.0118),
-    foot=(0.0374, 0.0036, -0.0036),
+    ankle=(0.0072, -0.0006, -0.0118),
+    foot=(0.0374, -0.0036, -0.0036),
 )
 """The offsets of our reconstructions' visual hulls: ``fit_extremity_offsets`` on the 24
 training frames of ``benchmarks/bench_hull_extremities.py --fit`` (sim-50 at 1/4, the default
