@@ -3,14 +3,14 @@
 The ring placement puts an extremity joint at the centroid of the limb's level-set ring a
 fixed fraction of the limb scale from its tip (``RingPlacement.hand_ring`` ...).  On a body's
 own surface the tip is the fingertip or the toe.  A visual hull from the studio's images is
-shorter there and fatter: the fingers fuse into a blob whose tip falls short of the
-fingertips, the toes (thin, on the floor) are carved back, the arch under the foot is filled
-and every limb is thickened by the hull's voxel.  Every ring measured from such a tip lies
+shorter and blunter there: the tip of the fused hand falls 1-5 cm short of the fingertips, the
+foot's tip lies 1.5-3 cm behind the toes and off to the outer corner, and the arm's scale
+comes out a few centimetres long.  Every ring measured from such a tip lies
 towards the trunk: on sim-50 at 1/4 scale the hull's hands ~5 cm and its wrists ~3 cm up the
 arm (arms hanging), its feet ~4 cm behind and its ankles ~2 cm above the skeleton of the
-same frames' true meshes (docs/appearance-hull-skeleton.md).  The error is the same on every
-body and motion, so it is corrected by a constant offset per joint, in metres, in frames
-that turn with the limb:
+same frames' true meshes (docs/appearance-hull-skeleton.md).  The error is much the same on
+every body, motion and studio tried (within 1-2 cm), so it is corrected by a constant offset
+per joint kind, in metres, in frames that turn with the limb:
 
 * arm (wrist, hand): ``along`` the forearm (elbow -> wrist, towards the tip), ``forward``
   the body's forward direction made perpendicular to the forearm (the body's up where the
