@@ -27,7 +27,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from benchmarks.skeleton_protocol import final_stage  # noqa: E402
-from stc_service.skeleton.initial import initial_skeleton  # noqa: E402
+from stc_service.skeleton.initial import SURFACE_PARAMS, initial_skeleton  # noqa: E402
 from stc_service.skeleton.joints import BONES, JOINT_NAMES, LEFT_ARM, LEFT_LEG  # noqa: E402
 from tests import scan_checks  # noqa: E402
 
@@ -41,7 +41,7 @@ def run_take(name: str, step: int) -> dict[str, object]:
     joints, confidence, wrong, seconds = [], [], 0, []
     for v in vertices:
         started = time.perf_counter()
-        sk = initial_skeleton(v, faces)
+        sk = initial_skeleton(v, faces, SURFACE_PARAMS)  # what an imported surface gets
         seconds.append(time.perf_counter() - started)
         joints.append(sk.joints)
         confidence.append(sk.confidence)
