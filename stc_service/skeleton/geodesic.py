@@ -88,6 +88,7 @@ def persistent_maxima(graph: sp.csr_matrix, values: np.ndarray) -> tuple[np.ndar
     parent: dict[int, int] = {}
     top: dict[int, int] = {}  # for a root: the vertex of its component's maximum
     vals = values.tolist()
+    ranks = rank.tolist()
     deaths: dict[int, float] = {}
     for a, b, c in zip(
         basin[row[border]][merge_order].tolist(),
@@ -99,11 +100,14 @@ def persistent_maxima(graph: sp.csr_matrix, values: np.ndarray) -> tuple[np.ndar
         if a == b:
             continue
         ma, mb = top.get(a, a), top.get(b, b)
-        low, high = (ma, mb) if vals[ma] < vals[mb] else (mb, ma)
+        # the lower maximum by the same total order as the ascent: mirrored tips (two feet
+        # of a symmetric body) tie in value, and a tie decided otherwise lets the global
+        # maximum die while the other foot's maximum is never recorded
+        low, high = (ma, mb) if ranks[ma] < ranks[mb] else (mb, ma)
         deaths[low] = vals[low] - c
         parent[a] = b
         top[b] = high
-    glob = int(np.argmax(values))
+    glob = int(order[-1])
     deaths[glob] = float(values.max() - values.min())
     maxima = np.fromiter(deaths.keys(), dtype=np.int64)
     pers = np.fromiter(deaths.values(), dtype=np.float64)
