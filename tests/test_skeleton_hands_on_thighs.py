@@ -1,7 +1,4 @@
-"""Bodies the extremity search lost a tip of: every joint placed, hands and feet as such.
-
-A short, girth-1.05 body with its arms at its sides or crossed, and a short-necked heavy
-body whose head is a weak extremity.
+"""A short, girth-1.05 body with its arms at its sides or crossed: every joint, hands as hands.
 
 The protocol's asian-female-old body (1.50 m, girth 1.05) is left/right mirror-symmetric, so
 its two feet end at vertices exactly the same geodesic distance from the centre.  The
@@ -19,7 +16,6 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from benchmarks import skeleton_protocol as protocol
 from drivers.sim.actions import make_action
 from drivers.sim.body import BodyModel, BodyShape, load_body_asset
 from stc_service.skeleton.geodesic import persistent_maxima
@@ -65,22 +61,3 @@ def test_old_woman_places_every_joint_with_her_hands_as_hands(action: str, t: fl
     worst = Joint(int(np.argmax(error)))
     assert error.max() < MAX_JOINT_ERROR_M, f"{worst.name} {100 * error.max():.1f} cm off"
     assert error.mean() < MAX_MPJPE_M
-
-
-MAX_HEAD_ERROR_M = 0.05
-
-
-def test_a_weak_head_is_taken_when_the_strong_tips_fit_no_body() -> None:
-    # the muscular heavy man hopping (131_03, first protocol frame): his head's extremity
-    # persists 0.138 m, under the 0.14 m threshold; the four strong tips (hands and feet)
-    # alone fit no body, and the mesh was rejected
-    found = [m for m in protocol.available_motions() if m.name == "131_03 hop"]
-    if not found:
-        pytest.skip("131_03 needs ../shared/data/bvh (real data, team checkout only)")
-    cell = protocol.make_cell("muscular-heavy-man", found[0], n_frames=1, fps=30.0)
-    sk = initial_skeleton(cell.vertices[0], cell.faces)
-    assert any("head's extremity is weak" in p for p in sk.problems)
-    error = np.linalg.norm(sk.joints - cell.truth[0], axis=1)
-    for end in (Joint.HAND_LEFT, Joint.HAND_RIGHT, Joint.FOOT_LEFT, Joint.FOOT_RIGHT):
-        assert error[end] < MAX_HAND_ERROR_M, f"{end.name} {100 * error[end]:.1f} cm off"
-    assert error[Joint.HEAD] < MAX_HEAD_ERROR_M

@@ -603,58 +603,6 @@ def _tip_on_crown(
     return True
 
 
-def _tip_fields(
-    mesh: BodyMesh, graph: sp.csr_matrix, tips: np.ndarray, params: SegmentParams
-) -> tuple[np.ndarray, np.ndarray, list[np.ndarray], np.ndarray]:
-    """Geodesic fields of the tips (K,): distance (K, N), predecessors (K, N), face ranges
-    (K of (2, F)) and girth (K,).  Raises :class:`MeshRejected` when they are not connected."""
-    dist, pred = dijkstra(graph, directed=False, indices=tips, return_predecessors=True)
-    if not np.isfinite(dist[:, tips]).all():
-        raise MeshRejected("extremities are not connected on the mesh graph")
-    ranges = [face_range(dist[k], mesh.faces) for k in range(len(tips))]
-    girth = np.array(
-        [tip_girth(mesh, dist[k], params.girth_depth, ranges[k]) for k in range(len(tips))]
-    )
-    return dist, pred, ranges, girth
-
-
-WEAK_HEAD_PERSISTENCE = 0.5
-"""fraction of ``min_extremity_persistence``: a weaker maximum is never taken as the head"""
-
-
-def _weak_head(
-    mesh: BodyMesh,
-    graph: sp.csr_matrix,
-    maxima: np.ndarray,
-    pers: np.ndarray,
-    n_strong: int,
-    params: SegmentParams,
-) -> (
-    tuple[np.ndarray, np.ndarray, np.ndarray, list[np.ndarray], np.ndarray, ExtremityLabels] | None
-):
-    """Four strong tips that fit no body, and a fifth, weaker maximum that is the head.
-
-    A short-necked, heavy body seen from a centre low in the trunk: the head ends barely
-    beyond the shoulders' level set (the muscular heavy man's hop, persistence 0.138 m),
-    so the four strong tips are the hands and feet, and a foot measured widest fits no
-    layout.  The next maximum is taken only when the five tips then give a layout whose
-    head it is.  Returns (tips, dist, pred, ranges, girth, labels) or None.
-    """
-    if n_strong != 4 or len(maxima) < 5:
-        return None
-    if pers[4] < WEAK_HEAD_PERSISTENCE * params.min_extremity_persistence:
-        return None
-    tips = maxima[:5].copy()
-    dist, pred, ranges, girth = _tip_fields(mesh, graph, tips, params)
-    try:
-        lab = label_extremities(dist[:, tips], girth, mesh.vertices[tips, 2])
-    except MeshRejected:
-        return None
-    if lab.head != 4:
-        return None
-    return tips, dist, pred, ranges, girth, lab
-
-
 def segment_body(mesh: BodyMesh, params: SegmentParams, facing: np.ndarray) -> Segmentation:
     """Extremities, limb distance fields, sides and patch labels of a cleaned body mesh.
 
@@ -683,20 +631,15 @@ def segment_body(mesh: BodyMesh, params: SegmentParams, facing: np.ndarray) -> S
             "a hand fused to the body?"
         )
     tips = maxima[: min(n_strong, 5)].copy()
-    dist, pred, ranges, girth = _tip_fields(mesh, graph, tips, params)
+    dist, pred = dijkstra(graph, directed=False, indices=tips, return_predecessors=True)
     pairwise = dist[:, tips]
-    try:
-        lab = label_extremities(pairwise, girth, mesh.vertices[tips, 2])
-    except MeshRejected:
-        weak_head = _weak_head(mesh, graph, maxima, pers, n_strong, params)
-        if weak_head is None:
-            raise
-        tips, dist, pred, ranges, girth, lab = weak_head
-        pairwise = dist[:, tips]
-        problems.append(
-            f"the head's extremity is weak (persistence {pers[len(tips) - 1]:.3f} m): "
-            "the strong ones fit no body without it"
-        )
+    if not np.isfinite(pairwise).all():
+        raise MeshRejected("extremities are not connected on the mesh graph")
+    ranges = [face_range(dist[k], mesh.faces) for k in range(len(tips))]
+    girth = np.array(
+        [tip_girth(mesh, dist[k], params.girth_depth, ranges[k]) for k in range(len(tips))]
+    )
+    lab = label_extremities(pairwise, girth, mesh.vertices[tips, 2])
     problems += list(lab.problems)
     others = max((float(g) for i, g in enumerate(girth) if i != lab.head), default=0.0)
     if girth[lab.head] < CLEAR_HEAD_GIRTH * others:
