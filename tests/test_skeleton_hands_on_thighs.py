@@ -19,7 +19,7 @@ import scipy.sparse as sp
 from drivers.sim.actions import make_action
 from drivers.sim.body import BodyModel, BodyShape, load_body_asset
 from stc_service.skeleton.geodesic import persistent_maxima
-from stc_service.skeleton.initial import initial_skeleton
+from stc_service.skeleton.initial import SURFACE_PARAMS, initial_skeleton
 from stc_service.skeleton.joints import Joint
 
 OLD_WOMAN = BodyShape(targets=(("asian-female-old", 1.0),), height_m=1.50, girth=1.05)
@@ -54,7 +54,8 @@ def test_old_woman_places_every_joint_with_her_hands_as_hands(action: str, t: fl
     posed = body.pose(make_action(action, body).pose_at(t))
     mirrored_right_foot = posed.joints[Joint.FOOT_RIGHT] * np.array([-1.0, 1.0, 1.0])
     assert np.allclose(posed.joints[Joint.FOOT_LEFT], mirrored_right_foot)  # the tie's cause
-    sk = initial_skeleton(posed.vertices.astype(np.float64), body.faces)
+    # a body's own surface, as an imported mesh gets it (the defaults are a visual hull's)
+    sk = initial_skeleton(posed.vertices.astype(np.float64), body.faces, SURFACE_PARAMS)
     error = np.linalg.norm(sk.joints - posed.joints, axis=1)
     for hand in (Joint.HAND_LEFT, Joint.HAND_RIGHT):
         assert error[hand] < MAX_HAND_ERROR_M, f"{hand.name} {100 * error[hand]:.1f} cm off"
