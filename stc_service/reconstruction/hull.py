@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Annotated
+from typing import Annotated, Literal
 
 import numpy as np
 import pydantic.dataclasses
@@ -70,6 +70,11 @@ class HullParams:
     max_missed_views : k, silhouettes a point may fall outside of and still be inside
     min_views : cameras that must see a point for it to count (fields of view), > k
     margin : safety factor on the half-diagonal when deciding a cell is all in or out
+    beyond_volume : what a hull reaching the volume's sides or top does: ``"raise"``
+        (OUTSIDE_VOLUME: the person's hull), or ``"cut"``: its voxels there are made
+        outside, for a hull that only vouches for pixels inside the volume (the
+        colour-informed step's: a sliver of slack to the volume's side, 45 of 58 666
+        voxels in dark/two-piece at 1/4, made it add nothing; docs/appearance-cases.md)
     """
 
     voxel_size: PositiveFloat = 0.008
@@ -77,6 +82,7 @@ class HullParams:
     max_missed_views: NonNegativeInt = 1
     min_views: int = 6
     margin: Annotated[float, Field(ge=1)] = 1.6
+    beyond_volume: Literal["raise", "cut"] = "raise"
 
     def __post_init__(self) -> None:
         check_view_counts("HullParams", self.max_missed_views, self.min_views)
@@ -478,6 +484,8 @@ def visual_hull(
             "the visual hull is empty: no point lies inside enough silhouettes; check the "
             "clean plates and the calibration, or raise HullParams.max_missed_views",
         )
+    if params.beyond_volume == "cut":
+        inside = _cut_to_volume(corner, size, values, lo, hi)
     _check_volume(corner, size, np.argwhere(inside), lo, hi)
     crop = _crop_to(inside, pad=3)
     assert crop is not None
@@ -522,6 +530,28 @@ def fill_cavities(values: np.ndarray) -> int:
     pockets = ~exterior[labels]
     values[pockets] = np.abs(values[pockets]) + np.float32(1e-4)
     return int(pockets.sum())
+
+
+def _cut_to_volume(
+    corner: np.ndarray, size: float, values: np.ndarray, lo: np.ndarray, hi: np.ndarray
+) -> np.ndarray:
+    """Make outside, in place, the inside voxels :func:`_check_volume` would refuse (on the
+    volume's sides or top); returns the inside voxels left, (nx, ny, nz) bool.
+
+    raises : ReconstructionError (NO_PERSON) when nothing is left
+    """
+    axes = [corner[a] + (np.arange(values.shape[a]) + 0.5) * size for a in range(3)]
+    x, y, z = (axes[0][:, None, None], axes[1][None, :, None], axes[2][None, None, :])
+    beyond = (x < lo[0] + size) | (x > hi[0] - size) | (y < lo[1] + size) | (y > hi[1] - size)
+    beyond = beyond | (z > hi[2] - size)
+    cut = (values > 0) & beyond
+    values[cut] = -np.abs(values[cut]) - np.float32(1e-4)
+    inside = values > 0
+    if not inside.any():
+        raise ReconstructionError(
+            FailureReason.NO_PERSON, "the visual hull lies only on the capture volume's sides"
+        )
+    return inside
 
 
 def _check_volume(

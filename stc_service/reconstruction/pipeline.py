@@ -131,6 +131,9 @@ class ReconstructionParams:
     shadow_carving : after a cross-view fill (a frame whose views could not tell the
         person from the backdrop), carving the points that stand where the floor shows
         the key light passing (``shadow_carving.py``); None = off
+    informative_hull : the hull ``informative`` vouches with (1 cm as its own default); its
+        parts on the volume's sides are cut, not a reason to add nothing
+        (``HullParams.beyond_volume``; docs/appearance-cases.md); None = the rule's own
     """
 
     silhouette: SilhouetteParams = field(default_factory=SilhouetteParams)
@@ -155,6 +158,9 @@ class ReconstructionParams:
     informative: InformativeParams | None = field(default_factory=InformativeParams)
     outline: OutlineParams | None = field(default_factory=OutlineParams)
     shadow_carving: ShadowCarvingParams | None = field(default_factory=ShadowCarvingParams)
+    informative_hull: HullParams | None = field(
+        default_factory=lambda: HullParams(voxel_size=0.01, beyond_volume="cut")
+    )
 
     def __post_init__(self) -> None:
         if self.on_bad_view not in ("fail", "drop"):
@@ -606,6 +612,7 @@ def _add_informative(
         scales,
         informative,
         params.silhouette.noise_exponent,
+        params.informative_hull,
     )
     for cam_id in result.added:
         masks[cam_id] = result.masks[cam_id]
