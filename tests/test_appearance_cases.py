@@ -10,13 +10,18 @@ and the step brings the legs back.
 from __future__ import annotations
 
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from drivers.config import load_rig
+from drivers.sim.appearance_sweep import SweepCase, render_case
+from stc_service.jobs.capture_io import camera_calibs, volume_box
 from stc_service.reconstruction.calib import CameraCalib
 from stc_service.reconstruction.errors import FailureReason, ReconstructionError
 from stc_service.reconstruction.hull import HullParams, SilhouetteView, VolumeBox, visual_hull
+from stc_service.reconstruction.pipeline import ReconstructionParams, silhouettes_of
 from stc_service.reconstruction.silhouette import signed_distance
 
 WIDTH, HEIGHT, FOCAL = 160, 120, 150.0
@@ -100,3 +105,27 @@ def test_a_hull_only_on_the_volumes_side_is_no_person() -> None:
     with pytest.raises(ReconstructionError) as raised:
         visual_hull(_views([sliver]), VOLUME, params)
     assert raised.value.reason is FailureReason.NO_PERSON
+
+
+SIM_50 = Path(__file__).resolve().parent.parent / "rig_config" / "sim-50.yaml"
+
+
+@pytest.mark.slow
+def test_dark_two_piece_keeps_its_legs_on_the_rules_fine_voxels() -> None:
+    """dark/two-piece, all 50 sim cameras at 1/8, the first attempt (no fill), the rule on
+    1 cm voxels (``voxel_px`` 0.5: the voxel it takes at 1/4, where the frame collapsed).
+    The plates and trim lose the black trousers (21 % of the person missing in the median
+    view); with the rule's hull refusing the volume's side the rule added nothing (21.4 %,
+    measured); cut to the volume it brings the legs back (8.2 %)."""
+    rig = load_rig(SIM_50, render_scale=0.125)
+    cameras = camera_calibs(rig)
+    frame = render_case(SweepCase("dark", "two-piece"), rig, (1.0,))[0]
+    now = ReconstructionParams(volume=volume_box(rig), refine=None, fill=None)
+    assert now.informative is not None
+    params = replace(now, informative=replace(now.informative, voxel_px=0.5))
+    masks, _ = silhouettes_of(frame.images, frame.plates, cameras, params, {})
+    missing = [
+        float((frame.masks[c.id] & ~masks[c.id]).sum()) / max(int(frame.masks[c.id].sum()), 1)
+        for c in cameras
+    ]
+    assert float(np.median(missing)) < 0.12
