@@ -23,7 +23,8 @@ judged: the sixth round's first form), ``round6`` (the sixth round as shipped: n
 pixels), ``outline-rim`` (the defaults, and ``outline.py``'s plate-like rim pixels
 removed too), ``round7`` (the seventh round as shipped: no outline anchor, no shadow
 carving, the colour-informed rule on 2 cm voxels at every resolution), ``voxel-2cm`` (the
-defaults with the rule's 2 cm voxels at every resolution) and ``now`` (the defaults),
+defaults with the rule's 2 cm voxels at every resolution), ``round8`` (the eighth round as
+merged: no boundary step, ``boundary.py``) and ``now`` (the defaults),
 all in the same run; both fill across views only
 when the unfilled hull collapses, at the tolerances of ``FillParams.collapse_fractions`` in
 turn (``pipeline.reconstruction_attempts``). The last lines give, per method, how many frames meet
@@ -52,6 +53,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))  # run as a script: its sibling modules
 
 from benchmarks.appearance_take import TakeScore, score_take, true_mesh_skeleton  # noqa: E402
+from benchmarks.silhouette_classes import CLASSES, classify  # noqa: E402
 from drivers.config import RigConfig, load_rig  # noqa: E402
 from drivers.sim.appearance_sweep import SWEEP, RenderedFrame, SweepCase, render_case  # noqa: E402
 from stc_service.jobs.capture_io import camera_calibs, volume_box  # noqa: E402
@@ -82,6 +84,7 @@ METHODS = (
     "outline-rim",
     "round7",  # the seventh round as shipped: no anchor, no shadow carving, 2 cm voxels
     "voxel-2cm",  # now, with the colour-informed rule's 2 cm voxels at every scale
+    "round8",  # the eighth round as merged: no boundary step (boundary.py)
     "now",
 )
 
@@ -91,7 +94,9 @@ def method_params(name: str, now: ReconstructionParams) -> ReconstructionParams:
     if name == "now":
         return now
     if name == "round6":
-        return replace(now, outline=None)
+        return replace(now, outline=None, boundary=None)
+    if name == "round8":
+        return replace(now, boundary=None)
     if name == "voxel-2cm":
         assert now.informative is not None
         return replace(now, informative=replace(now.informative, voxel_px=None))
@@ -102,6 +107,7 @@ def method_params(name: str, now: ReconstructionParams) -> ReconstructionParams:
             informative=replace(now.informative, voxel_px=None),
             outline=replace(now.outline, anchor=None),
             shadow_carving=None,
+            boundary=None,
         )
     if name == "outline-rim":
         assert now.outline is not None
@@ -113,6 +119,7 @@ def method_params(name: str, now: ReconstructionParams) -> ReconstructionParams:
         return replace(
             now,
             informative=replace(now.informative, matching_fraction=0.0, min_median_band=0.0),
+            boundary=None,
         )
     if name == "view-first":
         assert now.informative is not None
@@ -122,6 +129,7 @@ def method_params(name: str, now: ReconstructionParams) -> ReconstructionParams:
         return replace(
             now,
             informative=replace(now.informative, matching_fraction=0.0, visible_match_fraction=0.0),
+            boundary=None,
         )
     if name == "baseline":
         return replace(now, floor_shadow=None, adapt_noise=False, consistency=None, fill=None)
@@ -292,6 +300,14 @@ def main() -> None:
         help="instead of one frame: a take of N frames per case, its sequence skeleton "
         "from the images against the true meshes' (appearance_take.py)",
     )
+    parser.add_argument(
+        "--rim",
+        type=float,
+        default=0.0,
+        help="also split each view's wrong pixels into those within this many px of the "
+        "true outline and away from it (at the feet, elsewhere): median view per class, "
+        "printed after the table (silhouette_classes.py)",
+    )
     parser.add_argument("--fps", type=float, default=5.0, help="the take's frame rate")
     parser.add_argument("--start", type=float, default=0.0, help="the take's first time, s")
     args = parser.parse_args()
@@ -315,6 +331,7 @@ def main() -> None:
     width = 45 if args.mesh else 34
     print(f"{'case':<34}" + "".join(f" | {name:^{width}}" for name in methods))
     tallies = {name: Tally() for name in methods}
+    classes: list[str] = []
     for case in cases:
         start = time.perf_counter()
         frames = render_case(case, rig, TIMES_S[: args.frames])
@@ -332,6 +349,19 @@ def main() -> None:
                     f" | {100 * np.median(wrong):5.2f} / {100 * wrong.max():5.2f}"
                     f" ({100 * np.median(missing):5.2f} - {100 * extra:5.2f} +)"
                 )
+                if args.rim > 0:
+                    split = np.median(
+                        [
+                            classify(masks.get(c, np.zeros_like(t)), t, args.rim).fractions
+                            for c, t in frame.masks.items()
+                        ],
+                        axis=0,
+                    )
+                    classes.append(
+                        f"{case.label + f'@{k}':<34} {name:<12} "
+                        + " ".join(f"{100 * v:6.2f}" for v in split)
+                        + f"  {int((wrong <= 0.01).sum()):2d}/{len(wrong)}"
+                    )
                 if not args.mesh:
                     continue
                 if isinstance(result, ReconstructionError):
@@ -350,6 +380,14 @@ def main() -> None:
                 tally.skeletons.append(s)
                 row += f" {100 * d:5.2f} {100 * s:5.2f}"
             print(row + f"   ({time.perf_counter() - start:.0f} s)", flush=True)
+    if classes:
+        print(
+            f"\nwrong pixels by class, median view, % of the person's (rim: within "
+            f"{args.rim:g} px of the true outline; feet: the lowest tenth of the person's "
+            "rows; - missing, + extra), then the views within 1 %"
+        )
+        print(f"{'case':<34} {'method':<12} " + " ".join(f"{c:>6}" for c in CLASSES))
+        print("\n".join(classes))
     for name, tally in tallies.items():
         n = len(tally.worst_views)
         ok = sum(w <= 0.01 for w in tally.worst_views)

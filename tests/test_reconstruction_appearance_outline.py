@@ -110,8 +110,9 @@ def test_the_rendered_outline_comes_back_where_the_views_disagree() -> None:
     agree, keeps its silhouettes to the pixel."""
     rig = load_rig(SIM_50, render_scale=0.125)
     cameras = camera_calibs(rig)
-    # fill=None: the first reconstruction attempt, before any cross-view fill
-    after = ReconstructionParams(volume=volume_box(rig), refine=None, fill=None)
+    # fill=None: the first reconstruction attempt, before any cross-view fill; the
+    # boundary step after it off (its removals are tested in the boundary tests)
+    after = ReconstructionParams(volume=volume_box(rig), refine=None, fill=None, boundary=None)
     assert after.outline == OutlineParams()  # the default
     before = replace(after, outline=None)
     (frame,) = render_case(SweepCase("hard-light", "mottled", "broad"), rig, [1.0])

@@ -23,6 +23,7 @@ from typing import Literal
 
 import numpy as np
 
+from stc_service.reconstruction.boundary import BoundaryParams, decided_outline
 from stc_service.reconstruction.calib import CameraCalib
 from stc_service.reconstruction.coarse_to_fine import (
     CoarseToFineParams,
@@ -128,6 +129,10 @@ class ReconstructionParams:
         ``informative``, where that changed a view (``OutlineParams.only_disagreeing``), and
         not after a cross-view fill; None = off (the sixth round; docs/appearance.md,
         seventh round)
+    boundary : each silhouette's outline pixels decided by their colour, the plate's or the
+        person's beside them (``boundary.py``), last, where ``informative`` changed a view
+        (``BoundaryParams.only_disagreeing``) and not after a cross-view fill; None = off
+        (the eighth round; docs/appearance-silhouettes.md)
     shadow_carving : after a cross-view fill (a frame whose views could not tell the
         person from the backdrop), carving the points that stand where the floor shows
         the key light passing (``shadow_carving.py``); None = off
@@ -155,6 +160,7 @@ class ReconstructionParams:
     informative: InformativeParams | None = field(default_factory=InformativeParams)
     outline: OutlineParams | None = field(default_factory=OutlineParams)
     shadow_carving: ShadowCarvingParams | None = field(default_factory=ShadowCarvingParams)
+    boundary: BoundaryParams | None = field(default_factory=BoundaryParams)
 
     def __post_init__(self) -> None:
         if self.on_bad_view not in ("fail", "drop"):
@@ -446,6 +452,16 @@ def silhouettes_of(
             if (refined != masks[cam_id]).any():
                 masks[cam_id] = refined
                 sdfs[cam_id] = signed_distance(refined)
+    boundary = params.boundary
+    if boundary is not None and added == 0 and (views_disagree or not boundary.only_disagreeing):
+        for cam_id in masks:
+            factor = scales[cam_id] ** params.silhouette.noise_exponent
+            decided = decided_outline(
+                images[cam_id], backgrounds[cam_id], masks[cam_id], boundary, factor
+            )
+            if (decided != masks[cam_id]).any():
+                masks[cam_id] = decided
+                sdfs[cam_id] = signed_distance(decided)
     return masks, sdfs
 
 

@@ -1,0 +1,107 @@
+"""The outline decided by colour (``boundary.py``): a drawn person on a noisy textured plate
+with a silhouette one pixel too wide, the slack taken off; a person of the plate's colour
+and a thin part with nothing distinct beside it left alone; then the pipeline's step on
+the rendered sim rig, where the rim of extra pixels is most of the wrong ones."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from drivers.config import load_rig
+from drivers.sim.appearance_sweep import SweepCase, render_case
+from stc_service.jobs.capture_io import camera_calibs, volume_box
+from stc_service.reconstruction.boundary import BoundaryParams, decided_outline
+from stc_service.reconstruction.pipeline import ReconstructionParams, silhouettes_of
+from tests.silhouette_checks import median_missing_extra
+
+SIZE = 64
+
+
+def _scene(seed: int, person_rgb: tuple[int, int, int]) -> tuple[np.ndarray, ...]:
+    """A textured plate with camera noise and a disc (radius 12 px) of the person's colour.
+
+    returns : image, plate (SIZE, SIZE, 3) uint8; disc (SIZE, SIZE) bool
+    """
+    rng = np.random.default_rng(seed)
+    plate = np.clip(
+        rng.normal(110.0, 12.0, (SIZE, SIZE, 3)).round() + np.arange(SIZE)[:, None, None] * 0.5,
+        0,
+        255,
+    )
+    rows, cols = np.mgrid[:SIZE, :SIZE]
+    disc = (rows - 32) ** 2 + (cols - 26) ** 2 <= 12**2
+    image = plate.copy()
+    image[disc] = person_rgb
+    image = np.clip(image + rng.normal(0.0, 2.0, image.shape), 0, 255)
+    return image.astype(np.uint8), plate.astype(np.uint8), disc
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_silhouette_a_pixel_too_wide_loses_its_slack(seed: int) -> None:
+    """The disc's silhouette grown by one and by two pixels (the hull's voxel of slack):
+    every slack pixel goes, every pixel of the disc stays."""
+    image, plate, disc = _scene(seed, (200, 60, 40))
+    for grow in (1, 2):
+        mask = ndimage.binary_dilation(disc, iterations=grow)
+        decided = decided_outline(image, plate, mask, BoundaryParams())
+        assert (mask & ~disc).sum() > 60 * grow
+        assert np.array_equal(decided, disc)
+
+
+def test_a_person_of_the_plates_colour_keeps_the_slack() -> None:
+    """A disc of the plate's own colours: the slack's colours cannot be told from the
+    person's, and the silhouette is left as it was."""
+    _, plate, disc = _scene(3, (110, 110, 110))
+    rng = np.random.default_rng(3)
+    image = np.clip(plate + rng.normal(0.0, 2.0, plate.shape), 0, 255).astype(np.uint8)
+    mask = ndimage.binary_dilation(disc)
+    assert np.array_equal(decided_outline(image, plate, mask, BoundaryParams()), mask)
+
+
+def test_a_thin_part_of_the_plates_colour_away_from_the_person_stays() -> None:
+    """A limb two pixels wide in the plate's colour, farther from the disc than the
+    step looks: nothing beside it says what the person looks like, so it stays (the
+    outline step's rim rule cut such limbs from the hull)."""
+    image, plate, disc = _scene(4, (200, 60, 40))
+    limb = np.zeros_like(disc)
+    limb[8:56, 52:54] = True
+    mask = disc | limb
+    decided = decided_outline(image, plate, mask, BoundaryParams())
+    assert decided[limb].all()
+    assert decided[disc].all()
+
+
+SIM_50 = Path(__file__).resolve().parent.parent / "rig_config" / "sim-50.yaml"
+
+
+def test_the_rendered_rim_of_extra_pixels_is_taken_off() -> None:
+    """All 50 sim cameras at 1/8 on grey/mottled (the case the step was chosen on): the
+    colour-informed step's silhouettes hold a rim of extra pixels; the step takes the
+    median view's extra pixels down by a third or more, costs at most a tenth of a point of
+    missing pixels, and only removes. The default studio, where the views agree, keeps
+    its silhouettes to the pixel."""
+    rig = load_rig(SIM_50, render_scale=0.125)
+    cameras = camera_calibs(rig)
+    # fill=None: the first reconstruction attempt, before any cross-view fill
+    after = ReconstructionParams(volume=volume_box(rig), refine=None, fill=None)
+    assert after.boundary == BoundaryParams()  # the default
+    before = replace(after, boundary=None)
+    (frame,) = render_case(SweepCase("grey", "mottled"), rig, [1.0])
+    old, _ = silhouettes_of(frame.images, frame.plates, cameras, before, {})
+    new, _ = silhouettes_of(frame.images, frame.plates, cameras, after, {})
+    old_missing, old_extra = median_missing_extra(old, frame.masks)
+    new_missing, new_extra = median_missing_extra(new, frame.masks)
+    assert old_extra > 0.01
+    assert new_extra < 0.67 * old_extra
+    assert new_missing < old_missing + 0.001
+    assert all((new[c] & ~old[c]).sum() == 0 for c in old)
+
+    (clean,) = render_case(SweepCase("default", "default"), rig, [1.0])
+    old, _ = silhouettes_of(clean.images, clean.plates, cameras, before, {})
+    new, _ = silhouettes_of(clean.images, clean.plates, cameras, after, {})
+    assert all(np.array_equal(old[c], new[c]) for c in old)
