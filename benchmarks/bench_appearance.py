@@ -53,7 +53,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))  # run as a script: its sibling modules
 
 from benchmarks.appearance_take import TakeScore, score_take, true_mesh_skeleton  # noqa: E402
-from benchmarks.silhouette_classes import CLASSES, classify  # noqa: E402
+from benchmarks.silhouette_classes import CLASSES, classify, feet_region  # noqa: E402
 from drivers.config import RigConfig, load_rig  # noqa: E402
 from drivers.sim.appearance_sweep import SWEEP, RenderedFrame, SweepCase, render_case  # noqa: E402
 from stc_service.jobs.capture_io import camera_calibs, volume_box  # noqa: E402
@@ -305,7 +305,8 @@ def main() -> None:
         type=float,
         default=0.0,
         help="also split each view's wrong pixels into those within this many px of the "
-        "true outline and away from it (at the feet, elsewhere): median view per class, "
+        "true outline (and, missing, of the silhouette: a shifted outline) and the rest (at "
+        "the feet, elsewhere: blobs, lost parts): median view per class, "
         "printed after the table (silhouette_classes.py)",
     )
     parser.add_argument("--fps", type=float, default=5.0, help="the take's frame rate")
@@ -332,6 +333,7 @@ def main() -> None:
     print(f"{'case':<34}" + "".join(f" | {name:^{width}}" for name in methods))
     tallies = {name: Tally() for name in methods}
     classes: list[str] = []
+    by_id = {cam.id: cam for cam in cameras}
     for case in cases:
         start = time.perf_counter()
         frames = render_case(case, rig, TIMES_S[: args.frames])
@@ -352,7 +354,12 @@ def main() -> None:
                 if args.rim > 0:
                     split = np.median(
                         [
-                            classify(masks.get(c, np.zeros_like(t)), t, args.rim).fractions
+                            classify(
+                                masks.get(c, np.zeros_like(t)),
+                                t,
+                                args.rim,
+                                feet_region(by_id[c], frame.vertices),
+                            ).fractions
                             for c, t in frame.masks.items()
                         ],
                         axis=0,
@@ -383,8 +390,9 @@ def main() -> None:
     if classes:
         print(
             f"\nwrong pixels by class, median view, % of the person's (rim: within "
-            f"{args.rim:g} px of the true outline; feet: the lowest tenth of the person's "
-            "rows; - missing, + extra), then the views within 1 %"
+            f"{args.rim:g} px of the true outline and, missing, of the silhouette; feet: "
+            "nearer the true mesh's points below 0.15 m than the rest; - missing, + extra), "
+            "then the views within 1 %"
         )
         print(f"{'case':<34} {'method':<12} " + " ".join(f"{c:>6}" for c in CLASSES))
         print("\n".join(classes))

@@ -2,12 +2,15 @@
 
 For every case of the appearance sweep (or ``--cases``), one frame at ``--scale``: the
 silhouettes ``reconstruct_frame`` meshed (``bench_appearance.reconstruct_with_silhouettes``)
-against the true masks, each view's missing and extra pixels split by their distance to the
-true outline: within ``--rim`` px (a boundary bias: a 1 px rim is ~5 % of the person's pixels
-at 1/2), and away from it, those again split into the feet (the lowest tenth of the person's
-rows in the view: shadows, the floor under dark trousers) and the rest (wall patches, whole
-parts). Percentages of the true person pixels, median over the views (and the worst view's
-total); a last line per case gives the share of each class in the sum over the views.
+against the true masks, each view's missing and extra pixels split into the outline moved
+by a pixel or two (*rim*: within ``--rim`` px of the true outline, and a missing pixel
+within as many of the silhouette: a boundary bias; a 1 px rim is ~5 % of the person's
+pixels at 1/2) and the rest (blobs, lost parts), those again split into the feet (nearer
+the true mesh's points below 0.15 m than to the others, whatever the camera's roll: the
+shoes, shadows beside them, the floor under dark trousers) and elsewhere (wall patches,
+whole parts). Percentages of the true person pixels, median over the views (and the
+worst view's total); a second line per case gives each class's share of the sum over the
+views.
 
     python benchmarks/silhouette_errors.py [--cases 0 9 13] [--scale 0.25] [--rim 2]
         [--compare now]
@@ -30,7 +33,7 @@ from benchmarks.bench_appearance import (  # noqa: E402
     method_params,
     reconstruct_with_silhouettes,
 )
-from benchmarks.silhouette_classes import CLASSES, classify  # noqa: E402
+from benchmarks.silhouette_classes import CLASSES, classify, feet_region  # noqa: E402
 from drivers.config import load_rig  # noqa: E402
 from drivers.sim.appearance_sweep import SWEEP, render_case  # noqa: E402
 from stc_service.jobs.capture_io import camera_calibs, volume_box  # noqa: E402
@@ -46,13 +49,15 @@ def main() -> None:
     args = parser.parse_args()
     rig = load_rig(REPO / "rig_config" / "sim-50.yaml", render_scale=args.scale)
     cameras = camera_calibs(rig)
+    by_id = {cam.id: cam for cam in cameras}
     now = ReconstructionParams(volume=volume_box(rig), refine=None)
     methods = {name: method_params(name, now) for name in args.compare}
     cases = [SWEEP[i] for i in (args.cases if args.cases is not None else range(len(SWEEP)))]
     print(
         f"sim-50 at scale {args.scale}, one frame per case; wrong pixels % of the person's, "
-        f"median view per class (rim = within {args.rim:g} px of the true outline, feet = "
-        "the lowest tenth of the person's rows, - missing, + extra), worst view's total"
+        f"median view per class (rim = within {args.rim:g} px of the true outline and, "
+        "missing, of the silhouette; feet = nearer the true mesh's points below 0.15 m; "
+        "- missing, + extra), worst view's total"
     )
     header = " ".join(f"{c:>6}" for c in CLASSES)
     print(f"{'case':<30} {'method':<12} {header}  {'worst':>6}  views<=1%")
@@ -62,7 +67,12 @@ def main() -> None:
         for name, params in methods.items():
             _, masks = reconstruct_with_silhouettes(frame, cameras, params)
             views = [
-                classify(masks.get(cam, np.zeros_like(true)), true, args.rim)
+                classify(
+                    masks.get(cam, np.zeros_like(true)),
+                    true,
+                    args.rim,
+                    feet_region(by_id[cam], frame.vertices),
+                )
                 for cam, true in frame.masks.items()
             ]
             fractions = np.array([v.fractions for v in views])

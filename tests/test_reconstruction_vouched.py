@@ -60,7 +60,10 @@ def test_the_textured_backdrops_worst_view_no_longer_grows_into_the_wall() -> No
     half the wrong pixels are added, and nine in ten of the person's pixels still are."""
     rig = load_rig(SIM_50, render_scale=0.125)
     cameras = camera_calibs(rig)
-    params = ReconstructionParams(volume=volume_box(rig), refine=None, fill=None, outline=None)
+    # before the outline step, and so before the boundary step after it
+    params = ReconstructionParams(
+        volume=volume_box(rig), refine=None, fill=None, outline=None, boundary=None
+    )
     (frame,) = render_case(SweepCase("textured", "backdrop", "tall-male"), rig, [1.0])
     before, _ = silhouettes_of(frame.images, frame.plates, cameras, params, {})
     kept = [cam for cam in cameras if cam.id in before]

@@ -7,7 +7,8 @@ them are extra pixels within 2 px of the true outline on the grey and textured s
 each pixel at its centre, so a rim pixel shows either the plate or the person, and its
 colour says which: a silhouette pixel within ``band_px`` of the outline whose colour is
 much closer to its own clean plate than to every colour of the person nearby (the
-silhouette pixels within ``radius_px`` that no plate explains) is the backdrop: alpha
+silhouette pixels within ``radius_px`` that no plate explains, or deeper inside than
+``core_px``) is the backdrop: alpha
 well under one half on the line from the plate's colour to the person's. Where the person
 nearby looks like the plate (a suit of the backdrop's colour) the colours say nothing and
 the pixel is left as it is; so is a pixel with no such person pixel within ``radius_px``
@@ -36,15 +37,21 @@ class BoundaryParams:
     band_px : pixels within this distance of the outline are decided (both sides)
     radius_px : the person's colours are those of the silhouette pixels within this
         distance of the decided pixel that differ from their plate by more than
-        ``min_contrast`` (pixels no plate explains)
+        ``min_contrast`` (pixels no plate explains) ...
+    core_px : ... or lie deeper than this inside the silhouette (0: none): a suit of the
+        backdrop's colour has the plate's colour inside too, and its own rim is kept.
+        Without them, grey/backdrop/broad lost a part of its suit's rim in every view at
+        1/4 (missing 0.48 -> 0.98 %, mesh 1.22 -> 2.24 cm); with 3 it loses 0.62 % (and
+        grey/mottled keeps a little more slack: 1.15 against 0.83 % extra)
     ratio : a silhouette pixel is the backdrop when its distance to its plate is under
         ``ratio`` times its distance to the nearest of those colours (and a pixel outside
         is the person when its distance to them is under ``ratio`` times its distance to
         the plate). 0.3 (alpha about 1/4 on the line between the two colours: a
         motion-blurred pixel half the person's stays) was chosen on grey/mottled at 1/4
         against 0.5 (more of the person's own rim taken: 0.33 % missing against 0.17 %)
-        and 0.2 (less slack taken), with ``radius_px`` 3 against 2, 4 and 5; every other
-        case scores it (docs/appearance-silhouettes.md)
+        and 0.2 (less slack taken), with ``radius_px`` 3 against 2 (a tie), 4 and 5;
+        ``core_px`` on grey/backdrop/broad; the other twelve cases score it
+        (docs/appearance-silhouettes.md)
     min_contrast : the plate must differ from that nearest person colour by more than this
         (grey levels, RGB distance, at the reference noise; scaled like the silhouette
         thresholds): below it the colours cannot tell the two apart
@@ -55,6 +62,7 @@ class BoundaryParams:
 
     band_px: PositiveInt = 2
     radius_px: PositiveInt = 3
+    core_px: int = 3
     ratio: Annotated[float, Field(gt=0, lt=1)] = 0.3
     min_contrast: PositiveFloat = 20.0
     add: bool = False
@@ -114,6 +122,8 @@ def _decided(
     colour = image.astype(np.float32)
     plate_distance = np.linalg.norm(colour - plate.astype(np.float32), axis=2)
     core = mask & (plate_distance > params.min_contrast * noise_scale)
+    if params.core_px > 0:
+        core |= mask & (inside > params.core_px)
     if not decided.any() or not core.any():
         return mask
     at = np.nonzero(decided)
