@@ -52,9 +52,10 @@ class BoundaryParams:
         and 0.2 (less slack taken), with ``radius_px`` 3 against 2 (a tie), 4 and 5;
         ``core_px`` on grey/backdrop/broad; the other twelve cases score it
         (docs/appearance-silhouettes.md)
-    min_contrast : the plate must differ from that nearest person colour by more than this
-        (grey levels, RGB distance, at the reference noise; scaled like the silhouette
-        thresholds): below it the colours cannot tell the two apart
+    min_contrast : that nearest person colour must differ from its own plate by more than
+        this (grey levels, RGB distance, at the reference noise; scaled like the silhouette
+        thresholds): below it the person there looks like the backdrop, and the colours
+        cannot tell the two apart
     add : also add the pixels outside that look like the person (False: only remove)
     only_disagreeing : run only on the frames where ``informative.py`` changed a view;
         where the views agree (the default studio) the silhouettes are kept to the pixel
@@ -131,7 +132,6 @@ def _decided(
     here = colour[at]
     person = np.full(len(at[0]), np.inf, dtype=np.float32)
     contrast = np.zeros(len(at[0]), dtype=np.float32)
-    plate_here = plate.astype(np.float32)[at]
     for dy, dx in _disk(params.radius_px):
         y, x = at[0] + dy, at[1] + dx
         valid = (y >= 0) & (y < height) & (x >= 0) & (x < width)
@@ -141,8 +141,9 @@ def _decided(
         distance = np.linalg.norm(here - neighbour, axis=1)
         closer = held & (distance < person)
         person = np.where(closer, distance, person)
-        # the contrast of the person colour that explains the pixel best
-        contrast = np.where(closer, np.linalg.norm(neighbour - plate_here, axis=1), contrast)
+        # how unlike its own plate the person colour that explains the pixel best is: a
+        # colour of the suit that the plate explains says nothing
+        contrast = np.where(closer, plate_distance[y, x], contrast)
     plate_d = plate_distance[at]
     known = np.isfinite(person) & (contrast > params.min_contrast * noise_scale)
     out = mask.copy()
