@@ -15,7 +15,7 @@ from scipy import ndimage
 from drivers.config import load_rig
 from drivers.sim.appearance_sweep import SweepCase, render_case
 from stc_service.jobs.capture_io import camera_calibs, volume_box
-from stc_service.reconstruction.boundary import BoundaryParams, decided_outline
+from stc_service.reconstruction.boundary import BoundaryParams, decided_outline, large_enough
 from stc_service.reconstruction.pipeline import ReconstructionParams, silhouettes_of
 from tests.silhouette_checks import median_missing_extra
 
@@ -76,20 +76,37 @@ def test_a_thin_part_of_the_plates_colour_away_from_the_person_stays() -> None:
     assert decided[disc].all()
 
 
+def test_the_step_runs_only_on_silhouettes_large_enough() -> None:
+    """The median view's area decides: a person of 500 px a view (the sim rig at 1/8) is
+    too small for a 2 px band, one of 2000 px (1/4) is not; no views, no step."""
+    params = BoundaryParams()
+    small = {f"cam{k}": np.zeros((40, 40), bool) for k in range(3)}
+    for mask in small.values():
+        mask[:25, :20] = True  # 500 px
+    large = {k: np.ones((50, 40), bool) for k in small}  # 2000 px
+    assert not large_enough(small, params)
+    assert large_enough(large, params)
+    assert not large_enough({}, params)
+    assert large_enough(small, BoundaryParams(min_median_area_px=0))
+
+
 SIM_50 = Path(__file__).resolve().parent.parent / "rig_config" / "sim-50.yaml"
 
 
 def test_the_rendered_rim_of_extra_pixels_is_taken_off() -> None:
-    """All 50 sim cameras at 1/8 on grey/mottled (the case the step was chosen on): the
+    """All 50 sim cameras at 1/8 on grey/mottled (the case the step was chosen on, at 1/4;
+    on at 1/8 here, where it is off by default: ``min_median_area_px``): the
     colour-informed step's silhouettes hold a rim of extra pixels; the step takes the
     median view's extra pixels down by a third or more (measured 3.8 -> 2.1 %), costs at
-    most 0.15 point of missing pixels, and only removes. The default studio, where the views agree, keeps
-    its silhouettes to the pixel."""
+    most 0.15 point of missing pixels, and only removes. The default studio, where the
+    views agree, keeps its silhouettes to the pixel."""
     rig = load_rig(SIM_50, render_scale=0.125)
     cameras = camera_calibs(rig)
-    # fill=None: the first reconstruction attempt, before any cross-view fill
-    after = ReconstructionParams(volume=volume_box(rig), refine=None, fill=None)
-    assert after.boundary == BoundaryParams()  # the default
+    # fill=None: the first reconstruction attempt, before any cross-view fill; at 1/8 the
+    # step is off by default (min_median_area_px): on here, to test it at a small size
+    default = ReconstructionParams(volume=volume_box(rig), refine=None, fill=None)
+    assert default.boundary == BoundaryParams()
+    after = replace(default, boundary=BoundaryParams(min_median_area_px=0))
     before = replace(after, boundary=None)
     (frame,) = render_case(SweepCase("grey", "mottled"), rig, [1.0])
     old, _ = silhouettes_of(frame.images, frame.plates, cameras, before, {})

@@ -22,6 +22,7 @@ Pure functions on arrays, no I/O.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Annotated
 
 import numpy as np
@@ -59,6 +60,11 @@ class BoundaryParams:
     add : also add the pixels outside that look like the person (False: only remove)
     only_disagreeing : run only on the frames where ``informative.py`` changed a view;
         where the views agree (the default studio) the silhouettes are kept to the pixel
+    min_median_area_px : run only where the median view's silhouette has at least this many
+        pixels (:func:`large_enough`): on the sim rig the person is 2100-2800 px a view at
+        1/4 and 500-700 at 1/8, where a 2 px band is most of a limb; at 1/8 the step cost
+        grey/backdrop/broad's fast-path mesh 0.96 -> 2.73 cm
+        (tests/test_reconstruction_fast_appearance.py), so it is off there
     """
 
     band_px: PositiveInt = 2
@@ -68,6 +74,16 @@ class BoundaryParams:
     min_contrast: PositiveFloat = 20.0
     add: bool = False
     only_disagreeing: bool = True
+    min_median_area_px: int = 1200
+
+
+def large_enough(masks: Mapping[str, np.ndarray], params: BoundaryParams) -> bool:
+    """Whether the median view's silhouette (camera id -> (H, W) bool) is large enough for
+    the step (``min_median_area_px``)."""
+    if not masks:
+        return False
+    areas = [int(np.count_nonzero(mask)) for mask in masks.values()]
+    return float(np.median(areas)) >= params.min_median_area_px
 
 
 def _disk(radius: int) -> list[tuple[int, int]]:

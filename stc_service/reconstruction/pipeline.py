@@ -23,7 +23,7 @@ from typing import Literal
 
 import numpy as np
 
-from stc_service.reconstruction.boundary import BoundaryParams, decided_outline
+from stc_service.reconstruction.boundary import BoundaryParams, decided_outline, large_enough
 from stc_service.reconstruction.calib import CameraCalib
 from stc_service.reconstruction.coarse_to_fine import (
     CoarseToFineParams,
@@ -453,7 +453,12 @@ def silhouettes_of(
                 masks[cam_id] = refined
                 sdfs[cam_id] = signed_distance(refined)
     boundary = params.boundary
-    if boundary is not None and added == 0 and (views_disagree or not boundary.only_disagreeing):
+    if (
+        boundary is not None
+        and added == 0
+        and (views_disagree or not boundary.only_disagreeing)
+        and large_enough(masks, boundary)
+    ):
         for cam_id in masks:
             factor = scales[cam_id] ** params.silhouette.noise_exponent
             decided = decided_outline(
