@@ -24,7 +24,9 @@ pixels), ``outline-rim`` (the defaults, and ``outline.py``'s plate-like rim pixe
 removed too), ``round7`` (the seventh round as shipped: no outline anchor, no shadow
 carving, the colour-informed rule on 2 cm voxels at every resolution), ``voxel-2cm`` (the
 defaults with the rule's 2 cm voxels at every resolution), ``round8`` (the eighth round as
-merged: no boundary step, ``boundary.py``) and ``now`` (the defaults),
+merged: no boundary step, ``boundary.py``, and the colour-informed rule's hull refusing a
+body past the volume), ``rim`` (the defaults with the opt-in boundary step) and ``now``
+(the defaults),
 all in the same run; both fill across views only
 when the unfilled hull collapses, at the tolerances of ``FillParams.collapse_fractions`` in
 turn (``pipeline.reconstruction_attempts``). The last lines give, per method, how many frames meet
@@ -57,6 +59,7 @@ from benchmarks.silhouette_classes import CLASSES, classify, feet_region  # noqa
 from drivers.config import RigConfig, load_rig  # noqa: E402
 from drivers.sim.appearance_sweep import SWEEP, RenderedFrame, SweepCase, render_case  # noqa: E402
 from stc_service.jobs.capture_io import camera_calibs, volume_box  # noqa: E402
+from stc_service.reconstruction.boundary import BoundaryParams  # noqa: E402
 from stc_service.reconstruction.calib import CameraCalib  # noqa: E402
 from stc_service.reconstruction.errors import FailureReason, ReconstructionError  # noqa: E402
 from stc_service.reconstruction.metrics import surface_distance  # noqa: E402
@@ -84,7 +87,8 @@ METHODS = (
     "outline-rim",
     "round7",  # the seventh round as shipped: no anchor, no shadow carving, 2 cm voxels
     "voxel-2cm",  # now, with the colour-informed rule's 2 cm voxels at every scale
-    "round8",  # the eighth round as merged: no boundary step (boundary.py)
+    "round8",  # the eighth round as merged: no boundary step, the rule's hull not cut
+    "rim",  # now, with the opt-in boundary step (boundary.py)
     "now",
 )
 
@@ -96,7 +100,9 @@ def method_params(name: str, now: ReconstructionParams) -> ReconstructionParams:
     if name == "round6":
         return replace(now, outline=None, boundary=None)
     if name == "round8":
-        return replace(now, boundary=None)
+        return replace(now, boundary=None, informative_hull=None)
+    if name == "rim":
+        return replace(now, boundary=BoundaryParams())
     if name == "voxel-2cm":
         assert now.informative is not None
         return replace(now, informative=replace(now.informative, voxel_px=None))

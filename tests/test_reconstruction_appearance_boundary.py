@@ -102,10 +102,10 @@ def test_the_rendered_rim_of_extra_pixels_is_taken_off() -> None:
     views agree, keeps its silhouettes to the pixel."""
     rig = load_rig(SIM_50, render_scale=0.125)
     cameras = camera_calibs(rig)
-    # fill=None: the first reconstruction attempt, before any cross-view fill; at 1/8 the
-    # step is off by default (min_median_area_px): on here, to test it at a small size
+    # fill=None: the first reconstruction attempt, before any cross-view fill; the step is
+    # opt-in, and at 1/8 off even then (min_median_area_px): on here at a small size
     default = ReconstructionParams(volume=volume_box(rig), refine=None, fill=None)
-    assert default.boundary == BoundaryParams()
+    assert default.boundary is None
     after = replace(default, boundary=BoundaryParams(min_median_area_px=0))
     before = replace(after, boundary=None)
     (frame,) = render_case(SweepCase("grey", "mottled"), rig, [1.0])

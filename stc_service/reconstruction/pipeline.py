@@ -131,8 +131,10 @@ class ReconstructionParams:
         seventh round)
     boundary : each silhouette's outline pixels decided by their colour, the plate's or the
         person's beside them (``boundary.py``), last, where ``informative`` changed a view
-        (``BoundaryParams.only_disagreeing``) and not after a cross-view fill; None = off
-        (the eighth round; docs/appearance-silhouettes.md)
+        (``BoundaryParams.only_disagreeing``) and not after a cross-view fill; None = off, the
+        default: with ``informative_hull`` cutting the rule's hull to the volume it thinned
+        dark/two-piece's black legs away at 1/4 (1.47 -> 14.07 cm; docs/appearance.md, ninth
+        round), so it is opt-in until it keeps thin parts (docs/appearance-silhouettes.md)
     shadow_carving : after a cross-view fill (a frame whose views could not tell the
         person from the backdrop), carving the points that stand where the floor shows
         the key light passing (``shadow_carving.py``); None = off
@@ -166,7 +168,7 @@ class ReconstructionParams:
     informative_hull: HullParams | None = field(
         default_factory=lambda: HullParams(voxel_size=0.01, beyond_volume="cut")
     )
-    boundary: BoundaryParams | None = field(default_factory=BoundaryParams)
+    boundary: BoundaryParams | None = None
 
     def __post_init__(self) -> None:
         if self.on_bad_view not in ("fail", "drop"):
