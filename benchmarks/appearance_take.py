@@ -24,7 +24,7 @@ from stc_service.jobs.params import PipelineParams
 from stc_service.reconstruction.metrics import surface_distance
 from stc_service.skeleton.body_fit import body_frame
 from stc_service.skeleton.initial import InitialParams
-from stc_service.skeleton.joints import N_JOINTS
+from stc_service.skeleton.joints import JOINT_NAMES, N_JOINTS
 from stc_service.skeleton.mesh import MeshRejected
 
 PIPELINE = PipelineParams()
@@ -160,3 +160,16 @@ def score_take(
         true_meshes=true_meshes,
         truth=np.stack([f.joints for f in frames]),
     )
+
+
+def print_joint_table(taken: Sequence[TakeScore]) -> None:
+    """Per joint over the takes: MPJPE against the true meshes' skeleton and the mean bias
+    vector in the body frame (cm)."""
+    per_joint = np.mean([s.per_joint for s in taken], axis=0)
+    bias = np.mean([s.bias for s in taken], axis=0)
+    print(f"  {'joint':<16} {'MPJPE cm':>9}   mean bias over the takes (x y z cm, body frame)")
+    for j, joint in enumerate(JOINT_NAMES):
+        print(
+            f"  {joint:<16} {100 * per_joint[j]:9.2f}   "
+            f"({100 * bias[j, 0]:+5.1f} {100 * bias[j, 1]:+5.1f} {100 * bias[j, 2]:+5.1f})"
+        )

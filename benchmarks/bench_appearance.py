@@ -54,7 +54,12 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))  # run as a script: its sibling modules
 
-from benchmarks.appearance_take import TakeScore, score_take, true_mesh_skeleton  # noqa: E402
+from benchmarks.appearance_take import (  # noqa: E402
+    TakeScore,
+    print_joint_table,
+    score_take,
+    true_mesh_skeleton,
+)
 from benchmarks.silhouette_classes import CLASSES, classify, feet_region  # noqa: E402
 from drivers.config import RigConfig, load_rig  # noqa: E402
 from drivers.sim.appearance_sweep import SWEEP, RenderedFrame, SweepCase, render_case  # noqa: E402
@@ -270,14 +275,7 @@ def take_sweep(
             f"{sum(s.reconstructed for s in taken)} of {sum(s.n_frames for s in taken)}, "
             f"surface distance mean {100 * distances.mean():.2f} cm"
         )
-        per_joint = np.mean([s.per_joint for s in taken], axis=0)
-        bias = np.mean([s.bias for s in taken], axis=0)
-        print(f"  {'joint':<16} {'MPJPE cm':>9}   mean bias over the takes (x y z cm, body frame)")
-        for j, joint in enumerate(JOINT_NAMES):
-            print(
-                f"  {joint:<16} {100 * per_joint[j]:9.2f}   "
-                f"({100 * bias[j, 0]:+5.1f} {100 * bias[j, 1]:+5.1f} {100 * bias[j, 2]:+5.1f})"
-            )
+        print_joint_table(taken)
 
 
 @dataclass

@@ -39,6 +39,7 @@ sys.path.insert(0, str(REPO))  # run as a script: its sibling modules
 
 from benchmarks.appearance_take import (  # noqa: E402
     TakeScore,
+    print_joint_table,
     score_take,
     sequence_skeleton,
 )
@@ -148,10 +149,6 @@ def _read(path: Path) -> CachedFrame:
     return CachedFrame(mesh, d["tv"], d["tf"], d["joints"])
 
 
-def _cm(v: np.ndarray) -> str:
-    return f"({100 * v[0]:+5.1f} {100 * v[1]:+5.1f} {100 * v[2]:+5.1f})"
-
-
 def take_measure(args: argparse.Namespace, rig: RigConfig, cache: Path | None) -> None:
     """``--take``: the acceptance's takes, the hull settings before against after."""
     facing = np.asarray(rig.actor.facing, float)
@@ -197,11 +194,7 @@ def take_measure(args: argparse.Namespace, rig: RigConfig, cache: Path | None) -
             f"{100 * mpjpe.min():.2f}-{100 * mpjpe.max():.2f}), gap mean "
             f"{100 * np.mean([s.gap for s in taken]):+.2f} cm"
         )
-        per_joint = np.mean([s.per_joint for s in taken], axis=0)
-        bias = np.mean([s.bias for s in taken], axis=0)
-        print(f"  {'joint':<16} {'MPJPE cm':>9}   mean bias (x y z cm, body frame)")
-        for j, joint in enumerate(JOINT_NAMES):
-            print(f"  {joint:<16} {100 * per_joint[j]:9.2f}   {_cm(bias[j])}")
+        print_joint_table(taken)
 
 
 EXTREMITY_JOINTS: tuple[int, ...] = tuple(sorted(int(j) for j in KIND_OF))

@@ -17,28 +17,12 @@ from drivers.sim.appearance_sweep import SweepCase, render_case
 from stc_service.jobs.capture_io import camera_calibs, volume_box
 from stc_service.reconstruction.boundary import BoundaryParams, decided_outline, large_enough
 from stc_service.reconstruction.pipeline import ReconstructionParams, silhouettes_of
-from tests.silhouette_checks import median_missing_extra
-
-SIZE = 64
+from tests.silhouette_checks import drawn_person, median_missing_extra
 
 
 def _scene(seed: int, person_rgb: tuple[int, int, int]) -> tuple[np.ndarray, ...]:
-    """A textured plate with camera noise and a disc (radius 12 px) of the person's colour.
-
-    returns : image, plate (SIZE, SIZE, 3) uint8; disc (SIZE, SIZE) bool
-    """
-    rng = np.random.default_rng(seed)
-    plate = np.clip(
-        rng.normal(110.0, 12.0, (SIZE, SIZE, 3)).round() + np.arange(SIZE)[:, None, None] * 0.5,
-        0,
-        255,
-    )
-    rows, cols = np.mgrid[:SIZE, :SIZE]
-    disc = (rows - 32) ** 2 + (cols - 26) ** 2 <= 12**2
-    image = plate.copy()
-    image[disc] = person_rgb
-    image = np.clip(image + rng.normal(0.0, 2.0, image.shape), 0, 255)
-    return image.astype(np.uint8), plate.astype(np.uint8), disc
+    """image, plate, disc of :func:`drawn_person` without the arm."""
+    return drawn_person(seed, person_rgb, with_arm=False)[:3]
 
 
 @pytest.mark.parametrize("seed", [0, 1])
